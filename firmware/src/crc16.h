@@ -1,0 +1,14 @@
+/* crc16.h - CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, xorout 0.
+ * Check value for "123456789" is 0x29B1. Same as Python's binascii.crc_hqx(data, 0xFFFF). */
+#ifndef CRC16_H
+#define CRC16_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#define CRC16_INIT 0xFFFFu
+
+uint16_t crc16_update(uint16_t crc, uint8_t byte);
+uint16_t crc16(const uint8_t *data, size_t len);
+
+#endif

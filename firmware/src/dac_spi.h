@@ -1,0 +1,35 @@
+/* dac_spi.h - u [N] to the MCP4921 12-bit DAC word and the VFD direction level.
+ * MCP4921 (DS21897) write command, 16 bits MSB first:
+ *   bit 15 A/B = 0 (DAC A; the 4921 has one channel)
+ *   bit 14 BUF = 0 (VREF unbuffered: VREF is the 5 V rail)
+ *   bit 13 GA  = 1 (gain 1x: Vout = VREF * code / 4096)
+ *   bit 12 SHDN= 1 (output active)
+ *   bits 11..0 data */
+#ifndef DAC_SPI_H
+#define DAC_SPI_H
+
+#include <stdint.h>
+
+#define DAC_MAX_CODE 4095u
+#define DAC_CMD_BITS 0x3000u
+
+uint16_t dac_word(uint16_t code); /* code is clamped to 4095 */
+
+typedef struct {
+    float u_max;        /* saturation of |u| [N] */
+    float u_full_scale; /* |u| giving code 4095 [N] */
+    float deadband;     /* |u| below this gives code 0 [N] */
+    uint8_t dir_invert;
+} dac_cfg_t;
+
+typedef struct {
+    float u_sat;       /* u after saturation: what the estimator is told was applied */
+    uint16_t code;
+    uint8_t direction; /* 1 for u > 0 (towards +x) unless inverted; 0 otherwise */
+    uint8_t saturated;
+} dac_cmd_t;
+
+/* Non-finite u gives zero output. */
+dac_cmd_t dac_from_u(const dac_cfg_t *cfg, float u);
+
+#endif

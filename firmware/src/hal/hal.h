@@ -1,0 +1,37 @@
+/*
+ * hal.h - the little the portable core needs from a platform.
+ * Implemented by hal_avr.cpp on the board and hal_native.cpp for native
+ * tests and the simulated board. Nothing else in src/ may touch hardware.
+ */
+#ifndef HAL_H
+#define HAL_H
+
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define HAL_EEPROM_SIZE 4096u /* ATmega2560 */
+
+uint8_t hal_eeprom_read(uint16_t addr);
+/* Writes one byte; returns after the byte is stored (may take ~3.4 ms on AVR). */
+void hal_eeprom_write(uint16_t addr, uint8_t value);
+
+/* Interrupts off/on around multi-byte reads of data an ISR writes. */
+uint8_t hal_irq_save(void);
+void hal_irq_restore(uint8_t saved);
+
+#ifndef __AVR__
+/* Native only: the EEPROM byte array, and a write budget to simulate a power
+ * cut (after budget more writes, further writes are silently lost; -1 = none). */
+uint8_t *hal_native_eeprom(void);
+void hal_native_eeprom_set_write_budget(int32_t writes);
+uint32_t hal_native_eeprom_writes(void);
+#endif
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif

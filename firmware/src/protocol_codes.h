@@ -1,0 +1,25 @@
+/* protocol_codes.h - message ids, error codes, states and faults as C enums, from protocol_defs.def. */
+#ifndef PROTOCOL_CODES_H
+#define PROTOCOL_CODES_H
+
+enum msg_id {
+#define MSG(id, name, dir, payload, desc) MSG_##name = id,
+#include "protocol_defs.def"
+};
+
+enum err_code {
+#define ERR(code, name, desc) ERR_##name = code,
+#include "protocol_defs.def"
+};
+
+enum sup_state {
+#define STATE(code, name, desc) STATE_##name = code,
+#include "protocol_defs.def"
+};
+
+enum fault_code {
+#define FAULT(code, name, desc) FAULT_##name = code,
+#include "protocol_defs.def"
+};
+
+#endif
