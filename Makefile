@@ -1,0 +1,44 @@
+# Top-level entry points. Every target provisions first (tools/provision/setup.sh,
+# idempotent and quiet; fast when everything is already there).
+#
+#   make demo    the main job (today: native build of the firmware core)
+#   make test    every test: firmware unit tests (pio test -e native), then Python tests
+#   make setup   only the provisioning
+
+SHELL := /bin/bash
+.DEFAULT_GOAL := test
+
+VENV   := $(CURDIR)/.venv
+PIO    := $(VENV)/bin/pio
+PYTHON := $(VENV)/bin/python
+
+# PlatformIO must not wait on its registry for update checks or telemetry.
+export PLATFORMIO_SETTING_ENABLE_TELEMETRY := no
+export PLATFORMIO_SETTING_CHECK_PLATFORMIO_INTERVAL := 3650
+
+# The main job. Replace this command when the closed-loop demo lands.
+DEMO_CMD = cd firmware && $(PIO) test -e native --without-testing
+
+.PHONY: setup test test-firmware test-python demo clean
+
+setup:
+	@bash tools/provision/setup.sh
+
+test: test-firmware test-python
+
+test-firmware: setup
+	cd firmware && $(PIO) test -e native
+
+# pytest exits 5 when it collects nothing: that is not a failure here.
+test-python: setup test-firmware
+	@if [ -n "$$(find tests -name 'test_*.py' -o -name '*_test.py' 2>/dev/null | head -1)" ]; then \
+	  echo "$(PYTHON) -m pytest -q tests"; \
+	  rc=0; $(PYTHON) -m pytest -q tests || rc=$$?; \
+	  if [ $$rc -eq 5 ]; then rc=0; fi; exit $$rc; \
+	else echo "no Python tests in tests/ yet"; fi
+
+demo: setup
+	$(DEMO_CMD)
+
+clean:
+	rm -rf firmware/.pio
