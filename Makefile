@@ -35,7 +35,7 @@ test-python: setup test-firmware
 	  echo "$(PYTHON) -m pytest -q tests"; \
 	  rc=0; $(PYTHON) -m pytest -q tests || rc=$$?; \
 	  if [ $$rc -eq 5 ]; then rc=0; fi; exit $$rc; \
-	else echo "no Python tests in tests/ yet"; fi
+	fi
 
 demo: setup
 	$(DEMO_CMD)
