@@ -29,6 +29,8 @@ class CustomTestRunner(GoogletestTestRunner):
 
     def teardown(self):
         cases = self.test_suite.cases
+        if not cases:  # e.g. --without-testing
+            return
         passed = sum(1 for c in cases if c.status == TestStatus.PASSED)
         failed = sum(
             1 for c in cases if c.status in (TestStatus.FAILED, TestStatus.ERRORED)
