@@ -10,7 +10,8 @@
 #define ENC_ILLEGAL 2
 int8_t enc_transition(uint8_t prev_ab, uint8_t new_ab);
 
-void enc_init(uint8_t ab, int32_t count); /* current pin levels and starting count */
+#define ENC_UNKNOWN 0xFFu                 /* enc_init: pin levels not known yet; the first edge only records them */
+void enc_init(uint8_t ab, int32_t count); /* current pin levels (or ENC_UNKNOWN) and starting count; clears the illegal counter */
 void enc_edge(uint8_t ab);                /* ISR: new pin levels */
 int32_t enc_count(void);                  /* atomic 32-bit read */
 uint16_t enc_illegal_count(void);         /* transitions with both bits changed (count not moved) */

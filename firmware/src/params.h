@@ -31,10 +31,11 @@ typedef struct {
     uint8_t flags;
     uint8_t offset; /* of the field in params_t */
     float def, min, max;
-    const char *name;
+    const char *name; /* in flash on AVR: read with rom_read_byte (hal/rom.h) */
 } param_desc_t;
 
 uint8_t params_count(void);
+/* Both return a pointer to one shared copy of the descriptor, valid until the next call. */
 const param_desc_t *params_desc_at(uint8_t index);
 const param_desc_t *params_find(uint8_t id);
 

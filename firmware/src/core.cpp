@@ -1,0 +1,231 @@
+/* core.cpp - the 10 ms step and the core's C surface (core.h). */
+#include "core.h"
+
+#include <math.h>
+#include <string.h>
+
+#include "core_internal.h"
+#include "dac_spi.h"
+#include "encoder.h"
+#include "gray.h"
+#include "param_store.h"
+#include "protocol_codes.h"
+
+core_ctx_t core_ctx;
+
+void core_safe_outputs(core_outputs_t *out) {
+    out->dac_code = 0;
+    out->dac_word = dac_word(0);
+    out->direction = 0;
+    out->drive_enable = 0;
+    out->lamps = 0;
+    out->reserved = 0;
+}
+
+void core_init(uint8_t boot_flags) {
+    core_ctx_t *c = &core_ctx;
+    memset(c, 0, sizeof *c);
+    sup_init(&c->sup);
+    est_init(&c->est);
+    frame_rx_init(&c->rx, proto_on_frame, 0);
+    enc_init(ENC_UNKNOWN, 0);
+    params_defaults(&c->params);
+    if (!store_load(&c->params)) {
+        params_defaults(&c->params); /* store_load leaves p alone on failure; be explicit */
+        c->boot_flags |= HELLO_BOOT_DEFAULTED;
+        sup_latch(&c->sup, FAULT_PARAMS_INVALID);
+    }
+    if (boot_flags & CORE_BOOT_WATCHDOG_RESET) {
+        c->boot_flags |= HELLO_BOOT_WATCHDOG;
+        sup_latch(&c->sup, FAULT_WATCHDOG_RESET);
+    }
+}
+
+static gray_cal_t angle_calibration(const params_t *p) {
+    gray_cal_t cal;
+    cal.min_code = p->gray_min_code;
+    cal.max_code = p->gray_max_code;
+    cal.invert = p->theta_invert;
+    cal.zero_code = p->theta_zero_code;
+    cal.rad_per_count = p->theta_rad_per_count;
+    return cal;
+}
+
+static float cart_position(const core_ctx_t *c) {
+    const float x = (float)(c->quad_count - c->quad_zero) * c->params.x_m_per_count;
+    return c->params.x_invert ? -x : x;
+}
+
+/* The panel acts on presses (released -> pressed), so a held button is one request. */
+static void panel_buttons(core_ctx_t *c, uint8_t switches) {
+    const uint8_t pressed = (uint8_t)(switches & ~c->switches_prev);
+    c->switches_prev = switches;
+    if (pressed & CORE_IN_BTN_ARM) {
+        if (c->sup.state == STATE_IDLE) {
+            (void)sup_arm(&c->sup, &c->last_inputs, &c->params);
+        } else if (c->sup.state == STATE_FAULT) {
+            (void)sup_clear(&c->sup, &c->last_inputs);
+        }
+    }
+    if ((pressed & CORE_IN_BTN_ZERO) && (c->sup.state == STATE_IDLE || c->sup.state == STATE_FAULT)) {
+        c->zero_request = 1;
+    }
+}
+
+static uint8_t jog_code(const core_ctx_t *c, uint8_t switches, int8_t *side) {
+    const uint8_t neg = (switches & CORE_IN_BTN_JOG_NEG) != 0;
+    const uint8_t pos = (switches & CORE_IN_BTN_JOG_POS) != 0;
+    *side = 0;
+    if (c->sup.state != STATE_IDLE || neg == pos) return 0;
+    const float x = cart_position(c);
+    if (pos && !(switches & CORE_IN_LIMIT_POS) && x < c->params.cart_soft_limit) *side = 1;
+    if (neg && !(switches & CORE_IN_LIMIT_NEG) && x > -c->params.cart_soft_limit) *side = -1;
+    return *side != 0;
+}
+
+static uint8_t lamps_for(const core_ctx_t *c) {
+    switch (c->sup.state) {
+    case STATE_IDLE: return (c->flags & TLM_FLAG_SENSOR_OK) ? CORE_LAMP_READY : 0;
+    case STATE_ARMED: return CORE_LAMP_ARMED;
+    case STATE_RUNNING: return CORE_LAMP_RUNNING;
+    default: return CORE_LAMP_FAULT;
+    }
+}
+
+void core_tick(const core_inputs_t *in, core_outputs_t *out) {
+    core_ctx_t *c = &core_ctx;
+    const params_t *p = &c->params;
+    c->tick++;
+    c->step_us = in->last_step_us;
+    if (in->last_step_us > c->step_us_max) c->step_us_max = in->last_step_us;
+    if (in->overrun) count_saturating(&c->overruns);
+
+    /* 1. Sensors. */
+    c->gray_raw = in->gray_port;
+    const gray_cal_t cal = angle_calibration(p);
+    float theta = c->theta_last_valid;
+    const uint8_t sensor_ok = gray_angle(&cal, in->gray_port, &c->gray_code, &theta);
+    if (sensor_ok) c->theta_last_valid = theta;
+    c->quad_count = enc_count();
+    if (c->zero_request) {
+        c->quad_zero = c->quad_count;
+        c->zero_request = 0;
+    }
+    const float x = cart_position(c);
+
+    sup_inputs_t *si = &c->last_inputs;
+    si->sensor_ok = sensor_ok;
+    si->limit_neg = (in->switches & CORE_IN_LIMIT_NEG) != 0;
+    si->limit_pos = (in->switches & CORE_IN_LIMIT_POS) != 0;
+    si->stop_held = (in->switches & CORE_IN_BTN_STOP) != 0;
+    si->overrun = in->overrun != 0;
+    si->host_silent = c->heartbeat_ticks != 0 && (uint32_t)(c->tick - c->last_frame_tick) > c->heartbeat_ticks;
+    si->x = x;
+    si->theta = theta;
+
+    /* 2.-4. Panel, stop, faults, capture. */
+    c->flags = sensor_ok ? TLM_FLAG_SENSOR_OK : 0;
+    panel_buttons(c, in->switches);
+    const uint8_t entered_running = sup_step(&c->sup, si, p);
+
+    /* 5. Estimate and output. */
+    float fd[4];
+    est_finite_difference(&c->est, x, theta, fd);
+    if (entered_running) est_restart_observer(&c->est, x, theta);
+
+    dac_cfg_t dac;
+    dac.u_max = p->u_max;
+    dac.u_full_scale = p->u_full_scale;
+    dac.deadband = p->u_deadband;
+    dac.dir_invert = p->dir_invert;
+
+    core_safe_outputs(out);
+    c->u = 0.0f;
+    if (c->sup.state == STATE_RUNNING) {
+        if (p->estimator == 1) {
+            est_observer_correct(&c->est, p, x, theta, c->xhat);
+        } else {
+            memcpy(c->xhat, fd, sizeof fd);
+        }
+        const dac_cmd_t cmd = dac_from_u(&dac, ctl_law(p, c->xhat));
+        if (p->estimator == 1) est_observer_predict(&c->est, p, c->xhat, cmd.u_sat);
+        c->u = cmd.u_sat;
+        out->dac_code = cmd.code;
+        out->direction = cmd.direction;
+        out->drive_enable = 1;
+        if (cmd.saturated) c->flags |= TLM_FLAG_SATURATED;
+    } else {
+        memcpy(c->xhat, fd, sizeof fd);
+        int8_t side;
+        if (jog_code(c, in->switches, &side)) {
+            out->dac_code = p->jog_dac_code;
+            out->direction = (uint8_t)((side > 0 ? 1u : 0u) ^ (p->dir_invert ? 1u : 0u));
+            out->drive_enable = 1;
+        } else {
+            out->direction = p->dir_invert ? 1u : 0u;
+        }
+    }
+    out->dac_word = dac_word(out->dac_code);
+    c->dac_code = out->dac_code;
+
+    if (out->direction) c->flags |= TLM_FLAG_DIRECTION;
+    if (out->drive_enable) c->flags |= TLM_FLAG_DRIVE;
+    if (si->limit_neg) c->flags |= TLM_FLAG_LIMIT_NEG;
+    if (si->limit_pos) c->flags |= TLM_FLAG_LIMIT_POS;
+    if (c->boot_flags & HELLO_BOOT_DEFAULTED) c->flags |= TLM_FLAG_DEFAULTED;
+    out->lamps = lamps_for(c);
+
+    /* 6. Telemetry. */
+    if (c->telemetry_decimation != 0 && c->tick % c->telemetry_decimation == 0) proto_send_telemetry();
+}
+
+void core_quad_edge(uint8_t ab) { enc_edge(ab); }
+
+void core_rx(const uint8_t *bytes, uint16_t n) {
+    for (uint16_t i = 0; i < n; i++) frame_rx_byte(&core_ctx.rx, bytes[i]);
+}
+
+uint16_t core_tx_pending(void) { return core_ctx.tx_count; }
+
+uint16_t core_tx_read(uint8_t *buf, uint16_t max) {
+    core_ctx_t *c = &core_ctx;
+    uint16_t n = 0;
+    while (n < max && c->tx_count > 0) {
+        buf[n++] = c->tx[c->tx_head];
+        c->tx_head = (uint16_t)((c->tx_head + 1u) % CORE_TX_BUFFER);
+        c->tx_count--;
+    }
+    return n;
+}
+
+void core_get_snapshot(core_snapshot_t *s) {
+    const core_ctx_t *c = &core_ctx;
+    memset(s, 0, sizeof *s);
+    s->tick = c->tick;
+    s->x = c->xhat[0];
+    s->xdot = c->xhat[1];
+    s->theta = c->xhat[2];
+    s->thetadot = c->xhat[3];
+    s->u = c->u;
+    s->quad_count = c->quad_count;
+    s->gray_raw = c->gray_raw;
+    s->gray_code = c->gray_code;
+    s->state = c->sup.state;
+    s->fault = c->sup.fault;
+    s->fault_mask = c->sup.fault_mask;
+    s->sensor_ok = (c->flags & TLM_FLAG_SENSOR_OK) != 0;
+    s->params_defaulted = (c->boot_flags & HELLO_BOOT_DEFAULTED) != 0;
+    s->step_us = c->step_us;
+    s->step_us_max = c->step_us_max;
+    s->overruns = c->overruns;
+    s->quad_illegal = enc_illegal_count();
+    s->rx_ok = c->rx.ok;
+    s->rx_crc_errors = c->rx.crc_errors;
+    s->rx_cobs_errors = c->rx.cobs_errors;
+    s->rx_overflows = c->rx.overflows;
+    s->rx_too_short = c->rx.too_short;
+    s->nacks_sent = c->nacks_sent;
+    s->tx_dropped = c->tx_dropped;
+}
+
+uint16_t core_param_table_hash(void) { return params_table_hash(); }

@@ -1,0 +1,70 @@
+/* core_internal.h - the core's state, shared by core.cpp (the tick) and protocol.cpp (commands). */
+#ifndef CORE_INTERNAL_H
+#define CORE_INTERNAL_H
+
+#include <stdint.h>
+
+#include "core.h"
+#include "estimator.h"
+#include "frame.h"
+#include "params.h"
+#include "supervisor.h"
+
+#define CORE_TX_BUFFER 256u
+
+enum {
+    TLM_FLAG_DIRECTION = 1u << 0,
+    TLM_FLAG_DRIVE = 1u << 1,
+    TLM_FLAG_SENSOR_OK = 1u << 2,
+    TLM_FLAG_LIMIT_NEG = 1u << 3,
+    TLM_FLAG_LIMIT_POS = 1u << 4,
+    TLM_FLAG_SATURATED = 1u << 5,
+    TLM_FLAG_DEFAULTED = 1u << 6
+};
+
+enum { HELLO_BOOT_DEFAULTED = 1u << 0, HELLO_BOOT_WATCHDOG = 1u << 1 };
+
+typedef struct {
+    params_t params;
+    sup_t sup;
+    est_t est;
+    frame_rx_t rx;
+    sup_inputs_t last_inputs; /* the latest tick's view, for commands between ticks */
+
+    uint8_t tx[CORE_TX_BUFFER];
+    uint16_t tx_head, tx_count;
+
+    uint32_t tick;
+    float xhat[4];
+    float u;
+    int32_t quad_count;
+    int32_t quad_zero; /* count at x = 0 */
+    uint8_t gray_raw, gray_code;
+    float theta_last_valid;
+    uint16_t dac_code;
+    uint8_t flags;     /* TLM_FLAG_* of the latest tick */
+    uint8_t switches_prev;
+    uint8_t boot_flags; /* HELLO_BOOT_* */
+    uint8_t zero_request;
+
+    uint16_t heartbeat_ticks; /* 0 = not required */
+    uint32_t last_frame_tick;
+    uint8_t telemetry_decimation;
+    uint8_t telemetry_seq;
+
+    uint16_t step_us, step_us_max, overruns;
+    uint16_t nacks_sent, tx_dropped;
+} core_ctx_t;
+
+extern core_ctx_t core_ctx;
+
+/* protocol.cpp */
+void proto_on_frame(void *ctx, uint8_t type, uint8_t seq, const uint8_t *payload, uint8_t len);
+void proto_send_telemetry(void);
+uint8_t proto_tx_frame(uint8_t type, uint8_t seq, const uint8_t *payload, uint8_t len);
+
+static inline void count_saturating(uint16_t *counter) {
+    if (*counter != 0xFFFFu) (*counter)++;
+}
+
+#endif

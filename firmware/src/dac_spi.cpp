@@ -1,0 +1,31 @@
+#include "dac_spi.h"
+
+#include <math.h>
+
+uint16_t dac_word(uint16_t code) {
+    if (code > DAC_MAX_CODE) code = DAC_MAX_CODE;
+    return (uint16_t)(DAC_CMD_BITS | code);
+}
+
+dac_cmd_t dac_from_u(const dac_cfg_t *cfg, float u) {
+    dac_cmd_t cmd = {0.0f, 0, (uint8_t)(cfg->dir_invert ? 1u : 0u), 0};
+    if (!isfinite(u)) return cmd;
+    if (u > cfg->u_max) {
+        u = cfg->u_max;
+        cmd.saturated = 1;
+    } else if (u < -cfg->u_max) {
+        u = -cfg->u_max;
+        cmd.saturated = 1;
+    }
+    cmd.u_sat = u;
+    const float magnitude = fabsf(u);
+    if (magnitude >= cfg->deadband && magnitude > 0.0f) {
+        /* Round to nearest: code = round(|u| / full_scale * 4095). */
+        float scaled = magnitude / cfg->u_full_scale * (float)DAC_MAX_CODE + 0.5f;
+        if (scaled > (float)DAC_MAX_CODE) scaled = (float)DAC_MAX_CODE;
+        cmd.code = (uint16_t)scaled;
+    }
+    const uint8_t positive = u > 0.0f ? 1u : 0u;
+    cmd.direction = (uint8_t)(positive ^ (cfg->dir_invert ? 1u : 0u));
+    return cmd;
+}

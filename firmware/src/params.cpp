@@ -1,0 +1,162 @@
+#include "params.h"
+
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+#include "crc16.h"
+#include "protocol_codes.h"
+#include "rom.h"
+
+#define LIVE PF_LIVE
+
+/* Names are in flash too: one string per row, declared separately so PROGMEM applies to each. */
+#define PARAM(id, name, type, def, min, max, unit, flags, desc) static const char name_##name[] ROM = #name;
+#include "param_table.def"
+#undef PARAM
+
+static const param_desc_t rom_table[] ROM = {
+#define PARAM(id, name, type, def, min, max, unit, flags, desc) \
+    {id, PT_##type, flags, (uint8_t)offsetof(params_t, name), def, min, max, name_##name},
+#include "param_table.def"
+#undef PARAM
+};
+
+#define TABLE_ROWS ((uint8_t)(sizeof rom_table / sizeof rom_table[0]))
+
+static_assert(sizeof(params_t) < 256, "param offsets are stored in a byte");
+
+/* Descriptors are copied out of flash one at a time into this buffer (main context only). */
+static param_desc_t current;
+
+uint8_t params_count(void) { return TABLE_ROWS; }
+
+const param_desc_t *params_desc_at(uint8_t index) {
+    if (index >= TABLE_ROWS) return NULL;
+    rom_copy(&current, &rom_table[index], sizeof current);
+    return &current;
+}
+
+const param_desc_t *params_find(uint8_t id) {
+    for (uint8_t i = 0; i < TABLE_ROWS; i++) {
+        if (rom_read_byte(&rom_table[i].id) == id) return params_desc_at(i);
+    }
+    return NULL;
+}
+
+static uint32_t float_bits(float f) {
+    uint32_t u;
+    memcpy(&u, &f, sizeof u);
+    return u;
+}
+
+static float bits_float(uint32_t u) {
+    float f;
+    memcpy(&f, &u, sizeof f);
+    return f;
+}
+
+uint32_t params_get_raw(const params_t *p, const param_desc_t *d) {
+    const uint8_t *field = (const uint8_t *)p + d->offset;
+    switch (d->type) {
+    case PT_U8: return *field;
+    case PT_U16: {
+        uint16_t v;
+        memcpy(&v, field, sizeof v);
+        return v;
+    }
+    default: {
+        float v;
+        memcpy(&v, field, sizeof v);
+        return float_bits(v);
+    }
+    }
+}
+
+void params_put_raw(params_t *p, const param_desc_t *d, uint32_t raw) {
+    uint8_t *field = (uint8_t *)p + d->offset;
+    switch (d->type) {
+    case PT_U8: *field = (uint8_t)raw; break;
+    case PT_U16: {
+        const uint16_t v = (uint16_t)raw;
+        memcpy(field, &v, sizeof v);
+        break;
+    }
+    default: {
+        const float v = bits_float(raw);
+        memcpy(field, &v, sizeof v);
+        break;
+    }
+    }
+}
+
+uint8_t params_check_raw(const param_desc_t *d, uint32_t raw) {
+    float value;
+    if (d->type == PT_F32) {
+        value = bits_float(raw);
+        if (!isfinite(value)) return ERR_NOT_A_NUMBER;
+    } else {
+        /* Integers travel as u32; anything beyond 16 bits cannot be in range. */
+        if (raw > 0xFFFFu) return ERR_OUT_OF_RANGE;
+        value = (float)raw;
+    }
+    if (value < d->min || value > d->max) return ERR_OUT_OF_RANGE;
+    return ERR_OK;
+}
+
+void params_defaults(params_t *p) {
+    memset(p, 0, sizeof *p);
+    for (uint8_t i = 0; i < TABLE_ROWS; i++) {
+        const param_desc_t *d = params_desc_at(i);
+        if (d->type == PT_F32) {
+            params_put_raw(p, d, float_bits(d->def));
+        } else {
+            params_put_raw(p, d, (uint32_t)d->def);
+        }
+    }
+}
+
+uint8_t params_check_set(const params_t *p, uint8_t *bad_id) {
+    for (uint8_t i = 0; i < TABLE_ROWS; i++) {
+        const param_desc_t *d = params_desc_at(i);
+        if (params_check_raw(d, params_get_raw(p, d)) != ERR_OK) {
+            *bad_id = d->id;
+            return ERR_PARAMS_INVALID;
+        }
+    }
+    if (p->gray_min_code >= p->gray_max_code) {
+        *bad_id = PID_gray_max_code;
+        return ERR_PARAMS_INVALID;
+    }
+    if ((float)p->gray_min_code > p->theta_zero_code || p->theta_zero_code > (float)p->gray_max_code) {
+        *bad_id = PID_theta_zero_code;
+        return ERR_PARAMS_INVALID;
+    }
+    if (p->u_max > p->u_full_scale) {
+        /* Beyond full scale the DAC clips, so the estimator would be told a force never applied. */
+        *bad_id = PID_u_max;
+        return ERR_PARAMS_INVALID;
+    }
+    if (p->capture_window >= p->angle_limit) {
+        *bad_id = PID_capture_window;
+        return ERR_PARAMS_INVALID;
+    }
+    return ERR_OK;
+}
+
+uint16_t params_table_hash(void) {
+    uint16_t crc = CRC16_INIT;
+    for (uint8_t i = 0; i < TABLE_ROWS; i++) {
+        const param_desc_t *d = params_desc_at(i);
+        crc = crc16_update(crc, d->id);
+        crc = crc16_update(crc, d->type);
+        for (const char *c = d->name; rom_read_byte(c) != 0; c++) crc = crc16_update(crc, rom_read_byte(c));
+        crc = crc16_update(crc, 0);
+        const float limits[3] = {d->def, d->min, d->max};
+        for (uint8_t k = 0; k < 3; k++) {
+            const uint32_t bits = float_bits(limits[k]);
+            for (uint8_t b = 0; b < 4; b++) crc = crc16_update(crc, (uint8_t)(bits >> (8 * b)));
+        }
+    }
+    return crc;
+}

@@ -1,0 +1,92 @@
+#include "supervisor.h"
+
+#include <math.h>
+
+#include "protocol_codes.h"
+
+void sup_init(sup_t *s) {
+    s->state = STATE_IDLE;
+    s->fault = FAULT_NONE;
+    s->fault_mask = 0;
+    s->capture_count = 0;
+    s->stop_pending = 0;
+}
+
+void sup_latch(sup_t *s, uint8_t fault) {
+    if (fault == FAULT_NONE) return;
+    s->fault_mask = (uint16_t)(s->fault_mask | (1u << (fault - 1u)));
+    if (s->state != STATE_FAULT) {
+        s->state = STATE_FAULT;
+        s->fault = fault; /* the first reason stays: later ones are usually consequences */
+    }
+    s->capture_count = 0;
+}
+
+static uint8_t cart_outside(const sup_inputs_t *in, const params_t *p) { return fabsf(in->x) > p->cart_soft_limit; }
+
+uint8_t sup_arm(sup_t *s, const sup_inputs_t *in, const params_t *p) {
+    if (s->state != STATE_IDLE) return ERR_WRONG_STATE;
+    if (!in->sensor_ok) return ERR_SENSOR_INVALID;
+    if (in->limit_neg || in->limit_pos || in->stop_held || cart_outside(in, p)) return ERR_UNSAFE;
+    uint8_t bad_id;
+    if (params_check_set(p, &bad_id) != ERR_OK) return ERR_PARAMS_INVALID;
+    s->state = STATE_ARMED;
+    s->capture_count = 0;
+    return ERR_OK;
+}
+
+uint8_t sup_disarm(sup_t *s) {
+    if (s->state == STATE_FAULT) return ERR_WRONG_STATE;
+    s->state = STATE_IDLE;
+    s->capture_count = 0;
+    return ERR_OK;
+}
+
+void sup_stop(sup_t *s) {
+    s->stop_pending = 1;
+    sup_latch(s, FAULT_STOP_REQUESTED);
+}
+
+uint8_t sup_clear(sup_t *s, const sup_inputs_t *in) {
+    if (s->state != STATE_FAULT) return ERR_WRONG_STATE;
+    if (in->limit_neg || in->limit_pos || in->stop_held) return ERR_UNSAFE;
+    if (!in->sensor_ok) return ERR_SENSOR_INVALID;
+    s->state = STATE_IDLE;
+    s->fault = FAULT_NONE;
+    s->fault_mask = 0;
+    s->stop_pending = 0;
+    return ERR_OK;
+}
+
+static uint8_t first_motion_fault(const sup_t *s, const sup_inputs_t *in, const params_t *p) {
+    if (in->overrun) return FAULT_OVERRUN;
+    if (in->limit_neg || in->limit_pos) return FAULT_LIMIT_SWITCH;
+    if (!in->sensor_ok) return FAULT_SENSOR;
+    if (cart_outside(in, p)) return FAULT_CART_LIMIT;
+    if (s->state == STATE_RUNNING && fabsf(in->theta) > p->angle_limit) return FAULT_ANGLE_LIMIT;
+    if (in->host_silent) return FAULT_HEARTBEAT;
+    return FAULT_NONE;
+}
+
+uint8_t sup_step(sup_t *s, const sup_inputs_t *in, const params_t *p) {
+    if (in->stop_held || s->stop_pending) {
+        s->stop_pending = 0;
+        sup_latch(s, FAULT_STOP_REQUESTED);
+    }
+    if (s->state == STATE_ARMED || s->state == STATE_RUNNING) {
+        sup_latch(s, first_motion_fault(s, in, p));
+    }
+    if (s->state == STATE_ARMED) {
+        if (fabsf(in->theta) <= p->capture_window) {
+            if (s->capture_count < 0xFFFFu) s->capture_count++;
+        } else {
+            s->capture_count = 0;
+        }
+        if (s->capture_count >= p->capture_ticks) {
+            s->state = STATE_RUNNING;
+            s->capture_count = 0;
+            return 1;
+        }
+    }
+    return 0;
+}

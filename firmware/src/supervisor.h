@@ -1,0 +1,40 @@
+/* supervisor.h - the safety state machine: IDLE -> ARMED -> RUNNING, FAULT latched with a reason.
+ * Rules and order of checks: docs/protocol.md, "Supervisor". */
+#ifndef SUPERVISOR_H
+#define SUPERVISOR_H
+
+#include <stdint.h>
+
+#include "params.h"
+
+/* What the supervisor looks at, refreshed every tick. */
+typedef struct {
+    uint8_t sensor_ok;   /* Gray code inside its window */
+    uint8_t limit_neg, limit_pos;
+    uint8_t stop_held;   /* panel stop button */
+    uint8_t overrun;     /* a tick was missed */
+    uint8_t host_silent; /* heartbeat required and expired */
+    float x, theta;      /* measured */
+} sup_inputs_t;
+
+typedef struct {
+    uint8_t state;        /* STATE_* */
+    uint8_t fault;        /* first latched FAULT_* */
+    uint16_t fault_mask;  /* bit (code - 1) for every fault since the last clear */
+    uint16_t capture_count;
+    uint8_t stop_pending; /* STOP arrived between ticks */
+} sup_t;
+
+void sup_init(sup_t *s);
+void sup_latch(sup_t *s, uint8_t fault);
+
+/* Commands: ERR_* (ERR_OK when done). */
+uint8_t sup_arm(sup_t *s, const sup_inputs_t *in, const params_t *p);
+uint8_t sup_disarm(sup_t *s);
+void sup_stop(sup_t *s);
+uint8_t sup_clear(sup_t *s, const sup_inputs_t *in);
+
+/* One tick: stop, faults, capture. Returns 1 on the tick the state became RUNNING. */
+uint8_t sup_step(sup_t *s, const sup_inputs_t *in, const params_t *p);
+
+#endif
