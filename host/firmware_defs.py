@@ -1,0 +1,188 @@
+"""Parse the firmware's X-macro tables (the single source of truth).
+
+* ``firmware/src/param_table.def``  -> :data:`PARAMS` (list of :class:`Param`)
+* ``firmware/src/protocol_defs.def`` -> message / error / state / fault tables
+
+and compute the parameter-table hash exactly as the firmware does:
+CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no xorout) over,
+for each row in table order: id (u8), type (u8: U8=0, U16=1, F32=2), the name's
+ASCII bytes, a NUL byte, then default, min and max as float32 little-endian.
+
+The files are located relative to this package (``host/../firmware/src``); the
+package is meant to be installed editable from the repository.
+"""
+from __future__ import annotations
+
+import binascii
+import re
+import struct
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Iterable
+
+FIRMWARE_SRC = Path(__file__).resolve().parent.parent / "firmware" / "src"
+PARAM_TABLE_PATH = FIRMWARE_SRC / "param_table.def"
+PROTOCOL_DEFS_PATH = FIRMWARE_SRC / "protocol_defs.def"
+
+TYPE_CODES = {"U8": 0, "U16": 1, "F32": 2}
+TYPE_RANGES = {"U8": (0, 255), "U16": (0, 65535)}
+
+
+class FirmwareDefsError(Exception):
+    """A firmware definition file is missing or has a malformed line."""
+
+
+@dataclass(frozen=True)
+class Param:
+    id: int
+    name: str
+    type: str          # "U8" | "U16" | "F32"
+    default: float
+    min: float
+    max: float
+    unit: str
+    live: bool         # may be changed while RUNNING
+    description: str
+
+    @property
+    def type_code(self) -> int:
+        return TYPE_CODES[self.type]
+
+    @property
+    def is_integer(self) -> bool:
+        return self.type != "F32"
+
+
+@dataclass(frozen=True)
+class Message:
+    id: int
+    name: str
+    direction: str     # "H2B" | "B2H"
+    payload: str
+    description: str
+
+
+@dataclass(frozen=True)
+class Code:
+    code: int
+    name: str
+    description: str
+
+
+_NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?[fF]?"
+_STR = r'"((?:[^"\\]|\\.)*)"'
+_PARAM_RE = re.compile(
+    r"^\s*PARAM\(\s*(\d+)\s*,\s*([A-Za-z_][A-Za-z0-9_]*)\s*,\s*(U8|U16|F32)\s*,\s*"
+    rf"({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*,\s*{_STR}\s*,\s*(LIVE|0)\s*,\s*{_STR}\s*\)"
+)
+_MSG_RE = re.compile(
+    r"^\s*MSG\(\s*(0x[0-9A-Fa-f]+|\d+)\s*,\s*([A-Z_][A-Z0-9_]*)\s*,\s*(H2B|B2H)\s*,\s*"
+    rf"{_STR}\s*,\s*{_STR}\s*\)"
+)
+_CODE_RE = re.compile(
+    r"^\s*(ERR|STATE|FAULT)\(\s*(0x[0-9A-Fa-f]+|\d+)\s*,\s*([A-Z_][A-Z0-9_]*)\s*,\s*"
+    rf"{_STR}\s*\)"
+)
+
+
+def _num(text: str) -> float:
+    return float(text.rstrip("fF"))
+
+
+def parse_param_table(text: str) -> list[Param]:
+    """Parse the text of a param_table.def (one PARAM(...) per line)."""
+    params: list[Param] = []
+    for lineno, line in enumerate(text.splitlines(), 1):
+        stripped = line.strip()
+        if not stripped.startswith("PARAM("):
+            continue
+        m = _PARAM_RE.match(line)
+        if not m:
+            raise FirmwareDefsError(f"param table line {lineno}: cannot parse {stripped!r}")
+        pid, name, typ, d, lo, hi, unit, flags, desc = m.groups()
+        params.append(Param(int(pid), name, typ, _num(d), _num(lo), _num(hi), unit,
+                            flags == "LIVE", desc))
+    ids = [p.id for p in params]
+    names = [p.name for p in params]
+    if len(set(ids)) != len(ids) or len(set(names)) != len(names):
+        raise FirmwareDefsError("param table has duplicate ids or names")
+    return params
+
+
+def parse_protocol_defs(text: str) -> tuple[list[Message], dict[str, list[Code]]]:
+    messages: list[Message] = []
+    codes: dict[str, list[Code]] = {"ERR": [], "STATE": [], "FAULT": []}
+    for lineno, line in enumerate(text.splitlines(), 1):
+        stripped = line.strip()
+        if stripped.startswith("MSG("):
+            m = _MSG_RE.match(line)
+            if not m:
+                raise FirmwareDefsError(f"protocol defs line {lineno}: cannot parse {stripped!r}")
+            mid, name, direction, payload, desc = m.groups()
+            messages.append(Message(int(mid, 0), name, direction, payload, desc))
+        elif re.match(r"^(ERR|STATE|FAULT)\(", stripped):
+            m = _CODE_RE.match(line)
+            if not m:
+                raise FirmwareDefsError(f"protocol defs line {lineno}: cannot parse {stripped!r}")
+            kind, code, name, desc = m.groups()
+            codes[kind].append(Code(int(code, 0), name, desc))
+    return messages, codes
+
+
+def param_table_bytes(params: Iterable[Param]) -> bytes:
+    out = bytearray()
+    for p in params:
+        out += struct.pack("<BB", p.id, p.type_code)
+        out += p.name.encode("ascii") + b"\x00"
+        out += struct.pack("<fff", p.default, p.min, p.max)
+    return bytes(out)
+
+
+def crc16_ccitt_false(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no xorout)."""
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+def param_table_hash(params: Iterable[Param]) -> int:
+    return crc16_ccitt_false(param_table_bytes(params))
+
+
+def _read(path: Path) -> str:
+    try:
+        return path.read_text(encoding="ascii")
+    except FileNotFoundError:
+        raise FirmwareDefsError(f"firmware definition file not found: {path}") from None
+
+
+@lru_cache(maxsize=None)
+def load_params() -> tuple[Param, ...]:
+    return tuple(parse_param_table(_read(PARAM_TABLE_PATH)))
+
+
+@lru_cache(maxsize=None)
+def load_protocol() -> tuple[tuple[Message, ...], dict[str, tuple[Code, ...]]]:
+    msgs, codes = parse_protocol_defs(_read(PROTOCOL_DEFS_PATH))
+    return tuple(msgs), {k: tuple(v) for k, v in codes.items()}
+
+
+def params_by_name() -> dict[str, Param]:
+    return {p.name: p for p in load_params()}
+
+
+def params_by_id() -> dict[int, Param]:
+    return {p.id: p for p in load_params()}
+
+
+def messages_by_name() -> dict[str, Message]:
+    return {m.name: m for m in load_protocol()[0]}
+
+
+def codes(kind: str) -> dict[str, int]:
+    """Name -> code for kind in ERR, STATE, FAULT."""
+    return {c.name: c.code for c in load_protocol()[1][kind]}
+
+
+def table_hash() -> int:
+    """Hash of the firmware's parameter table, as HELLO_INFO reports it."""
+    return param_table_hash(load_params())

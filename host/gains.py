@@ -1,0 +1,499 @@
+"""Gain and observer design for the pendulum firmware.
+
+Everything here is in the firmware's state order (x, xdot, theta, thetadot),
+SI units, u = -K x.  The firmware runs at TS = 10 ms, samples y = [x, theta]
+and applies u in the same tick, with the observer in current-estimator form::
+
+    x_hat = x_bar + L (y - C x_bar)     # L is 4x2 (params obs_l{row}{col})
+    u     = sat(-K x_hat)
+    x_bar = A x_hat + B u               # params obs_a{row}{col}, obs_b{row}
+
+so the Kalman gain designed here is the *filter* gain L = P C' (C P C' + R)^-1
+with P the steady-state a-priori covariance of the DARE (python-control's dlqe
+returns the predictor gain A L and the same P).
+
+Methods (``METHODS``):
+
+* ``ackermann`` / ``bass-gura``  continuous pole placement, our own code
+  (seed 000's K = (alpha - a) T^-1 with T = ctrb W), checked against place;
+* ``place``  python-control's place (continuous);
+* ``lqr``    continuous LQR;
+* ``dlqr``   discrete LQR on the ZOH model at TS (the default);
+* ``dplace`` discrete pole placement on the ZOH model (poles given in s are
+  mapped by z = exp(s TS), or given in z with ``poles_in_z``).
+
+``delay=True`` designs for one sample of computation delay (u computed at k is
+applied at k+1) on the augmented state (x, u_prev); the gain then has five
+entries and cannot be written to the firmware, which applies u in the same tick.
+"""
+from __future__ import annotations
+
+import cmath
+import math
+from dataclasses import dataclass, field
+
+import control
+import numpy as np
+import scipy.linalg
+
+from . import STATE_ORDER
+from .models import MEAS_C, Model, ctrb, obsv, rank_report
+
+TS = 0.01
+METHODS = ("dlqr", "lqr", "place", "ackermann", "bass-gura", "dplace")
+CONTINUOUS = ("lqr", "place", "ackermann", "bass-gura")
+
+# Recommended design for the rig (documented in docs/reproduction.md):
+# Bryson's rule: Q_ii = 1/max_i^2, R = 1/u_max^2.
+BRYSON_MAX = {"x": 0.46, "xdot": 1.0, "theta": 0.35, "thetadot": 1.0}
+DEFAULT_FORCE_NOISE = 1.0   # [N] std of the force disturbance the Kalman filter assumes
+DEFAULT_STATE_NOISE = 1e-4  # small white noise on every state (keeps the DARE well posed)
+
+
+class DesignError(ValueError):
+    """The requested design is impossible or the inputs are invalid."""
+
+
+# ---- basic linear algebra helpers -----------------------------------------
+def c2d(A, B, ts=TS):
+    """Zero-order-hold discretisation via the block matrix exponential."""
+    n, m = A.shape[0], B.shape[1]
+    blk = np.zeros((n + m, n + m))
+    blk[:n, :n], blk[:n, n:] = A, B
+    E = scipy.linalg.expm(blk * ts)
+    return E[:n, :n], E[:n, n:]
+
+
+def augment_delay(Ad, Bd):
+    """One sample of input delay: z = (x, u_prev), u_prev' = u."""
+    n = Ad.shape[0]
+    Aa = np.zeros((n + 1, n + 1))
+    Aa[:n, :n] = Ad
+    Aa[:n, n:] = Bd
+    Ba = np.zeros((n + 1, 1))
+    Ba[n, 0] = 1.0
+    return Aa, Ba
+
+
+def parse_poles(text_or_list) -> list[complex]:
+    """'-1+1.732j, -1-1.732j, -5, -5' -> list of complex."""
+    if isinstance(text_or_list, str):
+        items = [t for t in text_or_list.replace(";", ",").split(",") if t.strip()]
+        try:
+            return [complex(t.strip().replace(" ", "").replace("i", "j")) for t in items]
+        except ValueError:
+            raise DesignError(f"cannot read poles {text_or_list!r}: use e.g. '-1+1.732j,-1-1.732j,-5,-5'") from None
+    return [complex(p) for p in text_or_list]
+
+
+def _check_poles(poles, n, discrete=False):
+    poles = [complex(p) for p in poles]
+    if len(poles) != n:
+        raise DesignError(f"need {n} poles, got {len(poles)}")
+    for p in poles:
+        if not (math.isfinite(p.real) and math.isfinite(p.imag)):
+            raise DesignError(f"pole {p} is not finite")
+    # complex poles must come in conjugate pairs
+    rest = list(poles)
+    while rest:
+        p = rest.pop()
+        if abs(p.imag) > 1e-12 * max(1.0, abs(p)):
+            match = [q for q in rest if abs(q - p.conjugate()) <= 1e-9 * max(1.0, abs(p))]
+            if not match:
+                raise DesignError(f"complex pole {p} has no conjugate partner")
+            rest.remove(match[0])
+    return poles
+
+
+def _require_controllable(A, B, what="(A, B)"):
+    r = rank_report(ctrb(A, B))
+    n = A.shape[0]
+    if r["rank"] < n:
+        raise DesignError(f"{what} is not controllable (controllability rank {r['rank']} < {n}): "
+                          "no gain can place all poles")
+    return r
+
+
+def _charpoly_real(poles):
+    return np.real_if_close(np.poly(poles), tol=1e6).real
+
+
+# ---- pole placement ---------------------------------------------------------
+def bass_gura(A, B, poles):
+    """Seed 000's form: K = (alpha - a) T^-1, T = ctrb(A, B) W.
+
+    a = open-loop characteristic coefficients (a1..an of s^n + a1 s^(n-1) + ...),
+    alpha = desired ones, W the upper-left Hankel matrix of (a_{n-1}, ..., a1, 1).
+    """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float).reshape(-1, 1)
+    n = A.shape[0]
+    poles = _check_poles(poles, n)
+    _require_controllable(A, B)
+    a = np.poly(A)[1:]                    # a1..an
+    alpha = _charpoly_real(poles)[1:]     # alpha1..alphan
+    W = np.zeros((n, n))
+    coeffs = list(a[::-1][1:]) + [1.0]    # a_{n-1}, ..., a1, 1
+    for i in range(n):
+        for j in range(n - i):
+            W[i, j] = coeffs[i + j]
+    T = ctrb(A, B) @ W
+    # (alpha - a) in the order (alpha_n - a_n, ..., alpha_1 - a_1)
+    diff = (alpha - a)[::-1]
+    return (diff @ np.linalg.inv(T)).reshape(1, n)
+
+
+def ackermann(A, B, poles):
+    """Ackermann's formula: K = [0 ... 0 1] ctrb^-1 phi(A)."""
+    A = np.asarray(A, float)
+    B = np.asarray(B, float).reshape(-1, 1)
+    n = A.shape[0]
+    poles = _check_poles(poles, n)
+    _require_controllable(A, B)
+    alpha = _charpoly_real(poles)
+    phi = np.zeros_like(A)
+    for c in alpha:
+        phi = phi @ A + c * np.eye(n)
+    en = np.zeros((1, n))
+    en[0, -1] = 1.0
+    return en @ np.linalg.solve(ctrb(A, B), phi)
+
+
+def place(A, B, poles):
+    """python-control's place, with its failures turned into DesignError."""
+    A = np.asarray(A, float)
+    B = np.asarray(B, float).reshape(A.shape[0], -1)
+    poles = _check_poles(poles, A.shape[0])
+    _require_controllable(A, B)
+    rounded = [complex(round(p.real, 9), round(p.imag, 9)) for p in poles]
+    if B.shape[1] == 1 and len(set(rounded)) < len(rounded):
+        raise DesignError("control.place cannot place a repeated pole with one input "
+                          "(multiplicity exceeds rank(B) = 1); use --method ackermann")
+    try:
+        return np.atleast_2d(control.place(A, B, poles))
+    except Exception as e:  # scipy raises ValueError/LinAlgError with varied wording
+        raise DesignError(f"control.place failed: {e}") from None
+
+
+# ---- LQR ------------------------------------------------------------------------
+def _qr(Q, R, n):
+    Q = np.diag(np.asarray(Q, float)) if np.ndim(Q) == 1 else np.asarray(Q, float)
+    R = np.atleast_2d(np.asarray(R, float))
+    if Q.shape != (n, n):
+        raise DesignError(f"Q must have {n} diagonal entries (or be {n}x{n})")
+    if np.any(np.linalg.eigvalsh((Q + Q.T) / 2) < -1e-12):
+        raise DesignError("Q must be positive semi-definite")
+    if R.shape != (1, 1) or R[0, 0] <= 0:
+        raise DesignError("R must be a positive number")
+    return Q, R
+
+
+def lqr(A, B, Q, R):
+    Q, R = _qr(Q, R, A.shape[0])
+    _require_controllable(A, B)
+    try:
+        K, _, _ = control.lqr(A, B, Q, R)
+    except Exception as e:
+        raise DesignError(f"LQR failed: {e}") from None
+    return np.atleast_2d(K)
+
+
+def dlqr(Ad, Bd, Q, R):
+    Q, R = _qr(Q, R, Ad.shape[0])
+    _require_controllable(Ad, Bd, "(Ad, Bd)")
+    try:
+        K, _, _ = control.dlqr(Ad, Bd, Q, R)
+    except Exception as e:
+        raise DesignError(f"discrete LQR failed: {e}") from None
+    return np.atleast_2d(K)
+
+
+def bryson(limits: dict | None = None, u_max: float = 30.0):
+    lim = {**BRYSON_MAX, **(limits or {})}
+    Q = np.array([1.0 / lim[s] ** 2 for s in STATE_ORDER])
+    return Q, 1.0 / u_max ** 2
+
+
+# ---- observers ----------------------------------------------------------------
+def kalman_filter_gain(Ad, Bd, C, Qw, Rv):
+    """Steady-state Kalman gain in current-estimator (filter) form.
+
+    Qw: 4x4 process noise covariance (on x_{k+1} = Ad x + Bd u + w),
+    Rv: measurement noise covariance.  Returns (L, P) with P the a-priori
+    covariance (the DARE solution) and L = P C' (C P C' + Rv)^-1.
+    """
+    try:
+        P = scipy.linalg.solve_discrete_are(Ad.T, C.T, Qw, Rv)
+    except (ValueError, np.linalg.LinAlgError) as e:
+        raise DesignError(f"Kalman DARE failed: {e}") from None
+    L = P @ C.T @ np.linalg.inv(C @ P @ C.T + Rv)
+    return L, P
+
+
+def quantisation_noise(model: Model):
+    qx = model.sensors["x_m_per_count"]
+    qt = model.sensors["theta_rad_per_count"]
+    return np.diag([qx ** 2 / 12.0, qt ** 2 / 12.0])
+
+
+def default_process_noise(Bd, force_std=DEFAULT_FORCE_NOISE, state_std=DEFAULT_STATE_NOISE):
+    b = Bd.reshape(-1, 1)
+    return force_std ** 2 * (b @ b.T) + state_std ** 2 * np.eye(b.shape[0])
+
+
+def observer_place(Ad, C, poles):
+    """Current-estimator gain L with eig(Ad - L C Ad) = poles (z plane)."""
+    n = Ad.shape[0]
+    poles = _check_poles(poles, n)
+    r = rank_report(obsv(Ad, C))
+    if r["rank"] < n:
+        raise DesignError(f"(A, C) is not observable (rank {r['rank']} < {n})")
+    CA = C @ Ad
+    try:
+        Lt = control.place(Ad.T, CA.T, poles)
+    except Exception as e:
+        raise DesignError(f"observer pole placement failed: {e}") from None
+    return np.asarray(Lt).T
+
+
+def observer_poles(Ad, C, L):
+    """Poles of the estimation error of the current-estimator form."""
+    n = Ad.shape[0]
+    return np.linalg.eigvals(Ad @ (np.eye(n) - L @ C))
+
+
+# ---- pole reports ----------------------------------------------------------------
+def pole_info(p: complex, discrete: bool, ts=TS) -> dict:
+    p = complex(p)
+    if discrete:
+        z = p
+        s = cmath.log(z) / ts if abs(z) > 0 else complex(-math.inf, 0)
+    else:
+        s = p
+        z = cmath.exp(s * ts)
+    wn = abs(s)
+    zeta = (-s.real / wn) if wn > 0 and math.isfinite(wn) else 1.0
+    return {"s": [s.real, s.imag], "z": [z.real, z.imag], "wn": wn, "zeta": zeta,
+            "abs_z": abs(z)}
+
+
+def sort_poles(p):
+    return sorted((complex(x) for x in p), key=lambda c: (round(c.real, 9), round(c.imag, 9)))
+
+
+# ---- simulation for the saturation check -------------------------------------
+def rk4_step(f, x, u, h):
+    k1 = f(x, u)
+    k2 = f(x + h / 2 * k1, u)
+    k3 = f(x + h / 2 * k2, u)
+    k4 = f(x + h * k3, u)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def simulate_recovery(model: Model, K, theta0=0.05, t_end=10.0, ts=TS, substeps=10,
+                      u_max=None, observer=None, quantise=True, delay=False):
+    """Nonlinear recovery from theta(0) = theta0 under the sampled controller.
+
+    With ``observer`` (dict with Ad, Bd, L) the controller runs the firmware's
+    estimator on quantised y = [x, theta]; otherwise full state feedback.
+    Returns peak |u| demanded (before saturation), peak |x|, peak |theta|,
+    final |theta| and whether it stayed inside the model's limits.
+    """
+    K = np.asarray(K, float).reshape(-1)
+    u_max = model.u_max if u_max is None else u_max
+    x = np.array([0.0, 0.0, float(theta0), 0.0])
+    qx, qt = model.sensors["x_m_per_count"], model.sensors["theta_rad_per_count"]
+    if observer is not None:
+        Ad, Bd, L = observer["A"], observer["B"].reshape(-1), observer["L"]
+        # the firmware starts its estimate from the first measurement
+        xbar = np.array([0.0, 0.0, 0.0, 0.0])
+    peak_u = peak_x = peak_th = 0.0
+    u_prev = 0.0
+    h = ts / substeps
+    n = int(round(t_end / ts))
+    ok = True
+    for k in range(n):
+        y = np.array([x[0], x[2]])
+        if quantise:
+            y = np.array([np.round(y[0] / qx) * qx, np.round(y[1] / qt) * qt])
+        if observer is not None:
+            if k == 0:
+                xbar = np.array([y[0], 0.0, y[1], 0.0])
+            xhat = xbar + L @ (y - MEAS_C @ xbar)
+        else:
+            xhat = x.copy()
+        z = np.append(xhat, u_prev) if delay else xhat
+        u_dem = -float(K @ z)
+        peak_u = max(peak_u, abs(u_dem))
+        u = max(-u_max, min(u_max, u_dem))
+        if observer is not None:
+            xbar = Ad @ xhat + Bd * u
+        u_apply = u_prev if delay else u
+        for _ in range(substeps):
+            x = rk4_step(model.f, x, u_apply, h)
+        u_prev = u
+        peak_x = max(peak_x, abs(x[0]))
+        peak_th = max(peak_th, abs(x[2]))
+        if abs(x[0]) > model.limits["x_max"] or abs(x[2]) > model.limits["theta_max"] \
+                or not np.all(np.isfinite(x)):
+            ok = False
+            break
+    return {"theta0": float(theta0), "peak_u_demand": peak_u, "u_max": u_max,
+            "saturates": peak_u > u_max, "peak_x": peak_x, "peak_theta": peak_th,
+            "final_theta": float(abs(x[2])), "final_x": float(abs(x[0])),
+            "stayed_inside": ok and abs(x[2]) < 0.02 and abs(x[0]) < model.limits["x_max"],
+            "t_end": t_end, "with_observer": observer is not None, "quantised": quantise}
+
+
+# ---- the design record ---------------------------------------------------------
+@dataclass
+class Design:
+    model: str
+    method: str
+    K: np.ndarray                     # 1 x n (n = 4, or 5 with delay)
+    discrete: bool
+    ts: float = TS
+    delay: bool = False
+    poles_requested: list | None = None
+    Q: np.ndarray | None = None
+    R: float | None = None
+    A: np.ndarray | None = None       # continuous linearisation
+    B: np.ndarray | None = None
+    Ad: np.ndarray | None = None
+    Bd: np.ndarray | None = None
+    closed_loop: list = field(default_factory=list)       # the design's own poles (s or z)
+    closed_loop_z: list = field(default_factory=list)     # sampled loop at ts, z plane
+    observer: dict | None = None
+    saturation: dict | None = None
+    controllability: dict | None = None
+    observability: dict | None = None
+    open_loop: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+
+    @property
+    def state_order(self):
+        return list(STATE_ORDER) + (["u_prev"] if self.delay else [])
+
+
+def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: float = TS,
+           delay: bool = False, poles_in_z: bool = False, observer: str = "kalman",
+           observer_poles_z=None, force_std=DEFAULT_FORCE_NOISE, theta0: float = 0.05,
+           u_max: float | None = None, simulate: bool = True) -> Design:
+    if method not in METHODS:
+        raise DesignError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
+    if not (ts > 0 and math.isfinite(ts)):
+        raise DesignError("the sample period must be positive")
+    A, B = model.linearise()
+    Ad, Bd = c2d(A, B, ts)
+    u_max = model.u_max if u_max is None else float(u_max)
+    d = Design(model=model.name, method=method, K=np.zeros((1, 4)), discrete=method not in CONTINUOUS,
+               ts=ts, delay=delay, A=A, B=B, Ad=Ad, Bd=Bd)
+    d.controllability = rank_report(ctrb(A, B))
+    d.observability = rank_report(obsv(A, MEAS_C))
+    d.open_loop = [complex(p) for p in np.linalg.eigvals(A)]
+    if delay and not d.discrete:
+        raise DesignError("--delay needs a discrete method (dlqr or dplace)")
+
+    if method in ("lqr", "dlqr"):
+        if Q is None and R is None:
+            Q, R = bryson(u_max=u_max)
+            d.notes.append("Q, R from Bryson's rule: x 0.46 m, xdot 1 m/s, theta 0.35 rad, "
+                           f"thetadot 1 rad/s, u {u_max:g} N")
+        elif Q is None or R is None:
+            raise DesignError("give both Q and R (or neither, for Bryson's rule)")
+        Qm, Rm = _qr(Q, R, 4)
+        d.Q, d.R = Qm, float(Rm[0, 0])
+        if method == "lqr":
+            d.K = lqr(A, B, Qm, Rm)
+        elif delay:
+            Aa, Ba = augment_delay(Ad, Bd)
+            Qa = np.zeros((5, 5))
+            Qa[:4, :4] = Qm
+            d.K = dlqr(Aa, Ba, Qa, Rm)
+        else:
+            d.K = dlqr(Ad, Bd, Qm, Rm)
+    else:
+        if poles is None:
+            raise DesignError(f"method {method} needs --poles")
+        poles = parse_poles(poles)
+        d.poles_requested = poles
+        if method == "dplace":
+            zp = poles if poles_in_z else [cmath.exp(p * ts) for p in poles]
+            if delay:
+                zp = list(zp) + [0.0] if len(zp) == 4 else zp
+                Aa, Ba = augment_delay(Ad, Bd)
+                d.K = place(Aa, Ba, zp) if len(set(np.round(zp, 9))) == len(zp) else ackermann(Aa, Ba, zp)
+            else:
+                d.K = place(Ad, Bd, zp) if len(set(np.round(zp, 9))) == len(zp) else ackermann(Ad, Bd, zp)
+        elif method == "place":
+            d.K = place(A, B, poles)
+        elif method == "ackermann":
+            d.K = ackermann(A, B, poles)
+        else:
+            d.K = bass_gura(A, B, poles)
+
+    # closed-loop poles: the design's own, and the sampled loop at ts
+    if d.discrete:
+        if delay:
+            Aa, Ba = augment_delay(Ad, Bd)
+            d.closed_loop = sort_poles(np.linalg.eigvals(Aa - Ba @ d.K))
+        else:
+            d.closed_loop = sort_poles(np.linalg.eigvals(Ad - Bd @ d.K))
+        d.closed_loop_z = d.closed_loop
+    else:
+        d.closed_loop = sort_poles(np.linalg.eigvals(A - B @ d.K))
+        d.closed_loop_z = sort_poles(np.linalg.eigvals(Ad - Bd @ d.K))
+        if max(abs(z) for z in d.closed_loop_z) >= 1:
+            d.notes.append(f"WARNING: this continuous design is unstable when sampled at {ts * 1e3:g} ms")
+
+    # observer in the firmware's form
+    if observer == "kalman":
+        Rv = quantisation_noise(model)
+        Qw = default_process_noise(Bd, force_std)
+        L, P = kalman_filter_gain(Ad, Bd, MEAS_C, Qw, Rv)
+        d.observer = {"kind": "kalman", "A": Ad, "B": Bd.reshape(-1), "L": L,
+                      "Rv": np.diag(Rv), "force_std": force_std, "state_std": DEFAULT_STATE_NOISE}
+    elif observer == "poles":
+        if observer_poles_z is None:
+            raise DesignError("--observer poles needs --observer-poles")
+        zp = parse_poles(observer_poles_z)
+        L = observer_place(Ad, MEAS_C, zp)
+        d.observer = {"kind": "poles", "A": Ad, "B": Bd.reshape(-1), "L": L}
+    elif observer in (None, "none"):
+        d.observer = None
+    else:
+        raise DesignError(f"unknown observer {observer!r} (kalman, poles, none)")
+    if d.observer is not None:
+        d.observer["poles_z"] = sort_poles(observer_poles(Ad, MEAS_C, d.observer["L"]))
+
+    if simulate and model.kind == "cart_pendulum":
+        d.saturation = simulate_recovery(model, d.K, theta0=theta0, ts=ts, u_max=u_max,
+                                         observer=d.observer, delay=delay)
+        if not d.discrete and max(abs(z) for z in d.closed_loop_z) >= 1:
+            pass
+    elif simulate:
+        d.saturation = simulate_recovery(model, d.K, theta0=theta0, ts=ts, u_max=u_max,
+                                         observer=None, quantise=False, delay=delay)
+    return d
+
+
+def firmware_params(d: Design) -> dict:
+    """Firmware parameter names -> values for this design."""
+    if d.delay or d.K.shape[1] != 4:
+        raise DesignError("a one-sample-delay design has 5 gains; the firmware applies u in the "
+                          "same tick and takes 4 (design without --delay to write a parameter file)")
+    out = {"k_x": d.K[0, 0], "k_xdot": d.K[0, 1], "k_theta": d.K[0, 2], "k_thetadot": d.K[0, 3]}
+    if d.observer is None:
+        out["estimator"] = 0
+        return out
+    out["estimator"] = 1
+    A, B, L = d.observer["A"], d.observer["B"], d.observer["L"]
+    for i in range(4):
+        for j in range(4):
+            out[f"obs_a{i}{j}"] = A[i, j]
+    for i in range(4):
+        out[f"obs_b{i}"] = B[i]
+    for i in range(4):
+        for j in range(2):
+            out[f"obs_l{i}{j}"] = L[i, j]
+    return {k: (float(v) if not isinstance(v, int) else v) for k, v in out.items()}

@@ -1,0 +1,275 @@
+"""Plant models: TOML files, nonlinear equations of motion, linearisation.
+
+Built-in models live in ``host/models/*.toml`` and are selected by name
+(``seed000``, ``seed001``, ``seed002``; ``rig`` is an alias of ``seed002``).
+A user model is selected by giving a path to a TOML file of the same form.
+
+Two kinds of model:
+
+``cart_pendulum``
+    Physical parameters M, m, l, I, b, g (and optional c, coulomb).  The
+    nonlinear equations of motion (our convention: theta = 0 upright,
+    positive leaning towards +x, u pushes the cart towards +x)::
+
+        (M+m) xdd + m l cos(th) thdd = u - b xd + m l sin(th) thd^2 - Fc sign(xd)
+        m l cos(th) xdd + (I + m l^2) thdd = m g l sin(th) - c thd
+
+    are linearised numerically (central-difference Jacobian of f(x, u)), not
+    typed in by hand.
+
+``linear``
+    A numeric (A, B) in the model's own state order, e.g. seed 001's
+    (x, phi, xdot, phidot) with phi = -theta.  It is converted at the edge to
+    (x, xdot, theta, thetadot): see :func:`native_to_ours`.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import STATE_ORDER
+
+MODELS_DIR = Path(__file__).resolve().parent / "models"
+ALIASES = {"rig": "seed002"}
+ANGLE_NAMES = {"theta", "phi"}
+RATE_NAMES = {"thetadot", "phidot"}
+_ORDER_ALIASES = {"x": "x", "xdot": "xdot", "theta": "theta", "phi": "theta",
+                  "thetadot": "thetadot", "phidot": "thetadot"}
+
+_PHYS_REQUIRED = ("M", "m", "l", "I", "b", "g")
+_PHYS_OPTIONAL = {"c": 0.0, "coulomb": 0.0}
+_LIMIT_DEFAULTS = {"u_max": 30.0, "x_max": 0.46, "theta_max": 0.354}
+_SENSOR_DEFAULTS = {"x_m_per_count": 5.0e-5, "theta_rad_per_count": 0.0046927}
+
+
+class ModelError(ValueError):
+    """A model file is missing, malformed or physically invalid."""
+
+
+@dataclass
+class Model:
+    name: str
+    kind: str
+    description: str = ""
+    params: dict = field(default_factory=dict)
+    limits: dict = field(default_factory=lambda: dict(_LIMIT_DEFAULTS))
+    sensors: dict = field(default_factory=lambda: dict(_SENSOR_DEFAULTS))
+    native_order: tuple = STATE_ORDER
+    angle_sign: float = 1.0
+    A_native: np.ndarray | None = None
+    B_native: np.ndarray | None = None
+    source: str = ""
+
+    # ---- dynamics -------------------------------------------------------
+    def f(self, x, u):
+        """Nonlinear state derivative in (x, xdot, theta, thetadot)."""
+        x = np.asarray(x, dtype=float)
+        if self.kind == "linear":
+            A, B = self.linearise()
+            return A @ x + B[:, 0] * float(u)
+        p = self.params
+        M, m, l, I, b, g = (p[k] for k in _PHYS_REQUIRED)
+        c, fc = p.get("c", 0.0), p.get("coulomb", 0.0)
+        _, xd, th, thd = x
+        s, co = math.sin(th), math.cos(th)
+        mass = np.array([[M + m, m * l * co], [m * l * co, I + m * l * l]])
+        rhs = np.array([
+            float(u) - b * xd + m * l * s * thd * thd - fc * np.sign(xd),
+            m * g * l * s - c * thd,
+        ])
+        xdd, thdd = np.linalg.solve(mass, rhs)
+        return np.array([xd, xdd, thd, thdd])
+
+    def linearise(self, x0=None, u0=0.0, eps=1e-6):
+        """(A, B) at (x0, u0) in (x, xdot, theta, thetadot).
+
+        cart_pendulum: central-difference Jacobian of the nonlinear f (Coulomb
+        friction is left out of the linearisation: it is not differentiable at
+        rest).  linear: the model's own matrices converted to our order.
+        """
+        if self.kind == "linear":
+            return native_to_ours(self.A_native, self.B_native, self.native_order, self.angle_sign)
+        x0 = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float)
+        smooth = Model(**{**self.__dict__, "params": {**self.params, "coulomb": 0.0}})
+        A = np.zeros((4, 4))
+        for j in range(4):
+            d = np.zeros(4)
+            d[j] = eps
+            A[:, j] = (smooth.f(x0 + d, u0) - smooth.f(x0 - d, u0)) / (2 * eps)
+        B = ((smooth.f(x0, u0 + eps) - smooth.f(x0, u0 - eps)) / (2 * eps)).reshape(4, 1)
+        return A, B
+
+    @property
+    def u_max(self) -> float:
+        return float(self.limits["u_max"])
+
+    def effective_length(self) -> float | None:
+        """(I + m l^2)/(m l): length of the equivalent point pendulum."""
+        if self.kind != "cart_pendulum":
+            return None
+        p = self.params
+        return (p["I"] + p["m"] * p["l"] ** 2) / (p["m"] * p["l"])
+
+
+# ---- state-order conversion at the edge ----------------------------------
+def order_transform(native_order, angle_sign=1.0) -> np.ndarray:
+    """T such that x_ours = T @ x_native."""
+    names = [_ORDER_ALIASES.get(n) for n in native_order]
+    if None in names or sorted(names) != sorted(STATE_ORDER):
+        raise ModelError(f"state_order {list(native_order)} must be a permutation of "
+                         "x, xdot, theta (or phi), thetadot (or phidot)")
+    T = np.zeros((4, 4))
+    for j, n in enumerate(names):
+        i = STATE_ORDER.index(n)
+        T[i, j] = angle_sign if n in ("theta", "thetadot") else 1.0
+    return T
+
+
+def native_to_ours(A, B, native_order, angle_sign=1.0):
+    T = order_transform(native_order, angle_sign)
+    Ti = np.linalg.inv(T)
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float).reshape(4, 1)
+    return T @ A @ Ti, T @ B
+
+
+def gain_to_native(K, native_order, angle_sign=1.0):
+    """K in our order -> K in the model's native order (u = -K_native x_native)."""
+    return np.asarray(K, dtype=float).reshape(1, 4) @ order_transform(native_order, angle_sign)
+
+
+def gain_from_native(K_native, native_order, angle_sign=1.0):
+    T = order_transform(native_order, angle_sign)
+    return np.asarray(K_native, dtype=float).reshape(1, 4) @ np.linalg.inv(T)
+
+
+# ---- loading and validation ------------------------------------------------
+def builtin_names() -> list[str]:
+    return sorted(p.stem for p in MODELS_DIR.glob("*.toml"))
+
+
+def _number(section: str, key: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ModelError(f"model {section}.{key}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def model_from_dict(data: dict, source: str = "") -> Model:
+    where = source or "model"
+    meta = data.get("model")
+    if not isinstance(meta, dict):
+        raise ModelError(f"{where}: missing [model] table")
+    name = str(meta.get("name") or Path(source).stem or "user")
+    kind = meta.get("kind")
+    if kind not in ("cart_pendulum", "linear"):
+        raise ModelError(f"{where}: [model] kind must be 'cart_pendulum' or 'linear', got {kind!r}")
+    limits = dict(_LIMIT_DEFAULTS)
+    for k, v in data.get("limits", {}).items():
+        if k not in _LIMIT_DEFAULTS:
+            raise ModelError(f"{where}: unknown key limits.{k} (known: {', '.join(_LIMIT_DEFAULTS)})")
+        limits[k] = _number("limits", k, v)
+        if limits[k] <= 0:
+            raise ModelError(f"{where}: limits.{k} must be positive, got {v}")
+    sensors = dict(_SENSOR_DEFAULTS)
+    for k, v in data.get("sensors", {}).items():
+        if k not in _SENSOR_DEFAULTS:
+            raise ModelError(f"{where}: unknown key sensors.{k} (known: {', '.join(_SENSOR_DEFAULTS)})")
+        sensors[k] = _number("sensors", k, v)
+        if sensors[k] <= 0:
+            raise ModelError(f"{where}: sensors.{k} must be positive, got {v}")
+    model = Model(name=name, kind=kind, description=str(meta.get("description", "")),
+                  limits=limits, sensors=sensors, source=source)
+    if kind == "cart_pendulum":
+        raw = data.get("parameters")
+        if not isinstance(raw, dict):
+            raise ModelError(f"{where}: missing [parameters] table")
+        params = {}
+        for k, v in raw.items():
+            if k not in _PHYS_REQUIRED and k not in _PHYS_OPTIONAL:
+                raise ModelError(f"{where}: unknown parameter {k!r} "
+                                 f"(known: {', '.join(_PHYS_REQUIRED + tuple(_PHYS_OPTIONAL))})")
+            params[k] = _number("parameters", k, v)
+        missing = [k for k in _PHYS_REQUIRED if k not in params]
+        if missing:
+            raise ModelError(f"{where}: missing parameter(s) {', '.join(missing)}")
+        for k, d in _PHYS_OPTIONAL.items():
+            params.setdefault(k, d)
+        for k in ("M", "m", "l", "g"):
+            if params[k] <= 0:
+                raise ModelError(f"{where}: parameter {k} must be positive, got {params[k]}")
+        for k in ("I", "b", "c", "coulomb"):
+            if params[k] < 0:
+                raise ModelError(f"{where}: parameter {k} must not be negative, got {params[k]}")
+        model.params = params
+    else:
+        lin = data.get("linear")
+        if not isinstance(lin, dict) or "A" not in lin or "B" not in lin:
+            raise ModelError(f"{where}: a linear model needs [linear] A (4x4) and B (4)")
+        try:
+            A = np.array(lin["A"], dtype=float)
+            B = np.array(lin["B"], dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise ModelError(f"{where}: linear.A and linear.B must be numeric arrays") from None
+        if A.shape != (4, 4) or B.shape != (4,):
+            raise ModelError(f"{where}: linear.A must be 4x4 and linear.B 4 long, "
+                             f"got {A.shape} and {B.shape}")
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            raise ModelError(f"{where}: linear.A and linear.B must be finite")
+        model.native_order = tuple(meta.get("state_order", STATE_ORDER))
+        model.angle_sign = _number("model", "angle_sign", meta.get("angle_sign", 1.0))
+        if model.angle_sign not in (1.0, -1.0):
+            raise ModelError(f"{where}: model.angle_sign must be 1 or -1")
+        order_transform(model.native_order, model.angle_sign)  # validates
+        model.A_native, model.B_native = A, B.reshape(4, 1)
+        model.params = dict(data.get("table", {}))
+    return model
+
+
+def load_model(name_or_path: str) -> Model:
+    """Load a built-in model by name or a user model file by path."""
+    key = ALIASES.get(name_or_path, name_or_path)
+    path = MODELS_DIR / f"{key}.toml"
+    if not path.exists():
+        path = Path(name_or_path)
+        if not path.exists():
+            raise ModelError(f"no model {name_or_path!r}: not a built-in "
+                             f"({', '.join(builtin_names())}, rig) and no such file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ModelError(f"{path}: not valid TOML: {e}") from None
+    except OSError as e:
+        raise ModelError(f"{path}: cannot read: {e.strerror}") from None
+    return model_from_dict(data, str(path))
+
+
+# ---- structural checks -----------------------------------------------------
+def ctrb(A, B) -> np.ndarray:
+    n = A.shape[0]
+    cols = [B]
+    for _ in range(n - 1):
+        cols.append(A @ cols[-1])
+    return np.hstack(cols)
+
+
+def obsv(A, C) -> np.ndarray:
+    n = A.shape[0]
+    rows = [C]
+    for _ in range(n - 1):
+        rows.append(rows[-1] @ A)
+    return np.vstack(rows)
+
+
+def rank_report(M, tol_rel=1e-9) -> dict:
+    s = np.linalg.svd(M, compute_uv=False)
+    tol = tol_rel * (s[0] if s.size and s[0] > 0 else 1.0)
+    return {"rank": int(np.sum(s > tol)), "n": int(M.shape[0] if M.shape[0] <= M.shape[1] else M.shape[1]),
+            "condition": float(s[0] / s[-1]) if s[-1] > 0 else float("inf"),
+            "singular_values": [float(v) for v in s]}
+
+
+MEAS_C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
