@@ -71,11 +71,8 @@ void avr_board_safe(void) {
     PinDebugStep::output_low();
 
     /* SPI master, mode 0 (CPOL 0, CPHA 0), MSB first, F_CPU / 4 = 4 MHz (MCP4921: <= 20 MHz). */
-    PinDacCs::high();
-    MegaPin<PIN_DAC_CS>::output_low();
-    PinDacCs::high();
-    MegaPin<HAL_SPI_SS>::high(); /* SS must be an output (or held high) in master mode */
-    _SFR_MEM8(MegaPin<HAL_SPI_SS>::pin_addr + 1) |= MegaPin<HAL_SPI_SS>::mask;
+    PinDacCs::output_high();
+    MegaPin<HAL_SPI_SS>::output_high(); /* SS must be an output in master mode (53 is the DAC CS) */
     MegaPin<HAL_SPI_SCK>::output_low();
     MegaPin<HAL_SPI_MOSI>::output_low();
     SPCR = _BV(SPE) | _BV(MSTR);
@@ -156,6 +153,7 @@ void avr_quad_start(void) {
     cli();
     EICRB = (uint8_t)((EICRB & ~(_BV(ISC41) | _BV(ISC40) | _BV(ISC51) | _BV(ISC50))) | _BV(ISC40) | _BV(ISC50));
     EIFR = _BV(INTF4) | _BV(INTF5);
+    core_quad_edge(quad_ab(PINE)); /* core_init left the levels unknown: record them */
     EIMSK |= _BV(INT4) | _BV(INT5);
     SREG = s;
 }

@@ -47,19 +47,22 @@ static constexpr uint8_t mega_port_of(uint8_t pin) { return (uint8_t)(mega_pin_c
 static constexpr uint8_t mega_bit_of(uint8_t pin) { return (uint8_t)(mega_pin_code[pin] & 7u); }
 static constexpr uint8_t mega_mask_of(uint8_t pin) { return (uint8_t)(1u << mega_bit_of(pin)); }
 
+#define HAL_AVR_INLINE __attribute__((always_inline)) inline
+
 /* One output or input pin, everything resolved at compile time. */
 template <uint8_t PIN>
 struct MegaPin {
     static_assert(PIN < 70, "not an Arduino Mega 2560 digital pin");
     enum : uint16_t { pin_addr = mega_port_pin_addr[mega_port_of(PIN)] };
     enum : uint8_t { mask = mega_mask_of(PIN) };
-    static inline void high() { _SFR_MEM8(pin_addr + 2) |= mask; }
-    static inline void low() { _SFR_MEM8(pin_addr + 2) &= (uint8_t)~mask; }
-    static inline void set(uint8_t on) { if (on) high(); else low(); }
-    static inline void output_low() { low(); _SFR_MEM8(pin_addr + 1) |= mask; }
-    static inline void input_pullup() { _SFR_MEM8(pin_addr + 1) &= (uint8_t)~mask; high(); }
-    static inline void input() { _SFR_MEM8(pin_addr + 1) &= (uint8_t)~mask; low(); }
-    static inline uint8_t read() { return (uint8_t)(_SFR_MEM8(pin_addr) & mask); }
+    HAL_AVR_INLINE static void high() { _SFR_MEM8(pin_addr + 2) |= mask; }
+    HAL_AVR_INLINE static void low() { _SFR_MEM8(pin_addr + 2) &= (uint8_t)~mask; }
+    HAL_AVR_INLINE static void set(uint8_t on) { if (on) high(); else low(); }
+    HAL_AVR_INLINE static void output_low() { low(); _SFR_MEM8(pin_addr + 1) |= mask; }
+    HAL_AVR_INLINE static void output_high() { high(); _SFR_MEM8(pin_addr + 1) |= mask; }
+    HAL_AVR_INLINE static void input_pullup() { _SFR_MEM8(pin_addr + 1) &= (uint8_t)~mask; high(); }
+    HAL_AVR_INLINE static void input() { _SFR_MEM8(pin_addr + 1) &= (uint8_t)~mask; low(); }
+    HAL_AVR_INLINE static uint8_t read() { return (uint8_t)(_SFR_MEM8(pin_addr) & mask); }
 };
 
 /* ---- pin-map assumptions the fast paths rely on -------------------------------------- */
@@ -122,13 +125,13 @@ uint8_t avr_boot_flags(void);
 /* Watchdog in interrupt-and-reset mode, 60 ms + 60 ms: the first time-out runs an ISR that
  * switches the VFD off and leaves a marker for the next boot, the second one resets. */
 void avr_watchdog_start(void);
-static inline void avr_watchdog_kick(void) { __asm__ __volatile__("wdr"); }
+HAL_AVR_INLINE static void avr_watchdog_kick(void) { __asm__ __volatile__("wdr"); }
 
 /* Timer1 CTC, 16 MHz / 64 / 2500 = 100 Hz; its ISR only increments the tick counter. */
 void avr_tick_timer_start(void);
 extern volatile uint8_t avr_tick_count;
 
-/* INT4/INT5 on any edge; the ISR calls core_quad_edge((A << 1) | B) from one PINE read. */
+/* Tells the core the current A/B levels, then INT4/INT5 on any edge; the ISR calls core_quad_edge((A << 1) | B) from one PINE read. */
 void avr_quad_start(void);
 uint8_t avr_quad_levels(void); /* (A << 1) | B now */
 
