@@ -1,0 +1,222 @@
+"""The firmware core, compiled natively and loaded through ctypes.
+
+The simulated board runs the firmware's own C++ (``firmware/src`` less ``main.cpp`` and the
+AVR layer: the same files PlatformIO's ``native`` env builds) plus ``host/csrc/sim_hw.cpp``,
+the simulated encoder. :func:`build` compiles them with the machine's C++ compiler into
+``build/sim/libpendulum_core.so``; it is rerun by the set-up and whenever a source is newer
+than the library. PlatformIO is not needed.
+
+Each :class:`CoreLib` loads its own copy of the library (the core keeps static state, one
+board per process image), so several simulated boards can live in one Python process.
+"""
+from __future__ import annotations
+
+import configparser
+import ctypes
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+FIRMWARE = REPO / "firmware"
+SRC = FIRMWARE / "src"
+SIM_SRC = Path(__file__).resolve().parent / "csrc"
+BUILD_DIR = REPO / "build" / "sim"
+LIBRARY = BUILD_DIR / "libpendulum_core.so"
+
+CXXFLAGS = ["-std=gnu++17", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror"]
+
+
+class CoreBuildError(RuntimeError):
+    """The firmware core did not compile."""
+
+
+def _native_excludes() -> set[str]:
+    """The files PlatformIO's native env leaves out (its build_src_filter's -<...> entries)."""
+    ini = configparser.ConfigParser()
+    ini.read(FIRMWARE / "platformio.ini")
+    filt = ini.get("env:native", "build_src_filter", fallback="+<*> -<main.cpp> -<hal/hal_avr.cpp>")
+    return {tok[2:-1] for tok in filt.split() if tok.startswith("-<")}
+
+
+def core_sources() -> list[Path]:
+    excluded = _native_excludes()
+    files = [p for p in sorted(SRC.rglob("*.cpp")) if p.relative_to(SRC).as_posix() not in excluded]
+    return files + sorted(SIM_SRC.glob("*.cpp"))
+
+
+def _headers() -> list[Path]:
+    return sorted(SRC.rglob("*.h")) + sorted(SRC.rglob("*.def")) + sorted(SIM_SRC.glob("*.h"))
+
+
+def needs_build() -> bool:
+    if not LIBRARY.exists():
+        return True
+    built = LIBRARY.stat().st_mtime
+    return any(p.stat().st_mtime > built for p in core_sources() + _headers())
+
+
+def build(force: bool = False, quiet: bool = True) -> Path:
+    """Compiles the core into LIBRARY if it is missing or stale; returns its path."""
+    if not force and not needs_build():
+        return LIBRARY
+    cxx = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
+    if not cxx:
+        raise CoreBuildError("no C++ compiler found (install g++)")
+    BUILD_DIR.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkstemp(dir=BUILD_DIR, suffix=".so")[1])
+    cmd = [cxx, *CXXFLAGS, f"-I{SRC}", f"-I{SRC / 'hal'}", *map(str, core_sources()), "-o", str(tmp)]
+    res = subprocess.run(cmd, capture_output=True, text=True)
+    if res.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        raise CoreBuildError("building the firmware core failed:\n" + res.stderr[-4000:])
+    tmp.replace(LIBRARY)  # atomic: a concurrent loader never sees half a library
+    if not quiet:
+        print(f"built {LIBRARY}")
+    return LIBRARY
+
+
+class CoreInputs(ctypes.Structure):
+    _fields_ = [("gray_port", ctypes.c_uint8), ("switches", ctypes.c_uint8), ("overrun", ctypes.c_uint8),
+                ("reserved", ctypes.c_uint8), ("last_step_us", ctypes.c_uint16)]
+
+
+class CoreOutputs(ctypes.Structure):
+    _fields_ = [("dac_word", ctypes.c_uint16), ("dac_code", ctypes.c_uint16), ("direction", ctypes.c_uint8),
+                ("drive_enable", ctypes.c_uint8), ("lamps", ctypes.c_uint8), ("reserved", ctypes.c_uint8)]
+
+
+class CoreSnapshot(ctypes.Structure):
+    _fields_ = [("tick", ctypes.c_uint32),
+                ("x", ctypes.c_float), ("xdot", ctypes.c_float), ("theta", ctypes.c_float),
+                ("thetadot", ctypes.c_float), ("u", ctypes.c_float),
+                ("quad_count", ctypes.c_int32), ("gray_raw", ctypes.c_uint8), ("gray_code", ctypes.c_uint8),
+                ("state", ctypes.c_uint8), ("fault", ctypes.c_uint8), ("fault_mask", ctypes.c_uint16),
+                ("sensor_ok", ctypes.c_uint8), ("params_defaulted", ctypes.c_uint8),
+                ("step_us", ctypes.c_uint16), ("step_us_max", ctypes.c_uint16), ("overruns", ctypes.c_uint16),
+                ("quad_illegal", ctypes.c_uint16), ("rx_ok", ctypes.c_uint16), ("rx_crc_errors", ctypes.c_uint16),
+                ("rx_cobs_errors", ctypes.c_uint16), ("rx_overflows", ctypes.c_uint16),
+                ("rx_too_short", ctypes.c_uint16), ("nacks_sent", ctypes.c_uint16), ("tx_dropped", ctypes.c_uint16)]
+
+
+# core.h's input bits and lamps (the C header is their home; these mirror it and a test checks them).
+IN_LIMIT_NEG, IN_LIMIT_POS, IN_BTN_JOG_NEG, IN_BTN_JOG_POS, IN_BTN_ZERO, IN_BTN_ARM, IN_BTN_STOP = (1 << i for i in range(7))
+BOOT_WATCHDOG_RESET = 1
+EEPROM_SIZE = 4096
+
+
+class CoreLib:
+    """One instance of the firmware core (its own copy of the shared library)."""
+
+    def __init__(self) -> None:
+        path = build()
+        # dlopen shares a library loaded twice by the same path; a private copy gives private statics.
+        self._dir = tempfile.TemporaryDirectory(prefix="pendulum-core-")
+        private = Path(self._dir.name) / LIBRARY.name
+        shutil.copy2(path, private)
+        lib = ctypes.CDLL(str(private))
+        self._lib = lib
+        for name, res, args in [
+            ("core_init", None, [ctypes.c_uint8]),
+            ("core_tick", None, [ctypes.POINTER(CoreInputs), ctypes.POINTER(CoreOutputs)]),
+            ("core_safe_outputs", None, [ctypes.POINTER(CoreOutputs)]),
+            ("core_quad_edge", None, [ctypes.c_uint8]),
+            ("core_rx", None, [ctypes.c_char_p, ctypes.c_uint16]),
+            ("core_tx_pending", ctypes.c_uint16, []),
+            ("core_tx_read", ctypes.c_uint16, [ctypes.c_char_p, ctypes.c_uint16]),
+            ("core_get_snapshot", None, [ctypes.POINTER(CoreSnapshot)]),
+            ("core_param_table_hash", ctypes.c_uint16, []),
+            ("hal_native_eeprom", ctypes.POINTER(ctypes.c_uint8), []),
+            ("hal_native_eeprom_set_write_budget", None, [ctypes.c_int32]),
+            ("sim_quad_reset", None, [ctypes.c_int32]),
+            ("sim_quad_move", ctypes.c_uint32, [ctypes.c_int32, ctypes.c_uint32]),
+            ("sim_core_sizeof_inputs", ctypes.c_uint32, []),
+            ("sim_core_sizeof_outputs", ctypes.c_uint32, []),
+            ("sim_core_sizeof_snapshot", ctypes.c_uint32, []),
+        ]:
+            fn = getattr(lib, name)
+            fn.restype = res
+            fn.argtypes = args
+        for struct, fn in [(CoreInputs, lib.sim_core_sizeof_inputs), (CoreOutputs, lib.sim_core_sizeof_outputs),
+                           (CoreSnapshot, lib.sim_core_sizeof_snapshot)]:
+            if ctypes.sizeof(struct) != fn():
+                raise CoreBuildError(f"{struct.__name__} does not match core.h ({ctypes.sizeof(struct)} != {fn()})")
+        self._in = CoreInputs()
+        self._out = CoreOutputs()
+        self._tx = ctypes.create_string_buffer(4096)
+
+    # -- EEPROM as a byte array
+    def eeprom(self) -> bytes:
+        return ctypes.string_at(self._lib.hal_native_eeprom(), EEPROM_SIZE)
+
+    def load_eeprom(self, image: bytes) -> None:
+        if len(image) != EEPROM_SIZE:
+            raise ValueError(f"EEPROM image must be {EEPROM_SIZE} bytes, got {len(image)}")
+        ctypes.memmove(self._lib.hal_native_eeprom(), image, EEPROM_SIZE)
+
+    def set_eeprom_write_budget(self, writes: int) -> None:
+        self._lib.hal_native_eeprom_set_write_budget(writes)
+
+    # -- the core's surface
+    def init(self, boot_flags: int = 0) -> None:
+        self._lib.core_init(boot_flags)
+
+    def tick(self, gray_port: int, switches: int = 0, overrun: bool = False, last_step_us: int = 0) -> CoreOutputs:
+        self._in.gray_port = gray_port & 0xFF
+        self._in.switches = switches & 0xFF
+        self._in.overrun = 1 if overrun else 0
+        self._in.last_step_us = max(0, min(0xFFFF, int(last_step_us)))
+        self._lib.core_tick(ctypes.byref(self._in), ctypes.byref(self._out))
+        return self._out
+
+    def safe_outputs(self) -> CoreOutputs:
+        out = CoreOutputs()
+        self._lib.core_safe_outputs(ctypes.byref(out))
+        return out
+
+    def rx(self, data: bytes) -> None:
+        for i in range(0, len(data), 0xFFFF):
+            chunk = data[i:i + 0xFFFF]
+            self._lib.core_rx(chunk, len(chunk))
+
+    def tx(self, max_bytes: int = 4096) -> bytes:
+        n = self._lib.core_tx_read(self._tx, min(max_bytes, len(self._tx)))
+        return self._tx.raw[:n]
+
+    def tx_pending(self) -> int:
+        return self._lib.core_tx_pending()
+
+    def snapshot(self) -> CoreSnapshot:
+        snap = CoreSnapshot()
+        self._lib.core_get_snapshot(ctypes.byref(snap))
+        return snap
+
+    def param_table_hash(self) -> int:
+        return self._lib.core_param_table_hash()
+
+    # -- simulated encoder
+    def quad_reset(self, count: int = 0) -> None:
+        self._lib.sim_quad_reset(count)
+
+    def quad_move(self, target: int, skip_every: int = 0) -> int:
+        return self._lib.sim_quad_move(int(target), skip_every)
+
+
+def main(argv=None) -> int:
+    import argparse
+    ap = argparse.ArgumentParser(prog="python -m host.corelib", description=__doc__.splitlines()[0])
+    ap.add_argument("--force", action="store_true", help="rebuild even if up to date")
+    args = ap.parse_args(argv)
+    try:
+        build(force=args.force, quiet=False)
+    except CoreBuildError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
