@@ -345,7 +345,31 @@ def _not_yet(args) -> int:
 
 
 # name -> function(subparsers, shared_parent) registering the subcommand.
-COMMANDS: dict[str, Callable] = {"gains": _add_gains, "models": _add_models, "params": _add_params}
+def _add_reproduce(sub, shared):
+    p = sub.add_parser("reproduce", parents=[shared],
+                       help="the papers' published figures next to ours (docs/reproduction.md)")
+    p.set_defaults(handler=cmd_reproduce)
+
+
+def cmd_reproduce(args) -> int:
+    from . import reproduce
+    if args.json:
+        def enc(v):
+            if isinstance(v, complex):
+                return [v.real, v.imag]
+            if isinstance(v, (np.floating, float)):
+                return float(v)
+            return v
+        print(json.dumps({"rows": [{k: enc(v) for k, v in r.items()} for r in reproduce.table()],
+                          "seed002_reported_K_search": {k: (list(v) if isinstance(v, tuple) else v)
+                                                        for k, v in reproduce.seed002_reported_K_search().items()}}))
+    else:
+        print(reproduce.markdown())
+    return 0
+
+
+COMMANDS: dict[str, Callable] = {"gains": _add_gains, "models": _add_models, "params": _add_params,
+                                 "reproduce": _add_reproduce}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,403 @@
+"""The simulated board: the firmware's own core driving a nonlinear cart-pendulum.
+
+What runs is the firmware core compiled natively (:mod:`host.corelib`), so every byte on the
+simulated serial line, every fault and every DAC code is what the board's code produces. Around
+it this module simulates what the board is wired to:
+
+* the **plant**: the nonlinear cart-pendulum of the model file (seed 002's equations with viscous
+  cart friction ``b``, pivot friction ``c``, Coulomb friction ``coulomb`` and optional static
+  friction), integrated with fixed-step RK4 (``substeps`` per 10 ms tick) between ticks, the
+  DAC output held constant over the tick (zero-order hold); end stops on the rail (±``x_max``)
+  and on the pendulum (±``theta_max``) stop the motion inelastically;
+* the **actuator**: DAC code → force ``code / 4095 · actuator_full_scale`` (saturating at the
+  DAC), direction pin → sign, drive-enable → on/off; optionally the rig's VFD instead
+  (``vfd_tau``): cart speed follows the commanded speed ``code / 4095 · vfd_full_speed`` with a
+  first-order lag;
+* the **sensors**: the Gray code the absolute encoder outputs (quantised, clipped to its
+  window), the quadrature edges of the cart encoder fed one by one to the firmware's ISR entry,
+  the rail-end limit switches, optional uniform angle noise;
+* the **UART**: 115200 baud 8N1 carries at most 115.2 bytes per 10 ms; the board's output is
+  drained at that rate, so telemetry that would not fit on the real line does not fit here either;
+* an optional **hand** that holds the pendulum at ``hold_theta`` until the controller is RUNNING,
+  as a person holds the real one up while arming.
+
+:class:`SimBoard` is the in-process API (lockstep: one :meth:`SimBoard.tick` is 10 ms of
+simulated time). :func:`serve_pty` puts a board on a pseudo-terminal, in real time or as fast as
+the machine allows, through the same code path. ``pendulum sim`` is the command line.
+"""
+from __future__ import annotations
+
+import errno
+import math
+import os
+import random
+import select
+import time
+import tty
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import corelib
+from .firmware_defs import PARAMS, STATES, FAULTS
+from .models import Model, load_model
+
+TICK_S = 0.01
+UART_BYTES_PER_TICK = 115200 / 10 * TICK_S  # 8N1: 10 bit times per byte
+
+
+def _param_default(name: str) -> float:
+    for p in PARAMS:
+        if p.name == name:
+            return p.default
+    raise KeyError(name)
+
+
+@dataclass
+class PlantConfig:
+    """Everything about the simulated rig that is not the firmware."""
+
+    M: float = 6.23
+    m: float = 0.0158
+    l: float = 0.4
+    I: float = 0.0322
+    b: float = 0.3
+    g: float = 9.8
+    c: float = 0.0                 # pivot viscous friction [N m s/rad]
+    coulomb: float = 0.0           # cart Coulomb friction [N]
+    static_friction: float = 0.0   # cart breakaway force at rest [N] (0 = none)
+    x_max: float = 0.46            # rail end stops [m]
+    theta_max: float = 0.354       # pendulum mechanical stops [rad]
+    limit_switch_at: float = 0.45  # |x| where the rail-end switches close [m]
+    actuator_full_scale: float = 30.0  # force at DAC code 4095 [N]; a "gain error" scales this
+    vfd_tau: float = 0.0           # > 0: VFD speed mode with this lag [s]
+    vfd_full_speed: float = 1.0    # cart speed at DAC code 4095 in VFD mode [m/s]
+    x_m_per_count: float = 5.0e-5
+    theta_rad_per_count: float = 0.0046927
+    theta_zero_code: float = 152.5
+    gray_min_code: int = 77
+    gray_max_code: int = 228
+    angle_noise: float = 0.0       # uniform noise amplitude on the sensed angle [rad]
+    substeps: int = 4
+    seed: int = 0
+
+    @classmethod
+    def from_model(cls, model: Model | str, **overrides) -> "PlantConfig":
+        if isinstance(model, str):
+            model = load_model(model)
+        if model.kind != "cart_pendulum":
+            raise ValueError(f"model {model.name!r} is {model.kind}: the simulator needs physical parameters")
+        p = model.params
+        cfg = cls(M=p["M"], m=p["m"], l=p["l"], I=p["I"], b=p["b"], g=p["g"], c=p.get("c", 0.0),
+                  coulomb=p.get("coulomb", 0.0), static_friction=p.get("static_friction", 0.0),
+                  x_max=model.limits["x_max"], theta_max=model.limits["theta_max"],
+                  x_m_per_count=model.sensors["x_m_per_count"],
+                  theta_rad_per_count=model.sensors["theta_rad_per_count"])
+        cfg.limit_switch_at = cfg.x_max - 0.01
+        for k, v in overrides.items():
+            if not hasattr(cfg, k):
+                raise ValueError(f"unknown plant option {k!r}")
+            setattr(cfg, k, v)
+        return cfg
+
+
+class Plant:
+    """The cart-pendulum's nonlinear dynamics; state (x, xdot, theta, thetadot)."""
+
+    def __init__(self, cfg: PlantConfig, state=(0.0, 0.0, 0.0, 0.0)):
+        self.cfg = cfg
+        self.state = [float(v) for v in state]
+        self.hold_theta: float | None = None
+
+    def _accel(self, xd: float, th: float, thd: float, force: float) -> tuple[float, float]:
+        c = self.cfg
+        s, co = math.sin(th), math.cos(th)
+        a11, a12, a22 = c.M + c.m, c.m * c.l * co, c.I + c.m * c.l * c.l
+        friction = c.b * xd + (c.coulomb * (1.0 if xd > 0 else -1.0) if xd != 0.0 else 0.0)
+        r1 = force - friction + c.m * c.l * s * thd * thd
+        r2 = c.m * c.g * c.l * s - c.c * thd
+        if c.vfd_tau > 0.0:  # the drive imposes the cart acceleration; only theta is free
+            xdd = force  # in VFD mode "force" carries the commanded acceleration
+            return xdd, (r2 - a12 * xdd) / a22
+        det = a11 * a22 - a12 * a12
+        return (r1 * a22 - a12 * r2) / det, (a11 * r2 - a12 * r1) / det
+
+    def _deriv(self, s: list[float], drive: float) -> list[float]:
+        _, xd, th, thd = s
+        if self.cfg.vfd_tau > 0.0:
+            drive = (drive - xd) / self.cfg.vfd_tau
+        xdd, thdd = self._accel(xd, th, thd, drive)
+        if self.hold_theta is not None:
+            thdd = 0.0
+        return [xd, xdd, thd, thdd]
+
+    def step(self, dt: float, drive: float) -> None:
+        """Advances dt with `drive` (force [N], or commanded speed [m/s] in VFD mode) held."""
+        c = self.cfg
+        if self.hold_theta is not None:
+            self.state[2], self.state[3] = self.hold_theta, 0.0
+        if (c.static_friction > 0.0 and c.vfd_tau <= 0.0 and abs(self.state[1]) < 1e-4
+                and abs(drive) <= c.static_friction):
+            self.state[1] = 0.0  # stuck: the cart does not break away, the pendulum still moves
+            stuck = True
+        else:
+            stuck = False
+        h = dt / c.substeps
+        for _ in range(c.substeps):
+            s = self.state
+            k1 = self._deriv(s, drive)
+            k2 = self._deriv([s[i] + 0.5 * h * k1[i] for i in range(4)], drive)
+            k3 = self._deriv([s[i] + 0.5 * h * k2[i] for i in range(4)], drive)
+            k4 = self._deriv([s[i] + h * k3[i] for i in range(4)], drive)
+            self.state = [s[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(4)]
+            if stuck:
+                self.state[0], self.state[1] = s[0], 0.0
+            self._end_stops()
+
+    def _end_stops(self) -> None:
+        c, s = self.cfg, self.state
+        if abs(s[0]) >= c.x_max:
+            s[0] = math.copysign(c.x_max, s[0])
+            if s[1] * s[0] > 0:
+                s[1] = 0.0
+        if abs(s[2]) >= c.theta_max:
+            s[2] = math.copysign(c.theta_max, s[2])
+            if s[3] * s[2] > 0:
+                s[3] = 0.0
+
+    def energy(self) -> float:
+        """Mechanical energy [J] (kinetic + potential, pivot height reference)."""
+        c = self.cfg
+        _, xd, th, thd = self.state
+        kinetic = 0.5 * (c.M + c.m) * xd * xd + c.m * c.l * xd * thd * math.cos(th) + 0.5 * (c.I + c.m * c.l ** 2) * thd * thd
+        return kinetic + c.m * c.g * c.l * math.cos(th)
+
+
+def _gray(binary: int) -> int:
+    return binary ^ (binary >> 1)
+
+
+@dataclass
+class Push:
+    force: float
+    remaining_s: float
+
+
+@dataclass
+class SimBoard:
+    """A simulated board: the firmware core, the plant, and the wiring between them."""
+
+    plant_cfg: PlantConfig = field(default_factory=PlantConfig)
+    theta0: float = 0.02
+    x0: float = 0.0
+    hold: bool = True            # hold the pendulum at theta0 until RUNNING
+    eeprom_path: Path | None = None
+    boot_flags: int = 0
+
+    def __post_init__(self) -> None:
+        self.core = corelib.CoreLib()
+        self.rng = random.Random(self.plant_cfg.seed)
+        self.plant = Plant(self.plant_cfg, (self.x0, 0.0, self.theta0, 0.0))
+        self.plant.hold_theta = self.theta0 if self.hold else None
+        self.switches = 0
+        self.pushes: list[Push] = []
+        self.ticks = 0
+        self._uart_credit = 0.0
+        self._outbox = bytearray()
+        self._eeprom_seen: bytes | None = None
+        self.released = not self.hold
+        self.boot()
+
+    # -- power
+    def boot(self) -> None:
+        """Power-on: EEPROM from the file if any, the core's init, outputs safe."""
+        if self.eeprom_path and Path(self.eeprom_path).exists():
+            image = Path(self.eeprom_path).read_bytes()
+            if len(image) == corelib.EEPROM_SIZE:
+                self.core.load_eeprom(image)
+        self.outputs = self.core.safe_outputs()
+        self.core.init(self.boot_flags)
+        self._count_origin = self._cart_count()
+        self.core.quad_reset(self._count_origin)
+        self._eeprom_seen = self.core.eeprom()
+
+    # -- wiring
+    def _cart_count(self) -> int:
+        return math.floor(self.plant.state[0] / self.plant_cfg.x_m_per_count)
+
+    def gray_port(self) -> int:
+        c = self.plant_cfg
+        theta = self.plant.state[2]
+        if c.angle_noise > 0.0:
+            theta += self.rng.uniform(-c.angle_noise, c.angle_noise)
+        # code c covers [c - zero - 1/2, c - zero + 1/2) counts around upright
+        code = math.floor(theta / c.theta_rad_per_count + c.theta_zero_code + 0.5)
+        code = max(c.gray_min_code, min(c.gray_max_code, code))  # the encoder's mechanical window
+        return _gray(code & 0xFF)
+
+    def limit_switches(self) -> int:
+        x = self.plant.state[0]
+        bits = 0
+        if x <= -self.plant_cfg.limit_switch_at:
+            bits |= corelib.IN_LIMIT_NEG
+        if x >= self.plant_cfg.limit_switch_at:
+            bits |= corelib.IN_LIMIT_POS
+        return bits
+
+    def drive(self) -> float:
+        """What the actuator delivers for the current outputs: force [N] (or speed in VFD mode)."""
+        o, c = self.outputs, self.plant_cfg
+        if not o.drive_enable:
+            return 0.0
+        full = c.vfd_full_speed if c.vfd_tau > 0 else c.actuator_full_scale
+        magnitude = o.dac_code / 4095.0 * full
+        return magnitude if o.direction else -magnitude
+
+    # -- host side
+    def write(self, data: bytes) -> None:
+        """Bytes from the host arrive at the board's UART."""
+        if data:
+            self.core.rx(bytes(data))
+            self._persist_eeprom()
+
+    def read(self) -> bytes:
+        """Bytes the board's UART has sent since the last read."""
+        out = bytes(self._outbox)
+        self._outbox.clear()
+        return out
+
+    def push(self, force: float, duration_s: float) -> None:
+        """A disturbance force on the cart [N] for duration_s, starting now."""
+        self.pushes.append(Push(force, duration_s))
+
+    def set_pendulum(self, theta: float, thetadot: float = 0.0) -> None:
+        self.plant.state[2], self.plant.state[3] = theta, thetadot
+
+    # -- time
+    def tick(self) -> corelib.CoreOutputs:
+        """10 ms: sample sensors, run the firmware's step, hold its outputs over the interval."""
+        target = self._cart_count()
+        self.core.quad_move(target)
+        self.outputs = self.core.tick(self.gray_port(), self.switches | self.limit_switches())
+        snap_state = None
+        if self.plant.hold_theta is not None:
+            snap_state = self.core.snapshot().state
+            if snap_state == STATE_RUNNING:
+                self.plant.hold_theta = None
+                self.released = True
+        disturbance = 0.0
+        for p in self.pushes:
+            disturbance += p.force
+            p.remaining_s -= TICK_S
+        self.pushes = [p for p in self.pushes if p.remaining_s > 1e-9]
+        drive = self.drive()
+        if disturbance and self.plant_cfg.vfd_tau <= 0:
+            drive += disturbance
+        self.plant.step(TICK_S, drive)
+        self._uart()
+        self.ticks += 1
+        return self.outputs
+
+    def run(self, seconds: float) -> None:
+        for _ in range(int(round(seconds / TICK_S))):
+            self.tick()
+
+    def _uart(self) -> None:
+        self._uart_credit = min(self._uart_credit + UART_BYTES_PER_TICK, 4 * UART_BYTES_PER_TICK)
+        n = int(self._uart_credit)
+        if n:
+            data = self.core.tx(n)
+            self._uart_credit -= len(data)
+            self._outbox += data
+            if not data:
+                self._uart_credit = min(self._uart_credit, UART_BYTES_PER_TICK)
+
+    def _persist_eeprom(self) -> None:
+        if not self.eeprom_path:
+            return
+        image = self.core.eeprom()
+        if image != self._eeprom_seen:
+            tmp = Path(str(self.eeprom_path) + ".tmp")
+            tmp.write_bytes(image)
+            tmp.replace(self.eeprom_path)
+            self._eeprom_seen = image
+
+    # -- observation
+    @property
+    def time_s(self) -> float:
+        return self.ticks * TICK_S
+
+    def snapshot(self) -> corelib.CoreSnapshot:
+        return self.core.snapshot()
+
+    def state_name(self) -> str:
+        return STATE_NAMES.get(self.core.snapshot().state, "?")
+
+
+STATE_NAMES = {s.code: s.name for s in STATES}
+FAULT_NAMES = {f.code: f.name for f in FAULTS}
+STATE_RUNNING = next(s.code for s in STATES if s.name == "RUNNING")
+
+
+def serve_pty(board: SimBoard, realtime: bool = True, link: str | None = None, duration_s: float | None = None,
+              on_ready=None, speed: float = 1.0) -> None:
+    """Serves `board` on a new pseudo-terminal until interrupted (or for duration_s simulated seconds).
+
+    The slave side is put in raw mode and kept open here, so clients may come and go. Writes to a
+    full pty are dropped, as a UART with nobody listening loses its bytes."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    path = os.ttyname(slave)
+    if link:
+        try:
+            if os.path.islink(link) or os.path.exists(link):
+                os.unlink(link)
+            os.symlink(path, link)
+        except OSError as e:
+            os.close(master)
+            os.close(slave)
+            raise OSError(f"cannot create link {link}: {e.strerror}") from None
+    if on_ready:
+        on_ready(path)
+    period = TICK_S / speed if realtime else 0.0
+    next_tick = time.monotonic()
+    end_tick = None if duration_s is None else board.ticks + int(round(duration_s / TICK_S))
+    try:
+        while end_tick is None or board.ticks < end_tick:
+            if realtime:
+                delay = next_tick - time.monotonic()
+                if delay > 0:
+                    select.select([master], [], [], delay)
+                    if time.monotonic() < next_tick:
+                        _pump_in(master, board)
+                        continue
+                elif delay < -0.5:  # fell far behind (machine busy): do not try to catch up in a burst
+                    next_tick = time.monotonic()
+            _pump_in(master, board)
+            board.tick()
+            out = board.read()
+            if out:
+                try:
+                    os.write(master, out)
+                except OSError as e:
+                    if e.errno not in (errno.EAGAIN, errno.EIO):
+                        raise
+            next_tick += period
+    finally:
+        os.close(master)
+        os.close(slave)
+        if link and os.path.islink(link):
+            os.unlink(link)
+
+
+def _pump_in(master: int, board: SimBoard) -> None:
+    while True:
+        try:
+            data = os.read(master, 4096)
+        except OSError as e:
+            if e.errno in (errno.EAGAIN, errno.EIO):
+                return
+            raise
+        if not data:
+            return
+        board.write(data)
