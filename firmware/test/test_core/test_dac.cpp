@@ -1,0 +1,126 @@
+/* MCP4921 command word (datasheet DS21897, register 5-1) and u -> code / direction. */
+#include <gtest/gtest.h>
+
+#include <math.h>
+
+#include "dac_spi.h"
+
+TEST(DacWord, DatasheetBitLayout) {
+    /* bit15 A/B = 0, bit14 BUF = 0, bit13 GA = 1 (1x), bit12 SHDN = 1, bits 11..0 data */
+    EXPECT_EQ(dac_word(0), 0x3000);
+    EXPECT_EQ(dac_word(4095), 0x3FFF);
+    EXPECT_EQ(dac_word(2048), 0x3800);
+    EXPECT_EQ(dac_word(1), 0x3001);
+    EXPECT_EQ(dac_word(0x0A5A), 0x3A5A);
+    for (uint32_t c = 0; c <= 4095; c++) {
+        uint16_t w = dac_word((uint16_t)c);
+        EXPECT_EQ((w >> 15) & 1, 0) << c;
+        EXPECT_EQ((w >> 14) & 1, 0) << c;
+        EXPECT_EQ((w >> 13) & 1, 1) << c;
+        EXPECT_EQ((w >> 12) & 1, 1) << c;
+        EXPECT_EQ(w & 0x0FFF, c);
+    }
+}
+
+TEST(DacWord, CodeClampedTo4095) {
+    EXPECT_EQ(dac_word(4096), 0x3FFF);
+    EXPECT_EQ(dac_word(0xFFFF), 0x3FFF);
+}
+
+static dac_cfg_t cfg(float u_max, float fs, float db = 0.0f, uint8_t inv = 0) {
+    dac_cfg_t c;
+    c.u_max = u_max;
+    c.u_full_scale = fs;
+    c.deadband = db;
+    c.dir_invert = inv;
+    return c;
+}
+
+TEST(DacFromU, ScalingExactValues) {
+    dac_cfg_t c = cfg(30.0f, 30.0f);
+    /* code = |u| / u_full_scale * 4095 */
+    EXPECT_EQ(dac_from_u(&c, 0.0f).code, 0);
+    EXPECT_EQ(dac_from_u(&c, 30.0f).code, 4095);
+    EXPECT_EQ(dac_from_u(&c, 10.0f).code, 1365); /* 10/30*4095 = 1365 exactly */
+    EXPECT_EQ(dac_from_u(&c, 6.0f).code, 819);   /* 6/30*4095 = 819 */
+    EXPECT_EQ(dac_from_u(&c, -20.0f).code, 2730);
+    dac_cfg_t d = cfg(5000.0f, 4095.0f); /* one newton per code */
+    for (int k = 0; k <= 4095; k += 13) EXPECT_EQ(dac_from_u(&d, (float)k).code, k) << k;
+}
+
+TEST(DacFromU, HalfScaleIs2047Or2048) {
+    dac_cfg_t c = cfg(30.0f, 30.0f);
+    uint16_t code = dac_from_u(&c, 15.0f).code; /* 2047.5 */
+    EXPECT_TRUE(code == 2047 || code == 2048) << code;
+}
+
+TEST(DacFromU, NonIntegralCodesWithinOneCount) {
+    dac_cfg_t c = cfg(30.0f, 30.0f);
+    for (float u = 0.013f; u < 30.0f; u += 0.37f) {
+        double exact = (double)u / 30.0 * 4095.0;
+        uint16_t code = dac_from_u(&c, u).code;
+        EXPECT_LE(fabs(code - exact), 1.0) << u;
+        EXPECT_TRUE(code == (uint16_t)floor(exact) || code == (uint16_t)floor(exact + 0.5)) << u << " " << exact;
+    }
+}
+
+TEST(DacFromU, SaturationAtUMax) {
+    dac_cfg_t c = cfg(20.0f, 30.0f);
+    dac_cmd_t r = dac_from_u(&c, 25.0f);
+    EXPECT_FLOAT_EQ(r.u_sat, 20.0f);
+    EXPECT_EQ(r.saturated, 1);
+    EXPECT_EQ(r.code, 2730);
+    EXPECT_EQ(r.direction, 1);
+    r = dac_from_u(&c, -1000.0f);
+    EXPECT_FLOAT_EQ(r.u_sat, -20.0f);
+    EXPECT_EQ(r.saturated, 1);
+    EXPECT_EQ(r.code, 2730);
+    EXPECT_EQ(r.direction, 0);
+    r = dac_from_u(&c, 19.0f);
+    EXPECT_FLOAT_EQ(r.u_sat, 19.0f);
+    EXPECT_EQ(r.saturated, 0);
+    r = dac_from_u(&c, -19.0f);
+    EXPECT_FLOAT_EQ(r.u_sat, -19.0f);
+    EXPECT_EQ(r.saturated, 0);
+}
+
+TEST(DacFromU, UMaxAboveFullScaleClampsCode) {
+    dac_cfg_t c = cfg(100.0f, 30.0f);
+    dac_cmd_t r = dac_from_u(&c, 60.0f);
+    EXPECT_EQ(r.code, 4095);
+    EXPECT_FLOAT_EQ(r.u_sat, 60.0f);
+}
+
+TEST(DacFromU, DeadBand) {
+    /* Reading of the contract: |u| below the dead band gives code 0; above it the plain
+     * scaling applies (no offset / compensation). */
+    dac_cfg_t c = cfg(5000.0f, 4095.0f, 10.0f);
+    EXPECT_EQ(dac_from_u(&c, 9.5f).code, 0);
+    EXPECT_EQ(dac_from_u(&c, -9.5f).code, 0);
+    EXPECT_EQ(dac_from_u(&c, 0.0f).code, 0);
+    EXPECT_EQ(dac_from_u(&c, 11.0f).code, 11);
+    EXPECT_EQ(dac_from_u(&c, -200.0f).code, 200);
+}
+
+TEST(DacFromU, DirectionFromSignAndInvert) {
+    dac_cfg_t c = cfg(30.0f, 30.0f, 0.0f, 0);
+    dac_cfg_t ci = cfg(30.0f, 30.0f, 0.0f, 1);
+    EXPECT_EQ(dac_from_u(&c, 1.0f).direction, 1);
+    EXPECT_EQ(dac_from_u(&c, -1.0f).direction, 0);
+    EXPECT_EQ(dac_from_u(&ci, 1.0f).direction, 0);
+    EXPECT_EQ(dac_from_u(&ci, -1.0f).direction, 1);
+    EXPECT_EQ(dac_from_u(&c, 0.0f).direction, 0);
+    /* code does not depend on the inversion */
+    EXPECT_EQ(dac_from_u(&ci, -10.0f).code, 1365);
+}
+
+TEST(DacFromU, NonFiniteGivesZero) {
+    dac_cfg_t c = cfg(30.0f, 30.0f);
+    const float bad[] = {NAN, -NAN, INFINITY, -INFINITY};
+    for (float u : bad) {
+        dac_cmd_t r = dac_from_u(&c, u);
+        EXPECT_EQ(r.code, 0);
+        EXPECT_EQ(r.u_sat, 0.0f);
+        EXPECT_FALSE(isnan(r.u_sat));
+    }
+}

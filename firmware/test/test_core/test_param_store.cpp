@@ -1,0 +1,356 @@
+/* EEPROM parameter store: round trip, corruption of each byte, a power cut at each byte. */
+#include <gtest/gtest.h>
+
+#include "def_table.h"
+#include "hal.h"
+#include "param_store.h"
+#include "params.h"
+#include "test_util.h"
+
+using tu::f2u;
+
+namespace {
+
+const size_t IMAGE_LEN = 7 + 4 * 49 + 2; /* header, 49 values, CRC (param_store.h layout) */
+
+void wipe() {
+    hal_native_eeprom_set_write_budget(-1);
+    memset(hal_native_eeprom(), 0xFF, HAL_EEPROM_SIZE);
+}
+
+std::vector<uint8_t> snapshot() { return std::vector<uint8_t>(hal_native_eeprom(), hal_native_eeprom() + HAL_EEPROM_SIZE); }
+void restore(const std::vector<uint8_t> &s) { memcpy(hal_native_eeprom(), s.data(), HAL_EEPROM_SIZE); }
+
+/* compares by value through the descriptors (no struct padding involved) */
+bool same(const params_t &a, const params_t &b) {
+    for (uint8_t i = 0; i < params_count(); i++) {
+        const param_desc_t *d = params_desc_at(i);
+        if (params_get_raw(&a, d) != params_get_raw(&b, d)) return false;
+    }
+    return true;
+}
+
+params_t set_a() {
+    params_t p;
+    params_defaults(&p);
+    return p;
+}
+
+params_t set_b() { /* every value different from the defaults, all in range */
+    params_t p;
+    params_defaults(&p);
+    for (uint8_t i = 0; i < params_count(); i++) {
+        const param_desc_t *d = params_desc_at(i);
+        if (d->type == PT_F32) {
+            float v = d->def + 0.25f * (d->max - d->def);
+            if (v == d->def) v = d->min;
+            params_put_raw(&p, d, f2u(v));
+        } else {
+            uint32_t v = (uint32_t)d->def + 1;
+            if (v > (uint32_t)d->max) v = (uint32_t)d->def - 1;
+            params_put_raw(&p, d, v);
+        }
+    }
+    p.gray_min_code = 80;
+    p.gray_max_code = 200;
+    return p;
+}
+
+params_t set_c() {
+    params_t p;
+    params_defaults(&p);
+    p.k_x = 12.5f;
+    p.capture_ticks = 99;
+    p.gray_min_code = 60;
+    return p;
+}
+
+/* which slot a save changed */
+int changed_slot(const std::vector<uint8_t> &before, const std::vector<uint8_t> &after) {
+    bool a = memcmp(before.data() + STORE_SLOT_A, after.data() + STORE_SLOT_A, STORE_SLOT_SIZE) != 0;
+    bool b = memcmp(before.data() + STORE_SLOT_B, after.data() + STORE_SLOT_B, STORE_SLOT_SIZE) != 0;
+    if (a && !b) return 0;
+    if (b && !a) return 1;
+    return -1;
+}
+
+/* A slot image built from the layout in param_store.h with the test's own CRC and its own
+ * parse of param_table.def: does not use the firmware's store code. */
+std::vector<uint8_t> handmade_image(uint16_t gen, const std::vector<uint32_t> &values, uint16_t hash = 0,
+                                    uint8_t version = 1) {
+    if (hash == 0) hash = tu::def_hash();
+    std::vector<uint8_t> im;
+    im.push_back(STORE_COMMIT);
+    im.push_back(version);
+    tu::put_u16(im, gen);
+    tu::put_u16(im, hash);
+    im.push_back((uint8_t)values.size());
+    for (uint32_t v : values) tu::put_u32(im, v);
+    uint16_t crc = tu::ref_crc16(im.data() + 1, im.size() - 1);
+    tu::put_u16(im, crc);
+    return im;
+}
+
+void put_image(uint16_t base, const std::vector<uint8_t> &im) { memcpy(hal_native_eeprom() + base, im.data(), im.size()); }
+
+std::vector<uint32_t> def_values() {
+    std::vector<uint32_t> v;
+    for (const auto &r : tu::load_def()) v.push_back(tu::def_raw(r));
+    return v;
+}
+
+}  // namespace
+
+class Store : public ::testing::Test {
+  protected:
+    void SetUp() override { wipe(); }
+    void TearDown() override { hal_native_eeprom_set_write_budget(-1); }
+};
+
+TEST_F(Store, BlankEepromLoadsNothing) {
+    params_t p = set_c(), q = set_c();
+    EXPECT_EQ(store_load(&p), 0);
+    EXPECT_TRUE(same(p, q)) << "p must be untouched";
+}
+
+TEST_F(Store, AllZeroEepromLoadsNothing) {
+    memset(hal_native_eeprom(), 0x00, HAL_EEPROM_SIZE);
+    params_t p;
+    EXPECT_EQ(store_load(&p), 0);
+}
+
+TEST_F(Store, RoundTrip) {
+    params_t b = set_b(), p = set_a();
+    ASSERT_EQ(store_save(&b), 1);
+    EXPECT_EQ(store_load(&p), 1);
+    EXPECT_TRUE(same(p, b));
+    EXPECT_FALSE(same(set_a(), set_b()));
+}
+
+TEST_F(Store, ImageLayoutAsDocumented) {
+    params_t a = set_a();
+    ASSERT_EQ(store_save(&a), 1);
+    std::vector<uint8_t> s = snapshot();
+    int slot = s[STORE_SLOT_A] == STORE_COMMIT ? 0 : 1;
+    const uint8_t *im = s.data() + (slot ? STORE_SLOT_B : STORE_SLOT_A);
+    EXPECT_EQ(im[0], STORE_COMMIT);
+    EXPECT_EQ(im[1], STORE_LAYOUT_VERSION);
+    EXPECT_EQ(im[4] | (im[5] << 8), tu::def_hash());
+    EXPECT_EQ(im[6], 49);
+    std::vector<uint32_t> dv = def_values();
+    ASSERT_EQ(dv.size(), 49u);
+    for (size_t i = 0; i < dv.size(); i++) {
+        uint32_t v = (uint32_t)im[7 + 4 * i] | ((uint32_t)im[8 + 4 * i] << 8) | ((uint32_t)im[9 + 4 * i] << 16) |
+                     ((uint32_t)im[10 + 4 * i] << 24);
+        EXPECT_EQ(v, dv[i]) << "value " << i;
+    }
+    uint16_t crc = tu::ref_crc16(im + 1, 7 + 4 * 49 - 1);
+    EXPECT_EQ(im[IMAGE_LEN - 2] | (im[IMAGE_LEN - 1] << 8), crc);
+}
+
+TEST_F(Store, LoadsHandmadeImage) {
+    std::vector<uint32_t> v = def_values();
+    ASSERT_EQ(v.size(), 49u);
+    v[0] = f2u(7.75f);  /* k_x */
+    v[48] = 33;         /* capture_ticks (last row) */
+    put_image(STORE_SLOT_B, handmade_image(5, v));
+    params_t p = set_a();
+    ASSERT_EQ(store_load(&p), 1);
+    EXPECT_FLOAT_EQ(p.k_x, 7.75f);
+    EXPECT_EQ(p.capture_ticks, 33);
+    EXPECT_EQ(p.gray_min_code, 77);
+}
+
+TEST_F(Store, RejectsWrongVersionHashCountOrRange) {
+    std::vector<uint32_t> v = def_values();
+    params_t p;
+    put_image(STORE_SLOT_A, handmade_image(1, v, (uint16_t)(tu::def_hash() ^ 1)));
+    EXPECT_EQ(store_load(&p), 0) << "wrong table hash";
+    wipe();
+    put_image(STORE_SLOT_A, handmade_image(1, v, 0, 2));
+    EXPECT_EQ(store_load(&p), 0) << "wrong layout version";
+    wipe();
+    std::vector<uint32_t> shorter(v.begin(), v.end() - 1);
+    put_image(STORE_SLOT_A, handmade_image(1, shorter));
+    EXPECT_EQ(store_load(&p), 0) << "wrong count";
+    wipe();
+    std::vector<uint32_t> bad = v;
+    bad[0] = f2u(1e6f); /* k_x beyond 100000 */
+    put_image(STORE_SLOT_A, handmade_image(1, bad));
+    EXPECT_EQ(store_load(&p), 0) << "value out of range";
+    wipe();
+    bad = v;
+    bad[0] = 0x7FC00000u; /* NaN */
+    put_image(STORE_SLOT_A, handmade_image(1, bad));
+    EXPECT_EQ(store_load(&p), 0) << "NaN value";
+    wipe();
+    std::vector<uint8_t> im = handmade_image(1, v);
+    im[0] = 0x00; /* not committed */
+    put_image(STORE_SLOT_A, im);
+    EXPECT_EQ(store_load(&p), 0) << "commit byte";
+}
+
+TEST_F(Store, NewerGenerationWinsWithSerialNumberWrap) {
+    std::vector<uint32_t> va = def_values(), vb = def_values();
+    va[0] = f2u(1.0f);
+    vb[0] = f2u(2.0f);
+    params_t p;
+    put_image(STORE_SLOT_A, handmade_image(7, va));
+    put_image(STORE_SLOT_B, handmade_image(8, vb));
+    ASSERT_EQ(store_load(&p), 1);
+    EXPECT_FLOAT_EQ(p.k_x, 2.0f);
+    put_image(STORE_SLOT_A, handmade_image(9, va));
+    ASSERT_EQ(store_load(&p), 1);
+    EXPECT_FLOAT_EQ(p.k_x, 1.0f);
+    /* 0x0000 is newer than 0xFFFF */
+    put_image(STORE_SLOT_A, handmade_image(0xFFFF, va));
+    put_image(STORE_SLOT_B, handmade_image(0x0000, vb));
+    ASSERT_EQ(store_load(&p), 1);
+    EXPECT_FLOAT_EQ(p.k_x, 2.0f);
+    put_image(STORE_SLOT_A, handmade_image(0x0001, va));
+    ASSERT_EQ(store_load(&p), 1);
+    EXPECT_FLOAT_EQ(p.k_x, 1.0f);
+}
+
+TEST_F(Store, SavesAlternateSlotsAndLastWins) {
+    params_t sets[3] = {set_a(), set_b(), set_c()};
+    int prev_slot = -1;
+    for (int k = 0; k < 6; k++) {
+        std::vector<uint8_t> before = snapshot();
+        ASSERT_EQ(store_save(&sets[k % 3]), 1);
+        int slot = changed_slot(before, snapshot());
+        if (k > 0 || slot >= 0) {
+            ASSERT_GE(slot, 0) << "save " << k << " must touch exactly one slot";
+            if (prev_slot >= 0) {
+                EXPECT_NE(slot, prev_slot) << "save " << k;
+            }
+            prev_slot = slot;
+        }
+        params_t p = set_a();
+        ASSERT_EQ(store_load(&p), 1);
+        EXPECT_TRUE(same(p, sets[k % 3])) << "save " << k;
+    }
+}
+
+TEST_F(Store, SaveAfterRebootWithHandmadeImageGoesToTheOtherSlot) {
+    std::vector<uint32_t> v = def_values();
+    put_image(STORE_SLOT_A, handmade_image(40, v));
+    params_t b = set_b(), p;
+    std::vector<uint8_t> before = snapshot();
+    ASSERT_EQ(store_save(&b), 1);
+    EXPECT_EQ(changed_slot(before, snapshot()), 1);
+    ASSERT_EQ(store_load(&p), 1);
+    EXPECT_TRUE(same(p, b));
+    /* the old slot is intact */
+    EXPECT_EQ(memcmp(before.data(), snapshot().data(), STORE_SLOT_SIZE), 0);
+}
+
+TEST_F(Store, CorruptEachByteOfTheOnlyImage) {
+    params_t b = set_b();
+    ASSERT_EQ(store_save(&b), 1);
+    std::vector<uint8_t> good = snapshot();
+    int slot = good[STORE_SLOT_A] == STORE_COMMIT ? 0 : 1;
+    uint16_t base = slot ? STORE_SLOT_B : STORE_SLOT_A;
+    for (size_t i = 0; i < IMAGE_LEN; i++) {
+        for (uint8_t mask : {0x01, 0x80, 0xFF}) {
+            restore(good);
+            hal_native_eeprom()[base + i] ^= mask;
+            params_t p = set_c(), q = set_c();
+            EXPECT_EQ(store_load(&p), 0) << "byte " << i << " mask " << (int)mask;
+            EXPECT_TRUE(same(p, q)) << "byte " << i;
+        }
+    }
+}
+
+TEST_F(Store, CorruptEachByteOfEitherSlotFallsBackNeverMixes) {
+    params_t a = set_a(), b = set_b();
+    std::vector<uint8_t> s0 = snapshot();
+    ASSERT_EQ(store_save(&a), 1);
+    std::vector<uint8_t> s1 = snapshot();
+    ASSERT_EQ(store_save(&b), 1);
+    std::vector<uint8_t> good = snapshot();
+    int slot_a = changed_slot(s0, s1), slot_b = changed_slot(s1, good);
+    ASSERT_GE(slot_a, 0);
+    ASSERT_GE(slot_b, 0);
+    ASSERT_NE(slot_a, slot_b);
+    for (int s = 0; s < 2; s++) {
+        uint16_t base = s ? STORE_SLOT_B : STORE_SLOT_A;
+        for (size_t i = 0; i < IMAGE_LEN + 4; i++) {
+            restore(good);
+            hal_native_eeprom()[base + i] ^= 0x5A;
+            params_t p = set_c();
+            ASSERT_EQ(store_load(&p), 1) << "slot " << s << " byte " << i;
+            bool in_image = i < IMAGE_LEN;
+            const params_t &expect = (s == slot_b && in_image) ? a : b;
+            EXPECT_TRUE(same(p, expect)) << "slot " << s << " byte " << i << (same(p, a) ? " got old" : same(p, b) ? " got new" : " got a MIX");
+        }
+    }
+}
+
+/* Power cut after n byte writes of a save, for every n: after the "reboot" the store holds
+ * the complete old set or the complete new set, never a mix; once the new one is there it stays. */
+static void power_cut_sweep(bool two_old_images) {
+    params_t a = set_a(), b = set_b(), c = set_c();
+    if (two_old_images) {
+        ASSERT_EQ(store_save(&c), 1);
+    }
+    ASSERT_EQ(store_save(&a), 1);
+    std::vector<uint8_t> old_image = snapshot();
+    uint32_t w0 = hal_native_eeprom_writes();
+    ASSERT_EQ(store_save(&b), 1);
+    uint32_t W = hal_native_eeprom_writes() - w0;
+    ASSERT_GE(W, 2u);
+    bool seen_new = false;
+    for (uint32_t n = 0; n <= W + 2; n++) {
+        restore(old_image);
+        hal_native_eeprom_set_write_budget((int32_t)n);
+        uint8_t ok = store_save(&b);
+        hal_native_eeprom_set_write_budget(-1);
+        if (n < W) {
+            EXPECT_EQ(ok, 0) << "save with power lost after " << n << " of " << W << " writes reported success";
+        }
+        params_t p = set_c();
+        if (two_old_images) {
+            ASSERT_EQ(store_load(&p), 1) << "n=" << n;
+        } else {
+            ASSERT_EQ(store_load(&p), 1) << "old image lost at n=" << n;
+        }
+        bool is_old = same(p, a), is_new = same(p, b);
+        EXPECT_TRUE(is_old || is_new) << "mixed or foreign set after a cut at write " << n << " of " << W;
+        if (n == 0) {
+            EXPECT_TRUE(is_old);
+        }
+        if (n >= W) {
+            EXPECT_TRUE(is_new) << n;
+        }
+        if (seen_new) {
+            EXPECT_TRUE(is_new) << "went back to old at n=" << n;
+        }
+        seen_new |= is_new;
+    }
+}
+
+TEST_F(Store, PowerCutAtEachByteOneOldImage) { power_cut_sweep(false); }
+TEST_F(Store, PowerCutAtEachByteTwoOldImages) { power_cut_sweep(true); }
+
+TEST_F(Store, PowerCutDuringFirstSaveLeavesNothingOrNew) {
+    params_t b = set_b();
+    uint32_t w0 = hal_native_eeprom_writes();
+    ASSERT_EQ(store_save(&b), 1);
+    uint32_t W = hal_native_eeprom_writes() - w0;
+    for (uint32_t n = 0; n < W; n++) {
+        wipe();
+        hal_native_eeprom_set_write_budget((int32_t)n);
+        store_save(&b);
+        hal_native_eeprom_set_write_budget(-1);
+        params_t p = set_c();
+        uint8_t r = store_load(&p);
+        if (r) {
+            EXPECT_TRUE(same(p, b)) << n;
+        }
+        else EXPECT_TRUE(same(p, set_c())) << n;
+        if (n + 1 < W) {
+            EXPECT_EQ(r, 0) << "image valid before its last write, n=" << n;
+        }
+    }
+}
