@@ -105,13 +105,30 @@ def _check_poles(poles, n, discrete=False):
     return poles
 
 
-def _require_controllable(A, B, what="(A, B)"):
-    r = rank_report(ctrb(A, B))
+def uncontrollable_modes(A, B, tol=1e-10) -> list[complex]:
+    """Eigenvalues lambda of A with rank [A - lambda I, B] < n (PBH test).
+
+    Better conditioned than the rank of the controllability matrix, which for
+    a 10 ms ZOH model spans many orders of magnitude.
+    """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float).reshape(A.shape[0], -1)
     n = A.shape[0]
-    if r["rank"] < n:
-        raise DesignError(f"{what} is not controllable (controllability rank {r['rank']} < {n}): "
+    scale = max(1.0, np.linalg.norm(np.hstack([A, B]), 2))
+    bad = []
+    for lam in np.linalg.eigvals(A):
+        M = np.hstack([A - lam * np.eye(n), B])
+        if np.linalg.svd(M, compute_uv=False)[-1] < tol * scale:
+            bad.append(complex(lam))
+    return bad
+
+
+def _require_controllable(A, B, what="(A, B)"):
+    bad = uncontrollable_modes(A, B)
+    if bad:
+        modes = ", ".join(f"{complex(p):.4g}" for p in bad)
+        raise DesignError(f"{what} is not controllable (uncontrollable mode(s) {modes}): "
                           "no gain can place all poles")
-    return r
 
 
 def _charpoly_real(poles):
@@ -377,7 +394,7 @@ class Design:
 
 def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: float = TS,
            delay: bool = False, poles_in_z: bool = False, observer: str = "kalman",
-           observer_poles_z=None, force_std=DEFAULT_FORCE_NOISE, theta0: float = 0.05,
+           observer_poles_z=None, force_std=DEFAULT_FORCE_NOISE, theta0: float = 0.04,
            u_max: float | None = None, simulate: bool = True) -> Design:
     if method not in METHODS:
         raise DesignError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")

@@ -38,18 +38,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import corelib
-from .firmware_defs import PARAMS, STATES, FAULTS
+from .firmware_defs import codes
 from .models import Model, load_model
 
 TICK_S = 0.01
 UART_BYTES_PER_TICK = 115200 / 10 * TICK_S  # 8N1: 10 bit times per byte
-
-
-def _param_default(name: str) -> float:
-    for p in PARAMS:
-        if p.name == name:
-            return p.default
-    raise KeyError(name)
 
 
 @dataclass
@@ -200,6 +193,7 @@ class SimBoard:
         self.plant.hold_theta = self.theta0 if self.hold else None
         self.switches = 0
         self.pushes: list[Push] = []
+        self.scheduled: list[tuple[float, float, float]] = []
         self.ticks = 0
         self._uart_credit = 0.0
         self._outbox = bytearray()
@@ -265,9 +259,13 @@ class SimBoard:
         self._outbox.clear()
         return out
 
-    def push(self, force: float, duration_s: float) -> None:
-        """A disturbance force on the cart [N] for duration_s, starting now."""
-        self.pushes.append(Push(force, duration_s))
+    def push(self, force: float, duration_s: float, at_s: float | None = None) -> None:
+        """A disturbance force on the cart [N] for duration_s, starting now or at simulated time at_s."""
+        if at_s is None or at_s <= self.time_s:
+            self.pushes.append(Push(force, duration_s))
+        else:
+            self.scheduled.append((at_s, force, duration_s))
+            self.scheduled.sort()
 
     def set_pendulum(self, theta: float, thetadot: float = 0.0) -> None:
         self.plant.state[2], self.plant.state[3] = theta, thetadot
@@ -284,6 +282,9 @@ class SimBoard:
             if snap_state == STATE_RUNNING:
                 self.plant.hold_theta = None
                 self.released = True
+        while self.scheduled and self.scheduled[0][0] <= self.time_s + 1e-9:
+            _, force, duration = self.scheduled.pop(0)
+            self.pushes.append(Push(force, duration))
         disturbance = 0.0
         for p in self.pushes:
             disturbance += p.force
@@ -333,9 +334,9 @@ class SimBoard:
         return STATE_NAMES.get(self.core.snapshot().state, "?")
 
 
-STATE_NAMES = {s.code: s.name for s in STATES}
-FAULT_NAMES = {f.code: f.name for f in FAULTS}
-STATE_RUNNING = next(s.code for s in STATES if s.name == "RUNNING")
+STATE_NAMES = {code: name for name, code in codes("STATE").items()}
+FAULT_NAMES = {code: name for name, code in codes("FAULT").items()}
+STATE_RUNNING = codes("STATE")["RUNNING"]
 
 
 def serve_pty(board: SimBoard, realtime: bool = True, link: str | None = None, duration_s: float | None = None,

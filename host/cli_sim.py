@@ -1,0 +1,86 @@
+"""``pendulum sim``: the simulated board on a pseudo-terminal."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .models import ModelError
+
+
+def _push(text: str) -> tuple[float, float, float]:
+    """'AT:FORCE:DURATION' in seconds, newtons, seconds."""
+    try:
+        at, force, duration = (float(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"push must be AT:FORCE:DURATION (s:N:s), got {text!r}") from None
+    if at < 0 or duration <= 0:
+        raise argparse.ArgumentTypeError(f"push {text!r}: AT must be >= 0 and DURATION > 0")
+    return at, force, duration
+
+
+def register(sub, shared) -> None:
+    p = sub.add_parser(
+        "sim", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
+        help="run the simulated board (the firmware's own core + a nonlinear plant) on a pty",
+        description="Start a simulated board on a new pseudo-terminal and print its path. The board "
+                    "runs the firmware core compiled natively, so the bytes on the line are the "
+                    "board's bytes. Talk to it with any pendulum command: --port PATH.",
+        epilog="examples:\n"
+               "  pendulum sim --link /tmp/pendulum        # then: pendulum status --port /tmp/pendulum\n"
+               "  pendulum sim --noise 0.06 --push 5:8:0.1 # the paper's angle noise, an 8 N push at t = 5 s\n"
+               "  pendulum sim --eeprom board.eeprom       # 'save' survives a restart\n"
+               "limits: one board per process; the UART is limited to 115200 baud as on the rig.")
+    p.add_argument("--model", default="seed002", help="plant model: built-in name or TOML path (default seed002)")
+    p.add_argument("--link", metavar="PATH", help="also make PATH a symlink to the pty (stable name)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="run as fast as the machine allows instead of in real time (same code path)")
+    p.add_argument("--speed", type=float, default=1.0, help="real-time factor when not lockstep (default 1)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds (default: until Ctrl-C)")
+    p.add_argument("--theta0", type=float, default=0.02, help="initial angle [rad] (default 0.02)")
+    p.add_argument("--x0", type=float, default=0.0, help="initial cart position [m] (default 0)")
+    p.add_argument("--no-hold", action="store_true",
+                   help="do not hold the pendulum at theta0 until RUNNING (by default a 'hand' holds it, "
+                        "as a person does on the rig while arming)")
+    p.add_argument("--noise", type=float, default=0.0, metavar="RAD",
+                   help="uniform angle noise amplitude [rad] (the paper used 0.06)")
+    p.add_argument("--push", type=_push, action="append", default=[], metavar="AT:FORCE:DURATION",
+                   help="disturbance on the cart: FORCE newtons for DURATION s starting at AT s (repeatable)")
+    p.add_argument("--actuator-gain", type=float, default=1.0,
+                   help="scale of the real actuator relative to the nominal 30 N full scale (default 1)")
+    p.add_argument("--vfd-tau", type=float, default=0.0, metavar="S",
+                   help="model the VFD: cart speed follows the command with this lag [s] (default: force actuator)")
+    p.add_argument("--eeprom", type=Path, metavar="FILE", help="persist the board's EEPROM in FILE")
+    p.add_argument("--seed", type=int, default=0, help="random seed for the noise (default 0)")
+    p.set_defaults(handler=cmd_sim)
+
+
+def cmd_sim(args) -> int:
+    from .bench import UserError
+    from .sim_plant import PlantConfig, SimBoard, serve_pty
+    try:
+        cfg = PlantConfig.from_model(args.model, angle_noise=args.noise, seed=args.seed, vfd_tau=args.vfd_tau)
+    except (ModelError, ValueError) as e:
+        raise UserError(str(e)) from None
+    cfg.actuator_full_scale *= args.actuator_gain
+    board = SimBoard(cfg, theta0=args.theta0, x0=args.x0, hold=not args.no_hold, eeprom_path=args.eeprom)
+    for at, force, duration in args.push:
+        board.push(force, duration, at_s=at)
+
+    def ready(path: str) -> None:
+        where = f"{path}" + (f" (linked as {args.link})" if args.link else "")
+        print(f"simulated board on {where}; model {args.model}; "
+              f"{'lockstep' if args.lockstep else f'real time x{args.speed:g}'}; Ctrl-C to stop", flush=True)
+
+    try:
+        serve_pty(board, realtime=not args.lockstep, link=args.link, duration_s=args.duration,
+                  on_ready=ready, speed=args.speed)
+    except KeyboardInterrupt:
+        pass
+    except OSError as e:
+        raise UserError(str(e)) from None
+    snap = board.snapshot()
+    from .sim_plant import FAULT_NAMES, STATE_NAMES
+    print(f"stopped after {board.time_s:.2f} simulated s: state {STATE_NAMES.get(snap.state)}, "
+          f"fault {FAULT_NAMES.get(snap.fault)}", file=sys.stderr)
+    return 0

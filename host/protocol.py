@@ -1,0 +1,563 @@
+"""The wire protocol of docs/protocol.md: frames, every message, a stream decoder.
+
+    raw     = type u8 | seq u8 | payload (0..64 bytes) | crc16 LE (CRC-16/CCITT-FALSE over type..payload)
+    on wire = COBS(raw) | 0x00
+
+Message ids, error codes, states and fault reasons come from ``firmware/src/protocol_defs.def``
+and the parameter table from ``firmware/src/param_table.def`` (both through
+:mod:`host.firmware_defs`); nothing here repeats them.
+
+* :func:`encode_frame` / :func:`decode_frame` - the link layer (one frame, bytes on the wire).
+* :func:`encode` / :func:`decode` - typed messages (both directions) to and from frames.
+* :class:`StreamDecoder` - feed it bytes as they arrive, it yields whole, CRC-checked frames,
+  counts every kind of bad input the way the board does and resynchronises on 0x00.
+"""
+from __future__ import annotations
+
+import binascii
+import math
+import struct
+from dataclasses import dataclass, field, fields
+from typing import Iterator, Sequence
+
+from cobs import cobs
+
+from . import firmware_defs as fd
+
+# ---- codes, from protocol_defs.def ----------------------------------------------------------
+MSG: dict[str, int] = {m.name: m.id for m in fd.load_protocol()[0]}
+MSG_NAME: dict[int, str] = {v: k for k, v in MSG.items()}
+ERR: dict[str, int] = fd.codes("ERR")
+ERR_NAME: dict[int, str] = {v: k for k, v in ERR.items()}
+STATE: dict[str, int] = fd.codes("STATE")
+STATE_NAME: dict[int, str] = {v: k for k, v in STATE.items()}
+FAULT: dict[str, int] = fd.codes("FAULT")
+FAULT_NAME: dict[int, str] = {v: k for k, v in FAULT.items()}
+ERR_DESCRIPTION: dict[int, str] = {c.code: c.description for c in fd.load_protocol()[1]["ERR"]}
+
+PROTOCOL_VERSION = 1          # the version of docs/protocol.md this module implements
+MAX_PAYLOAD = 64
+HEADER = 2
+CRC_LEN = 2
+MAX_RAW = HEADER + MAX_PAYLOAD + CRC_LEN            # 68
+MAX_ENCODED = MAX_RAW + (MAX_RAW + 253) // 254      # 69: COBS worst case, without the delimiter
+MAX_PAIRS = 12                                      # SET_PARAM pairs per frame
+TYPE_NAMES = {v: k for k, v in fd.TYPE_CODES.items()}   # 0 U8, 1 U16, 2 F32
+
+# HELLO_INFO boot_flags
+BOOT_DEFAULTED = 1 << 0
+BOOT_WATCHDOG = 1 << 1
+
+# TELEMETRY / STATUS flags
+FLAG_NAMES = ("direction", "drive_enabled", "sensor_ok", "limit_neg", "limit_pos", "u_saturated",
+              "params_defaulted")
+
+
+def state_name(code: int) -> str:
+    return STATE_NAME.get(code, f"STATE_{code}")
+
+
+def fault_name(code: int) -> str:
+    return FAULT_NAME.get(code, f"FAULT_{code}")
+
+
+def err_name(code: int) -> str:
+    return ERR_NAME.get(code, f"ERR_{code}")
+
+
+def msg_name(code: int) -> str:
+    return MSG_NAME.get(code, f"0x{code:02X}")
+
+
+def flag_names(flags: int) -> list[str]:
+    return [n for i, n in enumerate(FLAG_NAMES) if flags & (1 << i)]
+
+
+def fault_mask_names(mask: int) -> list[str]:
+    return [fault_name(code) for code in sorted(FAULT_NAME) if code and mask & (1 << (code - 1))]
+
+
+class ProtocolError(ValueError):
+    """Bytes that are not a valid frame or message."""
+
+
+def crc16(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE; crc16(b'123456789') == 0x29B1."""
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+# ---- link layer ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Frame:
+    type: int
+    seq: int
+    payload: bytes = b""
+
+    @property
+    def name(self) -> str:
+        return msg_name(self.type)
+
+
+def encode_frame(mtype: int, seq: int, payload: bytes = b"") -> bytes:
+    """The bytes on the wire for one frame, delimiter included."""
+    if not (0 <= mtype <= 255 and 0 <= seq <= 255):
+        raise ValueError(f"type and seq are one byte each (got {mtype}, {seq})")
+    if len(payload) > MAX_PAYLOAD:
+        raise ValueError(f"payload of {len(payload)} bytes exceeds {MAX_PAYLOAD}")
+    raw = bytes((mtype, seq)) + bytes(payload)
+    raw += struct.pack("<H", crc16(raw))
+    return cobs.encode(raw) + b"\x00"
+
+
+def decode_frame(wire: bytes) -> Frame:
+    """One frame from its COBS bytes (with or without the trailing 0x00)."""
+    if wire.endswith(b"\x00"):
+        wire = wire[:-1]
+    kind, frame = _decode_body(wire)
+    if frame is None:
+        raise ProtocolError(f"bad frame ({kind}): {wire.hex()}")
+    return frame
+
+
+def _decode_body(body: bytes) -> tuple[str, Frame | None]:
+    """('ok', frame) or (error kind, None) for the bytes between two delimiters."""
+    if len(body) > MAX_ENCODED:
+        return "overflow", None
+    try:
+        raw = cobs.decode(body)
+    except cobs.DecodeError:
+        return "cobs", None
+    if len(raw) < HEADER + CRC_LEN:
+        return "too_short", None
+    if len(raw) > MAX_RAW:                 # cannot happen within MAX_ENCODED, kept for clarity
+        return "overflow", None
+    if crc16(raw[:-CRC_LEN]) != struct.unpack_from("<H", raw, len(raw) - CRC_LEN)[0]:
+        return "crc", None
+    return "ok", Frame(raw[0], raw[1], bytes(raw[HEADER:-CRC_LEN]))
+
+
+@dataclass
+class DecoderStats:
+    ok: int = 0
+    crc_errors: int = 0
+    cobs_errors: int = 0
+    too_short: int = 0
+    overflows: int = 0
+
+    @property
+    def errors(self) -> int:
+        return self.crc_errors + self.cobs_errors + self.too_short + self.overflows
+
+
+class StreamDecoder:
+    """Bytes in, whole frames out; the board's receiver (firmware/src/frame.cpp) mirrored.
+
+    Empty frames (0x00 0x00) are idle line, not errors. More than MAX_ENCODED bytes before a
+    delimiter counts one overflow and discards up to the next 0x00. A frame is yielded only
+    when it is complete and its CRC matches, so a truncated frame is never seen.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self._discarding = False
+        self.stats = DecoderStats()
+
+    def reset(self) -> None:
+        """Forget a partial frame (e.g. after reopening the port)."""
+        self._buf.clear()
+        self._discarding = False
+
+    def feed(self, data: bytes) -> Iterator[Frame]:
+        start = 0
+        while start <= len(data):
+            end = data.find(b"\x00", start)
+            chunk = data[start:] if end < 0 else data[start:end]
+            if not self._discarding:
+                room = MAX_ENCODED - len(self._buf)
+                if len(chunk) > room:
+                    self.stats.overflows += 1
+                    self._discarding = True
+                    self._buf.clear()
+                else:
+                    self._buf += chunk
+            if end < 0:
+                return
+            # a delimiter
+            if self._discarding:
+                self._discarding = False
+            elif self._buf:
+                kind, frame = _decode_body(bytes(self._buf))
+                if frame is None:
+                    setattr(self.stats, {"cobs": "cobs_errors", "too_short": "too_short", "crc": "crc_errors",
+                                         "overflow": "overflows"}[kind],
+                            getattr(self.stats, {"cobs": "cobs_errors", "too_short": "too_short",
+                                                 "crc": "crc_errors", "overflow": "overflows"}[kind]) + 1)
+                else:
+                    self.stats.ok += 1
+                    self._buf.clear()
+                    yield frame
+            self._buf.clear()
+            start = end + 1
+
+    def feed_all(self, data: bytes) -> list[Frame]:
+        return list(self.feed(data))
+
+
+# ---- parameter values --------------------------------------------------------------------------
+def param(ref: int | str) -> fd.Param:
+    """A parameter by id or name (KeyError with a helpful message otherwise)."""
+    if isinstance(ref, str):
+        p = fd.params_by_name().get(ref)
+    else:
+        p = fd.params_by_id().get(ref)
+    if p is None:
+        raise KeyError(f"no parameter {ref!r} in firmware/src/param_table.def")
+    return p
+
+
+def value_to_raw(type_code: int, value: float) -> bytes:
+    """4 bytes on the wire: the float32 for F32, the integer as u32 for U8/U16."""
+    if type_code == fd.TYPE_CODES["F32"]:
+        v = float(value)
+        if math.isfinite(v) and abs(v) > 3.4028234663852886e38:
+            raise ValueError(f"{v!r} does not fit a float32")
+        return struct.pack("<f", v)
+    if isinstance(value, float) and (not math.isfinite(value) or value != int(value)):
+        raise ValueError(f"an integer parameter needs an integer value, got {value!r}")
+    iv = int(value)
+    if not 0 <= iv <= 0xFFFFFFFF:
+        raise ValueError(f"{iv} does not fit the u32 an integer parameter travels as")
+    return struct.pack("<I", iv)
+
+
+def raw_to_value(type_code: int, raw: bytes) -> float | int:
+    if type_code == fd.TYPE_CODES["F32"]:
+        return struct.unpack("<f", raw)[0]
+    return struct.unpack("<I", raw)[0]
+
+
+def f32(value: float) -> float:
+    """value rounded to the nearest float32 (what the board will store)."""
+    return struct.unpack("<f", struct.pack("<f", float(value)))[0]
+
+
+# ---- messages -----------------------------------------------------------------------------------
+class Message:
+    """Base of the typed messages. TYPE is the message id; payload() / from_payload() the body."""
+    TYPE: int = -1
+    _FMT: str | None = None        # struct format of fixed-layout payloads (fields in order)
+
+    def payload(self) -> bytes:
+        if self._FMT is None:
+            return b""
+        return struct.pack(self._FMT, *(getattr(self, f.name) for f in fields(self)))
+
+    @classmethod
+    def from_payload(cls, payload: bytes):
+        if cls._FMT is None:
+            if payload:
+                raise ProtocolError(f"{msg_name(cls.TYPE)}: expected an empty payload, got {len(payload)} bytes")
+            return cls()
+        size = struct.calcsize(cls._FMT)
+        if len(payload) != size:
+            raise ProtocolError(f"{msg_name(cls.TYPE)}: payload of {len(payload)} bytes, expected {size}")
+        return cls(*struct.unpack(cls._FMT, payload))
+
+    @property
+    def name(self) -> str:
+        return msg_name(self.TYPE)
+
+
+def _msg(name: str, fmt: str | None = None):
+    def deco(cls):
+        cls.TYPE = MSG[name]
+        cls._FMT = fmt
+        _REGISTRY[cls.TYPE] = cls
+        return cls
+    return deco
+
+
+_REGISTRY: dict[int, type[Message]] = {}
+
+
+# host to board
+@_msg("HELLO")
+@dataclass(frozen=True)
+class Hello(Message):
+    pass
+
+
+@_msg("GET_PARAM", "<B")
+@dataclass(frozen=True)
+class GetParam(Message):
+    id: int
+
+
+@_msg("SET_PARAM")
+@dataclass(frozen=True)
+class SetParam(Message):
+    """1..12 (id, raw 4 bytes) pairs; :meth:`from_values` builds them from names/ids and numbers."""
+    pairs: tuple[tuple[int, bytes], ...]
+
+    @classmethod
+    def from_values(cls, values) -> "SetParam":
+        items = values.items() if hasattr(values, "items") else values
+        pairs = []
+        for ref, v in items:
+            p = param(ref)
+            pairs.append((p.id, value_to_raw(p.type_code, v)))
+        return cls(tuple(pairs))
+
+    def payload(self) -> bytes:
+        if not 1 <= len(self.pairs) <= MAX_PAIRS:
+            raise ValueError(f"SET_PARAM carries 1..{MAX_PAIRS} pairs, got {len(self.pairs)}")
+        out = bytearray()
+        for pid, raw in self.pairs:
+            if len(raw) != 4:
+                raise ValueError("a parameter value is 4 bytes")
+            out.append(pid)
+            out += raw
+        return bytes(out)
+
+    @classmethod
+    def from_payload(cls, payload: bytes):
+        if not payload or len(payload) % 5 or len(payload) // 5 > MAX_PAIRS:
+            raise ProtocolError(f"SET_PARAM: payload of {len(payload)} bytes is not 1..12 pairs of 5")
+        return cls(tuple((payload[i], bytes(payload[i + 1:i + 5])) for i in range(0, len(payload), 5)))
+
+    def values(self) -> dict[int, float | int]:
+        """id -> value, decoded with the table's types (unknown ids as raw u32)."""
+        out = {}
+        for pid, raw in self.pairs:
+            p = fd.params_by_id().get(pid)
+            out[pid] = raw_to_value(p.type_code if p else 0, raw)
+        return out
+
+
+def _empty(name):
+    @_msg(name)
+    @dataclass(frozen=True)
+    class _E(Message):
+        pass
+    _E.__name__ = _E.__qualname__ = "".join(w.capitalize() for w in name.split("_"))
+    return _E
+
+
+SaveParams = _empty("SAVE_PARAMS")
+RestoreDefaults = _empty("RESTORE_DEFAULTS")
+Arm = _empty("ARM")
+Disarm = _empty("DISARM")
+Stop = _empty("STOP")
+ClearFault = _empty("CLEAR_FAULT")
+ZeroCart = _empty("ZERO_CART")
+GetStatus = _empty("GET_STATUS")
+
+
+@_msg("HEARTBEAT", "<H")
+@dataclass(frozen=True)
+class Heartbeat(Message):
+    timeout_ms: int
+
+
+@_msg("TELEMETRY_CFG", "<B")
+@dataclass(frozen=True)
+class TelemetryCfg(Message):
+    decimation: int
+
+
+# board to host
+@_msg("HELLO_INFO", "<BBBBHBBBB")
+@dataclass(frozen=True)
+class HelloInfo(Message):
+    protocol_version: int
+    fw_major: int
+    fw_minor: int
+    fw_patch: int
+    param_table_hash: int
+    param_count: int
+    boot_flags: int
+    state: int
+    fault: int
+
+    @property
+    def firmware_version(self) -> str:
+        return f"{self.fw_major}.{self.fw_minor}.{self.fw_patch}"
+
+    @property
+    def params_defaulted(self) -> bool:
+        return bool(self.boot_flags & BOOT_DEFAULTED)
+
+    @property
+    def watchdog_reset(self) -> bool:
+        return bool(self.boot_flags & BOOT_WATCHDOG)
+
+    @property
+    def state_name(self) -> str:
+        return state_name(self.state)
+
+    @property
+    def fault_name(self) -> str:
+        return fault_name(self.fault)
+
+
+@_msg("ACK", "<B")
+@dataclass(frozen=True)
+class Ack(Message):
+    cmd: int
+
+
+@_msg("NACK", "<BBB")
+@dataclass(frozen=True)
+class Nack(Message):
+    cmd: int
+    error: int
+    detail: int
+
+    @property
+    def error_name(self) -> str:
+        return err_name(self.error)
+
+    @property
+    def param(self) -> fd.Param | None:
+        """The parameter the NACK names (param errors only)."""
+        if self.cmd in (MSG["SET_PARAM"], MSG["GET_PARAM"]) and self.error in PARAM_ERRORS:
+            return fd.params_by_id().get(self.detail)
+        return None
+
+    def describe(self) -> str:
+        text = f"{msg_name(self.cmd)} refused: {self.error_name} ({ERR_DESCRIPTION.get(self.error, '?')})"
+        if self.cmd in (MSG["SET_PARAM"], MSG["GET_PARAM"]) and self.error in PARAM_ERRORS:
+            p = self.param
+            text += f"; parameter {p.name} (id {p.id})" if p else f"; parameter id {self.detail}"
+        return text
+
+
+PARAM_ERRORS = {ERR[n] for n in ("UNKNOWN_PARAM", "OUT_OF_RANGE", "NOT_A_NUMBER", "BUSY", "PARAMS_INVALID")}
+
+
+@_msg("PARAM_VALUE")
+@dataclass(frozen=True)
+class ParamValue(Message):
+    id: int
+    type: int
+    raw: bytes
+
+    @property
+    def value(self) -> float | int:
+        return raw_to_value(self.type, self.raw)
+
+    @property
+    def param(self) -> fd.Param | None:
+        return fd.params_by_id().get(self.id)
+
+    def payload(self) -> bytes:
+        if len(self.raw) != 4:
+            raise ValueError("a parameter value is 4 bytes")
+        return bytes((self.id, self.type)) + self.raw
+
+    @classmethod
+    def from_payload(cls, payload: bytes):
+        if len(payload) != 6:
+            raise ProtocolError(f"PARAM_VALUE: payload of {len(payload)} bytes, expected 6")
+        return cls(payload[0], payload[1], bytes(payload[2:6]))
+
+
+@_msg("TELEMETRY", "<IBi5fHBBBHHHH")
+@dataclass(frozen=True)
+class Telemetry(Message):
+    tick: int
+    gray_raw: int
+    quad_count: int
+    x: float
+    xdot: float
+    theta: float
+    thetadot: float
+    u: float
+    dac_code: int
+    state: int
+    fault: int
+    flags: int
+    step_us: int
+    overruns: int
+    quad_illegal: int
+    rx_errors: int
+
+    @property
+    def state_name(self) -> str:
+        return state_name(self.state)
+
+    @property
+    def fault_name(self) -> str:
+        return fault_name(self.fault)
+
+
+@_msg("STATUS", "<BBHBIHB11Hi")
+@dataclass(frozen=True)
+class Status(Message):
+    state: int
+    fault: int
+    fault_mask: int
+    flags: int
+    tick: int
+    heartbeat_timeout_ms: int
+    telemetry_decimation: int
+    rx_ok: int
+    rx_crc_errors: int
+    rx_cobs_errors: int
+    rx_overflows: int
+    rx_too_short: int
+    nacks_sent: int
+    tx_dropped: int
+    quad_illegal: int
+    overruns: int
+    step_us: int
+    step_us_max: int
+    quad_count: int
+
+    @property
+    def state_name(self) -> str:
+        return state_name(self.state)
+
+    @property
+    def fault_name(self) -> str:
+        return fault_name(self.fault)
+
+    @property
+    def rx_errors(self) -> int:
+        return self.rx_crc_errors + self.rx_cobs_errors + self.rx_overflows + self.rx_too_short
+
+
+# every message of protocol_defs.def has a class, and no class lacks a message
+_missing = set(MSG.values()) - set(_REGISTRY)
+if _missing:  # pragma: no cover - a new MSG line without a codec
+    raise fd.FirmwareDefsError(f"host/protocol.py has no codec for {sorted(msg_name(m) for m in _missing)}")
+
+COMMANDS = {cls.TYPE: cls for cls in _REGISTRY.values() if cls.TYPE < 0x80}
+REPLIES = {cls.TYPE: cls for cls in _REGISTRY.values() if cls.TYPE >= 0x80}
+
+
+def message_class(mtype: int) -> type[Message]:
+    try:
+        return _REGISTRY[mtype]
+    except KeyError:
+        raise ProtocolError(f"unknown message type 0x{mtype:02X}") from None
+
+
+def encode(msg: Message, seq: int = 0) -> bytes:
+    """A typed message as bytes on the wire."""
+    return encode_frame(msg.TYPE, seq, msg.payload())
+
+
+def parse(frame: Frame) -> Message:
+    """A frame's typed message (ProtocolError for unknown types or wrong payloads)."""
+    return message_class(frame.type).from_payload(frame.payload)
+
+
+def decode(wire: bytes) -> tuple[int, Message]:
+    """(seq, message) from one frame's bytes on the wire."""
+    frame = decode_frame(wire)
+    return frame.seq, parse(frame)
+
+
+def chunk_pairs(pairs: Sequence, size: int = MAX_PAIRS) -> list[list]:
+    return [list(pairs[i:i + size]) for i in range(0, len(pairs), size)]
