@@ -276,10 +276,8 @@ class SimBoard:
         target = self._cart_count()
         self.core.quad_move(target)
         self.outputs = self.core.tick(self.gray_port(), self.switches | self.limit_switches())
-        snap_state = None
         if self.plant.hold_theta is not None:
-            snap_state = self.core.snapshot().state
-            if snap_state == STATE_RUNNING:
+            if self.core.snapshot().state == STATE_RUNNING:
                 self.plant.hold_theta = None
                 self.released = True
         while self.scheduled and self.scheduled[0][0] <= self.time_s + 1e-9:
