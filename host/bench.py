@@ -131,6 +131,8 @@ def design_from_args(args):
     model = load_model(args.model)
     Q = R = None
     if args.q is not None or args.r is not None:
+        if args.q is not None:
+            _floats(args.q, 4, "--q")
         if args.q is None or args.r is None:
             raise UserError("give both --q and --r (or neither, for Bryson's rule)")
         q = np.array(_floats(args.q, 4, "--q"))

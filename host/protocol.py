@@ -18,7 +18,7 @@ import binascii
 import math
 import struct
 from dataclasses import dataclass, field, fields
-from typing import Iterator, Sequence
+from typing import Sequence
 
 from cobs import cobs
 
@@ -167,40 +167,37 @@ class StreamDecoder:
         self._buf.clear()
         self._discarding = False
 
-    def feed(self, data: bytes) -> Iterator[Frame]:
+    def feed(self, data: bytes) -> list[Frame]:
+        """The frames completed by these bytes (a partial frame waits for more)."""
+        out: list[Frame] = []
         start = 0
-        while start <= len(data):
+        while True:
             end = data.find(b"\x00", start)
             chunk = data[start:] if end < 0 else data[start:end]
             if not self._discarding:
-                room = MAX_ENCODED - len(self._buf)
-                if len(chunk) > room:
+                if len(chunk) > MAX_ENCODED - len(self._buf):
                     self.stats.overflows += 1
                     self._discarding = True
                     self._buf.clear()
                 else:
                     self._buf += chunk
             if end < 0:
-                return
-            # a delimiter
-            if self._discarding:
+                return out
+            if self._discarding:          # the oversized frame ends here: resynchronised
                 self._discarding = False
-            elif self._buf:
+            elif self._buf:               # empty frames between delimiters are idle line
                 kind, frame = _decode_body(bytes(self._buf))
                 if frame is None:
-                    setattr(self.stats, {"cobs": "cobs_errors", "too_short": "too_short", "crc": "crc_errors",
-                                         "overflow": "overflows"}[kind],
-                            getattr(self.stats, {"cobs": "cobs_errors", "too_short": "too_short",
-                                                 "crc": "crc_errors", "overflow": "overflows"}[kind]) + 1)
+                    attr = _STAT_OF[kind]
+                    setattr(self.stats, attr, getattr(self.stats, attr) + 1)
                 else:
                     self.stats.ok += 1
-                    self._buf.clear()
-                    yield frame
+                    out.append(frame)
             self._buf.clear()
             start = end + 1
 
-    def feed_all(self, data: bytes) -> list[Frame]:
-        return list(self.feed(data))
+
+_STAT_OF = {"cobs": "cobs_errors", "too_short": "too_short", "crc": "crc_errors", "overflow": "overflows"}
 
 
 # ---- parameter values --------------------------------------------------------------------------

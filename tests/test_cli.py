@@ -1,0 +1,110 @@
+"""The pendulum CLI: JSON contract, parameter files, one-line errors with exit code 2."""
+import json
+import subprocess
+import sys
+
+import pytest
+
+from host import bench, paramfile
+from host.firmware_defs import params_by_name
+
+
+def run(capsys, *argv):
+    rc = bench.main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_default_gains_json(capsys):
+    rc, out, err = run(capsys, "gains", "--json")
+    assert rc == 0
+    d = json.loads(out)
+    assert d["method"] == "dlqr" and d["model"] == "seed002"
+    assert d["state_order"] == ["x", "xdot", "theta", "thetadot"]
+    assert len(d["K"]) == 4 and all(len(p) == 2 for p in d["closed_loop_poles"])
+    assert d["observer"]["kind"] == "kalman" and len(d["observer"]["L"]) == 4
+    assert "saturation_check" in d
+
+
+def test_seed000_cli_reproduces(capsys):
+    rc, out, _ = run(capsys, "gains", "--model", "seed000", "--method", "ackermann",
+                     "--poles=-1+1.732j,-1-1.732j,-5,-5", "--json")
+    assert rc == 0
+    assert json.loads(out)["K"] == pytest.approx([-10.193, -9.174, -74.697, -16.587], abs=6e-4)
+
+
+def test_seed001_cli_native_order(capsys):
+    rc, out, _ = run(capsys, "gains", "--model", "seed001", "--method", "lqr", "--q", "1,1,1,1",
+                     "--r", "1", "--native-order", "--json", "--observer", "none")
+    d = json.loads(out)
+    assert d["K_native"] == pytest.approx([-1.0000, 37.3134, -2.4280, 9.2684], abs=1e-4)
+    assert d["native_state_order"] == ["x", "phi", "xdot", "phidot"]
+
+
+def test_gains_out_writes_valid_param_file(capsys, tmp_path):
+    f = tmp_path / "rig.toml"
+    rc, out, _ = run(capsys, "gains", "--out", str(f))
+    assert rc == 0 and f.exists()
+    text = f.read_text()
+    assert text.startswith("# pendulum gains parameter file") and "method: dlqr" in text
+    vals = paramfile.read(f)
+    table = params_by_name()
+    assert set(vals) <= set(table) and vals["estimator"] == 1
+    assert {"k_x", "k_thetadot", "obs_a33", "obs_b3", "obs_l31"} <= set(vals)
+    rc, out, _ = run(capsys, "params", "--check", str(f))
+    assert rc == 0
+
+
+@pytest.mark.parametrize("line, msg", [
+    ("k_x = 1e9", "parameter k_x = 1e+09 is outside its range"),
+    ("estimator = 2", "parameter estimator = 2 is outside its range [0, 1]"),
+    ("estimator = 0.5", "estimator: U8 needs an integer"),
+    ("no_such = 1.0", "unknown parameter 'no_such'"),
+    ("obs_a00 = nan", "not a finite number"),
+])
+def test_out_of_range_param_file_rejected(capsys, tmp_path, line, msg):
+    f = tmp_path / "bad.toml"
+    f.write_text("# header\nk_xdot = -1.0\n" + line + "\n")
+    with pytest.raises(paramfile.ParamFileError, match=msg.replace("[", r"\[").replace("+", r"\+")):
+        paramfile.read(f)
+    rc, out, err = run(capsys, "params", "--check", str(f))
+    assert rc == 2 and err.count("\n") == 1 and "error:" in err
+
+
+@pytest.mark.parametrize("argv, msg", [
+    (["gains", "--model", "nope"], "no model 'nope'"),
+    (["gains", "--method", "place"], "needs --poles"),
+    (["gains", "--model", "seed000", "--method", "place", "--poles=-1+1.732j,-1-1.732j,-5,-5"],
+     "repeated pole"),
+    (["gains", "--method", "ackermann", "--poles=-1,-2,-3"], "need 4 poles"),
+    (["gains", "--q", "1,1,1"], "expected 4 numbers"),
+    (["gains", "--q", "1,1,1,1"], "give both --q and --r"),
+    (["gains", "--delay", "--out", "x.toml"], "5 gains"),
+    (["flash"], "not implemented yet"),
+])
+def test_user_errors_are_one_line_exit_2(capsys, argv, msg):
+    rc, out, err = run(capsys, *argv)
+    assert rc == 2
+    assert msg in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_negative_mass_model_file_cli(capsys, tmp_path):
+    f = tmp_path / "neg.toml"
+    f.write_text('[model]\nkind = "cart_pendulum"\n[parameters]\nM = -1.0\nm = 0.1\nl = 0.5\n'
+                 'I = 0.0\nb = 0.0\ng = 9.81\n')
+    rc, _, err = run(capsys, "gains", "--model", str(f))
+    assert rc == 2 and "parameter M must be positive" in err
+
+
+def test_console_entry_point_runs_as_a_process():
+    r = subprocess.run([sys.executable, "-m", "host.bench", "gains", "--model", "bogus"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "host.bench", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "gains" in r.stdout and "monitor" in r.stdout
+
+
+def test_human_output_mentions_saturation_and_poles(capsys):
+    rc, out, _ = run(capsys, "gains")
+    assert rc == 0
+    assert "closed-loop poles" in out and "saturation check" in out and "zeta" in out
