@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from typing import Callable
 
@@ -411,6 +412,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"pendulum {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:            # e.g. `pendulum gains --json | head`
+        try:
+            sys.stdout = open(os.devnull, "w")
+        except OSError:
+            pass
+        return 0
 
 
 if __name__ == "__main__":
