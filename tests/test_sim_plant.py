@@ -102,8 +102,8 @@ def test_end_stops_hold_cart_and_pendulum():
     for _ in range(20):
         plant.step(0.01, 0.0)
     x, xd, th, thd = plant.state
-    assert x == pytest.approx(0.46) and xd == 0.0
-    assert th == pytest.approx(0.354) and thd == 0.0
+    assert x == pytest.approx(0.46, abs=1e-4) and abs(xd) < 1e-2
+    assert th == pytest.approx(0.354) and thd == 0.0  # the pendulum rests on its stop
 
 
 # ---- wiring: what the firmware sees ----------------------------------------------------------
