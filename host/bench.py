@@ -371,8 +371,13 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def _add_sim(sub, shared):
+    from . import cli_sim
+    cli_sim.register(sub, shared)
+
+
 COMMANDS: dict[str, Callable] = {"gains": _add_gains, "models": _add_models, "params": _add_params,
-                                 "reproduce": _add_reproduce}
+                                 "reproduce": _add_reproduce, "sim": _add_sim}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -48,6 +48,10 @@ def register(sub, shared) -> None:
                    help="disturbance on the cart: FORCE newtons for DURATION s starting at AT s (repeatable)")
     p.add_argument("--actuator-gain", type=float, default=1.0,
                    help="scale of the real actuator relative to the nominal 30 N full scale (default 1)")
+    p.add_argument("--coulomb", type=float, metavar="N",
+                   help="cart Coulomb friction [N] (default: the model's; seed 001's rig has 2.53)")
+    p.add_argument("--static-friction", type=float, default=0.0, metavar="N",
+                   help="cart breakaway force at rest [N] (default 0; seed 001's rig has 2.28)")
     p.add_argument("--vfd-tau", type=float, default=0.0, metavar="S",
                    help="model the VFD: cart speed follows the command with this lag [s] (default: force actuator)")
     p.add_argument("--eeprom", type=Path, metavar="FILE", help="persist the board's EEPROM in FILE")
@@ -59,7 +63,10 @@ def cmd_sim(args) -> int:
     from .bench import UserError
     from .sim_plant import PlantConfig, SimBoard, serve_pty
     try:
-        cfg = PlantConfig.from_model(args.model, angle_noise=args.noise, seed=args.seed, vfd_tau=args.vfd_tau)
+        cfg = PlantConfig.from_model(args.model, angle_noise=args.noise, seed=args.seed, vfd_tau=args.vfd_tau,
+                                     static_friction=args.static_friction)
+        if args.coulomb is not None:
+            cfg.coulomb = args.coulomb
     except (ModelError, ValueError) as e:
         raise UserError(str(e)) from None
     cfg.actuator_full_scale *= args.actuator_gain
