@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import select
+import socket
 import threading
 import time
 import tty
@@ -23,20 +24,34 @@ def gray(code: int) -> int:
 
 
 class InProcBoard:
-    def __init__(self, tick_s: float = 0.01, code: int = 152, eeprom: bytes | None = None):
-        self.core = CoreLib()
-        if eeprom is not None:
-            self.core.load_eeprom(eeprom)
-        self.core.init()
+    def __init__(self, tick_s: float = 0.01, code: int = 152, eeprom: bytes | None = None,
+                 transport: str = "pty", sim=None):
+        """transport "pty" (self.path is the slave's path) or "socket" (self.url is socket://...).
+        sim: a host.sim_plant.SimBoard to run instead of the bare core (the plant moves)."""
+        self.sim = sim
+        self.core = sim.core if sim is not None else CoreLib()
+        if sim is None:
+            if eeprom is not None:
+                self.core.load_eeprom(eeprom)
+            self.core.init()
         self.tick_s = tick_s
         self.gray_port = gray(code)
         self.switches = 0
+        self.mangle = None            # callable(bytes) -> bytes applied to what the board sends
         self._lock = threading.Lock()
-        self.master, self.slave = os.openpty()
-        tty.setraw(self.slave)
-        tty.setraw(self.master)
-        os.set_blocking(self.master, False)
-        self.path = os.ttyname(self.slave)
+        self.transport = transport
+        self.slave = None
+        if transport == "pty":
+            self.master, self.slave = os.openpty()
+            tty.setraw(self.slave)
+            tty.setraw(self.master)
+            os.set_blocking(self.master, False)
+            self.path = self.url = os.ttyname(self.slave)
+        else:
+            self._server = socket.create_server(("127.0.0.1", 0))
+            self.url = "socket://127.0.0.1:%d" % self._server.getsockname()[1]
+            self.path = self.url
+            self.master = None
         self._stop = threading.Event()
         self._pending = b""
         self.ticks = 0
@@ -54,43 +69,80 @@ class InProcBoard:
         with self._lock:
             return fn(self.core, *args)
 
+    def _read(self) -> bytes:
+        try:
+            if self.transport == "pty":
+                return os.read(self.master, 4096)
+            return self.master.recv(4096)
+        except (BlockingIOError, OSError):
+            return b""
+
+    def _write(self, data: bytes) -> int:
+        try:
+            if self.transport == "pty":
+                return os.write(self.master, data)
+            return self.master.send(data)
+        except (BlockingIOError, OSError):
+            return 0
+
     def _run(self) -> None:
+        if self.transport == "socket":
+            self._server.settimeout(0.1)
+            while not self._stop.is_set():
+                try:
+                    self.master, _ = self._server.accept()
+                    self.master.setblocking(False)
+                    break
+                except socket.timeout:
+                    continue
+            else:
+                return
         next_tick = time.monotonic()
         while not self._stop.is_set():
             timeout = max(0.0, next_tick - time.monotonic())
             r, _, _ = select.select([self.master], [], [], timeout)
             if r:
-                try:
-                    data = os.read(self.master, 4096)
-                except (BlockingIOError, OSError):
-                    data = b""
+                data = self._read()
                 if data:
                     with self._lock:
-                        self.core.rx(data)
+                        if self.sim is not None:
+                            self.sim.write(data)
+                        else:
+                            self.core.rx(data)
             if time.monotonic() >= next_tick:
                 next_tick += self.tick_s
                 with self._lock:
-                    self.core.tick(self.gray_port, self.switches)
+                    if self.sim is not None:
+                        self.sim.tick()
+                        out = self.sim.read()
+                    else:
+                        self.core.tick(self.gray_port, self.switches)
+                        out = self.core.tx(BYTES_PER_TICK) if not self._pending else b""
                     self.ticks += 1
-                    if not self._pending:
-                        self._pending = self.core.tx(BYTES_PER_TICK)
+                    if out and self.mangle is not None:
+                        out = self.mangle(out)
+                    self._pending += out
                 if self._pending:
-                    try:
-                        n = os.write(self.master, self._pending)
-                        self._pending = self._pending[n:]
-                    except (BlockingIOError, OSError):
-                        pass
+                    n = self._write(self._pending)
+                    self._pending = self._pending[n:]
                 if time.monotonic() - next_tick > 0.5:    # fell far behind (debugger, load)
                     next_tick = time.monotonic()
 
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=2)
-        for fd in (self.master, self.slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+        if self.transport == "pty":
+            for fd in (self.master, self.slave):
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        else:
+            for s in (self.master, self._server):
+                try:
+                    s.close()
+                except (OSError, AttributeError):
+                    pass
 
     def __enter__(self):
         return self.start()
