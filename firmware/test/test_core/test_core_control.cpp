@@ -1,0 +1,307 @@
+/* Control law and estimators in RUNNING, against values computed by hand / in double here. */
+#include "core_rig.h"
+
+using namespace rig;
+using tu::bytes;
+
+static const double T = 0.01;
+static const double RPC = 0.0046927; /* theta_rad_per_count set by hand_params */
+static const double MPC = 5e-5;      /* x_m_per_count */
+static const double K[4] = {-10, -2, -100, -5};
+
+static double theta_of(int code) { return (code - 152.5) * RPC; }
+
+/* exact DAC code before rounding */
+static double code_exact(double u, double fs = 30.0) { return fabs(u) / fs * 4095.0; }
+
+static void expect_code(const Rig &r, double u, const char *what, double fs = 30.0) {
+    double c = code_exact(u, fs);
+    EXPECT_LE(fabs(r.out.dac_code - c), 1.0) << what << ": code " << r.out.dac_code << " exact " << c;
+    EXPECT_TRUE(r.out.dac_code == (uint16_t)floor(c) || r.out.dac_code == (uint16_t)floor(c + 0.5)) << what;
+    EXPECT_EQ(r.out.dac_word, 0x3000 | r.out.dac_code) << what;
+}
+
+class Control : public Core {};
+
+TEST_F(Control, FiniteDifferenceHandComputed) {
+    hand_params(0);
+    r.set_code(153);
+    r.tick();
+    run();
+    r.tick(); /* steady: both velocities 0 */
+    EXPECT_NEAR(r.snap.xdot, 0.0, 1e-6);
+    EXPECT_NEAR(r.snap.thetadot, 0.0, 1e-6);
+    /* u = -K x at theta = +0.5 count: 100 * 0.00234635 = 0.234635 N */
+    EXPECT_NEAR(r.snap.u, 0.234635, 1e-4);
+    EXPECT_EQ(r.out.dac_code, 32); /* 0.234635 / 30 * 4095 = 32.03 */
+    EXPECT_EQ(r.out.direction, 1);
+    EXPECT_EQ(r.out.drive_enable, 1);
+
+    /* step 1: cart +40 counts, code 153 -> 155
+     * x = 0.002, xdot = 0.2, theta = 0.01173175, thetadot = (0.01173175 - 0.00234635) / 0.01 = 0.93854
+     * u = 10*0.002 + 2*0.2 + 100*0.01173175 + 5*0.93854 = 6.285875 N -> code 858.02 */
+    r.move(40);
+    r.set_code(155);
+    r.tick();
+    EXPECT_NEAR(r.snap.x, 0.002, 1e-6);
+    EXPECT_NEAR(r.snap.xdot, 0.2, 1e-4);
+    EXPECT_NEAR(r.snap.theta, 0.01173175, 1e-6);
+    EXPECT_NEAR(r.snap.thetadot, 0.93854, 1e-4);
+    EXPECT_NEAR(r.snap.u, 6.285875, 1e-3);
+    EXPECT_EQ(r.out.dac_code, 858);
+    EXPECT_EQ(r.out.dac_word, 0x3000 | 858);
+    EXPECT_EQ(r.out.direction, 1);
+    EXPECT_EQ(r.out.drive_enable, 1);
+    EXPECT_EQ(r.snap.quad_count, 40);
+
+    /* step 2: cart -100 counts (to -60), code 150
+     * x = -0.003, xdot = -0.5, theta = -0.01173175, thetadot = -2.34635
+     * u = -0.03 - 1.0 - 1.173175 - 11.73175 = -13.934925 N -> code 1902.12, direction 0 */
+    r.move(-100);
+    r.set_code(150);
+    r.tick();
+    EXPECT_NEAR(r.snap.x, -0.003, 1e-6);
+    EXPECT_NEAR(r.snap.xdot, -0.5, 1e-4);
+    EXPECT_NEAR(r.snap.thetadot, -2.34635, 1e-4);
+    EXPECT_NEAR(r.snap.u, -13.934925, 1e-3);
+    EXPECT_EQ(r.out.dac_code, 1902);
+    EXPECT_EQ(r.out.direction, 0);
+
+    /* step 3: saturation at u_max = 20 (LIVE): cart +200 (to 140), code 160
+     * x = 0.007, xdot = 1.0, theta = 0.03519525, thetadot = 4.6927
+     * u = 0.07 + 2 + 3.519525 + 23.4635 = 29.053 -> 20 N -> code 2730 */
+    r.set_f(PID_u_max, 20.0f);
+    r.move(200);
+    r.set_code(160);
+    r.tick();
+    EXPECT_NEAR(r.snap.u, 20.0, 1e-5);
+    EXPECT_EQ(r.out.dac_code, 2730);
+    EXPECT_EQ(r.out.direction, 1);
+}
+
+TEST_F(Control, FiniteDifferenceWithAllSignsInverted) {
+    hand_params(0);
+    r.ack(MSG_SET_PARAM, cat({Rig::pair_u(PID_x_invert, 1), Rig::pair_u(PID_theta_invert, 1), Rig::pair_u(PID_dir_invert, 1)}));
+    r.set_code(153);
+    r.tick();
+    run();
+    r.tick();
+    r.move(40);
+    r.set_code(155);
+    r.tick();
+    /* every state component flips: u = -6.285875, code 858, direction from u < 0 is 0, inverted 1 */
+    EXPECT_NEAR(r.snap.x, -0.002, 1e-6);
+    EXPECT_NEAR(r.snap.xdot, -0.2, 1e-4);
+    EXPECT_NEAR(r.snap.theta, -0.01173175, 1e-6);
+    EXPECT_NEAR(r.snap.thetadot, -0.93854, 1e-4);
+    EXPECT_NEAR(r.snap.u, -6.285875, 1e-3);
+    EXPECT_EQ(r.out.dac_code, 858);
+    EXPECT_EQ(r.out.direction, 1);
+}
+
+TEST_F(Control, DeadBandInRunning) {
+    hand_params(0);
+    r.set_f(PID_u_deadband, 7.0f); /* LIVE */
+    r.set_code(153);
+    r.tick();
+    run();
+    r.tick();
+    r.move(40);
+    r.set_code(155);
+    r.tick(); /* |u| = 6.29 < 7 */
+    EXPECT_EQ(r.out.dac_code, 0);
+    r.move(-100);
+    r.set_code(150);
+    r.tick(); /* |u| = 13.93 */
+    EXPECT_EQ(r.out.dac_code, 1902);
+}
+
+TEST_F(Control, GainChangeWhileRunningTakesEffectNextTick) {
+    hand_params(0);
+    r.set_code(155);
+    r.tick();
+    run();
+    r.tick(); /* steady at theta = 0.01173175: u = 1.173175 */
+    EXPECT_NEAR(r.snap.u, 1.173175, 1e-4);
+    r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_theta, -200.0f), Rig::pair_f(PID_k_x, -1.0f)}));
+    r.tick();
+    EXPECT_NEAR(r.snap.u, 2.34635, 1e-4);
+}
+
+/* The documented current-estimator form, in double:
+ *   x_hat_k = x_bar_k + L (y_k - C x_bar_k);  u_k = sat(-K x_hat_k);  x_bar_k+1 = A x_hat_k + B u_k
+ * with x_bar = (x, 0, theta, 0) on the tick ARMED -> RUNNING. */
+struct Obs {
+    double A[4][4], B[4], L[4][2];
+    double xbar[4];
+    double xhat[4], u;
+    double umax = 30;
+    void start(double x, double th) {
+        xbar[0] = x;
+        xbar[1] = 0;
+        xbar[2] = th;
+        xbar[3] = 0;
+    }
+    void step(double x, double th) {
+        double e0 = x - xbar[0], e1 = th - xbar[2];
+        for (int i = 0; i < 4; i++) xhat[i] = xbar[i] + L[i][0] * e0 + L[i][1] * e1;
+        u = 0;
+        for (int i = 0; i < 4; i++) u -= K[i] * xhat[i];
+        if (u > umax) u = umax;
+        if (u < -umax) u = -umax;
+        for (int i = 0; i < 4; i++) {
+            xbar[i] = B[i] * u;
+            for (int j = 0; j < 4; j++) xbar[i] += A[i][j] * xhat[j];
+        }
+    }
+};
+
+static void set_observer(Core *c, Rig &r, const Obs &o) {
+    bytes a, b;
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) {
+            bytes p = Rig::pair_f((uint8_t)(PID_obs_a00 + 4 * i + j), (float)o.A[i][j]);
+            (i < 2 ? a : b).insert((i < 2 ? a : b).end(), p.begin(), p.end());
+        }
+    r.ack(MSG_SET_PARAM, a); /* 8 pairs */
+    r.ack(MSG_SET_PARAM, b);
+    bytes bl;
+    for (int i = 0; i < 4; i++) {
+        bytes p = Rig::pair_f((uint8_t)(PID_obs_b0 + i), (float)o.B[i]);
+        bl.insert(bl.end(), p.begin(), p.end());
+    }
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 2; j++) {
+            bytes p = Rig::pair_f((uint8_t)(PID_obs_l00 + 2 * i + j), (float)o.L[i][j]);
+            bl.insert(bl.end(), p.begin(), p.end());
+        }
+    ASSERT_EQ(bl.size(), 60u);
+    r.ack(MSG_SET_PARAM, bl); /* 12 pairs */
+    (void)c;
+}
+
+static void run_observer_sequence(Rig &r, Obs &o) {
+    /* (count, code) per tick; the first is the ARMED -> RUNNING tick */
+    const int meas[][2] = {{0, 153}, {40, 155}, {100, 154}, {60, 150}, {60, 150}, {-20, 149}};
+    int count = 0;
+    for (size_t k = 0; k < sizeof meas / sizeof meas[0]; k++) {
+        r.move(meas[k][0] - count);
+        count = meas[k][0];
+        r.set_code((uint8_t)meas[k][1]);
+        double x = count * MPC, th = theta_of(meas[k][1]);
+        if (k == 0) {
+            r.ack(MSG_ARM);
+            o.start(x, th);
+        }
+        r.tick();
+        o.step(x, th);
+        ASSERT_EQ(r.state(), STATE_RUNNING) << "tick " << k;
+        const float got[4] = {r.snap.x, r.snap.xdot, r.snap.theta, r.snap.thetadot};
+        for (int i = 0; i < 4; i++)
+            EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
+        EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
+        expect_code(r, o.u, "observer");
+        EXPECT_EQ(r.out.direction, o.u > 0 ? 1 : 0) << "tick " << k;
+    }
+}
+
+TEST_F(Control, ObserverHandMatricesOneStepAtATime) {
+    hand_params(1);
+    Obs o;
+    const double A[4][4] = {{1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
+    const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
+    const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
+    memcpy(o.A, A, sizeof A);
+    memcpy(o.B, B, sizeof B);
+    memcpy(o.L, L, sizeof L);
+    /* the float values the board holds */
+    for (auto &row : o.A)
+        for (double &v : row) v = (float)v;
+    for (double &v : o.B) v = (float)v;
+    for (auto &row : o.L)
+        for (double &v : row) v = (float)v;
+    set_observer(this, r, o);
+    r.set_code(153);
+    r.tick();
+    run_observer_sequence(r, o);
+}
+
+TEST_F(Control, ObserverHandSecondTickByHand) {
+    /* A = I, B = 0, L = diag-like: one correction step written out by hand.
+     * Tick 0 (transition): x_bar = (0, 0, 0.00234635, 0), x_hat = x_bar, u = 100*0.00234635 = 0.234635,
+     *   x_bar1 = A x_hat + B u = x_hat.
+     * Tick 1: y = (0.002, 0.01173175); innovation e = (0.002, 0.0093854)
+     *   L = [[0.5,0],[10,0],[0,0.5],[0,20]] -> x_hat = (0.001, 0.02, 0.00703905, 0.187708)
+     *   u = 10*0.001 + 2*0.02 + 100*0.00703905 + 5*0.187708 = 0.01 + 0.04 + 0.703905 + 0.93854 = 1.692445 */
+    hand_params(1);
+    Obs o{};
+    o.umax = 30;
+    for (int i = 0; i < 4; i++) o.A[i][i] = 1;
+    o.L[0][0] = 0.5;
+    o.L[1][0] = 10;
+    o.L[2][1] = 0.5;
+    o.L[3][1] = 20;
+    set_observer(this, r, o);
+    r.set_code(153);
+    r.tick();
+    r.ack(MSG_ARM);
+    r.tick();
+    ASSERT_EQ(r.state(), STATE_RUNNING);
+    EXPECT_NEAR(r.snap.x, 0.0, 1e-9);
+    EXPECT_NEAR(r.snap.xdot, 0.0, 1e-9);
+    EXPECT_NEAR(r.snap.theta, 0.00234635, 1e-7);
+    EXPECT_NEAR(r.snap.thetadot, 0.0, 1e-9);
+    EXPECT_NEAR(r.snap.u, 0.234635, 1e-5);
+    r.move(40);
+    r.set_code(155);
+    r.tick();
+    EXPECT_NEAR(r.snap.x, 0.001, 1e-7);
+    EXPECT_NEAR(r.snap.xdot, 0.02, 1e-6);
+    EXPECT_NEAR(r.snap.theta, 0.00703905, 1e-7);
+    EXPECT_NEAR(r.snap.thetadot, 0.187708, 1e-5);
+    EXPECT_NEAR(r.snap.u, 1.692445, 1e-4);
+    EXPECT_EQ(r.out.dac_code, 231); /* 1.692445 / 30 * 4095 = 231.02 */
+}
+
+TEST_F(Control, ObserverWithTheTableDefaultMatrices) {
+    /* the shipped observer (A, B, L from param_table.def, parsed here), hand gains */
+    hand_params(1);
+    std::vector<tu::def_row> rows = tu::load_def();
+    Obs o;
+    auto val = [&](int id) {
+        for (const auto &d : rows)
+            if (d.id == id) return (double)d.def;
+        ADD_FAILURE() << "no id " << id;
+        return 0.0;
+    };
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 4; j++) o.A[i][j] = val(PID_obs_a00 + 4 * i + j);
+    for (int i = 0; i < 4; i++) o.B[i] = val(PID_obs_b0 + i);
+    for (int i = 0; i < 4; i++)
+        for (int j = 0; j < 2; j++) o.L[i][j] = val(PID_obs_l00 + 2 * i + j);
+    r.set_code(153);
+    r.tick();
+    run_observer_sequence(r, o);
+}
+
+TEST_F(Control, ObserverSaturatedUFedBack) {
+    hand_params(1);
+    r.set_f(PID_u_max, 1.0f);
+    Obs o;
+    o.umax = 1.0;
+    const double A[4][4] = {{1, 0.01, 0, 0}, {0, 1, 0.05, 0}, {0, 0, 1, 0.01}, {0, 0, 0.2, 1}};
+    const double B[4] = {0.001, 0.1, -0.001, -0.2};
+    const double L[4][2] = {{0.3, 0}, {1, 0}, {0, 0.4}, {0, 2}};
+    memcpy(o.A, A, sizeof A);
+    memcpy(o.B, B, sizeof B);
+    memcpy(o.L, L, sizeof L);
+    for (auto &row : o.A)
+        for (double &v : row) v = (float)v;
+    for (double &v : o.B) v = (float)v;
+    for (auto &row : o.L)
+        for (double &v : row) v = (float)v;
+    set_observer(this, r, o);
+    r.set_code(153);
+    r.tick();
+    run_observer_sequence(r, o);
+}
