@@ -11,6 +11,8 @@
 #include <string>
 #include <vector>
 
+#include "test_util.h"
+
 namespace tu {
 
 struct def_row {
@@ -26,6 +28,8 @@ inline std::string def_path() {
     std::string f = __FILE__;
     size_t s = f.find_last_of('/');
     if (s != std::string::npos) c.push_back(f.substr(0, s) + "/../../src/param_table.def");
+    std::string fw = firmware_dir_from_exe();
+    if (!fw.empty()) c.push_back(fw + "/src/param_table.def");
     c.push_back("src/param_table.def");
     c.push_back("firmware/src/param_table.def");
     for (const std::string &p : c) {

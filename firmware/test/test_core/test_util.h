@@ -9,6 +9,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <string>
@@ -172,15 +173,30 @@ struct golden {
     bytes payload, framed;
 };
 
+/* The firmware/ directory found from the test program's own path: PlatformIO builds it as
+ * firmware/.pio/build/<env>/program (native only; "" when unknown). */
+inline std::string firmware_dir_from_exe() {
+    char buf[4096];
+    ssize_t n = readlink("/proc/self/exe", buf, sizeof buf - 1);
+    if (n <= 0) return "";
+    buf[n] = 0;
+    std::string p = buf;
+    size_t k = p.rfind("/.pio/");
+    return k == std::string::npos ? "" : p.substr(0, k);
+}
+
 /* Finds firmware/test/golden_frames.txt: $GOLDEN_FRAMES, then next to this source file's
  * directory (__FILE__ is test/test_core/x.cpp as the compiler was given it; PlatformIO passes
- * absolute paths), then relative to the usual working directories. */
+ * paths relative to firmware/, the directory it runs the program in, plain g++ the path as
+ * typed), then from the program's own location, then relative to the usual working directories. */
 inline std::string golden_path() {
     std::vector<std::string> c;
     if (const char *e = getenv("GOLDEN_FRAMES")) c.push_back(e);
     std::string f = __FILE__;
     size_t s = f.find_last_of('/');
     if (s != std::string::npos) c.push_back(f.substr(0, s) + "/../golden_frames.txt");
+    std::string fw = firmware_dir_from_exe();
+    if (!fw.empty()) c.push_back(fw + "/test/golden_frames.txt");
     c.push_back("test/golden_frames.txt");
     c.push_back("firmware/test/golden_frames.txt");
     c.push_back("../test/golden_frames.txt");
