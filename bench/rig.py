@@ -1,0 +1,124 @@
+"""Drive a :class:`host.sim_plant.SimBoard` over its serial protocol, in lockstep.
+
+Everything the benchmark does to the board goes through the wire protocol
+(CLEAR_FAULT, SET_PARAM, ARM), exactly as a host would; measurements come from
+the plant's true state (``board.plant.state``) and the core's snapshot.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from host import protocol as pr
+from host.sim_plant import PlantConfig, SimBoard, STATE_RUNNING
+
+TICK_S = 0.01
+
+# Benchmark limits: the ones the issue names (pendulum window ±20.3°, rail ±0.46 m).
+THETA_LIMIT = 0.354
+X_LIMIT = 0.46
+
+# Supervisor settings used on every bench run.  The supervisor's own limits are set to
+# their maxima so that the bench, not a soft limit, decides "fell"; the rail-end switches
+# (closing at 0.45 m in the simulator) still latch LIMIT_SWITCH, which counts as a failure.
+BENCH_SUPERVISOR = {"angle_limit": 0.354, "cart_soft_limit": 0.46}
+
+
+class BoardError(RuntimeError):
+    pass
+
+
+class Link:
+    """A host on the simulated board's UART: send a command, tick until its reply."""
+
+    def __init__(self, board: SimBoard):
+        self.board = board
+        self.dec = pr.StreamDecoder()
+        self.seq = 0
+
+    def command(self, msg: pr.Message, max_ticks: int = 20):
+        self.seq = (self.seq + 1) & 0xFF
+        self.board.write(pr.encode(msg, self.seq))
+        for _ in range(max_ticks):
+            self.board.tick()
+            for fr in self.dec.feed(self.board.read()):
+                if fr.seq == self.seq and fr.type >= 0x80 and fr.type != pr.MSG["TELEMETRY"]:
+                    return pr.parse(fr)
+        raise BoardError(f"no reply to {msg.name}")
+
+    def ok(self, msg: pr.Message):
+        r = self.command(msg)
+        if isinstance(r, pr.Nack):
+            raise BoardError(r.describe())
+        return r
+
+    def set_params(self, values: dict):
+        items = list(values.items())
+        # parameters tied by a cross rule must travel in one frame: put them first
+        tied = ("u_max", "u_full_scale", "capture_window", "angle_limit")
+        items.sort(key=lambda kv: 0 if kv[0] in tied else 1)
+        for chunk in pr.chunk_pairs(items):
+            self.ok(pr.SetParam.from_values(chunk))
+
+
+def plant_config(model: str = "seed002", angle_noise: float = 0.0, seed: int = 0, **overrides) -> PlantConfig:
+    return PlantConfig.from_model(model, angle_noise=angle_noise, seed=seed, **overrides)
+
+
+def start(cfg: PlantConfig, params: dict, theta0: float, capture_window: float = 0.05) -> tuple[SimBoard, Link]:
+    """Boot a board, clear the blank-EEPROM fault, load `params`, arm it with the pendulum held
+    at theta0 and tick until RUNNING (the simulated hand lets go at that tick)."""
+    board = SimBoard(cfg, theta0=theta0, hold=True)
+    link = Link(board)
+    board.tick()                  # one sample first: before it the core has no valid angle
+    link.ok(pr.ClearFault())
+    values = dict(BENCH_SUPERVISOR)
+    values.update({"capture_window": capture_window, "capture_ticks": 1})
+    values.update(params)
+    link.set_params(values)
+    link.ok(pr.Arm())
+    for _ in range(50):
+        if board.snapshot().state == STATE_RUNNING:
+            break
+        board.tick()
+    else:
+        raise BoardError(f"did not reach RUNNING (state {board.state_name()})")
+    return board, link
+
+
+@dataclass
+class Trace:
+    t: list = field(default_factory=list)
+    x: list = field(default_factory=list)
+    theta: list = field(default_factory=list)
+    u: list = field(default_factory=list)
+    fell_at: float | None = None
+    fault: str | None = None
+
+
+def run(board: SimBoard, seconds: float, trace: Trace | None = None, t0: float = 0.0,
+        stop_on_fall: bool = True) -> Trace:
+    """Ticks `seconds`, recording the true x, theta and the applied u after every tick."""
+    tr = trace or Trace()
+    n = int(round(seconds / TICK_S))
+    for k in range(n):
+        board.tick()
+        s = board.plant.state
+        snap = board.snapshot()
+        tr.t.append(board.time_s - t0)
+        tr.x.append(s[0])
+        tr.theta.append(s[2])
+        tr.u.append(snap.u if snap.state == STATE_RUNNING else 0.0)
+        if tr.fell_at is None:
+            bad = (abs(s[2]) >= THETA_LIMIT or abs(s[0]) >= X_LIMIT or snap.state != STATE_RUNNING
+                   or not all(math.isfinite(v) for v in s))
+            if bad:
+                tr.fell_at = board.time_s - t0
+                if snap.state != STATE_RUNNING:
+                    from host.sim_plant import FAULT_NAMES
+                    tr.fault = FAULT_NAMES.get(snap.fault, str(snap.fault))
+                else:
+                    tr.fault = "limits"
+                if stop_on_fall:
+                    break
+    return tr
