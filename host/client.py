@@ -71,7 +71,8 @@ class NackError(BoardError):
         self.detail = nack.detail
         p = nack.param
         self.param = p.name if p else None
-        super().__init__((context + ": " if context else "") + nack.describe())
+        prefix = context + ": " if context and context != self.cmd else ""
+        super().__init__(prefix + nack.describe())
 
 
 # ---- port discovery -------------------------------------------------------------------------------
@@ -153,6 +154,7 @@ class Client:
         self.info: P.HelloInfo | None = None
         self.heartbeat_ms = 0
         self.decimation: int | None = None
+        self.last_telemetry_seq: int | None = None
 
     # -- context manager
     def __enter__(self) -> "Client":
@@ -398,6 +400,7 @@ class Client:
                             gap = by_tick
                     st.dropped += gap
                 last_seq = seq
+                self.last_telemetry_seq = seq
                 if st.first_tick is None:
                     st.first_tick = t.tick
                 st.last_tick = t.tick

@@ -1,0 +1,443 @@
+"""The board subcommands of ``pendulum``: hello, status, flash, arm, disarm, stop, clear, zero,
+log, plot, monitor.  :func:`register` adds them to bench.py's subparsers (the COMMANDS pattern).
+
+Every command talks through :class:`host.client.Client`; a board problem (no answer, a NACK, a
+protocol mismatch, no port) becomes one line on stderr with exit code 2 (bench.UserError).
+"""
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import functools
+import json
+import re
+import struct
+import sys
+import time
+
+from . import firmware_defs as fd
+from . import protocol as P
+from .client import RELATED_PARAMS, BoardError, Client, NackError, TelemetryStats
+
+
+def _user_error(text: str):
+    from .bench import UserError      # imported late: bench imports this module
+    return UserError(text)
+
+
+def _board_command(fn):
+    """Turns BoardError / ValueError from the client into bench.UserError."""
+    @functools.wraps(fn)
+    def wrapper(args):
+        try:
+            return fn(args)
+        except BoardError as e:
+            raise _user_error(str(e)) from None
+        except (ValueError, OverflowError) as e:     # ParamFileError, LogFileError, bad values
+            raise _user_error(str(e)) from None
+    return wrapper
+
+
+def _open(args, check: bool = True) -> Client:
+    c = Client(args.port, baud=args.baud, timeout=args.timeout)
+    try:
+        c.hello(check=check, attempts=3)
+    except BaseException:
+        c.close()
+        raise
+    return c
+
+
+def _out(args, obj: dict, text: str | list[str]) -> None:
+    if args.json:
+        print(json.dumps(obj))
+    else:
+        print(text if isinstance(text, str) else "\n".join(text))
+
+
+# ---- hello / status --------------------------------------------------------------------------------
+def hello_dict(info: P.HelloInfo, url: str) -> dict:
+    return {"port": url, "protocol_version": info.protocol_version, "firmware_version": info.firmware_version,
+            "param_table_hash": f"0x{info.param_table_hash:04X}", "host_param_table_hash": f"0x{fd.table_hash():04X}",
+            "param_count": info.param_count, "params_defaulted": info.params_defaulted,
+            "watchdog_reset": info.watchdog_reset, "state": info.state_name, "fault": info.fault_name,
+            "compatible": info.protocol_version == P.PROTOCOL_VERSION and info.param_table_hash == fd.table_hash()}
+
+
+@_board_command
+def cmd_hello(args) -> int:
+    with _open(args, check=False) as c:
+        d = hello_dict(c.info, c.url)
+    text = [f"board on {d['port']}: firmware {d['firmware_version']}, protocol {d['protocol_version']} "
+            f"(host {P.PROTOCOL_VERSION})",
+            f"parameter table {d['param_table_hash']} ({d['param_count']} parameters; host {d['host_param_table_hash']})"
+            + ("" if d["compatible"] else "  -- MISMATCH: this host refuses to work with the board"),
+            f"state {d['state']}, fault {d['fault']}"
+            + (", parameters defaulted at boot" if d["params_defaulted"] else "")
+            + (", previous run ended in a watchdog reset" if d["watchdog_reset"] else "")]
+    _out(args, d, text)
+    return 0 if d["compatible"] else 2
+
+
+def status_dict(s: P.Status) -> dict:
+    d = {f: getattr(s, f) for f in s.__dataclass_fields__}
+    d.update(state=s.state_name, fault=s.fault_name, faults_since_clear=P.fault_mask_names(s.fault_mask),
+             flag_names=P.flag_names(s.flags), uptime_s=round(s.tick * 0.01, 2))
+    return d
+
+
+@_board_command
+def cmd_status(args) -> int:
+    with _open(args) as c:
+        s = c.status()
+        d = status_dict(s)
+        d["firmware_version"] = c.info.firmware_version
+        d["port"] = c.url
+    rows = [("state", d["state"]), ("fault", d["fault"] + (f" (since clear: {', '.join(d['faults_since_clear'])})"
+                                                          if d["faults_since_clear"] else "")),
+            ("flags", ", ".join(d["flag_names"]) or "-"), ("uptime", f"{d['uptime_s']} s ({s.tick} ticks)"),
+            ("heartbeat", f"{s.heartbeat_timeout_ms} ms" if s.heartbeat_timeout_ms else "off"),
+            ("telemetry", f"every {s.telemetry_decimation} ticks" if s.telemetry_decimation else "off"),
+            ("cart count", s.quad_count),
+            ("step time", f"{s.step_us} us (max {s.step_us_max} us), overruns {s.overruns}"),
+            ("rx", f"ok {s.rx_ok}, crc {s.rx_crc_errors}, cobs {s.rx_cobs_errors}, overflow {s.rx_overflows}, "
+                   f"short {s.rx_too_short}"),
+            ("tx", f"nacks {s.nacks_sent}, dropped {s.tx_dropped}"), ("quad illegal", s.quad_illegal)]
+    _out(args, d, [f"board on {d['port']} (firmware {d['firmware_version']})"]
+         + [f"  {k:<13} {v}" for k, v in rows])
+    return 0
+
+
+# ---- flash -------------------------------------------------------------------------------------------
+def _same(p: fd.Param, want, got) -> bool:
+    if p.is_integer:
+        return int(want) == int(got)
+    return struct.pack("<f", float(want)) == struct.pack("<f", float(got))
+
+
+def flash(c: Client, values: dict, save: bool = False) -> dict:
+    """Uploads values (name -> number), reads every one back and compares (float32 bits).
+    Nothing changes when the board refuses any value. Returns a report dict."""
+    st = c.status()
+    if st.state_name in ("ARMED", "RUNNING"):
+        raise _user_error(f"the board is {st.state_name}: disarm it first (pendulum disarm)")
+    table = fd.params_by_name()
+    before = c.get_params(values)
+    try:
+        frames = c.set_params(values, rollback=True)
+    except NackError as e:
+        why = re.sub(r"\s*\(detail = [^)]*\)", "", P.ERR_DESCRIPTION.get(e.nack.error, e.error))
+        name = e.param or f"id {e.detail}"
+        value = values.get(e.param, "?") if e.param else "?"
+        if e.error == "PARAMS_INVALID" and e.param:
+            for group in RELATED_PARAMS:
+                if e.param in group:
+                    others = [n for n in group if n != e.param]
+                    vals = {n: values.get(n, before.get(n)) for n in others}
+                    missing = [n for n in others if n not in values]
+                    if missing:
+                        vals.update(c.get_params(missing))
+                    why += "; it must agree with " + ", ".join(
+                        f"{n} = {vals[n]:g}" + ("" if n in values else " (board's value)") for n in others)
+        raise _user_error(f"the board refused parameter {name} = {value}: {e.error} ({why}); "
+                          "nothing was applied") from None
+    after = c.get_params(values)
+    bad = [n for n in values if not _same(table[n], values[n], after[n])]
+    if bad:
+        raise _user_error("read-back differs for " + ", ".join(f"{n} (sent {values[n]!r}, board has {after[n]!r})"
+                                                                for n in bad))
+    if save:
+        c.save()
+    changed = {n: [before[n], after[n]] for n in values if not _same(table[n], before[n], after[n])}
+    return {"port": c.url, "written": len(values), "frames": frames, "verified": True, "saved": save,
+            "changed": changed}
+
+
+@_board_command
+def cmd_flash(args) -> int:
+    from . import paramfile
+    values = paramfile.read(args.params)
+    if not values:
+        raise _user_error(f"{args.params}: no parameters")
+    with _open(args) as c:
+        rep = flash(c, values, save=args.save)
+    rep["file"] = args.params
+    text = [f"flashed {rep['written']} parameters from {args.params} to {rep['port']} in {rep['frames']} frame(s); "
+            f"all read back identical; {len(rep['changed'])} changed"]
+    if args.verbose:
+        text += [f"  {n}: {a!r} -> {b!r}" for n, (a, b) in rep["changed"].items()]
+    text.append("saved to EEPROM" if rep["saved"] else "not saved: RAM only until power-off (add --save)")
+    _out(args, rep, text)
+    return 0
+
+
+# ---- arm / disarm / stop / clear / zero ------------------------------------------------------------------
+_ACTIONS = {"arm": ("arm", "IDLE -> ARMED: the loop closes once the pendulum is held upright in the capture window"),
+            "disarm": ("disarm", "ARMED/RUNNING -> IDLE, drive off"),
+            "stop": ("stop", "emergency stop: drive off, FAULT STOP_REQUESTED (pendulum clear to acknowledge)"),
+            "clear": ("clear_fault", "clear a latched fault (FAULT -> IDLE)"),
+            "zero": ("zero_cart", "the cart's current position becomes x = 0 (IDLE/FAULT)")}
+
+
+def _action(name):
+    method = _ACTIONS[name][0]
+
+    @_board_command
+    def cmd(args) -> int:
+        with _open(args) as c:
+            getattr(c, method)()
+            s = c.status()
+        d = {"command": name, "ok": True, "state": s.state_name, "fault": s.fault_name}
+        _out(args, d, f"{name}: ok; state {s.state_name}" + (f", fault {s.fault_name}" if s.fault else ""))
+        return 0
+    return cmd
+
+
+# ---- log ------------------------------------------------------------------------------------------------------
+class _Bar:
+    """A one-line progress bar on stderr (only when stderr is a terminal, or forced)."""
+
+    def __init__(self, total: float, enabled: bool):
+        self.total, self.enabled, self._last = total, enabled, 0.0
+
+    def update(self, done: float, extra: str = "", force: bool = False) -> None:
+        now = time.monotonic()
+        if not self.enabled or (not force and now - self._last < 0.2):
+            return
+        self._last = now
+        frac = min(1.0, done / self.total) if self.total else 1.0
+        n = int(frac * 30)
+        sys.stderr.write(f"\r[{'#' * n}{'.' * (30 - n)}] {done:6.1f}/{self.total:g} s {extra}   ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def record(c: Client, out: str, duration: float, decimation: int = 1, progress: bool = False) -> dict:
+    """Logs telemetry for duration seconds to the CSV out; returns the summary."""
+    from .logfile import LogWriter
+    params = c.get_params()
+    st = c.status()
+    if st.heartbeat_timeout_ms:
+        c.heartbeat_ms = st.heartbeat_timeout_ms    # keep the board's heartbeat fed while we log
+    info = c.info
+    meta = {"start_time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "port": c.url, "firmware_version": info.firmware_version, "protocol_version": info.protocol_version,
+            "param_table_hash": f"0x{info.param_table_hash:04X}", "param_count": info.param_count,
+            "boot_flags": info.boot_flags, "state_at_start": st.state_name, "fault_at_start": st.fault_name,
+            "telemetry_decimation": decimation, "tick_s": 0.01, "duration_s": duration,
+            "state_order": "x, xdot, theta, thetadot (SI); u = -K x",
+            "gains_K": ", ".join(f"{params[k]:.7g}" for k in ("k_x", "k_xdot", "k_theta", "k_thetadot"))}
+    stats = TelemetryStats()
+    bar = _Bar(duration, progress)
+    peak_theta = peak_x = 0.0
+    w = LogWriter(out, meta, params)
+    t_end = time.monotonic() + duration
+    try:
+        c.telemetry(decimation)
+        t0 = time.monotonic()
+        for t in c.telemetry_frames(duration=duration, stats=stats):
+            w.write(t, c.last_telemetry_seq)
+            peak_theta = max(peak_theta, abs(t.theta))
+            peak_x = max(peak_x, abs(t.x))
+            bar.update(time.monotonic() - t0, f"{stats.received} frames, dropped {stats.dropped}, "
+                                              f"state {t.state_name}")
+        bar.update(duration, f"{stats.received} frames, dropped {stats.dropped}", force=True)
+    finally:
+        bar.close()
+        try:
+            c.telemetry(0)
+        except BoardError:
+            pass
+        w.close({"frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted})
+    del t_end
+    ticks = (stats.last_tick - stats.first_tick) if stats.received else 0
+    return {"out": str(out), "frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted,
+            "duration_s": duration, "board_seconds": round(ticks * 0.01, 3), "peak_abs_theta": peak_theta,
+            "peak_abs_x": peak_x, "firmware_version": info.firmware_version}
+
+
+@_board_command
+def cmd_log(args) -> int:
+    if args.duration <= 0:
+        raise _user_error("--duration must be positive")
+    if not 1 <= args.decimation <= 255:
+        raise _user_error("--decimation must be 1..255")
+    with _open(args) as c:
+        rep = record(c, args.out, args.duration, args.decimation,
+                     progress=not args.no_progress and sys.stderr.isatty() and not args.json)
+    _out(args, rep, f"wrote {rep['out']}: {rep['frames']} frames over {rep['board_seconds']} s of board time, "
+                    f"dropped {rep['dropped']}, corrupted {rep['corrupted']}; peak |theta| "
+                    f"{rep['peak_abs_theta']:.4f} rad, peak |x| {rep['peak_abs_x']:.3f} m")
+    return 0
+
+
+# ---- plot ------------------------------------------------------------------------------------------------------
+@_board_command
+def cmd_plot(args) -> int:
+    from .plot import plot
+    out = plot(args.csv, args.out)
+    _out(args, {"csv": args.csv, "out": str(out)}, f"wrote {out}")
+    return 0
+
+
+# ---- monitor -------------------------------------------------------------------------------------------------------
+@_board_command
+def cmd_monitor(args) -> int:
+    with _open(args) as c:
+        st = c.status()
+        if st.heartbeat_timeout_ms:
+            c.heartbeat_ms = st.heartbeat_timeout_ms
+        c.telemetry(args.decimation)
+        stats = TelemetryStats()
+        last_print = 0.0
+        line = ""
+        live = _LivePlot() if args.plot else None
+        try:
+            for t in c.telemetry_frames(duration=args.duration, stats=stats):
+                now = time.monotonic()
+                if live:
+                    live.add(t)
+                if now - last_print < 0.1:
+                    continue
+                last_print = now
+                line = (f"{t.state_name:<7} theta {t.theta:+8.4f} rad  x {t.x:+7.3f} m  u {t.u:+7.2f} N  "
+                        f"fault {t.fault_name:<14} {stats.rate_hz:5.1f} Hz  dropped {stats.dropped}  "
+                        f"corrupt {stats.corrupted}  step {t.step_us} us")
+                if args.json:
+                    print(json.dumps({"tick": t.tick, "state": t.state_name, "theta": t.theta, "x": t.x, "u": t.u,
+                                      "fault": t.fault_name, "rate_hz": round(stats.rate_hz, 2),
+                                      "dropped": stats.dropped}), flush=True)
+                else:
+                    sys.stdout.write("\r" + line)
+                    sys.stdout.flush()
+                if live:
+                    live.draw()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            try:
+                c.telemetry(0)
+            except BoardError:
+                pass
+    if not args.json:
+        print()
+        print(f"{stats.received} frames, dropped {stats.dropped}, corrupted {stats.corrupted}")
+    return 0
+
+
+class _LivePlot:
+    def __init__(self, window: int = 500):
+        import collections
+        import matplotlib.pyplot as plt
+        self.plt = plt
+        plt.ion()
+        self.fig, self.axes = plt.subplots(3, 1, sharex=True)
+        self.data = collections.deque(maxlen=window)
+        self.lines = [ax.plot([], [])[0] for ax in self.axes]
+        for ax, lab in zip(self.axes, ("theta [rad]", "x [m]", "u [N]")):
+            ax.set_ylabel(lab)
+
+    def add(self, t: P.Telemetry) -> None:
+        self.data.append((t.tick * 0.01, t.theta, t.x, t.u))
+
+    def draw(self) -> None:
+        if not self.data:
+            return
+        cols = list(zip(*self.data))
+        for i, (line, ax) in enumerate(zip(self.lines, self.axes)):
+            line.set_data(cols[0], cols[i + 1])
+            ax.relim()
+            ax.autoscale_view()
+        self.plt.pause(0.001)
+
+
+# ---- registration --------------------------------------------------------------------------------------------------
+def _common(p) -> None:
+    p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for each reply (default 1)")
+
+
+def register(sub, shared) -> None:
+    """Adds the board subcommands to bench.py's subparsers (shared: --port, --baud, --json, -v)."""
+    fmt = argparse.RawDescriptionHelpFormatter
+    p = sub.add_parser("hello", parents=[shared], help="identify the board (versions, parameter-table hash)")
+    _common(p)
+    p.set_defaults(handler=cmd_hello)
+
+    p = sub.add_parser("status", parents=[shared], help="the board's supervisor state and counters")
+    _common(p)
+    p.set_defaults(handler=cmd_status)
+
+    p = sub.add_parser("flash", parents=[shared], formatter_class=fmt,
+                       help="upload a parameter file to the board and read it back",
+                       description="Upload a parameter file (pendulum gains --out FILE), read back every value "
+                                   "and compare it bit for bit. Refused while ARMED or RUNNING. If the board "
+                                   "refuses any value, nothing is applied and the parameter is named.",
+                       epilog="example:\n  pendulum gains --out rig.toml && pendulum flash --port /tmp/pendulum "
+                              "rig.toml --save")
+    p.add_argument("params", metavar="PARAMS.toml", help="parameter file (name = value lines)")
+    p.add_argument("--save", action="store_true", help="also write the parameters to EEPROM")
+    _common(p)
+    p.set_defaults(handler=cmd_flash)
+
+    for name, (_, text) in _ACTIONS.items():
+        p = sub.add_parser(name, parents=[shared], help=text)
+        _common(p)
+        p.set_defaults(handler=_action(name))
+
+    p = sub.add_parser("log", parents=[shared], formatter_class=fmt, help="record telemetry to CSV",
+                       description="Record TELEMETRY frames to a CSV whose commented header records the firmware "
+                                   "and protocol versions, the parameter-table hash, every parameter value (gains "
+                                   "included) and the start time. Rows are flushed as they arrive; the dropped-frame "
+                                   "count is reported at the end (and written as the last comment line).",
+                       epilog="example:\n  pendulum log --port /tmp/pendulum --duration 20 --out run.csv")
+    p.add_argument("--duration", type=float, required=True, metavar="S", help="seconds to record")
+    p.add_argument("--out", required=True, metavar="CSV", help="output file")
+    p.add_argument("--decimation", type=int, default=1, metavar="N",
+                   help="one frame every N ticks (default 1 = 100 Hz)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    _common(p)
+    p.set_defaults(handler=cmd_log)
+
+    p = sub.add_parser("plot", parents=[shared], help="plot a telemetry CSV (theta, x, u) to PNG")
+    p.add_argument("csv", metavar="run.csv")
+    p.add_argument("--out", metavar="PNG", help="output image (default: the CSV's name with .png)")
+    p.set_defaults(handler=cmd_plot)
+
+    p = sub.add_parser("monitor", parents=[shared], help="live view of telemetry (Ctrl-C to stop)")
+    p.add_argument("--decimation", type=int, default=5, metavar="N", help="one frame every N ticks (default 5)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    p.add_argument("--plot", action="store_true", help="also a live matplotlib plot")
+    _common(p)
+    p.set_defaults(handler=cmd_monitor)
+
+
+NAMES = ("hello", "status", "flash", *_ACTIONS, "log", "plot", "monitor")
+
+
+def main(argv=None) -> int:
+    """Stand-alone entry (``python -m host.cli_board COMMAND ...``) until bench.py wires register()."""
+    from . import bench
+    shared = bench._shared_parser()
+    parser = argparse.ArgumentParser(prog="python -m host.cli_board")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    register(sub, shared)
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help()
+        return bench.EXIT_USER
+    try:
+        return int(args.handler(args) or 0)
+    except bench.UserError as e:
+        print(f"pendulum {args.command}: error: {e}", file=sys.stderr)
+        return bench.EXIT_USER
+    except KeyboardInterrupt:
+        print(f"pendulum {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,159 @@
+"""Telemetry logs: CSV with a commented header (``pendulum log`` writes, ``pendulum plot`` reads).
+
+    # pendulum telemetry log
+    # start_time: 2025-01-01T12:00:00+00:00
+    # firmware_version: 0.1.0
+    # protocol_version: 1
+    # param_table_hash: 0xEE98
+    # ...
+    # param k_x = -3.1623
+    # ...
+    t_s,tick,state,fault,flags,...
+    0.00,1234,2,0,7,...
+    # end: frames=2000 dropped=0 corrupted=0
+
+Meta lines are ``# key: value``; parameter lines ``# param NAME = VALUE``; every other line
+starting with '#' is a comment. The columns are :data:`COLUMNS`. ``theta_raw`` and ``x_raw``
+are the sensors converted with the logged calibration parameters (the Gray code through
+theta_zero_code, theta_rad_per_count, theta_invert; the count times x_m_per_count, x_invert),
+next to the firmware's estimates ``theta`` and ``x``.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+from . import protocol as P
+
+COLUMNS = ("t_s", "tick", "seq", "state", "fault", "flags", "gray_raw", "gray_code", "theta_raw", "quad_count",
+           "x_raw", "x", "xdot", "theta", "thetadot", "u", "dac_code", "step_us", "overruns", "quad_illegal",
+           "rx_errors")
+TICK_S = 0.01
+
+
+class LogFileError(ValueError):
+    """A log file that cannot be read."""
+
+
+def gray_to_binary(g: int) -> int:
+    b = g
+    b ^= b >> 4
+    b ^= b >> 2
+    b ^= b >> 1
+    return b
+
+
+def raw_angle(gray_raw: int, params: dict) -> float:
+    code = gray_to_binary(gray_raw)
+    th = (code - params.get("theta_zero_code", math.nan)) * params.get("theta_rad_per_count", math.nan)
+    return -th if params.get("theta_invert") else th
+
+
+def raw_position(quad_count: int, params: dict) -> float:
+    x = quad_count * params.get("x_m_per_count", math.nan)
+    return -x if params.get("x_invert") else x
+
+
+def _fmt(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.9g}"
+    return str(v)
+
+
+class LogWriter:
+    """Writes the header at construction, one row per telemetry frame, flushed as it goes."""
+
+    def __init__(self, path: str | Path, meta: dict, params: dict):
+        self.path = Path(path)
+        self.params = dict(params)
+        self._f = open(self.path, "w", newline="")
+        self._w = csv.writer(self._f, lineterminator="\n")
+        self._f.write("# pendulum telemetry log\n")
+        for k, v in meta.items():
+            self._f.write(f"# {k}: {v}\n")
+        for name, v in params.items():
+            self._f.write(f"# param {name} = {_fmt(v)}\n")
+        self._w.writerow(COLUMNS)
+        self._f.flush()
+        self._t0: int | None = None
+        self.rows = 0
+
+    def write(self, t: P.Telemetry, seq: int | str = "") -> None:
+        if self._t0 is None:
+            self._t0 = t.tick
+        row = (round((t.tick - self._t0) * TICK_S, 4), t.tick, seq, t.state, t.fault, t.flags, t.gray_raw,
+               gray_to_binary(t.gray_raw), raw_angle(t.gray_raw, self.params), t.quad_count,
+               raw_position(t.quad_count, self.params), t.x, t.xdot, t.theta, t.thetadot, t.u, t.dac_code,
+               t.step_us, t.overruns, t.quad_illegal, t.rx_errors)
+        self._w.writerow([_fmt(v) for v in row])
+        self._f.flush()
+        self.rows += 1
+
+    def close(self, footer: dict | None = None) -> None:
+        if self._f.closed:
+            return
+        if footer:
+            self._f.write("# end: " + " ".join(f"{k}={v}" for k, v in footer.items()) + "\n")
+        self._f.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _value(text: str):
+    text = text.strip()
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def read(path: str | Path):
+    """(meta, params, columns): meta and params as dicts, columns name -> numpy array."""
+    import numpy as np
+    try:
+        text = Path(path).read_text()
+    except OSError as e:
+        raise LogFileError(f"{path}: cannot read: {e.strerror}") from None
+    meta: dict = {}
+    params: dict = {}
+    body = []
+    for line in text.splitlines():
+        if line.startswith("#"):
+            s = line[1:].strip()
+            if s.startswith("param ") and "=" in s:
+                name, v = s[6:].split("=", 1)
+                params[name.strip()] = _value(v)
+            elif s.startswith("end:"):
+                for kv in s[4:].split():
+                    if "=" in kv:
+                        k, v = kv.split("=", 1)
+                        meta["end_" + k] = _value(v)
+            elif ":" in s:
+                k, v = s.split(":", 1)
+                meta[k.strip()] = v.strip()
+        elif line.strip():
+            body.append(line)
+    if not body:
+        raise LogFileError(f"{path}: no CSV header line (is this a pendulum log?)")
+    rows = list(csv.reader(io.StringIO("\n".join(body))))
+    header, data = rows[0], rows[1:]
+    missing = {"t_s", "theta", "x", "u"} - set(header)
+    if missing:
+        raise LogFileError(f"{path}: columns {sorted(missing)} missing")
+    cols = {}
+    for i, name in enumerate(header):
+        try:
+            cols[name] = np.array([float(r[i]) if r[i] != "" else math.nan for r in data if len(r) == len(header)])
+        except ValueError:
+            raise LogFileError(f"{path}: column {name} is not numeric") from None
+    return meta, params, cols

@@ -1,0 +1,181 @@
+"""The board subcommands (host/cli_board.py) against the firmware core on a pty, driven
+through cli_board.main (the same register() bench.py wires in). No timing assertions."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from host import cli_board, logfile, paramfile
+from host import firmware_defs as fd
+from host import protocol as P
+from host.client import Client
+from inproc_board import InProcBoard
+
+
+def run(capsys, *argv):
+    rc = cli_board.main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+@pytest.fixture
+def board():
+    with InProcBoard() as b:
+        yield b
+
+
+@pytest.fixture
+def simboard():
+    from host.sim_plant import SimBoard
+    with InProcBoard(sim=SimBoard()) as b:
+        yield b
+
+
+def defaults():
+    return {p.name: (int(p.default) if p.is_integer else P.f32(p.default)) for p in fd.load_params()}
+
+
+def board_params(path):
+    with Client(path, timeout=2) as c:
+        c.connect()
+        return c.get_params()
+
+
+def test_hello_and_status_json(capsys, board):
+    rc, out, _ = run(capsys, "hello", "--port", board.path, "--json")
+    d = json.loads(out)
+    assert rc == 0 and d["compatible"] and d["param_table_hash"] == f"0x{fd.table_hash():04X}"
+    assert d["state"] == "FAULT" and d["fault"] == "PARAMS_INVALID" and d["params_defaulted"]
+    rc, out, _ = run(capsys, "status", "--port", board.path, "--json")
+    d = json.loads(out)
+    assert rc == 0 and d["state"] == "FAULT" and "PARAMS_INVALID" in d["faults_since_clear"]
+    rc, out, _ = run(capsys, "status", "--port", board.path)
+    assert rc == 0 and "state" in out and "FAULT" in out
+
+
+def test_actions(capsys, board):
+    rc, out, _ = run(capsys, "clear", "--port", board.path, "--json")
+    assert rc == 0 and json.loads(out)["state"] == "IDLE"
+    rc, out, _ = run(capsys, "arm", "--port", board.path, "--json")
+    assert rc == 0 and json.loads(out)["state"] in ("ARMED", "RUNNING")
+    rc, out, _ = run(capsys, "disarm", "--port", board.path, "--json")
+    assert rc == 0 and json.loads(out)["state"] == "IDLE"
+    rc, out, _ = run(capsys, "stop", "--port", board.path, "--json")
+    assert rc == 0 and json.loads(out)["fault"] == "STOP_REQUESTED"
+    rc, out, err = run(capsys, "disarm", "--port", board.path)
+    assert rc == 2 and "WRONG_STATE" in err and len(err.strip().splitlines()) == 1
+
+
+def test_no_board_is_one_line(capsys, tmp_path):
+    rc, out, err = run(capsys, "status", "--port", str(tmp_path / "missing"), "--timeout", "0.2")
+    assert rc == 2 and "cannot open" in err and len(err.strip().splitlines()) == 1
+    rc, out, err = run(capsys, "status", "--port", "loop://", "--timeout", "0.1")
+    assert rc == 2 and "HELLO" in err and len(err.strip().splitlines()) == 1
+
+
+def design_file(tmp_path, **changes):
+    from host import bench
+    path = tmp_path / "rig.toml"
+    assert bench.main(["gains", "--out", str(path)]) == 0
+    values = paramfile.read(path)
+    values.update(changes)
+    path.write_text("\n".join(f"{k} = {v!r}" if isinstance(v, float) else f"{k} = {v}" for k, v in values.items()))
+    return path, values
+
+
+def test_flash_uploads_and_verifies(capsys, tmp_path, board):
+    path, values = design_file(tmp_path, k_x=-5.5, capture_ticks=40, angle_limit=0.25)
+    capsys.readouterr()
+    rc, out, err = run(capsys, "flash", "--port", board.path, str(path), "--json")
+    assert rc == 0, err
+    rep = json.loads(out)
+    assert rep["verified"] and rep["written"] == len(values) and not rep["saved"]
+    assert set(rep["changed"]) >= {"k_x", "capture_ticks", "angle_limit"}
+    got = board_params(board.path)
+    for k, v in values.items():
+        assert got[k] == (P.f32(v) if fd.params_by_name()[k].type == "F32" else v)
+    rc, out, err = run(capsys, "flash", "--port", board.path, str(path), "--save")
+    assert rc == 0 and "saved to EEPROM" in out
+
+
+def test_flash_out_of_range_applies_nothing(capsys, tmp_path, board):
+    path, _ = design_file(tmp_path, k_x=-5.5, capture_ticks=5000)       # capture_ticks max is 1000
+    capsys.readouterr()
+    rc, out, err = run(capsys, "flash", "--port", board.path, str(path))
+    assert rc == 2 and "capture_ticks" in err and len(err.strip().splitlines()) == 1
+    assert board_params(board.path) == defaults()
+
+
+def test_flash_board_refusal_names_param_and_rolls_back(capsys, tmp_path, board):
+    # in range for the table, but against a cross-parameter rule the board checks (u_max <= u_full_scale),
+    # and in a later frame than k_x, so the board did accept the first frame(s)
+    path, _ = design_file(tmp_path, k_x=-5.5, u_max=45.0)
+    capsys.readouterr()
+    rc, out, err = run(capsys, "flash", "--port", board.path, str(path))
+    assert rc == 2 and "u_max" in err and "PARAMS_INVALID" in err and "nothing was applied" in err
+    assert board_params(board.path) == defaults()
+
+
+def test_flash_refused_while_running(capsys, tmp_path, simboard):
+    path, _ = design_file(tmp_path)
+    capsys.readouterr()
+    with Client(simboard.path, timeout=2) as c:
+        c.connect()
+        c.clear_fault()
+        c.arm()
+    rc, out, err = run(capsys, "flash", "--port", simboard.path, str(path))
+    assert rc == 2 and ("RUNNING" in err or "ARMED" in err) and "disarm" in err
+
+
+def test_log_plot_and_header(capsys, tmp_path, simboard):
+    with Client(simboard.path, timeout=2) as c:
+        c.connect()
+        c.clear_fault()
+        c.arm()
+    csv_path = tmp_path / "run.csv"
+    rc, out, err = run(capsys, "log", "--port", simboard.path, "--duration", "1.0", "--out", str(csv_path), "--json")
+    assert rc == 0, err
+    rep = json.loads(out)
+    assert rep["frames"] > 10 and rep["dropped"] == 0
+    meta, params, cols = logfile.read(csv_path)
+    assert meta["firmware_version"] == "0.1.0" and int(meta["protocol_version"]) == P.PROTOCOL_VERSION
+    assert meta["param_table_hash"] == f"0x{fd.table_hash():04X}" and "start_time" in meta
+    assert set(params) == {p.name for p in fd.load_params()}
+    assert meta["end_frames"] == rep["frames"] and meta["end_dropped"] == 0
+    assert len(cols["t_s"]) == rep["frames"]
+    assert set(logfile.COLUMNS) <= set(cols)
+    running = cols["state"] == P.STATE["RUNNING"]
+    assert running.any()
+    # the raw sensors, converted with the logged calibration, agree with the firmware's estimates
+    assert abs(cols["x_raw"][running] - cols["x"][running]).max() < 0.02
+    assert abs(cols["theta_raw"][running] - cols["theta"][running]).max() < 0.05
+    rc, out, err = run(capsys, "plot", str(csv_path), "--out", str(tmp_path / "run.png"))
+    assert rc == 0, err
+    assert (tmp_path / "run.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_plot_rejects_a_non_log(capsys, tmp_path):
+    bad = tmp_path / "x.csv"
+    bad.write_text("# nothing\n")
+    rc, out, err = run(capsys, "plot", str(bad))
+    assert rc == 2 and "x.csv" in err
+
+
+def test_monitor_json(capsys, board):
+    rc, out, err = run(capsys, "monitor", "--port", board.path, "--duration", "0.6", "--json", "--decimation", "2")
+    assert rc == 0, err
+    lines = [json.loads(l) for l in out.splitlines() if l.strip()]
+    assert lines and all("theta" in l and "state" in l for l in lines)
+
+
+def test_register_on_a_plain_parser():
+    import argparse
+    from host import bench
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command")
+    cli_board.register(sub, bench._shared_parser())
+    for name in cli_board.NAMES:
+        assert name in sub.choices
+    args = parser.parse_args(["log", "--port", "x", "--duration", "2", "--out", "r.csv"])
+    assert args.decimation == 1 and args.handler is cli_board.cmd_log
