@@ -8,10 +8,12 @@ two :meth:`PilBoard.run` calls, so a session is deterministic. UART0 carries the
 docs/protocol.md (host.protocol encodes and decodes it); SPI bytes between DAC chip-select low and
 high are DAC words; the debug pin gives the control step in cycles.
 
-    python3 tools/avr/pil/pil.py hello      # boot the ELF, HELLO -> HELLO_INFO, GET_STATUS
+    python3 tools/avr/pil/pil.py hello              # boot the ELF, HELLO -> HELLO_INFO, GET_STATUS
+    python3 tools/avr/pil/pil.py closed-loop [s]    # gains over the UART, arm, balance s seconds
 """
 from __future__ import annotations
 
+import math
 import os
 import re
 import shutil
@@ -119,7 +121,7 @@ class RunResult:
     quad_count: int = 0                  # the harness's encoder position
     tx: bytes = b""
     dac: list[tuple[int, int]] = field(default_factory=list)          # (cycle, word)
-    steps: list[tuple[int, int]] = field(default_factory=list)        # (rise, fall)
+    steps: list[tuple[int, int, int]] = field(default_factory=list)   # (rise, fall, isr cycles inside)
     pins: list[tuple[str, int, int]] = field(default_factory=list)    # (name, cycle, level)
     resets: list[int] = field(default_factory=list)
     halted: str | None = None
@@ -128,7 +130,7 @@ class RunResult:
 class PilBoard:
     """The firmware ELF on a simulated ATmega2560, wired by pins.h."""
 
-    def __init__(self, elf: Path = ELF, profile_isrs=("INT4", "INT5", "TIMER1_COMPA")):
+    def __init__(self, elf: Path = ELF):
         if not Path(elf).exists():
             raise SystemExit(f"{elf} missing: python3 tools/avr/build.py")
         self.pins = PinMap.load()
@@ -138,7 +140,7 @@ class PilBoard:
         self.decoder = proto.StreamDecoder()
         self.frames: list[proto.Frame] = []       # received, not yet taken
         self.dac_words: list[tuple[int, int]] = []
-        self.steps: list[tuple[int, int]] = []
+        self.steps: list[tuple[int, int, int]] = []
         self.pin_log: list[tuple[str, int, int]] = []
         self.levels: dict[str, int] = {}
         self.cycle = 0
@@ -151,8 +153,6 @@ class PilBoard:
         for name, pin in p.outputs.items():
             self._cmd(f"watch {name} {pin}")
         self._cmd(f"quadpins {p.quad_a} {p.quad_b}")
-        for name in profile_isrs:
-            self._cmd(f"isr {VECTOR[name]}")
         self.set_switches(0)
         self.set_gray(0)
 
@@ -221,7 +221,7 @@ class PilBoard:
             elif kind == "dac":
                 r.dac.append((int(w[1]), int(w[2], 16)))
             elif kind == "step":
-                r.steps.append((int(w[1]), int(w[2])))
+                r.steps.append((int(w[1]), int(w[2]), int(w[3])))
             elif kind == "pin":
                 r.pins.append((w[1], int(w[2]), int(w[3])))
                 self.levels[w[1]] = int(w[3])
@@ -247,8 +247,11 @@ class PilBoard:
     def run_ms(self, ms: float) -> RunResult:
         return self.run(int(ms * F_CPU / 1000))
 
-    def isr_stats(self) -> dict[int, tuple[int, int, int, int]]:
+    def isr_stats(self, reset: bool = False) -> dict[int, tuple[int, int, int, int]]:
+        """Per interrupt vector served: (count, total cycles, min, max)."""
         self._cmd("stats")
+        if reset:
+            self._cmd("statsreset")
         out = {}
         while True:
             w = self.proc.stdout.readline().split()
@@ -282,6 +285,172 @@ class PilBoard:
         raise TimeoutError(f"no reply to {msg.name} (seq {seq}) within {timeout_ms} ms of simulated time")
 
 
+# ---- closed loop: the simulated board's plant against the real binary -------------------------
+SUB_MS = 1.0                                   # plant step and sensor update period
+SUB_CYCLES = int(F_CPU * SUB_MS / 1000)
+
+
+class PilRig:
+    """The real firmware on simavr in closed loop with host.sim_plant's nonlinear cart-pendulum.
+
+    Every SUB_MS of simulated time: the plant's cart position becomes quadrature edges spread
+    evenly over the interval, its angle the Gray code on the port (same quantisation as
+    host.sim_plant.SimBoard), its position the rail-end switches; the AVR runs SUB_MS; the last
+    DAC word, direction and enable pins become the force (code / 4095 * actuator_full_scale) held
+    over the next SUB_MS. A hand holds the pendulum at theta0 until the RUNNING lamp lights.
+    """
+
+    def __init__(self, model: str = "seed002", theta0: float = 0.02, x0: float = 0.0, hold: bool = True,
+                 elf: Path = ELF, **plant_overrides):
+        from host.sim_plant import Plant, PlantConfig
+
+        self.cfg = PlantConfig.from_model(model, **plant_overrides)
+        self.plant = Plant(self.cfg, (x0, 0.0, theta0, 0.0))
+        self.plant.hold_theta = theta0 if hold else None
+        self.board = PilBoard(elf)
+        self.switches = 0                 # CORE_IN_* bits pressed by the test (limits come from x)
+        self.sensor_override: int | None = None   # raw Gray port value forced by a test
+        self.code = 0
+        self._origin = self._count()
+        self._last_gray = None
+        self._last_sw = None
+        self.time_s = 0.0
+        self.released = not hold
+        self._apply_sensors()
+
+    def close(self) -> None:
+        self.board.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- wiring (as host.sim_plant.SimBoard)
+    def _count(self) -> int:
+        return math.floor(self.plant.state[0] / self.cfg.x_m_per_count)
+
+    def gray_port(self) -> int:
+        c = self.cfg
+        code = math.floor(self.plant.state[2] / c.theta_rad_per_count + c.theta_zero_code + 0.5)
+        code = max(c.gray_min_code, min(c.gray_max_code, code))
+        return gray_from_code(code & 0xFF)
+
+    def limit_switches(self) -> int:
+        x, at = self.plant.state[0], self.cfg.limit_switch_at
+        return (CORE_IN["LIMIT_NEG"] if x <= -at else 0) | (CORE_IN["LIMIT_POS"] if x >= at else 0)
+
+    def drive(self) -> float:
+        lv = self.board.levels
+        if not lv.get("enable", 0):
+            return 0.0
+        f = self.code / 4095.0 * self.cfg.actuator_full_scale
+        return f if lv.get("direction", 0) else -f
+
+    def _apply_sensors(self) -> None:
+        target = self._count() - self._origin
+        delta = target - self._quad_now
+        if delta:
+            self.board.quad_to(target, SUB_CYCLES // (abs(delta) + 1))
+            self._quad_now = target
+        g = self.gray_port() if self.sensor_override is None else self.sensor_override
+        if g != self._last_gray:
+            self.board.set_gray(g)
+            self._last_gray = g
+        sw = self.switches | self.limit_switches()
+        if sw != self._last_sw:
+            self.board.set_switches(sw)
+            self._last_sw = sw
+
+    _quad_now = 0
+
+    # -- time
+    def step(self) -> RunResult:
+        self._apply_sensors()
+        r = self.board.run(SUB_CYCLES)
+        if r.dac:
+            self.code = r.dac[-1][1] & 0x0FFF
+        if not self.released and self.board.levels.get("lamp_running"):
+            self.plant.hold_theta = None
+            self.released = True
+        self.plant.step(SUB_MS / 1000.0, self.drive())
+        self.time_s += SUB_MS / 1000.0
+        return r
+
+    def run(self, seconds: float, every=None) -> None:
+        for _ in range(int(round(seconds * 1000.0 / SUB_MS))):
+            self.step()
+            if every:
+                every(self)
+
+    def request(self, msg: proto.Message, timeout_ms: float = 200.0) -> proto.Message:
+        """A command and its reply, with the plant running meanwhile."""
+        seq = self.board.send(msg)
+        for _ in range(int(timeout_ms / SUB_MS)):
+            self.step()
+            for i, f in enumerate(self.board.frames):
+                if f.seq == seq and f.type != proto.MSG["TELEMETRY"]:
+                    del self.board.frames[i]
+                    return proto.parse(f)
+        raise TimeoutError(f"no reply to {msg.name} within {timeout_ms} ms of simulated time")
+
+    def command(self, msg: proto.Message) -> proto.Message:
+        reply = self.request(msg)
+        if not isinstance(reply, proto.Ack):
+            raise RuntimeError(f"{msg.name}: {reply.describe() if isinstance(reply, proto.Nack) else reply}")
+        return reply
+
+    def set_params(self, values: dict) -> None:
+        pairs = list(values.items())
+        for chunk in proto.chunk_pairs(pairs):
+            self.command(proto.SetParam.from_values(dict(chunk)))
+
+
+CORE_IN = {"LIMIT_NEG": 1, "LIMIT_POS": 2, "BTN_JOG_NEG": 4, "BTN_JOG_POS": 8, "BTN_ZERO": 16,
+           "BTN_ARM": 32, "BTN_STOP": 64}
+
+
+def telemetry_gaps(frames: list[proto.Frame]) -> int:
+    """TELEMETRY frames missing from a sequence, from their seq numbers (mod 256)."""
+    seqs = [f.seq for f in frames if f.type == proto.MSG["TELEMETRY"]]
+    return sum(((b - a) & 0xFF) - 1 for a, b in zip(seqs, seqs[1:]))
+
+
+def closed_loop(seconds: float = 10.0) -> int:
+    from host import gains, models
+
+    d = gains.design(models.load_model("seed002"))
+    with PilRig(theta0=0.03) as rig:
+        rig.run(0.05)
+        info = rig.request(proto.Hello())
+        print(f"boot: {info.state_name} {info.fault_name} (boot_flags {info.boot_flags})")
+        rig.set_params(gains.firmware_params(d))
+        rig.command(proto.SaveParams())
+        if info.state == proto.STATE["FAULT"]:
+            rig.command(proto.ClearFault())
+        rig.command(proto.TelemetryCfg(1))
+        rig.command(proto.Arm())
+        rig.board.frames.clear()
+        worst = [0.0, 0.0]
+
+        def watch(r):
+            worst[0] = max(worst[0], abs(r.plant.state[0]))
+            worst[1] = max(worst[1], abs(r.plant.state[2]))
+
+        t0 = rig.time_s
+        rig.run(seconds, every=watch)
+        tl = [proto.parse(f) for f in rig.board.frames if f.type == proto.MSG["TELEMETRY"]]
+        gaps = telemetry_gaps(rig.board.frames)
+        status = rig.request(proto.GetStatus())
+        print(f"{rig.time_s - t0:.1f} s closed loop: state {status.state_name}, fault {status.fault_name}; "
+              f"max |x| {worst[0]:.3f} m, max |theta| {worst[1]:.4f} rad; final x {rig.plant.state[0]:+.4f} "
+              f"theta {rig.plant.state[2]:+.4f}")
+        print(f"telemetry frames {len(tl)}, missing {gaps}, decoder errors {rig.board.decoder.stats.errors}, "
+              f"tx_dropped {status.tx_dropped}, overruns {status.overruns}, step_us max {status.step_us_max}")
+        return 0 if status.state == proto.STATE["RUNNING"] and gaps == 0 else 1
+
+
 def hello() -> int:
     with PilBoard() as b:
         b.set_gray(gray_from_code(153))      # upright-ish: inside the valid window
@@ -291,7 +460,7 @@ def hello() -> int:
         status = b.request(proto.GetStatus())
         print(f"STATUS: state {status.state_name}, fault {status.fault_name}, tick {status.tick}, "
               f"step_us {status.step_us}, step_us_max {status.step_us_max}")
-        steps = [f - r for r, f in b.steps]
+        steps = [f - r for r, f, _ in b.steps]
         if steps:
             print(f"control steps seen: {len(steps)}, cycles min {min(steps)} max {max(steps)}")
         print(f"DAC words: {len(b.dac_words)}, last 0x{b.dac_words[-1][1]:04x}" if b.dac_words else "no DAC words")
@@ -306,5 +475,7 @@ if __name__ == "__main__":
     cmd = sys.argv[1] if len(sys.argv) > 1 else "hello"
     if cmd == "hello":
         sys.exit(hello())
+    if cmd == "closed-loop":
+        sys.exit(closed_loop(float(sys.argv[2]) if len(sys.argv) > 2 else 10.0))
     print(__doc__)
     sys.exit(2)

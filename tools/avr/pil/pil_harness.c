@@ -11,7 +11,8 @@
  *
  * Commands
  *   watch <name> <Pb>          report changes of an output pin:  pin <name> <cycle> <0|1>
- *   step <Pb>                  the control-step debug pin:       step <rise> <fall>
+ *   step <Pb>                  the control-step debug pin:       step <rise> <fall> <isr cycles>
+ *                              (isr cycles: interrupts served while the pin was high)
  *   cs <Pb>                    the DAC chip select: SPI bytes between CS low and CS high
  *                              make one word:                    dac <cycle> <hex word> <nbytes>
  *   set <Pb> <0|1>             drive an input pin
@@ -21,10 +22,11 @@
  *   quadto <count> <cycles>    walk the encoder from its current count to <count>, one x4 edge
  *                              every <cycles> cycles (the first one <cycles> from now)
  *   rx <hex>                   bytes for UART0, delivered at the UART's pace (XON/XOFF)
- *   isr <vector>               profile an interrupt vector (cycles from acceptance to reti)
  *   run <cycles>               run; events as above, UART output as  tx <hex>,
  *                              then  done <cycle> <awake cycles> <spi bytes> <quad count>
- *   stats                      isr <vec> <count> <total> <min> <max>  per profiled vector, then  end
+ *   stats                      isr <vec> <count> <total> <min> <max>  per vector served, then  end;
+ *                              cycles from acceptance (5-cycle response) to RETI inclusive
+ *   statsreset                 zero those counters
  *   quit
  *
  * Errors: "err <text>". A crash or the firmware stopping prints "halt <cycle> <state>".
@@ -46,7 +48,6 @@
 
 #define F_CPU 16000000u
 #define MAX_WATCH 16
-#define MAX_ISR 8
 #define RXQ_SIZE (1u << 16)
 #define UCSR0B_ADDR 0xC1
 #define RXEN0_BIT 4
@@ -94,16 +95,20 @@ static void watch_cb(avr_irq_t *irq, uint32_t value, void *param) {
 /* debug step pin */
 static uint64_t step_rise;
 static int step_level;
+static uint64_t isr_cycles_in_step;
 static void step_cb(avr_irq_t *irq, uint32_t value, void *param) {
     (void)irq;
     (void)param;
     const int v = value ? 1 : 0;
     if (v == step_level) return;
     step_level = v;
-    if (v)
+    if (v) {
         step_rise = avr->cycle;
-    else
-        fprintf(out, "step %llu %llu\n", (unsigned long long)step_rise, (unsigned long long)avr->cycle);
+        isr_cycles_in_step = 0;
+    } else {
+        fprintf(out, "step %llu %llu %llu\n", (unsigned long long)step_rise, (unsigned long long)avr->cycle,
+                (unsigned long long)isr_cycles_in_step);
+    }
 }
 
 /* ---- SPI: DAC words --------------------------------------------------------------------- */
@@ -209,21 +214,24 @@ static avr_cycle_count_t quad_timer(avr_t *a, avr_cycle_count_t when, void *para
     return quad_count == quad_target ? 0 : when + quad_interval;
 }
 
-/* ---- interrupt profiling ---------------------------------------------------------------- */
+/* ---- interrupt profiling ----------------------------------------------------------------
+ * Every interrupt: entry = the PC arriving at a vector slot (2-word slots, 57 vectors on the
+ * ATmega2560; nothing else jumps there), exit = its RETI. Cycles counted = the 5-cycle
+ * response + the instructions executed from the slot's JMP to RETI (5 cycles) inclusive. The
+ * firmware does not nest interrupts. */
+
+#define N_VECTORS 57
 
 typedef struct {
-    int vector;
     uint64_t count, total, min, max;
 } isr_prof_t;
-static isr_prof_t isrs[MAX_ISR];
-static int n_isrs;
-static isr_prof_t *in_isr;
+static isr_prof_t isrs[N_VECTORS];
+static int in_isr = -1;
 static uint64_t isr_acc;
 
-static isr_prof_t *isr_at(avr_flashaddr_t pc) {
-    for (int i = 0; i < n_isrs; i++)
-        if (pc == (avr_flashaddr_t)(isrs[i].vector * 4)) return &isrs[i]; /* 2-word vectors */
-    return NULL;
+static int vector_at(avr_flashaddr_t pc) {
+    if (pc == 0 || pc >= N_VECTORS * 4 || (pc & 3)) return -1;
+    return (int)(pc / 4);
 }
 
 /* ---- run -------------------------------------------------------------------------------- */
@@ -244,26 +252,26 @@ static int run_until(uint64_t target) {
         const uint64_t d = avr->cycle - c0;
         if (st0 == cpu_Running) awake_total += d;
 
-        if (n_isrs) {
-            if (in_isr) {
-                const uint16_t op = (uint16_t)(avr->flash[pc0] | (avr->flash[pc0 + 1] << 8));
-                if (op == OPCODE_RETI) {
-                    const uint64_t c = isr_acc + AVR_RETI;
-                    in_isr->count++;
-                    in_isr->total += c;
-                    if (!in_isr->min || c < in_isr->min) in_isr->min = c;
-                    if (c > in_isr->max) in_isr->max = c;
-                    in_isr = NULL;
-                } else {
-                    isr_acc += d;
-                }
+        if (in_isr >= 0) {
+            const uint16_t op = (uint16_t)(avr->flash[pc0] | (avr->flash[pc0 + 1] << 8));
+            if (op == OPCODE_RETI) {
+                const uint64_t c = isr_acc + AVR_RETI;
+                isr_prof_t *p = &isrs[in_isr];
+                p->count++;
+                p->total += c;
+                if (!p->min || c < p->min) p->min = c;
+                if (c > p->max) p->max = c;
+                if (step_level) isr_cycles_in_step += c;
+                in_isr = -1;
+            } else {
+                isr_acc += d;
             }
-            if (!in_isr) {
-                isr_prof_t *p = isr_at(avr->pc);
-                if (p && avr->pc != pc0) {
-                    in_isr = p;
-                    isr_acc = AVR_INT_RESPONSE;
-                }
+        }
+        if (in_isr < 0 && avr->pc != pc0) {
+            const int v = vector_at(avr->pc);
+            if (v > 0) {
+                in_isr = v;
+                isr_acc = AVR_INT_RESPONSE;
             }
         }
         if (avr->pc == 0 && pc0 != 0) fprintf(out, "reset %llu\n", (unsigned long long)avr->cycle);
@@ -356,16 +364,15 @@ static void command(char *line) {
         if (quad_ab_now != quad_seq[quad_count & 3]) quad_apply(quad_seq[quad_count & 3]);
         avr_cycle_timer_cancel(avr, quad_timer, NULL);
         if (quad_target != quad_count) avr_cycle_timer_register(avr, quad_interval, quad_timer, NULL);
-    } else if (!strcmp(cmd, "isr")) {
-        if (!a1 || n_isrs == MAX_ISR) goto bad;
-        isrs[n_isrs].vector = atoi(a1);
-        n_isrs++;
     } else if (!strcmp(cmd, "stats")) {
-        for (int i = 0; i < n_isrs; i++)
-            fprintf(out, "isr %d %llu %llu %llu %llu\n", isrs[i].vector, (unsigned long long)isrs[i].count,
-                    (unsigned long long)isrs[i].total, (unsigned long long)isrs[i].min,
-                    (unsigned long long)isrs[i].max);
+        for (int i = 0; i < N_VECTORS; i++)
+            if (isrs[i].count)
+                fprintf(out, "isr %d %llu %llu %llu %llu\n", i, (unsigned long long)isrs[i].count,
+                        (unsigned long long)isrs[i].total, (unsigned long long)isrs[i].min,
+                        (unsigned long long)isrs[i].max);
         fprintf(out, "end\n");
+    } else if (!strcmp(cmd, "statsreset")) {
+        memset(isrs, 0, sizeof isrs);
     } else if (!strcmp(cmd, "quit")) {
         fflush(out);
         exit(0);

@@ -1,0 +1,174 @@
+#!/usr/bin/env python3
+"""Benchmark of the real AVR image on simavr (processor in the loop): prints cycle figures.
+
+    python3 tools/avr/bench.py [--no-build] [--seconds S]
+
+Figures (ATmega2560 at 16 MHz, 160,000 cycles per 10 ms tick), all from the cycle counter of the
+simulated chip running build/avr/firmware.elf in closed loop with host.sim_plant's model:
+
+* control step: PIN_DEBUG_STEP high time while RUNNING, telemetry off (sensor reads, estimator,
+  control law, saturation, DAC word and direction; the SPI transfer is after the pin falls);
+  shown with and without the interrupts served meanwhile;
+* whole tick: the same with telemetry at 100 Hz (the frame is encoded inside core_tick), and the
+  CPU time the main loop spends per tick (awake cycles), with simavr's fixed 100 us per SPI byte
+  replaced by the board's 18 cycles per byte at F_CPU/4;
+* one quadrature ISR (INT4/INT5, acceptance to RETI), and the other interrupts for comparison;
+* the highest quadrature edge rate at which the count stays exact: bursts of edges at rising
+  rates on an IDLE board with telemetry at 100 Hz (timer, UART interrupts competing).
+
+Targets of issue 5: control step <= 16,000 cycles, whole tick <= 32,000, ISR <= 200.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE / "pil"))
+sys.path.insert(0, str(HERE.parents[1]))
+
+import pil  # noqa: E402
+from host import gains, models  # noqa: E402
+from host import protocol as proto  # noqa: E402
+
+TARGET_STEP, TARGET_TICK, TARGET_ISR = 16_000, 32_000, 200
+VECTOR_NAME = {v: k for k, v in pil.VECTOR.items()}
+
+
+def summary(values) -> str:
+    if not values:
+        return "n/a"
+    return (f"min {min(values):6d}  median {int(statistics.median(values)):6d}  max {max(values):6d}"
+            f"  ({max(values) / 16:.0f} us)")
+
+
+def running_steps(rig: pil.PilRig, since: int):
+    """(total, without ISRs) of the steps that started at or after cycle `since`."""
+    s = [(f - r, f - r - i) for r, f, i in rig.board.steps if r >= since]
+    return [a for a, _ in s], [b for _, b in s]
+
+
+def measure_running(rig: pil.PilRig, seconds: float, telemetry: int):
+    rig.command(proto.TelemetryCfg(telemetry))
+    rig.run(0.05)
+    start = rig.board.cycle
+    awake0, spi0 = rig.board.awake, rig.board.spi_bytes
+    rig.board.steps.clear()
+    rig.run(seconds)
+    ticks = (rig.board.cycle - start) / pil.TICK_CYCLES
+    spi = rig.board.spi_bytes - spi0
+    awake = (rig.board.awake - awake0) - spi * (pil.SIMAVR_SPI_CYCLES_PER_BYTE - pil.BOARD_SPI_CYCLES_PER_BYTE)
+    total, pure = running_steps(rig, start)
+    return total, pure, awake / ticks
+
+
+def edge_rate_sweep(intervals, burst: int = 2000, repeats: int = 4):
+    """Smallest edge interval (cycles) at which the count stays exact, and the sweep's lines.
+
+    Each rate: `burst` edges forward, then the same back; the firmware's count (GET_STATUS) must
+    have moved by exactly +burst at the turn and come back to where it was, with no illegal
+    transition counted; `repeats` times, each starting at another phase of the tick and of the
+    UART traffic."""
+    lines = []
+    best = None
+    with pil.PilBoard() as b:
+        b.set_gray(pil.gray_from_code(153))
+        b.run_ms(30)
+        info = b.request(proto.Hello())
+        if info.state == proto.STATE["FAULT"]:
+            b.request(proto.ClearFault())
+        b.request(proto.TelemetryCfg(1))
+        for interval in intervals:
+            out_err = back_err = illegal = 0
+            for k in range(repeats):
+                b.run(1 + 7919 * k)  # another phase
+                st0 = b.request(proto.GetStatus())
+                here = b.run(1).quad_count
+                b.quad_to(here + burst, interval)
+                b.run(burst * interval + pil.TICK_CYCLES)
+                st1 = b.request(proto.GetStatus())
+                b.quad_to(here, interval)
+                b.run(burst * interval + pil.TICK_CYCLES)
+                st2 = b.request(proto.GetStatus())
+                out_err += abs((st1.quad_count - st0.quad_count) - burst)
+                back_err += abs(st2.quad_count - st1.quad_count + burst)
+                illegal += st2.quad_illegal - st0.quad_illegal
+            exact = out_err == 0 and back_err == 0 and illegal == 0
+            lines.append(f"  {interval:5d} cycles/edge  {16e3 / interval:7.1f} k edges/s   |count error| out {out_err:5d} "
+                         f"back {back_err:5d}   illegal transitions {illegal:4d}   {'exact' if exact else 'LOST'}")
+            if exact:
+                best = interval
+            else:
+                break
+    return best, lines
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--no-build", action="store_true", help="use build/avr/firmware.elf as it is")
+    ap.add_argument("--seconds", type=float, default=3.0, help="simulated seconds per measurement")
+    args = ap.parse_args()
+    if not args.no_build:
+        r = subprocess.run([sys.executable, str(HERE / "build.py")], capture_output=True, text=True)
+        if r.returncode:
+            print(r.stdout + r.stderr)
+            return 1
+        print(r.stdout.rstrip())
+        print()
+
+    d = gains.design(models.load_model("seed002"))
+    with pil.PilRig(theta0=0.03) as rig:
+        rig.run(0.05)
+        info = rig.request(proto.Hello())
+        rig.set_params(gains.firmware_params(d))
+        if info.state == proto.STATE["FAULT"]:
+            rig.command(proto.ClearFault())
+        rig.command(proto.TelemetryCfg(0))
+        rig.run(0.1)
+        idle_total, idle_pure = running_steps(rig, 0)
+        rig.board.isr_stats(reset=True)
+        rig.command(proto.Arm())
+        rig.run(0.4)  # capture: 20 ticks inside the window, then the hand lets go
+        if not rig.released:
+            print("the firmware did not reach RUNNING")
+            return 1
+        obs_total, obs_pure, _ = measure_running(rig, args.seconds, telemetry=0)
+        tick_total, tick_pure, awake_per_tick = measure_running(rig, args.seconds, telemetry=1)
+        isr = rig.board.isr_stats()
+        status = rig.request(proto.GetStatus())
+
+    print("ATmega2560 @ 16 MHz, simavr 1.6, build/avr/firmware.elf, closed loop with the seed002 plant")
+    print(f"  state after the runs: {status.state_name}, overruns {status.overruns}, tx_dropped {status.tx_dropped}")
+    print()
+    print("control step (debug pin high; SPI excluded), cycles:")
+    print(f"  IDLE, telemetry off                 {summary(idle_pure)}")
+    print(f"  RUNNING, observer, telemetry off    {summary(obs_pure)}   target <= {TARGET_STEP}")
+    print(f"    same, with interrupts served      {summary(obs_total)}")
+    print("whole tick, cycles:")
+    print(f"  RUNNING, telemetry 100 Hz           {summary(tick_pure)}   target <= {TARGET_TICK}")
+    print(f"    same, with interrupts served      {summary(tick_total)}")
+    print(f"  main-loop CPU per tick (awake, SPI at board speed): {awake_per_tick:8.0f} cycles "
+          f"= {100 * awake_per_tick / pil.TICK_CYCLES:.1f} % of the tick")
+    print("interrupts while RUNNING with telemetry (acceptance to RETI), cycles:")
+    for vec, (n, total, lo, hi) in sorted(isr.items()):
+        name = VECTOR_NAME.get(vec, f"vector {vec}")
+        mark = f"   target <= {TARGET_ISR}" if vec in (pil.VECTOR["INT4"], pil.VECTOR["INT5"]) else ""
+        print(f"  {name:14s} n={n:7d}  min {lo:4d}  mean {total / n:6.1f}  max {hi:4d}{mark}")
+
+    intervals = [1600, 800, 400, 300, 250, 200, 180, 160, 140, 120, 100, 90, 80, 70, 60, 50, 40]
+    best, lines = edge_rate_sweep(intervals)
+    print("quadrature: 4 x (2000 edges out and back) per rate, IDLE, telemetry 100 Hz:")
+    print("\n".join(lines))
+    if best:
+        print(f"  highest exact rate: one edge per {best} cycles = {16e6 / best / 1000:.1f} k edges/s "
+              f"(x4: {16e6 / best / 4 / 900:.1f} rev/s of a 900-pulse encoder; "
+              f"{16e6 / best * 5e-5:.2f} m/s at the default 5e-5 m per count)")
+    ok = (obs_pure and max(obs_pure) <= TARGET_STEP and tick_pure and max(tick_pure) <= TARGET_TICK)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
