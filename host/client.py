@@ -104,6 +104,18 @@ def _resets_on_open(url: str) -> bool:
     return bool(re.search(r"(ttyACM|ttyUSB|cu\.usb|tty\.usb)", real) or re.fullmatch(r"COM\d+", url, re.I))
 
 
+def _keep_dtr_on_close(ser) -> None:
+    """POSIX: clear HUPCL so closing the port leaves DTR asserted (no reset at the next open)."""
+    try:
+        import termios
+        fd = ser.fileno()
+        attrs = termios.tcgetattr(fd)
+        attrs[2] &= ~termios.HUPCL
+        termios.tcsetattr(fd, termios.TCSANOW, attrs)
+    except Exception:
+        pass                                      # Windows, or not a tty: nothing to do
+
+
 # ---- telemetry accounting ---------------------------------------------------------------------------
 @dataclass
 class TelemetryStats:
@@ -127,10 +139,15 @@ class Client:
                  reset_delay: float | None = None, port=None):
         """Opens url (a device, pty path or pyserial URL; auto-detected when None).
 
-        reset_delay: seconds to wait after opening, for the bootloader a real board runs after
-        the open resets it (default: 2 s for a USB device, 0 otherwise). ``port``: an already
+        Opening a Mega's USB port pulses DTR, which resets the board into its bootloader for
+        about 2 s. For a USB device (reset_delay None) the client therefore probes with a quick
+        HELLO and, only when that goes unanswered, waits RESET_DELAY and tries again; it also
+        clears HUPCL so that closing the port does not drop DTR, and the next command's open does
+        not reset the board again (so ``pendulum arm`` then ``pendulum log`` keeps the run).
+        A number forces that wait right after opening; 0 disables it. ``port``: an already
         open pyserial-like object to use instead of url (tests)."""
         self.timeout = timeout
+        self._boot_wait = 0.0
         if port is not None:
             self.url = url or getattr(port, "name", "port")
             self._ser = port
@@ -140,9 +157,12 @@ class Client:
                 self._ser = serial.serial_for_url(self.url, baudrate=baud, timeout=0.05, write_timeout=timeout)
             except (serial.SerialException, OSError, ValueError) as e:
                 raise BoardError(f"cannot open {self.url}: {e}") from None
+            usb = _resets_on_open(self.url)
+            if usb:
+                _keep_dtr_on_close(self._ser)
             if reset_delay is None:
-                reset_delay = RESET_DELAY if _resets_on_open(self.url) else 0.0
-            if reset_delay:
+                self._boot_wait = RESET_DELAY if usb else 0.0
+            elif reset_delay:
                 time.sleep(reset_delay)
                 self._ser.reset_input_buffer()
         self.decoder = P.StreamDecoder()
@@ -264,14 +284,24 @@ class Client:
         """HELLO_INFO; with check, ProtocolMismatch unless the board speaks our protocol version
         and has our parameter table (same hash as firmware/src/param_table.def here)."""
         last: Exception | None = None
-        for _ in range(max(1, attempts)):
+        info = None
+        if self._boot_wait:                        # a USB board: maybe just reset by our open
+            wait, self._boot_wait = self._boot_wait, 0.0
+            try:
+                info = self._expect(P.Hello(), P.HelloInfo, timeout=min(self.timeout, 0.3))
+            except BoardTimeout:
+                time.sleep(wait)                   # the bootloader's window
+                self._ser.reset_input_buffer()
+                self.decoder.reset()
+        for _ in range(0 if info is not None else max(1, attempts)):
             try:
                 info = self._expect(P.Hello(), P.HelloInfo)
                 break
             except BoardTimeout as e:
                 last = e
         else:
-            raise BoardTimeout(f"{self.url}: the board does not answer HELLO ({last})")
+            if info is None:
+                raise BoardTimeout(f"{self.url}: the board does not answer HELLO ({last})")
         self.info = info
         if check:
             check_compatible(info)

@@ -287,3 +287,21 @@ def test_port_autodetect(monkeypatch):
 def test_reset_delay_only_for_usb_devices():
     assert C._resets_on_open("/dev/ttyACM0") and C._resets_on_open("COM4")
     assert not C._resets_on_open("socket://localhost:1") and not C._resets_on_open("/dev/pts/3")
+
+
+def test_waits_out_a_bootloader_only_when_the_board_is_silent():
+    import threading
+    b = InProcBoard()
+    timer = threading.Timer(0.4, b.start)          # the board "boots" 0.4 s after the port opened
+    try:
+        with C.Client(b.path, timeout=0.5) as c:
+            c._boot_wait = 1.0                      # what a USB device gets (C.RESET_DELAY)
+            timer.start()
+            assert c.connect().param_table_hash == fd.table_hash()
+            c._boot_wait = 1.0                      # a board that answers at once: no wait
+            c.hello()
+            assert c._boot_wait == 0
+    finally:
+        timer.cancel()
+        timer.join()
+        b.close()
