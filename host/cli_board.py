@@ -124,7 +124,7 @@ def flash(c: Client, values: dict, save: bool = False) -> dict:
     table = fd.params_by_name()
     before = c.get_params(values)
     try:
-        frames = c.set_params(values, rollback=True)
+        frames = c.set_params(values, rollback=True, before=before)
     except NackError as e:
         why = re.sub(r"\s*\(detail = [^)]*\)", "", P.ERR_DESCRIPTION.get(e.nack.error, e.error))
         name = e.param or f"id {e.detail}"
@@ -295,6 +295,7 @@ def cmd_monitor(args) -> int:
         stats = TelemetryStats()
         last_print = 0.0
         line = ""
+        width = 0
         live = _LivePlot() if args.plot else None
         try:
             for t in c.telemetry_frames(duration=args.duration, stats=stats):
@@ -312,7 +313,8 @@ def cmd_monitor(args) -> int:
                                       "fault": t.fault_name, "rate_hz": round(stats.rate_hz, 2),
                                       "dropped": stats.dropped}), flush=True)
                 else:
-                    sys.stdout.write("\r" + line)
+                    sys.stdout.write("\r" + line.ljust(width))
+                    width = len(line)
                     sys.stdout.flush()
                 if live:
                     live.draw()

@@ -326,17 +326,21 @@ class Client:
         refs = [p.id for p in fd.load_params()] if refs is None else list(refs)
         return {P.param(r).name: self.get_param(r) for r in refs}
 
-    def set_params(self, values: Mapping[str | int, float], rollback: bool = True) -> int:
+    def set_params(self, values: Mapping[str | int, float], rollback: bool = True,
+                   before: Mapping[str, float] | None = None) -> int:
         """Sets values in as few SET_PARAM frames as possible (related parameters together).
 
         Each frame is applied all-or-none by the board. With rollback, when a later frame is
         refused the frames already applied are put back to the values read before, so the
         board ends up with none of the new values; NackError then names the parameter.
+        ``before``: name -> current value, when the caller has already read them.
         Returns the number of frames sent."""
         frames = plan_frames(values)
-        before: dict[int, float | int] = {}
+        known = {P.param(k).id: v for k, v in (before or {}).items()}
+        before = {}
         if rollback and len(frames) > 1:
-            before = {pid: self.get_param(pid) for frame in frames for pid, _ in frame}
+            before = {pid: known[pid] if pid in known else self.get_param(pid)
+                      for frame in frames[:-1] for pid, _ in frame}
         applied: list[list] = []
         for i, frame in enumerate(frames):
             try:
