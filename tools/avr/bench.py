@@ -150,7 +150,7 @@ def main() -> int:
     print("whole tick, cycles:")
     print(f"  RUNNING, telemetry 100 Hz           {summary(tick_pure)}   target <= {TARGET_TICK}")
     print(f"    same, with interrupts served      {summary(tick_total)}")
-    print(f"  main-loop CPU per tick (awake, SPI at board speed): {awake_per_tick:8.0f} cycles "
+    print(f"  CPU busy per tick (main loop + all interrupts; SPI at board speed): {awake_per_tick:8.0f} cycles "
           f"= {100 * awake_per_tick / pil.TICK_CYCLES:.1f} % of the tick")
     print("interrupts while RUNNING with telemetry (acceptance to RETI), cycles:")
     for vec, (n, total, lo, hi) in sorted(isr.items()):
@@ -158,7 +158,7 @@ def main() -> int:
         mark = f"   target <= {TARGET_ISR}" if vec in (pil.VECTOR["INT4"], pil.VECTOR["INT5"]) else ""
         print(f"  {name:14s} n={n:7d}  min {lo:4d}  mean {total / n:6.1f}  max {hi:4d}{mark}")
 
-    intervals = [1600, 800, 400, 300, 250, 200, 180, 160, 140, 120, 100, 90, 80, 70, 60, 50, 40]
+    intervals = [1600, 800, 400, 300, 250, 220, 200, 180, 160, 140, 120, 100]
     best, lines = edge_rate_sweep(intervals)
     print("quadrature: 4 x (2000 edges out and back) per rate, IDLE, telemetry 100 Hz:")
     print("\n".join(lines))

@@ -10,6 +10,7 @@ high are DAC words; the debug pin gives the control step in cycles.
 
     python3 tools/avr/pil/pil.py hello              # boot the ELF, HELLO -> HELLO_INFO, GET_STATUS
     python3 tools/avr/pil/pil.py closed-loop [s]    # gains over the UART, arm, balance s seconds
+    python3 tools/avr/pil/pil.py serve-pty          # the PIL rig on a pty (/tmp/pendulum-pil), real time
 """
 from __future__ import annotations
 
@@ -451,6 +452,59 @@ def closed_loop(seconds: float = 10.0) -> int:
         return 0 if status.state == proto.STATE["RUNNING"] and gaps == 0 else 1
 
 
+def serve_pty(link: str | None = "/tmp/pendulum-pil", seconds: float | None = None, realtime: bool = True,
+              theta0: float = 0.02) -> int:
+    """The PIL rig on a pseudo-terminal: point the bench CLI (or any client) at the printed path.
+
+    Paced to the wall clock (simavr runs the closed loop at roughly 2x real time here), so host
+    timeouts and heartbeats mean what they mean on the real board; --fast drops the pacing."""
+    import errno
+    import select
+    import time
+    import tty
+
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    os.set_blocking(master, False)
+    path = os.ttyname(slave)
+    if link:
+        if os.path.islink(link) or os.path.exists(link):
+            os.unlink(link)
+        os.symlink(path, link)
+    print(f"PIL board (real firmware on simavr) on {path}" + (f" -> {link}" if link else ""), flush=True)
+    rig = PilRig(theta0=theta0)
+    t_wall = time.monotonic()
+    try:
+        while seconds is None or rig.time_s < seconds:
+            if realtime:
+                delay = t_wall + rig.time_s - time.monotonic()
+                if delay > 0:
+                    select.select([master], [], [], delay)
+            try:
+                data = os.read(master, 4096)
+                rig.board.uart_send(data)
+            except OSError as e:
+                if e.errno not in (errno.EAGAIN, errno.EIO):
+                    raise
+            r = rig.step()
+            rig.board.frames.clear()  # the client decodes; keep nothing here
+            if r.tx:
+                try:
+                    os.write(master, r.tx)
+                except OSError as e:
+                    if e.errno not in (errno.EAGAIN, errno.EIO):
+                        raise
+    except KeyboardInterrupt:
+        pass
+    finally:
+        rig.close()
+        os.close(master)
+        os.close(slave)
+        if link and os.path.islink(link):
+            os.unlink(link)
+    return 0
+
+
 def hello() -> int:
     with PilBoard() as b:
         b.set_gray(gray_from_code(153))      # upright-ish: inside the valid window
@@ -475,6 +529,15 @@ if __name__ == "__main__":
     cmd = sys.argv[1] if len(sys.argv) > 1 else "hello"
     if cmd == "hello":
         sys.exit(hello())
+    if cmd == "serve-pty":
+        import argparse
+
+        ap = argparse.ArgumentParser(prog="pil.py serve-pty")
+        ap.add_argument("--link", default="/tmp/pendulum-pil", help="symlink to the pty ('' for none)")
+        ap.add_argument("--seconds", type=float, default=None, help="stop after this much simulated time")
+        ap.add_argument("--fast", action="store_true", help="do not pace to the wall clock")
+        a = ap.parse_args(sys.argv[2:])
+        sys.exit(serve_pty(a.link or None, a.seconds, not a.fast))
     if cmd == "closed-loop":
         sys.exit(closed_loop(float(sys.argv[2]) if len(sys.argv) > 2 else 10.0))
     print(__doc__)
