@@ -17,7 +17,9 @@ static double code_exact(double u, double fs = 30.0) { return fabs(u) / fs * 409
 static void expect_code(const Rig &r, double u, const char *what, double fs = 30.0) {
     double c = code_exact(u, fs);
     EXPECT_LE(fabs(r.out.dac_code - c), 1.0) << what << ": code " << r.out.dac_code << " exact " << c;
-    EXPECT_TRUE(r.out.dac_code == (uint16_t)floor(c) || r.out.dac_code == (uint16_t)floor(c + 0.5)) << what;
+    if (fabs(c - floor(c) - 0.5) > 0.01) { /* round to nearest */
+        EXPECT_EQ(r.out.dac_code, (uint16_t)floor(c + 0.5)) << what;
+    }
     EXPECT_EQ(r.out.dac_word, 0x3000 | r.out.dac_code) << what;
 }
 
@@ -136,6 +138,7 @@ struct Obs {
     double xbar[4];
     double xhat[4], u;
     double umax = 30;
+    int saturated_ticks = 0;
     void start(double x, double th) {
         xbar[0] = x;
         xbar[1] = 0;
@@ -147,8 +150,10 @@ struct Obs {
         for (int i = 0; i < 4; i++) xhat[i] = xbar[i] + L[i][0] * e0 + L[i][1] * e1;
         u = 0;
         for (int i = 0; i < 4; i++) u -= K[i] * xhat[i];
-        if (u > umax) u = umax;
-        if (u < -umax) u = -umax;
+        if (fabs(u) > umax) {
+            u = u > 0 ? umax : -umax;
+            saturated_ticks++;
+        }
         for (int i = 0; i < 4; i++) {
             xbar[i] = B[i] * u;
             for (int j = 0; j < 4; j++) xbar[i] += A[i][j] * xhat[j];
@@ -286,9 +291,9 @@ TEST_F(Control, ObserverWithTheTableDefaultMatrices) {
 
 TEST_F(Control, ObserverSaturatedUFedBack) {
     hand_params(1);
-    r.set_f(PID_u_max, 1.0f);
-    Obs o;
-    o.umax = 1.0;
+    r.set_f(PID_u_max, 0.5f);
+    Obs o{};
+    o.umax = 0.5;
     const double A[4][4] = {{1, 0.01, 0, 0}, {0, 1, 0.05, 0}, {0, 0, 1, 0.01}, {0, 0, 0.2, 1}};
     const double B[4] = {0.001, 0.1, -0.001, -0.2};
     const double L[4][2] = {{0.3, 0}, {1, 0}, {0, 0.4}, {0, 2}};
@@ -304,4 +309,5 @@ TEST_F(Control, ObserverSaturatedUFedBack) {
     r.set_code(153);
     r.tick();
     run_observer_sequence(r, o);
+    EXPECT_GE(o.saturated_ticks, 2) << "the sequence must exercise saturation";
 }

@@ -420,3 +420,33 @@ TEST_F(Core, TelemetryFieldLayout) {
     r.drain();
     EXPECT_EQ(r.telemetry[3].payload[33] & SENSOR_OK_FLAG, 0);
 }
+
+TEST_F(Core, RepliesHaveRoomWhenTelemetryFillsTheBuffer) {
+    /* docs/protocol.md: when the 256-byte transmit buffer cannot hold a frame it is dropped,
+     * "telemetry first; replies only if the host never reads". Reading: telemetry must not
+     * crowd out a reply; a host that was slow to read still gets the answer to its command. */
+    r.ack(MSG_TELEMETRY_CFG, {1});
+    r.tick(10); /* the host reads nothing for 100 ms */
+    EXPECT_GT(r.snapshot().tx_dropped, 0);
+    r.send(MSG_HELLO, {}, 0x42);
+    std::vector<rframe> rep = r.drain();
+    ASSERT_EQ(rep.size(), 1u) << "the HELLO_INFO reply was dropped to make room for telemetry";
+    EXPECT_EQ(rep[0].type, MSG_HELLO_INFO);
+    EXPECT_EQ(rep[0].seq, 0x42);
+}
+
+TEST_F(Core, ThetaKeepsLastValidValueWhenSensorInvalid) {
+    hand_params(0);
+    r.set_code(160);
+    r.tick();
+    EXPECT_NEAR(r.snap.theta, (160 - 152.5) * 0.0046927, 1e-6);
+    EXPECT_EQ(r.snap.sensor_ok, 1);
+    EXPECT_EQ(r.snap.gray_code, 160);
+    r.set_code(20);
+    r.tick();
+    EXPECT_EQ(r.snap.sensor_ok, 0);
+    EXPECT_EQ(r.snap.gray_raw, tu::ref_gray(20));
+    EXPECT_NEAR(r.snap.theta, (160 - 152.5) * 0.0046927, 1e-6) << "theta keeps its last valid value";
+    EXPECT_EQ(r.state(), STATE_IDLE) << "no sensor fault in IDLE";
+    EXPECT_FALSE(r.out.lamps & CORE_LAMP_READY);
+}

@@ -370,6 +370,19 @@ TEST_F(Sup, ZeroCart) {
     r.in.switches = 0;
     r.tick();
     EXPECT_NEAR(r.snap.x, 0.0, 1e-9);
+    /* the zero button is ignored while ARMED */
+    r.move(30);
+    r.tick();
+    r.set_u(PID_capture_ticks, 1000);
+    r.ack(MSG_ARM);
+    r.tick();
+    r.in.switches = CORE_IN_BTN_ZERO;
+    r.tick();
+    r.in.switches = 0;
+    r.tick();
+    EXPECT_NEAR(r.snap.x, 30 * 5e-5, 1e-7) << "zero button in ARMED";
+    r.ack(MSG_DISARM);
+    r.tick();
     /* allowed in FAULT */
     r.ack(MSG_STOP);
     r.tick();

@@ -48,19 +48,27 @@ TEST(DacFromU, ScalingExactValues) {
     for (int k = 0; k <= 4095; k += 13) EXPECT_EQ(dac_from_u(&d, (float)k).code, k) << k;
 }
 
-TEST(DacFromU, HalfScaleIs2047Or2048) {
+/* The rounding rule (dac_spi.cpp: round to nearest; dac_spi.h does not say): code =
+ * floor(|u| / u_full_scale * 4095 + 0.5). Half scale 15 N -> 2047.5 -> 2048. */
+TEST(DacFromU, HalfScaleRoundsTo2048) {
     dac_cfg_t c = cfg(30.0f, 30.0f);
-    uint16_t code = dac_from_u(&c, 15.0f).code; /* 2047.5 */
-    EXPECT_TRUE(code == 2047 || code == 2048) << code;
+    EXPECT_EQ(dac_from_u(&c, 15.0f).code, 2048);
+    EXPECT_EQ(dac_from_u(&c, 7.5f).code, 1024);  /* 1023.75 */
+    EXPECT_EQ(dac_from_u(&c, 0.01f).code, 1);    /* 1.365 */
+    EXPECT_EQ(dac_from_u(&c, 0.003f).code, 0);   /* 0.4095 */
+    EXPECT_EQ(dac_from_u(&c, 29.999f).code, 4095);
 }
 
-TEST(DacFromU, NonIntegralCodesWithinOneCount) {
+TEST(DacFromU, NonIntegralCodesRoundToNearest) {
     dac_cfg_t c = cfg(30.0f, 30.0f);
     for (float u = 0.013f; u < 30.0f; u += 0.37f) {
         double exact = (double)u / 30.0 * 4095.0;
         uint16_t code = dac_from_u(&c, u).code;
         EXPECT_LE(fabs(code - exact), 1.0) << u;
-        EXPECT_TRUE(code == (uint16_t)floor(exact) || code == (uint16_t)floor(exact + 0.5)) << u << " " << exact;
+        double frac = exact - floor(exact);
+        if (fabs(frac - 0.5) > 1e-3) {
+            EXPECT_EQ(code, (uint16_t)floor(exact + 0.5)) << u << " " << exact;
+        }
     }
 }
 
