@@ -102,13 +102,15 @@ def build_harness() -> Path:
     """Compiles pil_harness when missing or older than its source."""
     if HARNESS.exists() and HARNESS.stat().st_mtime >= HARNESS_SRC.stat().st_mtime:
         return HARNESS
-    if not shutil.which("pkg-config"):
-        raise SystemExit("pkg-config missing: apt-get install -y pkg-config libsimavr-dev libelf-dev")
-    flags = subprocess.run(["pkg-config", "--cflags", "--libs", "simavr"], capture_output=True, text=True)
-    if flags.returncode:
-        raise SystemExit("libsimavr not found: apt-get install -y simavr libsimavr-dev libelf-dev\n" + flags.stderr)
+    flags = ["-I/usr/include/simavr", "-lsimavr"]        # Debian's layout, if pkg-config is missing
+    if shutil.which("pkg-config"):
+        r = subprocess.run(["pkg-config", "--cflags", "--libs", "simavr"], capture_output=True, text=True)
+        if r.returncode == 0:
+            flags = r.stdout.split()
+    if not Path("/usr/include/simavr/sim_avr.h").exists() and "-I/usr/include/simavr" in flags:
+        raise SystemExit("libsimavr not found: apt-get install -y simavr libsimavr-dev libelf-dev")
     BUILD.mkdir(parents=True, exist_ok=True)
-    cmd = ["cc", "-O2", "-Wall", "-Wextra", "-Werror", "-std=gnu11", str(HARNESS_SRC), *flags.stdout.split(),
+    cmd = ["cc", "-O2", "-Wall", "-Wextra", "-Werror", "-std=gnu11", str(HARNESS_SRC), *flags,
            "-lelf", "-o", str(HARNESS)]
     subprocess.run(cmd, check=True)
     return HARNESS
