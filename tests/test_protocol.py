@@ -354,8 +354,6 @@ def test_core_heartbeat_reported_in_whole_ticks(core, ms):
     assert one(core, P.GetStatus()).heartbeat_timeout_ms == -(-ms // 10) * 10
 
 
-@pytest.mark.xfail(strict=True, reason="firmware: STATUS.heartbeat_timeout_ms = (u16)(ticks * 10) wraps "
-                                       "for timeouts above 65530 ms (65535 ms reads back as 4)")
 def test_core_heartbeat_max_reported(core):
     core.init()
     one(core, P.Heartbeat(65535))

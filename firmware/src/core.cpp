@@ -28,6 +28,7 @@ void core_init(uint8_t boot_flags) {
     sup_init(&c->sup);
     est_init(&c->est);
     frame_rx_init(&c->rx, proto_on_frame, 0);
+    (void)params_table_hash(); /* computed now, at boot, rather than on the first HELLO */
     enc_init(ENC_UNKNOWN, 0);
     params_defaults(&c->params);
     if (!store_load(&c->params)) {
@@ -161,8 +162,6 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
             out->dac_code = p->jog_dac_code;
             out->direction = (uint8_t)((side > 0 ? 1u : 0u) ^ (p->dir_invert ? 1u : 0u));
             out->drive_enable = 1;
-        } else {
-            out->direction = p->dir_invert ? 1u : 0u;
         }
     }
     out->dac_word = dac_word(out->dac_code);

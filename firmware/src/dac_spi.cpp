@@ -8,7 +8,7 @@ uint16_t dac_word(uint16_t code) {
 }
 
 dac_cmd_t dac_from_u(const dac_cfg_t *cfg, float u) {
-    dac_cmd_t cmd = {0.0f, 0, (uint8_t)(cfg->dir_invert ? 1u : 0u), 0};
+    dac_cmd_t cmd = {0.0f, 0, 0, 0};
     if (!isfinite(u)) return cmd;
     if (u > cfg->u_max) {
         u = cfg->u_max;
@@ -25,7 +25,13 @@ dac_cmd_t dac_from_u(const dac_cfg_t *cfg, float u) {
         if (scaled > (float)DAC_MAX_CODE) scaled = (float)DAC_MAX_CODE;
         cmd.code = (uint16_t)scaled;
     }
-    const uint8_t positive = u > 0.0f ? 1u : 0u;
-    cmd.direction = (uint8_t)(positive ^ (cfg->dir_invert ? 1u : 0u));
+    if (cmd.code == 0) {
+        cmd.u_sat = 0.0f; /* dead band or below half a DAC step: nothing is applied */
+        return cmd;
+    }
+    /* What the DAC code delivers, so the observer is told the force actually applied. */
+    const float applied = (float)cmd.code * cfg->u_full_scale / (float)DAC_MAX_CODE;
+    cmd.u_sat = u > 0.0f ? applied : -applied;
+    cmd.direction = (uint8_t)((u > 0.0f ? 1u : 0u) ^ (cfg->dir_invert ? 1u : 0u));
     return cmd;
 }

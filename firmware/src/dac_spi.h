@@ -23,10 +23,13 @@ typedef struct {
 } dac_cfg_t;
 
 typedef struct {
-    float u_sat;       /* u after saturation: what the estimator is told was applied */
-    uint16_t code;
-    uint8_t direction; /* 1 for u > 0 (towards +x) unless inverted; 0 otherwise */
-    uint8_t saturated;
+    float u_sat;       /* the force the code delivers, signed: sign(u) * code * u_full_scale / 4095
+                          after saturation, dead band and DAC rounding (0 when code is 0) --
+                          what the observer is told was applied */
+    uint16_t code;     /* round(|u_saturated| / u_full_scale * 4095), clamped to 4095; 0 inside the dead band */
+    uint8_t direction; /* code > 0: 1 for u > 0 (towards +x), 0 for u < 0, both swapped by dir_invert;
+                          code = 0: 0 (direction input released) */
+    uint8_t saturated; /* |u| was clipped to u_max */
 } dac_cmd_t;
 
 /* Non-finite u gives zero output. */

@@ -5,7 +5,9 @@
 
 #include <stdint.h>
 
-/* Count change for one transition of the 2-bit state (A << 1) | B:
+/* Count change for one transition of the 2-bit state (A << 1) | B. Forward (+1, towards +x)
+ * is 00 -> 01 -> 11 -> 10 -> 00, i.e. B leads A; wire the encoder (or set x_invert) so that
+ * moving the cart towards +x counts up.
  * +1 / -1 for a valid x4 step, 0 for no change, ENC_ILLEGAL when both bits changed. */
 #define ENC_ILLEGAL 2
 int8_t enc_transition(uint8_t prev_ab, uint8_t new_ab);

@@ -144,7 +144,11 @@ uint8_t params_check_set(const params_t *p, uint8_t *bad_id) {
     return ERR_OK;
 }
 
-uint16_t params_table_hash(void) {
+/* The table is constant, so its hash is computed once: on the AVR it costs ~14 ms, more than a tick. */
+static uint16_t table_hash;
+static uint8_t table_hash_known;
+
+static uint16_t compute_table_hash(void) {
     uint16_t crc = CRC16_INIT;
     for (uint8_t i = 0; i < TABLE_ROWS; i++) {
         const param_desc_t *d = params_desc_at(i);
@@ -159,4 +163,12 @@ uint16_t params_table_hash(void) {
         }
     }
     return crc;
+}
+
+uint16_t params_table_hash(void) {
+    if (!table_hash_known) {
+        table_hash = compute_table_hash();
+        table_hash_known = 1;
+    }
+    return table_hash;
 }

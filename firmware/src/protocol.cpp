@@ -125,7 +125,8 @@ static void send_status(uint8_t seq) {
     p = put_u16(p, c->sup.fault_mask);
     p = put_u8(p, c->flags);
     p = put_u32(p, c->tick);
-    p = put_u16(p, (uint16_t)(c->heartbeat_ticks * 10u));
+    const uint32_t heartbeat_ms = (uint32_t)c->heartbeat_ticks * (1000u / CORE_TICK_HZ);
+    p = put_u16(p, heartbeat_ms > 0xFFFFu ? 0xFFFFu : (uint16_t)heartbeat_ms);
     p = put_u8(p, c->telemetry_decimation);
     p = put_u16(p, c->rx.ok);
     p = put_u16(p, c->rx.crc_errors);

@@ -25,7 +25,7 @@ def test_build_within_budget(avr_build):
 
 def test_boot_is_safe_and_hello_answers(board):
     board.set_gray(pil.gray_from_code(153))
-    board.run_ms(30)
+    board.run_ms(50)  # boot (core_init computes the table hash, ~10 ms) and a few ticks
     # outputs driven safe before anything else: enable and direction low first, then DAC code 0
     first = {}
     for name, cycle, level in board.pin_log:
@@ -80,7 +80,7 @@ def test_closed_loop_10_s_on_the_real_binary(rig):
         rig.command(proto.ClearFault())
     rig.command(proto.TelemetryCfg(1))
     rig.command(proto.Arm())
-    before = rig.request(proto.GetStatus())     # (the boot-time HELLO costs a tick: see the xfail below)
+    before = rig.request(proto.GetStatus())
     rig.board.frames.clear()
     worst = {"theta": 0.0, "x": 0.0}
 
@@ -149,8 +149,6 @@ def test_fault_host_silence_with_heartbeat(rig):
     assert status.fault == proto.FAULT["HEARTBEAT"]
 
 
-@pytest.mark.xfail(strict=True, reason="HELLO recomputes the parameter-table hash (~225k cycles, 14 ms) in the "
-                   "main loop, so a HELLO while RUNNING misses a tick and latches FAULT OVERRUN; see docs/avr.md")
 def test_hello_while_running_does_not_overrun(rig):
     _running(rig)
     assert isinstance(rig.request(proto.Hello()), proto.HelloInfo)

@@ -24,7 +24,7 @@
 #define PIN_BTN_ARM     32 /* PC5  CORE_IN_BTN_ARM */
 #define PIN_BTN_STOP    31 /* PC6  CORE_IN_BTN_STOP */
 
-/* SPI DAC (MCP4921): hardware SPI MOSI 51, SCK 52; chip select and LDAC tied low. */
+/* SPI DAC (MCP4921): hardware SPI MOSI 51, SCK 52, chip select 53 (the SPI SS pin); LDAC tied low. */
 #define PIN_DAC_CS 53
 
 /* VFD: direction input through a MOSFET, run-enable relay. */

@@ -14,6 +14,13 @@ static double theta_of(int code) { return (code - 152.5) * RPC; }
 /* exact DAC code before rounding */
 static double code_exact(double u, double fs = 30.0) { return fabs(u) / fs * 4095.0; }
 
+/* The force the DAC code delivers (dac_spi.h): sign(u) * round(|u| / fs * 4095) * fs / 4095.
+ * The core reports this as u and feeds it to the observer. */
+static double applied(double u, double fs = 30.0) {
+    const double code = floor(code_exact(u, fs) + 0.5);
+    return (u > 0 ? 1.0 : -1.0) * code * fs / 4095.0;
+}
+
 static void expect_code(const Rig &r, double u, const char *what, double fs = 30.0) {
     double c = code_exact(u, fs);
     EXPECT_LE(fabs(r.out.dac_code - c), 1.0) << what << ": code " << r.out.dac_code << " exact " << c;
@@ -34,7 +41,7 @@ TEST_F(Control, FiniteDifferenceHandComputed) {
     EXPECT_NEAR(r.snap.xdot, 0.0, 1e-6);
     EXPECT_NEAR(r.snap.thetadot, 0.0, 1e-6);
     /* u = -K x at theta = +0.5 count: 100 * 0.00234635 = 0.234635 N */
-    EXPECT_NEAR(r.snap.u, 0.234635, 1e-4);
+    EXPECT_NEAR(r.snap.u, applied(0.234635), 1e-4);
     EXPECT_EQ(r.out.dac_code, 32); /* 0.234635 / 30 * 4095 = 32.03 */
     EXPECT_EQ(r.out.direction, 1);
     EXPECT_EQ(r.out.drive_enable, 1);
@@ -49,7 +56,7 @@ TEST_F(Control, FiniteDifferenceHandComputed) {
     EXPECT_NEAR(r.snap.xdot, 0.2, 1e-4);
     EXPECT_NEAR(r.snap.theta, 0.01173175, 1e-6);
     EXPECT_NEAR(r.snap.thetadot, 0.93854, 1e-4);
-    EXPECT_NEAR(r.snap.u, 6.285875, 1e-3);
+    EXPECT_NEAR(r.snap.u, applied(6.285875), 1e-3);
     EXPECT_EQ(r.out.dac_code, 858);
     EXPECT_EQ(r.out.dac_word, 0x3000 | 858);
     EXPECT_EQ(r.out.direction, 1);
@@ -65,7 +72,7 @@ TEST_F(Control, FiniteDifferenceHandComputed) {
     EXPECT_NEAR(r.snap.x, -0.003, 1e-6);
     EXPECT_NEAR(r.snap.xdot, -0.5, 1e-4);
     EXPECT_NEAR(r.snap.thetadot, -2.34635, 1e-4);
-    EXPECT_NEAR(r.snap.u, -13.934925, 1e-3);
+    EXPECT_NEAR(r.snap.u, applied(-13.934925), 1e-3);
     EXPECT_EQ(r.out.dac_code, 1902);
     EXPECT_EQ(r.out.direction, 0);
 
@@ -76,7 +83,7 @@ TEST_F(Control, FiniteDifferenceHandComputed) {
     r.move(200);
     r.set_code(160);
     r.tick();
-    EXPECT_NEAR(r.snap.u, 20.0, 1e-5);
+    EXPECT_NEAR(r.snap.u, applied(20.0), 1e-5);
     EXPECT_EQ(r.out.dac_code, 2730);
     EXPECT_EQ(r.out.direction, 1);
 }
@@ -96,7 +103,7 @@ TEST_F(Control, FiniteDifferenceWithAllSignsInverted) {
     EXPECT_NEAR(r.snap.xdot, -0.2, 1e-4);
     EXPECT_NEAR(r.snap.theta, -0.01173175, 1e-6);
     EXPECT_NEAR(r.snap.thetadot, -0.93854, 1e-4);
-    EXPECT_NEAR(r.snap.u, -6.285875, 1e-3);
+    EXPECT_NEAR(r.snap.u, applied(-6.285875), 1e-3);
     EXPECT_EQ(r.out.dac_code, 858);
     EXPECT_EQ(r.out.direction, 1);
 }
@@ -124,19 +131,20 @@ TEST_F(Control, GainChangeWhileRunningTakesEffectNextTick) {
     r.tick();
     run();
     r.tick(); /* steady at theta = 0.01173175: u = 1.173175 */
-    EXPECT_NEAR(r.snap.u, 1.173175, 1e-4);
+    EXPECT_NEAR(r.snap.u, applied(1.173175), 1e-4);
     r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_theta, -200.0f), Rig::pair_f(PID_k_x, -1.0f)}));
     r.tick();
-    EXPECT_NEAR(r.snap.u, 2.34635, 1e-4);
+    EXPECT_NEAR(r.snap.u, applied(2.34635), 1e-4);
 }
 
 /* The documented current-estimator form, in double:
  *   x_hat_k = x_bar_k + L (y_k - C x_bar_k);  u_k = sat(-K x_hat_k);  x_bar_k+1 = A x_hat_k + B u_k
+ * where the u_k fed to the prediction is the force the DAC code delivers (see applied()).
  * with x_bar = (x, 0, theta, 0) on the tick ARMED -> RUNNING. */
 struct Obs {
     double A[4][4], B[4], L[4][2];
     double xbar[4];
-    double xhat[4], u;
+    double xhat[4], u, u_cmd;
     double umax = 30;
     int saturated_ticks = 0;
     void start(double x, double th) {
@@ -154,6 +162,8 @@ struct Obs {
             u = u > 0 ? umax : -umax;
             saturated_ticks++;
         }
+        u_cmd = u;
+        u = applied(u_cmd); /* the force the DAC code delivers is what the prediction uses */
         for (int i = 0; i < 4; i++) {
             xbar[i] = B[i] * u;
             for (int j = 0; j < 4; j++) xbar[i] += A[i][j] * xhat[j];
@@ -205,7 +215,7 @@ static void run_observer_sequence(Rig &r, Obs &o) {
         for (int i = 0; i < 4; i++)
             EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
         EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
-        expect_code(r, o.u, "observer");
+        expect_code(r, o.u_cmd, "observer");
         EXPECT_EQ(r.out.direction, o.u > 0 ? 1 : 0) << "tick " << k;
     }
 }
@@ -256,7 +266,7 @@ TEST_F(Control, ObserverHandSecondTickByHand) {
     EXPECT_NEAR(r.snap.xdot, 0.0, 1e-9);
     EXPECT_NEAR(r.snap.theta, 0.00234635, 1e-7);
     EXPECT_NEAR(r.snap.thetadot, 0.0, 1e-9);
-    EXPECT_NEAR(r.snap.u, 0.234635, 1e-5);
+    EXPECT_NEAR(r.snap.u, applied(0.234635), 1e-5);
     r.move(40);
     r.set_code(155);
     r.tick();
@@ -264,7 +274,7 @@ TEST_F(Control, ObserverHandSecondTickByHand) {
     EXPECT_NEAR(r.snap.xdot, 0.02, 1e-6);
     EXPECT_NEAR(r.snap.theta, 0.00703905, 1e-7);
     EXPECT_NEAR(r.snap.thetadot, 0.187708, 1e-5);
-    EXPECT_NEAR(r.snap.u, 1.692445, 1e-4);
+    EXPECT_NEAR(r.snap.u, applied(1.692445), 1e-4);
     EXPECT_EQ(r.out.dac_code, 231); /* 1.692445 / 30 * 4095 = 231.02 */
 }
 

@@ -84,11 +84,13 @@ TEST(DacFromU, SaturationAtUMax) {
     EXPECT_EQ(r.saturated, 1);
     EXPECT_EQ(r.code, 2730);
     EXPECT_EQ(r.direction, 0);
+    /* u_sat is the force the code delivers: 19 N -> round(19/30*4095) = 2594 -> 2594*30/4095 N */
     r = dac_from_u(&c, 19.0f);
-    EXPECT_FLOAT_EQ(r.u_sat, 19.0f);
+    EXPECT_EQ(r.code, 2594);
+    EXPECT_FLOAT_EQ(r.u_sat, 2594.0f * 30.0f / 4095.0f);
     EXPECT_EQ(r.saturated, 0);
     r = dac_from_u(&c, -19.0f);
-    EXPECT_FLOAT_EQ(r.u_sat, -19.0f);
+    EXPECT_FLOAT_EQ(r.u_sat, -2594.0f * 30.0f / 4095.0f);
     EXPECT_EQ(r.saturated, 0);
 }
 
@@ -96,7 +98,7 @@ TEST(DacFromU, UMaxAboveFullScaleClampsCode) {
     dac_cfg_t c = cfg(100.0f, 30.0f);
     dac_cmd_t r = dac_from_u(&c, 60.0f);
     EXPECT_EQ(r.code, 4095);
-    EXPECT_FLOAT_EQ(r.u_sat, 60.0f);
+    EXPECT_FLOAT_EQ(r.u_sat, 30.0f); /* the DAC clips at full scale: 30 N is what is applied */
 }
 
 TEST(DacFromU, DeadBand) {
