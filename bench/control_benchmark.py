@@ -16,6 +16,8 @@ side by side:
 each with and without the paper's +-0.06 rad uniform angle noise, for u_max = 10 N and 30 N
 (u_full_scale stays the plant's 30 N so the DAC scaling is right).  Per row:
 
+* stays up: with noise, how many of 10 seeds survive the whole 45 s steady-state-and-push run
+  (without noise the run is deterministic: 1/1 or 0/1); the other figures are from the first seed;
 * steady state (one run): hold at theta0 = 0.01 rad, release at RUNNING, let it settle for
   10 s, then RMS and peak |theta| and |x| of the plant's true state and RMS u over 20 s;
 * push: in the same run at t = 30 s a 20 N push on the cart for 0.2 s (4 N s, about 0.64 m/s
@@ -25,7 +27,8 @@ each with and without the paper's +-0.06 rad uniform angle noise, for u_max = 10
 * recovery: the largest theta0 (bisection, 10 steps on [0, 0.2] rad) from which the pendulum,
   held at theta0 and released when the controller starts, stays inside +-20.3 deg (0.354 rad) and
   +-0.46 m (and the supervisor raises no fault: note the rail-end switches close at 0.45 m) for
-  20 s, next to the bounds of :mod:`bench.bounds` (x_max / L and the force-limited LP bound).
+  10 s (the catch is over well within that; later falls under noise are what the "stays up"
+  column counts), next to the bounds of :mod:`bench.bounds` (x_max / L and the force-limited LP bound).
 
 Robustness: the default on a 3^5 grid of plants with M, m, I, b and the actuator gain
 (actuator_full_scale) each at 0.8, 1.0, 1.2 of nominal (243 plants), 30 N, no added noise:
@@ -60,7 +63,9 @@ PUSH_AT = 30.0
 SETTLE_THETA, SETTLE_X, SETTLE_HOLD = 0.01, 0.05, 1.0
 THETA0_STEADY = 0.01
 SS_START, SS_END = 10.0, 30.0
-RECOVERY_S = 20.0
+RECOVERY_S = 10.0
+NOISE_SEEDS = 10
+RECOVERY_SEEDS = 5
 RECOVERY_HI = 0.2
 RECOVERY_STEPS = 10
 ROBUST_LEVELS = (0.8, 1.0, 1.2)
@@ -159,6 +164,40 @@ def recovery(params: dict, u_max: float, noise: float, seed: int) -> float:
     return lo
 
 
+def bench_row(params: dict, u_max: float, noise: float, seed: int) -> dict:
+    """One table row.  Without noise the simulation is deterministic: one run.  With noise,
+    NOISE_SEEDS runs: "stays up" counts them, the steady-state figures pool the runs still up at
+    the end of the steady-state window (peaks = the largest), the settle time is the median over
+    the runs that survived the push, the recovery is the median of RECOVERY_SEEDS bisections."""
+    seeds = [seed + 10000 * k for k in range(NOISE_SEEDS if noise else 1)]
+    runs = [steady_and_push(params, u_max, noise, s) for s in seeds]
+    shown = next((x for x in runs if x["fell_at"] is None), runs[0])   # plot a run that stayed up, if any
+    r = {"trace": shown["trace"], "trace_fell_at": shown["fell_at"], "runs": len(runs),
+         "up": sum(x["fell_at"] is None for x in runs)}
+    falls = [x for x in runs if x["fell_at"] is not None]
+    r["falls"] = [(x["fell_at"], x["fault"]) for x in falls]
+    r["fell_at"] = runs[0]["fell_at"]
+    r["fault"] = runs[0]["fault"]
+    ok = [x for x in runs if not math.isnan(x["rms_theta"])]
+    if ok:
+        ss = [(t >= SS_START) & (t < SS_END) for t in (x["trace"]["t"] for x in ok)]
+        pool = lambda key: np.concatenate([x["trace"][key][m] for x, m in zip(ok, ss)])
+        th, xx, u = pool("theta"), pool("x"), pool("u")
+        r.update(rms_theta=float(np.sqrt(np.mean(th ** 2))), peak_theta=float(np.max(np.abs(th))),
+                 rms_x=float(np.sqrt(np.mean(xx ** 2))), peak_x=float(np.max(np.abs(xx))),
+                 rms_u=float(np.sqrt(np.mean(u ** 2))), n_steady=len(ok))
+        st = [x["settle"] for x in ok if math.isfinite(x["settle"])]
+        r["settle"] = float(np.median(st)) if st else math.inf
+        r["n_settled"] = len(st)
+    else:
+        r.update(rms_theta=math.nan, peak_theta=math.nan, rms_x=math.nan, peak_x=math.nan, rms_u=math.nan,
+                 settle=math.nan, n_steady=0, n_settled=0)
+    recs = [recovery(params, u_max, noise, s) for s in seeds[:RECOVERY_SEEDS if noise else 1]]
+    r["recovered"] = float(np.median(recs))
+    r["recovered_all"] = recs
+    return r
+
+
 def robustness(params: dict, u_max: float = 30.0) -> dict:
     nominal = rig.plant_config(MODEL)
     cases = []
@@ -183,18 +222,30 @@ def _f(v, fmt):
     return format(v, fmt)
 
 
+def _rec(r) -> str:
+    recs = r["recovered_all"]
+    if len(recs) == 1:
+        return f"{recs[0]:.4f}"
+    return f"{r['recovered']:.4f} ({min(recs):.3f}–{max(recs):.3f})"
+
+
 def markdown(rows, bnd, robust, model) -> str:
     L = bounds.effective_length(model)
     lines = [
-        "| controller | u_max [N] | noise [rad] | fell | RMS θ [rad] | peak θ [rad] | RMS x [m] | peak x [m] | "
+        "| controller | u_max [N] | noise [rad] | stays up | falls: when (why) | RMS θ [rad] | peak θ [rad] | RMS x [m] | peak x [m] | "
         "RMS u [N] | push settle [s] | θ0 recovered [rad] | LP bound [rad] |",
-        "| --- | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
-        fell = "—" if r["fell_at"] is None else f"at {r['fell_at']:.2f} s ({r['fault']})"
+        if not r["falls"]:
+            fell = "—"
+        else:
+            faults = sorted({f for _, f in r["falls"]})
+            fell = (f"median {np.median([t for t, _ in r['falls']]):.1f} s" if len(r["falls"]) > 1
+                    else f"{r['falls'][0][0]:.2f} s") + f" ({', '.join(faults)})"
         lines.append(
-            f"| {r['controller']} | {r['u_max']:g} | {r['noise']:g} | {fell} | {_f(r['rms_theta'], '.4f')} | "
+            f"| {r['controller']} | {r['u_max']:g} | {r['noise']:g} | {r['up']}/{r['runs']} | {fell} | {_f(r['rms_theta'], '.4f')} | "
             f"{_f(r['peak_theta'], '.4f')} | {_f(r['rms_x'], '.3f')} | {_f(r['peak_x'], '.3f')} | "
-            f"{_f(r['rms_u'], '.2f')} | {_f(r['settle'], '.2f')} | {_f(r['recovered'], '.4f')} | "
+            f"{_f(r['rms_u'], '.2f')} | {_f(r['settle'], '.2f')} | {_rec(r)} | "
             f"{bnd[r['u_max']]:.4f} |")
     lines.append("")
     lines.append(f"Linear bound with unlimited force: x_max / L = 0.46 / {L:.3f} = {bounds.xi_bound(model):.4f} rad "
@@ -204,6 +255,10 @@ def markdown(rows, bnd, robust, model) -> str:
         for name, rb in robust.items():
             lines.append(f"Robustness ({name}, 30 N, M, m, I, b, actuator gain each ×0.8/1.0/1.2, {rb['n']} plants): "
                          f"{rb['up']}/{rb['n']} = {100 * rb['fraction']:.1f} % stay up.")
+            down = [c for c in rb["cases"] if not c["up"]]
+            if down:
+                lines.append("Plants that fell: " + "; ".join(
+                    ", ".join(f"{k} ×{c[k]:g}" for k in ROBUST_FACTORS if c[k] != 1.0) or "nominal" for c in down) + ".")
     return "\n".join(lines)
 
 
@@ -219,7 +274,9 @@ def plot(rows, robust, path):
             if r["u_max"] != 30.0 or r["noise"] != noise:
                 continue
             tr = r["trace"]
-            lab = r["controller"] + ("" if r["fell_at"] is None else f" (fell {r['fell_at']:.1f} s)")
+            lab = r["controller"] + ("" if r["trace_fell_at"] is None else f" (fell {r['trace_fell_at']:.1f} s)")
+            if noise:
+                lab += f"; {r['up']}/{r['runs']} seeds stay up"
             axes[0, col].plot(tr["t"], tr["theta"], color=colors[r["controller"]], lw=0.8, label=lab)
             axes[1, col].plot(tr["t"], tr["x"], color=colors[r["controller"]], lw=0.8, label=lab)
         for ax, what in ((axes[0, col], "θ [rad]"), (axes[1, col], "x [m]")):
@@ -227,7 +284,8 @@ def plot(rows, robust, path):
             ax.axvspan(SS_START, SS_END, color="0.9", zorder=-1)
             ax.set_ylabel(what)
             ax.set_xlabel("t [s] (grey: steady-state window; dotted: 20 N × 0.2 s push)")
-            ax.legend(fontsize=8, loc="upper right")
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=8, loc="upper right")
             ax.grid(alpha=0.3)
         axes[0, col].set_title(f"30 N, {'no added noise' if noise == 0 else f'±{noise} rad angle noise'}")
         axes[0, col].set_ylim(-0.08, 0.08)
@@ -281,7 +339,16 @@ def claims(model) -> list[str]:
             f"one cart count {qx:.3g} m -> finite-difference speed step {qx / rig.TICK_S:.4f} m/s "
             f"({qx * 3600:.3f} m per 3600-count revolution)",
             f"equivalent pendulum length L = (I + m l^2)/(m l) = {L:.4f} m; sqrt(g/L) = {math.sqrt(model.params['g'] / L):.4f} rad/s; "
-            f"x_max / L = {bounds.xi_bound(model):.4f} rad"]
+            f"x_max / L = {bounds.xi_bound(model):.4f} rad",
+            _default_matches_design(model)]
+
+
+def _default_matches_design(model) -> str:
+    shipped = shipped_default()
+    designed = firmware_params(design(model, simulate=False))
+    rel = max(abs(designed[k] - shipped[k]) / max(abs(designed[k]), 1e-30) for k in shipped if designed[k] != 0 or shipped[k] != 0)
+    return (f"firmware defaults (param_table.def) vs `pendulum gains` (design(seed002)): largest relative "
+            f"difference {rel:.1e} ({'the same design' if rel < 1e-5 else 'DIFFERENT'})")
 
 
 def main(argv=None) -> int:
@@ -309,10 +376,9 @@ def main(argv=None) -> int:
             for noise in noises:
                 seed = 1000 + 100 * ci + 10 * int(u_max) + (1 if noise else 0)
                 log(f"[{time.time() - t_start:6.1f} s] {name:9} u_max {u_max:g} N noise {noise:g}: steady/push ...")
-                r = steady_and_push(ctl[name], u_max, noise, seed)
+                r = bench_row(ctl[name], u_max, noise, seed)
                 r.update(controller=name, u_max=u_max, noise=noise, seed=seed, bound=bnd[u_max],
                          xi_bound=bounds.xi_bound(model))
-                r["recovered"] = recovery(ctl[name], u_max, noise, seed)
                 rows.append(r)
     robust = {}
     if not args.no_robustness and not args.quick:

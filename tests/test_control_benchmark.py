@@ -1,0 +1,32 @@
+"""Smoke test of the control benchmark (bench/control_benchmark.py): one short row runs on the
+simulated board and gives finite figures, and the shipped default holds the pendulum.
+The benchmark itself (python -m bench.control_benchmark) is not run here; no timing assertions."""
+import math
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # bench/ is not an installed package
+
+from bench import bounds, control_benchmark as cb  # noqa: E402
+from host.models import load_model  # noqa: E402
+
+
+def test_default_holds_the_pendulum_and_figures_are_finite():
+    r = cb.steady_and_push(cb.shipped_default(), 30.0, 0.0, seed=1)
+    assert r["fell_at"] is None
+    for k in ("rms_theta", "peak_theta", "rms_x", "peak_x", "rms_u", "settle"):
+        assert math.isfinite(r[k]), k
+    assert r["peak_theta"] < 0.01 and r["peak_x"] < 0.1
+
+
+def test_finite_difference_row_runs_and_reports_the_fall():
+    ctl = cb.controllers(load_model(cb.MODEL))
+    r = cb.steady_and_push(ctl["paper"], 30.0, 0.0, seed=1)
+    assert r["fell_at"] is not None and r["fault"]
+    assert math.isinf(cb.settle_time(r["trace"]["t"], r["trace"]["x"], r["trace"]["theta"], cb.PUSH_AT, r["fell_at"]))
+
+
+def test_linear_bound_is_rail_over_equivalent_length():
+    m = load_model("seed002")
+    assert abs(bounds.effective_length(m) - 5.4949) < 1e-3
+    assert abs(bounds.xi_bound(m) - 0.46 / 5.4949) < 1e-4
