@@ -1,7 +1,7 @@
 # Top-level entry points. Every target provisions first (tools/provision/setup.sh,
 # idempotent and quiet; fast when everything is already there).
 #
-#   make demo    the main job (today: native build of the firmware core)
+#   make demo    the main job: pendulum demo (design, simulated board, flash, arm, log, plot)
 #   make test    every test: firmware unit tests (pio test -e native), then Python tests
 #   make setup   only the provisioning
 
@@ -16,8 +16,8 @@ PYTHON := $(VENV)/bin/python
 export PLATFORMIO_SETTING_ENABLE_TELEMETRY := no
 export PLATFORMIO_SETTING_CHECK_PLATFORMIO_INTERVAL := 3650
 
-# The main job. Replace this command when the closed-loop demo lands.
-DEMO_CMD = cd firmware && $(PIO) test -e native --without-testing
+# The main job: the whole bench story on the simulated board (host/demo.py).
+DEMO_CMD = $(VENV)/bin/pendulum demo
 
 .PHONY: setup test test-firmware test-python demo clean
 

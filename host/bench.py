@@ -376,8 +376,19 @@ def _add_sim(sub, shared):
     cli_sim.register(sub, shared)
 
 
+def _add_board(sub, shared):
+    from . import cli_board
+    cli_board.register(sub, shared)
+
+
+def _add_demo(sub, shared):
+    from . import demo
+    demo.register(sub, shared)
+
+
 COMMANDS: dict[str, Callable] = {"gains": _add_gains, "models": _add_models, "params": _add_params,
-                                 "reproduce": _add_reproduce, "sim": _add_sim}
+                                 "reproduce": _add_reproduce, "sim": _add_sim, "board": _add_board,
+                                 "demo": _add_demo}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -393,7 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
     for add in COMMANDS.values():
         add(sub, shared)
     for name, text in PLANNED.items():
-        if name not in COMMANDS:
+        if name not in sub.choices:
             p = sub.add_parser(name, parents=[shared], help=f"(not yet) {text}")
             p.set_defaults(handler=_not_yet)
     return parser

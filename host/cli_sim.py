@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
@@ -79,6 +80,10 @@ def cmd_sim(args) -> int:
         print(f"simulated board on {where}; model {args.model}; "
               f"{'lockstep' if args.lockstep else f'real time x{args.speed:g}'}; Ctrl-C to stop", flush=True)
 
+    def terminate(signum, frame):  # a supervisor's SIGTERM ends the run like Ctrl-C: link removed
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, terminate)
     try:
         serve_pty(board, realtime=not args.lockstep, link=args.link, duration_s=args.duration,
                   on_ready=ready, speed=args.speed)
