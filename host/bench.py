@@ -437,4 +437,6 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run through the package module, so its exception classes are the ones the subcommands raise
+    from host.bench import main as package_main
+    sys.exit(package_main())

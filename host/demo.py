@@ -40,7 +40,7 @@ def _step(text: str) -> None:
 
 
 def _start_sim(model: str, link: Path, eeprom: Path, theta0: float, push: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "host.bench", "sim", "--model", model, "--link", str(link),
+    cmd = [sys.executable, "-m", "host", "sim", "--model", model, "--link", str(link),
            "--eeprom", str(eeprom), "--theta0", str(theta0)]
     if push != "none":
         cmd += ["--push", push]

@@ -105,8 +105,7 @@ class Plant:
         c = self.cfg
         s, co = math.sin(th), math.cos(th)
         a11, a12, a22 = c.M + c.m, c.m * c.l * co, c.I + c.m * c.l * c.l
-        friction = c.b * xd + (c.coulomb * (1.0 if xd > 0 else -1.0) if xd != 0.0 else 0.0)
-        r1 = force - friction + c.m * c.l * s * thd * thd
+        r1 = force - self._cart_friction(xd) + c.m * c.l * s * thd * thd
         r2 = c.m * c.g * c.l * s - c.c * thd
         if c.vfd_tau > 0.0:  # the drive imposes the cart acceleration; only theta is free
             xdd = force  # in VFD mode "force" carries the commanded acceleration
@@ -118,10 +117,17 @@ class Plant:
         _, xd, th, thd = s
         if self.cfg.vfd_tau > 0.0:
             drive = (drive - xd) / self.cfg.vfd_tau
-        xdd, thdd = self._accel(xd, th, thd, drive)
         if self.hold_theta is not None:
-            thdd = 0.0
+            # the hand holds the pendulum still: the cart carries it as a rigid load
+            if self.cfg.vfd_tau > 0.0:
+                return [xd, drive, 0.0, 0.0]
+            return [xd, (drive - self._cart_friction(xd)) / (self.cfg.M + self.cfg.m), 0.0, 0.0]
+        xdd, thdd = self._accel(xd, th, thd, drive)
         return [xd, xdd, thd, thdd]
+
+    def _cart_friction(self, xd: float) -> float:
+        c = self.cfg
+        return c.b * xd + (c.coulomb * (1.0 if xd > 0 else -1.0) if xd != 0.0 else 0.0)
 
     def step(self, dt: float, drive: float) -> None:
         """Advances dt with `drive` (force [N], or commanded speed [m/s] in VFD mode) held."""

@@ -7,6 +7,7 @@
 #      own Python package, editable, when pyproject.toml exists)     -> pip (PyPI)
 #   3. PlatformIO's core package "tool-scons", built from PyPI scons,
 #      and this repo's minimal "native" platform                     -> PlatformIO home
+#   4. the firmware core as a shared library for the simulated board -> build/sim/
 #
 # PlatformIO home: $PLATFORMIO_CORE_DIR if set, else ~/.platformio (pio's default), so
 # that a plain `pio test -e native` in firmware/ works afterwards, too.
@@ -201,8 +202,17 @@ native_platform_step() {
   [ -f "$dir/platform.json" ] || { echo "provision: native platform not found in $dir after install" >&2; exit 1; }
 }
 
+# ---------------------------------------------------------------- 4. the simulated board's core
+# The firmware core compiled natively for host/sim_plant.py (g++, no PlatformIO); a no-op when
+# build/sim/libpendulum_core.so is newer than every firmware source.
+sim_core_step() {
+  [ -f "$REPO/host/corelib.py" ] || return 0
+  run "build the firmware core for the simulated board" "$PY" -m host.corelib
+}
+
 apt_step
 venv_step
 tool_scons_step
 native_platform_step
+sim_core_step
 say "done"
