@@ -265,6 +265,18 @@ class Message:
         return msg_name(self.TYPE)
 
 
+class _StateFault:
+    """Names for the `state` and `fault` fields of the board's status-carrying messages."""
+
+    @property
+    def state_name(self) -> str:
+        return state_name(self.state)
+
+    @property
+    def fault_name(self) -> str:
+        return fault_name(self.fault)
+
+
 def _msg(name: str, fmt: str | None = None):
     def deco(cls):
         cls.TYPE = MSG[name]
@@ -365,7 +377,7 @@ class TelemetryCfg(Message):
 # board to host
 @_msg("HELLO_INFO", "<BBBBHBBBB")
 @dataclass(frozen=True)
-class HelloInfo(Message):
+class HelloInfo(_StateFault, Message):
     protocol_version: int
     fw_major: int
     fw_minor: int
@@ -388,13 +400,6 @@ class HelloInfo(Message):
     def watchdog_reset(self) -> bool:
         return bool(self.boot_flags & BOOT_WATCHDOG)
 
-    @property
-    def state_name(self) -> str:
-        return state_name(self.state)
-
-    @property
-    def fault_name(self) -> str:
-        return fault_name(self.fault)
 
 
 @_msg("ACK", "<B")
@@ -461,7 +466,7 @@ class ParamValue(Message):
 
 @_msg("TELEMETRY", "<IBi5fHBBBHHHH")
 @dataclass(frozen=True)
-class Telemetry(Message):
+class Telemetry(_StateFault, Message):
     tick: int
     gray_raw: int
     quad_count: int
@@ -479,18 +484,11 @@ class Telemetry(Message):
     quad_illegal: int
     rx_errors: int
 
-    @property
-    def state_name(self) -> str:
-        return state_name(self.state)
-
-    @property
-    def fault_name(self) -> str:
-        return fault_name(self.fault)
 
 
 @_msg("STATUS", "<BBHBIHB11Hi")
 @dataclass(frozen=True)
-class Status(Message):
+class Status(_StateFault, Message):
     state: int
     fault: int
     fault_mask: int
@@ -511,13 +509,6 @@ class Status(Message):
     step_us_max: int
     quad_count: int
 
-    @property
-    def state_name(self) -> str:
-        return state_name(self.state)
-
-    @property
-    def fault_name(self) -> str:
-        return fault_name(self.fault)
 
     @property
     def rx_errors(self) -> int:

@@ -22,25 +22,7 @@ struct def_row {
     bool live;
 };
 
-inline std::string def_path() {
-    std::vector<std::string> c;
-    if (const char *e = getenv("PARAM_TABLE_DEF")) c.push_back(e);
-    std::string f = __FILE__;
-    size_t s = f.find_last_of('/');
-    if (s != std::string::npos) c.push_back(f.substr(0, s) + "/../../src/param_table.def");
-    std::string fw = firmware_dir_from_exe();
-    if (!fw.empty()) c.push_back(fw + "/src/param_table.def");
-    c.push_back("src/param_table.def");
-    c.push_back("firmware/src/param_table.def");
-    for (const std::string &p : c) {
-        FILE *fh = fopen(p.c_str(), "r");
-        if (fh) {
-            fclose(fh);
-            return p;
-        }
-    }
-    return "";
-}
+inline std::string def_path() { return firmware_file("PARAM_TABLE_DEF", "src/param_table.def"); }
 
 inline std::string trim(const std::string &s) {
     size_t a = s.find_first_not_of(" \t"), b = s.find_last_not_of(" \t");

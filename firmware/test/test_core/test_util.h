@@ -185,21 +185,21 @@ inline std::string firmware_dir_from_exe() {
     return k == std::string::npos ? "" : p.substr(0, k);
 }
 
-/* Finds firmware/test/golden_frames.txt: $GOLDEN_FRAMES, then next to this source file's
- * directory (__FILE__ is test/test_core/x.cpp as the compiler was given it; PlatformIO passes
- * paths relative to firmware/, the directory it runs the program in, plain g++ the path as
- * typed), then from the program's own location, then relative to the usual working directories. */
-inline std::string golden_path() {
+/* Finds a file of the firmware tree, given relative to firmware/: $ENV_VAR, then relative to this
+ * header's directory (__FILE__ is test/test_core/test_util.h as the compiler was given it;
+ * PlatformIO passes paths relative to firmware/, the directory it runs the program in, plain g++
+ * the path as typed), then from the program's own location, then the usual working directories. */
+inline std::string firmware_file(const char *env_var, const std::string &rel) {
     std::vector<std::string> c;
-    if (const char *e = getenv("GOLDEN_FRAMES")) c.push_back(e);
+    if (const char *e = getenv(env_var)) c.push_back(e);
     std::string f = __FILE__;
     size_t s = f.find_last_of('/');
-    if (s != std::string::npos) c.push_back(f.substr(0, s) + "/../golden_frames.txt");
+    if (s != std::string::npos) c.push_back(f.substr(0, s) + "/../../" + rel);
     std::string fw = firmware_dir_from_exe();
-    if (!fw.empty()) c.push_back(fw + "/test/golden_frames.txt");
-    c.push_back("test/golden_frames.txt");
-    c.push_back("firmware/test/golden_frames.txt");
-    c.push_back("../test/golden_frames.txt");
+    if (!fw.empty()) c.push_back(fw + "/" + rel);
+    c.push_back(rel);
+    c.push_back("firmware/" + rel);
+    c.push_back("../" + rel);
     for (const std::string &p : c) {
         FILE *fh = fopen(p.c_str(), "r");
         if (fh) {
@@ -209,6 +209,8 @@ inline std::string golden_path() {
     }
     return "";
 }
+
+inline std::string golden_path() { return firmware_file("GOLDEN_FRAMES", "test/golden_frames.txt"); }
 
 inline std::vector<golden> load_golden() {
     std::vector<golden> v;
