@@ -38,37 +38,43 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import corelib
-from .firmware_defs import codes
+from .firmware_defs import codes, params_by_name
 from .models import Model, load_model
 
 TICK_S = 0.01
 UART_BYTES_PER_TICK = 115200 / 10 * TICK_S  # 8N1: 10 bit times per byte
 
 
+def _firmware_default(name: str):
+    """The rig's sensor facts default to the firmware's own calibration (param_table.def)."""
+    return field(default_factory=lambda: params_by_name()[name].default)
+
+
 @dataclass
 class PlantConfig:
-    """Everything about the simulated rig that is not the firmware."""
+    """Everything about the simulated rig that is not the firmware. The physics comes from a model
+    file (:meth:`from_model`); the sensors default to what the firmware is calibrated for."""
 
-    M: float = 6.23
-    m: float = 0.0158
-    l: float = 0.4
-    I: float = 0.0322
-    b: float = 0.3
-    g: float = 9.8
+    M: float                       # cart mass [kg]
+    m: float                       # pendulum mass [kg]
+    l: float                       # pivot to centre of mass [m]
+    I: float                       # pendulum inertia about its centre of mass [kg m^2]
+    b: float                       # cart viscous friction [kg/s]
+    g: float                       # [m/s^2]
     c: float = 0.0                 # pivot viscous friction [N m s/rad]
     coulomb: float = 0.0           # cart Coulomb friction [N]
     static_friction: float = 0.0   # cart breakaway force at rest [N] (0 = none)
     x_max: float = 0.46            # rail end stops [m]
     theta_max: float = 0.354       # pendulum mechanical stops [rad]
     limit_switch_at: float = 0.45  # |x| where the rail-end switches close [m]
-    actuator_full_scale: float = 30.0  # force at DAC code 4095 [N]; a "gain error" scales this
+    actuator_full_scale: float = _firmware_default("u_full_scale")  # force at DAC code 4095 [N]
     vfd_tau: float = 0.0           # > 0: VFD speed mode with this lag [s]
     vfd_full_speed: float = 1.0    # cart speed at DAC code 4095 in VFD mode [m/s]
-    x_m_per_count: float = 5.0e-5
-    theta_rad_per_count: float = 0.0046927
-    theta_zero_code: float = 152.5
-    gray_min_code: int = 77
-    gray_max_code: int = 228
+    x_m_per_count: float = _firmware_default("x_m_per_count")
+    theta_rad_per_count: float = _firmware_default("theta_rad_per_count")
+    theta_zero_code: float = _firmware_default("theta_zero_code")
+    gray_min_code: int = field(default_factory=lambda: int(params_by_name()["gray_min_code"].default))
+    gray_max_code: int = field(default_factory=lambda: int(params_by_name()["gray_max_code"].default))
     angle_noise: float = 0.0       # uniform noise amplitude on the sensed angle [rad]
     substeps: int = 4
     seed: int = 0
@@ -185,7 +191,7 @@ class Push:
 class SimBoard:
     """A simulated board: the firmware core, the plant, and the wiring between them."""
 
-    plant_cfg: PlantConfig = field(default_factory=PlantConfig)
+    plant_cfg: PlantConfig = field(default_factory=lambda: PlantConfig.from_model("seed002"))
     theta0: float = 0.02
     x0: float = 0.0
     hold: bool = True            # hold the pendulum at theta0 until RUNNING
