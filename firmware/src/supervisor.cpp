@@ -9,7 +9,6 @@ void sup_init(sup_t *s) {
     s->fault = FAULT_NONE;
     s->fault_mask = 0;
     s->capture_count = 0;
-    s->stop_pending = 0;
 }
 
 void sup_latch(sup_t *s, uint8_t fault) {
@@ -42,10 +41,7 @@ uint8_t sup_disarm(sup_t *s) {
     return ERR_OK;
 }
 
-void sup_stop(sup_t *s) {
-    s->stop_pending = 1;
-    sup_latch(s, FAULT_STOP_REQUESTED);
-}
+void sup_stop(sup_t *s) { sup_latch(s, FAULT_STOP_REQUESTED); }
 
 uint8_t sup_clear(sup_t *s, const sup_inputs_t *in) {
     if (s->state != STATE_FAULT) return ERR_WRONG_STATE;
@@ -54,7 +50,6 @@ uint8_t sup_clear(sup_t *s, const sup_inputs_t *in) {
     s->state = STATE_IDLE;
     s->fault = FAULT_NONE;
     s->fault_mask = 0;
-    s->stop_pending = 0;
     return ERR_OK;
 }
 
@@ -69,10 +64,7 @@ static uint8_t first_motion_fault(const sup_t *s, const sup_inputs_t *in, const 
 }
 
 uint8_t sup_step(sup_t *s, const sup_inputs_t *in, const params_t *p) {
-    if (in->stop_held || s->stop_pending) {
-        s->stop_pending = 0;
-        sup_latch(s, FAULT_STOP_REQUESTED);
-    }
+    if (in->stop_held) sup_latch(s, FAULT_STOP_REQUESTED);
     if (s->state == STATE_ARMED || s->state == STATE_RUNNING) {
         sup_latch(s, first_motion_fault(s, in, p));
     }

@@ -22,7 +22,6 @@ typedef struct {
     uint8_t fault;        /* first latched FAULT_* */
     uint16_t fault_mask;  /* bit (code - 1) for every fault since the last clear */
     uint16_t capture_count;
-    uint8_t stop_pending; /* STOP arrived between ticks */
 } sup_t;
 
 void sup_init(sup_t *s);
@@ -31,7 +30,7 @@ void sup_latch(sup_t *s, uint8_t fault);
 /* Commands: ERR_* (ERR_OK when done). */
 uint8_t sup_arm(sup_t *s, const sup_inputs_t *in, const params_t *p);
 uint8_t sup_disarm(sup_t *s);
-void sup_stop(sup_t *s);
+void sup_stop(sup_t *s); /* latches at once; the drive is zeroed by the next tick's output */
 uint8_t sup_clear(sup_t *s, const sup_inputs_t *in);
 
 /* One tick: stop, faults, capture. Returns 1 on the tick the state became RUNNING. */
