@@ -381,6 +381,11 @@ def _add_board(sub, shared):
     cli_board.register(sub, shared)
 
 
+def _add_analysis(sub, shared):
+    from . import cli_analysis
+    cli_analysis.register(sub, shared)
+
+
 def _add_demo(sub, shared):
     from . import demo
     demo.register(sub, shared)
@@ -388,7 +393,7 @@ def _add_demo(sub, shared):
 
 COMMANDS: dict[str, Callable] = {"gains": _add_gains, "models": _add_models, "params": _add_params,
                                  "reproduce": _add_reproduce, "sim": _add_sim, "board": _add_board,
-                                 "demo": _add_demo}
+                                 "demo": _add_demo, "derive": _add_analysis}
 
 
 def build_parser() -> argparse.ArgumentParser:

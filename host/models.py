@@ -14,8 +14,9 @@ Two kinds of model:
         (M+m) xdd + m l cos(th) thdd = u - b xd + m l sin(th) thd^2 - Fc sign(xd)
         m l cos(th) xdd + (I + m l^2) thdd = m g l sin(th) - c thd
 
-    are linearised numerically (central-difference Jacobian of f(x, u)), not
-    typed in by hand.
+    are linearised through the symbolic derivation from the Lagrangian
+    (host/derive.py: A(x), B(x) evaluated at the point), not typed in by hand;
+    :meth:`Model.numeric_jacobian` is the independent numeric check.
 
 ``linear``
     A numeric (A, B) in the model's own state order, e.g. seed 001's
@@ -87,12 +88,21 @@ class Model:
     def linearise(self, x0=None, u0=0.0, eps=1e-6):
         """(A, B) at (x0, u0) in (x, xdot, theta, thetadot).
 
-        cart_pendulum: central-difference Jacobian of the nonlinear f (Coulomb
+        cart_pendulum: the Jacobian of the equations of motion derived from the
+        model's Lagrangian (host.derive), evaluated at the point (Coulomb
         friction is left out of the linearisation: it is not differentiable at
         rest).  linear: the model's own matrices converted to our order.
         """
         if self.kind == "linear":
             return native_to_ours(self.A_native, self.B_native, self.native_order, self.angle_sign)
+        # one path for the physical models: the symbolic A(x), B(x) of the Lagrangian
+        # derivation (host/derive.py), evaluated at the point; tests pin it to
+        # numeric_jacobian below.
+        from .derive import cart_pendulum_linearisation
+        return cart_pendulum_linearisation(self.params, x0, u0)
+
+    def numeric_jacobian(self, x0=None, u0=0.0, eps=1e-6):
+        """Central-difference Jacobian of :meth:`f` (Coulomb friction left out)."""
         x0 = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float)
         smooth = Model(**{**self.__dict__, "params": {**self.params, "coulomb": 0.0}})
         A = np.zeros((4, 4))
