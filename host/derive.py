@@ -138,6 +138,7 @@ class LagrangianSpec:
     u_max: float = 30.0
     box: tuple = ()               # ((state name, half-width), ...) for the analysis
     linearise_at: tuple = ()      # ((state name, value), ...) operating point (default: origin)
+    keep_symbolic: tuple = ()     # parameter names never substituted by drop_zero (gain symbols)
 
     @property
     def state_names(self) -> list[str]:
@@ -553,7 +554,8 @@ def derive(spec: LagrangianSpec, drop_zero: bool = False) -> Derivation:
     symbolic output then reads like the paper's; e.g. seed 000 has I = b = 0).
     The numeric functions take all parameter values either way.
     """
-    zero = frozenset(k for k, v in spec.parameters if v == 0.0) if drop_zero else frozenset()
+    zero = frozenset(k for k, v in spec.parameters if v == 0.0 and k not in spec.keep_symbolic) \
+        if drop_zero else frozenset()
     key = (_structure(spec, zero), spec)
     if key not in _DERIVATIONS:
         d = _derive_cached(_structure(spec, zero))
@@ -572,7 +574,8 @@ def with_symbolic_feedback(spec: LagrangianSpec) -> LagrangianSpec:
     pat = re.compile(rf"\b{re.escape(spec.input)}\b")
     forces = tuple((c, pat.sub(fb, e)) for c, e in spec.forces)
     return LagrangianSpec(**{**spec.__dict__, "forces": forces,
-                             "parameters": spec.parameters + tuple((k, 0.0) for k in names)})
+                             "parameters": spec.parameters + tuple((k, 0.0) for k in names),
+                             "keep_symbolic": spec.keep_symbolic + tuple(names)})
 
 
 # ---- equilibria ------------------------------------------------------------------------------
@@ -716,12 +719,13 @@ def cart_pendulum_derivation() -> Derivation:
 def cart_pendulum_linearisation(params: dict, x0=None, u0=0.0):
     """(A, B) of host.models' cart_pendulum at (x0, u0) from the symbolic A(x), B(x).
 
-    Coulomb friction does not enter: d sign(xdot)/d xdot is taken as 0 (as the
-    numeric Jacobian did, by leaving it out).
+    Coulomb friction is left out, as the numeric Jacobian of host.models does
+    (Derivation.A itself keeps the Coulomb force and takes d sign/d xdot = 0).
     """
     d = cart_pendulum_derivation()
-    vals = {"M": 0.0, "m": 0.0, "l": 0.0, "I": 0.0, "b": 0.0, "g": 0.0, "c": 0.0, "coulomb": 0.0}
+    vals = {"M": 0.0, "m": 0.0, "l": 0.0, "I": 0.0, "b": 0.0, "g": 0.0, "c": 0.0}
     vals.update({k: float(v) for k, v in params.items() if k in vals})
+    vals["coulomb"] = 0.0   # left out entirely, as host.models always did (not differentiable at rest)
     x0 = np.zeros(4) if x0 is None else np.asarray(x0, float)
     return d.A_num(x0, u0, vals), d.B_num(x0, u0, vals).reshape(4, 1)
 

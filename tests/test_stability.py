@@ -1,0 +1,203 @@
+"""Stability tools (host.stability) on textbook systems with known answers, and on the papers' models."""
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from host import bench
+from host import stability as S
+from host.derive import derive, load_spec
+from host.gains import ackermann, place
+
+
+def _system(f, jac, n):
+    return S.System("t", [f"z{i}" for i in range(n)], f, jac, lambda X, U: np.zeros((len(X), n, 1)))
+
+
+def _tb1():
+    # xdot = -x + y^2, ydot = -y
+    def f(X, U):
+        return np.stack([-X[:, 0] + X[:, 1] ** 2, -X[:, 1]], axis=1)
+
+    def jac(X, U):
+        A = np.zeros((len(X), 2, 2))
+        A[:, 0, 0], A[:, 0, 1], A[:, 1, 1] = -1.0, 2 * X[:, 1], -1.0
+        return A
+    return S.closed_loop(_system(f, jac, 2), [0.0, 0.0])
+
+
+def test_krasovskii_textbook_box():
+    # F = [[-2, 2y], [2y, -2]]: negative definite exactly for |y| < 1, whatever x
+    cl = _tb1()
+    k = S.krasovskii(cl.jac, [3.0, 3.0])
+    assert k["negative_definite_at_origin"] and k["max_eig_F_at_origin"] == pytest.approx(-2.0)
+    assert k["largest_box"][1] == pytest.approx(1.0, abs=0.01) and k["largest_box"][1] <= 1.0
+    assert k["worst_max_eig"] == pytest.approx(4.0)     # at |y| = 3: -2 + 2*3
+
+
+def test_lyapunov_and_roa_textbook():
+    cl = _tb1()
+    li = S.lyapunov_indirect(cl.linear())
+    assert li["verdict"] == "asymptotically stable" and sorted(e.real for e in li["eigenvalues"]) == [-1, -1]
+    # Q = I -> P = I/2, V = (x^2 + y^2)/2, dV/dt = -x^2 + x y^2 - y^2 = 0 first at r = 3 sqrt(3)/2
+    r = S.region_of_attraction(cl, n_dirs=3000)
+    assert np.allclose(r["P"], np.eye(2) / 2)
+    assert r["c"] == pytest.approx(27 / 8, rel=0.01) and r["c"] <= 27 / 8
+    assert r["check"]["continuous"]["converged"] == r["check"]["continuous"]["of"]
+    assert r["check"]["continuous"]["stayed_in_level_set"] == r["check"]["continuous"]["of"]
+
+
+def test_krasovskii_globally_negative_definite():
+    # Slotine & Li example: x1' = -6 x1 + 2 x2, x2' = 2 x1 - 6 x2 - 2 x2^3: F < 0 everywhere
+    def f(X, U):
+        return np.stack([-6 * X[:, 0] + 2 * X[:, 1], 2 * X[:, 0] - 6 * X[:, 1] - 2 * X[:, 1] ** 3], axis=1)
+
+    def jac(X, U):
+        A = np.zeros((len(X), 2, 2))
+        A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1] = -6, 2, 2, -6 - 6 * X[:, 1] ** 2
+        return A
+    k = S.krasovskii(S.closed_loop(_system(f, jac, 2), [0, 0]).jac, [10.0, 10.0])
+    assert k["whole_box"] and k["r"] == 1.0 and k["worst_max_eig_inside"] < 0
+
+
+def test_damped_pendulum_krasovskii_inconclusive_lyapunov_stable():
+    # phi'' = -sin(phi) - phi': A(0) = [[0, 1], [-1, -1]], A + A^T = [[0, 0], [0, -2]] is only
+    # semi-definite, so Krasovskii's F = A + A^T test fails at the origin although it is stable
+    d = derive(load_spec("damped_pendulum"))
+    cl = S.closed_loop(S.system_from_derivation(d, 1.0), [0.0, 0.0])
+    assert np.allclose(cl.linear(), [[0, 1], [-1, -1]])
+    li = S.lyapunov_indirect(cl.linear())
+    assert li["verdict"] == "asymptotically stable" and li["max_real_part"] == pytest.approx(-0.5)
+    k = S.krasovskii(cl.jac, [1.0, 1.0])
+    assert not k["negative_definite_at_origin"] and k["r"] == 0.0 and k["largest_box"] is None
+    assert k["max_eig_F_at_origin"] == pytest.approx(0.0, abs=1e-12)
+    P = S.lyapunov_matrix(cl.linear(), np.eye(2))
+    kg = S.krasovskii(cl.jac, [1.0, 1.0], P=P)
+    assert kg["negative_definite_at_origin"] and kg["r"] > 0.1
+
+
+@pytest.fixture(scope="module")
+def seed000_loop():
+    d = derive(load_spec("seed000"))
+    sysm = S.system_from_derivation(d, 30.0)
+    A, B = d.linearise()
+    K = ackermann(A, B, [-1 + 3 ** 0.5 * 1j, -1 - 3 ** 0.5 * 1j, -5, -5]).ravel()
+    return d, S.closed_loop(sysm, K)
+
+
+def test_cart_pendulum_plain_krasovskii_fails_at_origin(seed000_loop):
+    # dx/dt = xdot: df1/dx = 0, so F = A + A^T has a zero diagonal entry and is never negative definite
+    _, cl = seed000_loop
+    k = S.krasovskii(cl.jac, [0.46, 1.0, 0.354, 1.0])
+    assert not k["negative_definite_at_origin"] and k["r"] == 0.0 and k["worst_point"] is not None
+    F0 = cl.jac(np.zeros((1, 4)))[0]
+    F0 = F0 + F0.T
+    assert F0[0, 0] == 0.0 and np.max(np.linalg.eigvalsh(F0)) == pytest.approx(k["max_eig_F_at_origin"])
+
+
+def test_seed000_region_of_attraction_checked_independently(seed000_loop):
+    d, cl = seed000_loop
+    box = np.array([0.46, 1.0, 0.354, 1.0])
+    r = S.region_of_attraction(cl, Q=np.diag(1 / box ** 2), ts=0.01, n_dirs=1500)
+    assert r["available"] and r["c"] > 0 and not r["limited_by_search"]
+    for v in r["check"].values():
+        assert v["converged"] == v["of"]
+    # independent check: points inside {V <= c} converge under the nonlinear, saturated loop (scipy)
+    P, c = np.array(r["P"]), r["c"]
+    rng = np.random.default_rng(5)
+    L = np.linalg.cholesky(P)
+    for _ in range(6):
+        z = rng.standard_normal(4)
+        x0 = np.linalg.solve(L.T, z / np.linalg.norm(z)) * math.sqrt(c) * 0.95
+
+        def rhs(t, x):
+            u = float(np.clip(-cl.K @ x, -30, 30))
+            return d.f_num(x, u)
+        sol = solve_ivp(rhs, (0, 20), x0, rtol=1e-8, atol=1e-10)
+        assert np.linalg.norm(sol.y[:, -1]) < 1e-3
+    # dV/dt < 0 at random points strictly inside
+    Z = rng.standard_normal((500, 4))
+    Z = np.linalg.solve(L.T, (Z / np.linalg.norm(Z, axis=1, keepdims=True)).T).T
+    Z *= math.sqrt(c) * rng.uniform(0.05, 1.0, (500, 1))
+    Vdot = 2 * np.einsum("ni,ij,nj->n", Z, P, cl.g(Z))
+    assert np.all(Vdot < 0)
+
+
+def test_unstable_loop_has_no_region(seed000_loop):
+    d, cl = seed000_loop
+    bad = S.closed_loop(cl.system, -cl.K)
+    assert S.lyapunov_indirect(bad.linear())["verdict"] == "unstable"
+    assert not S.region_of_attraction(bad)["available"]
+
+
+def test_bass_gura_report_seed000(seed000_loop):
+    d, cl = seed000_loop
+    A, B = d.linearise()
+    poles = [-1 + 2j, -1 - 2j, -3, -4]
+    r = S.bass_gura_report(A, B, poles=poles)
+    a = r["a"]
+    assert a == pytest.approx([0, -20.601, 0, 0], abs=1e-9)
+    W = np.array(r["W"])
+    assert np.allclose(W, [[a[2], a[1], a[0], 1], [a[1], a[0], 1, 0], [a[0], 1, 0, 0], [1, 0, 0, 0]])
+    assert np.allclose(r["T"], np.array(r["ctrb"]) @ W)
+    assert r["rank"] == 4
+    assert np.allclose(r["K_bass_gura"], place(A, B, poles).ravel(), rtol=1e-8)
+    r2 = S.bass_gura_report(A, B, K=cl.K)
+    assert r2["K_matches"]
+
+
+def test_linear_system_adapter():
+    A = np.array([[0.0, 1.0], [2.0, 0.0]])
+    B = np.array([0.0, 1.0])
+    sysl = S.system_from_linear("lin", A, B, ["p", "v"], u_max=1.0)
+    cl = S.closed_loop(sysl, [6.0, 3.0])
+    assert S.lyapunov_indirect(cl.linear())["verdict"] == "asymptotically stable"
+    r = S.region_of_attraction(cl)
+    # saturation makes the region bounded: beyond |p| = 0.5 even u = -1 cannot hold 2 p
+    assert r["available"] and r["single_state_extent"][0] < 0.5
+
+
+# ---- the command -------------------------------------------------------------------------------
+def _run(capsys, *argv):
+    rc = bench.main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_cli_analyze_seed000_poles_json(capsys):
+    rc, out, _ = _run(capsys, "analyze", "--model", "seed000", "--poles=-1+1.732j,-1-1.732j,-5,-5",
+                      "--json", "--samples", "500")
+    assert rc == 0
+    r = json.loads(out)
+    assert r["K"] == pytest.approx([-10.193, -9.174, -74.697, -16.587], abs=2e-3)
+    assert r["bass_gura"]["K_matches"] and r["bass_gura"]["rank"] == 4
+    cl = r["closed_loop"]
+    assert cl["lyapunov_indirect"]["verdict"] == "asymptotically stable"
+    assert cl["krasovskii"]["negative_definite_at_origin"] is False
+    assert cl["krasovskii_generalised"]["negative_definite_at_origin"] is True
+    assert cl["region_of_attraction"]["available"] and cl["sampled"]["stable"]
+    verdicts = sorted(e["verdict"] for e in r["equilibria"])
+    assert verdicts == ["marginal", "unstable"]
+
+
+def test_cli_analyze_text_default_design(capsys):
+    rc, out, _ = _run(capsys, "analyze", "--samples", "300")
+    assert rc == 0
+    for s in ("controllability matrix", "T = ctrb W", "default design", "Krasovskii", "region of attraction"):
+        assert s in out
+
+
+def test_cli_analyze_user_model_and_errors(capsys):
+    rc, out, _ = _run(capsys, "analyze", "--model", "damped_pendulum", "--K", "0,0", "--json", "--ts", "0",
+                      "--samples", "300")
+    assert rc == 0
+    r = json.loads(out)
+    assert r["closed_loop"]["lyapunov_indirect"]["verdict"] == "asymptotically stable"
+    rc, out, err = _run(capsys, "analyze", "--model", "damped_pendulum")
+    assert rc == 0 and "give --K or --poles" in out
+    rc, out, err = _run(capsys, "analyze", "--model", "seed000", "--K", "1,2,3")
+    assert rc == 2 and "expected 4 numbers" in err
+    rc, out, err = _run(capsys, "analyze", "--model", "seed000", "--box", "1,1,1,-1", "--K=-10,-9,-75,-16")
+    assert rc == 2 and "positive half-widths" in err
