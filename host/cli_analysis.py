@@ -51,6 +51,8 @@ def register(sub, shared) -> None:
                    help="keep parameters whose value is 0 as symbols (default: substituted, "
                         "so seed 000 reads like the paper)")
     p.add_argument("--latex", action="store_true", help="print the matrices as LaTeX (in --json: add 'latex')")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a model parameter, e.g. --set b=0 (repeatable)")
     p.set_defaults(handler=cmd_derive)
 
     a = sub.add_parser(
@@ -85,6 +87,8 @@ def register(sub, shared) -> None:
     a.add_argument("--samples", type=int, default=2000,
                    help="directions sampled for the region of attraction (default 2000)")
     a.add_argument("--seed", type=int, default=0, help="random seed of the sampling (default 0)")
+    a.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="override a model parameter, e.g. --set coulomb=0 (repeatable)")
     a.set_defaults(handler=cmd_analyze)
 
 
@@ -114,6 +118,27 @@ def _point(text, names):
         except (DeriveError, TypeError) as e:
             raise _user_error(str(e)) from None
     return out
+
+
+def _with_overrides(spec, items):
+    """--set NAME=VALUE on a spec's parameters."""
+    if not items:
+        return spec
+    from dataclasses import replace
+    params = dict(spec.parameters)
+    for it in items:
+        if "=" not in it:
+            raise _user_error(f"--set: expected NAME=VALUE, got {it!r}")
+        k, v = (t.strip() for t in it.split("=", 1))
+        if k not in params:
+            raise _user_error(f"--set: {k!r} is not a parameter of {spec.name} ({', '.join(params)})")
+        try:
+            params[k] = float(v)
+        except ValueError:
+            raise _user_error(f"--set {k}: {v!r} is not a number") from None
+        if not math.isfinite(params[k]):
+            raise _user_error(f"--set {k}: must be finite")
+    return replace(spec, parameters=tuple(params.items()))
 
 
 def _c(p):
@@ -296,7 +321,7 @@ def _print_derive(rep, latex, verbose):
 
 def cmd_derive(args) -> int:
     from .derive import load_spec, with_symbolic_feedback
-    spec = load_spec(args.model)
+    spec = _with_overrides(load_spec(args.model), args.set)
     if args.symbolic_gain:
         spec = with_symbolic_feedback(spec)
     at = _point(args.at, spec.state_names) if args.at else None
@@ -511,6 +536,9 @@ def _print_analyze(r, verbose):
     if not roa["available"]:
         w(f"  not available: {roa['reason']}")
         return
+    if roa.get("empty"):
+        w(f"  none: {roa['reason']}")
+        return
     w(f"  {{V <= c}} with c = {roa['c']:.5g}: dV/dt < 0 at every sample "
       f"({roa['directions']} directions, nonlinear dynamics with |u| <= {roa['u_max']:g})"
       + ("  [search limit reached]" if roa["limited_by_search"] else ""))
@@ -527,7 +555,7 @@ def _print_analyze(r, verbose):
 
 def cmd_analyze(args) -> int:
     from .derive import load_spec
-    spec = load_spec(args.model)
+    spec = _with_overrides(load_spec(args.model), args.set)
     n = len(spec.state_names)
     K = _floats(args.K, n, "--K") if args.K else None
     box = _floats(args.box, n, "--box") if args.box else None

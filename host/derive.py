@@ -476,6 +476,10 @@ def simplify(e):
     sp = _sp()
     if e == 0:
         return e
+    # sign(.) would come back as a Piecewise: keep it as an opaque symbol meanwhile
+    signs = {a: sp.Dummy(f"sgn{i}", real=True) for i, a in enumerate(e.atoms(sp.sign))}
+    if signs:
+        return simplify(e.xreplace(signs)).xreplace({v: k for k, v in signs.items()})
     e = sp.cancel(sp.together(e))
     if sp.count_ops(e) < 250:
         try:
@@ -483,6 +487,14 @@ def simplify(e):
         except Exception:  # pragma: no cover - sympy internals
             pass
     return e
+
+
+def simplify_light(e):
+    """cancel/together with sign(.) kept opaque (no Piecewise)."""
+    sp = _sp()
+    signs = {a: sp.Dummy(f"sgn{i}", real=True) for i, a in enumerate(e.atoms(sp.sign))}
+    e = sp.cancel(sp.together(e.xreplace(signs)))
+    return e.xreplace({v: k for k, v in signs.items()})
 
 
 def _ddt(expr, q, qd, qdd):
@@ -529,7 +541,7 @@ def _derive_cached(structure):
         acc = (mass.adjugate() * (-rest)) / mass.det()
     else:
         acc = mass.LUsolve(-rest)
-    acc = acc.applyfunc(lambda e: sp.cancel(sp.together(e)))
+    acc = acc.applyfunc(lambda e: simplify_light(e))
     state = []
     fl = []
     for k in range(n):

@@ -290,6 +290,11 @@ def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=2000, n_radii=80, seed=0
             rho_c = 0.99 * frac * rho_c
             limited = False
             break
+    if rho_c <= radii[0]:
+        return {"available": True, "empty": True, "c": 0.0, "P": P.tolist(), "Q": Q.tolist(),
+                "reason": "dV/dt >= 0 arbitrarily close to the operating point: the nonlinear loop is "
+                          "not locally like its linearisation there (e.g. a discontinuous force such as "
+                          "Coulomb friction, which the linearisation leaves out)"}
     c = rho_c ** 2
     extent = np.sqrt(c * Pinv_diag)
     solo = np.sqrt(c / np.diag(P))
@@ -313,7 +318,7 @@ def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=2000, n_radii=80, seed=0
     check = {"continuous": run(None)}
     if ts:
         check[f"sampled_{ts:g}s"] = run(ts)
-    return {"available": True, "Q": Q.tolist(), "P": P.tolist(), "c": float(c),
+    return {"available": True, "empty": False, "Q": Q.tolist(), "P": P.tolist(), "c": float(c),
             "limited_by_search": limited, "rho_max": float(rho_max),
             "extent": extent.tolist(), "single_state_extent": solo.tolist(),
             "u_peak_in_estimate": u_peak, "u_max": cl.u_max,

@@ -201,3 +201,16 @@ def test_cli_analyze_user_model_and_errors(capsys):
     assert rc == 2 and "expected 4 numbers" in err
     rc, out, err = _run(capsys, "analyze", "--model", "seed000", "--box", "1,1,1,-1", "--K=-10,-9,-75,-16")
     assert rc == 2 and "positive half-widths" in err
+
+
+def test_coulomb_friction_leaves_no_quadratic_region(capsys):
+    # seed 001's rig has 2.53 N of Coulomb friction: dV/dt >= 0 arbitrarily near the origin
+    rc, out, _ = _run(capsys, "analyze", "--model", "seed001", "--json", "--samples", "200", "--ts", "0")
+    r = json.loads(out)["closed_loop"]["region_of_attraction"]
+    assert rc == 0 and r["available"] and r["empty"] and r["c"] == 0.0
+    rc, out, _ = _run(capsys, "analyze", "--model", "seed001", "--json", "--samples", "200", "--ts", "0",
+                      "--set", "coulomb=0")
+    r = json.loads(out)["closed_loop"]["region_of_attraction"]
+    assert rc == 0 and not r["empty"] and r["c"] > 0
+    rc, out, err = _run(capsys, "analyze", "--model", "seed001", "--set", "nope=1")
+    assert rc == 2 and "not a parameter" in err
