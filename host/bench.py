@@ -381,9 +381,14 @@ def _add_board(sub, shared):
     cli_board.register(sub, shared)
 
 
-def _add_analysis(sub, shared):
+def _add_derive(sub, shared):
     from . import cli_analysis
-    cli_analysis.register(sub, shared)
+    cli_analysis.register_derive(sub, shared)
+
+
+def _add_analyze(sub, shared):
+    from . import cli_analysis
+    cli_analysis.register_analyze(sub, shared)
 
 
 def _add_demo(sub, shared):
@@ -393,7 +398,8 @@ def _add_demo(sub, shared):
 
 COMMANDS: dict[str, Callable] = {"gains": _add_gains, "models": _add_models, "params": _add_params,
                                  "reproduce": _add_reproduce, "sim": _add_sim, "board": _add_board,
-                                 "demo": _add_demo, "derive": _add_analysis}
+                                 "demo": _add_demo, "derive": _add_derive,
+                                 "analyze": _add_analyze}
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -26,6 +26,12 @@ DESCRIPTION_MODELS = ("built-in (seed000, seed002 = rig: cart_pendulum; seed001,
 
 
 def register(sub, shared) -> None:
+    """Both subcommands (``derive`` and ``analyze``)."""
+    register_derive(sub, shared)
+    register_analyze(sub, shared)
+
+
+def register_derive(sub, shared) -> None:
     p = sub.add_parser(
         "derive", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
         help="equations of motion from the model's Lagrangian (sympy): M, K, C, f(x), A(x), equilibria",
@@ -55,6 +61,8 @@ def register(sub, shared) -> None:
                    help="override a model parameter, e.g. --set b=0 (repeatable)")
     p.set_defaults(handler=cmd_derive)
 
+
+def register_analyze(sub, shared) -> None:
     a = sub.add_parser(
         "analyze", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
         help="stability: equilibria, controllability, Bass-Gura, Lyapunov, Krasovskii, region of attraction",

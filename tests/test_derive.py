@@ -315,3 +315,35 @@ def test_cli_derive_errors(capsys, tmp_path):
     assert rc == 2 and "unknown symbol 'L'" in err and len(err.strip().splitlines()) == 1
     rc, out, err = _run(capsys, "derive", "--model", "seed000", "--at", "phi=1")
     assert rc == 2 and "not a state" in err
+
+
+def test_seed001_eq_23_is_a_row_operation_on_the_mass_matrix():
+    # eq. 19 = phi equation + l cos(phi) * x equation; in theta = -phi: theta equation - l cos(theta) * x eq.
+    d = derive(load_spec("seed001"))
+    mu, l, J, th = (_s(d, k) for k in ("mu", "l", "J", "theta"))
+    Mt = mu / l
+    E = sp.Matrix([[1, 0], [-l * sp.cos(th), 1]])
+    Mprime = (E * d.mass).applyfunc(sp.simplify)
+    assert Mprime[1, 0] == 0
+    assert sp.simplify(Mprime[1, 1] - (J + Mt * l ** 2 * sp.sin(th) ** 2)) == 0
+
+
+def test_seed000_printed_eq_13_does_not_conserve_energy(seed000):
+    """Evidence for the sign typo in eq. 13's theta-dot^2 term (invisible in the linearisation)."""
+    d = seed000
+    M, m, l, g = 2.0, 0.1, 0.5, 9.81
+
+    def printed(t, x):
+        _, xd, th, thd = x
+        s, c = math.sin(th), math.cos(th)
+        D = -m - M + m * c * c
+        return [xd, -(m * l * s * thd ** 2 - c * m * g * s) / D, thd,
+                (-c * m * l * s * thd ** 2 - g * s * (m + M)) / (D * l)]
+
+    x0 = [0.0, 0.0, 0.5, 3.0]
+    drift = {}
+    for name, f in (("derived", lambda t, x: d.f_num(x, 0.0)), ("printed", printed)):
+        sol = solve_ivp(f, (0, 5), x0, rtol=1e-11, atol=1e-12, t_eval=np.linspace(0, 5, 101))
+        E = [d.energy(x) for x in sol.y.T]
+        drift[name] = max(E) - min(E)
+    assert drift["derived"] < 1e-8 and drift["printed"] > 0.05
