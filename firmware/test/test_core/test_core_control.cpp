@@ -145,6 +145,14 @@ struct Obs {
     double A[4][4], B[4], L[4][2];
     double xbar[4];
     double xhat[4], u, u_cmd;
+    /* The matrices as the board holds them: rounded to float. */
+    void load(const double a[4][4], const double b[4], const double l[4][2]) {
+        for (int i = 0; i < 4; i++) {
+            for (int j = 0; j < 4; j++) A[i][j] = (float)a[i][j];
+            B[i] = (float)b[i];
+            for (int j = 0; j < 2; j++) L[i][j] = (float)l[i][j];
+        }
+    }
     double umax = 30;
     int saturated_ticks = 0;
     void start(double x, double th) {
@@ -226,15 +234,7 @@ TEST_F(Control, ObserverHandMatricesOneStepAtATime) {
     const double A[4][4] = {{1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
     const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
     const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
-    memcpy(o.A, A, sizeof A);
-    memcpy(o.B, B, sizeof B);
-    memcpy(o.L, L, sizeof L);
-    /* the float values the board holds */
-    for (auto &row : o.A)
-        for (double &v : row) v = (float)v;
-    for (double &v : o.B) v = (float)v;
-    for (auto &row : o.L)
-        for (double &v : row) v = (float)v;
+    o.load(A, B, L);
     set_observer(this, r, o);
     r.set_code(153);
     r.tick();
@@ -307,14 +307,7 @@ TEST_F(Control, ObserverSaturatedUFedBack) {
     const double A[4][4] = {{1, 0.01, 0, 0}, {0, 1, 0.05, 0}, {0, 0, 1, 0.01}, {0, 0, 0.2, 1}};
     const double B[4] = {0.001, 0.1, -0.001, -0.2};
     const double L[4][2] = {{0.3, 0}, {1, 0}, {0, 0.4}, {0, 2}};
-    memcpy(o.A, A, sizeof A);
-    memcpy(o.B, B, sizeof B);
-    memcpy(o.L, L, sizeof L);
-    for (auto &row : o.A)
-        for (double &v : row) v = (float)v;
-    for (double &v : o.B) v = (float)v;
-    for (auto &row : o.L)
-        for (double &v : row) v = (float)v;
+    o.load(A, B, L);
     set_observer(this, r, o);
     r.set_code(153);
     r.tick();
