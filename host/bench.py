@@ -421,11 +421,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# A library's exception for a user mistake, by module: only modules already imported can have raised one,
+# so checking sys.modules keeps start-up from importing python-control and sympy for every command.
+_LIBRARY_USER_ERRORS = (("host.gains", "DesignError"), ("host.models", "ModelError"),
+                        ("host.paramfile", "ParamFileError"), ("host.firmware_defs", "FirmwareDefsError"))
+
+
+def _user_error_types() -> tuple:
+    types = [UserError]
+    for module, name in _LIBRARY_USER_ERRORS:
+        if module in sys.modules:
+            types.append(getattr(sys.modules[module], name))
+    return tuple(types)
+
+
 def main(argv=None) -> int:
-    from .firmware_defs import FirmwareDefsError
-    from .gains import DesignError
-    from .models import ModelError
-    from .paramfile import ParamFileError
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
@@ -433,7 +443,9 @@ def main(argv=None) -> int:
         return EXIT_USER
     try:
         return int(args.handler(args) or 0)
-    except (UserError, ModelError, DesignError, ParamFileError, FirmwareDefsError) as e:
+    except Exception as e:
+        if not isinstance(e, _user_error_types()):
+            raise
         print(f"pendulum {args.command}: error: {e}", file=sys.stderr)
         return EXIT_USER
     except KeyboardInterrupt:

@@ -32,7 +32,6 @@ import cmath
 import math
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
 import scipy.linalg
 
@@ -40,6 +39,15 @@ from . import STATE_ORDER
 from .models import MEAS_C, Model, ctrb, obsv, rank_report
 
 TS = 0.01
+
+
+def _control():
+    """python-control, imported on first use: it takes ~1 s, which every `pendulum` command
+    (most of which design nothing) would otherwise pay at start-up."""
+    import control
+    return control
+
+
 METHODS = ("dlqr", "lqr", "place", "ackermann", "bass-gura", "dplace")
 CONTINUOUS = ("lqr", "place", "ackermann", "bass-gura")
 
@@ -187,7 +195,7 @@ def place(A, B, poles):
         raise DesignError("control.place cannot place a repeated pole with one input "
                           "(multiplicity exceeds rank(B) = 1); use --method ackermann")
     try:
-        return np.atleast_2d(control.place(A, B, poles))
+        return np.atleast_2d(_control().place(A, B, poles))
     except Exception as e:  # scipy raises ValueError/LinAlgError with varied wording
         raise DesignError(f"control.place failed: {e}") from None
 
@@ -209,7 +217,7 @@ def lqr(A, B, Q, R):
     Q, R = _qr(Q, R, A.shape[0])
     _require_controllable(A, B)
     try:
-        K, _, _ = control.lqr(A, B, Q, R)
+        K, _, _ = _control().lqr(A, B, Q, R)
     except Exception as e:
         raise DesignError(f"LQR failed: {e}") from None
     return np.atleast_2d(K)
@@ -219,7 +227,7 @@ def dlqr(Ad, Bd, Q, R):
     Q, R = _qr(Q, R, Ad.shape[0])
     _require_controllable(Ad, Bd, "(Ad, Bd)")
     try:
-        K, _, _ = control.dlqr(Ad, Bd, Q, R)
+        K, _, _ = _control().dlqr(Ad, Bd, Q, R)
     except Exception as e:
         raise DesignError(f"discrete LQR failed: {e}") from None
     return np.atleast_2d(K)
@@ -267,7 +275,7 @@ def observer_place(Ad, C, poles):
         raise DesignError(f"(A, C) is not observable (rank {r['rank']} < {n})")
     CA = C @ Ad
     try:
-        Lt = control.place(Ad.T, CA.T, poles)
+        Lt = _control().place(Ad.T, CA.T, poles)
     except Exception as e:
         raise DesignError(f"observer pole placement failed: {e}") from None
     return np.asarray(Lt).T

@@ -107,16 +107,21 @@ def test_design_flash_arm_log_on_the_simulated_board(sim, tmp_path):
 
 
 def test_push_beyond_recovery_latches_a_fault_with_the_drive_off(tmp_path):
-    sim = Sim(tmp_path, "--theta0", "0.0", "--push", "12:300:0.3").start()
+    push_at = 40.0  # simulated seconds: 10 s of wall time at 4x, well after clear and arm
+    sim = Sim(tmp_path, "--theta0", "0.0", "--push", f"{push_at}:300:0.3").start()
     try:
         pendulum("clear", "--port", sim.port)
         pendulum("arm", "--port", sim.port)
-        deadline = time.monotonic() + 20
+        with Client(sim.port) as c:
+            c.hello()
+            before = c.status()
+            assert before.state_name in ("ARMED", "RUNNING") and before.tick * 0.01 < push_at, "armed too late"
+        deadline = time.monotonic() + 60
         while True:
             status = json.loads(pendulum("status", "--port", sim.port, "--json").stdout)
             if status["state"] == "FAULT" or time.monotonic() > deadline:
                 break
-            time.sleep(0.2)
+            time.sleep(0.5)
         assert status["state"] == "FAULT"
         assert status["fault"] in ("ANGLE_LIMIT", "CART_LIMIT", "LIMIT_SWITCH")
         with Client(sim.port) as c:
