@@ -38,9 +38,9 @@ MEGA_USB_IDS = {(0x2341, 0x0042): "Arduino Mega 2560 R3", (0x2341, 0x0010): "Ard
 
 # Cross-parameter rules of firmware/src/params.cpp (params_check_set): members of one group
 # are checked against each other, so they travel in the same SET_PARAM frame.
-RELATED_PARAMS = (("gray_min_code", "gray_max_code", "theta_zero_code"),
-                  ("u_max", "u_full_scale"),
-                  ("capture_window", "angle_limit"))
+# Parameters tied by the firmware's cross-parameter rules (RULE lines of param_table.def):
+# they travel in the same SET_PARAM frame.
+RELATED_PARAMS = fd.related_groups()
 
 
 # ---- errors ------------------------------------------------------------------------------------

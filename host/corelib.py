@@ -102,10 +102,26 @@ class CoreSnapshot(ctypes.Structure):
                 ("rx_too_short", ctypes.c_uint16), ("nacks_sent", ctypes.c_uint16), ("tx_dropped", ctypes.c_uint16)]
 
 
-# core.h's input bits and lamps (the C header is their home; these mirror it and a test checks them).
-IN_LIMIT_NEG, IN_LIMIT_POS, IN_BTN_JOG_NEG, IN_BTN_JOG_POS, IN_BTN_ZERO, IN_BTN_ARM, IN_BTN_STOP = (1 << i for i in range(7))
-BOOT_WATCHDOG_RESET = 1
-EEPROM_SIZE = 4096
+def _header_constants() -> dict[str, int]:
+    """core.h's CORE_IN_* / CORE_LAMP_* / CORE_BOOT_* bits and hal.h's HAL_EEPROM_SIZE, read from the
+    headers themselves (their only home)."""
+    import re
+    text = (SRC / "core.h").read_text() + (SRC / "hal" / "hal.h").read_text()
+    out = {name: 1 << int(bit) for name, bit in re.findall(r"\b(CORE_\w+)\s*=\s*1u\s*<<\s*(\d+)", text)}
+    out.update({name: int(v) for name, v in re.findall(r"#define\s+(HAL_EEPROM_SIZE)\s+(\d+)u?", text)})
+    return out
+
+
+_CONSTANTS = _header_constants()
+IN_LIMIT_NEG = _CONSTANTS["CORE_IN_LIMIT_NEG"]
+IN_LIMIT_POS = _CONSTANTS["CORE_IN_LIMIT_POS"]
+IN_BTN_JOG_NEG = _CONSTANTS["CORE_IN_BTN_JOG_NEG"]
+IN_BTN_JOG_POS = _CONSTANTS["CORE_IN_BTN_JOG_POS"]
+IN_BTN_ZERO = _CONSTANTS["CORE_IN_BTN_ZERO"]
+IN_BTN_ARM = _CONSTANTS["CORE_IN_BTN_ARM"]
+IN_BTN_STOP = _CONSTANTS["CORE_IN_BTN_STOP"]
+BOOT_WATCHDOG_RESET = _CONSTANTS["CORE_BOOT_WATCHDOG_RESET"]
+EEPROM_SIZE = _CONSTANTS["HAL_EEPROM_SIZE"]
 
 
 class CoreLib:

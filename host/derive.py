@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .models import MODELS_DIR, ModelError, load_model
+from .models import MODELS_DIR, ModelError, finite_number, load_model
 
 LAGRANGIAN_DIR = MODELS_DIR / "lagrangian"
 MAX_EXPR_LEN = 4000
@@ -160,9 +160,7 @@ def _check_name(name, where):
 
 
 def _num(where, v) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise DeriveError(f"{where}: expected a finite number, got {v!r}")
-    return float(v)
+    return finite_number(v, where, DeriveError)
 
 
 def spec_from_dict(data: dict, source: str = "") -> LagrangianSpec:

@@ -55,6 +55,23 @@ class Param:
 
 
 @dataclass(frozen=True)
+class Rule:
+    """A cross-parameter rule: lhs < rhs (LT) or lhs <= rhs (LE); a violation names `blame`."""
+    lhs: str
+    op: str            # "LT" | "LE"
+    rhs: str
+    blame: str
+    why: str = ""      # the line's trailing comment
+
+    def holds(self, values: dict) -> bool:
+        a, b = float(values[self.lhs]), float(values[self.rhs])
+        return a < b if self.op == "LT" else a <= b
+
+    def __str__(self) -> str:
+        return f"{self.lhs} {'<' if self.op == 'LT' else '<='} {self.rhs}"
+
+
+@dataclass(frozen=True)
 class Message:
     id: int
     name: str
@@ -76,12 +93,16 @@ _PARAM_RE = re.compile(
     r"^\s*PARAM\(\s*(\d+)\s*,\s*([A-Za-z_][A-Za-z0-9_]*)\s*,\s*(U8|U16|F32)\s*,\s*"
     rf"({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*,\s*{_STR}\s*,\s*(LIVE|0)\s*,\s*{_STR}\s*\)"
 )
+_RULE_RE = re.compile(
+    r"^\s*RULE\(\s*([A-Za-z_]\w*)\s*,\s*(LT|LE)\s*,\s*([A-Za-z_]\w*)\s*,\s*([A-Za-z_]\w*)\s*\)"
+    r"\s*(?:/\*\s*(.*?)\s*\*/)?\s*$"
+)
 _MSG_RE = re.compile(
     r"^\s*MSG\(\s*(0x[0-9A-Fa-f]+|\d+)\s*,\s*([A-Z_][A-Z0-9_]*)\s*,\s*(H2B|B2H)\s*,\s*"
     rf"{_STR}\s*,\s*{_STR}\s*\)"
 )
 _CODE_RE = re.compile(
-    r"^\s*(ERR|STATE|FAULT)\(\s*(0x[0-9A-Fa-f]+|\d+)\s*,\s*([A-Z_][A-Z0-9_]*)\s*,\s*"
+    r"^\s*(ERR|STATE|FAULT|FLAG|BOOT)\(\s*(0x[0-9A-Fa-f]+|\d+)\s*,\s*([A-Z_][A-Z0-9_]*)\s*,\s*"
     rf"{_STR}\s*\)"
 )
 
@@ -110,9 +131,29 @@ def parse_param_table(text: str) -> list[Param]:
     return params
 
 
+def parse_rules(text: str, params: Iterable[Param] | None = None) -> list[Rule]:
+    """The RULE(...) lines of a param_table.def; names are checked against the table's."""
+    names = {p.name for p in (params if params is not None else parse_param_table(text))}
+    rules = []
+    for lineno, line in enumerate(text.splitlines(), 1):
+        stripped = line.strip()
+        if not stripped.startswith("RULE("):
+            continue
+        m = _RULE_RE.match(line)
+        if not m:
+            raise FirmwareDefsError(f"param table line {lineno}: cannot parse {stripped!r}")
+        lhs, op, rhs, blame, why = m.groups()
+        rule = Rule(lhs, op, rhs, blame, why or "")
+        unknown = [n for n in (rule.lhs, rule.rhs, rule.blame) if n not in names]
+        if unknown:
+            raise FirmwareDefsError(f"param table line {lineno}: rule names unknown parameter(s) {unknown}")
+        rules.append(rule)
+    return rules
+
+
 def parse_protocol_defs(text: str) -> tuple[list[Message], dict[str, list[Code]]]:
     messages: list[Message] = []
-    codes: dict[str, list[Code]] = {"ERR": [], "STATE": [], "FAULT": []}
+    codes: dict[str, list[Code]] = {"ERR": [], "STATE": [], "FAULT": [], "FLAG": [], "BOOT": []}
     for lineno, line in enumerate(text.splitlines(), 1):
         stripped = line.strip()
         if stripped.startswith("MSG("):
@@ -121,7 +162,7 @@ def parse_protocol_defs(text: str) -> tuple[list[Message], dict[str, list[Code]]
                 raise FirmwareDefsError(f"protocol defs line {lineno}: cannot parse {stripped!r}")
             mid, name, direction, payload, desc = m.groups()
             messages.append(Message(int(mid, 0), name, direction, payload, desc))
-        elif re.match(r"^(ERR|STATE|FAULT)\(", stripped):
+        elif re.match(r"^(ERR|STATE|FAULT|FLAG|BOOT)\(", stripped):
             m = _CODE_RE.match(line)
             if not m:
                 raise FirmwareDefsError(f"protocol defs line {lineno}: cannot parse {stripped!r}")
@@ -161,6 +202,23 @@ def load_params() -> tuple[Param, ...]:
 
 
 @lru_cache(maxsize=None)
+def load_rules() -> tuple[Rule, ...]:
+    return tuple(parse_rules(_read(PARAM_TABLE_PATH), load_params()))
+
+
+def related_groups() -> tuple[tuple[str, ...], ...]:
+    """Parameters tied by rules, grouped (connected through any rule), each group in table order."""
+    order = {p.name: i for i, p in enumerate(load_params())}
+    groups: list[set[str]] = []
+    for r in load_rules():
+        pair = {r.lhs, r.rhs}
+        touching = [g for g in groups if g & pair]
+        merged = set().union(pair, *touching)
+        groups = [g for g in groups if not g & pair] + [merged]
+    return tuple(tuple(sorted(g, key=order.__getitem__)) for g in sorted(groups, key=lambda g: min(order[n] for n in g)))
+
+
+@lru_cache(maxsize=None)
 def load_protocol() -> tuple[tuple[Message, ...], dict[str, tuple[Code, ...]]]:
     msgs, codes = parse_protocol_defs(_read(PROTOCOL_DEFS_PATH))
     return tuple(msgs), {k: tuple(v) for k, v in codes.items()}
@@ -179,7 +237,7 @@ def messages_by_name() -> dict[str, Message]:
 
 
 def codes(kind: str) -> dict[str, int]:
-    """Name -> code for kind in ERR, STATE, FAULT."""
+    """Name -> code for kind in ERR, STATE, FAULT; name -> bit number for FLAG, BOOT."""
     return {c.name: c.code for c in load_protocol()[1][kind]}
 
 

@@ -39,6 +39,10 @@ def sections() -> dict[str, str]:
         "faults": _table(["code", "name", "fault_mask bit", "meaning"],
                          [[str(c.code), c.name, "—" if c.code == 0 else str(c.code - 1), c.description]
                           for c in codes["FAULT"]]),
+        "flags": _table(["bit", "name", "meaning"], [[str(c.code), c.name.lower(), c.description] for c in codes["FLAG"]]),
+        "boot": _table(["bit", "name", "meaning"], [[str(c.code), c.name.lower(), c.description] for c in codes["BOOT"]]),
+        "rules": _table(["rule", "NACK detail names", "why"],
+                        [[f"`{r}`", f"`{r.blame}`", r.why] for r in fd.load_rules()]),
         "params": (f"{len(params)} parameters; table hash **0x{fd.param_table_hash(params):04X}** "
                    "(as HELLO_INFO reports it).\n\n" +
                    _table(["id", "name", "type", "default", "min", "max", "unit", "live", "meaning"],

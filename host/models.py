@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from . import STATE_ORDER
+from .firmware_defs import params_by_name
 
 MODELS_DIR = Path(__file__).resolve().parent / "models"
 ALIASES = {"rig": "seed002"}
@@ -44,7 +45,8 @@ _ORDER_ALIASES = {"x": "x", "xdot": "xdot", "theta": "theta", "phi": "theta",
 _PHYS_REQUIRED = ("M", "m", "l", "I", "b", "g")
 _PHYS_OPTIONAL = {"c": 0.0, "coulomb": 0.0}
 _LIMIT_DEFAULTS = {"u_max": 30.0, "x_max": 0.46, "theta_max": 0.354}
-_SENSOR_DEFAULTS = {"x_m_per_count": 5.0e-5, "theta_rad_per_count": 0.0046927}
+# The sensors a model does not describe default to what the firmware is calibrated for.
+_SENSOR_DEFAULTS = {name: params_by_name()[name].default for name in ("x_m_per_count", "theta_rad_per_count")}
 
 
 class ModelError(ValueError):
@@ -162,10 +164,15 @@ def builtin_names() -> list[str]:
     return sorted(p.stem for p in MODELS_DIR.glob("*.toml"))
 
 
-def _number(section: str, key: str, value) -> float:
+def finite_number(value, what: str, error=ValueError) -> float:
+    """A TOML number that must be finite (bools, strings, NaN and infinities are refused with `error`)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ModelError(f"model {section}.{key}: expected a finite number, got {value!r}")
+        raise error(f"{what}: expected a finite number, got {value!r}")
     return float(value)
+
+
+def _number(section: str, key: str, value) -> float:
+    return finite_number(value, f"model {section}.{key}", ModelError)
 
 
 def model_from_dict(data: dict, source: str = "") -> Model:

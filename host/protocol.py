@@ -44,13 +44,11 @@ MAX_ENCODED = MAX_RAW + (MAX_RAW + 253) // 254      # 69: COBS worst case, witho
 MAX_PAIRS = 12                                      # SET_PARAM pairs per frame
 TYPE_NAMES = {v: k for k, v in fd.TYPE_CODES.items()}   # 0 U8, 1 U16, 2 F32
 
-# HELLO_INFO boot_flags
-BOOT_DEFAULTED = 1 << 0
-BOOT_WATCHDOG = 1 << 1
-
-# TELEMETRY / STATUS flags
-FLAG_NAMES = ("direction", "drive_enabled", "sensor_ok", "limit_neg", "limit_pos", "u_saturated",
-              "params_defaulted")
+# HELLO_INFO boot_flags, and the TELEMETRY / STATUS flags byte (names lower-cased), by bit
+BOOT_DEFAULTED = 1 << fd.codes("BOOT")["PARAMS_DEFAULTED"]
+BOOT_WATCHDOG = 1 << fd.codes("BOOT")["WATCHDOG_RESET"]
+_FLAG_BITS = {bit: name.lower() for name, bit in fd.codes("FLAG").items()}
+FLAG_NAMES = tuple(_FLAG_BITS.get(i, f"bit{i}") for i in range(max(_FLAG_BITS) + 1))
 
 
 def state_name(code: int) -> str:

@@ -177,8 +177,9 @@ class Plant:
         return kinetic + c.m * c.g * c.l * math.cos(th)
 
 
-def _gray(binary: int) -> int:
-    return binary ^ (binary >> 1)
+def gray_from_code(code: int) -> int:
+    """The Gray code an absolute encoder outputs for position `code`."""
+    return code ^ (code >> 1)
 
 
 @dataclass
@@ -238,7 +239,7 @@ class SimBoard:
         # code c covers [c - zero - 1/2, c - zero + 1/2) counts around upright
         code = math.floor(theta / c.theta_rad_per_count + c.theta_zero_code + 0.5)
         code = max(c.gray_min_code, min(c.gray_max_code, code))  # the encoder's mechanical window
-        return _gray(code & 0xFF)
+        return gray_from_code(code & 0xFF)
 
     def limit_switches(self) -> int:
         x = self.plant.state[0]

@@ -15,12 +15,11 @@ import time
 import tty
 
 from host.corelib import CoreLib
+from host.sim_plant import gray_from_code as gray
 
 BYTES_PER_TICK = 115200 // 10 // 100
 
 
-def gray(code: int) -> int:
-    return code ^ (code >> 1)
 
 
 class InProcBoard:

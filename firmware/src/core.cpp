@@ -33,11 +33,11 @@ void core_init(uint8_t boot_flags) {
     params_defaults(&c->params);
     if (!store_load(&c->params)) {
         params_defaults(&c->params); /* store_load leaves p alone on failure; be explicit */
-        c->boot_flags |= HELLO_BOOT_DEFAULTED;
+        c->boot_flags |= BOOT_FLAG_PARAMS_DEFAULTED;
         sup_latch(&c->sup, FAULT_PARAMS_INVALID);
     }
     if (boot_flags & CORE_BOOT_WATCHDOG_RESET) {
-        c->boot_flags |= HELLO_BOOT_WATCHDOG;
+        c->boot_flags |= BOOT_FLAG_WATCHDOG_RESET;
         sup_latch(&c->sup, FAULT_WATCHDOG_RESET);
     }
 }
@@ -148,14 +148,22 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
         } else {
             memcpy(c->xhat, fd, sizeof fd);
         }
-        const dac_cmd_t cmd = dac_from_u(&dac, ctl_law(p, c->xhat));
-        if (p->estimator == 1) est_observer_predict(&c->est, p, c->xhat, cmd.u_sat);
-        c->u = cmd.u_sat;
-        out->dac_code = cmd.code;
-        out->direction = cmd.direction;
-        out->drive_enable = 1;
-        if (cmd.saturated) c->flags |= TLM_FLAG_SATURATED;
-    } else {
+        const float u = ctl_law(p, c->xhat);
+        if (!isfinite(u)) {
+            /* A diverged estimate (e.g. observer matrices that are not a stable design): the
+             * drive stays off from this tick and the reason is latched. */
+            sup_latch(&c->sup, FAULT_ESTIMATOR);
+        } else {
+            const dac_cmd_t cmd = dac_from_u(&dac, u);
+            if (p->estimator == 1) est_observer_predict(&c->est, p, c->xhat, cmd.u_sat);
+            c->u = cmd.u_sat;
+            out->dac_code = cmd.code;
+            out->direction = cmd.direction;
+            out->drive_enable = 1;
+            if (cmd.saturated) c->flags |= TLM_FLAG_U_SATURATED;
+        }
+    }
+    if (c->sup.state != STATE_RUNNING) {
         memcpy(c->xhat, fd, sizeof fd);
         int8_t side;
         if (jog_code(c, in->switches, &side)) {
@@ -168,10 +176,10 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     c->dac_code = out->dac_code;
 
     if (out->direction) c->flags |= TLM_FLAG_DIRECTION;
-    if (out->drive_enable) c->flags |= TLM_FLAG_DRIVE;
+    if (out->drive_enable) c->flags |= TLM_FLAG_DRIVE_ENABLED;
     if (si->limit_neg) c->flags |= TLM_FLAG_LIMIT_NEG;
     if (si->limit_pos) c->flags |= TLM_FLAG_LIMIT_POS;
-    if (c->boot_flags & HELLO_BOOT_DEFAULTED) c->flags |= TLM_FLAG_DEFAULTED;
+    if (c->boot_flags & BOOT_FLAG_PARAMS_DEFAULTED) c->flags |= TLM_FLAG_PARAMS_DEFAULTED;
     out->lamps = lamps_for(c);
 
     /* 6. Telemetry. */
@@ -213,7 +221,7 @@ void core_get_snapshot(core_snapshot_t *s) {
     s->fault = c->sup.fault;
     s->fault_mask = c->sup.fault_mask;
     s->sensor_ok = (c->flags & TLM_FLAG_SENSOR_OK) != 0;
-    s->params_defaulted = (c->boot_flags & HELLO_BOOT_DEFAULTED) != 0;
+    s->params_defaulted = (c->boot_flags & BOOT_FLAG_PARAMS_DEFAULTED) != 0;
     s->step_us = c->step_us;
     s->step_us_max = c->step_us_max;
     s->overruns = c->overruns;

@@ -8,21 +8,11 @@
 #include "estimator.h"
 #include "frame.h"
 #include "params.h"
+#include "protocol_codes.h"
 #include "supervisor.h"
 
 #define CORE_TX_BUFFER 256u
 
-enum {
-    TLM_FLAG_DIRECTION = 1u << 0,
-    TLM_FLAG_DRIVE = 1u << 1,
-    TLM_FLAG_SENSOR_OK = 1u << 2,
-    TLM_FLAG_LIMIT_NEG = 1u << 3,
-    TLM_FLAG_LIMIT_POS = 1u << 4,
-    TLM_FLAG_SATURATED = 1u << 5,
-    TLM_FLAG_DEFAULTED = 1u << 6
-};
-
-enum { HELLO_BOOT_DEFAULTED = 1u << 0, HELLO_BOOT_WATCHDOG = 1u << 1 };
 
 typedef struct {
     params_t params;
@@ -42,9 +32,9 @@ typedef struct {
     uint8_t gray_raw, gray_code;
     float theta_last_valid;
     uint16_t dac_code;
-    uint8_t flags;     /* TLM_FLAG_* of the latest tick */
+    uint8_t flags;     /* TLM_FLAG_* (protocol_codes.h) of the latest tick */
     uint8_t switches_prev;
-    uint8_t boot_flags; /* HELLO_BOOT_* */
+    uint8_t boot_flags; /* BOOT_FLAG_* (protocol_codes.h) */
     uint8_t zero_request;
 
     uint16_t heartbeat_ticks; /* 0 = not required */

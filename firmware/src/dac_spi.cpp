@@ -30,7 +30,7 @@ dac_cmd_t dac_from_u(const dac_cfg_t *cfg, float u) {
         return cmd;
     }
     /* What the DAC code delivers, so the observer is told the force actually applied. */
-    const float applied = (float)cmd.code * cfg->u_full_scale / (float)DAC_MAX_CODE;
+    const float applied = (float)cmd.code * cfg->u_full_scale * (1.0f / (float)DAC_MAX_CODE); /* no division: ~500 AVR cycles */
     cmd.u_sat = u > 0.0f ? applied : -applied;
     cmd.direction = (uint8_t)((u > 0.0f ? 1u : 0u) ^ (cfg->dir_invert ? 1u : 0u));
     return cmd;

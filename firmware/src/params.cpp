@@ -116,6 +116,29 @@ void params_defaults(params_t *p) {
     }
 }
 
+enum { RULE_LT = 0, RULE_LE = 1 };
+#define RULE_OP_LT RULE_LT
+#define RULE_OP_LE RULE_LE
+
+typedef struct {
+    uint8_t lhs, op, rhs, blame;
+} param_rule_t;
+
+static const param_rule_t rom_rules[] ROM = {
+#define PARAM(id, name, type, def, min, max, unit, flags, desc)
+#define RULE(lhs, op, rhs, blame) {PID_##lhs, RULE_OP_##op, PID_##rhs, PID_##blame},
+#include "param_table.def"
+#undef RULE
+#undef PARAM
+};
+
+/* A parameter's value as a float, whatever its type (for comparisons across types). */
+static float value_of(const params_t *p, uint8_t id) {
+    const param_desc_t *d = params_find(id);
+    const uint32_t raw = params_get_raw(p, d);
+    return d->type == PT_F32 ? bits_float(raw) : (float)raw;
+}
+
 uint8_t params_check_set(const params_t *p, uint8_t *bad_id) {
     for (uint8_t i = 0; i < TABLE_ROWS; i++) {
         const param_desc_t *d = params_desc_at(i);
@@ -124,22 +147,14 @@ uint8_t params_check_set(const params_t *p, uint8_t *bad_id) {
             return ERR_PARAMS_INVALID;
         }
     }
-    if (p->gray_min_code >= p->gray_max_code) {
-        *bad_id = PID_gray_max_code;
-        return ERR_PARAMS_INVALID;
-    }
-    if ((float)p->gray_min_code > p->theta_zero_code || p->theta_zero_code > (float)p->gray_max_code) {
-        *bad_id = PID_theta_zero_code;
-        return ERR_PARAMS_INVALID;
-    }
-    if (p->u_max > p->u_full_scale) {
-        /* Beyond full scale the DAC clips, so the estimator would be told a force never applied. */
-        *bad_id = PID_u_max;
-        return ERR_PARAMS_INVALID;
-    }
-    if (p->capture_window >= p->angle_limit) {
-        *bad_id = PID_capture_window;
-        return ERR_PARAMS_INVALID;
+    for (uint8_t i = 0; i < sizeof rom_rules / sizeof rom_rules[0]; i++) {
+        param_rule_t r;
+        rom_copy(&r, &rom_rules[i], sizeof r);
+        const float lhs = value_of(p, r.lhs), rhs = value_of(p, r.rhs);
+        if (r.op == RULE_LT ? !(lhs < rhs) : !(lhs <= rhs)) {
+            *bad_id = r.blame;
+            return ERR_PARAMS_INVALID;
+        }
     }
     return ERR_OK;
 }

@@ -1,4 +1,4 @@
-/* protocol_codes.h - message ids, error codes, states and faults as C enums, from protocol_defs.def. */
+/* protocol_codes.h - message ids, error codes, states, faults and flag bits as C enums, from protocol_defs.def. */
 #ifndef PROTOCOL_CODES_H
 #define PROTOCOL_CODES_H
 
@@ -19,6 +19,16 @@ enum sup_state {
 
 enum fault_code {
 #define FAULT(code, name, desc) FAULT_##name = code,
+#include "protocol_defs.def"
+};
+
+enum telemetry_flag {
+#define FLAG(bit, name, desc) TLM_FLAG_##name = 1u << (bit),
+#include "protocol_defs.def"
+};
+
+enum boot_flag {
+#define BOOT(bit, name, desc) BOOT_FLAG_##name = 1u << (bit),
 #include "protocol_defs.def"
 };
 

@@ -314,3 +314,30 @@ TEST_F(Control, ObserverSaturatedUFedBack) {
     run_observer_sequence(r, o);
     EXPECT_GE(o.saturated_ticks, 2) << "the sequence must exercise saturation";
 }
+
+TEST_F(Control, DivergingObserverLatchesEstimatorFaultWithTheDriveOff) {
+    /* An observer "design" that is no design: every A entry 1000, L = 0. The estimate grows a
+     * thousandfold per tick; float overflows within 13 ticks (1000^13 > 3.4e38), and the command
+     * that is no longer a finite number must latch ESTIMATOR with zero output in that tick. */
+    hand_params(1);
+    bytes a;
+    for (uint8_t id = PID_obs_a00; id <= PID_obs_a33; id++) {
+        bytes p = Rig::pair_f(id, 1000.0f);
+        a.insert(a.end(), p.begin(), p.end());
+        if (a.size() == 60) { /* 12 pairs per frame */
+            r.ack(MSG_SET_PARAM, a);
+            a.clear();
+        }
+    }
+    if (!a.empty()) r.ack(MSG_SET_PARAM, a);
+    run();
+    int ticks = 0;
+    while (r.state() == STATE_RUNNING && ticks < 40) {
+        r.tick();
+        ticks++;
+    }
+    EXPECT_LE(ticks, 20);
+    EXPECT_EQ(r.state(), STATE_FAULT);
+    EXPECT_EQ(r.fault(), FAULT_ESTIMATOR);
+    r.expect_drive_off("tick of the estimator fault");
+}

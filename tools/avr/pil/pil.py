@@ -28,6 +28,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from host import protocol as proto  # noqa: E402
+from host.sim_plant import gray_from_code  # noqa: E402,F401  (one Gray encoder for both simulated boards)
 
 F_CPU = 16_000_000
 TICK_CYCLES = F_CPU // 100
@@ -522,9 +523,6 @@ def hello() -> int:
         print(f"DAC words: {len(b.dac_words)}, last 0x{b.dac_words[-1][1]:04x}" if b.dac_words else "no DAC words")
     return 0
 
-
-def gray_from_code(code: int) -> int:
-    return code ^ (code >> 1)
 
 
 if __name__ == "__main__":
