@@ -87,7 +87,7 @@ class PlantConfig:
             raise ValueError(f"model {model.name!r} is {model.kind}: the simulator needs physical parameters")
         p = model.params
         cfg = cls(M=p["M"], m=p["m"], l=p["l"], I=p["I"], b=p["b"], g=p["g"], c=p.get("c", 0.0),
-                  coulomb=p.get("coulomb", 0.0), static_friction=p.get("static_friction", 0.0),
+                  coulomb=p.get("coulomb", 0.0),
                   x_max=model.limits["x_max"], theta_max=model.limits["theta_max"],
                   x_m_per_count=model.sensors["x_m_per_count"],
                   theta_rad_per_count=model.sensors["theta_rad_per_count"])
