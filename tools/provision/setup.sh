@@ -30,6 +30,8 @@ APT_PACKAGES=(
   libgtest-dev                       # GoogleTest 1.12 for `pio test -e native`
   gcc-avr avr-libc arduino-core-avr  # AVR cross build without the PlatformIO registry
   simavr libsimavr-dev libelf-dev    # simulated board
+  avrdude                            # upload to the Mega's stk500v2 bootloader (make flash)
+  clang                              # libFuzzer for the core's fuzz target (make fuzz)
 )
 
 # PlatformIO must not wait on its (unreachable) registry for update checks / telemetry.
