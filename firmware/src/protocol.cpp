@@ -5,6 +5,7 @@
 #include "bytes.h"
 #include "core_internal.h"
 #include "encoder.h"
+#include "hal.h"
 #include "param_store.h"
 #include "protocol_codes.h"
 
@@ -45,6 +46,13 @@ static void reply(uint8_t seq, uint8_t cmd, uint8_t error) {
 static uint8_t busy(void) {
     const uint8_t state = core_ctx.sup.state;
     return state == STATE_ARMED || state == STATE_RUNNING;
+}
+
+/* SAVE_PARAMS blocks the main loop for the EEPROM writes (~3.4 ms per changed byte on the chip,
+ * up to about a second): no tick runs, so nothing could stop a moving cart. Refused whenever the
+ * drive may be on: ARMED/RUNNING, or the latest tick's output enabled it (a panel jog). */
+static uint8_t drive_may_move(void) {
+    return busy() || (core_ctx.flags & TLM_FLAG_DRIVE_ENABLED) != 0;
 }
 
 static void send_hello(uint8_t seq) {
@@ -186,9 +194,10 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
     case MSG_SET_PARAM: set_params(seq, payload, len); break;
     case MSG_SAVE_PARAMS:
         if (!expect_length(seq, type, len, 0)) break;
-        if (busy()) {
+        if (drive_may_move()) {
             send_nack(seq, type, ERR_BUSY, 0);
         } else {
+            hal_drive_safe(); /* the outputs stay safe while the loop is blocked */
             reply(seq, type, store_save(&c->params) ? ERR_OK : ERR_EEPROM_FAILED);
         }
         break;

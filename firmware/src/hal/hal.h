@@ -18,6 +18,11 @@ uint8_t hal_eeprom_read(uint16_t addr);
 /* Writes one byte; returns after the byte is stored (may take ~3.4 ms on AVR). */
 void hal_eeprom_write(uint16_t addr, uint8_t value);
 
+/* Puts the drive in its safe state at once (VFD enable and direction low, DAC code 0), before
+ * the core blocks the main loop (an EEPROM save): no tick writes the outputs meanwhile. The next
+ * tick's outputs replace these as usual. */
+void hal_drive_safe(void);
+
 /* Interrupts off/on around multi-byte reads of data an ISR writes. */
 uint8_t hal_irq_save(void);
 void hal_irq_restore(uint8_t saved);
@@ -28,6 +33,9 @@ void hal_irq_restore(uint8_t saved);
 uint8_t *hal_native_eeprom(void);
 void hal_native_eeprom_set_write_budget(int32_t writes);
 uint32_t hal_native_eeprom_writes(void);
+/* Native only: how often hal_drive_safe() ran, and hal_native_eeprom_writes() at its last call. */
+uint32_t hal_native_drive_safe_calls(void);
+uint32_t hal_native_drive_safe_at_write(void);
 #endif
 
 #ifdef __cplusplus

@@ -189,6 +189,12 @@ void hal_eeprom_write(uint16_t addr, uint8_t value) {
     wdt_reset();
 }
 
+void hal_drive_safe(void) {
+    PinEnable::low(); /* the run relay first */
+    PinDirection::low();
+    avr_dac_write((uint16_t)(DAC_CMD_BITS | 0u));
+}
+
 uint8_t hal_irq_save(void) {
     const uint8_t s = SREG;
     cli();

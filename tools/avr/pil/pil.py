@@ -5,7 +5,7 @@
 wires it by the pin map of firmware/src/hal/pins.h (ports and bits from the Arduino Mega variant's
 own pin table), and runs the simulated ATmega2560 in simulated time only: nothing moves between
 two :meth:`PilBoard.run` calls, so a session is deterministic. UART0 carries the protocol of
-docs/protocol.md (host.protocol encodes and decodes it); SPI bytes between DAC chip-select low and
+docs/protocol.md (host.link.protocol encodes and decodes it); SPI bytes between DAC chip-select low and
 high are DAC words; the debug pin gives the control step in cycles.
 
     python3 tools/avr/pil/pil.py hello              # boot the ELF, HELLO -> HELLO_INFO, GET_STATUS
@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[3]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from host import protocol as proto  # noqa: E402
+from host.link import protocol as proto  # noqa: E402
 from host.sim_plant import gray_from_code  # noqa: E402,F401  (one Gray encoder for both simulated boards)
 
 F_CPU = 16_000_000
@@ -290,6 +290,10 @@ class PilBoard:
 
 
 # ---- closed loop: the simulated board's plant against the real binary -------------------------
+# SAVE_PARAMS blocks the firmware for the EEPROM writes: ~3.3 ms per changed byte (pil_harness
+# models the chip's programming time), about 0.7 s for a whole image.
+SAVE_TIMEOUT_MS = 3000.0
+
 SUB_MS = 1.0                                   # plant step and sensor update period
 SUB_CYCLES = int(F_CPU * SUB_MS / 1000)
 
@@ -399,8 +403,8 @@ class PilRig:
                     return proto.parse(f)
         raise TimeoutError(f"no reply to {msg.name} within {timeout_ms} ms of simulated time")
 
-    def command(self, msg: proto.Message) -> proto.Message:
-        reply = self.request(msg)
+    def command(self, msg: proto.Message, timeout_ms: float = 200.0) -> proto.Message:
+        reply = self.request(msg, timeout_ms)
         if not isinstance(reply, proto.Ack):
             raise RuntimeError(f"{msg.name}: {reply.describe() if isinstance(reply, proto.Nack) else reply}")
         return reply
@@ -422,7 +426,8 @@ def telemetry_gaps(frames: list[proto.Frame]) -> int:
 
 
 def closed_loop(seconds: float = 10.0) -> int:
-    from host import gains, models
+    from host import gains
+    from host.model import plant as models
 
     d = gains.design(models.load_model("seed002"))
     with PilRig(theta0=0.03) as rig:
@@ -430,7 +435,7 @@ def closed_loop(seconds: float = 10.0) -> int:
         info = rig.request(proto.Hello())
         print(f"boot: {info.state_name} {info.fault_name} (boot_flags {info.boot_flags})")
         rig.set_params(gains.firmware_params(d))
-        rig.command(proto.SaveParams())
+        rig.command(proto.SaveParams(), timeout_ms=SAVE_TIMEOUT_MS)
         if info.state == proto.STATE["FAULT"]:
             rig.command(proto.ClearFault())
         rig.command(proto.TelemetryCfg(1))

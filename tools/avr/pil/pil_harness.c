@@ -24,6 +24,9 @@
  *   rx <hex>                   bytes for UART0, delivered at the UART's pace (XON/XOFF)
  *   run <cycles>               run; events as above, UART output as  tx <hex>,
  *                              then  done <cycle> <awake cycles> <spi bytes> <quad count>
+ *   eewrite <cycles>           EEPROM programming time per byte written (default 52736 = 3.3 ms,
+ *                              the ATmega2560 datasheet's 26368 cycles of its 8 MHz oscillator;
+ *                              simavr itself finishes a write at once); 0 = instant
  *   stats                      isr <vec> <count> <total> <min> <max>  per vector served, then  end;
  *                              cycles from acceptance (5-cycle response) to RETI inclusive
  *   statsreset                 zero those counters
@@ -214,6 +217,35 @@ static avr_cycle_count_t quad_timer(avr_t *a, avr_cycle_count_t when, void *para
     return quad_count == quad_target ? 0 : when + quad_interval;
 }
 
+/* ---- EEPROM programming time ---------------------------------------------------------------
+ * simavr 1.6 stores an EEPROM byte and clears EEPE in the same instruction, so a firmware that
+ * waits for EEPE (eeprom_busy_wait) never waits. This second writer of EECR (simavr calls every
+ * registered writer of an address, its own EEPROM module first) sets EEPE again after a write
+ * (EEMPE and EEPE written together) and clears it after the chip's programming time. */
+#define EECR_ADDR 0x3F
+#define EEPE_BIT 1
+#define EEMPE_BIT 2
+static uint64_t eeprom_write_cycles = 52736;
+static uint64_t eeprom_writes;
+
+static avr_cycle_count_t eeprom_done(avr_t *a, avr_cycle_count_t when, void *param) {
+    (void)when;
+    (void)param;
+    a->data[EECR_ADDR] &= (uint8_t)~(1u << EEPE_BIT);
+    return 0;
+}
+
+static void eecr_write_cb(avr_t *a, avr_io_addr_t addr, uint8_t v, void *param) {
+    (void)addr;
+    (void)param;
+    if (!(v & (1u << EEPE_BIT)) || !(v & (1u << EEMPE_BIT))) return;
+    eeprom_writes++;
+    if (!eeprom_write_cycles) return;
+    a->data[EECR_ADDR] |= (uint8_t)(1u << EEPE_BIT);
+    avr_cycle_timer_cancel(a, eeprom_done, NULL);
+    avr_cycle_timer_register(a, eeprom_write_cycles, eeprom_done, NULL);
+}
+
 /* ---- interrupt profiling ----------------------------------------------------------------
  * Every interrupt: entry = the PC arriving at a vector slot (2-word slots, 57 vectors on the
  * ATmega2560; nothing else jumps there), exit = its RETI. Cycles counted = the 5-cycle
@@ -364,6 +396,9 @@ static void command(char *line) {
         if (quad_ab_now != quad_seq[quad_count & 3]) quad_apply(quad_seq[quad_count & 3]);
         avr_cycle_timer_cancel(avr, quad_timer, NULL);
         if (quad_target != quad_count) avr_cycle_timer_register(avr, quad_interval, quad_timer, NULL);
+    } else if (!strcmp(cmd, "eewrite")) {
+        if (!a1) goto bad;
+        eeprom_write_cycles = strtoull(a1, NULL, 0);
     } else if (!strcmp(cmd, "stats")) {
         for (int i = 0; i < N_VECTORS; i++)
             if (isrs[i].count)
@@ -416,6 +451,7 @@ int main(int argc, char **argv) {
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON), uart_xon_cb, NULL);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF), uart_xoff_cb, NULL);
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_SPI_GETIRQ(0), SPI_IRQ_OUTPUT), spi_out_cb, NULL);
+    avr_register_io_write(avr, EECR_ADDR, eecr_write_cb, NULL);
 
     fprintf(out, "ready %s\n", fw.mmcu);
     fflush(out);

@@ -1,0 +1,50 @@
+"""Safety fixes of issue 11 on the real AVR binary (processor in the loop, simulated time only).
+
+2a: SAVE_PARAMS blocks the main loop for the EEPROM writes, which pil_harness times as the chip
+does (3.3 ms per byte written). A save is refused while the drive is enabled (here: a panel jog),
+so a limit switch still stops the cart within one tick."""
+from __future__ import annotations
+
+import pil
+import pytest
+
+proto = pil.proto          # the same codec pil.py decodes with
+TICK = pil.TICK_CYCLES
+MS = pil.F_CPU // 1000
+
+pytestmark = pytest.mark.slow
+
+
+def _idle(rig: pil.PilRig) -> None:
+    rig.run(0.03)
+    info = rig.request(proto.Hello())
+    if info.state == proto.STATE["FAULT"]:
+        rig.command(proto.ClearFault())
+
+
+def test_save_refused_while_jogging_and_the_limit_switch_still_stops(rig):
+    _idle(rig)
+    rig.switches = pil.CORE_IN["BTN_JOG_POS"]
+    rig.run(0.05)
+    assert rig.board.levels.get("enable") == 1, "the panel jog drives the cart"
+    reply = rig.request(proto.SaveParams())
+    assert isinstance(reply, proto.Nack) and reply.error == proto.ERR["BUSY"], reply
+    assert rig.board.levels.get("enable") == 1, "the refused save left the jog alone"
+    event = rig.board.cycle
+    rig.switches |= pil.CORE_IN["LIMIT_POS"]
+    rig.run(0.03)
+    step = next(s for s in rig.board.steps if s[0] >= event)
+    assert step[0] - event <= TICK
+    offs = [c for name, c, lv in rig.board.pin_log if name == "enable" and lv == 0 and c >= event]
+    assert offs and offs[0] - event <= TICK + MS, "enable low in the first tick after the switch"
+
+
+def test_save_in_idle_takes_chip_time_with_the_drive_off(rig):
+    _idle(rig)
+    before = rig.request(proto.GetStatus())
+    sent = rig.board.cycle
+    assert isinstance(rig.request(proto.SaveParams(), timeout_ms=pil.SAVE_TIMEOUT_MS), proto.Ack)
+    after = rig.request(proto.GetStatus())
+    # the loop was blocked for longer than a tick (chip-like EEPROM times), and the drive stayed off
+    assert after.overruns > before.overruns
+    assert not [1 for name, c, lv in rig.board.pin_log if name == "enable" and lv == 1 and c >= sent]
