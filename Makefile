@@ -16,7 +16,7 @@ PYTHON := $(VENV)/bin/python
 export PLATFORMIO_SETTING_ENABLE_TELEMETRY := no
 export PLATFORMIO_SETTING_CHECK_PLATFORMIO_INTERVAL := 3650
 
-# The main job: the whole bench story on the simulated board (host/demo.py).
+# The main job: the whole bench story on the simulated board (host/cli/demo.py).
 DEMO_CMD = $(VENV)/bin/pendulum demo
 
 .PHONY: setup test test-firmware test-python demo clean

@@ -25,7 +25,7 @@ from typing import Callable
 
 import numpy as np
 
-from . import STATE_ORDER, __version__
+from host import STATE_ORDER, __version__
 
 
 class UserError(Exception):
@@ -78,7 +78,7 @@ def _mat(M, digits=7) -> str:
 
 # ---- gains ---------------------------------------------------------------------
 def _add_gains(sub, shared):
-    from .gains import METHODS, TS
+    from host.gains import METHODS, TS
     p = sub.add_parser(
         "gains", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
         help="design state-feedback gains and the firmware's observer",
@@ -127,8 +127,8 @@ def _add_gains(sub, shared):
 
 
 def design_from_args(args):
-    from .gains import DEFAULT_FORCE_NOISE, design
-    from .models import load_model, order_transform
+    from host.gains import DEFAULT_FORCE_NOISE, design
+    from host.model.plant import load_model, order_transform
     model = load_model(args.model)
     Q = R = None
     if args.q is not None or args.r is not None:
@@ -157,8 +157,8 @@ def design_from_args(args):
 
 
 def design_to_json(model, d, native=False) -> dict:
-    from .gains import pole_info
-    from .models import gain_to_native
+    from host.gains import pole_info
+    from host.model.plant import gain_to_native
     out = {
         "model": model.name, "model_source": model.source, "method": d.method,
         "discrete": d.discrete, "ts": d.ts, "delay": d.delay,
@@ -200,8 +200,8 @@ def design_to_json(model, d, native=False) -> dict:
 
 
 def _print_design(model, d, native, verbose):
-    from .gains import pole_info
-    from .models import gain_to_native
+    from host.gains import pole_info
+    from host.model.plant import gain_to_native
     w = print
     w(f"model   {model.name}: {model.description}")
     w(f"method  {d.method}" + (f" (discrete, ZOH at {d.ts * 1e3:g} ms)" if d.discrete else " (continuous)")
@@ -256,8 +256,8 @@ def _print_design(model, d, native, verbose):
 
 
 def cmd_gains(args) -> int:
-    from . import paramfile
-    from .gains import firmware_params
+    from host.link import paramfile
+    from host.gains import firmware_params
     model, d = design_from_args(args)
     if args.out:
         values = firmware_params(d)
@@ -290,7 +290,7 @@ def _add_models(sub, shared):
 
 
 def cmd_models(args) -> int:
-    from .models import builtin_names, load_model
+    from host.model.plant import builtin_names, load_model
     rows = []
     for n in builtin_names():
         m = load_model(n)
@@ -312,8 +312,8 @@ def _add_params(sub, shared):
 
 
 def cmd_params(args) -> int:
-    from . import firmware_defs as fd
-    from . import paramfile
+    from host.firmware import defs as fd
+    from host.link import paramfile
     if args.check:
         vals = paramfile.read(args.check)
         if args.json:
@@ -355,7 +355,7 @@ def _add_reproduce(sub, shared):
 
 
 def cmd_reproduce(args) -> int:
-    from . import reproduce
+    from host.analysis import reproduce
     if args.json:
         def enc(v):
             if isinstance(v, complex):
@@ -372,27 +372,27 @@ def cmd_reproduce(args) -> int:
 
 
 def _add_sim(sub, shared):
-    from . import cli_sim
+    from host.cli import sim as cli_sim
     cli_sim.register(sub, shared)
 
 
 def _add_board(sub, shared):
-    from . import cli_board
+    from host.cli import board as cli_board
     cli_board.register(sub, shared)
 
 
 def _add_derive(sub, shared):
-    from . import cli_analysis
+    from host.cli import analysis as cli_analysis
     cli_analysis.register_derive(sub, shared)
 
 
 def _add_analyze(sub, shared):
-    from . import cli_analysis
+    from host.cli import analysis as cli_analysis
     cli_analysis.register_analyze(sub, shared)
 
 
 def _add_demo(sub, shared):
-    from . import demo
+    from host.cli import demo
     demo.register(sub, shared)
 
 
@@ -423,8 +423,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 # A library's exception for a user mistake, by module: only modules already imported can have raised one,
 # so checking sys.modules keeps start-up from importing python-control and sympy for every command.
-_LIBRARY_USER_ERRORS = (("host.gains", "DesignError"), ("host.models", "ModelError"),
-                        ("host.paramfile", "ParamFileError"), ("host.firmware_defs", "FirmwareDefsError"))
+_LIBRARY_USER_ERRORS = (("host.gains", "DesignError"), ("host.model.plant", "ModelError"),
+                        ("host.link.paramfile", "ParamFileError"), ("host.firmware.defs", "FirmwareDefsError"))
 
 
 def _user_error_types() -> tuple:

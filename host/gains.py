@@ -35,8 +35,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from . import STATE_ORDER
-from .models import MEAS_C, Model, ctrb, obsv, rank_report
+from host import STATE_ORDER
+from host.model.plant import MEAS_C, Model, ctrb, obsv, rank_report
 
 TS = 0.01
 

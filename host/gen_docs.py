@@ -13,9 +13,9 @@ import re
 import sys
 from pathlib import Path
 
-from . import firmware_defs as fd
+from host.firmware import REPO_ROOT, defs as fd
 
-DOC = Path(__file__).resolve().parent.parent / "docs" / "protocol.md"
+DOC = REPO_ROOT / "docs" / "protocol.md"
 
 
 def _fmt(value: float, integer: bool) -> str:

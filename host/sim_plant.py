@@ -1,6 +1,6 @@
 """The simulated board: the firmware's own core driving a nonlinear cart-pendulum.
 
-What runs is the firmware core compiled natively (:mod:`host.corelib`), so every byte on the
+What runs is the firmware core compiled natively (:mod:`host.firmware.corelib`), so every byte on the
 simulated serial line, every fault and every DAC code is what the board's code produces. Around
 it this module simulates what the board is wired to:
 
@@ -37,9 +37,9 @@ import tty
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import corelib
-from .firmware_defs import codes, params_by_name
-from .models import Model, load_model
+from host.firmware import corelib
+from host.firmware.defs import codes, params_by_name
+from host.model.plant import Model, load_model
 
 TICK_S = 0.01
 UART_BYTES_PER_TICK = 115200 / 10 * TICK_S  # 8N1: 10 bit times per byte

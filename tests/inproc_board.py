@@ -14,7 +14,7 @@ import threading
 import time
 import tty
 
-from host.corelib import CoreLib
+from host.firmware.corelib import CoreLib
 from host.sim_plant import gray_from_code as gray
 
 BYTES_PER_TICK = 115200 // 10 // 100

@@ -5,8 +5,9 @@ import sys
 
 import pytest
 
-from host import bench, paramfile
-from host.firmware_defs import params_by_name
+from host import bench
+from host.link import paramfile
+from host.firmware.defs import params_by_name
 
 
 def run(capsys, *argv):

@@ -1,4 +1,4 @@
-"""The board subcommands (host/cli_board.py) against the firmware core on a pty, driven
+"""The board subcommands (host/cli/board.py) against the firmware core on a pty, driven
 through cli_board.main (the same register() bench.py wires in). No timing assertions."""
 from __future__ import annotations
 
@@ -6,10 +6,12 @@ import json
 
 import pytest
 
-from host import cli_board, logfile, paramfile
-from host import firmware_defs as fd
-from host import protocol as P
-from host.client import Client
+from host.cli import board as cli_board
+from host.link import logfile
+from host.link import paramfile
+from host.firmware import defs as fd
+from host.link import protocol as P
+from host.link.client import Client
 from inproc_board import InProcBoard
 
 

@@ -1,4 +1,4 @@
-"""host/client.py against the firmware core (CoreLib) ticking in a thread behind a real pty
+"""host/link/client.py against the firmware core (CoreLib) ticking in a thread behind a real pty
 (and a socket:// link): replies matched by seq among telemetry, NACKs and timeouts as
 exceptions, parameter upload all-or-nothing, telemetry loss and corruption counted."""
 from __future__ import annotations
@@ -10,9 +10,9 @@ import tty
 
 import pytest
 
-from host import client as C
-from host import firmware_defs as fd
-from host import protocol as P
+from host.link import client as C
+from host.firmware import defs as fd
+from host.link import protocol as P
 from inproc_board import InProcBoard
 
 

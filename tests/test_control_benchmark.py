@@ -1,14 +1,14 @@
-"""Smoke test of the control benchmark (bench/control_benchmark.py): one short row runs on the
+"""Smoke test of the control benchmark (benchmarks/control_benchmark.py): one short row runs on the
 simulated board and gives finite figures, and the shipped default holds the pendulum.
-The benchmark itself (python -m bench.control_benchmark) is not run here; no timing assertions."""
+The benchmark itself (python -m benchmarks.control_benchmark) is not run here; no timing assertions."""
 import math
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # bench/ is not an installed package
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # benchmarks/ is not an installed package
 
-from bench import bounds, control_benchmark as cb  # noqa: E402
-from host.models import load_model  # noqa: E402
+from benchmarks import bounds, control_benchmark as cb  # noqa: E402
+from host.model.plant import load_model  # noqa: E402
 
 
 def test_default_holds_the_pendulum_and_figures_are_finite():

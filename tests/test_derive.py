@@ -1,5 +1,5 @@
-"""Symbolic derivation from the Lagrangian (host.derive) against independent truth:
-the papers' printed (corrected) matrices, the hand-written equations of host.models and
+"""Symbolic derivation from the Lagrangian (host.model.lagrangian) against independent truth:
+the papers' printed (corrected) matrices, the hand-written equations of host.model.plant and
 their numeric Jacobian, energy conservation, the known equilibria."""
 import json
 import math
@@ -10,9 +10,9 @@ import sympy as sp
 from scipy.integrate import solve_ivp
 
 from host import bench
-from host.derive import (DeriveError, cart_pendulum_spec, classify_equilibrium, derive, load_spec,
+from host.model.lagrangian import (DeriveError, cart_pendulum_spec, classify_equilibrium, derive, load_spec,
                          parse_expression, spec_from_dict, with_symbolic_feedback)
-from host.models import load_model, model_from_dict, order_transform
+from host.model.plant import load_model, model_from_dict, order_transform
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +83,7 @@ def test_seed000_f_eq_13_recomputed(seed000):
 
 
 def test_seed001_eq_44_structure():
-    d = derive(load_spec("seed001"))
+    d = derive(load_spec("seed001_lagrangian"))
     mu, l, J, fp, g = (_s(d, k) for k in ("mu", "l", "J", "f_p", "g"))
     A, B = d.linearise_symbolic()
     Mtot = mu / l
@@ -101,7 +101,7 @@ def test_seed001_eq_44_structure():
 
 def test_seed001_eq_45_needs_a_smaller_J():
     """Eq. 45 follows from eq. 44 with J = mu g / 16.4866 = 0.013571, not the table's 0.0139231."""
-    d = derive(load_spec("seed001"))
+    d = derive(load_spec("seed001_lagrangian"))
     A45 = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [0, 0.27681527, 0, -1.3291e-4], [0, 16.48661866, 0, -0.0079156]])
     B45 = np.array([0, 0, 0.7560635, 1.23699119])
     T = order_transform(["x", "phi", "xdot", "phidot"], -1.0)
@@ -154,7 +154,7 @@ def test_derived_f_equals_hand_written_equations():
     assert np.allclose(d.A_num(x0, u0), Af, atol=1e-6)
 
 
-@pytest.mark.parametrize("name", ["seed000", "seed002", "seed001", "damped_pendulum"])
+@pytest.mark.parametrize("name", ["seed000", "seed002", "seed001_lagrangian", "damped_pendulum"])
 def test_energy_conserved_without_force_and_friction(name):
     spec = load_spec(name)
     d = derive(spec)
@@ -319,7 +319,7 @@ def test_cli_derive_errors(capsys, tmp_path):
 
 def test_seed001_eq_23_is_a_row_operation_on_the_mass_matrix():
     # eq. 19 = phi equation + l cos(phi) * x equation; in theta = -phi: theta equation - l cos(theta) * x eq.
-    d = derive(load_spec("seed001"))
+    d = derive(load_spec("seed001_lagrangian"))
     mu, l, J, th = (_s(d, k) for k in ("mu", "l", "J", "theta"))
     Mt = mu / l
     E = sp.Matrix([[1, 0], [-l * sp.cos(th), 1]])

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from host import firmware_defs as fd
-from host.client import Client
+from host.firmware import defs as fd
+from host.link.client import Client
 
 REPO = Path(__file__).resolve().parent.parent
 SPEED = 4.0  # the simulated board runs at 4x real time; the bench does not notice

@@ -9,7 +9,7 @@ import scipy.signal
 
 from host import gains
 from host.gains import DesignError
-from host.models import MEAS_C, load_model
+from host.model.plant import MEAS_C, load_model
 
 POLES = [-1 + 2j, -1 - 2j, -3, -4]
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from host.models import (MEAS_C, ModelError, ctrb, gain_from_native, gain_to_native, load_model,
+from host.model.plant import (MEAS_C, ModelError, ctrb, gain_from_native, gain_to_native, load_model,
                          model_from_dict, native_to_ours, obsv, order_transform, rank_report)
 
 

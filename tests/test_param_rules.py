@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from host import firmware_defs as fd
-from host import protocol as P
-from host.corelib import CoreLib
+from host.firmware import defs as fd
+from host.link import protocol as P
+from host.firmware.corelib import CoreLib
 from host.sim_plant import gray_from_code
 
 PARAMS = fd.params_by_name()

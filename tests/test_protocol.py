@@ -1,4 +1,4 @@
-"""host/protocol.py: the golden vectors both ways, the stream decoder, and round trips
+"""host/link/protocol.py: the golden vectors both ways, the stream decoder, and round trips
 through the firmware core itself (CoreLib: the board's C++ compiled natively)."""
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from host import firmware_defs as fd
-from host import protocol as P
+from host.firmware import defs as fd
+from host.link import protocol as P
 
 GOLDEN = Path(__file__).resolve().parent.parent / "firmware" / "test" / "golden_frames.txt"
 
@@ -153,7 +153,7 @@ def test_stream_decoder_garbage_never_crashes(data):
 # ---- through the firmware core ---------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def core():
-    from host.corelib import CoreLib
+    from host.firmware.corelib import CoreLib
     c = CoreLib()
     c.init()
     return c

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from host import reproduce as rp
+from host.analysis import reproduce as rp
 
 
 def test_seed000_ackermann_gains_to_printed_digits():

@@ -1,6 +1,6 @@
 """The simulated board: physics against closed-form truth, wiring against the firmware's own
 view of it, and the board's behaviour through its protocol. The firmware is the real core
-(host.corelib), never a Python stand-in."""
+(host.firmware.corelib), never a Python stand-in."""
 from __future__ import annotations
 
 import math
@@ -8,8 +8,8 @@ import struct
 
 import pytest
 
-from host import firmware_defs as fd
-from host.protocol import StreamDecoder, encode_frame
+from host.firmware import defs as fd
+from host.link.protocol import StreamDecoder, encode_frame
 from host.sim_plant import Plant, PlantConfig, SimBoard, UART_BYTES_PER_TICK
 
 MSG = {m.name: m.id for m in fd.load_protocol()[0]}

@@ -1,4 +1,4 @@
-"""Stability tools (host.stability) on textbook systems with known answers, and on the papers' models."""
+"""Stability tools (host.analysis.stability) on textbook systems with known answers, and on the papers' models."""
 import json
 import math
 
@@ -7,8 +7,8 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from host import bench
-from host import stability as S
-from host.derive import derive, load_spec
+from host.analysis import stability as S
+from host.model.lagrangian import derive, load_spec
 from host.gains import ackermann, place
 
 
@@ -205,12 +205,12 @@ def test_cli_analyze_user_model_and_errors(capsys):
 
 def test_coulomb_friction_leaves_no_quadratic_region(capsys):
     # seed 001's rig has 2.53 N of Coulomb friction: dV/dt >= 0 arbitrarily near the origin
-    rc, out, _ = _run(capsys, "analyze", "--model", "seed001", "--json", "--samples", "200", "--ts", "0")
+    rc, out, _ = _run(capsys, "analyze", "--model", "seed001_lagrangian", "--json", "--samples", "200", "--ts", "0")
     r = json.loads(out)["closed_loop"]["region_of_attraction"]
     assert rc == 0 and r["available"] and r["empty"] and r["c"] == 0.0
-    rc, out, _ = _run(capsys, "analyze", "--model", "seed001", "--json", "--samples", "200", "--ts", "0",
+    rc, out, _ = _run(capsys, "analyze", "--model", "seed001_lagrangian", "--json", "--samples", "200", "--ts", "0",
                       "--set", "coulomb=0")
     r = json.loads(out)["closed_loop"]["region_of_attraction"]
     assert rc == 0 and not r["empty"] and r["c"] > 0
-    rc, out, err = _run(capsys, "analyze", "--model", "seed001", "--set", "nope=1")
+    rc, out, err = _run(capsys, "analyze", "--model", "seed001_lagrangian", "--set", "nope=1")
     assert rc == 2 and "not a parameter" in err

@@ -7,9 +7,10 @@ from __future__ import annotations
 import pil
 import pytest
 
-from host import firmware_defs as fd
-from host import gains, models
-from host import protocol as proto
+from host.firmware import defs as fd
+from host import gains
+from host.model import plant as models
+from host.link import protocol as proto
 
 TICK = pil.TICK_CYCLES
 MS = pil.F_CPU // 1000
@@ -176,7 +177,7 @@ def _burst(board, edges: int, interval: int):
 
 
 def test_quadrature_exact_up_to_64k_edges_per_second(board):
-    """tools/avr/bench.py measured exact counts up to 72.7k edges/s (220 cycles per edge) and a
+    """tools/avr/cycles.py measured exact counts up to 72.7k edges/s (220 cycles per edge) and a
     lost edge at 80k: one INT4/INT5 ISR (150 cycles) plus the longest competing interrupt."""
     _idle_board(board)
     for interval in (1600, 400, 250):                              # 10k, 40k, 64k edges/s

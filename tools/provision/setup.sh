@@ -208,8 +208,8 @@ native_platform_step() {
 # The firmware core compiled natively for host/sim_plant.py (g++, no PlatformIO); a no-op when
 # build/sim/libpendulum_core.so is newer than every firmware source.
 sim_core_step() {
-  [ -f "$REPO/host/corelib.py" ] || return 0
-  run "build the firmware core for the simulated board" "$PY" -m host.corelib
+  [ -f "$REPO/host/firmware/corelib.py" ] || return 0
+  run "build the firmware core for the simulated board" "$PY" -m host.firmware.corelib
 }
 
 apt_step

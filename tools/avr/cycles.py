@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Benchmark of the real AVR image on simavr (processor in the loop): prints cycle figures.
 
-    python3 tools/avr/bench.py [--no-build] [--seconds S]
+    python3 tools/avr/cycles.py [--no-build] [--seconds S]
 
 Figures (ATmega2560 at 16 MHz, 160,000 cycles per 10 ms tick), all from the cycle counter of the
 simulated chip running build/avr/firmware.elf in closed loop with host.sim_plant's model:
@@ -31,8 +31,9 @@ sys.path.insert(0, str(HERE / "pil"))
 sys.path.insert(0, str(HERE.parents[1]))
 
 import pil  # noqa: E402
-from host import gains, models  # noqa: E402
-from host import protocol as proto  # noqa: E402
+from host import gains
+from host.model import plant as models  # noqa: E402
+from host.link import protocol as proto  # noqa: E402
 
 TARGET_STEP, TARGET_TICK, TARGET_ISR = 16_000, 32_000, 200
 VECTOR_NAME = {v: k for k, v in pil.VECTOR.items()}

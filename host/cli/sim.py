@@ -6,7 +6,7 @@ import signal
 import sys
 from pathlib import Path
 
-from .models import ModelError
+from host.model.plant import ModelError
 
 
 def _push(text: str) -> tuple[float, float, float]:
@@ -61,8 +61,8 @@ def register(sub, shared) -> None:
 
 
 def cmd_sim(args) -> int:
-    from .bench import UserError
-    from .sim_plant import PlantConfig, SimBoard, serve_pty
+    from host.bench import UserError
+    from host.sim_plant import PlantConfig, SimBoard, serve_pty
     try:
         cfg = PlantConfig.from_model(args.model, angle_noise=args.noise, seed=args.seed, vfd_tau=args.vfd_tau,
                                      static_friction=args.static_friction)
@@ -92,7 +92,7 @@ def cmd_sim(args) -> int:
     except OSError as e:
         raise UserError(str(e)) from None
     snap = board.snapshot()
-    from .sim_plant import FAULT_NAMES, STATE_NAMES
+    from host.sim_plant import FAULT_NAMES, STATE_NAMES
     print(f"stopped after {board.time_s:.2f} simulated s: state {STATE_NAMES.get(snap.state)}, "
           f"fault {FAULT_NAMES.get(snap.fault)}", file=sys.stderr)
     return 0

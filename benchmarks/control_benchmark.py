@@ -1,6 +1,6 @@
 """Control-quality benchmark on the simulated board (issue 6).
 
-    python -m bench.control_benchmark --out docs/control.png
+    python -m benchmarks.control_benchmark --out docs/control.png
 
 Runs, on :class:`host.sim_plant.SimBoard` in lockstep (the firmware's own core: Gray and
 quadrature encoders, finite differences or the observer, saturation, DAC codes, supervisor),
@@ -48,9 +48,9 @@ import time
 
 import numpy as np
 
-from host import firmware_defs as fd
+from host.firmware import defs as fd
 from host.gains import design, firmware_params
-from host.models import load_model
+from host.model.plant import load_model
 
 from . import bounds, rig
 

@@ -1,7 +1,7 @@
 """The firmware core, compiled natively and loaded through ctypes.
 
 The simulated board runs the firmware's own C++ (``firmware/src`` less ``main.cpp`` and the
-AVR layer: the same files PlatformIO's ``native`` env builds) plus ``host/csrc/sim_hw.cpp``,
+AVR layer: the same files PlatformIO's ``native`` env builds) plus ``host/firmware/csrc/sim_hw.cpp``,
 the simulated encoder. :func:`build` compiles them with the machine's C++ compiler into
 ``build/sim/libpendulum_core.so``; it is rerun by the set-up and whenever a source is newer
 than the library. PlatformIO is not needed.
@@ -20,9 +20,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parent.parent
-FIRMWARE = REPO / "firmware"
-SRC = FIRMWARE / "src"
+from host.firmware import FIRMWARE_DIR as FIRMWARE, FIRMWARE_SRC as SRC, REPO_ROOT as REPO
+
 SIM_SRC = Path(__file__).resolve().parent / "csrc"
 BUILD_DIR = REPO / "build" / "sim"
 LIBRARY = BUILD_DIR / "libpendulum_core.so"
@@ -223,7 +222,7 @@ class CoreLib:
 
 def main(argv=None) -> int:
     import argparse
-    ap = argparse.ArgumentParser(prog="python -m host.corelib", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m host.firmware.corelib", description=__doc__.splitlines()[0])
     ap.add_argument("--force", action="store_true", help="rebuild even if up to date")
     args = ap.parse_args(argv)
     try:

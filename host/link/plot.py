@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import logfile
-from . import protocol as P
+from host.link import logfile
+from host.link import protocol as P
 
 
 def plot(csv_path: str | Path, out: str | Path | None = None) -> Path:

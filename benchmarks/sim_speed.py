@@ -1,6 +1,6 @@
 """How fast the simulated board runs, and what telemetry costs on the line.
 
-    python -m bench.sim_speed [--seconds 60]
+    python -m benchmarks.sim_speed [--seconds 60]
 
 Prints: lockstep speed (simulated seconds per wall second) in the running closed loop with
 telemetry at 100 Hz, the telemetry rate the board achieved over its 115200-baud UART, the link
@@ -14,7 +14,7 @@ import os
 import threading
 import time
 
-from host import protocol as P
+from host.link import protocol as P
 from host.sim_plant import TICK_S, UART_BYTES_PER_TICK, PlantConfig, SimBoard, serve_pty
 
 from .rig import Link, start
@@ -74,7 +74,7 @@ def through_pty(seconds: float) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m bench.sim_speed", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.sim_speed", description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per run (default 60)")
     args = ap.parse_args(argv)
     a = lockstep(args.seconds)

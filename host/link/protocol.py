@@ -5,7 +5,7 @@
 
 Message ids, error codes, states and fault reasons come from ``firmware/src/protocol_defs.def``
 and the parameter table from ``firmware/src/param_table.def`` (both through
-:mod:`host.firmware_defs`); nothing here repeats them.
+:mod:`host.firmware.defs`); nothing here repeats them.
 
 * :func:`encode_frame` / :func:`decode_frame` - the link layer (one frame, bytes on the wire).
 * :func:`encode` / :func:`decode` - typed messages (both directions) to and from frames.
@@ -22,7 +22,7 @@ from typing import Sequence
 
 from cobs import cobs
 
-from . import firmware_defs as fd
+from host.firmware import defs as fd
 
 # ---- codes, from protocol_defs.def ----------------------------------------------------------
 MSG: dict[str, int] = {m.name: m.id for m in fd.load_protocol()[0]}
@@ -516,7 +516,7 @@ class Status(_StateFault, Message):
 # every message of protocol_defs.def has a class, and no class lacks a message
 _missing = set(MSG.values()) - set(_REGISTRY)
 if _missing:  # pragma: no cover - a new MSG line without a codec
-    raise fd.FirmwareDefsError(f"host/protocol.py has no codec for {sorted(msg_name(m) for m in _missing)}")
+    raise fd.FirmwareDefsError(f"host/link/protocol.py has no codec for {sorted(msg_name(m) for m in _missing)}")
 
 COMMANDS = {cls.TYPE: cls for cls in _REGISTRY.values() if cls.TYPE < 0x80}
 REPLIES = {cls.TYPE: cls for cls in _REGISTRY.values() if cls.TYPE >= 0x80}

@@ -1,6 +1,6 @@
 """Plant models: TOML files, nonlinear equations of motion, linearisation.
 
-Built-in models live in ``host/models/*.toml`` and are selected by name
+Built-in models live in ``host/model/data/*.toml`` and are selected by name
 (``seed000``, ``seed001``, ``seed002``; ``rig`` is an alias of ``seed002``).
 A user model is selected by giving a path to a TOML file of the same form.
 
@@ -15,7 +15,7 @@ Two kinds of model:
         m l cos(th) xdd + (I + m l^2) thdd = m g l sin(th) - c thd
 
     are linearised through the symbolic derivation from the Lagrangian
-    (host/derive.py: A(x), B(x) evaluated at the point), not typed in by hand;
+    (host/model/lagrangian.py: A(x), B(x) evaluated at the point), not typed in by hand;
     :meth:`Model.numeric_jacobian` is the independent numeric check.
 
 ``linear``
@@ -32,10 +32,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import STATE_ORDER
-from .firmware_defs import params_by_name
+from host import STATE_ORDER
+from host.firmware.defs import params_by_name
 
-MODELS_DIR = Path(__file__).resolve().parent / "models"
+MODELS_DIR = Path(__file__).resolve().parent / "data"
 ALIASES = {"rig": "seed002"}
 ANGLE_NAMES = {"theta", "phi"}
 RATE_NAMES = {"thetadot", "phidot"}
@@ -91,16 +91,16 @@ class Model:
         """(A, B) at (x0, u0) in (x, xdot, theta, thetadot).
 
         cart_pendulum: the Jacobian of the equations of motion derived from the
-        model's Lagrangian (host.derive), evaluated at the point (Coulomb
+        model's Lagrangian (host.model.lagrangian), evaluated at the point (Coulomb
         friction is left out of the linearisation: it is not differentiable at
         rest).  linear: the model's own matrices converted to our order.
         """
         if self.kind == "linear":
             return native_to_ours(self.A_native, self.B_native, self.native_order, self.angle_sign)
         # one path for the physical models: the symbolic A(x), B(x) of the Lagrangian
-        # derivation (host/derive.py), evaluated at the point; tests pin it to
+        # derivation (host/model/lagrangian.py), evaluated at the point; tests pin it to
         # numeric_jacobian below.
-        from .derive import cart_pendulum_linearisation
+        from host.model.lagrangian import cart_pendulum_linearisation
         return cart_pendulum_linearisation(self.params, x0, u0)
 
     def numeric_jacobian(self, x0=None, u0=0.0, eps=1e-6):

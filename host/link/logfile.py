@@ -25,7 +25,7 @@ import io
 import math
 from pathlib import Path
 
-from . import protocol as P
+from host.link import protocol as P
 
 COLUMNS = ("t_s", "tick", "seq", "state", "fault", "flags", "gray_raw", "gray_code", "theta_raw", "quad_count",
            "x_raw", "x", "xdot", "theta", "thetadot", "u", "dac_code", "step_us", "overruns", "quad_illegal",

@@ -19,7 +19,7 @@ Sources of a Lagrangian (:func:`load_spec`):
 
 * a built-in ``cart_pendulum`` model (seed000, seed002): T, V, Q are written
   from its physical parameters by :func:`cart_pendulum_spec`;
-* a built-in Lagrangian file in ``host/models/lagrangian/`` (seed001: the
+* a built-in Lagrangian file in ``host/model/data/lagrangian/`` (seed001: the
   Feedback pendulum of Murueta-Fortiz et al. from the manufacturer's table);
 * a user TOML file with ``kind = "lagrangian"`` (schema in docs/modelling.md).
 
@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .models import MODELS_DIR, ModelError, finite_number, load_model
+from host.model.plant import MODELS_DIR, ModelError, finite_number, load_model
 
 LAGRANGIAN_DIR = MODELS_DIR / "lagrangian"
 MAX_EXPR_LEN = 4000
@@ -237,7 +237,7 @@ def spec_from_dict(data: dict, source: str = "") -> LagrangianSpec:
 
 def cart_pendulum_spec(params: dict, name="cart_pendulum", description="", source="",
                        limits: dict | None = None) -> LagrangianSpec:
-    """The project's cart-pendulum (host/models.py) as a Lagrangian.
+    """The project's cart-pendulum (host/model/plant.py) as a Lagrangian.
 
     theta = 0 upright, positive leaning towards +x; the pendulum's centre of
     mass is at (x + l sin theta, l cos theta); I is its inertia about the
@@ -284,9 +284,11 @@ def load_spec(name_or_path: str) -> LagrangianSpec:
     if model.kind == "cart_pendulum":
         return cart_pendulum_spec(model.params, model.name, model.description, model.source,
                                   model.limits)
+    hint = (f"; its Lagrangian is the built-in {model.name}_lagrangian"
+            if (LAGRANGIAN_DIR / f"{model.name}_lagrangian.toml").exists() else
+            "; write one with kind = 'lagrangian' (see docs/modelling.md)")
     raise DeriveError(f"model {model.name!r} is a numeric linear model (kind = 'linear'): it has no "
-                      "Lagrangian to derive from; write one with kind = 'lagrangian' "
-                      "(see docs/modelling.md)")
+                      f"Lagrangian to derive from{hint}")
 
 
 # ---- symbols and parsing (cached per structure) ----------------------------------------
@@ -727,15 +729,15 @@ def cart_pendulum_derivation() -> Derivation:
 
 
 def cart_pendulum_linearisation(params: dict, x0=None, u0=0.0):
-    """(A, B) of host.models' cart_pendulum at (x0, u0) from the symbolic A(x), B(x).
+    """(A, B) of host.model.plant' cart_pendulum at (x0, u0) from the symbolic A(x), B(x).
 
-    Coulomb friction is left out, as the numeric Jacobian of host.models does
+    Coulomb friction is left out, as the numeric Jacobian of host.model.plant does
     (Derivation.A itself keeps the Coulomb force and takes d sign/d xdot = 0).
     """
     d = cart_pendulum_derivation()
     vals = {"M": 0.0, "m": 0.0, "l": 0.0, "I": 0.0, "b": 0.0, "g": 0.0, "c": 0.0}
     vals.update({k: float(v) for k, v in params.items() if k in vals})
-    vals["coulomb"] = 0.0   # left out entirely, as host.models always did (not differentiable at rest)
+    vals["coulomb"] = 0.0   # left out entirely, as host.model.plant always did (not differentiable at rest)
     x0 = np.zeros(4) if x0 is None else np.asarray(x0, float)
     return d.A_num(x0, u0, vals), d.B_num(x0, u0, vals).reshape(4, 1)
 

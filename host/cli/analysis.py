@@ -8,8 +8,8 @@
     pendulum analyze --model seed000 --poles=-1+1.732j,-1-1.732j,-5,-5
     pendulum analyze --model seed000 --K -10.193,-9.174,-74.697,-16.587
 
-The model is a built-in name (seed000, seed001, seed002 = rig, damped_pendulum)
-or a TOML file: a ``cart_pendulum`` model of host/models.py, or a
+The model is a built-in name (seed000, seed002 = rig, seed001_lagrangian, damped_pendulum)
+or a TOML file: a ``cart_pendulum`` model of host/model/plant.py, or a
 ``kind = "lagrangian"`` file stating T, V and the generalised forces
 (schema: docs/modelling.md).
 """
@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-DESCRIPTION_MODELS = ("built-in (seed000, seed002 = rig: cart_pendulum; seed001, damped_pendulum: "
+DESCRIPTION_MODELS = ("built-in (seed000, seed002 = rig: cart_pendulum; seed001_lagrangian, damped_pendulum: "
                       "Lagrangian files) or a TOML path (cart_pendulum or kind = 'lagrangian')")
 
 
@@ -43,7 +43,7 @@ def register_derive(sub, shared) -> None:
         epilog="examples:\n"
                "  pendulum derive --model seed000\n"
                "  pendulum derive --model seed000 --symbolic-gain     # seed 000 eqs. 7-10 with k's\n"
-               "  pendulum derive --model seed001 --at theta=pi\n"
+               "  pendulum derive --model seed001_lagrangian --at theta=pi\n"
                "  pendulum derive --model my_rig.toml --latex\n"
                "  pendulum derive --model seed002 --json -v")
     p.add_argument("--model", default="seed002", help=DESCRIPTION_MODELS)
@@ -102,18 +102,18 @@ def register_analyze(sub, shared) -> None:
 
 # ---- helpers -----------------------------------------------------------------------------
 def _user_error(msg):
-    from .bench import UserError
+    from host.bench import UserError
     return UserError(msg)
 
 
 def _floats(text, n, what):
-    from .bench import _floats as f
+    from host.bench import _floats as f
     return f(text, n, what)
 
 
 def _point(text, names):
     """'theta=pi, x=0.1' -> {name: value}."""
-    from .derive import DeriveError, parse_expression
+    from host.model.lagrangian import DeriveError, parse_expression
     out = {}
     for item in [t for t in text.replace(";", ",").split(",") if t.strip()]:
         if "=" not in item:
@@ -155,13 +155,13 @@ def _c(p):
 
 
 def _fmt_c(p, digits=5):
-    from .bench import _fmt_c as f
+    from host.bench import _fmt_c as f
     p = complex(p)
     return f(complex(p.real + 0.0, p.imag + 0.0), digits)   # no '-0'
 
 
 def _mat(M, digits=7):
-    from .bench import _mat as f
+    from host.bench import _mat as f
     M = np.asarray(M, float)
     M = np.where(np.abs(M) < 1e-12 * max(1e-300, float(np.max(np.abs(M), initial=0.0))), 0.0, M)
     return f(M + 0.0, digits)   # rounding noise shown as 0, and no '-0'
@@ -179,7 +179,7 @@ def _sym_rows(M, indent="    "):
 def derive_report(spec, at=None, u0=0.0, drop_zero=True, latex=False, verbose=0):
     """Everything ``pendulum derive`` shows, as a dict of sympy objects and numbers."""
     import sympy as sp
-    from .derive import classify_equilibrium, derive, simplify
+    from host.model.lagrangian import classify_equilibrium, derive, simplify
     d = derive(spec, drop_zero=drop_zero)
     rep = {"d": d, "spec": spec}
     rep["accelerations"] = d.accelerations.applyfunc(simplify)
@@ -328,7 +328,7 @@ def _print_derive(rep, latex, verbose):
 
 
 def cmd_derive(args) -> int:
-    from .derive import load_spec, with_symbolic_feedback
+    from host.model.lagrangian import load_spec, with_symbolic_feedback
     spec = _with_overrides(load_spec(args.model), args.set)
     if args.symbolic_gain:
         spec = with_symbolic_feedback(spec)
@@ -345,12 +345,12 @@ def cmd_derive(args) -> int:
 # ---- analyze -------------------------------------------------------------------------------------
 def _default_K(spec, A, B, u_max):
     """The project's recommended design (pendulum gains) for a 4-state model."""
-    from .gains import design
-    from .models import Model, ModelError, load_model
+    from host.gains import design
+    from host.model.plant import Model, ModelError, load_model
     try:
         model = load_model(spec.source) if spec.source else None
     except ModelError:
-        model = None  # a kind = "lagrangian" file: not a host.models model
+        model = None  # a kind = "lagrangian" file: not a host.model.plant model
     if model is None or model.kind != "cart_pendulum":
         model = Model(name=spec.name, kind="linear", A_native=A, B_native=B,
                       limits={"u_max": u_max, "x_max": 0.46, "theta_max": 0.354})
@@ -361,9 +361,9 @@ def _default_K(spec, A, B, u_max):
 def analyze(spec, K=None, poles=None, design="default", box=None, u_max=None, ts=0.01,
             samples=2000, seed=0) -> dict:
     """Everything ``pendulum analyze`` reports (plain numbers)."""
-    from .derive import classify_equilibrium, derive
-    from .gains import DesignError, bass_gura, c2d, parse_poles
-    from . import stability as S
+    from host.model.lagrangian import classify_equilibrium, derive
+    from host.gains import DesignError, bass_gura, c2d, parse_poles
+    from host.analysis import stability as S
     d = derive(spec)
     n = d.n
     u_max = spec.u_max if u_max is None else float(u_max)
@@ -562,7 +562,7 @@ def _print_analyze(r, verbose):
 
 
 def cmd_analyze(args) -> int:
-    from .derive import load_spec
+    from host.model.lagrangian import load_spec
     spec = _with_overrides(load_spec(args.model), args.set)
     n = len(spec.state_names)
     K = _floats(args.K, n, "--K") if args.K else None

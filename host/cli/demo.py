@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from .models import load_model
+from host.model.plant import load_model
 
 
 def register(sub, shared) -> None:
@@ -58,12 +58,12 @@ def _start_sim(model: str, link: Path, eeprom: Path, theta0: float, push: str) -
 
 
 def cmd_demo(args) -> int:
-    from . import paramfile
-    from .bench import UserError
-    from .cli_board import flash, record
-    from .client import BoardError, Client
-    from .gains import design, firmware_params
-    from .plot import plot
+    from host.link import paramfile
+    from host.bench import UserError
+    from host.cli.board import flash, record
+    from host.link.client import BoardError, Client
+    from host.gains import design, firmware_params
+    from host.link.plot import plot
 
     out = args.out_dir
     out.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 """The board subcommands of ``pendulum``: hello, status, flash, arm, disarm, stop, clear, zero,
 log, plot, monitor.  :func:`register` adds them to bench.py's subparsers (the COMMANDS pattern).
 
-Every command talks through :class:`host.client.Client`; a board problem (no answer, a NACK, a
+Every command talks through :class:`host.link.client.Client`; a board problem (no answer, a NACK, a
 protocol mismatch, no port) becomes one line on stderr with exit code 2 (bench.UserError).
 """
 from __future__ import annotations
@@ -15,13 +15,13 @@ import struct
 import sys
 import time
 
-from . import firmware_defs as fd
-from . import protocol as P
-from .client import RELATED_PARAMS, BoardError, Client, NackError, TelemetryStats
+from host.firmware import defs as fd
+from host.link import protocol as P
+from host.link.client import RELATED_PARAMS, BoardError, Client, NackError, TelemetryStats
 
 
 def _user_error(text: str):
-    from .bench import UserError      # imported late: bench imports this module
+    from host.bench import UserError      # imported late: bench imports this module
     return UserError(text)
 
 
@@ -155,7 +155,7 @@ def flash(c: Client, values: dict, save: bool = False) -> dict:
 
 @_board_command
 def cmd_flash(args) -> int:
-    from . import paramfile
+    from host.link import paramfile
     values = paramfile.read(args.params)
     if not values:
         raise _user_error(f"{args.params}: no parameters")
@@ -218,7 +218,7 @@ class _Bar:
 
 def record(c: Client, out: str, duration: float, decimation: int = 1, progress: bool = False) -> dict:
     """Logs telemetry for duration seconds to the CSV out; returns the summary."""
-    from .logfile import LogWriter
+    from host.link.logfile import LogWriter
     params = c.get_params()
     st = c.status()
     if st.heartbeat_timeout_ms:
@@ -278,7 +278,7 @@ def cmd_log(args) -> int:
 # ---- plot ------------------------------------------------------------------------------------------------------
 @_board_command
 def cmd_plot(args) -> int:
-    from .plot import plot
+    from host.link.plot import plot
     out = plot(args.csv, args.out)
     _out(args, {"csv": args.csv, "out": str(out)}, f"wrote {out}")
     return 0
@@ -421,10 +421,10 @@ NAMES = ("hello", "status", "flash", *_ACTIONS, "log", "plot", "monitor")
 
 
 def main(argv=None) -> int:
-    """Stand-alone entry (``python -m host.cli_board COMMAND ...``) until bench.py wires register()."""
-    from . import bench
+    """Stand-alone entry (``python -m host.cli.board COMMAND ...``) until bench.py wires register()."""
+    from host import bench
     shared = bench._shared_parser()
-    parser = argparse.ArgumentParser(prog="python -m host.cli_board")
+    parser = argparse.ArgumentParser(prog="python -m host.cli.board")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     register(sub, shared)
     args = parser.parse_args(argv)

@@ -21,7 +21,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Iterable
 
-FIRMWARE_SRC = Path(__file__).resolve().parent.parent / "firmware" / "src"
+from host.firmware import FIRMWARE_SRC
 PARAM_TABLE_PATH = FIRMWARE_SRC / "param_table.def"
 PROTOCOL_DEFS_PATH = FIRMWARE_SRC / "protocol_defs.def"
 

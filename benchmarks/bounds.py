@@ -27,7 +27,7 @@ import numpy as np
 import scipy.optimize
 
 from host.gains import c2d
-from host.models import Model
+from host.model.plant import Model
 
 
 def effective_length(model: Model) -> float:

@@ -1,7 +1,7 @@
 """Parameter files: TOML mapping firmware parameter names to values.
 
 Written by ``pendulum gains --out FILE``, read by ``pendulum flash``.  Every
-name must be in the firmware's parameter table (host.firmware_defs) and every
+name must be in the firmware's parameter table (host.firmware.defs) and every
 value inside that row's [min, max] (and an integer for U8/U16 rows); anything
 else is rejected with a message naming the parameter.
 """
@@ -11,7 +11,7 @@ import math
 import tomllib
 from pathlib import Path
 
-from .firmware_defs import Param, params_by_name
+from host.firmware.defs import Param, params_by_name
 
 
 class ParamFileError(ValueError):

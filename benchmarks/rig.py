@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from host import protocol as pr
+from host.link import protocol as pr
 from host.sim_plant import PlantConfig, SimBoard, STATE_RUNNING
 
 TICK_S = 0.01

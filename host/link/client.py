@@ -24,8 +24,8 @@ from typing import Iterable, Iterator, Mapping
 import serial
 import serial.tools.list_ports
 
-from . import firmware_defs as fd
-from . import protocol as P
+from host.firmware import defs as fd
+from host.link import protocol as P
 
 DEFAULT_BAUD = 115200
 DEFAULT_TIMEOUT = 1.0

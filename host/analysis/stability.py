@@ -2,7 +2,7 @@
 
 Everything works on a :class:`System`: a state vector of n entries, an input
 u, vectorised f(X, U), A(X, U) = df/dx and B(X, U) = df/du.  A system comes
-from a Lagrangian derivation (host.derive) or from a numeric linear model.
+from a Lagrangian derivation (host.model.lagrangian) or from a numeric linear model.
 
 For a state feedback u = sat(u0 - K (x - x*)), |u| <= u_max:
 
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from .models import ctrb, rank_report
+from host.model.plant import ctrb, rank_report
 
 
 @dataclass
@@ -113,7 +113,7 @@ def closed_loop(system: System, K, x_eq=None, u_eq=0.0, u_max=None) -> ClosedLoo
 
 # ---- Lyapunov's indirect method ---------------------------------------------------------
 def lyapunov_indirect(A_cl, tol=1e-9) -> dict:
-    from .derive import classify
+    from host.model.lagrangian import classify
     out = classify(np.linalg.eigvals(A_cl), tol)
     out["method"] = "Lyapunov's indirect method (eigenvalues of the linearised closed loop)"
     return out
