@@ -108,6 +108,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     const uint8_t sensor_ok = gray_angle(&cal, in->gray_port, &c->gray_code, &theta);
     if (sensor_ok) c->theta_last_valid = theta;
     c->quad_count = enc_count();
+    const uint8_t edges_missed = enc_take_illegal();
     if (c->zero_request) {
         c->quad_zero = c->quad_count;
         c->zero_request = 0;
@@ -121,6 +122,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     si->stop_held = (in->switches & CORE_IN_BTN_STOP) != 0;
     si->overrun = in->overrun != 0;
     si->host_silent = c->heartbeat_ticks != 0 && (uint32_t)(c->tick - c->last_frame_tick) > c->heartbeat_ticks;
+    si->quad_illegal = edges_missed;
     si->x = x;
     si->theta = theta;
 

@@ -14,6 +14,7 @@ static const int8_t transition_table[16] = {
 static volatile int32_t count;
 static volatile uint16_t illegal;
 static volatile uint8_t prev_state;
+static volatile uint8_t illegal_since_take;
 
 int8_t enc_transition(uint8_t prev_ab, uint8_t new_ab) {
     return transition_table[((prev_ab & 3u) << 2) | (new_ab & 3u)];
@@ -24,6 +25,7 @@ void enc_init(uint8_t ab, int32_t start) {
     prev_state = ab > 3u ? ENC_UNKNOWN : ab;
     count = start;
     illegal = 0;
+    illegal_since_take = 0;
     hal_irq_restore(saved);
 }
 
@@ -38,6 +40,7 @@ void enc_edge(uint8_t ab) {
     if (step == ENC_ILLEGAL) {
         /* A missed edge: direction unknown, so the count stays and the event is reported. */
         if (illegal != 0xFFFFu) illegal = illegal + 1u;
+        illegal_since_take = 1;
     } else {
         count = count + step;
     }
@@ -53,6 +56,14 @@ int32_t enc_count(void) {
 uint16_t enc_illegal_count(void) {
     const uint8_t saved = hal_irq_save();
     const uint16_t n = illegal;
+    hal_irq_restore(saved);
+    return n;
+}
+
+uint8_t enc_take_illegal(void) {
+    const uint8_t saved = hal_irq_save();
+    const uint8_t n = illegal_since_take;
+    illegal_since_take = 0;
     hal_irq_restore(saved);
     return n;
 }

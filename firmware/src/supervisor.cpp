@@ -57,6 +57,7 @@ static uint8_t first_motion_fault(const sup_t *s, const sup_inputs_t *in, const 
     if (in->overrun) return FAULT_OVERRUN;
     if (in->limit_neg || in->limit_pos) return FAULT_LIMIT_SWITCH;
     if (!in->sensor_ok) return FAULT_SENSOR;
+    if (in->quad_illegal) return FAULT_ENCODER;
     if (cart_outside(in, p)) return FAULT_CART_LIMIT;
     if (s->state == STATE_RUNNING && fabsf(in->theta) > p->angle_limit) return FAULT_ANGLE_LIMIT;
     if (in->host_silent) return FAULT_HEARTBEAT;

@@ -14,6 +14,7 @@ typedef struct {
     uint8_t stop_held;   /* panel stop button */
     uint8_t overrun;     /* a tick was missed */
     uint8_t host_silent; /* heartbeat required and expired */
+    uint8_t quad_illegal; /* the cart encoder reported an illegal transition since the previous tick */
     float x, theta;      /* measured */
 } sup_inputs_t;
 

@@ -52,3 +52,60 @@ TEST_F(Safety, SaveRefusedWhileArmedOrRunning) {
 }
 
 }  // namespace
+
+/* 2d: an illegal quadrature transition (both channels changed: at least one edge missed) while
+ * ARMED or RUNNING latches FAULT ENCODER in that tick; x and the soft limits are no longer known. */
+namespace {
+
+class EncoderFault : public Core {
+  protected:
+    void illegal_edge() {
+        r.phase = (r.phase + 2) & 3;
+        core_quad_edge(QUAD_FWD[r.phase]);
+    }
+};
+
+TEST_F(EncoderFault, IllegalTransitionWhileRunningLatchesAFault) {
+    r.set_u(PID_capture_ticks, 1);
+    r.ack(MSG_ZERO_CART);
+    r.tick();
+    run();
+    r.move(40);
+    r.tick();
+    ASSERT_EQ(r.state(), STATE_RUNNING);
+    const uint16_t before = r.snapshot().quad_illegal;
+    illegal_edge();
+    r.tick();
+    EXPECT_EQ(r.state(), STATE_FAULT);
+    EXPECT_EQ(r.fault(), FAULT_ENCODER);
+    EXPECT_EQ(r.snapshot().quad_illegal, before + 1);
+    r.expect_drive_off("tick of the missed edge");
+}
+
+TEST_F(EncoderFault, IllegalTransitionWhileArmedLatchesAFault) {
+    r.ack(MSG_ZERO_CART);
+    r.set_code(200); /* outside the capture window: stays ARMED */
+    r.tick();
+    r.ack(MSG_ARM);
+    r.tick();
+    ASSERT_EQ(r.state(), STATE_ARMED);
+    illegal_edge();
+    r.tick();
+    EXPECT_EQ(r.fault(), FAULT_ENCODER);
+}
+
+TEST_F(EncoderFault, IllegalTransitionInIdleIsCountedOnly) {
+    illegal_edge();
+    r.tick();
+    EXPECT_EQ(r.state(), STATE_IDLE);
+    EXPECT_EQ(r.snapshot().quad_illegal, 1);
+    /* an old event does not fault a later arming */
+    r.ack(MSG_ZERO_CART);
+    r.set_code(200);
+    r.tick();
+    r.ack(MSG_ARM);
+    r.tick(3);
+    EXPECT_EQ(r.state(), STATE_ARMED);
+}
+
+}  // namespace

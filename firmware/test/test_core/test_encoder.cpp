@@ -126,3 +126,20 @@ TEST(Encoder, LargeCountsUse32Bits) {
     for (int k = 1; k <= 8; k++) enc_edge(FWD[k % 4]);
     EXPECT_EQ(enc_count(), 70008);
 }
+
+TEST(Encoder, TakeIllegalIsAFlagClearedByReading) {
+    enc_init(0, 0);
+    EXPECT_EQ(enc_take_illegal(), 0);
+    enc_edge(0b11); /* 00 -> 11: illegal */
+    enc_edge(0b00); /* 11 -> 00: illegal */
+    EXPECT_EQ(enc_take_illegal(), 1);
+    EXPECT_EQ(enc_take_illegal(), 0) << "cleared by the read";
+    enc_edge(0b01); /* legal */
+    EXPECT_EQ(enc_take_illegal(), 0);
+    for (int i = 0; i < 70000; i++) enc_edge((i & 1) ? 0b01 : 0b10); /* 01 <-> 10: illegal every time */
+    EXPECT_EQ(enc_illegal_count(), 0xFFFF) << "the counter saturates";
+    EXPECT_EQ(enc_take_illegal(), 1);
+    enc_edge(0b01); /* from 01 (70000 is even: last was 01): no change */
+    enc_edge(0b10);
+    EXPECT_EQ(enc_take_illegal(), 1) << "the flag still sees events once the counter saturated";
+}
