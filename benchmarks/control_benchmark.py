@@ -50,7 +50,7 @@ import numpy as np
 
 from host.firmware import defs as fd
 from host.gains import design, firmware_params
-from host.model.plant import load_model
+from host.model.catalog import load_model
 
 from . import bounds, rig
 

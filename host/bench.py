@@ -128,7 +128,8 @@ def _add_gains(sub, shared):
 
 def design_from_args(args):
     from host.gains import DEFAULT_FORCE_NOISE, design
-    from host.model.plant import load_model, order_transform
+    from host.model.catalog import load_model
+    from host.model.plant import order_transform
     model = load_model(args.model)
     Q = R = None
     if args.q is not None or args.r is not None:
@@ -290,7 +291,7 @@ def _add_models(sub, shared):
 
 
 def cmd_models(args) -> int:
-    from host.model.plant import builtin_names, load_model
+    from host.model.catalog import builtin_names, load_model
     rows = []
     for n in builtin_names():
         m = load_model(n)

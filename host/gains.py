@@ -37,6 +37,7 @@ import scipy.linalg
 
 from host import STATE_ORDER
 from host.model.plant import MEAS_C, Model, ctrb, obsv, rank_report
+from host.errors import DesignError
 
 TS = 0.01
 
@@ -57,9 +58,6 @@ BRYSON_MAX = {"x": 0.46, "xdot": 1.0, "theta": 0.35, "thetadot": 1.0}
 DEFAULT_FORCE_NOISE = 1.0   # [N] std of the force disturbance the Kalman filter assumes
 DEFAULT_STATE_NOISE = 1e-4  # small white noise on every state (keeps the DARE well posed)
 
-
-class DesignError(ValueError):
-    """The requested design is impossible or the inputs are invalid."""
 
 
 # ---- basic linear algebra helpers -----------------------------------------

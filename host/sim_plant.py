@@ -39,7 +39,8 @@ from pathlib import Path
 
 from host.firmware import corelib
 from host.firmware.defs import codes, params_by_name
-from host.model.plant import Model, load_model
+from host.model.catalog import load_model
+from host.model.plant import Model
 
 TICK_S = 0.01
 UART_BYTES_PER_TICK = 115200 / 10 * TICK_S  # 8N1: 10 bit times per byte

@@ -8,7 +8,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # benchmarks/ is not an installed package
 
 from benchmarks import bounds, control_benchmark as cb  # noqa: E402
-from host.model.plant import load_model  # noqa: E402
+from host.model.catalog import load_model  # noqa: E402
 
 
 def test_default_holds_the_pendulum_and_figures_are_finite():

@@ -10,9 +10,11 @@ import sympy as sp
 from scipy.integrate import solve_ivp
 
 from host import bench
-from host.model.lagrangian import (DeriveError, cart_pendulum_spec, classify_equilibrium, derive, load_spec,
-                         parse_expression, spec_from_dict, with_symbolic_feedback)
-from host.model.plant import load_model, model_from_dict, order_transform
+from host.errors import DeriveError
+from host.model.lagrangian import (cart_pendulum_spec, classify_equilibrium, derive, parse_expression, spec_from_dict,
+                                   with_symbolic_feedback)
+from host.model.catalog import load_model, load_spec
+from host.model.plant import model_from_dict, order_transform
 
 
 @pytest.fixture(scope="module")

@@ -102,7 +102,7 @@ def test_real_table_hash_is_stable_function_of_rows():
 def test_firmware_defaults_are_the_recommended_design():
     """The firmware's default gains and observer are `pendulum gains` for seed002."""
     from host.gains import design, firmware_params
-    from host.model.plant import load_model
+    from host.model.catalog import load_model
     want = firmware_params(design(load_model("seed002"), simulate=False))
     table = fd.params_by_name()
     for name, v in want.items():

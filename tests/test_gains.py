@@ -8,8 +8,9 @@ import scipy.linalg
 import scipy.signal
 
 from host import gains
-from host.gains import DesignError
-from host.model.plant import MEAS_C, load_model
+from host.errors import DesignError
+from host.model.catalog import load_model
+from host.model.plant import MEAS_C
 
 POLES = [-1 + 2j, -1 - 2j, -3, -4]
 

@@ -3,8 +3,10 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from host.model.plant import (MEAS_C, ModelError, ctrb, gain_from_native, gain_to_native, load_model,
-                         model_from_dict, native_to_ours, obsv, order_transform, rank_report)
+from host.errors import ModelError
+from host.model.catalog import load_model
+from host.model.plant import (MEAS_C, ctrb, gain_from_native, gain_to_native, model_from_dict, native_to_ours, obsv,
+                              order_transform, rank_report)
 
 
 def test_seed000_jacobian_equals_papers_linear_model():

@@ -8,7 +8,8 @@ from scipy.integrate import solve_ivp
 
 from host import bench
 from host.analysis import stability as S
-from host.model.lagrangian import derive, load_spec
+from host.model.catalog import load_spec
+from host.model.lagrangian import derive
 from host.gains import ackermann, place
 
 

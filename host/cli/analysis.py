@@ -113,7 +113,8 @@ def _floats(text, n, what):
 
 def _point(text, names):
     """'theta=pi, x=0.1' -> {name: value}."""
-    from host.model.lagrangian import DeriveError, parse_expression
+    from host.errors import DeriveError
+    from host.model.lagrangian import parse_expression
     out = {}
     for item in [t for t in text.replace(";", ",").split(",") if t.strip()]:
         if "=" not in item:
@@ -328,7 +329,8 @@ def _print_derive(rep, latex, verbose):
 
 
 def cmd_derive(args) -> int:
-    from host.model.lagrangian import load_spec, with_symbolic_feedback
+    from host.model.catalog import load_spec
+    from host.model.lagrangian import with_symbolic_feedback
     spec = _with_overrides(load_spec(args.model), args.set)
     if args.symbolic_gain:
         spec = with_symbolic_feedback(spec)
@@ -346,7 +348,9 @@ def cmd_derive(args) -> int:
 def _default_K(spec, A, B, u_max):
     """The project's recommended design (pendulum gains) for a 4-state model."""
     from host.gains import design
-    from host.model.plant import Model, ModelError, load_model
+    from host.errors import ModelError
+    from host.model.catalog import load_model
+    from host.model.plant import Model
     try:
         model = load_model(spec.source) if spec.source else None
     except ModelError:
@@ -362,7 +366,8 @@ def analyze(spec, K=None, poles=None, design="default", box=None, u_max=None, ts
             samples=2000, seed=0) -> dict:
     """Everything ``pendulum analyze`` reports (plain numbers)."""
     from host.model.lagrangian import classify_equilibrium, derive
-    from host.gains import DesignError, bass_gura, c2d, parse_poles
+    from host.errors import DesignError
+    from host.gains import bass_gura, c2d, parse_poles
     from host.analysis import stability as S
     d = derive(spec)
     n = d.n
@@ -562,7 +567,7 @@ def _print_analyze(r, verbose):
 
 
 def cmd_analyze(args) -> int:
-    from host.model.lagrangian import load_spec
+    from host.model.catalog import load_spec
     spec = _with_overrides(load_spec(args.model), args.set)
     n = len(spec.state_names)
     K = _floats(args.K, n, "--K") if args.K else None

@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-from host.model.plant import load_model
+from host.model.catalog import load_model
 
 
 def register(sub, shared) -> None:

@@ -6,7 +6,7 @@ import signal
 import sys
 from pathlib import Path
 
-from host.model.plant import ModelError
+from host.errors import ModelError
 
 
 def _push(text: str) -> tuple[float, float, float]:

@@ -21,6 +21,7 @@ import tempfile
 from pathlib import Path
 
 from host.firmware import FIRMWARE_DIR as FIRMWARE, FIRMWARE_SRC as SRC, REPO_ROOT as REPO
+from host.errors import CoreBuildError
 
 SIM_SRC = Path(__file__).resolve().parent / "csrc"
 BUILD_DIR = REPO / "build" / "sim"
@@ -28,9 +29,6 @@ LIBRARY = BUILD_DIR / "libpendulum_core.so"
 
 CXXFLAGS = ["-std=gnu++17", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror"]
 
-
-class CoreBuildError(RuntimeError):
-    """The firmware core did not compile."""
 
 
 def _native_excludes() -> set[str]:

@@ -22,15 +22,13 @@ from pathlib import Path
 from typing import Iterable
 
 from host.firmware import FIRMWARE_SRC
+from host.errors import FirmwareDefsError
 PARAM_TABLE_PATH = FIRMWARE_SRC / "param_table.def"
 PROTOCOL_DEFS_PATH = FIRMWARE_SRC / "protocol_defs.def"
 
 TYPE_CODES = {"U8": 0, "U16": 1, "F32": 2}
 TYPE_RANGES = {"U8": (0, 255), "U16": (0, 65535)}
 
-
-class FirmwareDefsError(Exception):
-    """A firmware definition file is missing or has a malformed line."""
 
 
 @dataclass(frozen=True)

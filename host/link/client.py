@@ -26,6 +26,7 @@ import serial.tools.list_ports
 
 from host.firmware import defs as fd
 from host.link import protocol as P
+from host.errors import BoardError, BoardTimeout, BoardNotFound, ProtocolMismatch
 
 DEFAULT_BAUD = 115200
 DEFAULT_TIMEOUT = 1.0
@@ -44,20 +45,8 @@ RELATED_PARAMS = fd.related_groups()
 
 
 # ---- errors ------------------------------------------------------------------------------------
-class BoardError(Exception):
-    """Anything that went wrong talking to the board; one line, fit for the user."""
 
 
-class BoardTimeout(BoardError, TimeoutError):
-    """No (valid) answer within the deadline."""
-
-
-class BoardNotFound(BoardError):
-    """No port given and none detected."""
-
-
-class ProtocolMismatch(BoardError):
-    """The board speaks another protocol version or has another parameter table."""
 
 
 class NackError(BoardError):

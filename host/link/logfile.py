@@ -26,15 +26,13 @@ import math
 from pathlib import Path
 
 from host.link import protocol as P
+from host.errors import LogFileError
 
 COLUMNS = ("t_s", "tick", "seq", "state", "fault", "flags", "gray_raw", "gray_code", "theta_raw", "quad_count",
            "x_raw", "x", "xdot", "theta", "thetadot", "u", "dac_code", "step_us", "overruns", "quad_illegal",
            "rx_errors")
 TICK_S = 0.01
 
-
-class LogFileError(ValueError):
-    """A log file that cannot be read."""
 
 
 def gray_to_binary(g: int) -> int:

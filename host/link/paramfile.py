@@ -12,10 +12,8 @@ import tomllib
 from pathlib import Path
 
 from host.firmware.defs import Param, params_by_name
+from host.errors import ParamFileError
 
-
-class ParamFileError(ValueError):
-    """A parameter file or value is invalid."""
 
 
 def fmt_value(p: Param, v) -> str:

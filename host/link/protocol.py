@@ -23,6 +23,7 @@ from typing import Sequence
 from cobs import cobs
 
 from host.firmware import defs as fd
+from host.errors import ProtocolError
 
 # ---- codes, from protocol_defs.def ----------------------------------------------------------
 MSG: dict[str, int] = {m.name: m.id for m in fd.load_protocol()[0]}
@@ -74,9 +75,6 @@ def flag_names(flags: int) -> list[str]:
 def fault_mask_names(mask: int) -> list[str]:
     return [fault_name(code) for code in sorted(FAULT_NAME) if code and mask & (1 << (code - 1))]
 
-
-class ProtocolError(ValueError):
-    """Bytes that are not a valid frame or message."""
 
 
 def crc16(data: bytes) -> int:

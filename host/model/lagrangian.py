@@ -43,14 +43,11 @@ from pathlib import Path
 
 import numpy as np
 
-from host.model.plant import MODELS_DIR, ModelError, finite_number, load_model
+from host.model.numbers import finite_number
+from host.errors import DeriveError
 
-LAGRANGIAN_DIR = MODELS_DIR / "lagrangian"
 MAX_EXPR_LEN = 4000
 
-
-class DeriveError(ModelError):
-    """A Lagrangian model is malformed (bad expression, unknown symbol, ...)."""
 
 
 def _sp():
@@ -257,38 +254,8 @@ def cart_pendulum_spec(params: dict, name="cart_pendulum", description="", sourc
                           u_max=float(lim.get("u_max", 30.0)), box=box)
 
 
-def builtin_lagrangians() -> list[str]:
-    return sorted(p.stem for p in LAGRANGIAN_DIR.glob("*.toml"))
 
 
-def _read_toml(path: Path) -> dict:
-    try:
-        return tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise DeriveError(f"{path}: not valid TOML: {e}") from None
-    except OSError as e:
-        raise DeriveError(f"{path}: cannot read: {e.strerror}") from None
-
-
-def load_spec(name_or_path: str) -> LagrangianSpec:
-    """Built-in Lagrangian, built-in cart_pendulum model, or a user TOML file."""
-    lag = LAGRANGIAN_DIR / f"{name_or_path}.toml"
-    if lag.exists():
-        return spec_from_dict(_read_toml(lag), str(lag))
-    p = Path(name_or_path)
-    if p.suffix == ".toml" and p.exists():
-        data = _read_toml(p)
-        if isinstance(data.get("model"), dict) and data["model"].get("kind") == "lagrangian":
-            return spec_from_dict(data, str(p))
-    model = load_model(name_or_path)
-    if model.kind == "cart_pendulum":
-        return cart_pendulum_spec(model.params, model.name, model.description, model.source,
-                                  model.limits)
-    hint = (f"; its Lagrangian is the built-in {model.name}_lagrangian"
-            if (LAGRANGIAN_DIR / f"{model.name}_lagrangian.toml").exists() else
-            "; write one with kind = 'lagrangian' (see docs/modelling.md)")
-    raise DeriveError(f"model {model.name!r} is a numeric linear model (kind = 'linear'): it has no "
-                      f"Lagrangian to derive from{hint}")
 
 
 # ---- symbols and parsing (cached per structure) ----------------------------------------
@@ -740,7 +707,3 @@ def cart_pendulum_linearisation(params: dict, x0=None, u0=0.0):
     vals["coulomb"] = 0.0   # left out entirely, as host.model.plant always did (not differentiable at rest)
     x0 = np.zeros(4) if x0 is None else np.asarray(x0, float)
     return d.A_num(x0, u0, vals), d.B_num(x0, u0, vals).reshape(4, 1)
-
-
-def latex_matrix(M) -> str:
-    return _sp().latex(M)

@@ -34,9 +34,10 @@ import numpy as np
 
 from host import STATE_ORDER
 from host.firmware.defs import params_by_name
+from host.errors import ModelError
+from host.model.lagrangian import cart_pendulum_linearisation
+from host.model.numbers import finite_number
 
-MODELS_DIR = Path(__file__).resolve().parent / "data"
-ALIASES = {"rig": "seed002"}
 ANGLE_NAMES = {"theta", "phi"}
 RATE_NAMES = {"thetadot", "phidot"}
 _ORDER_ALIASES = {"x": "x", "xdot": "xdot", "theta": "theta", "phi": "theta",
@@ -48,9 +49,6 @@ _LIMIT_DEFAULTS = {"u_max": 30.0, "x_max": 0.46, "theta_max": 0.354}
 # The sensors a model does not describe default to what the firmware is calibrated for.
 _SENSOR_DEFAULTS = {name: params_by_name()[name].default for name in ("x_m_per_count", "theta_rad_per_count")}
 
-
-class ModelError(ValueError):
-    """A model file is missing, malformed or physically invalid."""
 
 
 @dataclass
@@ -98,9 +96,7 @@ class Model:
         if self.kind == "linear":
             return native_to_ours(self.A_native, self.B_native, self.native_order, self.angle_sign)
         # one path for the physical models: the symbolic A(x), B(x) of the Lagrangian
-        # derivation (host/model/lagrangian.py), evaluated at the point; tests pin it to
-        # numeric_jacobian below.
-        from host.model.lagrangian import cart_pendulum_linearisation
+        # derivation, evaluated at the point; tests pin it to numeric_jacobian below.
         return cart_pendulum_linearisation(self.params, x0, u0)
 
     def numeric_jacobian(self, x0=None, u0=0.0, eps=1e-6):
@@ -160,15 +156,7 @@ def gain_from_native(K_native, native_order, angle_sign=1.0):
 
 
 # ---- loading and validation ------------------------------------------------
-def builtin_names() -> list[str]:
-    return sorted(p.stem for p in MODELS_DIR.glob("*.toml"))
 
-
-def finite_number(value, what: str, error=ValueError) -> float:
-    """A TOML number that must be finite (bools, strings, NaN and infinities are refused with `error`)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise error(f"{what}: expected a finite number, got {value!r}")
-    return float(value)
 
 
 def _number(section: str, key: str, value) -> float:
@@ -245,23 +233,6 @@ def model_from_dict(data: dict, source: str = "") -> Model:
         model.params = dict(data.get("table", {}))
     return model
 
-
-def load_model(name_or_path: str) -> Model:
-    """Load a built-in model by name or a user model file by path."""
-    key = ALIASES.get(name_or_path, name_or_path)
-    path = MODELS_DIR / f"{key}.toml"
-    if not path.exists():
-        path = Path(name_or_path)
-        if not path.exists():
-            raise ModelError(f"no model {name_or_path!r}: not a built-in "
-                             f"({', '.join(builtin_names())}, rig) and no such file")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ModelError(f"{path}: not valid TOML: {e}") from None
-    except OSError as e:
-        raise ModelError(f"{path}: cannot read: {e.strerror}") from None
-    return model_from_dict(data, str(path))
 
 
 # ---- structural checks -----------------------------------------------------
