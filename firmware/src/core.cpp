@@ -190,8 +190,38 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
 
 void core_quad_edge(uint8_t ab) { enc_edge(ab); }
 
+/* A delimiter completes a frame, which may need a reply: taken only when the reply fits. */
+static uint8_t rx_may_take(const core_ctx_t *c, uint8_t byte) {
+    return byte != 0 || (uint16_t)(CORE_TX_BUFFER - c->tx_count) >= CORE_TX_REPLY_RESERVE;
+}
+
+/* Feeds held bytes to the receiver while their replies fit. */
+static void rx_resume(core_ctx_t *c) {
+    while (c->rx_hold_count > 0) {
+        const uint8_t b = c->rx_hold[c->rx_hold_head];
+        if (!rx_may_take(c, b)) return;
+        c->rx_hold_head = (uint16_t)((c->rx_hold_head + 1u) % CORE_RX_HOLD);
+        c->rx_hold_count--;
+        frame_rx_byte(&c->rx, b);
+    }
+}
+
 void core_rx(const uint8_t *bytes, uint16_t n) {
-    for (uint16_t i = 0; i < n; i++) frame_rx_byte(&core_ctx.rx, bytes[i]);
+    core_ctx_t *c = &core_ctx;
+    for (uint16_t i = 0; i < n; i++) {
+        const uint8_t b = bytes[i];
+        if (c->rx_hold_count == 0 && rx_may_take(c, b)) {
+            frame_rx_byte(&c->rx, b);
+        } else if (c->rx_hold_count < CORE_RX_HOLD) {
+            c->rx_hold[(uint16_t)(c->rx_hold_head + c->rx_hold_count) % CORE_RX_HOLD] = b;
+            c->rx_hold_count++;
+            c->rx_hold_losing = 0;
+        } else if (!c->rx_hold_losing) {
+            /* The host sends far ahead of reading the replies: bytes are lost, counted once per run. */
+            c->rx_hold_losing = 1;
+            count_saturating(&c->rx.overflows);
+        }
+    }
 }
 
 uint16_t core_tx_pending(void) { return core_ctx.tx_count; }
@@ -204,6 +234,7 @@ uint16_t core_tx_read(uint8_t *buf, uint16_t max) {
         c->tx_head = (uint16_t)((c->tx_head + 1u) % CORE_TX_BUFFER);
         c->tx_count--;
     }
+    rx_resume(c);
     return n;
 }
 

@@ -12,6 +12,11 @@
 #include "supervisor.h"
 
 #define CORE_TX_BUFFER 256u
+/* Room a reply may need: a whole frame of the largest payload. Telemetry is queued only when it
+ * leaves this much free, and a received frame is taken only when this much is free. */
+#define CORE_TX_REPLY_RESERVE FRAME_MAX_ENCODED
+/* Received bytes held back while the transmit buffer lacks room for a reply (frames wait, in order). */
+#define CORE_RX_HOLD 128u
 
 
 typedef struct {
@@ -23,6 +28,9 @@ typedef struct {
 
     uint8_t tx[CORE_TX_BUFFER];
     uint16_t tx_head, tx_count;
+    uint8_t rx_hold[CORE_RX_HOLD];
+    uint16_t rx_hold_head, rx_hold_count;
+    uint8_t rx_hold_losing; /* the hold was full and bytes were dropped */
 
     uint32_t tick;
     float xhat[4];

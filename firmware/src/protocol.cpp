@@ -16,7 +16,9 @@ uint8_t proto_tx_frame(uint8_t type, uint8_t seq, const uint8_t *payload, uint8_
     uint8_t encoded[FRAME_MAX_ENCODED];
     const uint16_t n = frame_encode(type, seq, payload, len, encoded);
     core_ctx_t *c = &core_ctx;
-    if (n == 0 || (uint16_t)(CORE_TX_BUFFER - c->tx_count) < n) {
+    /* Telemetry leaves room for a reply, so it is the frame that gives way under load. */
+    const uint16_t need = (uint16_t)(n + (type == MSG_TELEMETRY ? CORE_TX_REPLY_RESERVE : 0u));
+    if (n == 0 || (uint16_t)(CORE_TX_BUFFER - c->tx_count) < need) {
         count_saturating(&c->tx_dropped); /* whole frames or nothing: never a truncated one */
         return 0;
     }
@@ -31,8 +33,7 @@ static void send_ack(uint8_t seq, uint8_t cmd) { proto_tx_frame(MSG_ACK, seq, &c
 
 static void send_nack(uint8_t seq, uint8_t cmd, uint8_t error, uint8_t detail) {
     const uint8_t payload[3] = {cmd, error, detail};
-    count_saturating(&core_ctx.nacks_sent);
-    proto_tx_frame(MSG_NACK, seq, payload, sizeof payload);
+    if (proto_tx_frame(MSG_NACK, seq, payload, sizeof payload)) count_saturating(&core_ctx.nacks_sent);
 }
 
 static void reply(uint8_t seq, uint8_t cmd, uint8_t error) {

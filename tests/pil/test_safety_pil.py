@@ -2,7 +2,8 @@
 
 2a: SAVE_PARAMS blocks the main loop for the EEPROM writes, which pil_harness times as the chip
 does (3.3 ms per byte written). A save is refused while the drive is enabled (here: a panel jog),
-so a limit switch still stops the cart within one tick."""
+so a limit switch still stops the cart within one tick.
+2i: replies are never dropped in favour of telemetry."""
 from __future__ import annotations
 
 import pil
@@ -48,3 +49,23 @@ def test_save_in_idle_takes_chip_time_with_the_drive_off(rig):
     # the loop was blocked for longer than a tick (chip-like EEPROM times), and the drive stayed off
     assert after.overruns > before.overruns
     assert not [1 for name, c, lv in rig.board.pin_log if name == "enable" and lv == 1 and c >= sent]
+
+
+def test_pipelined_status_with_telemetry_all_answered(board):
+    """2i, as the review saw it: telemetry at 100 Hz, six GET_STATUS sent back to back."""
+    board.set_gray(pil.gray_from_code(153))
+    board.run_ms(30)
+    board.request(proto.TelemetryCfg(1))
+    board.run_ms(50)
+    board.frames.clear()
+    seqs = []
+    data = b""
+    for _ in range(6):
+        board.seq = (board.seq + 1) & 0xFF
+        seqs.append(board.seq)
+        data += proto.encode(proto.GetStatus(), board.seq)
+    board.uart_send(data)
+    board.run_ms(100)
+    replies = [f for f in board.frames if f.type == proto.MSG["STATUS"]]
+    assert [f.seq for f in replies] == seqs
+    assert board.decoder.stats.errors == 0

@@ -289,7 +289,9 @@ TEST_F(Core, MalformedInputSplitAcrossCallsAndTicks) {
 }
 
 TEST_F(Core, RepliesInOrderAndNeverTruncated) {
-    /* the host does not read: frames are dropped whole, never cut */
+    /* the host sends 60 requests (420 bytes) before reading anything: the board answers while the
+     * replies fit, holds the next 128 received bytes, and loses the rest (counted as an rx
+     * overflow); every reply it sends is whole and in order, none is dropped */
     for (int i = 0; i < 60; i++) r.send(MSG_GET_PARAM, {PID_k_x}, (uint8_t)i);
     int bad = 0;
     std::vector<rframe> got = tu::ref_parse(r.read_tx(), &bad);
@@ -300,7 +302,8 @@ TEST_F(Core, RepliesInOrderAndNeverTruncated) {
         EXPECT_EQ(got[i].type, MSG_PARAM_VALUE);
         EXPECT_EQ(got[i].seq, i);
     }
-    EXPECT_EQ(r.snapshot().tx_dropped, 60 - got.size());
+    EXPECT_EQ(r.snapshot().tx_dropped, 0);
+    EXPECT_GE(r.snapshot().rx_overflows, 1);
 }
 
 TEST_F(Core, StatusFields) {
