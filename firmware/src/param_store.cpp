@@ -38,10 +38,16 @@ static uint8_t slot_valid(uint16_t base, uint16_t *generation) {
     const uint16_t end = slot_data_end(count);
     for (uint16_t i = OFF_VERSION; i < end; i++) crc = crc16_update(crc, hal_eeprom_read((uint16_t)(base + i)));
     if (read_u16((uint16_t)(base + end)) != crc) return 0;
+    params_t set;
+    params_defaults(&set);
     for (uint8_t i = 0; i < count; i++) {
         const param_desc_t *d = params_desc_at(i);
-        if (params_check_raw(d, read_u32((uint16_t)(base + OFF_DATA + 4u * i))) != ERR_OK) return 0;
+        const uint32_t raw = read_u32((uint16_t)(base + OFF_DATA + 4u * i));
+        if (params_check_raw(d, raw) != ERR_OK) return 0;
+        params_put_raw(&set, d, raw);
     }
+    uint8_t bad_id;
+    if (params_check_set(&set, &bad_id) != ERR_OK) return 0; /* the rules are part of "valid" */
     *generation = read_u16(base + OFF_GENERATION);
     return 1;
 }

@@ -99,6 +99,15 @@ std::vector<uint32_t> def_values() {
     return v;
 }
 
+/* index of a row of param_table.def in table order, from the test's own parse */
+size_t row_index(const char *name) {
+    const auto rows = tu::load_def();
+    for (size_t i = 0; i < rows.size(); i++)
+        if (rows[i].name == name) return i;
+    ADD_FAILURE() << "no row " << name;
+    return 0;
+}
+
 }  // namespace
 
 class Store : public ::testing::Test {
@@ -353,4 +362,37 @@ TEST_F(Store, PowerCutDuringFirstSaveLeavesNothingOrNew) {
             EXPECT_EQ(r, 0) << "image valid before its last write, n=" << n;
         }
     }
+}
+
+/* 2j: docs/protocol.md: "the valid slot (... every value in range, cross rules) with the newest
+ * generation wins". A newer image whose values are each in range but break a rule is not valid:
+ * the older valid image is loaded, not the defaults. */
+TEST_F(Store, NewestSlotBreakingARuleLosesToTheOlderValidSlot) {
+    std::vector<uint32_t> older = def_values(), newer = def_values();
+    ASSERT_EQ(older.size(), 49u);
+    older[0] = f2u(3.5f); /* k_x: marks the older image */
+    const size_t u_max = row_index("u_max"), u_full_scale = row_index("u_full_scale");
+    newer[u_max] = f2u(40.0f);        /* u_max 40 N: in its range [0, 500] ... */
+    newer[u_full_scale] = f2u(30.0f); /* ... but above u_full_scale: breaks u_max <= u_full_scale */
+    put_image(STORE_SLOT_A, handmade_image(10, older));
+    put_image(STORE_SLOT_B, handmade_image(11, newer));
+    params_t p = set_a();
+    ASSERT_EQ(store_load(&p), 1) << "the older image is valid";
+    EXPECT_FLOAT_EQ(p.k_x, 3.5f);
+    EXPECT_FLOAT_EQ(p.u_max, 30.0f);
+    /* and a save does not overwrite the image that was loaded */
+    ASSERT_EQ(store_save(&p), 1);
+    EXPECT_EQ(hal_native_eeprom()[STORE_SLOT_A], STORE_COMMIT) << "slot A (loaded) kept";
+    params_t q = set_b();
+    ASSERT_EQ(store_load(&q), 1);
+    EXPECT_TRUE(same(p, q));
+}
+
+TEST_F(Store, OnlyImageBreakingARuleLoadsNothing) {
+    std::vector<uint32_t> v = def_values();
+    v[row_index("u_max")] = f2u(40.0f); /* u_max > u_full_scale (30) */
+    put_image(STORE_SLOT_A, handmade_image(3, v));
+    params_t p = set_c(), q = set_c();
+    EXPECT_EQ(store_load(&p), 0);
+    EXPECT_TRUE(same(p, q));
 }
