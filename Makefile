@@ -4,6 +4,7 @@
 #   make demo    the main job: pendulum demo (design, simulated board, flash, arm, log, plot)
 #   make test    every test: firmware unit tests (pio test -e native), then Python tests
 #   make setup   only the provisioning
+#   make flash PORT=/dev/ttyACM0   build the AVR image and upload it with avrdude (pendulum upload)
 
 SHELL := /bin/bash
 .DEFAULT_GOAL := test
@@ -19,7 +20,7 @@ export PLATFORMIO_SETTING_CHECK_PLATFORMIO_INTERVAL := 3650
 # The main job: the whole bench story on the simulated board (host/cli/demo.py).
 DEMO_CMD = $(VENV)/bin/pendulum demo
 
-.PHONY: setup test test-firmware test-python demo clean
+.PHONY: setup test test-firmware test-python demo flash clean
 
 setup:
 	@bash tools/provision/setup.sh
@@ -39,6 +40,16 @@ test-python: setup test-firmware
 
 demo: setup
 	$(DEMO_CMD)
+
+# Build with Debian's avr-gcc (tools/avr/build.py) and upload through the Mega's stk500v2 bootloader
+# with avrdude; refused while the board is ARMED or RUNNING (host/link/upload.py, docs/avr.md).
+ifneq ($(filter flash,$(MAKECMDGOALS)),)
+ifeq ($(strip $(PORT)),)
+$(error make flash needs the board's serial port: make flash PORT=/dev/ttyACM0)
+endif
+endif
+flash: setup
+	$(VENV)/bin/pendulum upload --port "$(PORT)"
 
 clean:
 	rm -rf firmware/.pio

@@ -1,0 +1,40 @@
+"""``pendulum upload``: build the firmware image and upload it to the Mega (avrdude, stk500v2 bootloader).
+
+The same function as ``make flash PORT=...`` (:func:`host.link.upload.upload`): builds
+build/avr/firmware.hex with tools/avr/build.py (Debian's avr-gcc) unless --hex is given, asks the
+board over the protocol and refuses while it is ARMED or RUNNING (a board that does not answer, e.g. a
+blank chip, is uploaded anyway), then avrdude writes and verifies the flash.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def register(sub, shared) -> None:
+    p = sub.add_parser(
+        "upload", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
+        help="build the firmware and upload it to the Mega with avrdude (refused while ARMED/RUNNING)",
+        description=__doc__.split("\n\n")[1].replace("\n", " "),
+        epilog="example:  pendulum upload --port /dev/ttyACM0\n"
+               "avrdude: -c wiring -p m2560 -b 115200 -D (the Mega's stk500v2 bootloader; see docs/avr.md)")
+    p.add_argument("--hex", metavar="FILE", help="upload this Intel hex file instead of building "
+                                                 "build/avr/firmware.hex")
+    p.add_argument("--no-check", action="store_true",
+                   help="do not ask the board its state first (it is reset whatever it is doing)")
+    p.add_argument("--avrdude", default="avrdude", help="the avrdude executable (default: avrdude on PATH)")
+    p.set_defaults(handler=cmd_upload)
+
+
+def cmd_upload(args) -> int:
+    from host.link.upload import upload
+
+    log = (lambda s: print(s, file=sys.stderr)) if args.json else print
+    r = upload(args.port, hex_file=args.hex, baud=args.baud, check=not args.no_check,
+               avrdude=args.avrdude, log=log, echo=bool(args.verbose) or not args.json)
+    if args.json:
+        print(json.dumps({"port": r.port, "hex": str(r.hex_file), "board": r.board,
+                          "bytes_written": r.bytes_written, "bytes_verified": r.bytes_verified,
+                          "seconds": round(r.seconds, 2)}))
+    return 0
