@@ -1,439 +1,49 @@
 """The ``pendulum`` command line: one console script, one subcommand per job.
 
-    pendulum gains                     recommended design for the rig (seed002)
-    pendulum gains --model seed000 --method ackermann --poles "-1+1.732j,-1-1.732j,-5,-5"
-    pendulum gains --model seed001 --method lqr --q 1,1,1,1 --r 1 --native-order
-    pendulum gains --out rig.toml      parameter file for ``pendulum flash``
-    pendulum models                    list the built-in models
-    pendulum params                    the firmware's parameter table
-
-Extension points: the closed-loop issue adds ``sim``, ``flash``, ``status``,
-``arm``, ``disarm``, ``stop``, ``clear``, ``log``, ``plot`` and ``monitor``.
-Each subcommand is registered in :data:`COMMANDS` with a function that adds its
-arguments and a handler ``handler(args) -> int``.  The shared options
-(``--port``, ``--baud``, ``--json``, ``--verbose``) are on every subcommand.
-User mistakes raise :class:`UserError` (or a library's ValueError subclass)
-and become one line on stderr with exit code 2 -- never a traceback.
+This module is the parser and the dispatch only; the subcommands live in :mod:`host.cli` (design, board,
+sim, analysis, demo), each with a ``register(subparsers, shared)`` that adds its parsers and handlers
+``handler(args) -> int``.  The shared options (``--port``, ``--baud``, ``--json``, ``--verbose``) are on
+every subcommand.  Any :class:`host.errors.PendulumError` becomes one line on stderr with exit code 2 --
+never a traceback; output into a closed pipe (``pendulum gains | head -1``) ends quietly.
 """
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
-from typing import Callable
 
-import numpy as np
+from host import __version__
+from host.cli import analysis, board, demo, design, sim
+from host.cli.common import EXIT_USER, shared_parser
+from host.errors import PendulumError
 
-from host import STATE_ORDER, __version__
-
-
-class UserError(Exception):
-    """A mistake the user can fix: printed as one line, exit code 2."""
-
-
-EXIT_USER = 2
-DEFAULT_BAUD = 115200
-
-
-# ---- shared options ---------------------------------------------------------
-def _shared_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(add_help=False)
-    g = p.add_argument_group("shared options")
-    g.add_argument("--port", help="serial port or pyserial URL (/dev/ttyACM0, a pty, socket://, loop://); "
-                                  "auto-detected when omitted (board commands)")
-    g.add_argument("--baud", type=int, default=DEFAULT_BAUD, help=f"baud rate (default {DEFAULT_BAUD})")
-    g.add_argument("--json", action="store_true", help="print one JSON object instead of text")
-    g.add_argument("--verbose", "-v", action="count", default=0, help="more detail (repeatable)")
-    return p
-
-
-# ---- helpers -----------------------------------------------------------------
-def _floats(text: str, n: int | None, what: str) -> list[float]:
-    try:
-        vals = [float(t) for t in text.replace(";", ",").split(",") if t.strip()]
-    except ValueError:
-        raise UserError(f"{what}: expected comma-separated numbers, got {text!r}") from None
-    if n is not None and len(vals) != n:
-        raise UserError(f"{what}: expected {n} numbers, got {len(vals)}")
-    return vals
-
-
-def _c(p) -> list[float]:
-    p = complex(p)
-    return [float(p.real), float(p.imag)]
-
-
-def _fmt_c(p, digits=5) -> str:
-    p = complex(p)
-    if abs(p.imag) < 1e-12:
-        return f"{p.real:.{digits}g}"
-    return f"{p.real:.{digits}g}{'+' if p.imag >= 0 else '-'}j{abs(p.imag):.{digits}g}"
-
-
-def _mat(M, digits=7) -> str:
-    M = np.atleast_2d(M)
-    return "\n".join("    [" + ", ".join(f"{v: .{digits}g}" for v in row) + "]" for row in M)
-
-
-# ---- gains ---------------------------------------------------------------------
-def _add_gains(sub, shared):
-    from host.gains import METHODS, TS
-    p = sub.add_parser(
-        "gains", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
-        help="design state-feedback gains and the firmware's observer",
-        description="Design K (u = -K x, state order x, xdot, theta, thetadot) and the observer "
-                    "the firmware runs, for a plant model.\n\nWith no method options this is the "
-                    "project's recommended design for the rig (seed002): discrete LQR at 10 ms "
-                    "(Bryson's rule Q, R) plus the steady-state Kalman estimator fed by the "
-                    "sensors' quantisation noise.",
-        epilog="examples:\n"
-               "  pendulum gains                                  # recommended rig design\n"
-               "  pendulum gains --out rig.toml                   # parameter file for pendulum flash\n"
-               "  pendulum gains --model seed000 --method ackermann --poles=-1+1.732j,-1-1.732j,-5,-5\n"
-               "  pendulum gains --model seed001 --method lqr --q 1,1,1,1 --r 1 --native-order\n"
-               "  pendulum gains --method dplace --poles=-3,-4,-5,-6 --observer poles "
-               "--observer-poles 0.5,0.5,0.6,0.6\n"
-               "  pendulum gains --model my_rig.toml --json\n"
-               "(poles that start with '-' need --poles=... so they are not read as options)")
-    p.add_argument("--model", default="seed002",
-                   help="built-in model name (seed000, seed001, seed002 = rig) or a TOML file path")
-    p.add_argument("--method", choices=METHODS, default="dlqr",
-                   help="dlqr (default), lqr, place, ackermann, bass-gura, dplace")
-    p.add_argument("--poles", help="desired closed-loop poles, e.g. '-1+1.732j,-1-1.732j,-5,-5' "
-                                   "(s plane; z plane for dplace with --poles-in-z)")
-    p.add_argument("--poles-in-z", action="store_true", help="dplace: --poles are z-plane poles")
-    p.add_argument("--q", help="LQR state weights, 4 numbers in (x, xdot, theta, thetadot) order "
-                               "(in the model's native order with --native-order)")
-    p.add_argument("--r", type=float, help="LQR input weight")
-    p.add_argument("--ts", type=float, default=TS, help=f"sample period [s] (firmware: {TS})")
-    p.add_argument("--delay", action="store_true",
-                   help="design for one sample of computation delay (augmented state; "
-                        "not flashable: the firmware applies u in the same tick)")
-    p.add_argument("--observer", choices=("kalman", "poles", "none"), default="kalman",
-                   help="kalman (default): steady-state Kalman filter from quantisation noise; "
-                        "poles: placed estimator poles (z plane); none: finite differences")
-    p.add_argument("--observer-poles", help="z-plane estimator poles for --observer poles")
-    p.add_argument("--force-noise", type=float, default=None,
-                   help="Kalman process noise: std of a force disturbance [N] (default 1.0)")
-    p.add_argument("--theta0", type=float, default=0.04,
-                   help="initial angle [rad] of the saturation-check recovery (default 0.04)")
-    p.add_argument("--u-max", type=float, help="actuator limit [N] (default: the model's)")
-    p.add_argument("--native-order", action="store_true",
-                   help="also show K in the model's own state order (e.g. seed001's x, phi, xdot, phidot); "
-                        "--q is then read in that order")
-    p.add_argument("--out", metavar="FILE", help="write a firmware parameter file (TOML) for pendulum flash")
-    p.set_defaults(handler=cmd_gains)
-
-
-def design_from_args(args):
-    from host.gains import DEFAULT_FORCE_NOISE, design
-    from host.model.catalog import load_model
-    from host.model.plant import order_transform
-    model = load_model(args.model)
-    Q = R = None
-    if args.q is not None or args.r is not None:
-        if args.q is not None:
-            _floats(args.q, 4, "--q")
-        if args.q is None or args.r is None:
-            raise UserError("give both --q and --r (or neither, for Bryson's rule)")
-        q = np.array(_floats(args.q, 4, "--q"))
-        if args.native_order and model.kind == "linear":
-            T = order_transform(model.native_order, model.angle_sign)
-            Qm = T @ np.diag(q) @ T.T   # x_n' Q_n x_n = x' (T Q_n T') x with x_n = T^-1 x, T orthogonal
-            Q = Qm
-        else:
-            Q = q
-        R = args.r
-    if args.method in ("lqr", "dlqr") and args.poles:
-        raise UserError(f"--poles is not used by --method {args.method}")
-    if args.method not in ("lqr", "dlqr") and (args.q or args.r is not None):
-        raise UserError(f"--q/--r are not used by --method {args.method}")
-    d = design(model, method=args.method, poles=args.poles, Q=Q, R=R, ts=args.ts, delay=args.delay,
-               poles_in_z=args.poles_in_z, observer=args.observer,
-               observer_poles_z=args.observer_poles,
-               force_std=DEFAULT_FORCE_NOISE if args.force_noise is None else args.force_noise,
-               theta0=args.theta0, u_max=args.u_max)
-    return model, d
-
-
-def design_to_json(model, d, native=False) -> dict:
-    from host.gains import pole_info
-    from host.model.plant import gain_to_native
-    out = {
-        "model": model.name, "model_source": model.source, "method": d.method,
-        "discrete": d.discrete, "ts": d.ts, "delay": d.delay,
-        "state_order": d.state_order,
-        "K": [float(v) for v in d.K.ravel()],
-        "closed_loop_poles": [_c(p) for p in d.closed_loop],
-        "closed_loop_poles_plane": "z" if d.discrete else "s",
-        "closed_loop_poles_z": [_c(p) for p in d.closed_loop_z],
-        "pole_details": [pole_info(p, d.discrete, d.ts) for p in d.closed_loop],
-        "open_loop_poles": [_c(p) for p in d.open_loop],
-        "controllability_rank": d.controllability["rank"],
-        "observability_rank": d.observability["rank"],
-        "A": d.A.tolist(), "B": d.B.ravel().tolist(),
-        "Ad": d.Ad.tolist(), "Bd": d.Bd.ravel().tolist(),
-        "notes": d.notes,
-    }
-    if d.poles_requested is not None:
-        out["poles_requested"] = [_c(p) for p in d.poles_requested]
-    if d.Q is not None:
-        out["Q"] = np.diag(d.Q).tolist() if np.allclose(d.Q, np.diag(np.diag(d.Q))) else d.Q.tolist()
-        out["R"] = d.R
-    if d.observer is not None:
-        ob = d.observer
-        out["observer"] = {"kind": ob["kind"], "form": "current estimator: x_hat = x_bar + L (y - C x_bar); "
-                           "u = sat(-K x_hat); x_bar = A x_hat + B u",
-                           "A": ob["A"].tolist(), "B": ob["B"].tolist(), "L": ob["L"].tolist(),
-                           "poles_z": [_c(p) for p in ob["poles_z"]]}
-        if ob["kind"] == "kalman":
-            out["observer"]["measurement_variance"] = [float(v) for v in ob["Rv"]]
-            out["observer"]["force_noise_std"] = ob["force_std"]
-    if d.saturation is not None:
-        out["saturation_check"] = {k: (bool(v) if isinstance(v, (bool, np.bool_)) else
-                                       float(v) if isinstance(v, (float, np.floating)) else v)
-                                   for k, v in d.saturation.items()}
-    if native and model.kind == "linear" and not d.delay:
-        out["native_state_order"] = list(model.native_order)
-        out["K_native"] = gain_to_native(d.K, model.native_order, model.angle_sign).ravel().tolist()
-    return out
-
-
-def _print_design(model, d, native, verbose):
-    from host.gains import pole_info
-    from host.model.plant import gain_to_native
-    w = print
-    w(f"model   {model.name}: {model.description}")
-    w(f"method  {d.method}" + (f" (discrete, ZOH at {d.ts * 1e3:g} ms)" if d.discrete else " (continuous)")
-      + (" with one sample of computation delay" if d.delay else ""))
-    w(f"open-loop poles (s): {', '.join(_fmt_c(p) for p in sorted(d.open_loop, key=lambda c: c.real))}")
-    w(f"controllable: rank {d.controllability['rank']}/4   observable from (x, theta): "
-      f"rank {d.observability['rank']}/4")
-    if d.Q is not None:
-        w(f"Q = diag({', '.join(f'{v:.6g}' for v in np.diag(d.Q))})   R = {d.R:.6g}")
-    for n in d.notes:
-        w(f"note    {n}")
-    w("")
-    w(f"K ({', '.join(d.state_order)}), u = -K x:")
-    w("    [" + ", ".join(f"{v:.6g}" for v in d.K.ravel()) + "]")
-    if native and model.kind == "linear" and not d.delay:
-        Kn = gain_to_native(d.K, model.native_order, model.angle_sign).ravel()
-        w(f"K in the model's own order ({', '.join(model.native_order)}):")
-        w("    [" + ", ".join(f"{v:.6g}" for v in Kn) + "]")
-    w("")
-    w(f"closed-loop poles ({'z' if d.discrete else 's'} plane design; s = ln(z)/Ts):")
-    w(f"    {'s':>22}  {'z':>24}  {'|z|':>8}  {'zeta':>7}  {'wn [rad/s]':>10}")
-    for p in d.closed_loop:
-        i = pole_info(p, d.discrete, d.ts)
-        s, z = complex(*i["s"]), complex(*i["z"])
-        w(f"    {_fmt_c(s):>22}  {_fmt_c(z, 7):>24}  {i['abs_z']:8.5f}  {i['zeta']:7.4f}  {i['wn']:10.4g}")
-    if not d.discrete:
-        w(f"  sampled at {d.ts * 1e3:g} ms, max |z| = {max(abs(z) for z in d.closed_loop_z):.5f}")
-    if d.observer is not None:
-        ob = d.observer
-        w("")
-        w(f"observer ({ob['kind']}), firmware form: x_hat = x_bar + L (y - C x_bar); "
-          "u = sat(-K x_hat); x_bar = A x_hat + B u")
-        if ob["kind"] == "kalman":
-            w(f"  measurement variances (q^2/12): x {ob['Rv'][0]:.4g} m^2, theta {ob['Rv'][1]:.4g} rad^2; "
-              f"force noise std {ob['force_std']:g} N")
-        w("  L (columns x, theta):")
-        w(_mat(ob["L"]))
-        if verbose:
-            w("  A:")
-            w(_mat(ob["A"]))
-            w("  B: [" + ", ".join(f"{v:.7g}" for v in ob["B"]) + "]")
-        w("  estimator poles (z): " + ", ".join(_fmt_c(p) for p in ob["poles_z"]))
-    if d.saturation is not None:
-        s = d.saturation
-        w("")
-        w(f"saturation check: recovery from theta0 = {s['theta0']:g} rad "
-          f"({'observer on quantised sensors' if s['with_observer'] else 'full state'}, nonlinear plant)")
-        w(f"  peak |u| demanded {s['peak_u_demand']:.4g} N vs limit {s['u_max']:g} N"
-          f" -> {'SATURATES' if s['saturates'] else 'within limit'}")
-        w(f"  peak |x| {s['peak_x']:.3f} m, peak |theta| {s['peak_theta']:.4f} rad, "
-          f"{'recovered inside the limits' if s['stayed_inside'] else 'NOT recovered inside the limits'}")
-
-
-def cmd_gains(args) -> int:
-    from host.link import paramfile
-    from host.gains import firmware_params
-    model, d = design_from_args(args)
-    if args.out:
-        values = firmware_params(d)
-        header = [
-            f"pendulum gains parameter file (host {__version__})",
-            f"model: {model.name} ({model.source})",
-            f"method: {d.method}" + (f", Ts = {d.ts:g} s" if d.discrete else ", continuous")
-            + (f", Q = diag({', '.join(f'{v:.6g}' for v in np.diag(d.Q))}), R = {d.R:.6g}" if d.Q is not None else "")
-            + (f", poles {', '.join(_fmt_c(p) for p in d.poles_requested)}" if d.poles_requested else ""),
-            f"observer: {d.observer['kind'] if d.observer else 'none (finite differences)'}",
-            "state order (x, xdot, theta, thetadot), SI, u = -K x",
-        ]
-        paramfile.write(args.out, values, header)
-    if args.json:
-        out = design_to_json(model, d, args.native_order)
-        if args.out:
-            out["written"] = args.out
-        print(json.dumps(out))
-    else:
-        _print_design(model, d, args.native_order, args.verbose)
-        if args.out:
-            print(f"\nwrote {args.out} ({len(firmware_params(d))} parameters)")
-    return 0
-
-
-# ---- small informational commands ------------------------------------------------
-def _add_models(sub, shared):
-    p = sub.add_parser("models", parents=[shared], help="list the built-in plant models")
-    p.set_defaults(handler=cmd_models)
-
-
-def cmd_models(args) -> int:
-    from host.model.catalog import builtin_names, load_model
-    rows = []
-    for n in builtin_names():
-        m = load_model(n)
-        A, _ = m.linearise()
-        rows.append({"name": n, "kind": m.kind, "description": m.description, "source": m.source,
-                     "open_loop_poles": [_c(p) for p in np.linalg.eigvals(A)]})
-    if args.json:
-        print(json.dumps({"models": rows}))
-    else:
-        for r in rows:
-            print(f"{r['name']:10} {r['kind']:14} {r['description']}")
-    return 0
-
-
-def _add_params(sub, shared):
-    p = sub.add_parser("params", parents=[shared], help="show the firmware parameter table and its hash")
-    p.add_argument("--check", metavar="FILE", help="validate a parameter file against the table")
-    p.set_defaults(handler=cmd_params)
-
-
-def cmd_params(args) -> int:
-    from host.firmware import defs as fd
-    from host.link import paramfile
-    if args.check:
-        vals = paramfile.read(args.check)
-        if args.json:
-            print(json.dumps({"file": args.check, "valid": True, "values": vals}))
-        else:
-            print(f"{args.check}: {len(vals)} parameters, all inside the firmware's ranges")
-        return 0
-    ps = fd.load_params()
-    if args.json:
-        print(json.dumps({"hash": fd.table_hash(), "params": [p.__dict__ for p in ps]}))
-    else:
-        print(f"parameter table hash 0x{fd.table_hash():04X} ({len(ps)} parameters)")
-        for p in ps:
-            print(f"{p.id:4} {p.name:20} {p.type:4} {p.default:>12g} [{p.min:g}, {p.max:g}] {p.unit:8} "
-                  f"{'LIVE' if p.live else '    '} {p.description}")
-    return 0
-
-
-# ---- extension points --------------------------------------------------------------
-PLANNED = {
-    "sim": "run the simulated board on a pseudo-terminal",
-    "flash": "upload a parameter file to the board and read it back",
-    "status": "show the board's supervisor state and counters",
-    "arm": "IDLE -> ARMED", "disarm": "ARMED/RUNNING -> IDLE", "stop": "emergency stop",
-    "clear": "clear a latched fault", "log": "record telemetry to CSV",
-    "plot": "plot a telemetry CSV", "monitor": "live view of telemetry",
-}
-
-
-def _not_yet(args) -> int:
-    raise UserError(f"'pendulum {args.command}' is not implemented yet (planned: {PLANNED[args.command]})")
-
-
-# name -> function(subparsers, shared_parent) registering the subcommand.
-def _add_reproduce(sub, shared):
-    p = sub.add_parser("reproduce", parents=[shared],
-                       help="the papers' published figures next to ours (docs/reproduction.md)")
-    p.set_defaults(handler=cmd_reproduce)
-
-
-def cmd_reproduce(args) -> int:
-    from host.analysis import reproduce
-    if args.json:
-        def enc(v):
-            if isinstance(v, complex):
-                return [v.real, v.imag]
-            if isinstance(v, (np.floating, float)):
-                return float(v)
-            return v
-        print(json.dumps({"rows": [{k: enc(v) for k, v in r.items()} for r in reproduce.table()],
-                          "seed002_reported_K_search": {k: (list(v) if isinstance(v, tuple) else v)
-                                                        for k, v in reproduce.seed002_reported_K_search().items()}}))
-    else:
-        print(reproduce.markdown())
-    return 0
-
-
-def _add_sim(sub, shared):
-    from host.cli import sim as cli_sim
-    cli_sim.register(sub, shared)
-
-
-def _add_board(sub, shared):
-    from host.cli import board as cli_board
-    cli_board.register(sub, shared)
-
-
-def _add_derive(sub, shared):
-    from host.cli import analysis as cli_analysis
-    cli_analysis.register_derive(sub, shared)
-
-
-def _add_analyze(sub, shared):
-    from host.cli import analysis as cli_analysis
-    cli_analysis.register_analyze(sub, shared)
-
-
-def _add_demo(sub, shared):
-    from host.cli import demo
-    demo.register(sub, shared)
-
-
-COMMANDS: dict[str, Callable] = {"gains": _add_gains, "models": _add_models, "params": _add_params,
-                                 "reproduce": _add_reproduce, "sim": _add_sim, "board": _add_board,
-                                 "demo": _add_demo, "derive": _add_derive,
-                                 "analyze": _add_analyze}
+# Subcommand groups in the order `pendulum --help` lists them.
+GROUPS = (design, sim, board, demo, analysis)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    shared = _shared_parser()
+    shared = shared_parser()
     parser = argparse.ArgumentParser(
         prog="pendulum", formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Host bench for the Arduino Mega 2560 inverted pendulum: design gains, "
                     "talk to the board (or the simulated board).\nState order everywhere: "
                     "(x, xdot, theta, thetadot), SI units, u = -K x, theta = 0 upright.",
-        epilog="start with:  pendulum gains   (then: pendulum gains --help)")
+        epilog="start with:  pendulum gains   (then: pendulum gains --help)\n"
+               "no rig at hand:  pendulum demo   (the whole story on a simulated board)")
     parser.add_argument("--version", action="version", version=f"pendulum {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for add in COMMANDS.values():
-        add(sub, shared)
-    for name, text in PLANNED.items():
-        if name not in sub.choices:
-            p = sub.add_parser(name, parents=[shared], help=f"(not yet) {text}")
-            p.set_defaults(handler=_not_yet)
+    for group in GROUPS:
+        group.register(sub, shared)
     return parser
 
 
-# A library's exception for a user mistake, by module: only modules already imported can have raised one,
-# so checking sys.modules keeps start-up from importing python-control and sympy for every command.
-_LIBRARY_USER_ERRORS = (("host.gains", "DesignError"), ("host.model.plant", "ModelError"),
-                        ("host.link.paramfile", "ParamFileError"), ("host.firmware.defs", "FirmwareDefsError"))
-
-
-def _user_error_types() -> tuple:
-    types = [UserError]
-    for module, name in _LIBRARY_USER_ERRORS:
-        if module in sys.modules:
-            types.append(getattr(sys.modules[module], name))
-    return tuple(types)
+def _quiet_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so the interpreter's final flush stays silent."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 def main(argv=None) -> int:
@@ -444,23 +54,16 @@ def main(argv=None) -> int:
         return EXIT_USER
     try:
         return int(args.handler(args) or 0)
-    except Exception as e:
-        if not isinstance(e, _user_error_types()):
-            raise
+    except PendulumError as e:
         print(f"pendulum {args.command}: error: {e}", file=sys.stderr)
         return EXIT_USER
     except KeyboardInterrupt:
         print(f"pendulum {args.command}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:            # e.g. `pendulum gains --json | head`
-        try:
-            sys.stdout = open(os.devnull, "w")
-        except OSError:
-            pass
+        _quiet_stdout()
         return 0
 
 
 if __name__ == "__main__":
-    # run through the package module, so its exception classes are the ones the subcommands raise
-    from host.bench import main as package_main
-    sys.exit(package_main())
+    sys.exit(main())

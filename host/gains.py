@@ -1,7 +1,7 @@
 """Gain and observer design for the pendulum firmware.
 
 Everything here is in the firmware's state order (x, xdot, theta, thetadot),
-SI units, u = -K x.  The firmware runs at TS = 10 ms, samples y = [x, theta]
+SI units, u = -K x.  The firmware runs at TICK_S = 10 ms (core.h CORE_TICK_S), samples y = [x, theta]
 and applies u in the same tick, with the observer in current-estimator form::
 
     x_hat = x_bar + L (y - C x_bar)     # L is 4x2 (params obs_l{row}{col})
@@ -18,9 +18,9 @@ Methods (``METHODS``):
   (seed 000's K = (alpha - a) T^-1 with T = ctrb W), checked against place;
 * ``place``  python-control's place (continuous);
 * ``lqr``    continuous LQR;
-* ``dlqr``   discrete LQR on the ZOH model at TS (the default);
+* ``dlqr``   discrete LQR on the ZOH model at TICK_S (the default);
 * ``dplace`` discrete pole placement on the ZOH model (poles given in s are
-  mapped by z = exp(s TS), or given in z with ``poles_in_z``).
+  mapped by z = exp(s Ts), or given in z with ``poles_in_z``).
 
 ``delay=True`` designs for one sample of computation delay (u computed at k is
 applied at k+1) on the augmented state (x, u_prev); the gain then has five
@@ -36,10 +36,12 @@ import numpy as np
 import scipy.linalg
 
 from host import STATE_ORDER
+from host.firmware.defs import TICK_S
+from host.model.dynamics import cart_pendulum_derivative, rk4_step
 from host.model.plant import MEAS_C, Model, ctrb, obsv, rank_report
 from host.errors import DesignError
 
-TS = 0.01
+
 
 
 def _control():
@@ -61,7 +63,7 @@ DEFAULT_STATE_NOISE = 1e-4  # small white noise on every state (keeps the DARE w
 
 
 # ---- basic linear algebra helpers -----------------------------------------
-def c2d(A, B, ts=TS):
+def c2d(A, B, ts=TICK_S):
     """Zero-order-hold discretisation via the block matrix exponential."""
     n, m = A.shape[0], B.shape[1]
     blk = np.zeros((n + m, n + m))
@@ -286,7 +288,7 @@ def observer_poles(Ad, C, L):
 
 
 # ---- pole reports ----------------------------------------------------------------
-def pole_info(p: complex, discrete: bool, ts=TS) -> dict:
+def pole_info(p: complex, discrete: bool, ts=TICK_S) -> dict:
     p = complex(p)
     if discrete:
         z = p
@@ -305,15 +307,7 @@ def sort_poles(p):
 
 
 # ---- simulation for the saturation check -------------------------------------
-def rk4_step(f, x, u, h):
-    k1 = f(x, u)
-    k2 = f(x + h / 2 * k1, u)
-    k3 = f(x + h / 2 * k2, u)
-    k4 = f(x + h * k3, u)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-
-
-def simulate_recovery(model: Model, K, theta0=0.05, t_end=10.0, ts=TS, substeps=10,
+def simulate_recovery(model: Model, K, theta0=0.05, t_end=10.0, ts=TICK_S, substeps=10,
                       u_max=None, observer=None, quantise=True, delay=False):
     """Nonlinear recovery from theta(0) = theta0 under the sampled controller.
 
@@ -324,6 +318,12 @@ def simulate_recovery(model: Model, K, theta0=0.05, t_end=10.0, ts=TS, substeps=
     """
     K = np.asarray(K, float).reshape(-1)
     u_max = model.u_max if u_max is None else u_max
+    if model.kind == "cart_pendulum":
+        def deriv(z, u):
+            return cart_pendulum_derivative(model.params, z, u)
+    else:
+        def deriv(z, u):
+            return model.f(z, u)
     x = np.array([0.0, 0.0, float(theta0), 0.0])
     qx, qt = model.sensors["x_m_per_count"], model.sensors["theta_rad_per_count"]
     if observer is not None:
@@ -352,8 +352,10 @@ def simulate_recovery(model: Model, K, theta0=0.05, t_end=10.0, ts=TS, substeps=
         if observer is not None:
             xbar = Ad @ xhat + Bd * u
         u_apply = u_prev if delay else u
+        xs = [float(v) for v in x]
         for _ in range(substeps):
-            x = rk4_step(model.f, x, u_apply, h)
+            xs = rk4_step(lambda z: deriv(z, u_apply), xs, h)
+        x = np.array(xs)
         u_prev = u
         peak_x = max(peak_x, abs(x[0]))
         peak_th = max(peak_th, abs(x[2]))
@@ -375,7 +377,7 @@ class Design:
     method: str
     K: np.ndarray                     # 1 x n (n = 4, or 5 with delay)
     discrete: bool
-    ts: float = TS
+    ts: float = TICK_S
     delay: bool = False
     poles_requested: list | None = None
     Q: np.ndarray | None = None
@@ -398,7 +400,7 @@ class Design:
         return list(STATE_ORDER) + (["u_prev"] if self.delay else [])
 
 
-def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: float = TS,
+def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: float = TICK_S,
            delay: bool = False, poles_in_z: bool = False, observer: str = "kalman",
            observer_poles_z=None, force_std=DEFAULT_FORCE_NOISE, theta0: float = 0.04,
            u_max: float | None = None, simulate: bool = True) -> Design:

@@ -38,12 +38,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from host.firmware import corelib
-from host.firmware.defs import codes, params_by_name
+from host.firmware.defs import TICK_S, codes, params_by_name, serial_baud
 from host.model.catalog import load_model
+from host.model.dynamics import cart_friction, cart_pendulum_accel, pendulum_accel_given_cart, rk4_step
 from host.model.plant import Model
 
-TICK_S = 0.01
-UART_BYTES_PER_TICK = 115200 / 10 * TICK_S  # 8N1: 10 bit times per byte
+UART_BYTES_PER_TICK = serial_baud() / 10 * TICK_S  # 8N1: 10 bit times per byte
 
 
 def _firmware_default(name: str):
@@ -108,17 +108,12 @@ class Plant:
         self.state = [float(v) for v in state]
         self.hold_theta: float | None = None
 
-    def _accel(self, xd: float, th: float, thd: float, force: float) -> tuple[float, float]:
+    def _accel(self, xd: float, th: float, thd: float, drive: float) -> tuple[float, float]:
         c = self.cfg
-        s, co = math.sin(th), math.cos(th)
-        a11, a12, a22 = c.M + c.m, c.m * c.l * co, c.I + c.m * c.l * c.l
-        r1 = force - self._cart_friction(xd) + c.m * c.l * s * thd * thd
-        r2 = c.m * c.g * c.l * s - c.c * thd
         if c.vfd_tau > 0.0:  # the drive imposes the cart acceleration; only theta is free
-            xdd = force  # in VFD mode "force" carries the commanded acceleration
-            return xdd, (r2 - a12 * xdd) / a22
-        det = a11 * a22 - a12 * a12
-        return (r1 * a22 - a12 * r2) / det, (a11 * r2 - a12 * r1) / det
+            xdd = drive  # in VFD mode the drive carries the commanded acceleration
+            return xdd, pendulum_accel_given_cart(c.m, c.l, c.I, c.g, c.c, th, thd, xdd)
+        return cart_pendulum_accel(c.M, c.m, c.l, c.I, c.g, c.c, th, thd, drive - self._cart_friction(xd))
 
     def _deriv(self, s: list[float], drive: float) -> list[float]:
         _, xd, th, thd = s
@@ -133,8 +128,7 @@ class Plant:
         return [xd, xdd, thd, thdd]
 
     def _cart_friction(self, xd: float) -> float:
-        c = self.cfg
-        return c.b * xd + (c.coulomb * (1.0 if xd > 0 else -1.0) if xd != 0.0 else 0.0)
+        return cart_friction(self.cfg.b, self.cfg.coulomb, xd)
 
     def step(self, dt: float, drive: float) -> None:
         """Advances dt with `drive` (force [N], or commanded speed [m/s] in VFD mode) held."""
@@ -150,11 +144,7 @@ class Plant:
         h = dt / c.substeps
         for _ in range(c.substeps):
             s = self.state
-            k1 = self._deriv(s, drive)
-            k2 = self._deriv([s[i] + 0.5 * h * k1[i] for i in range(4)], drive)
-            k3 = self._deriv([s[i] + 0.5 * h * k2[i] for i in range(4)], drive)
-            k4 = self._deriv([s[i] + h * k3[i] for i in range(4)], drive)
-            self.state = [s[i] + h / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]) for i in range(4)]
+            self.state = rk4_step(lambda z: self._deriv(z, drive), s, h)
             if stuck:
                 self.state[0], self.state[1] = s[0], 0.0
             self._end_stops()

@@ -1,5 +1,5 @@
 """The board subcommands (host/cli/board.py) against the firmware core on a pty, driven
-through cli_board.main (the same register() bench.py wires in). No timing assertions."""
+through the command line's main (host/bench.py). No timing assertions."""
 from __future__ import annotations
 
 import json
@@ -16,7 +16,8 @@ from inproc_board import InProcBoard
 
 
 def run(capsys, *argv):
-    rc = cli_board.main(list(argv))
+    from host import bench
+    rc = bench.main(list(argv))
     out, err = capsys.readouterr()
     return rc, out, err
 
@@ -173,11 +174,11 @@ def test_monitor_json(capsys, board):
 
 def test_register_on_a_plain_parser():
     import argparse
-    from host import bench
+    from host.cli.common import shared_parser
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
-    cli_board.register(sub, bench._shared_parser())
-    for name in cli_board.NAMES:
+    cli_board.register(sub, shared_parser())
+    for name in ("hello", "status", "flash", "arm", "disarm", "stop", "clear", "zero", "log", "plot", "monitor"):
         assert name in sub.choices
     args = parser.parse_args(["log", "--port", "x", "--duration", "2", "--out", "r.csv"])
     assert args.decimation == 1 and args.handler is cli_board.cmd_log

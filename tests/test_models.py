@@ -122,7 +122,7 @@ def test_missing_and_bad_files(tmp_path):
 
 
 def test_nonlinear_energy_conserved_without_friction():
-    from host.gains import rk4_step
+    from host.model.dynamics import rk4_step
     m = load_model("seed000")
     p = m.params
 
@@ -135,5 +135,5 @@ def test_nonlinear_energy_conserved_without_friction():
     s = np.array([0.0, 0.3, 0.4, 0.0])
     e0 = energy(s)
     for _ in range(2000):
-        s = rk4_step(m.f, s, 0.0, 1e-3)
+        s = rk4_step(lambda z: m.f(z, 0.0), s, 1e-3)
     assert energy(s) == pytest.approx(e0, rel=1e-6)

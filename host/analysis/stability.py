@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from host.model.dynamics import rk4_step
 from host.model.plant import ctrb, rank_report
 
 
@@ -196,11 +197,7 @@ def krasovskii(jac, box, P=None, n_grid=7, n_random=3000, seed=0, tol=1e-10) -> 
 
 # ---- region of attraction --------------------------------------------------------------------
 def _rk4(g, Z, h):
-    k1 = g(Z)
-    k2 = g(Z + h / 2 * k1)
-    k3 = g(Z + h / 2 * k2)
-    k4 = g(Z + h * k3)
-    return Z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return rk4_step(g, Z, h)
 
 
 def simulate(cl: ClosedLoop, Z0, t_end=10.0, h=0.005, ts=None):

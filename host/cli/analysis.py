@@ -21,6 +21,9 @@ import math
 
 import numpy as np
 
+from host.cli.common import complex_pair, floats, fmt_complex, fmt_matrix
+from host.errors import UserError
+
 DESCRIPTION_MODELS = ("built-in (seed000, seed002 = rig: cart_pendulum; seed001_lagrangian, damped_pendulum: "
                       "Lagrangian files) or a TOML path (cart_pendulum or kind = 'lagrangian')")
 
@@ -102,13 +105,10 @@ def register_analyze(sub, shared) -> None:
 
 # ---- helpers -----------------------------------------------------------------------------
 def _user_error(msg):
-    from host.bench import UserError
     return UserError(msg)
 
 
-def _floats(text, n, what):
-    from host.bench import _floats as f
-    return f(text, n, what)
+_floats = floats
 
 
 def _point(text, names):
@@ -150,22 +150,12 @@ def _with_overrides(spec, items):
     return replace(spec, parameters=tuple(params.items()))
 
 
-def _c(p):
-    p = complex(p)
-    return [float(p.real), float(p.imag)]
-
-
-def _fmt_c(p, digits=5):
-    from host.bench import _fmt_c as f
-    p = complex(p)
-    return f(complex(p.real + 0.0, p.imag + 0.0), digits)   # no '-0'
+_c = complex_pair
+_fmt_c = fmt_complex
 
 
 def _mat(M, digits=7):
-    from host.bench import _mat as f
-    M = np.asarray(M, float)
-    M = np.where(np.abs(M) < 1e-12 * max(1e-300, float(np.max(np.abs(M), initial=0.0))), 0.0, M)
-    return f(M + 0.0, digits)   # rounding noise shown as 0, and no '-0'
+    return fmt_matrix(M, digits, clean=True)   # rounding noise shown as 0, and no '-0'
 
 
 def _sym_rows(M, indent="    "):

@@ -1,39 +1,38 @@
 """The board subcommands of ``pendulum``: hello, status, flash, arm, disarm, stop, clear, zero,
-log, plot, monitor.  :func:`register` adds them to bench.py's subparsers (the COMMANDS pattern).
+log, plot, monitor.  :func:`register` adds them to the command line's subparsers.
 
-Every command talks through :class:`host.link.client.Client`; a board problem (no answer, a NACK, a
-protocol mismatch, no port) becomes one line on stderr with exit code 2 (bench.UserError).
+Every command talks through :class:`host.link.client.Client` (sessions in :mod:`host.link.session`); a
+board problem (no answer, a NACK, a protocol mismatch, no port) is a :class:`host.errors.BoardError`, which
+the command line prints as one line with exit code 2.
 """
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import functools
 import json
-import re
-import struct
 import sys
 import time
 
 from host.firmware import defs as fd
 from host.link import protocol as P
-from host.link.client import RELATED_PARAMS, BoardError, Client, NackError, TelemetryStats
+from host.errors import BoardError, PendulumError, UserError
+from host.link import session
+from host.link.client import Client, TelemetryStats
 
 
-def _user_error(text: str):
-    from host.bench import UserError      # imported late: bench imports this module
+def _user_error(text: str) -> UserError:
     return UserError(text)
 
 
 def _board_command(fn):
-    """Turns BoardError / ValueError from the client into bench.UserError."""
+    """Turns a bad value the client rejects (ValueError, OverflowError) into one line (UserError)."""
     @functools.wraps(fn)
     def wrapper(args):
         try:
             return fn(args)
-        except BoardError as e:
-            raise _user_error(str(e)) from None
-        except (ValueError, OverflowError) as e:     # ParamFileError, LogFileError, bad values
+        except PendulumError:
+            raise
+        except (ValueError, OverflowError) as e:
             raise _user_error(str(e)) from None
     return wrapper
 
@@ -82,7 +81,7 @@ def cmd_hello(args) -> int:
 def status_dict(s: P.Status) -> dict:
     d = {f: getattr(s, f) for f in s.__dataclass_fields__}
     d.update(state=s.state_name, fault=s.fault_name, faults_since_clear=P.fault_mask_names(s.fault_mask),
-             flag_names=P.flag_names(s.flags), uptime_s=round(s.tick * 0.01, 2))
+             flag_names=P.flag_names(s.flags), uptime_s=round(s.tick * fd.TICK_S, 2))
     return d
 
 
@@ -109,50 +108,6 @@ def cmd_status(args) -> int:
 
 
 # ---- flash -------------------------------------------------------------------------------------------
-def _same(p: fd.Param, want, got) -> bool:
-    if p.is_integer:
-        return int(want) == int(got)
-    return struct.pack("<f", float(want)) == struct.pack("<f", float(got))
-
-
-def flash(c: Client, values: dict, save: bool = False) -> dict:
-    """Uploads values (name -> number), reads every one back and compares (float32 bits).
-    Nothing changes when the board refuses any value. Returns a report dict."""
-    st = c.status()
-    if st.state_name in ("ARMED", "RUNNING"):
-        raise _user_error(f"the board is {st.state_name}: disarm it first (pendulum disarm)")
-    table = fd.params_by_name()
-    before = c.get_params(values)
-    try:
-        frames = c.set_params(values, rollback=True, before=before)
-    except NackError as e:
-        why = re.sub(r"\s*\(detail = [^)]*\)", "", P.ERR_DESCRIPTION.get(e.nack.error, e.error))
-        name = e.param or f"id {e.detail}"
-        value = values.get(e.param, "?") if e.param else "?"
-        if e.error == "PARAMS_INVALID" and e.param:
-            for group in RELATED_PARAMS:
-                if e.param in group:
-                    others = [n for n in group if n != e.param]
-                    vals = {n: values.get(n, before.get(n)) for n in others}
-                    missing = [n for n in others if n not in values]
-                    if missing:
-                        vals.update(c.get_params(missing))
-                    why += "; it must agree with " + ", ".join(
-                        f"{n} = {vals[n]:g}" + ("" if n in values else " (board's value)") for n in others)
-        raise _user_error(f"the board refused parameter {name} = {value}: {e.error} ({why}); "
-                          "nothing was applied") from None
-    after = c.get_params(values)
-    bad = [n for n in values if not _same(table[n], values[n], after[n])]
-    if bad:
-        raise _user_error("read-back differs for " + ", ".join(f"{n} (sent {values[n]!r}, board has {after[n]!r})"
-                                                                for n in bad))
-    if save:
-        c.save()
-    changed = {n: [before[n], after[n]] for n in values if not _same(table[n], before[n], after[n])}
-    return {"port": c.url, "written": len(values), "frames": frames, "verified": True, "saved": save,
-            "changed": changed}
-
-
 @_board_command
 def cmd_flash(args) -> int:
     from host.link import paramfile
@@ -160,7 +115,7 @@ def cmd_flash(args) -> int:
     if not values:
         raise _user_error(f"{args.params}: no parameters")
     with _open(args) as c:
-        rep = flash(c, values, save=args.save)
+        rep = session.flash(c, values, save=args.save)
     rep["file"] = args.params
     text = [f"flashed {rep['written']} parameters from {args.params} to {rep['port']} in {rep['frames']} frame(s); "
             f"all read back identical; {len(rep['changed'])} changed"]
@@ -216,59 +171,21 @@ class _Bar:
             sys.stderr.flush()
 
 
-def record(c: Client, out: str, duration: float, decimation: int = 1, progress: bool = False) -> dict:
-    """Logs telemetry for duration seconds to the CSV out; returns the summary."""
-    from host.link.logfile import LogWriter
-    params = c.get_params()
-    st = c.status()
-    if st.heartbeat_timeout_ms:
-        c.heartbeat_ms = st.heartbeat_timeout_ms    # keep the board's heartbeat fed while we log
-    info = c.info
-    meta = {"start_time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "port": c.url, "firmware_version": info.firmware_version, "protocol_version": info.protocol_version,
-            "param_table_hash": f"0x{info.param_table_hash:04X}", "param_count": info.param_count,
-            "boot_flags": info.boot_flags, "state_at_start": st.state_name, "fault_at_start": st.fault_name,
-            "telemetry_decimation": decimation, "tick_s": 0.01, "duration_s": duration,
-            "state_order": "x, xdot, theta, thetadot (SI); u = -K x",
-            "gains_K": ", ".join(f"{params[k]:.7g}" for k in ("k_x", "k_xdot", "k_theta", "k_thetadot"))}
-    stats = TelemetryStats()
-    bar = _Bar(duration, progress)
-    peak_theta = peak_x = 0.0
-    w = LogWriter(out, meta, params)
-    t_end = time.monotonic() + duration
-    try:
-        c.telemetry(decimation)
-        t0 = time.monotonic()
-        for t in c.telemetry_frames(duration=duration, stats=stats):
-            w.write(t, c.last_telemetry_seq)
-            peak_theta = max(peak_theta, abs(t.theta))
-            peak_x = max(peak_x, abs(t.x))
-            bar.update(time.monotonic() - t0, f"{stats.received} frames, dropped {stats.dropped}, "
-                                              f"state {t.state_name}")
-        bar.update(duration, f"{stats.received} frames, dropped {stats.dropped}", force=True)
-    finally:
-        bar.close()
-        try:
-            c.telemetry(0)
-        except BoardError:
-            pass
-        w.close({"frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted})
-    del t_end
-    ticks = (stats.last_tick - stats.first_tick) if stats.received else 0
-    return {"out": str(out), "frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted,
-            "duration_s": duration, "board_seconds": round(ticks * 0.01, 3), "peak_abs_theta": peak_theta,
-            "peak_abs_x": peak_x, "firmware_version": info.firmware_version}
-
-
 @_board_command
 def cmd_log(args) -> int:
     if args.duration <= 0:
         raise _user_error("--duration must be positive")
     if not 1 <= args.decimation <= 255:
         raise _user_error("--decimation must be 1..255")
+    bar = _Bar(args.duration, not args.no_progress and sys.stderr.isatty() and not args.json)
+
+    def progress(t, stats, elapsed):
+        bar.update(elapsed, f"{stats.received} frames, dropped {stats.dropped}, state {t.state_name}")
     with _open(args) as c:
-        rep = record(c, args.out, args.duration, args.decimation,
-                     progress=not args.no_progress and sys.stderr.isatty() and not args.json)
+        try:
+            rep = session.record(c, args.out, args.duration, args.decimation, on_frame=progress)
+        finally:
+            bar.close()
     _out(args, rep, f"wrote {rep['out']}: {rep['frames']} frames over {rep['board_seconds']} s of board time, "
                     f"dropped {rep['dropped']}, corrupted {rep['corrupted']}; peak |theta| "
                     f"{rep['peak_abs_theta']:.4f} rad, peak |x| {rep['peak_abs_x']:.3f} m")
@@ -344,7 +261,7 @@ class _LivePlot:
             ax.set_ylabel(lab)
 
     def add(self, t: P.Telemetry) -> None:
-        self.data.append((t.tick * 0.01, t.theta, t.x, t.u))
+        self.data.append((t.tick * fd.TICK_S, t.theta, t.x, t.u))
 
     def draw(self) -> None:
         if not self.data:
@@ -363,7 +280,7 @@ def _common(p) -> None:
 
 
 def register(sub, shared) -> None:
-    """Adds the board subcommands to bench.py's subparsers (shared: --port, --baud, --json, -v)."""
+    """Adds the board subcommands to the command line's subparsers (shared: --port, --baud, --json, -v)."""
     fmt = argparse.RawDescriptionHelpFormatter
     p = sub.add_parser("hello", parents=[shared], help="identify the board (versions, parameter-table hash)")
     _common(p)
@@ -415,31 +332,3 @@ def register(sub, shared) -> None:
     p.add_argument("--plot", action="store_true", help="also a live matplotlib plot")
     _common(p)
     p.set_defaults(handler=cmd_monitor)
-
-
-NAMES = ("hello", "status", "flash", *_ACTIONS, "log", "plot", "monitor")
-
-
-def main(argv=None) -> int:
-    """Stand-alone entry (``python -m host.cli.board COMMAND ...``) until bench.py wires register()."""
-    from host import bench
-    shared = bench._shared_parser()
-    parser = argparse.ArgumentParser(prog="python -m host.cli.board")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    register(sub, shared)
-    args = parser.parse_args(argv)
-    if not args.command:
-        parser.print_help()
-        return bench.EXIT_USER
-    try:
-        return int(args.handler(args) or 0)
-    except bench.UserError as e:
-        print(f"pendulum {args.command}: error: {e}", file=sys.stderr)
-        return bench.EXIT_USER
-    except KeyboardInterrupt:
-        print(f"pendulum {args.command}: interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())

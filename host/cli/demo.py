@@ -15,6 +15,7 @@ import sys
 import time
 from pathlib import Path
 
+from host.errors import BoardError, UserError
 from host.model.catalog import load_model
 
 
@@ -58,12 +59,11 @@ def _start_sim(model: str, link: Path, eeprom: Path, theta0: float, push: str) -
 
 
 def cmd_demo(args) -> int:
-    from host.link import paramfile
-    from host.bench import UserError
-    from host.cli.board import flash, record
-    from host.link.client import BoardError, Client
     from host.gains import design, firmware_params
+    from host.link import paramfile
+    from host.link.client import Client
     from host.link.plot import plot
+    from host.link.session import flash, record
 
     out = args.out_dir
     out.mkdir(parents=True, exist_ok=True)
@@ -102,7 +102,7 @@ def cmd_demo(args) -> int:
                 time.sleep(0.05)
             _step(f"logging {args.duration:g} s of telemetry at 100 Hz")
             csv = out / "run.csv"
-            log = record(c, str(csv), args.duration, 1, progress=sys.stderr.isatty())
+            log = record(c, str(csv), args.duration, 1)
             status = c.status()
             _step("stopping (emergency stop: drive off, fault latched for acknowledgement)")
             c.stop()

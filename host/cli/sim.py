@@ -6,7 +6,7 @@ import signal
 import sys
 from pathlib import Path
 
-from host.errors import ModelError
+from host.errors import ModelError, UserError
 
 
 def _push(text: str) -> tuple[float, float, float]:
@@ -61,7 +61,6 @@ def register(sub, shared) -> None:
 
 
 def cmd_sim(args) -> int:
-    from host.bench import UserError
     from host.sim_plant import PlantConfig, SimBoard, serve_pty
     try:
         cfg = PlantConfig.from_model(args.model, angle_noise=args.noise, seed=args.seed, vfd_tau=args.vfd_tau,

@@ -242,3 +242,31 @@ def codes(kind: str) -> dict[str, int]:
 def table_hash() -> int:
     """Hash of the firmware's parameter table, as HELLO_INFO reports it."""
     return param_table_hash(load_params())
+
+
+# ---- constants of the firmware that the host needs -------------------------------------------------
+_DEFINE_RE = re.compile(r"^\s*#define\s+(\w+)\s+(" + _NUM + r")\s*(?://.*)?$", re.M)
+_BAUD_RE = re.compile(r"\bSERIAL_BAUD\s*=\s*(\d+)")
+
+
+@lru_cache(maxsize=None)
+def core_defines() -> dict[str, float]:
+    """The numeric ``#define``s of core.h (CORE_TICK_S, CORE_TICK_HZ, CORE_PROTOCOL_VERSION, ...)."""
+    return {name: _num(value) for name, value in _DEFINE_RE.findall(_read(FIRMWARE_SRC / "core.h"))}
+
+
+def tick_s() -> float:
+    """The control period [s] (core.h CORE_TICK_S): the one home of the 10 ms tick on the host."""
+    return core_defines()["CORE_TICK_S"]
+
+
+@lru_cache(maxsize=None)
+def serial_baud() -> int:
+    """The firmware's serial baud rate (main.cpp SERIAL_BAUD)."""
+    m = _BAUD_RE.search(_read(FIRMWARE_SRC / "main.cpp"))
+    if not m:
+        raise FirmwareDefsError(f"{FIRMWARE_SRC / 'main.cpp'}: no SERIAL_BAUD constant")
+    return int(m.group(1))
+
+
+TICK_S = tick_s()

@@ -25,14 +25,13 @@ import io
 import math
 from pathlib import Path
 
-from host.link import protocol as P
 from host.errors import LogFileError
+from host.firmware.defs import TICK_S
+from host.link import protocol as P
 
 COLUMNS = ("t_s", "tick", "seq", "state", "fault", "flags", "gray_raw", "gray_code", "theta_raw", "quad_count",
            "x_raw", "x", "xdot", "theta", "thetadot", "u", "dac_code", "step_us", "overruns", "quad_illegal",
            "rx_errors")
-TICK_S = 0.01
-
 
 
 def gray_to_binary(g: int) -> int:

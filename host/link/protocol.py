@@ -17,7 +17,7 @@ from __future__ import annotations
 import binascii
 import math
 import struct
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Sequence
 
 from cobs import cobs

@@ -37,7 +37,6 @@ import io
 import math
 import re
 import tokenize
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 

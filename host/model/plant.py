@@ -25,8 +25,6 @@ Two kinds of model:
 """
 from __future__ import annotations
 
-import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,6 +33,7 @@ import numpy as np
 from host import STATE_ORDER
 from host.firmware.defs import params_by_name
 from host.errors import ModelError
+from host.model.dynamics import cart_pendulum_derivative
 from host.model.lagrangian import cart_pendulum_linearisation
 from host.model.numbers import finite_number
 
@@ -67,23 +66,12 @@ class Model:
 
     # ---- dynamics -------------------------------------------------------
     def f(self, x, u):
-        """Nonlinear state derivative in (x, xdot, theta, thetadot)."""
+        """Nonlinear state derivative in (x, xdot, theta, thetadot) (:mod:`host.model.dynamics`)."""
         x = np.asarray(x, dtype=float)
         if self.kind == "linear":
             A, B = self.linearise()
             return A @ x + B[:, 0] * float(u)
-        p = self.params
-        M, m, l, I, b, g = (p[k] for k in _PHYS_REQUIRED)
-        c, fc = p.get("c", 0.0), p.get("coulomb", 0.0)
-        _, xd, th, thd = x
-        s, co = math.sin(th), math.cos(th)
-        mass = np.array([[M + m, m * l * co], [m * l * co, I + m * l * l]])
-        rhs = np.array([
-            float(u) - b * xd + m * l * s * thd * thd - fc * np.sign(xd),
-            m * g * l * s - c * thd,
-        ])
-        xdd, thdd = np.linalg.solve(mass, rhs)
-        return np.array([xd, xdd, thd, thdd])
+        return np.array(cart_pendulum_derivative(self.params, [float(v) for v in x], float(u)))
 
     def linearise(self, x0=None, u0=0.0, eps=1e-6):
         """(A, B) at (x0, u0) in (x, xdot, theta, thetadot).

@@ -1,0 +1,92 @@
+"""What every subcommand shares: the common options, number parsing, output formatting, the board connection.
+
+One home for the CLI's formatting (complex numbers, matrices, JSON or text output) and for turning library
+errors into the one-line messages of :mod:`host.bench`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from host.errors import UserError
+from host.firmware import defs as fd
+
+EXIT_USER = 2
+
+
+def shared_parser() -> argparse.ArgumentParser:
+    """The options on every subcommand: --port, --baud, --json, --verbose."""
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("shared options")
+    g.add_argument("--port", help="serial port or pyserial URL (/dev/ttyACM0, a pty, socket://, loop://); "
+                                  "auto-detected when omitted (board commands)")
+    g.add_argument("--baud", type=int, default=fd.serial_baud(),
+                   help=f"baud rate (default {fd.serial_baud()}, the firmware's)")
+    g.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    g.add_argument("--verbose", "-v", action="count", default=0, help="more detail (repeatable)")
+    return p
+
+
+def floats(text: str, n: int | None, what: str) -> list[float]:
+    """'1, 2; 3' -> [1.0, 2.0, 3.0], exactly n of them when n is given."""
+    try:
+        vals = [float(t) for t in text.replace(";", ",").split(",") if t.strip()]
+    except ValueError:
+        raise UserError(f"{what}: expected comma-separated numbers, got {text!r}") from None
+    if n is not None and len(vals) != n:
+        raise UserError(f"{what}: expected {n} numbers, got {len(vals)}")
+    return vals
+
+
+def complex_pair(p) -> list[float]:
+    """A complex number as [re, im] for JSON."""
+    p = complex(p)
+    return [float(p.real), float(p.imag)]
+
+
+def fmt_complex(p, digits: int = 5) -> str:
+    """'-1.5+j2' style; real numbers without the imaginary part; never '-0'."""
+    p = complex(p)
+    p = complex(p.real + 0.0, p.imag + 0.0)
+    if abs(p.imag) < 1e-12:
+        return f"{p.real:.{digits}g}"
+    return f"{p.real:.{digits}g}{'+' if p.imag >= 0 else '-'}j{abs(p.imag):.{digits}g}"
+
+
+def fmt_matrix(M, digits: int = 7, clean: bool = False) -> str:
+    """Rows of a matrix, indented; with clean, rounding noise (|v| < 1e-12 max|M|) shows as 0."""
+    M = np.atleast_2d(np.asarray(M, dtype=float))
+    if clean:
+        M = np.where(np.abs(M) < 1e-12 * max(1e-300, float(np.max(np.abs(M), initial=0.0))), 0.0, M)
+    M = M + 0.0
+    return "\n".join("    [" + ", ".join(f"{v: .{digits}g}" for v in row) + "]" for row in M)
+
+
+def emit(args, obj: dict, text: str | list[str]) -> None:
+    """One JSON object with --json, else the text (a string or lines)."""
+    if getattr(args, "json", False):
+        print(json.dumps(obj))
+    else:
+        print(text if isinstance(text, str) else "\n".join(text))
+
+
+def writable(path, what: str = "--out"):
+    """Checks that ``path`` can be written before long work starts; returns it."""
+    import os
+    from pathlib import Path
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if p.is_dir():
+        raise UserError(f"{what} {path}: is a directory; give a file name")
+    if not parent.is_dir():
+        raise UserError(f"{what} {path}: the folder {parent} does not exist; create it or choose another path")
+    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise UserError(f"{what} {path}: not writable; choose another path")
+    return path
+
+
+def stdout_is_terminal() -> bool:
+    return sys.stdout.isatty()
