@@ -16,7 +16,10 @@ def register(sub, shared) -> None:
     p = sub.add_parser(
         "upload", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
         help="build the firmware and upload it to the Mega with avrdude (refused while ARMED/RUNNING)",
-        description=__doc__.split("\n\n")[1].replace("\n", " "),
+        description="Build build/avr/firmware.hex with tools/avr/build.py (Debian's avr-gcc; skipped with "
+                    "--hex), ask the board over the protocol and refuse while it is ARMED or RUNNING (a board "
+                    "that does not answer, e.g. a blank chip, is uploaded anyway), then write and verify the "
+                    "flash with avrdude through the Mega's bootloader. make flash PORT=... does the same.",
         epilog="example:  pendulum upload --port /dev/ttyACM0\n"
                "avrdude: -c wiring -p m2560 -b 115200 -D (the Mega's stk500v2 bootloader; see docs/avr.md)")
     p.add_argument("--hex", metavar="FILE", help="upload this Intel hex file instead of building "

@@ -9,8 +9,11 @@
  *
  * Events on stdout, one per line:
  *   pty <path>                 the pty's slave (and the symlink, when --link was given)
- *   reset <cycle> <why>        power-on | open (the port was opened: DTR) | command
+ *   reset <cycle> <why>        power-on | open (the port was opened: DTR) | command; the chip
+ *                              then waits its start-up time (16K CK + 65 ms, the Mega's fuses)
+ *                              before the bootloader's first instruction, bytes meanwhile lost
  *   open <cycle> / close <cycle>   a program opened / closed the pty
+ *   lost <cycle> <n>           n bytes from the pty arrived while the chip was starting: dropped
  *   app <cycle>                the PC left the boot section for the application section
  *   blank <cycle>              it found erased flash there and ran through it into the boot
  *                              section again (as the chip does: 0xFFFF executes as a no-op)
@@ -52,6 +55,9 @@
 #define RXEN0_BIT 4
 #define SLICE_CYCLES (F_CPU / 1000u) /* run 1 ms of simulated time between looks at the pty */
 #define RXQ_SIZE (1u << 16)
+/* The Mega's fuses (lfuse 0xFF: crystal, SUT = 11) hold the chip 16K CK + 65 ms after a reset
+ * before the first instruction; bytes arriving meanwhile are lost. */
+#define STARTUP_CYCLES (16384u + 65u * (F_CPU / 1000u))
 
 static avr_t *avr;
 static FILE *out; /* events: the original stdout (simavr prints its messages on fd 1) */
@@ -81,7 +87,13 @@ static avr_cycle_count_t feed_timer(avr_t *a, avr_cycle_count_t when, void *para
     return when + byte_cycles;
 }
 
+static uint64_t held_until;
+
 static void rx_queue(const uint8_t *buf, size_t n) {
+    if (avr->cycle < held_until) { /* the chip is still starting: the UART is not listening */
+        fprintf(out, "lost %llu %zu\n", (unsigned long long)avr->cycle, n);
+        return;
+    }
     for (size_t i = 0; i < n; i++) {
         const uint32_t next = (rxq_head + 1u) & (RXQ_SIZE - 1u);
         if (next == rxq_tail) break; /* 64 KiB in flight: cannot happen with stk500v2's replies */
@@ -141,11 +153,15 @@ static void no_sleep(avr_t *a, avr_cycle_count_t how_long) {
     (void)how_long; /* the wall-clock pacing below does the waiting */
 }
 
+/* held_until: the chip is in reset or its start-up delay until this cycle */
+
 static void chip_reset(const char *why) {
-    avr_reset(avr);
+    avr_reset(avr);       /* also empties simavr's cycle-timer pool: the feed timer is gone */
     avr->pc = BOOT_START; /* BOOTRST programmed: the reset vector is the boot section's start */
     rxq_tail = rxq_head;  /* bytes in flight during a reset are lost */
     uart_xoff = 0;
+    feeding = 0;
+    held_until = avr->cycle + STARTUP_CYCLES;
     fprintf(out, "reset %llu %s\n", (unsigned long long)avr->cycle, why);
 }
 
@@ -174,6 +190,10 @@ static int in_boot = 1;
 
 static int run_slice(uint64_t cycles) {
     const uint64_t target = avr->cycle + cycles;
+    if (avr->cycle < held_until) { /* start-up delay: time passes, nothing runs */
+        avr->cycle = held_until < target ? held_until : target;
+        return 0;
+    }
     while (avr->cycle < target) {
         const int st = avr_run(avr);
         if (st == cpu_Done || st == cpu_Crashed) {
