@@ -85,7 +85,7 @@ def test_mismatch_refused_with_clear_message():
     with pytest.raises(C.ProtocolMismatch, match="parameter table"):
         C.check_compatible(info)
     info = P.HelloInfo(P.PROTOCOL_VERSION + 1, 0, 1, 0, fd.table_hash(), len(fd.load_params()), 0, 0, 0)
-    with pytest.raises(C.ProtocolMismatch, match="protocol version 2"):
+    with pytest.raises(C.ProtocolMismatch, match=f"protocol version {P.PROTOCOL_VERSION + 1}"):
         C.check_compatible(info)
     C.check_compatible(P.HelloInfo(P.PROTOCOL_VERSION, 0, 1, 0, fd.table_hash(), len(fd.load_params()), 0, 0, 0))
 

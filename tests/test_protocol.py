@@ -86,7 +86,7 @@ def test_every_message_has_a_codec():
 def test_payload_sizes_match_docs():
     assert struct.calcsize(P.Telemetry._FMT) == 42
     assert struct.calcsize(P.Status._FMT) == 38
-    assert struct.calcsize(P.HelloInfo._FMT) == 10
+    assert struct.calcsize(P.HelloInfo._FMT) == 13
     assert P.MAX_ENCODED == 69
 
 

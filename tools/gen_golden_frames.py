@@ -85,9 +85,9 @@ def status():
 
 
 def hello_info():
-    # protocol 1, fw 0.1.0, table hash 0xEE98, 49 params, boot_flags 1 (defaulted),
-    # state FAULT, fault PARAMS_INVALID
-    return struct.pack("<BBBBHBBBB", 1, 0, 1, 0, 0xEE98, 49, 0x01, 3, 6)
+    # protocol 2, fw 0.2.0, table hash 0x1234, 52 params, boot_flags 4 (params migrated),
+    # state IDLE, fault NONE; migration: 49 kept, 1 dropped, 3 defaulted
+    return struct.pack("<BBBBHBBBBBBB", 2, 0, 2, 0, 0x1234, 52, 0x04, 0, 0, 49, 1, 3)
 
 
 VECTORS = [

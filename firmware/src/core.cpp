@@ -31,10 +31,13 @@ void core_init(uint8_t boot_flags) {
     (void)params_table_hash(); /* computed now, at boot, rather than on the first HELLO */
     enc_init(ENC_UNKNOWN, 0);
     params_defaults(&c->params);
-    if (!store_load(&c->params)) {
+    if (!store_load(&c->params, &c->params_report)) {
         params_defaults(&c->params); /* store_load leaves p alone on failure; be explicit */
         c->boot_flags |= BOOT_FLAG_PARAMS_DEFAULTED;
         sup_latch(&c->sup, FAULT_PARAMS_INVALID);
+    } else if (c->params_report.source == STORE_SOURCE_MIGRATED) {
+        /* a valid set carried over from another table: reported, not a fault */
+        c->boot_flags |= BOOT_FLAG_PARAMS_MIGRATED;
     }
     if (boot_flags & CORE_BOOT_WATCHDOG_RESET) {
         c->boot_flags |= BOOT_FLAG_WATCHDOG_RESET;

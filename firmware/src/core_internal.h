@@ -7,6 +7,7 @@
 #include "core.h"
 #include "estimator.h"
 #include "frame.h"
+#include "param_store.h"
 #include "params.h"
 #include "protocol_codes.h"
 #include "supervisor.h"
@@ -43,6 +44,7 @@ typedef struct {
     uint8_t flags;     /* TLM_FLAG_* (protocol_codes.h) of the latest tick */
     uint8_t switches_prev;
     uint8_t boot_flags; /* BOOT_FLAG_* (protocol_codes.h) */
+    store_report_t params_report; /* what store_load found at boot (HELLO_INFO) */
     uint8_t zero_request;
 
     uint16_t heartbeat_ticks; /* 0 = not required */

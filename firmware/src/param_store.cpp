@@ -1,8 +1,11 @@
 #include "param_store.h"
 
+#include <string.h>
+
 #include "crc16.h"
 #include "hal.h"
 #include "protocol_codes.h"
+#include "rom.h"
 
 enum {
     OFF_COMMIT = 0,
@@ -13,8 +16,18 @@ enum {
     OFF_DATA = 7
 };
 
-static uint16_t slot_data_end(uint8_t count) { return (uint16_t)(OFF_DATA + 4u * count); }
+#define STORE_MAX_RECORDS ((STORE_SLOT_SIZE - OFF_DATA - 2u) / STORE_RECORD)
 
+/* Layout 1 (protocol version 1, firmware 0.1.0): the values of that table in its order. Frozen: the
+ * ids and types of table hash 0xEE98, never to be edited. */
+static const uint8_t v1_ids[STORE_V1_COUNT] ROM = {
+    1,  2,  3,  4,  5,  10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29,
+    30, 31, 32, 33, 34, 35, 36, 37, 40, 41, 42, 43, 44, 50, 51, 52, 53, 54, 60, 61, 70, 71, 72, 73};
+static const uint8_t v1_types[STORE_V1_COUNT] ROM = {
+    PT_F32, PT_F32, PT_F32, PT_F32, PT_U8,  PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32,
+    PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32,
+    PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_U8,  PT_U16, PT_U8,
+    PT_U8,  PT_F32, PT_F32, PT_U8,  PT_F32, PT_U8,  PT_F32, PT_F32, PT_F32, PT_U16};
 
 static uint16_t read_u16(uint16_t addr) {
     return (uint16_t)(hal_eeprom_read(addr) | ((uint16_t)hal_eeprom_read((uint16_t)(addr + 1u)) << 8));
@@ -26,28 +39,86 @@ static uint32_t read_u32(uint16_t addr) {
     return v;
 }
 
-/* Checks one slot completely; 1 and its generation when it holds a usable image. */
-static uint8_t slot_valid(uint16_t base, uint16_t *generation) {
-    const uint8_t count = params_count();
-    if (slot_data_end(count) + 2u > STORE_SLOT_SIZE) return 0;
+static uint16_t record_size(uint8_t version) { return version == STORE_LAYOUT_V1 ? 4u : STORE_RECORD; }
+
+/* Record i of a slot: id, type and raw value. */
+static void read_record(uint16_t base, uint8_t version, uint8_t i, uint8_t *id, uint8_t *type, uint32_t *raw) {
+    if (version == STORE_LAYOUT_V1) {
+        *id = rom_read_byte(&v1_ids[i]);
+        *type = rom_read_byte(&v1_types[i]);
+        *raw = read_u32((uint16_t)(base + OFF_DATA + 4u * i));
+    } else {
+        const uint16_t at = (uint16_t)(base + OFF_DATA + STORE_RECORD * i);
+        *id = hal_eeprom_read(at);
+        *type = hal_eeprom_read((uint16_t)(at + 1u));
+        *raw = read_u32((uint16_t)(at + 2u));
+    }
+}
+
+static uint8_t bit_get(const uint8_t *bits, uint8_t id) { return (bits[id >> 3] >> (id & 7u)) & 1u; }
+static void bit_set(uint8_t *bits, uint8_t id) { bits[id >> 3] = (uint8_t)(bits[id >> 3] | (1u << (id & 7u))); }
+static void bit_clear(uint8_t *bits, uint8_t id) { bits[id >> 3] = (uint8_t)(bits[id >> 3] & ~(1u << (id & 7u))); }
+
+static void put_default(params_t *p, const param_desc_t *d) {
+    if (d->type == PT_F32) {
+        uint32_t bits;
+        memcpy(&bits, &d->def, sizeof bits);
+        params_put_raw(p, d, bits);
+    } else {
+        params_put_raw(p, d, (uint32_t)d->def);
+    }
+}
+
+/* Reads one slot into *out (from the defaults up). 1 when it holds a valid image (see param_store.h). */
+static uint8_t slot_read(uint16_t base, params_t *out, store_report_t *rep, uint16_t *generation) {
     if (hal_eeprom_read(base + OFF_COMMIT) != STORE_COMMIT) return 0;
-    if (hal_eeprom_read(base + OFF_VERSION) != STORE_LAYOUT_VERSION) return 0;
-    if (read_u16(base + OFF_HASH) != params_table_hash()) return 0;
-    if (hal_eeprom_read(base + OFF_COUNT) != count) return 0;
+    const uint8_t version = hal_eeprom_read(base + OFF_VERSION);
+    const uint16_t hash = read_u16(base + OFF_HASH);
+    const uint8_t count = hal_eeprom_read(base + OFF_COUNT);
+    if (version == STORE_LAYOUT_V1) {
+        if (hash != STORE_V1_TABLE_HASH || count != STORE_V1_COUNT) return 0;
+    } else if (version != STORE_LAYOUT_VERSION || count > STORE_MAX_RECORDS) {
+        return 0;
+    }
+    const uint16_t end = (uint16_t)(OFF_DATA + record_size(version) * count);
     uint16_t crc = CRC16_INIT;
-    const uint16_t end = slot_data_end(count);
     for (uint16_t i = OFF_VERSION; i < end; i++) crc = crc16_update(crc, hal_eeprom_read((uint16_t)(base + i)));
     if (read_u16((uint16_t)(base + end)) != crc) return 0;
-    params_t set;
-    params_defaults(&set);
+
+    const uint8_t same_table = version == STORE_LAYOUT_VERSION && hash == params_table_hash();
+    uint8_t kept_ids[32]; /* bit per id: loaded from this image */
+    memset(kept_ids, 0, sizeof kept_ids);
+    params_defaults(out);
+    rep->kept = rep->dropped = 0;
     for (uint8_t i = 0; i < count; i++) {
-        const param_desc_t *d = params_desc_at(i);
-        const uint32_t raw = read_u32((uint16_t)(base + OFF_DATA + 4u * i));
-        if (params_check_raw(d, raw) != ERR_OK) return 0;
-        params_put_raw(&set, d, raw);
+        uint8_t id, type;
+        uint32_t raw;
+        read_record(base, version, i, &id, &type, &raw);
+        const param_desc_t *d = params_find(id);
+        if (d && bit_get(kept_ids, id)) return 0; /* the same id twice: no store wrote this */
+        if (!d || d->type != type || params_check_raw(d, raw) != ERR_OK) {
+            rep->dropped++;
+            continue;
+        }
+        params_put_raw(out, d, raw);
+        bit_set(kept_ids, id);
+        rep->kept++;
     }
-    uint8_t bad_id;
-    if (params_check_set(&set, &bad_id) != ERR_OK) return 0; /* the rules are part of "valid" */
+    /* The rules: an image of this table must pass them as saved; a migrated one is repaired by
+     * giving a kept value a rule names its default again (defaults alone pass every rule). */
+    uint8_t lhs, rhs, blame;
+    while (params_broken_rule(out, &lhs, &rhs, &blame)) {
+        if (same_table) return 0;
+        const uint8_t revert = bit_get(kept_ids, blame) ? blame : bit_get(kept_ids, lhs) ? lhs : rhs;
+        if (!bit_get(kept_ids, revert)) return 0; /* cannot happen: the defaults pass the rules */
+        put_default(out, params_find(revert));
+        bit_clear(kept_ids, revert);
+        rep->kept--;
+        rep->dropped++;
+    }
+    rep->defaulted = (uint8_t)(params_count() - rep->kept);
+    if (same_table && (rep->dropped != 0 || rep->defaulted != 0)) return 0;
+    rep->source = same_table ? STORE_SOURCE_SAME_TABLE : STORE_SOURCE_MIGRATED;
     *generation = read_u16(base + OFF_GENERATION);
     return 1;
 }
@@ -55,51 +126,53 @@ static uint8_t slot_valid(uint16_t base, uint16_t *generation) {
 /* Serial-number arithmetic: a is newer than b when it is ahead by less than half the range. */
 static uint8_t newer(uint16_t a, uint16_t b) { return (uint16_t)(a - b) != 0 && (uint16_t)(a - b) < 0x8000u; }
 
-/* Which slot holds the newest valid image: 0 = A, 1 = B, -1 = none. */
-static int8_t newest_slot(uint16_t *generation) {
-    uint16_t gen_a = 0, gen_b = 0;
-    const uint8_t a = slot_valid(STORE_SLOT_A, &gen_a);
-    const uint8_t b = slot_valid(STORE_SLOT_B, &gen_b);
-    if (a && (!b || !newer(gen_b, gen_a))) {
-        *generation = gen_a;
-        return 0;
+/* The newest valid slot into *out: 0 = A, 1 = B, -1 = none (out then undefined). */
+static int8_t newest_slot(params_t *out, store_report_t *rep, uint16_t *generation) {
+    int8_t best = -1;
+    if (slot_read(STORE_SLOT_A, out, rep, generation)) best = 0;
+    params_t other;
+    store_report_t other_rep;
+    uint16_t other_gen;
+    if (slot_read(STORE_SLOT_B, &other, &other_rep, &other_gen) && (best < 0 || newer(other_gen, *generation))) {
+        *out = other;
+        *rep = other_rep;
+        *generation = other_gen;
+        best = 1;
     }
-    if (b) {
-        *generation = gen_b;
-        return 1;
-    }
-    return -1;
+    return best;
 }
 
-uint8_t store_load(params_t *p) {
+uint8_t store_load(params_t *p, store_report_t *report) {
+    params_t loaded;
+    store_report_t rep;
     uint16_t generation;
-    const int8_t slot = newest_slot(&generation);
-    if (slot < 0) return 0;
-    const uint16_t base = slot ? STORE_SLOT_B : STORE_SLOT_A;
-    params_t loaded = *p;
-    for (uint8_t i = 0; i < params_count(); i++) {
-        const param_desc_t *d = params_desc_at(i);
-        params_put_raw(&loaded, d, read_u32((uint16_t)(base + OFF_DATA + 4u * i)));
+    const uint8_t ok = newest_slot(&loaded, &rep, &generation) >= 0;
+    if (ok) {
+        *p = loaded;
+    } else {
+        rep.source = STORE_SOURCE_DEFAULTS;
+        rep.kept = rep.dropped = 0;
+        rep.defaulted = params_count();
     }
-    uint8_t bad_id;
-    if (params_check_set(&loaded, &bad_id) != ERR_OK) return 0;
-    *p = loaded;
-    return 1;
+    if (report) *report = rep;
+    return ok;
+}
+
+static void write_byte(uint16_t addr, uint8_t v, uint16_t *crc) {
+    hal_eeprom_write(addr, v);
+    if (crc) *crc = crc16_update(*crc, v);
 }
 
 static void write_u16(uint16_t addr, uint16_t v, uint16_t *crc) {
-    const uint8_t lo = (uint8_t)(v & 0xFFu), hi = (uint8_t)(v >> 8);
-    hal_eeprom_write(addr, lo);
-    hal_eeprom_write((uint16_t)(addr + 1u), hi);
-    if (crc) {
-        *crc = crc16_update(*crc, lo);
-        *crc = crc16_update(*crc, hi);
-    }
+    write_byte(addr, (uint8_t)(v & 0xFFu), crc);
+    write_byte((uint16_t)(addr + 1u), (uint8_t)(v >> 8), crc);
 }
 
 uint8_t store_save(const params_t *p) {
+    params_t current_set;
+    store_report_t rep;
     uint16_t generation = 0;
-    const int8_t current = newest_slot(&generation);
+    const int8_t current = newest_slot(&current_set, &rep, &generation);
     /* Never overwrite the newest valid image: it is what a power cut falls back to. */
     const uint16_t base = current == 0 ? STORE_SLOT_B : STORE_SLOT_A;
     const uint16_t next_generation = current < 0 ? 1u : (uint16_t)(generation + 1u);
@@ -107,23 +180,23 @@ uint8_t store_save(const params_t *p) {
 
     hal_eeprom_write(base + OFF_COMMIT, 0x00);
     uint16_t crc = CRC16_INIT;
-    hal_eeprom_write(base + OFF_VERSION, STORE_LAYOUT_VERSION);
-    crc = crc16_update(crc, STORE_LAYOUT_VERSION);
+    write_byte(base + OFF_VERSION, STORE_LAYOUT_VERSION, &crc);
     write_u16(base + OFF_GENERATION, next_generation, &crc);
     write_u16(base + OFF_HASH, params_table_hash(), &crc);
-    hal_eeprom_write(base + OFF_COUNT, count);
-    crc = crc16_update(crc, count);
+    write_byte(base + OFF_COUNT, count, &crc);
     for (uint8_t i = 0; i < count; i++) {
-        const uint32_t raw = params_get_raw(p, params_desc_at(i));
-        for (uint8_t b = 0; b < 4; b++) {
-            const uint8_t byte = (uint8_t)(raw >> (8 * b));
-            hal_eeprom_write((uint16_t)(base + OFF_DATA + 4u * i + b), byte);
-            crc = crc16_update(crc, byte);
-        }
+        const param_desc_t *d = params_desc_at(i);
+        const uint16_t at = (uint16_t)(base + OFF_DATA + STORE_RECORD * i);
+        const uint32_t raw = params_get_raw(p, d);
+        write_byte(at, d->id, &crc);
+        write_byte((uint16_t)(at + 1u), d->type, &crc);
+        for (uint8_t b = 0; b < 4; b++) write_byte((uint16_t)(at + 2u + b), (uint8_t)(raw >> (8 * b)), &crc);
     }
-    write_u16((uint16_t)(base + slot_data_end(count)), crc, 0);
+    write_u16((uint16_t)(base + OFF_DATA + STORE_RECORD * count), crc, 0);
     hal_eeprom_write(base + OFF_COMMIT, STORE_COMMIT);
 
+    params_t check;
     uint16_t check_generation;
-    return slot_valid(base, &check_generation) && check_generation == next_generation;
+    return slot_read(base, &check, &rep, &check_generation) && check_generation == next_generation &&
+           rep.source == STORE_SOURCE_SAME_TABLE;
 }

@@ -25,6 +25,8 @@ static const param_desc_t rom_table[] ROM = {
 #define TABLE_ROWS ((uint8_t)(sizeof rom_table / sizeof rom_table[0]))
 
 static_assert(sizeof(params_t) < 256, "param offsets are stored in a byte");
+/* param_store.h: a slot of 512 bytes holds 7 + 6 n + 2 bytes */
+static_assert(sizeof rom_table / sizeof rom_table[0] <= (512 - 9) / 6, "the table no longer fits an EEPROM slot");
 
 /* Descriptors are copied out of flash one at a time into this buffer (main context only). */
 static param_desc_t current;
@@ -147,16 +149,24 @@ uint8_t params_check_set(const params_t *p, uint8_t *bad_id) {
             return ERR_PARAMS_INVALID;
         }
     }
+    uint8_t lhs, rhs;
+    if (params_broken_rule(p, &lhs, &rhs, bad_id)) return ERR_PARAMS_INVALID;
+    return ERR_OK;
+}
+
+uint8_t params_broken_rule(const params_t *p, uint8_t *lhs_id, uint8_t *rhs_id, uint8_t *blame_id) {
     for (uint8_t i = 0; i < sizeof rom_rules / sizeof rom_rules[0]; i++) {
         param_rule_t r;
         rom_copy(&r, &rom_rules[i], sizeof r);
         const float lhs = value_of(p, r.lhs), rhs = value_of(p, r.rhs);
         if (r.op == RULE_LT ? !(lhs < rhs) : !(lhs <= rhs)) {
-            *bad_id = r.blame;
-            return ERR_PARAMS_INVALID;
+            *lhs_id = r.lhs;
+            *rhs_id = r.rhs;
+            *blame_id = r.blame;
+            return 1;
         }
     }
-    return ERR_OK;
+    return 0;
 }
 
 /* The table is constant, so its hash is computed once: on the AVR it costs ~14 ms, more than a tick. */

@@ -58,7 +58,7 @@ static uint8_t drive_may_move(void) {
 
 static void send_hello(uint8_t seq) {
     const core_ctx_t *c = &core_ctx;
-    uint8_t payload[10];
+    uint8_t payload[13];
     uint8_t *p = payload;
     p = put_u8(p, CORE_PROTOCOL_VERSION);
     p = put_u8(p, CORE_FW_VERSION_MAJOR);
@@ -69,6 +69,9 @@ static void send_hello(uint8_t seq) {
     p = put_u8(p, c->boot_flags);
     p = put_u8(p, c->sup.state);
     p = put_u8(p, c->sup.fault);
+    p = put_u8(p, c->params_report.kept);
+    p = put_u8(p, c->params_report.dropped);
+    p = put_u8(p, c->params_report.defaulted);
     proto_tx_frame(MSG_HELLO_INFO, seq, payload, (uint8_t)(p - payload));
 }
 

@@ -59,6 +59,8 @@ def hello_dict(info: P.HelloInfo, url: str) -> dict:
     return {"port": url, "protocol_version": info.protocol_version, "firmware_version": info.firmware_version,
             "param_table_hash": f"0x{info.param_table_hash:04X}", "host_param_table_hash": f"0x{fd.table_hash():04X}",
             "param_count": info.param_count, "params_defaulted": info.params_defaulted,
+            "params_migrated": info.params_migrated, "params_kept": info.kept, "params_dropped": info.dropped,
+            "params_set_to_default": info.defaulted, "params": info.params_summary(),
             "watchdog_reset": info.watchdog_reset, "state": info.state_name, "fault": info.fault_name,
             "compatible": info.protocol_version == P.PROTOCOL_VERSION and info.param_table_hash == fd.table_hash()}
 
@@ -71,6 +73,7 @@ def cmd_hello(args) -> int:
             f"(host {P.PROTOCOL_VERSION})",
             f"parameter table {d['param_table_hash']} ({d['param_count']} parameters; host {d['host_param_table_hash']})"
             + ("" if d["compatible"] else "  -- MISMATCH: this host refuses to work with the board"),
+            f"parameters: {d['params']}",
             f"state {d['state']}, fault {d['fault']}"
             + (", parameters defaulted at boot" if d["params_defaulted"] else "")
             + (", previous run ended in a watchdog reset" if d["watchdog_reset"] else "")]

@@ -36,7 +36,7 @@ FAULT: dict[str, int] = fd.codes("FAULT")
 FAULT_NAME: dict[int, str] = {v: k for k, v in FAULT.items()}
 ERR_DESCRIPTION: dict[int, str] = {c.code: c.description for c in fd.load_protocol()[1]["ERR"]}
 
-PROTOCOL_VERSION = 1          # the version of docs/protocol.md this module implements
+PROTOCOL_VERSION = 2          # the version of docs/protocol.md this module implements
 MAX_PAYLOAD = 64
 HEADER = 2
 CRC_LEN = 2
@@ -48,6 +48,7 @@ TYPE_NAMES = {v: k for k, v in fd.TYPE_CODES.items()}   # 0 U8, 1 U16, 2 F32
 # HELLO_INFO boot_flags, and the TELEMETRY / STATUS flags byte (names lower-cased), by bit
 BOOT_DEFAULTED = 1 << fd.codes("BOOT")["PARAMS_DEFAULTED"]
 BOOT_WATCHDOG = 1 << fd.codes("BOOT")["WATCHDOG_RESET"]
+BOOT_MIGRATED = 1 << fd.codes("BOOT")["PARAMS_MIGRATED"]
 _FLAG_BITS = {bit: name.lower() for name, bit in fd.codes("FLAG").items()}
 FLAG_NAMES = tuple(_FLAG_BITS.get(i, f"bit{i}") for i in range(max(_FLAG_BITS) + 1))
 
@@ -371,7 +372,7 @@ class TelemetryCfg(Message):
 
 
 # board to host
-@_msg("HELLO_INFO", "<BBBBHBBBB")
+@_msg("HELLO_INFO", "<BBBBHBBBBBBB")
 @dataclass(frozen=True)
 class HelloInfo(_StateFault, Message):
     protocol_version: int
@@ -383,6 +384,10 @@ class HelloInfo(_StateFault, Message):
     boot_flags: int
     state: int
     fault: int
+    # what the boot did with the EEPROM image (docs/protocol.md, "Parameters in EEPROM")
+    kept: int = 0        # saved values loaded
+    dropped: int = 0     # saved records not loaded (parameter gone, type changed, out of range, broke a rule)
+    defaulted: int = 0   # parameters of this table that took their default
 
     @property
     def firmware_version(self) -> str:
@@ -395,6 +400,20 @@ class HelloInfo(_StateFault, Message):
     @property
     def watchdog_reset(self) -> bool:
         return bool(self.boot_flags & BOOT_WATCHDOG)
+
+    @property
+    def params_migrated(self) -> bool:
+        """The EEPROM image came from another parameter table or layout (a firmware update)."""
+        return bool(self.boot_flags & BOOT_MIGRATED)
+
+    def params_summary(self) -> str:
+        """What the board did with its saved parameters at boot, in words."""
+        if self.params_defaulted:
+            return f"no valid saved parameters: all {self.defaulted} defaulted"
+        if self.params_migrated:
+            return (f"saved parameters migrated from another firmware: {self.kept} kept, {self.dropped} dropped, "
+                    f"{self.defaulted} defaulted")
+        return f"saved parameters loaded ({self.kept})"
 
 
 

@@ -78,10 +78,10 @@ inline uint32_t def_raw(const def_row &r) {
     return (uint32_t)r.def;
 }
 
-/* the table hash rule of params.h, over this parse, with a bitwise CRC written here */
-inline uint16_t def_hash() {
+/* the table hash rule of params.h over any rows (e.g. an older firmware's table), bitwise CRC written here */
+inline uint16_t rows_hash(const std::vector<def_row> &rows) {
     std::vector<uint8_t> b;
-    for (const auto &r : load_def()) {
+    for (const auto &r : rows) {
         b.push_back((uint8_t)r.id);
         b.push_back(r.type == "U8" ? 0 : r.type == "U16" ? 1 : 2);
         b.insert(b.end(), r.name.begin(), r.name.end());
@@ -100,6 +100,11 @@ inline uint16_t def_hash() {
     }
     return crc;
 }
+
+/* the table hash of param_table.def as parsed here */
+inline uint16_t def_hash() { return rows_hash(load_def()); }
+
+inline uint8_t type_code(const def_row &r) { return r.type == "U8" ? 0 : r.type == "U16" ? 1 : 2; }
 
 }  // namespace tu
 

@@ -46,10 +46,13 @@ TEST(CoreBoot, BlankEepromGivesDefaultsAndFaultParamsInvalid) {
     EXPECT_TRUE(r.out.lamps & CORE_LAMP_FAULT);
     rframe h = r.cmd(MSG_HELLO);
     ASSERT_EQ(h.type, MSG_HELLO_INFO);
-    ASSERT_EQ(h.payload.size(), 10u);
+    ASSERT_EQ(h.payload.size(), 13u);
     EXPECT_EQ(h.payload[7], 0x01); /* boot_flags: defaulted */
     EXPECT_EQ(h.payload[8], STATE_FAULT);
     EXPECT_EQ(h.payload[9], FAULT_PARAMS_INVALID);
+    EXPECT_EQ(h.payload[10], 0); /* kept */
+    EXPECT_EQ(h.payload[11], 0); /* dropped */
+    EXPECT_EQ(h.payload[12], tu::load_def().size()); /* defaulted: all */
     /* the defaults are in use */
     std::vector<tu::def_row> rows = tu::load_def();
     EXPECT_EQ(r.get_raw(PID_gray_min_code), 77u);
@@ -87,7 +90,7 @@ TEST(CoreBoot, WatchdogResetLatchesFault) {
     EXPECT_EQ(r.state(), STATE_FAULT);
     EXPECT_EQ(r.fault(), FAULT_WATCHDOG_RESET);
     rframe h = r.cmd(MSG_HELLO);
-    ASSERT_EQ(h.payload.size(), 10u);
+    ASSERT_EQ(h.payload.size(), 13u);
     EXPECT_EQ(h.payload[7], 0x02);
     EXPECT_EQ(h.payload[9], FAULT_WATCHDOG_RESET);
 }
@@ -116,11 +119,15 @@ TEST(CoreBoot, SaveParamsSurvivesReboot) {
 TEST_F(Core, HelloInfo) {
     rframe h = r.cmd(MSG_HELLO);
     ASSERT_EQ(h.type, MSG_HELLO_INFO);
-    ASSERT_EQ(h.payload.size(), 10u);
-    EXPECT_EQ(h.payload[0], 1);  /* protocol version */
-    EXPECT_EQ(h.payload[1], 0);  /* fw 0.1.0 */
-    EXPECT_EQ(h.payload[2], 1);
+    ASSERT_EQ(h.payload.size(), 13u);
+    EXPECT_EQ(h.payload[0], 2);  /* protocol version */
+    EXPECT_EQ(h.payload[1], 0);  /* fw 0.2.0 */
+    EXPECT_EQ(h.payload[2], 2);
     EXPECT_EQ(h.payload[3], 0);
+    /* the image of this table: every parameter kept, none dropped or defaulted */
+    EXPECT_EQ(h.payload[10], tu::load_def().size());
+    EXPECT_EQ(h.payload[11], 0);
+    EXPECT_EQ(h.payload[12], 0);
     EXPECT_EQ(tu::get_u16(h.payload, 4), tu::def_hash());
     EXPECT_EQ(core_param_table_hash(), tu::def_hash());
     EXPECT_EQ(h.payload[6], tu::load_def().size());

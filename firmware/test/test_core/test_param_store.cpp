@@ -1,4 +1,5 @@
-/* EEPROM parameter store: round trip, corruption of each byte, a power cut at each byte. */
+/* EEPROM parameter store: round trip, corruption of each byte, a power cut at each byte; layout 2
+ * (records by id). Migration from other tables and layout 1: test_param_migration.cpp. */
 #include <gtest/gtest.h>
 
 #include "def_table.h"
@@ -11,7 +12,8 @@ using tu::f2u;
 
 namespace {
 
-const size_t IMAGE_LEN = 7 + 4 * 49 + 2; /* header, 49 values, CRC (param_store.h layout) */
+const size_t N_PARAMS = tu::load_def().size();
+const size_t IMAGE_LEN = 7 + 6 * N_PARAMS + 2; /* header, (id, type, value) per parameter, CRC (param_store.h layout 2) */
 
 void wipe() {
     hal_native_eeprom_set_write_budget(-1);
@@ -75,17 +77,22 @@ int changed_slot(const std::vector<uint8_t> &before, const std::vector<uint8_t> 
 }
 
 /* A slot image built from the layout in param_store.h with the test's own CRC and its own
- * parse of param_table.def: does not use the firmware's store code. */
+ * parse of param_table.def: does not use the firmware's store code. values in table order. */
 std::vector<uint8_t> handmade_image(uint16_t gen, const std::vector<uint32_t> &values, uint16_t hash = 0,
-                                    uint8_t version = 1) {
+                                    uint8_t version = 2) {
     if (hash == 0) hash = tu::def_hash();
+    const auto rows = tu::load_def();
     std::vector<uint8_t> im;
     im.push_back(STORE_COMMIT);
     im.push_back(version);
     tu::put_u16(im, gen);
     tu::put_u16(im, hash);
     im.push_back((uint8_t)values.size());
-    for (uint32_t v : values) tu::put_u32(im, v);
+    for (size_t i = 0; i < values.size(); i++) {
+        im.push_back((uint8_t)rows.at(i).id);
+        im.push_back(rows.at(i).type == "U8" ? 0 : rows.at(i).type == "U16" ? 1 : 2);
+        tu::put_u32(im, values[i]);
+    }
     uint16_t crc = tu::ref_crc16(im.data() + 1, im.size() - 1);
     tu::put_u16(im, crc);
     return im;
@@ -118,20 +125,20 @@ class Store : public ::testing::Test {
 
 TEST_F(Store, BlankEepromLoadsNothing) {
     params_t p = set_c(), q = set_c();
-    EXPECT_EQ(store_load(&p), 0);
+    EXPECT_EQ(store_load(&p, nullptr), 0);
     EXPECT_TRUE(same(p, q)) << "p must be untouched";
 }
 
 TEST_F(Store, AllZeroEepromLoadsNothing) {
     memset(hal_native_eeprom(), 0x00, HAL_EEPROM_SIZE);
     params_t p;
-    EXPECT_EQ(store_load(&p), 0);
+    EXPECT_EQ(store_load(&p, nullptr), 0);
 }
 
 TEST_F(Store, RoundTrip) {
     params_t b = set_b(), p = set_a();
     ASSERT_EQ(store_save(&b), 1);
-    EXPECT_EQ(store_load(&p), 1);
+    EXPECT_EQ(store_load(&p, nullptr), 1);
     EXPECT_TRUE(same(p, b));
     EXPECT_FALSE(same(set_a(), set_b()));
 }
@@ -143,60 +150,68 @@ TEST_F(Store, ImageLayoutAsDocumented) {
     int slot = s[STORE_SLOT_A] == STORE_COMMIT ? 0 : 1;
     const uint8_t *im = s.data() + (slot ? STORE_SLOT_B : STORE_SLOT_A);
     EXPECT_EQ(im[0], STORE_COMMIT);
-    EXPECT_EQ(im[1], STORE_LAYOUT_VERSION);
+    EXPECT_EQ(im[1], 2) << "layout version";
     EXPECT_EQ(im[4] | (im[5] << 8), tu::def_hash());
-    EXPECT_EQ(im[6], 49);
+    EXPECT_EQ(im[6], N_PARAMS);
     std::vector<uint32_t> dv = def_values();
-    ASSERT_EQ(dv.size(), 49u);
+    const auto rows = tu::load_def();
     for (size_t i = 0; i < dv.size(); i++) {
-        uint32_t v = (uint32_t)im[7 + 4 * i] | ((uint32_t)im[8 + 4 * i] << 8) | ((uint32_t)im[9 + 4 * i] << 16) |
-                     ((uint32_t)im[10 + 4 * i] << 24);
+        const uint8_t *rec = im + 7 + 6 * i;
+        EXPECT_EQ(rec[0], rows[i].id) << "record " << i;
+        EXPECT_EQ(rec[1], rows[i].type == "U8" ? 0 : rows[i].type == "U16" ? 1 : 2) << "record " << i;
+        uint32_t v = (uint32_t)rec[2] | ((uint32_t)rec[3] << 8) | ((uint32_t)rec[4] << 16) | ((uint32_t)rec[5] << 24);
         EXPECT_EQ(v, dv[i]) << "value " << i;
     }
-    uint16_t crc = tu::ref_crc16(im + 1, 7 + 4 * 49 - 1);
+    uint16_t crc = tu::ref_crc16(im + 1, 7 + 6 * N_PARAMS - 1);
     EXPECT_EQ(im[IMAGE_LEN - 2] | (im[IMAGE_LEN - 1] << 8), crc);
 }
 
 TEST_F(Store, LoadsHandmadeImage) {
     std::vector<uint32_t> v = def_values();
-    ASSERT_EQ(v.size(), 49u);
-    v[0] = f2u(7.75f);  /* k_x */
-    v[48] = 33;         /* capture_ticks (last row) */
+    v[0] = f2u(7.75f);                      /* k_x */
+    v[row_index("capture_ticks")] = 33;
     put_image(STORE_SLOT_B, handmade_image(5, v));
     params_t p = set_a();
-    ASSERT_EQ(store_load(&p), 1);
+    store_report_t rep;
+    ASSERT_EQ(store_load(&p, &rep), 1);
     EXPECT_FLOAT_EQ(p.k_x, 7.75f);
     EXPECT_EQ(p.capture_ticks, 33);
     EXPECT_EQ(p.gray_min_code, 77);
+    EXPECT_EQ(rep.source, STORE_SOURCE_SAME_TABLE);
+    EXPECT_EQ(rep.kept, N_PARAMS);
+    EXPECT_EQ(rep.dropped, 0);
+    EXPECT_EQ(rep.defaulted, 0);
 }
 
-TEST_F(Store, RejectsWrongVersionHashCountOrRange) {
+/* An image written with this very table (same hash) must be exactly right, or it is not valid:
+ * nothing to migrate, so a missing or bad value means corruption or a bug. */
+TEST_F(Store, RejectsWrongVersionOrAnInexactImageOfThisTable) {
     std::vector<uint32_t> v = def_values();
     params_t p;
-    put_image(STORE_SLOT_A, handmade_image(1, v, (uint16_t)(tu::def_hash() ^ 1)));
-    EXPECT_EQ(store_load(&p), 0) << "wrong table hash";
+    put_image(STORE_SLOT_A, handmade_image(1, v, 0, 3));
+    EXPECT_EQ(store_load(&p, nullptr), 0) << "unknown layout version";
     wipe();
-    put_image(STORE_SLOT_A, handmade_image(1, v, 0, 2));
-    EXPECT_EQ(store_load(&p), 0) << "wrong layout version";
+    put_image(STORE_SLOT_A, handmade_image(1, v, tu::def_hash(), 1));
+    EXPECT_EQ(store_load(&p, nullptr), 0) << "layout 1 with another hash than the one layout-1 table";
     wipe();
     std::vector<uint32_t> shorter(v.begin(), v.end() - 1);
     put_image(STORE_SLOT_A, handmade_image(1, shorter));
-    EXPECT_EQ(store_load(&p), 0) << "wrong count";
+    EXPECT_EQ(store_load(&p, nullptr), 0) << "a parameter missing";
     wipe();
     std::vector<uint32_t> bad = v;
     bad[0] = f2u(1e6f); /* k_x beyond 100000 */
     put_image(STORE_SLOT_A, handmade_image(1, bad));
-    EXPECT_EQ(store_load(&p), 0) << "value out of range";
+    EXPECT_EQ(store_load(&p, nullptr), 0) << "value out of range";
     wipe();
     bad = v;
     bad[0] = 0x7FC00000u; /* NaN */
     put_image(STORE_SLOT_A, handmade_image(1, bad));
-    EXPECT_EQ(store_load(&p), 0) << "NaN value";
+    EXPECT_EQ(store_load(&p, nullptr), 0) << "NaN value";
     wipe();
     std::vector<uint8_t> im = handmade_image(1, v);
     im[0] = 0x00; /* not committed */
     put_image(STORE_SLOT_A, im);
-    EXPECT_EQ(store_load(&p), 0) << "commit byte";
+    EXPECT_EQ(store_load(&p, nullptr), 0) << "commit byte";
 }
 
 TEST_F(Store, NewerGenerationWinsWithSerialNumberWrap) {
@@ -206,18 +221,18 @@ TEST_F(Store, NewerGenerationWinsWithSerialNumberWrap) {
     params_t p;
     put_image(STORE_SLOT_A, handmade_image(7, va));
     put_image(STORE_SLOT_B, handmade_image(8, vb));
-    ASSERT_EQ(store_load(&p), 1);
+    ASSERT_EQ(store_load(&p, nullptr), 1);
     EXPECT_FLOAT_EQ(p.k_x, 2.0f);
     put_image(STORE_SLOT_A, handmade_image(9, va));
-    ASSERT_EQ(store_load(&p), 1);
+    ASSERT_EQ(store_load(&p, nullptr), 1);
     EXPECT_FLOAT_EQ(p.k_x, 1.0f);
     /* 0x0000 is newer than 0xFFFF */
     put_image(STORE_SLOT_A, handmade_image(0xFFFF, va));
     put_image(STORE_SLOT_B, handmade_image(0x0000, vb));
-    ASSERT_EQ(store_load(&p), 1);
+    ASSERT_EQ(store_load(&p, nullptr), 1);
     EXPECT_FLOAT_EQ(p.k_x, 2.0f);
     put_image(STORE_SLOT_A, handmade_image(0x0001, va));
-    ASSERT_EQ(store_load(&p), 1);
+    ASSERT_EQ(store_load(&p, nullptr), 1);
     EXPECT_FLOAT_EQ(p.k_x, 1.0f);
 }
 
@@ -236,7 +251,7 @@ TEST_F(Store, SavesAlternateSlotsAndLastWins) {
             prev_slot = slot;
         }
         params_t p = set_a();
-        ASSERT_EQ(store_load(&p), 1);
+        ASSERT_EQ(store_load(&p, nullptr), 1);
         EXPECT_TRUE(same(p, sets[k % 3])) << "save " << k;
     }
 }
@@ -248,7 +263,7 @@ TEST_F(Store, SaveAfterRebootWithHandmadeImageGoesToTheOtherSlot) {
     std::vector<uint8_t> before = snapshot();
     ASSERT_EQ(store_save(&b), 1);
     EXPECT_EQ(changed_slot(before, snapshot()), 1);
-    ASSERT_EQ(store_load(&p), 1);
+    ASSERT_EQ(store_load(&p, nullptr), 1);
     EXPECT_TRUE(same(p, b));
     /* the old slot is intact */
     EXPECT_EQ(memcmp(before.data(), snapshot().data(), STORE_SLOT_SIZE), 0);
@@ -265,7 +280,7 @@ TEST_F(Store, CorruptEachByteOfTheOnlyImage) {
             restore(good);
             hal_native_eeprom()[base + i] ^= mask;
             params_t p = set_c(), q = set_c();
-            EXPECT_EQ(store_load(&p), 0) << "byte " << i << " mask " << (int)mask;
+            EXPECT_EQ(store_load(&p, nullptr), 0) << "byte " << i << " mask " << (int)mask;
             EXPECT_TRUE(same(p, q)) << "byte " << i;
         }
     }
@@ -288,7 +303,7 @@ TEST_F(Store, CorruptEachByteOfEitherSlotFallsBackNeverMixes) {
             restore(good);
             hal_native_eeprom()[base + i] ^= 0x5A;
             params_t p = set_c();
-            ASSERT_EQ(store_load(&p), 1) << "slot " << s << " byte " << i;
+            ASSERT_EQ(store_load(&p, nullptr), 1) << "slot " << s << " byte " << i;
             bool in_image = i < IMAGE_LEN;
             const params_t &expect = (s == slot_b && in_image) ? a : b;
             EXPECT_TRUE(same(p, expect)) << "slot " << s << " byte " << i << (same(p, a) ? " got old" : same(p, b) ? " got new" : " got a MIX");
@@ -320,9 +335,9 @@ static void power_cut_sweep(bool two_old_images) {
         }
         params_t p = set_c();
         if (two_old_images) {
-            ASSERT_EQ(store_load(&p), 1) << "n=" << n;
+            ASSERT_EQ(store_load(&p, nullptr), 1) << "n=" << n;
         } else {
-            ASSERT_EQ(store_load(&p), 1) << "old image lost at n=" << n;
+            ASSERT_EQ(store_load(&p, nullptr), 1) << "old image lost at n=" << n;
         }
         bool is_old = same(p, a), is_new = same(p, b);
         EXPECT_TRUE(is_old || is_new) << "mixed or foreign set after a cut at write " << n << " of " << W;
@@ -353,7 +368,7 @@ TEST_F(Store, PowerCutDuringFirstSaveLeavesNothingOrNew) {
         store_save(&b);
         hal_native_eeprom_set_write_budget(-1);
         params_t p = set_c();
-        uint8_t r = store_load(&p);
+        uint8_t r = store_load(&p, nullptr);
         if (r) {
             EXPECT_TRUE(same(p, b)) << n;
         }
@@ -377,14 +392,14 @@ TEST_F(Store, NewestSlotBreakingARuleLosesToTheOlderValidSlot) {
     put_image(STORE_SLOT_A, handmade_image(10, older));
     put_image(STORE_SLOT_B, handmade_image(11, newer));
     params_t p = set_a();
-    ASSERT_EQ(store_load(&p), 1) << "the older image is valid";
+    ASSERT_EQ(store_load(&p, nullptr), 1) << "the older image is valid";
     EXPECT_FLOAT_EQ(p.k_x, 3.5f);
     EXPECT_FLOAT_EQ(p.u_max, 30.0f);
     /* and a save does not overwrite the image that was loaded */
     ASSERT_EQ(store_save(&p), 1);
     EXPECT_EQ(hal_native_eeprom()[STORE_SLOT_A], STORE_COMMIT) << "slot A (loaded) kept";
     params_t q = set_b();
-    ASSERT_EQ(store_load(&q), 1);
+    ASSERT_EQ(store_load(&q, nullptr), 1);
     EXPECT_TRUE(same(p, q));
 }
 
@@ -393,6 +408,6 @@ TEST_F(Store, OnlyImageBreakingARuleLoadsNothing) {
     v[row_index("u_max")] = f2u(40.0f); /* u_max > u_full_scale (30) */
     put_image(STORE_SLOT_A, handmade_image(3, v));
     params_t p = set_c(), q = set_c();
-    EXPECT_EQ(store_load(&p), 0);
+    EXPECT_EQ(store_load(&p, nullptr), 0);
     EXPECT_TRUE(same(p, q));
 }
