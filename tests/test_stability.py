@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+import scipy.linalg
 from scipy.integrate import solve_ivp
 
 from host import bench
@@ -98,6 +99,7 @@ def test_cart_pendulum_plain_krasovskii_fails_at_origin(seed000_loop):
     assert F0[0, 0] == 0.0 and np.max(np.linalg.eigvalsh(F0)) == pytest.approx(k["max_eig_F_at_origin"])
 
 
+@pytest.mark.slow
 def test_seed000_region_of_attraction_checked_independently(seed000_loop):
     d, cl = seed000_loop
     box = np.array([0.46, 1.0, 0.354, 1.0])
@@ -160,6 +162,95 @@ def test_linear_system_adapter():
     assert r["available"] and r["single_state_extent"][0] < 0.5
 
 
+# ---- regression: reported sets that hold (issue #14) -------------------------------------------
+def _fd_closed_loop_jacobian(d, K, u_max, z, eps=1e-6):
+    """Central differences of f(z, sat(-K z)), independent of the code's A(x)."""
+    def g(v):
+        return d.f_num(v, float(np.clip(-K @ v, -u_max, u_max)))
+    return np.column_stack([(g(z + e) - g(z - e)) / (2 * eps) for e in np.eye(len(z)) * eps])
+
+
+def _loop(name, sets=(), poles=None):
+    from host.cli.analysis import _default_K, _with_overrides
+    spec = _with_overrides(load_spec(name), list(sets))
+    d = derive(spec)
+    A0, B0 = d.linearise()
+    K = ackermann(A0, B0, poles).ravel() if poles else _default_K(spec, A0, B0, spec.u_max)[0]
+    box = np.array([dict(spec.box)[s] for s in spec.state_names])
+    # independent P: finite-difference linearisation, scipy's Lyapunov solver
+    A_cl = _fd_closed_loop_jacobian(d, K, spec.u_max, np.zeros(4))
+    P = scipy.linalg.solve_continuous_lyapunov(A_cl.T, -np.diag(1 / box ** 2))
+    cl = S.closed_loop(S.system_from_derivation(d, spec.u_max), K, u_max=spec.u_max)
+    return d, K, box, P, cl
+
+
+PAPER_POLES = [-1 + 1.732j, -1 - 1.732j, -5, -5]
+# the true levels, from an independent reviewer's minimisation of V subject to dV/dt >= 0
+ROA_CASES = [("seed000", (), PAPER_POLES, 0.5629), ("seed000", (), None, 0.07741),
+             ("seed002", (), None, 0.08663), ("seed001_lagrangian", ("coulomb=0",), None, 0.08807)]
+
+
+@pytest.mark.parametrize("name, sets, poles, c_true", ROA_CASES,
+                         ids=["seed000-paper-poles", "seed000-default", "seed002-default", "seed001-no-coulomb"])
+def test_region_of_attraction_level_holds(name, sets, poles, c_true):
+    d, K, box, P, cl = _loop(name, sets, poles)
+    r = S.region_of_attraction(cl, Q=np.diag(1 / box ** 2), n_dirs=2000, n_verify=20000, n_check=0)
+    assert np.allclose(r["P"], P, rtol=1e-6)
+    c = r["c"]
+    assert 0.99 * c_true <= c <= c_true           # at or below the truth, and within 1 % of it
+    # the witness is a real point with dV/dt >= 0 at the level found
+    w = np.array(r["witness_point"])
+    assert w @ P @ w == pytest.approx(r["c_min_found"], rel=1e-9) and r["c_min_found"] > c
+    assert 2 * w @ P @ d.f_num(w, float(np.clip(-K @ w, -30, 30))) >= -1e-9
+    # independent dense check inside {V <= c}: dV/dt < 0 with the derivation's f and our own saturation
+    rng = np.random.default_rng(11)
+    Lc = np.linalg.cholesky(P)
+    Wd = rng.standard_normal((20000, 4))
+    Wd /= np.linalg.norm(Wd, axis=1, keepdims=True)
+    Wd *= np.sqrt(c) * np.concatenate([np.ones(5000), rng.uniform(0.02, 1, 15000) ** 0.25])[:, None]
+    Z = np.linalg.solve(Lc.T, Wd.T).T
+    U = np.clip(-Z @ K, -30, 30)
+    Vdot = 2 * np.einsum("ni,ij,nj->n", Z, P, d.f_batch(Z, U))
+    assert np.all(Vdot < 0)
+
+
+def test_seed000_counterexample_outside_the_reported_set():
+    # x = (-0.0108, -0.083, 0.168, 0.0495) has dV/dt > 0 and was inside the old set (c = 0.5915)
+    d, K, box, P, cl = _loop("seed000", (), PAPER_POLES)
+    x = np.array([-0.0108, -0.083, 0.168, 0.0495])
+    assert 2 * x @ P @ d.f_num(x, float(-K @ x)) > 0.005
+    r = S.region_of_attraction(cl, Q=np.diag(1 / box ** 2), n_dirs=2000, n_verify=20000, n_check=0)
+    assert x @ P @ x > r["c"] and x @ P @ x < 0.5915
+
+
+@pytest.mark.parametrize("name, bad_corner, r_true", [
+    ("seed000", [-0.0770, -0.167, -0.0592, -0.167], 0.1556),
+    ("seed002", [-0.01398 * 0.46, -0.01398, -0.01398 * 0.354, -0.01398], 0.0135)])
+def test_generalised_krasovskii_box_holds(name, bad_corner, r_true):
+    d, K, box, P, cl = _loop(name, (), PAPER_POLES if name == "seed000" else None)
+    lam = lambda z: np.max(np.linalg.eigvalsh(  # noqa: E731
+        (lambda A: A.T @ P + P @ A)(_fd_closed_loop_jacobian(d, K, 30.0, np.asarray(z, float)))))
+    assert lam(bad_corner) > 0                    # the old box's corner fails (independent Jacobian)
+    k = S.krasovskii(cl.jac, box, P=P)
+    assert k["negative_definite_at_origin"] and 0.97 * r_true <= k["r"] <= r_true
+    half = np.array(k["largest_box"])
+    assert np.any(np.abs(bad_corner) > half)      # the counterexample corner is outside
+    for s in np.array(np.meshgrid(*[[-1, 1]] * 4)).reshape(4, -1).T:
+        assert lam(s * half) < 0                  # every corner of the reported box passes
+    assert k["check"]["max_eig_F"] < 0 and k["nearest_failure"]["scale"] > k["r"]
+
+
+def test_krasovskii_bisects_a_failure_only_a_corner_ray_sees():
+    # F = diag(-1 + |z1 z2|) < 0 exactly where |z1 z2| < 1: along the axes it never fails, on the
+    # diagonal at |z| = 1; in the box |zi| <= 3 the largest passing box is |zi| < 1
+    def jac(Z):
+        A = np.zeros((len(Z), 2, 2))
+        A[:, 0, 0] = A[:, 1, 1] = (-1 + np.abs(Z[:, 0] * Z[:, 1])) / 2
+        return A
+    k = S.krasovskii(jac, [3.0, 3.0], n_grid=3, n_random=50)
+    assert k["largest_box"][0] == pytest.approx(1.0, rel=2e-3) and k["largest_box"][0] < 1.0
+
+
 # ---- the command -------------------------------------------------------------------------------
 def _run(capsys, *argv):
     rc = bench.main(list(argv))
@@ -184,9 +275,11 @@ def test_cli_analyze_seed000_poles_json(capsys):
 
 
 def test_cli_analyze_text_default_design(capsys):
-    rc, out, _ = _run(capsys, "analyze", "--samples", "300")
+    rc, out, _ = _run(capsys, "analyze", "--samples", "300", "--ts", "0")
     assert rc == 0
-    for s in ("controllability matrix", "T = ctrb W", "default design", "Krasovskii", "region of attraction"):
+    for s in ("controllability matrix", "T = ctrb W", "default design", "Krasovskii", "region of attraction",
+              "re-checked on the box", "method: min V subject to dV/dt >= 0", "not a proof",
+              "the model's x_max and theta_max"):
         assert s in out
 
 

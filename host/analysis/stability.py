@@ -10,12 +10,18 @@ For a state feedback u = sat(u0 - K (x - x*)), |u| <= u_max:
 * :func:`krasovskii`: F(x) = A_cl(x)^T P + P A_cl(x) over a box around x*
   (P = I is Krasovskii's test as seed 000 states it: F = A + A^T negative
   definite; P from the Lyapunov equation of the linearisation is the
-  generalised form, Slotine & Li thm. 3.8).  Sample-based: the largest scaled
-  box in which no sample has F >= 0, or none, with the worst point;
-* :func:`region_of_attraction`: the largest level set {V <= c} of the
-  quadratic Lyapunov function V = z^T P z of the linearisation (A_cl^T P +
-  P A_cl = -Q) on which sampled points have dV/dt < 0 for the nonlinear,
-  saturated closed loop, then checked by simulating from its boundary;
+  generalised form, Slotine & Li thm. 3.8).  Every failing sample ray is
+  bisected to its first failure, the box is shrunk below the nearest one and
+  then re-checked (corners, faces, interior, local maxima of the eigenvalue);
+* :func:`region_of_attraction`: a level set {V <= c} of the quadratic
+  Lyapunov function V = z^T P z of the linearisation (A_cl^T P + P A_cl = -Q):
+  c just below the smallest V found (ray scan, then SLSQP from many starts)
+  where dV/dt >= 0 for the nonlinear, saturated closed loop, then checked by
+  dense sampling on and inside the set; trajectories from its boundary are
+  simulated for information.
+
+Both checks are sample-based: they make a missed failure unlikely, they do
+not prove there is none.
 * :func:`bass_gura_report`: controllability matrix, characteristic
   polynomial, W and T = ctrb W (seed 000 eqs. 20-25) and K = (alpha - a) T^-1.
 """
@@ -139,59 +145,184 @@ def _box_samples(n, n_grid, n_random, rng):
     return np.vstack([grid, rnd, face])
 
 
-def krasovskii(jac, box, P=None, n_grid=7, n_random=3000, seed=0, tol=1e-10) -> dict:
+def _lam_max_fn(jac, P):
+    """Z (N, n) -> largest eigenvalue of F(z) = A(z)^T P + P A(z); +inf where A is not finite."""
+    def lam(Z):
+        Z = np.atleast_2d(np.asarray(Z, float))
+        out = np.empty(len(Z))
+        for i in range(0, len(Z), 20000):
+            with np.errstate(all="ignore"):
+                A = np.asarray(jac(Z[i:i + 20000]), float)
+                F = np.transpose(A, (0, 2, 1)) @ P + P @ A
+            ok = np.all(np.isfinite(F), axis=(1, 2))
+            F[~ok] = 0.0
+            lm = np.linalg.eigvalsh(F)[:, -1]
+            lm[~ok] = np.inf
+            out[i:i + 20000] = lm
+        return out
+    return lam
+
+
+def first_failure(fails, U, t_grid, n_bisect=40):
+    """First scale t along each ray t U_i at which ``fails`` holds.
+
+    ``fails``: W (N, n) -> bool (N,).  The rays are scanned on ``t_grid``
+    (increasing), and the first failing grid interval of every ray is bisected.
+    Returns t (N,): a failing scale (``fails(t U_i)`` is true), +inf where
+    the ray passes at every grid point.  A failure that starts and ends between
+    two grid points is not seen: callers check the result densely.
+    """
+    U = np.atleast_2d(np.asarray(U, float))
+    N = len(U)
+    hi = np.full(N, np.inf)
+    lo = np.zeros(N)
+    open_ = np.ones(N, bool)
+    for t in t_grid:
+        idx = np.flatnonzero(open_)
+        if idx.size == 0:
+            break
+        f = fails(t * U[idx])
+        hi[idx[f]] = t
+        lo[idx[~f]] = t
+        open_[idx[f]] = False
+    sel = np.flatnonzero(np.isfinite(hi))
+    a, b = lo[sel], hi[sel]
+    for _ in range(n_bisect):
+        if sel.size == 0:
+            break
+        mid = (a + b) / 2
+        f = fails(mid[:, None] * U[sel])
+        b = np.where(f, mid, b)
+        a = np.where(f, a, mid)
+    hi[sel] = b
+    return hi
+
+
+def _box_check_points(n, n_grid, n_face, n_inner, rng):
+    """Points of the unit box [-1, 1]^n: every corner, a grid and random points on every face, interior."""
+    corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * n, indexing="ij")).reshape(n, -1).T
+    g = np.linspace(-1, 1, n_grid)
+    grid = np.array(np.meshgrid(*[g] * (n - 1), indexing="ij")).reshape(n - 1, -1).T if n > 1 \
+        else np.zeros((1, 0))
+    faces = []
+    per = max(1, n_face // (2 * n))
+    for i in range(n):
+        for s in (-1.0, 1.0):
+            pts = np.vstack([grid, rng.uniform(-1, 1, (per, n - 1))])
+            faces.append(np.insert(pts, i, s, axis=1))
+    inner = rng.uniform(-1, 1, (n_inner, n))
+    return corners, np.vstack(faces), inner
+
+
+def krasovskii(jac, box, P=None, n_grid=7, n_random=3000, seed=0, tol=1e-10, margin=1e-3,
+               n_face=8000, n_inner=4000, n_local=8, max_rounds=8) -> dict:
     """Krasovskii's test F(z) = A(z)^T P + P A(z) < 0 over the box |z_i| <= r box_i.
 
-    ``jac``: Z (N, n) -> (N, n, n).  Returns the largest r in (0, 1] found
-    (sample-based; r = 1: the whole box passes), or r = 0 when F is not
-    negative definite at the origin, and the worst sample (largest eigenvalue
-    of F) in the box examined.
+    Parameters
+    ----------
+    jac : callable
+        Z (N, n) -> (N, n, n), the closed-loop Jacobian at deviations Z.
+    box : array_like
+        Half-widths of the largest box examined.
+    P : array_like, optional
+        Default identity (F = A + A^T, Krasovskii's form); a Lyapunov P gives the generalised test.
+    margin : float
+        The box reported is (1 - margin) times the smallest failing scale found.
+
+    Returns
+    -------
+    dict
+        ``r`` in [0, 1] and ``largest_box`` = r box; r = 0 with ``largest_box`` None when F is
+        not negative definite at the origin (or no box passes the check).  Method: every
+        failing sample of the box (a grid, random points, face points) is a ray from the origin
+        scanned and bisected to its first failure; r is the smallest such scale times
+        (1 - margin).  The box r box is then re-checked -- all corners, a grid and random
+        points on every face, random interior points and local maximisations of the largest
+        eigenvalue of F (L-BFGS-B within the box) -- and any failure there is bisected too and
+        r shrunk, until the check passes.  Sample-based: not a proof.
     """
+    from scipy.optimize import minimize
     box = np.asarray(box, float)
     n = box.size
     P = np.eye(n) if P is None else np.asarray(P, float)
     rng = np.random.default_rng(seed)
+    lam = _lam_max_fn(jac, P)
+
+    def fails_unit(W):                       # W in box units
+        return ~(lam(W * box) < -tol)
+
     U = _box_samples(n, n_grid, n_random, rng)
     Z = U * box
-
-    def lam(Zs):
-        A = jac(Zs)
-        F = np.transpose(A, (0, 2, 1)) @ P + P @ A
-        return np.linalg.eigvalsh(F)[:, -1]
-
     lam0 = float(lam(np.zeros((1, n)))[0])
     lams = lam(Z)
-    rho = np.max(np.abs(U), axis=1)
-    bad = lams >= -tol
+    bad = ~(lams < -tol)
     out = {"P": "identity (F = A + A^T)" if np.allclose(P, np.eye(n)) else "Lyapunov P",
-           "box": box.tolist(), "samples": int(len(Z)), "max_eig_F_at_origin": lam0}
-    if lam0 >= -tol:
-        i = int(np.argmax(lams))
-        out.update({"negative_definite_at_origin": False, "r": 0.0, "largest_box": None,
-                    "worst_point": Z[i].tolist(), "worst_max_eig": float(lams[i])})
-        return out
-    r = 1.0
-    if np.any(bad):
-        # the failing samples closest to the origin, refined along their rays
-        order = np.argsort(rho[bad])[:20]
-        cand = U[bad][order]
-        for u in cand:
-            lo, hi = 0.0, 1.0
-            for _ in range(30):
-                mid = (lo + hi) / 2
-                if lam((mid * u * box)[None, :])[0] >= -tol:
-                    hi = mid
-                else:
-                    lo = mid
-            r = min(r, hi * float(np.max(np.abs(u))))
-        r *= 0.999
-    inside = rho <= r
-    i = int(np.argmax(np.where(inside, lams, -np.inf)))
+           "box": box.tolist(), "samples": int(len(Z)), "max_eig_F_at_origin": lam0, "margin": margin}
     j = int(np.argmax(lams))
-    out.update({"negative_definite_at_origin": True, "r": float(r),
-                "largest_box": (r * box).tolist(), "whole_box": bool(not np.any(bad)),
-                "worst_point_inside": Z[i].tolist(), "worst_max_eig_inside": float(lams[i]),
-                "worst_point": Z[j].tolist(), "worst_max_eig": float(lams[j])})
+    out.update({"worst_point": Z[j].tolist(), "worst_max_eig": float(lams[j])})
+    if lam0 >= -tol:
+        out.update({"negative_definite_at_origin": False, "r": 0.0, "largest_box": None,
+                    "whole_box": False, "method": "F at the operating point"})
+        return out
+    t_grid = np.geomspace(1e-3, 1.0, 40)
+    nearest = {"scale": math.inf, "point": None, "max_eig": None}
+
+    def bisect_rays(W):
+        t = first_failure(fails_unit, W, t_grid)
+        s = t * np.max(np.abs(W), axis=1)
+        i = int(np.argmin(s))
+        if np.isfinite(s[i]) and s[i] < nearest["scale"]:
+            p = t[i] * W[i] * box
+            nearest.update({"scale": float(s[i]), "point": p.tolist(), "max_eig": float(lam(p[None])[0])})
+        return float(s[i])
+
+    n_rays = int(bad.sum())
+    r = 1.0
+    if n_rays:
+        r = min(1.0, (1 - margin) * bisect_rays(U[bad]))
+    corners, faces, inner = _box_check_points(n, 5, n_face, n_inner, rng)
+    C = np.vstack([corners, faces, inner])
+    lo_b, hi_b = -box, box
+    rounds = 0
+    while True:
+        Zc = r * C * box
+        lc = lam(Zc)
+        # local maxima of the largest eigenvalue within the box, from the worst samples
+        loc = []
+        for i in np.argsort(lc)[::-1][:n_local]:
+            res = minimize(lambda z: -float(lam(z[None])[0]), Zc[i], method="L-BFGS-B",
+                           bounds=list(zip(r * lo_b, r * hi_b)), options={"maxiter": 60})
+            loc.append(np.clip(res.x, r * lo_b, r * hi_b))
+        Zl = np.array(loc).reshape(-1, n)
+        Zall = np.vstack([Zc, Zl])
+        lall = np.concatenate([lc, lam(Zl)])
+        badc = ~(lall < -tol)
+        if not np.any(badc):
+            break
+        rounds += 1
+        n_rays += int(badc.sum())
+        s = bisect_rays(Zall[badc] / box)
+        r = min(r * (1 - margin), (1 - margin) * s)
+        if rounds >= max_rounds or r < 1e-9:
+            r = 0.0
+            break
+    if r == 0.0:
+        out.update({"negative_definite_at_origin": True, "r": 0.0, "largest_box": None, "whole_box": False,
+                    "method": f"no box passed the check after {rounds} rounds"})
+        return out
+    i = int(np.argmax(lall))
+    out.update({
+        "negative_definite_at_origin": True, "r": float(r), "largest_box": (r * box).tolist(),
+        "whole_box": bool(n_rays == 0),
+        "worst_point_inside": Zall[i].tolist(), "worst_max_eig_inside": float(lall[i]),
+        "nearest_failure": nearest if nearest["point"] is not None else None,
+        "failing_rays_bisected": n_rays, "recheck_rounds": rounds,
+        "check": {"corners": int(len(corners)), "face_points": int(len(faces)), "interior_points": int(len(inner)),
+                  "local_maximisations": int(len(Zl)), "max_eig_F": float(lall[i])},
+        "method": (f"every failing sample ray bisected ({n_rays} rays), r = (1 - {margin:g}) x the smallest "
+                   f"failing scale; the box r*box re-checked at its {len(corners)} corners, {len(faces)} face "
+                   f"points, {len(inner)} interior points and {len(Zl)} local maxima of max eig F"),
+    })
     return out
 
 
@@ -228,9 +359,28 @@ def simulate(cl: ClosedLoop, Z0, t_end=10.0, h=0.005, ts=None):
     return np.array(out)
 
 
-def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=2000, n_radii=80, seed=0, n_check=48,
-                         t_end=15.0, ts=None, rho_max=None) -> dict:
-    """Quadratic estimate {z^T P z <= c} checked on the nonlinear, saturated closed loop."""
+def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=20000, n_radii=80, seed=0, n_check=48,
+                         t_end=15.0, ts=None, rho_max=None, n_starts=24, margin=2e-3,
+                         n_verify=100000, max_rounds=6) -> dict:
+    """Quadratic estimate {z^T P z <= c} of the region of attraction, checked densely.
+
+    V = z^T P z with A_cl^T P + P A_cl = -Q (the linearisation).  The level c is (1 - margin)
+    times the smallest V found at a point with dV/dt >= 0 for the nonlinear, saturated loop:
+
+    1. a ray scan of ``n_dirs`` directions (geometric radius grid, then bisection) for the first
+       radius with dV/dt >= 0;
+    2. SLSQP from ``n_starts`` of those crossings (the lowest, and some random ones): minimise V
+       subject to (dV/dt) / V >= 0; every result is turned into a witness, a point on its ray
+       where dV/dt >= 0 holds;
+    3. a dense check inside the set: dV/dt < 0 at ``n_verify`` random points on the level set
+       {V = c} and inside it, and on 20 shells of every scan direction.  A failing sample is a
+       new witness; c is lowered and the check repeated.
+
+    Returns a dict with ``c``, the witness (``c_min_found``, ``witness_point``), the method, the
+    margin and the check; ``empty`` when dV/dt >= 0 arbitrarily close to the operating point.
+    Sample-based: the check makes a missed crossing unlikely, it does not prove there is none.
+    """
+    from scipy.optimize import minimize
     n = cl.system.n
     A_cl = cl.linear()
     ind = lyapunov_indirect(A_cl)
@@ -240,87 +390,172 @@ def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=2000, n_radii=80, seed=0
     Q = np.eye(n) if Q is None else np.asarray(Q, float)
     P = lyapunov_matrix(A_cl, Q)
     Lc = np.linalg.cholesky(P)              # P = Lc Lc^T, V = |Lc^T z|^2
-    Linv_T = np.linalg.inv(Lc.T)
+    Linv_T = np.linalg.inv(Lc.T)            # z = Linv_T w, V = |w|^2
     Pinv_diag = np.diag(np.linalg.inv(P))
     rng = np.random.default_rng(seed)
     D = rng.standard_normal((n_dirs, n))
     D /= np.linalg.norm(D, axis=1, keepdims=True)
     D = np.vstack([D, np.eye(n), -np.eye(n)])
-    X_dir = D @ Linv_T.T                    # V(X_dir) = 1
     if rho_max is None:
-        rho_max = 50.0 * max(1.0, float(np.max(np.abs(X_dir))))
-    radii = np.geomspace(1e-4, 1.0, n_radii) * rho_max
+        rho_max = 50.0 * max(1.0, float(np.max(np.abs(D @ Linv_T.T))))
 
-    def vdot(rho, X):
-        Z = rho[:, None] * X
+    def vdot(W):
+        Z = np.atleast_2d(W) @ Linv_T.T
         with np.errstate(all="ignore"):
             return 2 * np.einsum("ni,ij,nj->n", Z, P, cl.g(Z))
 
-    # 1. coarse: the first radius on a geometric grid where dV/dt >= 0, per direction
-    first_bad = np.full(len(D), np.inf)
-    prev_ok = np.zeros(len(D))
-    for rho in radii:
-        open_ = np.isinf(first_bad)
-        if not np.any(open_):
-            break
-        bad = ~(vdot(np.full(len(D), rho), X_dir) < 0)
-        hit = bad & open_
-        first_bad[hit] = rho
-        prev_ok[open_ & ~bad] = rho
-    limited = bool(np.all(np.isinf(first_bad)))
-    if limited:
-        rho_c = float(rho_max)
-    else:
-        # 2. bisection between the last good and the first bad radius, all directions at once
-        sel = np.where(~np.isinf(first_bad))[0]
-        lo, hi = prev_ok[sel].copy(), first_bad[sel].copy()
-        for _ in range(40):
-            mid = (lo + hi) / 2
-            ok = vdot(mid, X_dir[sel]) < 0
-            lo = np.where(ok, mid, lo)
-            hi = np.where(ok, hi, mid)
-        rho_c = float(np.min(lo)) * 0.999
-    # 3. verification on shells inside the estimate (a missed crossing shrinks it)
-    for frac in np.linspace(0.02, 1.0, 50):
-        bad = ~(vdot(np.full(len(D), frac * rho_c), X_dir) < 0)
-        if np.any(bad):
-            rho_c = 0.99 * frac * rho_c
-            limited = False
-            break
-    if rho_c <= radii[0]:
-        return {"available": True, "empty": True, "c": 0.0, "P": P.tolist(), "Q": Q.tolist(),
+    def fails(W):
+        return ~(vdot(W) < 0)
+
+    def ray_witness(s, hi):
+        """First failing radius along the unit direction s, scanned up to hi (inf if none)."""
+        grid = np.linspace(hi / 400, hi, 400)
+        f = fails(grid[:, None] * s)
+        if not f.any():
+            return math.inf
+        k = int(np.argmax(f))
+        a, b = (grid[k - 1] if k else 0.0), grid[k]
+        for _ in range(50):
+            mid = (a + b) / 2
+            a, b = (a, mid) if fails(mid * s[None, :])[0] else (mid, b)
+        return float(b)
+
+    # 1. ray scan
+    radii = np.geomspace(1e-4, 1.0, n_radii) * rho_max
+    rho = first_failure(fails, D, radii)
+    finite = np.isfinite(rho)
+    base = {"available": True, "Q": Q.tolist(), "P": P.tolist(), "margin": margin,
+            "directions": int(len(D)), "u_max": cl.u_max}
+    if finite.any() and float(np.min(rho)) <= radii[0]:
+        i = int(np.argmin(rho))
+        return {**base, "empty": True, "c": 0.0,
+                "witness_point": (rho[i] * D[i] @ Linv_T.T).tolist(), "c_min_found": float(rho[i] ** 2),
+                "method": "ray scan: dV/dt >= 0 at the smallest radius scanned",
                 "reason": "dV/dt >= 0 arbitrarily close to the operating point: the nonlinear loop is "
                           "not locally like its linearisation there (e.g. a discontinuous force such as "
                           "Coulomb friction, which the linearisation leaves out)"}
-    c = rho_c ** 2
+    best = {"c": math.inf, "w": None}
+
+    def consider(w_dir, r):
+        if np.isfinite(r) and r ** 2 < best["c"]:
+            best.update({"c": float(r ** 2), "w": r * w_dir})
+
+    if finite.any():
+        i = int(np.argmin(np.where(finite, rho, np.inf)))
+        consider(D[i], rho[i])
+
+    # 2. constrained minimisation: min |w|^2 s.t. (dV/dt)/V >= 0, from many starts
+    def h(w):
+        ww = float(w @ w)
+        return float(vdot(w[None])[0] / ww) if ww > 0 else -1.0
+
+    def h_jac(w):
+        dlt = 1e-7 * max(1e-3, float(np.linalg.norm(w)))
+        E = np.eye(n) * dlt
+        Wp = np.vstack([w + E, w - E])
+        hv = vdot(Wp) / np.einsum("ni,ni->n", Wp, Wp)
+        return (hv[:n] - hv[n:]) / (2 * dlt)
+
+    n_opt = 0
+
+    def optimise(w0):
+        nonlocal n_opt
+        n_opt += 1
+        try:
+            res = minimize(lambda w: (float(w @ w), 2 * w), w0, jac=True, method="SLSQP",
+                           constraints=[{"type": "ineq", "fun": h, "jac": h_jac}],
+                           options={"maxiter": 200, "ftol": 1e-14})
+            w = res.x
+        except (ValueError, np.linalg.LinAlgError):   # pragma: no cover - non-finite dynamics
+            return
+        nw = float(np.linalg.norm(w))
+        if not (np.isfinite(nw) and nw > 0):
+            return
+        s = w / nw
+        consider(s, ray_witness(s, 1.05 * nw))
+
+    if finite.any():
+        order = np.flatnonzero(finite)[np.argsort(rho[finite])]
+        k_low = max(1, (2 * n_starts) // 3)
+        starts = list(order[:k_low])
+        rest = order[k_low:]
+        if rest.size:
+            starts += list(rng.choice(rest, size=min(n_starts - k_low, rest.size), replace=False))
+        for i in starts:
+            optimise(rho[i] * D[i])
+        if best["w"] is not None:
+            optimise(best["w"])            # polish the best
+    limited = best["w"] is None
+    c = rho_max ** 2 if limited else (1 - margin) * best["c"]
+
+    # 3. dense check on and inside {V <= c}
+    fracs = np.linspace(0.05, 1.0, 20)
+    rounds = 0
+    while True:
+        Dv = rng.standard_normal((n_verify, n))
+        Dv /= np.linalg.norm(Dv, axis=1, keepdims=True)
+        k_on = n_verify // 4
+        rv = np.concatenate([np.ones(k_on), rng.uniform(0, 1, n_verify - k_on) ** (1 / n)])
+        Wv = np.vstack([math.sqrt(c) * rv[:, None] * Dv] + [f * math.sqrt(c) * D for f in fracs])
+        vd = vdot(Wv)
+        badv = ~(vd < 0)
+        if not np.any(badv):
+            break
+        rounds += 1
+        Wb = Wv[badv]
+        nb = np.linalg.norm(Wb, axis=1)
+        for j in np.argsort(nb)[:5]:
+            s = Wb[j] / nb[j]
+            consider(s, ray_witness(s, nb[j]))
+            optimise(Wb[j])
+        limited = False
+        c = (1 - margin) * best["c"]
+        if rounds >= max_rounds:
+            break
+    V_all = np.einsum("ni,ni->n", Wv, Wv)
+    worst = float(np.max(vd / np.maximum(V_all, 1e-300)))
+    c = float(c)
     extent = np.sqrt(c * Pinv_diag)
     solo = np.sqrt(c / np.diag(P))
-    # saturation inside the estimate: max |K z| on {V <= c}
     Kv = cl.K.reshape(1, -1)
     u_peak = float(np.sqrt(c * (Kv @ np.linalg.inv(P) @ Kv.T)[0, 0]))
-    # check: simulate from the boundary
+    witness = None if best["w"] is None else best["w"] @ Linv_T.T
+    out = {**base, "empty": False, "c": c, "limited_by_search": bool(limited), "rho_max": float(rho_max),
+           "c_min_found": None if limited else best["c"],
+           "witness_point": None if witness is None else witness.tolist(),
+           "witness_vdot": None if witness is None else float(vdot(best["w"][None])[0]),
+           "method": (f"min V subject to dV/dt >= 0: ray scan of {len(D)} directions, SLSQP from {n_opt} "
+                      f"starts; c = (1 - {margin:g}) x the smallest V found with dV/dt >= 0"
+                      if not limited else f"no dV/dt >= 0 found up to V = {rho_max ** 2:.4g} (search limit)"),
+           "verification": {"samples": int(len(Wv)), "on_level_set": int(k_on),
+                            "inside": int(len(Wv) - k_on), "passed": bool(not np.any(badv)),
+                            "rounds_that_lowered_c": rounds, "max_vdot_over_V": worst},
+           "extent": extent.tolist(), "single_state_extent": solo.tolist(),
+           "u_peak_in_estimate": u_peak, "saturates_inside": bool(u_peak > cl.u_max)}
+    if np.any(badv):
+        out.update({"empty": True, "c": 0.0, "reason": f"the dense check still failed after {rounds} rounds"})
+        return out
+    # simulation from the boundary (informative: trajectories are not part of the verdict)
+    if not n_check:
+        out["check"] = {}
+        return out
     idx = rng.choice(len(D), size=min(n_check, len(D)), replace=False)
-    Z0 = rho_c * X_dir[idx]
+    Z0 = math.sqrt(c) * D[idx] @ Linv_T.T
 
     def run(tsv):
-        traj = simulate(cl, Z0, t_end=t_end, ts=tsv)
+        traj = simulate(cl, Z0, t_end=t_end, ts=tsv, h=0.01)
         V = np.einsum("tni,ij,tnj->tn", traj, P, traj)
-        finite = np.all(np.isfinite(traj), axis=(0, 2))
-        conv = finite & (V[-1] < 1e-3 * c)
-        inv = finite & (np.max(V, axis=0) <= c * (1 + 1e-6))
-        fails = [Z0[i].tolist() for i in np.where(~conv)[0][:3]]
+        fin = np.all(np.isfinite(traj), axis=(0, 2))
+        conv = fin & (V[-1] < 1e-3 * c)
+        inv = fin & (np.max(V, axis=0) <= c * (1 + 1e-6))
+        fails_ = [Z0[i].tolist() for i in np.where(~conv)[0][:3]]
         return {"converged": int(conv.sum()), "stayed_in_level_set": int(inv.sum()),
-                "of": int(len(Z0)), "t_end": t_end, "failures": fails}
+                "of": int(len(Z0)), "t_end": t_end, "failures": fails_}
 
-    check = {"continuous": run(None)}
+    out["check"] = {"continuous": run(None)}
     if ts:
-        check[f"sampled_{ts:g}s"] = run(ts)
-    return {"available": True, "empty": False, "Q": Q.tolist(), "P": P.tolist(), "c": float(c),
-            "limited_by_search": limited, "rho_max": float(rho_max),
-            "extent": extent.tolist(), "single_state_extent": solo.tolist(),
-            "u_peak_in_estimate": u_peak, "u_max": cl.u_max,
-            "saturates_inside": bool(u_peak > cl.u_max), "directions": int(len(D)),
-            "check": check}
+        out["check"][f"sampled_{ts:g}s"] = run(ts)
+    return out
 
 
 # ---- Bass-Gura (seed 000 eqs. 20-25) ---------------------------------------------------------

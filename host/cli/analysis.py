@@ -73,8 +73,11 @@ def register_analyze(sub, shared) -> None:
                     "characteristic polynomial, Bass-Gura T = ctrb W (seed 000 eqs. 20-25). Closed loop "
                     "u = sat(-K x): Lyapunov's indirect method, Krasovskii's test F = A(x) + A(x)^T < 0 "
                     "over a box (and its generalised form with the Lyapunov P), and a region-of-attraction "
-                    "estimate {x' P x <= c} checked against the nonlinear, saturated dynamics by "
-                    "sampling and simulation.",
+                    "estimate {x' P x <= c}: c from a constrained minimisation of V subject to dV/dt >= 0 "
+                    "(SLSQP from many starts) for the nonlinear, saturated dynamics, then checked by dense "
+                    "sampling on and inside the set. Sample-based checks, not proofs (docs/modelling.md). "
+                    "With a non-smooth force (Coulomb friction, sign(xdot)) the linearisation-based "
+                    "verdicts carry a caveat and Krasovskii's test is withheld.",
         epilog="examples:\n"
                "  pendulum analyze                                   # rig, the default design\n"
                "  pendulum analyze --model seed000 --poles=-1+1.732j,-1-1.732j,-5,-5\n"
@@ -90,13 +93,15 @@ def register_analyze(sub, shared) -> None:
                    help="default: the project's recommended design (pendulum gains: discrete LQR at "
                         "10 ms, Bryson's rule) for 4-state models; none: open loop only")
     a.add_argument("--box", help="half-widths of the analysis box around the operating point, in the "
-                                 "state order (default: the model's; cart-pendulum: x_max, 1, theta_max, 1)")
+                                 "state order (default: the model's; cart-pendulum: x_max, 1, theta_max, 1, "
+                                 "or the rig's 0.46 m and 0.354 rad when the model has no x_max/theta_max)")
     a.add_argument("--u-max", type=float, help="actuator limit [N] for the saturation (default: the model's)")
     a.add_argument("--ts", type=float, default=0.01,
                    help="also check the region of attraction with the controller sampled at TS s "
                         "(default 0.01, the firmware's period; 0 to skip)")
-    a.add_argument("--samples", type=int, default=2000,
-                   help="directions sampled for the region of attraction (default 2000)")
+    a.add_argument("--samples", type=int, default=20000,
+                   help="directions of the region-of-attraction ray scan that seeds the minimisation "
+                        "(default 20000)")
     a.add_argument("--seed", type=int, default=0, help="random seed of the sampling (default 0)")
     a.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="override a model parameter, e.g. --set coulomb=0 (repeatable)")
@@ -374,6 +379,13 @@ def analyze(spec, K=None, poles=None, design="default", box=None, u_max=None, ts
                           f"(|f| = {resid:.3g}); set [analysis] operating_point in the model file")
     out = {"model": spec.name, "source": spec.source, "state_order": names, "u_max": u_max,
            "operating_point": dict(zip(names, x_eq.tolist()))}
+    rough = _nonsmooth_terms(d)
+    caveat = None
+    if rough:
+        caveat = (f"f is not continuously differentiable ({', '.join(rough)}, e.g. Coulomb friction, "
+                  "jumps at rest): the linearisation and A(x) leave that term out, so verdicts from them "
+                  "are about the model without it")
+        out["nonsmooth"] = {"terms": rough, "caveat": caveat}
     # open loop
     eqs = []
     for eq in d.equilibria(0.0):
@@ -418,6 +430,9 @@ def analyze(spec, K=None, poles=None, design="default", box=None, u_max=None, ts
     res = {"A_cl": A_cl.tolist(), "lyapunov_indirect": {
         "verdict": ind["verdict"], "eigenvalues": [_c(e) for e in ind["eigenvalues"]],
         "max_real_part": ind["max_real_part"]}}
+    if caveat:
+        res["lyapunov_indirect"]["caveat"] = ("eigenvalues of the linearisation without "
+                                              f"{', '.join(rough)}: not a verdict on the loop with it")
     if ts:
         Ad, Bd = c2d(A, B, ts)
         z = np.linalg.eigvals(Ad - Bd @ K.reshape(1, -1))
@@ -427,15 +442,23 @@ def analyze(spec, K=None, poles=None, design="default", box=None, u_max=None, ts
     if bx.size != n or np.any(bx <= 0):
         raise _user_error(f"--box needs {n} positive half-widths ({', '.join(names)})")
     res["box"] = bx.tolist()
-    kr = S.krasovskii(cl.jac, bx, seed=seed)
-    res["krasovskii"] = kr
+    res["box_source"] = "--box" if box is not None else _box_source(spec)
+    withheld = None
+    if caveat:
+        withheld = {"withheld": True, "reason": f"Krasovskii's test needs a continuously differentiable f; "
+                                                f"{', '.join(rough)} is not (A(x) would drop it)"}
+    res["krasovskii"] = withheld or S.krasovskii(cl.jac, bx, seed=seed)
     Qroa = np.diag(1.0 / bx ** 2)
     if ind["verdict"] == "asymptotically stable":
         P = S.lyapunov_matrix(A_cl, Qroa)
-        res["krasovskii_generalised"] = S.krasovskii(cl.jac, bx, P=P, seed=seed)
+        res["krasovskii_generalised"] = withheld or S.krasovskii(cl.jac, bx, P=P, seed=seed)
         res["region_of_attraction"] = S.region_of_attraction(cl, Q=Qroa, n_dirs=samples, seed=seed,
                                                              ts=ts or None)
         res["region_of_attraction"]["Q_note"] = "Q = diag(1/box^2), A_cl^T P + P A_cl = -Q"
+        if caveat and not res["region_of_attraction"].get("empty"):
+            res["region_of_attraction"]["caveat"] = (
+                f"dV/dt evaluated with {', '.join(rough)} as sign(0) = 0 on the discontinuity; "
+                "sliding (Filippov) motions along it are not examined")
     else:
         res["krasovskii_generalised"] = None
         res["region_of_attraction"] = {"available": False,
@@ -451,6 +474,39 @@ def _bg_json(r):
     return out
 
 
+def _nonsmooth_terms(d):
+    """Discontinuous or kinked terms of f (sign, Abs, ...) that survive the parameter values."""
+    import sympy as sp
+    vals = d.numeric_subs()
+    found = set()
+    kinds = (sp.sign, sp.Abs, sp.Heaviside, sp.Piecewise, sp.Min, sp.Max)
+    for e in d.f:
+        if e.has(*kinds):
+            found |= {str(a) for a in e.subs(vals).atoms(*kinds)}
+    return sorted(found)
+
+
+def _box_source(spec):
+    """Where the default analysis box comes from (said out loud when it is borrowed from the rig)."""
+    import tomllib
+    if not spec.box:
+        return "1 for every state (the model gives no [analysis] box)"
+    try:
+        with open(spec.source, "rb") as fh:
+            data = tomllib.load(fh)
+    except (OSError, ValueError):
+        data = {}
+    model = data.get("model", {}) if isinstance(data.get("model"), dict) else {}
+    if model.get("kind") == "cart_pendulum":
+        lim = data.get("limits", {}) if isinstance(data.get("limits"), dict) else {}
+        missing = [k for k in ("x_max", "theta_max") if k not in lim]
+        if missing:
+            return (f"the model has no {' or '.join(missing)}: the rig's x_max = 0.46 m and theta_max = "
+                    "0.354 rad are used, 1 for the velocities (give --box for others)")
+        return "the model's x_max and theta_max, 1 for the velocities"
+    return "the model's [analysis] box (1 for states it leaves out)"
+
+
 def _default_box(spec):
     if spec.box:
         bx = dict(spec.box)
@@ -463,8 +519,11 @@ def _print_analyze(r, verbose):
     names = r["state_order"]
     w(f"model   {r['model']}" + (f"  ({r['source']})" if r["source"] else ""))
     w(f"state   ({', '.join(names)}), u = -K x, |u| <= {r['u_max']:g}")
+    if r.get("nonsmooth"):
+        w(f"caveat  {r['nonsmooth']['caveat']}")
     w("")
-    w("open loop: equilibria for u = 0 (Lyapunov's indirect method)")
+    w("open loop: equilibria for u = 0 (Lyapunov's indirect method"
+      + ("; linearisation without the non-smooth term)" if r.get("nonsmooth") else ")"))
     for e in r["equilibria"]:
         pt = ", ".join(f"{k} = {v:.6g}" for k, v in e["point"].items())
         w(f"  {pt}" + (f"  ({', '.join(e['free'])} arbitrary)" if e["free"] else ""))
@@ -506,12 +565,17 @@ def _print_analyze(r, verbose):
     li = cl["lyapunov_indirect"]
     w("")
     w("closed loop, linearised (Lyapunov's indirect method):")
-    w(f"  eigenvalues {', '.join(_fmt_c(complex(*p)) for p in li['eigenvalues'])}  ->  {li['verdict']}")
+    w(f"  eigenvalues {', '.join(_fmt_c(complex(*p)) for p in li['eigenvalues'])}  ->  {li['verdict']}"
+      + (" (of the linearisation only)" if li.get("caveat") else ""))
     if "sampled" in cl:
         s = cl["sampled"]
         w(f"  sampled at {s['ts'] * 1e3:g} ms: max |z| = {s['max_abs_z']:.5f}  ->  "
           f"{'stable' if s['stable'] else 'UNSTABLE'}")
+    if li.get("caveat"):
+        w(f"  caveat: {li['caveat']}")
     bx = ", ".join(f"|{n}| <= {v:g}" for n, v in zip(names, cl["box"]))
+    w("")
+    w(f"analysis box {bx}: {cl['box_source']}")
     for key, title in (("krasovskii", "Krasovskii, F = A(x) + A(x)^T (seed 000's test)"),
                        ("krasovskii_generalised", "Krasovskii generalised, F = A(x)^T P + P A(x), "
                                                   "P from the Lyapunov equation")):
@@ -519,20 +583,33 @@ def _print_analyze(r, verbose):
         if k is None:
             continue
         w("")
+        if k.get("withheld"):
+            w(f"{title}: withheld: {k['reason']}")
+            continue
         w(f"{title}, nonlinear saturated closed loop, box {bx} ({k['samples']} samples):")
         if not k["negative_definite_at_origin"]:
             w(f"  NOT negative definite at the operating point (max eigenvalue of F {k['max_eig_F_at_origin']:.4g}):"
               " no box; the test is inconclusive")
             w(f"  worst point [{', '.join(f'{v:.4g}' for v in k['worst_point'])}], "
               f"max eigenvalue {k['worst_max_eig']:.4g}")
+        elif k["largest_box"] is None:
+            w(f"  no box passed the re-check ({k['method']})")
         else:
             if k["whole_box"]:
-                w("  negative definite at every sample of the whole box")
+                w("  negative definite at every sample of the whole box and at every re-check point")
             else:
                 w(f"  negative definite on the box scaled by r = {k['r']:.4g}: "
                   + ", ".join(f"|{n}| <= {v:.4g}" for n, v in zip(names, k["largest_box"])))
-                w(f"  first failures beyond it; worst sample [{', '.join(f'{v:.4g}' for v in k['worst_point'])}],"
+                nf = k.get("nearest_failure")
+                if nf:
+                    w(f"  F >= 0 at [{', '.join(f'{v:.4g}' for v in nf['point'])}] (scale {nf['scale']:.5g} "
+                      f"of the box): r is {k['margin']:g} below it")
+                w(f"  worst sample of the whole box [{', '.join(f'{v:.4g}' for v in k['worst_point'])}],"
                   f" max eigenvalue {k['worst_max_eig']:.4g}")
+            ck = k["check"]
+            w(f"  re-checked on the box: {ck['corners']} corners, {ck['face_points']} face points, "
+              f"{ck['interior_points']} interior points, {ck['local_maximisations']} local maximisations: "
+              f"max eigenvalue of F {ck['max_eig_F']:.4g} (sample-based, not a proof)")
     roa = cl["region_of_attraction"]
     w("")
     w("region of attraction, V = x' P x from the linearisation (A_cl' P + P A_cl = -Q, Q = diag(1/box^2)):")
@@ -541,16 +618,30 @@ def _print_analyze(r, verbose):
         return
     if roa.get("empty"):
         w(f"  none: {roa['reason']}")
+        if roa.get("witness_point") is not None:
+            w(f"  dV/dt >= 0 at [{', '.join(f'{v:.3g}' for v in roa['witness_point'])}], "
+              f"V = {roa['c_min_found']:.3g}")
         return
-    w(f"  {{V <= c}} with c = {roa['c']:.5g}: dV/dt < 0 at every sample "
-      f"({roa['directions']} directions, nonlinear dynamics with |u| <= {roa['u_max']:g})"
+    w(f"  {{V <= c}} with c = {roa['c']:.5g} (nonlinear dynamics with |u| <= {roa['u_max']:g})"
       + ("  [search limit reached]" if roa["limited_by_search"] else ""))
+    w(f"  method: {roa['method']}")
+    if roa.get("c_min_found") is not None:
+        w(f"  dV/dt = {roa['witness_vdot']:.3g} >= 0 at [{', '.join(f'{v:.4g}' for v in roa['witness_point'])}],"
+          f" V = {roa['c_min_found']:.5g}: c is {roa['margin'] * 100:g} % below it")
+    vf = roa["verification"]
+    w(f"  checked: dV/dt < 0 at {vf['samples']} samples ({vf['on_level_set']} on {{V = c}}, the rest inside), "
+      f"max (dV/dt)/V = {vf['max_vdot_over_V']:.3g}" + (f"; c lowered {vf['rounds_that_lowered_c']} time(s) by "
+                                                         "the check" if vf["rounds_that_lowered_c"] else "")
+      + " (sample-based, not a proof)")
+    if roa.get("caveat"):
+        w(f"  caveat: {roa['caveat']}")
     w("  extent of the set: " + ", ".join(f"|{n}| <= {v:.4g}" for n, v in zip(names, roa["extent"])))
     w("  one state alone:   " + ", ".join(f"|{n}| <= {v:.4g}" for n, v in zip(names, roa["single_state_extent"])))
     w(f"  peak |u| demanded inside: {roa['u_peak_in_estimate']:.4g} "
       f"({'saturates' if roa['saturates_inside'] else 'within the limit'})")
     for k, v in roa["check"].items():
-        w(f"  simulated from {v['of']} boundary points ({k.replace('_', ' ')}): {v['converged']} converged, "
+        w(f"  simulated (informative) from {v['of']} boundary points ({k.replace('_', ' ')}): "
+          f"{v['converged']} converged, "
           f"{v['stayed_in_level_set']} stayed inside {{V <= c}}")
         for f in v["failures"]:
             w(f"    did not converge from [{', '.join(f'{x:.4g}' for x in f)}]")
