@@ -287,6 +287,7 @@ def _run(capsys, *argv):
     return rc, out, err
 
 
+@pytest.mark.slow   # sympy derives seed001 with symbolic gains: seconds
 def test_cli_derive_json(capsys):
     rc, out, _ = _run(capsys, "derive", "--model", "seed000", "--json", "--latex")
     assert rc == 0
@@ -299,6 +300,7 @@ def test_cli_derive_json(capsys):
     assert np.allclose(r["linearisations"][0]["A_numeric"], load_model("seed000").linearise()[0])
 
 
+@pytest.mark.slow   # sympy derivations at several points: over 10 s
 def test_cli_derive_text_and_at(capsys, tmp_path):
     rc, out, _ = _run(capsys, "derive", "--model", "seed000", "--at", "theta=pi")
     assert rc == 0 and "mass matrix" in out and "linearisation at x = 0, xdot = 0, theta = 3.14159" in out

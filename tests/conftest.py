@@ -1,0 +1,20 @@
+"""Project-wide test settings: what counts as slow.
+
+The fast set (``pytest -m "not slow"``) is meant to finish in under a minute; CI runs everything.  Every
+processor-in-the-loop test (tests/pil/: simavr runs the real AVR image) and every end-to-end test with real
+processes (test_e2e.py) is slow by definition, so they are marked here once instead of file by file; other
+heavy tests carry ``@pytest.mark.slow`` themselves.
+"""
+from pathlib import Path
+
+import pytest
+
+_SLOW_PATHS = ("pil", "test_e2e.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    here = Path(__file__).resolve().parent
+    for item in items:
+        rel = Path(str(item.fspath)).resolve().relative_to(here).parts
+        if rel and rel[0] in _SLOW_PATHS:
+            item.add_marker(pytest.mark.slow)
