@@ -287,7 +287,7 @@ def _run(capsys, *argv):
     return rc, out, err
 
 
-@pytest.mark.slow   # sympy derives seed001 with symbolic gains: seconds
+@pytest.mark.slow   # a sympy derivation with LaTeX output: several seconds
 def test_cli_derive_json(capsys):
     rc, out, _ = _run(capsys, "derive", "--model", "seed000", "--json", "--latex")
     assert rc == 0
