@@ -146,7 +146,9 @@ def serve(link: str, app: str | None) -> int:
                 time.sleep(0.5)
                 n = len(mega.events)
                 mega.drain()
-                for kind, cycle, rest in mega.events[n:]:
+                for i, (kind, cycle, rest) in enumerate(mega.events[n:], n):
+                    if kind == "blank" and mega.events[i - 1][0] == "blank":
+                        continue            # a blank chip cycles through its bootloader every ~0.9 s
                     print(f"{cycle / F_CPU:9.3f} s  {kind} {rest}".rstrip(), flush=True)
         except KeyboardInterrupt:
             pass

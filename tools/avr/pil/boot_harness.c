@@ -14,8 +14,8 @@
  *                              before the bootloader's first instruction, bytes meanwhile lost
  *   open <cycle> / close <cycle>   a program opened / closed the pty
  *   lost <cycle> <n>           n bytes from the pty arrived while the chip was starting: dropped
- *   app <cycle>                the PC left the boot section for the application section
- *   blank <cycle>              it found erased flash there and ran through it into the boot
+ *   app <cycle>                the PC left the boot section for the application
+ *   blank <cycle>              it found erased flash instead and ran through it into the boot
  *                              section again (as the chip does: 0xFFFF executes as a no-op)
  *   halt <cycle> <state>       the simulated CPU stopped (crash)
  * Commands on stdin:
@@ -202,14 +202,13 @@ static int run_slice(uint64_t cycles) {
         }
         const avr_flashaddr_t pc = avr->pc;
         if (pc < BOOT_START) {
-            if (in_boot) {
-                in_boot = 0;
-                fprintf(out, "app %llu\n", (unsigned long long)avr->cycle);
-            }
             if (avr->flash[pc] == 0xFF && avr->flash[pc + 1] == 0xFF) {
                 /* erased flash up to the boot section: ~127 k no-ops (8 ms) on the chip */
                 fprintf(out, "blank %llu\n", (unsigned long long)avr->cycle);
                 avr->pc = BOOT_START;
+            } else if (in_boot) {
+                in_boot = 0;
+                fprintf(out, "app %llu\n", (unsigned long long)avr->cycle);
             }
         }
         if (avr->pc >= BOOT_START) in_boot = 1;
