@@ -125,6 +125,10 @@ def test_upload_refused_while_armed_on_the_simulated_board_then_done_once_disarm
         c.arm()
     with pytest.raises(BoardRefused, match="ARMED|RUNNING"):
         upload(sim, hex_file=hex_file, avrdude=str(fake), echo=False, log=lambda s: None)
+    cli = subprocess.run([sys.executable, "-m", "host", "upload", "--port", sim, "--hex", str(hex_file),
+                          "--avrdude", str(fake)], cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 2
+    assert len(cli.stderr.strip().splitlines()) == 1 and "disarm" in cli.stderr
     assert not (tmp_path / "avrdude.args").exists(), "avrdude ran although the board was armed"
     with Client(sim) as c:
         c.disarm()
