@@ -5,6 +5,7 @@
 #   make test    every test: firmware unit tests (pio test -e native), then Python tests
 #   make setup   only the provisioning
 #   make flash PORT=/dev/ttyACM0   build the AVR image and upload it with avrdude (pendulum upload)
+#   make fuzz    a libFuzzer campaign on the firmware core (FUZZ_SECONDS=600, FUZZ_JOBS=1; docs/fuzzing.md)
 
 SHELL := /bin/bash
 .DEFAULT_GOAL := test
@@ -20,7 +21,7 @@ export PLATFORMIO_SETTING_CHECK_PLATFORMIO_INTERVAL := 3650
 # The main job: the whole bench story on the simulated board (host/cli/demo.py).
 DEMO_CMD = $(VENV)/bin/pendulum demo
 
-.PHONY: setup test test-firmware test-python demo flash clean
+.PHONY: setup test test-firmware test-python demo flash fuzz clean
 
 setup:
 	@bash tools/provision/setup.sh
@@ -50,6 +51,13 @@ endif
 endif
 flash: setup
 	$(VENV)/bin/pendulum upload --port "$(PORT)"
+
+# Long fuzz campaign on the firmware core (firmware/fuzz/); new inputs go to build/fuzz/corpus,
+# reproducers to build/fuzz/artifacts. The short fixed run is tests/test_fuzz.py.
+FUZZ_SECONDS ?= 600
+FUZZ_JOBS    ?= 1
+fuzz: setup
+	$(PYTHON) firmware/fuzz/fuzz.py run --seconds $(FUZZ_SECONDS) --jobs $(FUZZ_JOBS)
 
 clean:
 	rm -rf firmware/.pio

@@ -1,0 +1,366 @@
+#!/usr/bin/env python3
+"""Build and run the firmware core's fuzz target (docs/fuzzing.md).
+
+    python firmware/fuzz/fuzz.py build                 # build/fuzz/fuzz_core (clang, libFuzzer + ASan + UBSan)
+    python firmware/fuzz/fuzz.py run --seconds 600     # a campaign; new inputs go to build/fuzz/corpus
+    python firmware/fuzz/fuzz.py run --runs 20000 --seed 1   # what tests/test_fuzz.py runs
+    python firmware/fuzz/fuzz.py seeds DIR             # write the generated seed inputs to DIR
+    python firmware/fuzz/fuzz.py merge                 # regenerate firmware/fuzz/corpus (seeds, minimised)
+
+The target links the portable core exactly as PlatformIO's native env builds it: every .cpp
+under firmware/src less the native env's build_src_filter exclusions (read from
+platformio.ini), with its build_flags (sanitizers, warnings as errors) less the GoogleTest
+libraries. Without clang's libFuzzer, --engine standalone (the default fallback) builds the
+same harness with g++ as a random-input driver: corpus inputs first, then seeded mutations.
+Standard library only: runs from a fresh clone with any Python 3.8+.
+"""
+from __future__ import annotations
+
+import argparse
+import configparser
+import os
+import re
+import shutil
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+FIRMWARE = HERE.parent
+REPO = FIRMWARE.parent
+SRC = FIRMWARE / "src"
+HARNESS = HERE / "fuzz_core.cpp"
+CORPUS = HERE / "corpus"
+GOLDEN = FIRMWARE / "test" / "golden_frames.txt"
+BUILD = REPO / "build" / "fuzz"
+MAX_LEN = 4096
+
+
+# ----------------------------------------------------------------------------- build
+
+def _native_env() -> tuple[set[str], list[str]]:
+    ini = configparser.ConfigParser()
+    ini.read(FIRMWARE / "platformio.ini")
+    filt = ini.get("env:native", "build_src_filter", fallback="+<*> -<main.cpp> -<hal/hal_avr.cpp>")
+    excluded = {tok[2:-1] for tok in filt.split() if tok.startswith("-<")}
+    flags = ini.get("env:native", "build_flags", fallback="").split()
+    return excluded, flags
+
+
+def core_sources() -> list[Path]:
+    excluded, _ = _native_env()
+    return [p for p in sorted(SRC.rglob("*.cpp")) if p.relative_to(SRC).as_posix() not in excluded]
+
+
+def _compile_flags() -> list[str]:
+    _, flags = _native_env()
+    out = []
+    for f in flags:
+        if f.startswith("-l") or f == "-pthread":
+            continue  # GoogleTest's libraries: the fuzz target has its own main
+        if f.startswith("-I") and not os.path.isabs(f[2:]):
+            f = "-I" + str(FIRMWARE / f[2:])  # relative to the PlatformIO project, as pio resolves them
+        out.append(f)
+    return out
+
+
+def engine_available(engine: str) -> bool:
+    if engine == "libfuzzer":
+        cxx = shutil.which("clang++")
+        if not cxx:
+            return False
+        with tempfile.TemporaryDirectory() as tmp:
+            probe = Path(tmp) / "p.cpp"
+            probe.write_text('#include <stdint.h>\n#include <stddef.h>\nextern "C" int LLVMFuzzerTestOneInput'
+                             "(const uint8_t *, size_t) { return 0; }\n")
+            r = subprocess.run([cxx, "-fsanitize=fuzzer", str(probe), "-o", str(Path(tmp) / "p")],
+                               capture_output=True)
+            return r.returncode == 0
+    return bool(shutil.which("g++") or shutil.which("c++"))
+
+
+def pick_engine(engine: str) -> str:
+    if engine != "auto":
+        return engine
+    return "libfuzzer" if engine_available("libfuzzer") else "standalone"
+
+
+def target_path(engine: str) -> Path:
+    return BUILD / ("fuzz_core" if engine == "libfuzzer" else "fuzz_core_standalone")
+
+
+def build(engine: str = "auto", quiet: bool = False) -> Path:
+    engine = pick_engine(engine)
+    out = target_path(engine)
+    inputs = core_sources() + [HARNESS] + sorted(SRC.rglob("*.h")) + sorted(SRC.rglob("*.def")) + [
+        FIRMWARE / "platformio.ini"]
+    if out.exists() and all(p.stat().st_mtime <= out.stat().st_mtime for p in inputs):
+        return out
+    BUILD.mkdir(parents=True, exist_ok=True)
+    if engine == "libfuzzer":
+        cxx = shutil.which("clang++")
+        sanitize = ["-fsanitize=fuzzer,address,undefined"]
+    else:
+        cxx = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
+        sanitize = []  # -fsanitize=address,undefined comes from the native flags
+    if not cxx:
+        raise SystemExit("fuzz: no C++ compiler (install clang, or g++ for the standalone driver)")
+    if not quiet:
+        print("fuzz: building", out.relative_to(REPO), f"({engine}, {len(core_sources())} core sources)", flush=True)
+    tmp = out.with_suffix(".tmp")
+    objdir = BUILD / f"obj-{engine}"
+    objdir.mkdir(parents=True, exist_ok=True)
+    # Coverage instrumentation for the core only: the edges libFuzzer reports are the core's, and
+    # the harness's own checks cost no tracing.
+    core_cov = ["-fsanitize=fuzzer-no-link"] if engine == "libfuzzer" else []
+    base = [cxx, *_compile_flags(), "-O1"] + (["-DFUZZ_STANDALONE"] if engine != "libfuzzer" else [])
+    objs = []
+    for src in core_sources() + [HARNESS]:
+        obj = objdir / (src.relative_to(FIRMWARE).as_posix().replace("/", "_") + ".o")
+        extra = core_cov if src != HARNESS else []
+        cmd = [*base, *extra, "-c", str(src), "-o", str(obj)]
+        r = subprocess.run(cmd, capture_output=True, text=True)
+        if r.returncode != 0:
+            sys.stderr.write(" ".join(cmd) + "\n" + r.stderr[-6000:])
+            raise SystemExit("fuzz: build failed")
+        objs.append(str(obj))
+    link = [cxx, *_compile_flags(), *sanitize, *objs, "-o", str(tmp)]
+    r = subprocess.run(link, capture_output=True, text=True)
+    if r.returncode != 0:
+        sys.stderr.write(" ".join(link) + "\n" + r.stderr[-6000:])
+        raise SystemExit("fuzz: build failed")
+    tmp.replace(out)
+    return out
+
+
+# ----------------------------------------------------------------------------- seeds
+# The input format is the harness's (fuzz_core.cpp, run_input): one prelude byte, then
+# operations, each an opcode byte (o % 8) and its arguments.
+
+OP_RX, OP_FRAME, OP_TICK, OP_QUAD, OP_TX, OP_REBOOT, OP_POWER = 0, 1, 3, 4, 5, 6, 7
+
+
+def _defs() -> tuple[list[tuple[int, str, str]], dict[str, tuple[int, str, float]]]:
+    text = (SRC / "protocol_defs.def").read_text()
+    msgs = [(int(i, 16), n, d) for i, n, d in re.findall(r"^MSG\(\s*0x([0-9A-Fa-f]+),\s*(\w+),\s*(\w+),", text, re.M)]
+    ptext = (SRC / "param_table.def").read_text()
+    params = {}
+    for pid, name, typ, default in re.findall(r"^PARAM\(\s*(\d+),\s*(\w+),\s*(\w+),\s*([-+0-9.eE]+)f?,", ptext, re.M):
+        params[name] = (int(pid), typ, float(default))
+    return msgs, params
+
+
+def _h2b() -> list[tuple[int, str]]:
+    msgs, _ = _defs()
+    return [(i, n) for i, n, d in msgs if d == "H2B"]
+
+
+def _frame_op(name: str, payload: bytes = b"", seq: int = 0x33) -> bytes:
+    """An explicit frame: type by its index among the H2B messages, raw payload."""
+    names = [n for _, n in _h2b()]
+    return bytes([OP_FRAME, names.index(name), seq, 1, len(payload)]) + payload
+
+
+def _tick(code: int, switches: int = 0, repeat: int = 1, overrun: bool = False) -> bytes:
+    mode = ((repeat - 1) % 64) << 2 | (2 if overrun else 0)
+    return bytes([OP_TICK, mode, code, switches, 50])
+
+
+def _value(name: str, value: float) -> bytes:
+    _, params = _defs()
+    pid, typ, _ = params[name]
+    raw = struct.pack("<f", value) if typ == "F32" else struct.pack("<I", int(value))
+    return bytes([pid]) + raw
+
+
+UPRIGHT = 152  # theta_zero_code 152.5: code 152 is 0.0023 rad
+IN_LIMIT_NEG, IN_LIMIT_POS, IN_JOG_NEG, IN_JOG_POS, IN_ZERO, IN_ARM, IN_STOP = (1 << b for b in range(7))
+TX_ALL = bytes([OP_TX, 0])
+
+
+def seeds() -> dict[str, bytes]:
+    out: dict[str, bytes] = {}
+    for line in GOLDEN.read_text().splitlines():
+        if not line.strip() or line.startswith("#"):
+            continue
+        name, _t, _s, _p, framed = line.split()
+        wire = bytes.fromhex(framed)
+        out[f"golden-{name}"] = bytes([1, OP_RX, len(wire)]) + wire + TX_ALL
+    _, params = _defs()
+    first_id = next(iter(params.values()))[0]
+    for mid, name in _h2b():
+        out[f"msg-{name}"] = bytes([1, OP_FRAME, [n for _, n in _h2b()].index(name), 7, 0]) + bytes(16) + TX_ALL
+    out["msg-GET_PARAM-first"] = bytes([1]) + _frame_op("GET_PARAM", bytes([first_id])) + TX_ALL
+    run = _tick(UPRIGHT) + _frame_op("ARM") + _tick(UPRIGHT, repeat=25)
+    out["scenario-run"] = bytes([1]) + run + bytes([OP_QUAD, 0, 200]) + _tick(UPRIGHT, repeat=10) + TX_ALL + \
+        _frame_op("GET_STATUS") + _frame_op("DISARM") + _tick(UPRIGHT) + TX_ALL
+    out["scenario-first-boot"] = bytes([0]) + _tick(UPRIGHT) + _frame_op("CLEAR_FAULT") + _frame_op("ARM") + \
+        _tick(UPRIGHT, repeat=25) + _frame_op("STOP") + _tick(UPRIGHT) + TX_ALL
+    out["scenario-panel"] = bytes([1]) + _tick(UPRIGHT) + _tick(UPRIGHT, IN_ARM) + _tick(UPRIGHT, repeat=25) + \
+        _tick(UPRIGHT, IN_STOP) + _tick(UPRIGHT) + _tick(UPRIGHT, IN_ARM) + _tick(UPRIGHT, IN_ZERO) + TX_ALL
+    out["scenario-jog"] = bytes([1]) + _tick(UPRIGHT, IN_JOG_POS, repeat=5) + bytes([OP_QUAD, 0x80, 200]) + \
+        _tick(UPRIGHT, IN_JOG_POS, repeat=3) + _tick(UPRIGHT, IN_JOG_NEG | IN_LIMIT_NEG) + \
+        _tick(UPRIGHT, IN_JOG_NEG, repeat=3) + TX_ALL
+    out["scenario-faults"] = bytes([1]) + run + _tick(UPRIGHT, overrun=True) + _tick(UPRIGHT, IN_ARM) + \
+        _frame_op("CLEAR_FAULT") + _frame_op("ARM") + _tick(UPRIGHT, IN_LIMIT_POS) + _frame_op("CLEAR_FAULT") + \
+        _frame_op("ARM") + _tick(10) + _frame_op("CLEAR_FAULT") + _frame_op("ARM") + _tick(UPRIGHT, repeat=25) + \
+        _tick(UPRIGHT + 70) + TX_ALL
+    out["scenario-heartbeat"] = bytes([1]) + _frame_op("HEARTBEAT", struct.pack("<H", 50)) + run + \
+        _tick(UPRIGHT, repeat=10) + TX_ALL
+    out["scenario-telemetry"] = bytes([1]) + _frame_op("TELEMETRY_CFG", b"\x01") + run + \
+        _tick(UPRIGHT, repeat=40) + bytes([OP_TX, 30]) + _tick(UPRIGHT, repeat=3) + TX_ALL
+    pairs = _value("k_x", -50.0) + _value("capture_ticks", 3) + _value("u_max", 10.0)
+    out["scenario-set-save-cut"] = bytes([1]) + _frame_op("SET_PARAM", pairs) + TX_ALL + \
+        bytes([OP_POWER]) + struct.pack("<H", 40) + _frame_op("SET_PARAM", _value("k_x", -40.0)) + \
+        bytes([OP_POWER]) + struct.pack("<H", 260) + bytes([OP_POWER | 0x80])
+    out["scenario-set-rules"] = bytes([1]) + _frame_op("SET_PARAM", _value("gray_min_code", 230)) + \
+        _frame_op("SET_PARAM", _value("gray_min_code", 10) + _value("gray_max_code", 250)) + \
+        _frame_op("SET_PARAM", _value("u_max", 40.0)) + _frame_op("SET_PARAM", struct.pack("<B", 99) + bytes(4)) + \
+        run + _frame_op("SET_PARAM", _value("estimator", 0)) + _frame_op("SET_PARAM", _value("u_max", 5.0)) + \
+        _tick(UPRIGHT + 3, repeat=5) + TX_ALL
+    out["scenario-reboot"] = bytes([3]) + bytes([OP_REBOOT, 0x83, 0x00, 0x00, 0x00, 0x07, 0x00, 0x11,
+                                                 0x02, 0x02, 0x05]) + _frame_op("RESTORE_DEFAULTS") + TX_ALL
+    out["scenario-rx-garbage"] = bytes([1, OP_RX, 89]) + bytes(range(1, 90)) + bytes([OP_RX, 5, 0, 0, 1, 0, 0]) + \
+        bytes([OP_FRAME, 0xF8, 0x7F, 1, 3, 0, 1, 2, 0]) + bytes([OP_FRAME, 0, 1, 3, 2, 0x55]) + TX_ALL
+    return out
+
+
+def write_seeds(directory: Path) -> int:
+    directory.mkdir(parents=True, exist_ok=True)
+    s = seeds()
+    for name, data in s.items():
+        (directory / name).write_bytes(data)
+    return len(s)
+
+
+# ----------------------------------------------------------------------------- run
+
+def _stats(log: str) -> dict[str, float]:
+    st: dict[str, float] = {}
+    for key in ("number_of_executed_units", "average_exec_per_sec", "new_units_added", "peak_rss_mb"):
+        m = re.findall(rf"stat::{key}:\s*(\d+)", log)
+        if m:
+            st[key] = float(m[-1])
+    cov = re.findall(r"cov: (\d+) ft: (\d+)", log)
+    if cov:
+        st["edges"] = float(cov[-1][0])
+        st["features"] = float(cov[-1][1])
+    m = re.findall(r"standalone: (\d+) random inputs passed", log)
+    if m:
+        st["number_of_executed_units"] = float(m[-1])
+    return st
+
+
+def _report_artifacts(artifacts: Path, since: float) -> list[Path]:
+    found = [p for p in sorted(artifacts.glob("*")) if p.is_file() and p.stat().st_mtime >= since]
+    for p in found:
+        data = p.read_bytes()
+        print(f"fuzz: reproducer {p} ({len(data)} bytes): {data.hex()}")
+        print(f"fuzz: replay with: {target_path('libfuzzer' if 'standalone' not in p.name else 'standalone')} {p}")
+    return found
+
+
+def run(engine: str = "auto", seconds: int | None = None, runs: int | None = None, seed: int = 1,
+        jobs: int = 1, work: Path | None = None, fresh: bool = False, extra: list[str] | None = None) -> int:
+    engine = pick_engine(engine)
+    exe = build(engine)
+    work = (work or BUILD / "corpus").resolve()
+    if fresh and work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True, exist_ok=True)
+    artifacts = BUILD / "artifacts"
+    artifacts.mkdir(parents=True, exist_ok=True)
+    started = time.time()
+    if engine == "libfuzzer":
+        cmd = [str(exe), f"-seed={seed}", f"-max_len={MAX_LEN}", "-timeout=20", "-rss_limit_mb=2048",
+               "-print_final_stats=1", f"-artifact_prefix={artifacts}/", "-use_value_profile=1"]
+        if runs is not None:
+            cmd.append(f"-runs={runs}")
+        if seconds is not None:
+            cmd.append(f"-max_total_time={seconds}")
+        if jobs > 1:
+            cmd += [f"-jobs={jobs}", f"-workers={jobs}"]
+        cmd += (extra or []) + [str(work), str(CORPUS)]
+    else:
+        n = runs if runs is not None else (seconds or 60) * 2000
+        cmd = [str(exe), f"-runs={n}", f"-seed={seed}", f"-max_len={MAX_LEN}", f"-artifact_prefix={artifacts}/",
+               str(CORPUS)]
+    print("fuzz:", " ".join(cmd), flush=True)
+    env = dict(os.environ)
+    # small quarantine and no allocation stacks: the core has no heap, the harness's is plain vectors
+    env.setdefault("ASAN_OPTIONS", "detect_leaks=0:abort_on_error=1:symbolize=1:quarantine_size_mb=16:"
+                                   "malloc_context_size=0")
+    env.setdefault("UBSAN_OPTIONS", "print_stacktrace=1:halt_on_error=1")
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=BUILD)
+    log = r.stdout + r.stderr
+    (BUILD / "last_run.log").write_text(log)
+    elapsed = time.time() - started
+    st = _stats(log)
+    print(f"fuzz: {engine}, exit {r.returncode}, {elapsed:.1f} s, "
+          f"runs {int(st.get('number_of_executed_units', 0))}, exec/s {int(st.get('average_exec_per_sec', 0))}, "
+          f"edges {int(st.get('edges', 0))}, features {int(st.get('features', 0))}, "
+          f"new units {int(st.get('new_units_added', 0))}")
+    if r.returncode != 0:
+        tail = "\n".join(log.splitlines()[-60:])
+        print(tail)
+        _report_artifacts(artifacts, started - 1)
+    return r.returncode
+
+
+def merge() -> int:
+    exe = build("libfuzzer")
+    with tempfile.TemporaryDirectory(dir=BUILD) as tmp:
+        seeds_dir = Path(tmp) / "seeds"
+        n = write_seeds(seeds_dir)
+        new = Path(tmp) / "merged"
+        new.mkdir()
+        r = subprocess.run([str(exe), "-merge=1", f"-max_len={MAX_LEN}", str(new), str(seeds_dir)],
+                           capture_output=True, text=True, cwd=BUILD)
+        if r.returncode != 0:
+            print(r.stderr[-4000:])
+            return r.returncode
+        kept = {p.read_bytes() for p in new.iterdir()}
+        # keep the seeds' readable names for the inputs the merge kept
+        if CORPUS.exists():
+            shutil.rmtree(CORPUS)
+        CORPUS.mkdir()
+        for p in sorted(seeds_dir.iterdir()):
+            if p.read_bytes() in kept:
+                kept.discard(p.read_bytes())
+                shutil.copy(p, CORPUS / p.name)
+        print(f"fuzz: {n} seeds, {len(list(CORPUS.iterdir()))} kept in {CORPUS.relative_to(REPO)}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--engine", choices=["auto", "libfuzzer", "standalone"], default="auto")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("build")
+    rp = sub.add_parser("run")
+    rp.add_argument("--seconds", type=int)
+    rp.add_argument("--runs", type=int)
+    rp.add_argument("--seed", type=int, default=1)
+    rp.add_argument("--jobs", type=int, default=1)
+    rp.add_argument("--work", type=Path, help="working corpus (default build/fuzz/corpus)")
+    rp.add_argument("--fresh", action="store_true", help="empty the working corpus first")
+    sp = sub.add_parser("seeds")
+    sp.add_argument("dir", type=Path)
+    sub.add_parser("merge")
+    a = ap.parse_args(argv)
+    if a.cmd == "build":
+        print(build(a.engine))
+        return 0
+    if a.cmd == "run":
+        return run(a.engine, a.seconds, a.runs, a.seed, a.jobs, a.work, a.fresh)
+    if a.cmd == "seeds":
+        print(f"{write_seeds(a.dir)} seeds in {a.dir}")
+        return 0
+    return merge()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

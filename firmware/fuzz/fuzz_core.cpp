@@ -1,0 +1,1658 @@
+/*
+ * fuzz_core.cpp - coverage-guided fuzz target for the portable firmware core (docs/fuzzing.md).
+ *
+ * Drives the core through core.h only (plus the native HAL's EEPROM array and write budget),
+ * with a mix of operations decoded from the fuzz input: serial bytes into core_rx, well-formed
+ * frames for every host-to-board message of protocol_defs.def, ticks with sensor and switch
+ * values, quadrature edges, transmit reads, reboots over a mutated EEPROM, power cuts during
+ * SAVE_PARAMS. After every operation it checks invariants against its own model, built from
+ * docs/protocol.md and the generated definitions (protocol_defs.def, param_table.def), never
+ * from the core's internals:
+ *
+ *   - the transmit stream is whole, valid frames (own COBS and CRC), of board-to-host types,
+ *     with the documented payload lengths; every valid host frame gets exactly one reply with
+ *     its seq (ACK/NACK naming the command, or the named reply), unless tx_dropped counts it;
+ *   - the receive counters are exactly what the documented receiver predicts; no counter ever
+ *     goes backwards; nacks_sent counts every NACK;
+ *   - SET_PARAM is all or none and accepted exactly when the docs say so; parameters read back
+ *     always pass their ranges and the RULE lines; what the board reports is what was set;
+ *   - the drive is off outside RUNNING and a panel jog in IDLE (and states whose names say
+ *     they move the cart: HOM*, EXCIT*); |u| <= u_max (+ half a DAC step, as documented);
+ *   - a power cut at any byte of a SAVE leaves the old or the new parameter set after reboot;
+ *   - no state change without a valid, accepted command, a panel press, the capture, or a
+ *     latched fault whose reason holds.
+ *
+ * On a violation it prints what and why and aborts: libFuzzer saves the reproducer. Built by
+ * firmware/fuzz/fuzz.py with clang's -fsanitize=fuzzer, or with FUZZ_STANDALONE (g++) as a
+ * random-input driver with the same checks.
+ */
+#include <math.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <algorithm>
+#include <deque>
+#include <vector>
+
+#include "core.h"
+#include "hal.h"
+
+/* ------------------------------------------------------------------ definitions */
+
+enum { DIR_H2B = 0, DIR_B2H = 1 };
+
+struct MsgDef {
+    uint8_t id;
+    const char *name;
+    int dir;
+    const char *payload;
+    const char *desc;
+};
+static const MsgDef MSGS[] = {
+#define MSG(id, name, dir, payload, desc) {id, #name, DIR_##dir, payload, desc},
+#include "protocol_defs.def"
+};
+#define N_MSGS (sizeof MSGS / sizeof MSGS[0])
+
+struct CodeDef {
+    int code;
+    const char *name;
+};
+static const CodeDef ERRS[] = {
+#define ERR(code, name, desc) {code, #name},
+#include "protocol_defs.def"
+};
+static const CodeDef STATES[] = {
+#define STATE(code, name, desc) {code, #name},
+#include "protocol_defs.def"
+};
+static const CodeDef FAULTS[] = {
+#define FAULT(code, name, desc) {code, #name},
+#include "protocol_defs.def"
+};
+
+enum { HT_U8 = 0, HT_U16 = 1, HT_F32 = 2 }; /* PARAM_VALUE's type byte: table order of the type names */
+#define LIVE 1u
+struct ParamDef {
+    uint8_t id;
+    const char *name;
+    uint8_t type;
+    uint8_t flags;
+    float def, min, max;
+};
+static const ParamDef PARAMS[] = {
+#define PARAM(id, name, type, def, min, max, unit, flags, desc) {id, #name, HT_##type, (uint8_t)(flags), def, min, max},
+#define RULE(lhs, op, rhs, blame)
+#include "param_table.def"
+#undef PARAM
+#undef RULE
+};
+#define N_PARAMS (sizeof PARAMS / sizeof PARAMS[0])
+
+enum param_ids {
+#define PARAM(id, name, type, def, min, max, unit, flags, desc) HP_##name = id,
+#define RULE(lhs, op, rhs, blame)
+#include "param_table.def"
+#undef PARAM
+#undef RULE
+};
+enum { HOP_LT = 0, HOP_LE = 1 };
+struct RuleDef {
+    uint8_t lhs, op, rhs, blame;
+};
+static const RuleDef RULES[] = {
+#define PARAM(id, name, type, def, min, max, unit, flags, desc)
+#define RULE(lhs, op, rhs, blame) {HP_##lhs, HOP_##op, HP_##rhs, HP_##blame},
+#include "param_table.def"
+#undef PARAM
+#undef RULE
+    {0, 0, 0, 0} /* sentinel: the table may have no rules */
+};
+#define N_RULES (sizeof RULES / sizeof RULES[0] - 1)
+#undef LIVE
+
+static int code_of(const CodeDef *t, size_t n, const char *name) {
+    for (size_t i = 0; i < n; i++)
+        if (strcmp(t[i].name, name) == 0) return t[i].code;
+    return -1;
+}
+static const MsgDef *msg_by_id(uint8_t id) {
+    for (size_t i = 0; i < N_MSGS; i++)
+        if (MSGS[i].id == id) return &MSGS[i];
+    return nullptr;
+}
+static int msg_id(const char *name) {
+    for (size_t i = 0; i < N_MSGS; i++)
+        if (strcmp(MSGS[i].name, name) == 0) return MSGS[i].id;
+    return -1;
+}
+static int param_index(uint8_t id) {
+    for (size_t i = 0; i < N_PARAMS; i++)
+        if (PARAMS[i].id == id) return (int)i;
+    return -1;
+}
+#define NSTATES (sizeof STATES / sizeof STATES[0])
+#define NFAULTS (sizeof FAULTS / sizeof FAULTS[0])
+#define NERRS (sizeof ERRS / sizeof ERRS[0])
+
+/* Codes by name, resolved once (-1 when a name is gone from the .def). */
+static struct Codes {
+    int idle, armed, running, fault;
+    int e_ok, e_unknown_message, e_bad_length, e_unknown_param, e_out_of_range, e_nan, e_busy, e_params_invalid;
+    int e_eeprom_failed;
+    int f_encoder;
+    int f_none, f_stop, f_overrun, f_limit, f_sensor, f_cart, f_angle, f_heartbeat, f_estimator;
+    int m_hello, m_get_param, m_set_param, m_save, m_restore, m_arm, m_disarm, m_stop, m_clear, m_zero, m_heartbeat,
+        m_telemetry_cfg, m_get_status;
+    int m_hello_info, m_ack, m_nack, m_param_value, m_telemetry, m_status;
+    uint32_t motion_states; /* bit per state code whose name says the cart may move in it */
+    bool ready;
+} K;
+
+static void init_codes() {
+    if (K.ready) return;
+    K.idle = code_of(STATES, NSTATES, "IDLE");
+    K.armed = code_of(STATES, NSTATES, "ARMED");
+    K.running = code_of(STATES, NSTATES, "RUNNING");
+    K.fault = code_of(STATES, NSTATES, "FAULT");
+    K.e_ok = code_of(ERRS, NERRS, "OK");
+    K.e_unknown_message = code_of(ERRS, NERRS, "UNKNOWN_MESSAGE");
+    K.e_bad_length = code_of(ERRS, NERRS, "BAD_LENGTH");
+    K.e_unknown_param = code_of(ERRS, NERRS, "UNKNOWN_PARAM");
+    K.e_out_of_range = code_of(ERRS, NERRS, "OUT_OF_RANGE");
+    K.e_nan = code_of(ERRS, NERRS, "NOT_A_NUMBER");
+    K.e_busy = code_of(ERRS, NERRS, "BUSY");
+    K.e_params_invalid = code_of(ERRS, NERRS, "PARAMS_INVALID");
+    K.e_eeprom_failed = code_of(ERRS, NERRS, "EEPROM_FAILED");
+    K.f_none = code_of(FAULTS, NFAULTS, "NONE");
+    K.f_stop = code_of(FAULTS, NFAULTS, "STOP_REQUESTED");
+    K.f_overrun = code_of(FAULTS, NFAULTS, "OVERRUN");
+    K.f_limit = code_of(FAULTS, NFAULTS, "LIMIT_SWITCH");
+    K.f_sensor = code_of(FAULTS, NFAULTS, "SENSOR");
+    K.f_cart = code_of(FAULTS, NFAULTS, "CART_LIMIT");
+    K.f_angle = code_of(FAULTS, NFAULTS, "ANGLE_LIMIT");
+    K.f_heartbeat = code_of(FAULTS, NFAULTS, "HEARTBEAT");
+    K.f_estimator = code_of(FAULTS, NFAULTS, "ESTIMATOR");
+    K.f_encoder = code_of(FAULTS, NFAULTS, "ENCODER");
+    K.m_hello = msg_id("HELLO");
+    K.m_get_param = msg_id("GET_PARAM");
+    K.m_set_param = msg_id("SET_PARAM");
+    K.m_save = msg_id("SAVE_PARAMS");
+    K.m_restore = msg_id("RESTORE_DEFAULTS");
+    K.m_arm = msg_id("ARM");
+    K.m_disarm = msg_id("DISARM");
+    K.m_stop = msg_id("STOP");
+    K.m_clear = msg_id("CLEAR_FAULT");
+    K.m_zero = msg_id("ZERO_CART");
+    K.m_heartbeat = msg_id("HEARTBEAT");
+    K.m_telemetry_cfg = msg_id("TELEMETRY_CFG");
+    K.m_get_status = msg_id("GET_STATUS");
+    K.m_hello_info = msg_id("HELLO_INFO");
+    K.m_ack = msg_id("ACK");
+    K.m_nack = msg_id("NACK");
+    K.m_param_value = msg_id("PARAM_VALUE");
+    K.m_telemetry = msg_id("TELEMETRY");
+    K.m_status = msg_id("STATUS");
+    K.motion_states = 0;
+    for (size_t i = 0; i < NSTATES; i++) {
+        const char *n = STATES[i].name;
+        if (strcmp(n, "RUNNING") == 0 || strstr(n, "HOM") || strstr(n, "EXCIT") || strstr(n, "JOG"))
+            K.motion_states |= 1u << (STATES[i].code & 31);
+    }
+    K.ready = true;
+}
+
+/* Payload lengths of board-to-host messages whose .def payload says "see docs" (docs/protocol.md). */
+static int documented_length(const char *name) {
+    if (strcmp(name, "HELLO_INFO") == 0) return 10;
+    if (strcmp(name, "TELEMETRY") == 0) return 42;
+    if (strcmp(name, "STATUS") == 0) return 38;
+    return -1;
+}
+
+/* A payload description of protocol_defs.def, parsed: fixed fields ("id u8, value 4B"), or
+ * "N..M x (fields)" repeated, or "(empty)". Unparseable descriptions give kind UNKNOWN. */
+struct Field {
+    char name[16];
+    uint8_t size;
+};
+struct PayloadSpec {
+    enum { UNKNOWN, FIXED, REPEAT, AT_LEAST } kind = UNKNOWN;
+    int nfields = 0;
+    Field fields[8];
+    int size = 0; /* one element's size */
+    int rep_min = 0, rep_max = 0;
+};
+
+static int type_size(const char *t) {
+    if (!strcmp(t, "u8") || !strcmp(t, "i8")) return 1;
+    if (!strcmp(t, "u16") || !strcmp(t, "i16")) return 2;
+    if (!strcmp(t, "u32") || !strcmp(t, "i32") || !strcmp(t, "f32") || !strcmp(t, "4B")) return 4;
+    return -1;
+}
+
+static bool parse_fields(const char *s, PayloadSpec *ps) {
+    /* comma-separated "name type" pairs */
+    char buf[128];
+    snprintf(buf, sizeof buf, "%s", s);
+    char *save = nullptr;
+    for (char *tok = strtok_r(buf, ",", &save); tok; tok = strtok_r(nullptr, ",", &save)) {
+        char name[32] = {0}, type[16] = {0};
+        if (sscanf(tok, " %31s %15s", name, type) != 2) return false;
+        const int sz = type_size(type);
+        if (sz < 0 || ps->nfields >= 8) return false;
+        snprintf(ps->fields[ps->nfields].name, sizeof ps->fields[0].name, "%s", name);
+        ps->fields[ps->nfields].size = (uint8_t)sz;
+        ps->nfields++;
+        ps->size += sz;
+    }
+    return true;
+}
+
+static PayloadSpec parse_spec(const char *s) {
+    PayloadSpec ps;
+    if (strcmp(s, "(empty)") == 0) {
+        ps.kind = PayloadSpec::FIXED;
+        return ps;
+    }
+    int a = 0, b = 0, consumed = 0;
+    if (sscanf(s, "%d..%d x (%n", &a, &b, &consumed) == 2 && consumed > 0) {
+        char inner[128];
+        snprintf(inner, sizeof inner, "%s", s + consumed);
+        char *close = strchr(inner, ')');
+        if (!close) return ps;
+        *close = 0;
+        if (!parse_fields(inner, &ps)) return PayloadSpec();
+        ps.kind = PayloadSpec::REPEAT;
+        ps.rep_min = a;
+        ps.rep_max = b;
+        return ps;
+    }
+    if (!parse_fields(s, &ps)) return PayloadSpec();
+    ps.kind = PayloadSpec::FIXED;
+    return ps;
+}
+
+/* Whether a payload length fits the spec (true also when the spec is unknown). */
+static bool length_fits(const PayloadSpec &ps, int len) {
+    switch (ps.kind) {
+    case PayloadSpec::FIXED: return len == ps.size;
+    case PayloadSpec::AT_LEAST: return len >= ps.size;
+    case PayloadSpec::REPEAT: return ps.size > 0 && len % ps.size == 0 && len / ps.size >= ps.rep_min && len / ps.size <= ps.rep_max;
+    default: return true;
+    }
+}
+
+static PayloadSpec SPECS[N_MSGS];
+static int ANSWERED_BY[N_MSGS]; /* message id named by "answered by X" in the description, else -1 */
+static int H2B_INDEX[N_MSGS];
+static int N_H2B;
+
+static void init_specs() {
+    static bool done;
+    if (done) return;
+    init_codes();
+    N_H2B = 0;
+    for (size_t i = 0; i < N_MSGS; i++) {
+        SPECS[i] = parse_spec(MSGS[i].payload);
+        if (MSGS[i].dir == DIR_B2H && SPECS[i].kind == PayloadSpec::UNKNOWN) {
+            const int n = documented_length(MSGS[i].name);
+            if (n >= 0) {
+                SPECS[i].kind = PayloadSpec::AT_LEAST; /* fields may be appended */
+                SPECS[i].size = n;
+            }
+        }
+        ANSWERED_BY[i] = -1;
+        const char *a = strstr(MSGS[i].desc, "answered by ");
+        if (a) {
+            char name[32] = {0};
+            if (sscanf(a + 12, "%31[A-Z_0-9]", name) == 1) ANSWERED_BY[i] = msg_id(name);
+        }
+        if (MSGS[i].dir == DIR_H2B) H2B_INDEX[N_H2B++] = (int)i;
+    }
+    done = true;
+}
+
+/* ------------------------------------------------------------------ failure reporting */
+
+static const uint8_t *g_input;
+static size_t g_input_size;
+static unsigned g_op_index;
+static const char *g_op_name = "prelude";
+extern "C" void fuzz_save_input(void); /* standalone driver: writes the reproducer */
+
+[[noreturn]] static void fail(const char *fmt, ...) {
+    va_list ap;
+    va_start(ap, fmt);
+    fprintf(stderr, "\n=== fuzz_core invariant violated (op %u, %s) ===\n", g_op_index, g_op_name);
+    vfprintf(stderr, fmt, ap);
+    fprintf(stderr, "\n");
+    va_end(ap);
+#ifdef FUZZ_STANDALONE
+    fuzz_save_input();
+#endif
+    abort();
+}
+#define CHECK(cond, ...) \
+    do {                 \
+        if (!(cond)) fail(__VA_ARGS__); \
+    } while (0)
+
+/* ------------------------------------------------------------------ reference codec */
+
+static uint16_t ref_crc16(const uint8_t *d, size_t n) {
+    uint16_t crc = 0xFFFF;
+    for (size_t i = 0; i < n; i++) {
+        crc ^= (uint16_t)(d[i] << 8);
+        for (int b = 0; b < 8; b++) crc = (crc & 0x8000) ? (uint16_t)((crc << 1) ^ 0x1021) : (uint16_t)(crc << 1);
+    }
+    return crc;
+}
+
+/* COBS (Cheshire & Baker) of n bytes, written from the description. */
+static size_t ref_cobs_encode(const uint8_t *in, size_t n, uint8_t *out) {
+    size_t code_pos = 0, w = 1;
+    uint8_t code = 1;
+    for (size_t i = 0; i < n; i++) {
+        if (in[i] == 0) {
+            out[code_pos] = code;
+            code_pos = w++;
+            code = 1;
+            continue;
+        }
+        out[w++] = in[i];
+        if (++code == 0xFF && i + 1 < n) {
+            out[code_pos] = code;
+            code_pos = w++;
+            code = 1;
+        }
+    }
+    out[code_pos] = code;
+    return w;
+}
+
+static bool ref_cobs_decode(const uint8_t *in, size_t n, std::vector<uint8_t> *out) {
+    out->clear();
+    size_t i = 0;
+    while (i < n) {
+        const uint8_t code = in[i];
+        if (code == 0 || i + code > n) return false;
+        for (size_t k = 1; k < code; k++) {
+            if (in[i + k] == 0) return false;
+            out->push_back(in[i + k]);
+        }
+        i += code;
+        if (code != 0xFF && i < n) out->push_back(0);
+    }
+    return true;
+}
+
+static std::vector<uint8_t> make_frame(uint8_t type, uint8_t seq, const uint8_t *payload, size_t len) {
+    uint8_t raw[2 + 255 + 2];
+    raw[0] = type;
+    raw[1] = seq;
+    if (len) memcpy(raw + 2, payload, len);
+    const uint16_t crc = ref_crc16(raw, 2 + len);
+    raw[2 + len] = (uint8_t)crc;
+    raw[3 + len] = (uint8_t)(crc >> 8);
+    uint8_t enc[300];
+    const size_t n = ref_cobs_encode(raw, 4 + len, enc);
+    std::vector<uint8_t> f(enc, enc + n);
+    f.push_back(0);
+    return f;
+}
+
+static uint16_t le16(const uint8_t *p) { return (uint16_t)(p[0] | (p[1] << 8)); }
+static uint32_t le32(const uint8_t *p) { return (uint32_t)p[0] | ((uint32_t)p[1] << 8) | ((uint32_t)p[2] << 16) | ((uint32_t)p[3] << 24); }
+static float bits_float(uint32_t u) {
+    float f;
+    memcpy(&f, &u, sizeof f);
+    return f;
+}
+static uint32_t float_bits(float f) {
+    uint32_t u;
+    memcpy(&u, &f, sizeof u);
+    return u;
+}
+
+/* ------------------------------------------------------------------ the model */
+
+typedef std::vector<uint32_t> ParamSet; /* raw wire values in table order */
+
+static ParamSet default_set() {
+    ParamSet s(N_PARAMS);
+    for (size_t i = 0; i < N_PARAMS; i++)
+        s[i] = PARAMS[i].type == HT_F32 ? float_bits(PARAMS[i].def) : (uint32_t)PARAMS[i].def;
+    return s;
+}
+
+static float value_f(const ParamSet &s, uint8_t id) {
+    const int i = param_index(id);
+    if (i < 0) return NAN;
+    return PARAMS[i].type == HT_F32 ? bits_float(s[i]) : (float)s[i];
+}
+
+/* ERR code of one raw value against its row (the docs: finite, inside [min, max]; integers as u32). */
+static int check_raw(const ParamDef &d, uint32_t raw) {
+    if (d.type == HT_F32) {
+        const float v = bits_float(raw);
+        if (!isfinite(v)) return K.e_nan;
+        if (v < d.min || v > d.max) return K.e_out_of_range;
+        return K.e_ok;
+    }
+    if ((float)raw < d.min || (float)raw > d.max) return K.e_out_of_range;
+    return K.e_ok;
+}
+
+/* First failing RULE's index, or -1. */
+static int failing_rule(const ParamSet &s) {
+    for (size_t r = 0; r < N_RULES; r++) {
+        const float l = value_f(s, RULES[r].lhs), rr = value_f(s, RULES[r].rhs);
+        const bool ok = RULES[r].op == HOP_LT ? l < rr : l <= rr;
+        if (!ok) return (int)r;
+    }
+    return -1;
+}
+
+static void check_set_valid(const ParamSet &s, const char *where) {
+    for (size_t i = 0; i < N_PARAMS; i++) {
+        CHECK(check_raw(PARAMS[i], s[i]) == K.e_ok, "%s: parameter %s = 0x%08x outside its range [%g, %g]", where,
+              PARAMS[i].name, s[i], (double)PARAMS[i].min, (double)PARAMS[i].max);
+    }
+    const int r = failing_rule(s);
+    CHECK(r < 0, "%s: parameters break RULE %d (%g vs %g)", where, r, (double)value_f(s, RULES[r].lhs),
+          (double)value_f(s, RULES[r].rhs));
+}
+
+enum ReplyKind { R_ACK, R_NACK, R_NAMED, R_ANY };
+struct Expect {
+    uint8_t seq, cmd;
+    ReplyKind kind;  /* predicted from nacks_sent: ACK/named vs NACK */
+    int named;       /* message id of the named reply, -1 = ACK */
+    int want_error;  /* exact NACK error when predicted, -1 = any */
+    int want_detail; /* exact NACK detail when predicted, -1 = any */
+    int param_id;    /* GET_PARAM: id asked for */
+    uint32_t param_raw;
+    bool param_known;
+    core_snapshot_t snap; /* right after the command: STATUS / HELLO_INFO must match */
+};
+
+struct Model {
+    /* receiver (docs: "What the receiver does with bad input") */
+    std::vector<uint8_t> rxbuf;
+    bool discarding = false;
+    std::deque<uint8_t> hold; /* bytes the board holds back until a reply fits */
+    bool losing = false;
+    uint16_t ok = 0, crc = 0, cobs = 0, ovf = 0, short_ = 0;
+    /* transmit stream */
+    std::vector<uint8_t> txbuf;
+    std::vector<Expect> expect;
+    size_t expect_head = 0;
+    uint8_t decimation = 0;          /* TELEMETRY_CFG; off after boot */
+    uint8_t telemetry_next = 0;      /* seq of the next TELEMETRY frame generated */
+    std::vector<uint64_t> telemetry; /* (seq << 32 | tick) of generated frames not dropped, in order */
+    size_t telemetry_head = 0;
+    uint16_t nacks_seen = 0;
+    int last_value_id = -1; /* the latest PARAM_VALUE */
+    uint32_t last_value = 0;
+    bool drive_on = false;    /* the latest tick's drive enable */
+    bool edges_missed = false; /* an illegal quadrature transition since the latest tick */
+    /* parameters */
+    ParamSet params;
+    bool params_known = false;
+    std::vector<ParamSet> persisted; /* candidate sets a reboot may load */
+    bool persisted_none = true;      /* a reboot may find no valid image */
+    bool persisted_known = true;
+    /* encoder */
+    int prev_ab = -1;
+    int32_t count = 0;
+    uint16_t illegal = 0;
+    int32_t zero = 0;
+    bool zero_request = false;
+    /* supervisor side */
+    uint8_t switches_prev = 0;
+    uint16_t heartbeat_ticks = 0;
+    uint32_t last_frame_tick = 0;
+    bool heartbeat_known = true;
+    int capture = 0;
+    bool capture_known = true;
+    core_snapshot_t snap;
+    core_inputs_t last_in;
+} M;
+
+static void sat_inc(uint16_t *c) {
+    if (*c != 0xFFFF) (*c)++;
+}
+
+static core_snapshot_t snapshot() {
+    core_snapshot_t s;
+    core_get_snapshot(&s);
+    return s;
+}
+
+static void check_monotone(const core_snapshot_t &a, const core_snapshot_t &b) {
+#define MONO(f) CHECK(b.f >= a.f, "counter " #f " went backwards: %u -> %u", (unsigned)a.f, (unsigned)b.f)
+    MONO(tick);
+    MONO(step_us_max);
+    MONO(overruns);
+    MONO(quad_illegal);
+    MONO(rx_ok);
+    MONO(rx_crc_errors);
+    MONO(rx_cobs_errors);
+    MONO(rx_overflows);
+    MONO(rx_too_short);
+    MONO(nacks_sent);
+    MONO(tx_dropped);
+#undef MONO
+}
+
+static bool known_code(const CodeDef *t, size_t n, int c) {
+    for (size_t i = 0; i < n; i++)
+        if (t[i].code == c) return true;
+    return false;
+}
+
+/* Facts that hold in every snapshot. */
+static void check_snapshot(const core_snapshot_t &s) {
+    CHECK(known_code(STATES, NSTATES, s.state), "state %u not in protocol_defs.def", s.state);
+    CHECK(known_code(FAULTS, NFAULTS, s.fault), "fault %u not in protocol_defs.def", s.fault);
+    if (s.state == K.fault) {
+        CHECK(s.fault != K.f_none, "FAULT state without a reason");
+        CHECK(s.fault_mask & (1u << (s.fault - 1)), "fault %u not in fault_mask 0x%04x", s.fault, s.fault_mask);
+    } else {
+        CHECK(s.fault == K.f_none && s.fault_mask == 0, "state %u with fault %u mask 0x%04x", s.state, s.fault,
+              s.fault_mask);
+    }
+    for (int bit = 0; bit < 16; bit++)
+        if (s.fault_mask & (1u << bit)) CHECK(known_code(FAULTS, NFAULTS, bit + 1), "fault_mask bit %d unknown", bit);
+    CHECK(s.rx_ok == M.ok && s.rx_crc_errors == M.crc && s.rx_cobs_errors == M.cobs && s.rx_overflows == M.ovf &&
+              s.rx_too_short == M.short_,
+          "rx counters ok/crc/cobs/overflow/short = %u/%u/%u/%u/%u, the documented receiver says %u/%u/%u/%u/%u",
+          s.rx_ok, s.rx_crc_errors, s.rx_cobs_errors, s.rx_overflows, s.rx_too_short, M.ok, M.crc, M.cobs, M.ovf,
+          M.short_);
+    CHECK(s.quad_illegal == M.illegal, "quad_illegal %u, model %u", s.quad_illegal, M.illegal);
+    CHECK(s.nacks_sent >= M.nacks_seen, "nacks_sent %u but %u NACK frames seen", s.nacks_sent, M.nacks_seen);
+}
+
+/* ------------------------------------------------------------------ transmit side */
+
+static void on_tx_frame(const std::vector<uint8_t> &raw) {
+    CHECK(raw.size() >= 4 && raw.size() <= 68, "transmitted frame of %zu raw bytes", raw.size());
+    const size_t body = raw.size() - 2;
+    CHECK(ref_crc16(raw.data(), body) == le16(&raw[body]), "transmitted frame with a bad CRC");
+    const uint8_t type = raw[0], seq = raw[1];
+    const uint8_t *pl = raw.data() + 2;
+    const int len = (int)body - 2;
+    const MsgDef *m = msg_by_id(type);
+    CHECK(m && m->dir == DIR_B2H, "transmitted frame of type 0x%02x, not a board-to-host message", type);
+    const size_t mi = (size_t)(m - MSGS);
+    CHECK(length_fits(SPECS[mi], len), "%s with a %d-byte payload", m->name, len);
+
+    if (type == K.m_telemetry) {
+        CHECK(M.telemetry_head < M.telemetry.size(), "TELEMETRY (seq %u) the decimation did not ask for", seq);
+        const uint64_t want = M.telemetry[M.telemetry_head++];
+        CHECK(seq == (uint8_t)(want >> 32), "TELEMETRY seq %u, expected %u", seq, (unsigned)(want >> 32));
+        if (len >= 42) {
+            CHECK(le32(pl) == (uint32_t)want, "TELEMETRY of tick %u, expected %u", le32(pl), (uint32_t)want);
+            CHECK(known_code(STATES, NSTATES, pl[31]) && known_code(FAULTS, NFAULTS, pl[32]),
+                  "TELEMETRY with state %u fault %u", pl[31], pl[32]);
+            CHECK(le16(pl + 29) <= 4095, "TELEMETRY dac_code %u", le16(pl + 29));
+        }
+        return;
+    }
+    CHECK(M.expect_head < M.expect.size(), "%s (seq %u) that answers nothing", m->name, seq);
+    const Expect e = M.expect[M.expect_head++];
+    CHECK(seq == e.seq, "reply %s has seq %u, the command had %u", m->name, seq, e.seq);
+    if (type == K.m_nack) {
+        M.nacks_seen++;
+        CHECK(e.kind == R_NACK || e.kind == R_ANY, "NACK to 0x%02x, but nacks_sent did not count one", e.cmd);
+        CHECK(pl[0] == e.cmd, "NACK names command 0x%02x, sent 0x%02x", pl[0], e.cmd);
+        CHECK(pl[1] != K.e_ok && known_code(ERRS, NERRS, pl[1]), "NACK with error %u", pl[1]);
+        if (e.want_error >= 0)
+            CHECK(pl[1] == e.want_error, "NACK to 0x%02x with error %u, expected %d (detail %u)", e.cmd, pl[1],
+                  e.want_error, pl[2]);
+        if (e.want_detail >= 0) CHECK(pl[2] == e.want_detail, "NACK detail %u, expected %d", pl[2], e.want_detail);
+        return;
+    }
+    CHECK(e.kind != R_NACK, "%s to 0x%02x, but nacks_sent counted a NACK", m->name, e.cmd);
+    CHECK(e.want_error < 0 || e.want_error == K.e_ok, "%s to 0x%02x, expected NACK error %d", m->name, e.cmd,
+          e.want_error);
+    if (type == K.m_ack) {
+        CHECK(e.named < 0, "ACK to 0x%02x, which is answered by a named reply", e.cmd);
+        CHECK(pl[0] == e.cmd, "ACK names command 0x%02x, sent 0x%02x", pl[0], e.cmd);
+        return;
+    }
+    CHECK(type == e.named, "%s answers 0x%02x", m->name, e.cmd);
+    if (type == K.m_param_value) {
+        const int i = param_index(pl[0]);
+        CHECK(i >= 0 && pl[0] == e.param_id, "PARAM_VALUE for id %u, asked %d", pl[0], e.param_id);
+        CHECK(pl[1] == PARAMS[i].type, "PARAM_VALUE type %u for %s", pl[1], PARAMS[i].name);
+        M.last_value_id = pl[0];
+        M.last_value = le32(pl + 2);
+        if (e.param_known)
+            CHECK(le32(pl + 2) == e.param_raw, "%s reads 0x%08x, it was set to 0x%08x", PARAMS[i].name, le32(pl + 2),
+                  e.param_raw);
+    } else if (type == K.m_hello_info && len >= 10) {
+        CHECK(pl[0] == CORE_PROTOCOL_VERSION && pl[1] == CORE_FW_VERSION_MAJOR && pl[2] == CORE_FW_VERSION_MINOR &&
+                  pl[3] == CORE_FW_VERSION_PATCH,
+              "HELLO_INFO versions");
+        CHECK(le16(pl + 4) == core_param_table_hash() && pl[6] == N_PARAMS, "HELLO_INFO hash/count");
+        CHECK(pl[8] == e.snap.state && pl[9] == e.snap.fault, "HELLO_INFO state/fault %u/%u, snapshot %u/%u", pl[8],
+              pl[9], e.snap.state, e.snap.fault);
+    } else if (type == K.m_status && len >= 38) {
+        const core_snapshot_t &s = e.snap;
+        CHECK(pl[0] == s.state && pl[1] == s.fault && le16(pl + 2) == s.fault_mask, "STATUS state/fault");
+        CHECK(le32(pl + 5) == s.tick, "STATUS tick");
+        CHECK(le16(pl + 12) == s.rx_ok && le16(pl + 14) == s.rx_crc_errors && le16(pl + 16) == s.rx_cobs_errors &&
+                  le16(pl + 18) == s.rx_overflows && le16(pl + 20) == s.rx_too_short,
+              "STATUS rx counters");
+        CHECK(le16(pl + 22) == s.nacks_sent && le16(pl + 24) == s.tx_dropped && le16(pl + 26) == s.quad_illegal &&
+                  le16(pl + 28) == s.overruns,
+              "STATUS counters");
+        CHECK((int32_t)le32(pl + 34) == s.quad_count, "STATUS quad_count");
+    }
+}
+
+static void tx_bytes(const uint8_t *b, size_t n) {
+    for (size_t i = 0; i < n; i++) {
+        if (b[i] != 0) {
+            M.txbuf.push_back(b[i]);
+            CHECK(M.txbuf.size() <= 69, "transmitted more than 69 bytes without a delimiter");
+            continue;
+        }
+        CHECK(!M.txbuf.empty(), "empty frame (0x00 0x00) on the transmit side");
+        static std::vector<uint8_t> raw;
+        CHECK(ref_cobs_decode(M.txbuf.data(), M.txbuf.size(), &raw), "transmitted frame is not valid COBS");
+        M.txbuf.clear();
+        on_tx_frame(raw);
+    }
+}
+
+/* ------------------------------------------------------------------ receive side */
+
+static int32_t g_cut_budget = -1; /* a power cut is armed for this SAVE_PARAMS */
+static uint32_t g_cut_writes0;
+
+static bool busy_state(int st) { return st == K.armed || st == K.running; }
+static bool known_state(int st) { return st == K.idle || st == K.armed || st == K.running || st == K.fault; }
+
+/* Predicts SET_PARAM's answer from the model: ERR code and detail. */
+static void predict_set(const uint8_t *pl, size_t len, int state, int *err, int *detail, ParamSet *out) {
+    *err = K.e_ok;
+    *detail = 0;
+    *out = M.params;
+    const PayloadSpec &ps = SPECS[msg_by_id((uint8_t)K.m_set_param) - MSGS];
+    if (!length_fits(ps, (int)len)) {
+        *err = K.e_bad_length;
+        return;
+    }
+    for (size_t off = 0; off + 5 <= len; off += 5) {
+        const uint8_t id = pl[off];
+        const int i = param_index(id);
+        *detail = id;
+        if (i < 0) {
+            *err = K.e_unknown_param;
+            return;
+        }
+        const uint32_t raw = le32(pl + off + 1);
+        const int c = check_raw(PARAMS[i], raw);
+        if (c != K.e_ok) {
+            *err = c;
+            return;
+        }
+        if (busy_state(state) && !(PARAMS[i].flags & 1u)) {
+            *err = K.e_busy;
+            return;
+        }
+        (*out)[i] = raw;
+    }
+    const int r = failing_rule(*out);
+    if (r >= 0) {
+        *err = K.e_params_invalid;
+        *detail = RULES[r].blame;
+        return;
+    }
+    *detail = 0;
+}
+
+/* A valid frame the documented receiver delivered: check the core's handling of it. */
+static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len, const core_snapshot_t &s0,
+                        const core_snapshot_t &s1) {
+    const MsgDef *m = msg_by_id(type);
+    const bool command = m && m->dir == DIR_H2B;
+    const int nacked = s1.nacks_sent - s0.nacks_sent;
+    const bool saturated = s0.nacks_sent == 0xFFFF;
+    if (!saturated) CHECK(nacked == 0 || nacked == 1, "one frame, %d NACKs", nacked);
+    M.last_frame_tick = s1.tick;
+    const bool accepted = saturated ? false : nacked == 0;
+    const size_t mi = m ? (size_t)(m - MSGS) : 0;
+    const bool length_ok = m ? length_fits(SPECS[mi], (int)len) : false;
+
+    Expect e;
+    memset(&e, 0, sizeof e);
+    e.seq = seq;
+    e.cmd = type;
+    e.kind = saturated ? R_ANY : (accepted ? R_ACK : R_NACK);
+    e.named = command ? ANSWERED_BY[mi] : -1;
+    e.want_error = -1;
+    e.want_detail = -1;
+    e.param_id = -1;
+    e.snap = s1;
+
+    if (!command) {
+        CHECK(saturated || !accepted, "type 0x%02x is no command, but it was not NACKed", type);
+        e.want_error = K.e_unknown_message;
+        e.want_detail = 0;
+    } else if (!length_ok) {
+        CHECK(saturated || !accepted, "%s with a %zu-byte payload was not NACKed", m->name, len);
+        e.want_error = K.e_bad_length;
+    }
+
+    /* State: a change needs an accepted command, or is a fault latched with its reason. */
+    const int st0 = s0.state, st1 = s1.state;
+    if (st1 != st0 && st1 != K.fault) {
+        CHECK(command && accepted, "state %u -> %u on a refused or unknown command 0x%02x", st0, st1, type);
+    }
+    if (command && length_ok) {
+        if (type == K.m_stop) {
+            CHECK(accepted && st1 == K.fault && (s1.fault_mask & (1u << (K.f_stop - 1))),
+                  "STOP: state %u mask 0x%04x", st1, s1.fault_mask);
+            if (st0 != K.fault) CHECK(s1.fault == K.f_stop, "STOP latched reason %u", s1.fault);
+        } else if (type == K.m_arm) {
+            if (accepted) CHECK(st0 == K.idle && st1 == K.armed, "ARM accepted: %u -> %u", st0, st1);
+            else CHECK(st1 == st0, "ARM refused but state %u -> %u", st0, st1);
+            if (st0 != K.idle && known_state(st0)) CHECK(!accepted, "ARM accepted in state %u", st0);
+        } else if (type == K.m_disarm) {
+            if (accepted) CHECK(st0 != K.fault && st1 == K.idle, "DISARM accepted: %u -> %u", st0, st1);
+            if (st0 == K.fault) CHECK(!accepted && st1 == st0, "DISARM in FAULT");
+        } else if (type == K.m_clear) {
+            if (accepted) CHECK(st0 == K.fault && st1 == K.idle, "CLEAR_FAULT accepted: %u -> %u", st0, st1);
+            else CHECK(st1 == st0, "CLEAR_FAULT refused but state %u -> %u", st0, st1);
+            if (st0 != K.fault && known_state(st0)) CHECK(!accepted, "CLEAR_FAULT accepted in state %u", st0);
+        } else if (type == K.m_hello || type == K.m_get_param || type == K.m_set_param || type == K.m_save ||
+                   type == K.m_restore || type == K.m_zero || type == K.m_heartbeat || type == K.m_telemetry_cfg ||
+                   type == K.m_get_status) {
+            CHECK(st1 == st0, "%s changed the state %u -> %u", m->name, st0, st1);
+        }
+        if (type == K.m_save && M.drive_on && !busy_state(st0)) {
+            CHECK(!accepted, "SAVE_PARAMS accepted while a jog drives");
+            e.want_error = K.e_busy;
+        }
+        if ((type == K.m_save || type == K.m_restore || type == K.m_zero) && busy_state(st0)) {
+            CHECK(!accepted, "%s accepted while ARMED/RUNNING", m->name);
+            e.want_error = K.e_busy;
+        }
+        if (type == K.m_arm && accepted) {
+            /* sensors of the latest tick were valid and the set passes its rules */
+            CHECK(M.params_known ? failing_rule(M.params) < 0 : true, "ARM accepted with a set breaking a RULE");
+            M.capture = 0;
+            M.capture_known = true;
+        }
+        if (type == K.m_zero && accepted) M.zero_request = true;
+        if (type == K.m_telemetry_cfg && accepted && len == 1) M.decimation = pl[0];
+        if (type == K.m_heartbeat && accepted && len == 2) {
+            const uint16_t ms = le16(pl);
+            M.heartbeat_ticks = (uint16_t)((ms + 9u) / 10u);
+            M.heartbeat_known = true;
+        }
+    }
+
+    /* Parameters: SET_PARAM is predicted exactly, all or none. */
+    if (command && type == K.m_set_param && M.params_known && known_state(st0)) {
+        int err, detail;
+        ParamSet next;
+        predict_set(pl, len, st0, &err, &detail, &next);
+        if (!saturated) {
+            CHECK(accepted == (err == K.e_ok), "SET_PARAM %s, the docs say %s (error %d, detail %d)",
+                  accepted ? "accepted" : "refused", err == K.e_ok ? "accept" : "refuse", err, detail);
+        }
+        e.want_error = err;
+        if (err != K.e_ok && err != K.e_bad_length && err != K.e_params_invalid) e.want_detail = detail;
+        if (err == K.e_params_invalid) e.want_detail = detail; /* first failing RULE, table order */
+        if (err == K.e_ok) M.params = next;
+    } else if (command && type == K.m_set_param) {
+        if (accepted) M.params_known = false;
+    } else if (command && type == K.m_restore && accepted) {
+        M.params = default_set();
+        M.params_known = true;
+    } else if (command && type == K.m_save && length_ok) {
+        const bool power_lasted =
+            g_cut_budget < 0 || hal_native_eeprom_writes() - g_cut_writes0 < (uint32_t)g_cut_budget;
+        if (!busy_state(st0) && !M.drive_on && known_state(st0) && !saturated) {
+            if (power_lasted) CHECK(accepted, "SAVE_PARAMS refused although the power lasted");
+            else if (!accepted) e.want_error = K.e_eeprom_failed;
+        }
+        if (accepted) {
+            M.persisted.clear();
+            M.persisted_none = false;
+            M.persisted_known = M.params_known;
+            if (M.params_known) M.persisted.push_back(M.params);
+        } else if (!busy_state(st0) && !M.drive_on) {
+            /* the write failed part-way: a reboot may find the old image or the new one */
+            if (M.params_known && M.persisted.size() < 16) M.persisted.push_back(M.params);
+            else M.persisted_known = false;
+        }
+    } else if (command && accepted && (int)type != K.m_get_param && (int)type != K.m_hello &&
+               (int)type != K.m_get_status && (int)type != K.m_arm && (int)type != K.m_disarm &&
+               (int)type != K.m_stop && (int)type != K.m_clear && (int)type != K.m_zero &&
+               (int)type != K.m_heartbeat && (int)type != K.m_telemetry_cfg) {
+        M.params_known = false; /* a message this harness does not know: read the set back */
+    }
+    if (command && type == K.m_get_param && length_ok && len == 1) {
+        e.param_id = pl[0];
+        const int i = param_index(pl[0]);
+        if (i < 0) {
+            CHECK(saturated || !accepted, "GET_PARAM of unknown id %u accepted", pl[0]);
+            e.want_error = K.e_unknown_param;
+            e.want_detail = pl[0];
+        } else if (M.params_known) {
+            e.param_known = true;
+            e.param_raw = M.params[i];
+        }
+    }
+    M.expect.push_back(e);
+}
+
+/* The documented link layer: one byte into the receiver. True when it completed a valid frame. */
+static bool recv_byte(uint8_t byte, std::vector<uint8_t> *raw) {
+    if (byte == 0) {
+        bool valid = false;
+        if (M.discarding) {
+            M.discarding = false;
+        } else if (!M.rxbuf.empty()) {
+            if (!ref_cobs_decode(M.rxbuf.data(), M.rxbuf.size(), raw)) sat_inc(&M.cobs);
+            else if (raw->size() < 4) sat_inc(&M.short_);
+            else if (ref_crc16(raw->data(), raw->size() - 2) != le16(&(*raw)[raw->size() - 2])) sat_inc(&M.crc);
+            else {
+                sat_inc(&M.ok);
+                valid = true;
+            }
+        }
+        M.rxbuf.clear();
+        return valid;
+    }
+    if (M.discarding) return false;
+    if (M.rxbuf.size() >= 69) {
+        sat_inc(&M.ovf);
+        M.discarding = true;
+        M.rxbuf.clear();
+        return false;
+    }
+    M.rxbuf.push_back(byte);
+    return false;
+}
+
+/* docs "Frames are answered in order": a frame is taken only when the transmit buffer (256 bytes) has
+ * room for the largest frame; until then the bytes that follow are held, up to 128, and bytes beyond
+ * are lost, counted once per run in rx_overflows. The largest frame: COBS of 68 raw bytes (69) and
+ * its delimiter = 70 bytes. */
+static const size_t TX_BUFFER = 256, LARGEST_FRAME = 70, RX_HOLD = 128;
+
+static bool hold_offer(uint8_t b, size_t tx_free, std::vector<uint8_t> *raw) {
+    if (M.hold.empty() && (b != 0 || tx_free >= LARGEST_FRAME)) return recv_byte(b, raw);
+    if (M.hold.size() < RX_HOLD) {
+        M.hold.push_back(b);
+        M.losing = false;
+    } else if (!M.losing) {
+        M.losing = true;
+        sat_inc(&M.ovf);
+    }
+    return false;
+}
+
+static void after_rx_call(const core_snapshot_t &s0, const core_snapshot_t &s1, int frames,
+                          const std::vector<uint8_t> &raw) {
+    check_monotone(s0, s1);
+    check_snapshot(s1);
+    CHECK(s1.tick == s0.tick, "receiving advanced the tick");
+    CHECK(s1.tx_dropped == s0.tx_dropped, "a reply was dropped (tx_dropped %u -> %u)", s0.tx_dropped, s1.tx_dropped);
+    if (frames == 1) {
+        on_rx_frame(raw[0], raw[1], raw.data() + 2, raw.size() - 4, s0, s1);
+    } else {
+        CHECK(s1.state == s0.state || s1.state == K.fault, "state %u -> %u without a valid frame", s0.state, s1.state);
+        CHECK(s1.nacks_sent == s0.nacks_sent, "a NACK to no valid frame");
+    }
+    M.snap = s1;
+}
+
+/* One core_rx call: bytes with at most one delimiter, at the end, so at most one frame is taken. */
+static void rx_chunk(const uint8_t *b, size_t n) {
+    const core_snapshot_t s0 = snapshot();
+    const size_t tx_free = TX_BUFFER - core_tx_pending();
+    core_rx(b, (uint16_t)n);
+    const core_snapshot_t s1 = snapshot();
+    static std::vector<uint8_t> raw;
+    raw.clear();
+    int frames = 0;
+    for (size_t i = 0; i < n; i++)
+        if (hold_offer(b[i], tx_free, &raw)) frames++;
+    after_rx_call(s0, s1, frames, raw);
+}
+
+static void rx_bytes(const uint8_t *b, size_t n) {
+    size_t start = 0;
+    for (size_t i = 0; i < n; i++) {
+        if (b[i] == 0) {
+            rx_chunk(b + start, i + 1 - start);
+            start = i + 1;
+        }
+    }
+    if (start < n) rx_chunk(b + start, n - start);
+}
+
+static void send_frame(uint8_t type, uint8_t seq, const uint8_t *payload, size_t len) {
+    const std::vector<uint8_t> f = make_frame(type, seq, payload, len);
+    rx_bytes(f.data(), f.size());
+}
+
+/* One core_tx_read call. Reading frees room, so held frames are taken ("as the host reads"). */
+static uint16_t tx_read_call(uint16_t max) {
+    uint8_t buf[512];
+    if (max > sizeof buf) max = (uint16_t)sizeof buf;
+    const core_snapshot_t s0 = snapshot();
+    const uint16_t before = core_tx_pending();
+    const uint16_t n = core_tx_read(buf, max);
+    const uint16_t after = core_tx_pending();
+    const core_snapshot_t s1 = snapshot();
+    CHECK(n <= max && n <= before, "core_tx_read gave %u bytes of %u pending (max %u)", n, before, max);
+    CHECK(n == max || n == before, "core_tx_read gave %u bytes, %u pending, max %u", n, before, max);
+    tx_bytes(buf, n); /* these were queued before anything this read lets in */
+    size_t tx_free = TX_BUFFER - (before - n);
+    static std::vector<uint8_t> raw, first;
+    raw.clear();
+    first.clear();
+    int frames = 0;
+    while (!M.hold.empty()) {
+        const uint8_t b = M.hold.front();
+        if (b == 0 && tx_free < LARGEST_FRAME) break;
+        M.hold.pop_front();
+        if (recv_byte(b, &raw)) {
+            if (++frames == 1) first = raw;
+            tx_free = TX_BUFFER - after; /* its reply is in the buffer now */
+        }
+    }
+    CHECK(frames <= 1, "one read let %d frames in, with room for one reply", frames);
+    if (frames == 0) CHECK(after == before - n, "tx_pending %u after reading %u of %u", after, n, before);
+    else CHECK(after > before - n, "a frame taken on reading, but no reply queued");
+    after_rx_call(s0, s1, frames, first);
+    return n;
+}
+
+/* Reads up to max bytes: in steps that let at most one held frame in, so each is checked alone. */
+static void drain(uint16_t max) {
+    uint16_t left = max;
+    while (left > 0 && core_tx_pending() > 0) {
+        const size_t tx_free = TX_BUFFER - core_tx_pending();
+        uint16_t step = left;
+        if (!M.hold.empty() && tx_free < LARGEST_FRAME) step = (uint16_t)std::min<size_t>(left, LARGEST_FRAME - tx_free);
+        const uint16_t n = tx_read_call(step);
+        if (n == 0) break;
+        left = (uint16_t)(left - n);
+    }
+}
+
+static void drain_all() {
+    while (core_tx_pending() > 0) drain(512);
+    CHECK(M.hold.empty(), "%zu received bytes still held with the transmit buffer empty", M.hold.size());
+    CHECK(M.txbuf.empty(), "the transmit buffer ended inside a frame");
+    CHECK(M.expect_head == M.expect.size(), "%zu commands got no reply", M.expect.size() - M.expect_head);
+    CHECK(M.telemetry_head == M.telemetry.size(), "%zu TELEMETRY frames due were neither sent nor dropped",
+          M.telemetry.size() - M.telemetry_head);
+    const core_snapshot_t s = snapshot();
+    if (s.nacks_sent != 0xFFFF) CHECK(s.nacks_sent == M.nacks_seen, "nacks_sent %u, NACK frames sent %u", s.nacks_sent, M.nacks_seen);
+    M.expect.clear();
+    M.expect_head = 0;
+    M.telemetry.clear();
+    M.telemetry_head = 0;
+}
+
+/* Reads every parameter back (draining first so the replies fit) and checks the set. */
+static void read_back(const char *where) {
+    const uint8_t delimiter = 0;
+    rx_bytes(&delimiter, 1); /* whatever the line held ends here */
+    drain_all();
+    ParamSet got(N_PARAMS);
+    for (size_t i = 0; i < N_PARAMS; i++) {
+        const uint8_t id = PARAMS[i].id;
+        M.last_value_id = -1;
+        send_frame((uint8_t)K.m_get_param, (uint8_t)(0xA0 + i), &id, 1);
+        drain_all();
+        CHECK(M.last_value_id == id, "GET_PARAM %s: no PARAM_VALUE", PARAMS[i].name);
+        got[i] = M.last_value;
+    }
+    check_set_valid(got, where);
+    M.params = got;
+    M.params_known = true;
+}
+
+/* ------------------------------------------------------------------ ticks and outputs */
+
+static uint8_t gray_of(uint8_t code) { return (uint8_t)(code ^ (code >> 1)); }
+static uint8_t binary_of(uint8_t g) {
+    uint8_t b = 0;
+    for (int bit = 7; bit >= 0; bit--) {
+        const uint8_t above = (uint8_t)((b >> (bit + 1)) & 1u);
+        b = (uint8_t)(b | ((((g >> bit) & 1u) ^ above) << bit));
+    }
+    return b;
+}
+
+static float pf(int id) { return value_f(M.params, (uint8_t)id); }
+
+static void do_tick(const core_inputs_t &in) {
+    const core_snapshot_t s0 = snapshot();
+    core_outputs_t out;
+    memset(&out, 0xA5, sizeof out);
+    const uint16_t pending0 = core_tx_pending();
+    core_tick(&in, &out);
+    const uint16_t pending1 = core_tx_pending();
+    const core_snapshot_t s1 = snapshot();
+    const bool edges_missed = M.edges_missed;
+    M.edges_missed = false;
+    check_monotone(s0, s1);
+    check_snapshot(s1);
+    CHECK(s1.tick == s0.tick + 1, "tick %u -> %u", s0.tick, s1.tick);
+    CHECK(s1.step_us == in.last_step_us, "step_us");
+    CHECK(s1.overruns == s0.overruns + (in.overrun && s0.overruns != 0xFFFF ? 1 : 0), "overruns");
+    CHECK(s1.rx_ok == s0.rx_ok && s1.nacks_sent == s0.nacks_sent, "a tick answered a frame");
+    {
+        const bool due = M.decimation != 0 && s1.tick % M.decimation == 0;
+        const int dropped = s1.tx_dropped - s0.tx_dropped;
+        CHECK(dropped == 0 || (due && dropped == 1) || s0.tx_dropped == 0xFFFF, "a tick dropped %d frames", dropped);
+        /* "Telemetry gives way": queued only when it leaves room for the largest reply */
+        if (due && !dropped) {
+            CHECK(pending1 > pending0, "TELEMETRY due, neither queued nor dropped");
+            CHECK(TX_BUFFER - pending1 >= LARGEST_FRAME, "TELEMETRY queued leaving %zu bytes free",
+                  TX_BUFFER - pending1);
+        }
+        if (dropped) CHECK(TX_BUFFER - pending0 < 2 * LARGEST_FRAME, "TELEMETRY dropped with %zu bytes free",
+                           TX_BUFFER - pending0);
+        if (!due) CHECK(pending1 == pending0, "a tick queued %u bytes with no TELEMETRY due", pending1 - pending0);
+        if (due) {
+            if (!dropped) M.telemetry.push_back((uint64_t)M.telemetry_next << 32 | s1.tick);
+            M.telemetry_next++;
+        }
+    }
+    CHECK(s1.quad_count == M.count, "quad_count %d, model %d", s1.quad_count, M.count);
+    CHECK(out.dac_code <= 4095 && out.dac_word == (0x3000 | out.dac_code), "DAC word 0x%04x code %u", out.dac_word,
+          out.dac_code);
+    CHECK(out.drive_enable <= 1 && out.direction <= 1, "output levels %u %u", out.drive_enable, out.direction);
+
+    /* the model's view of this tick's inputs */
+    if (M.zero_request) {
+        M.zero = M.count;
+        M.zero_request = false;
+    }
+    const uint8_t pressed = (uint8_t)(in.switches & ~M.switches_prev);
+    M.switches_prev = in.switches;
+    const int st0 = s0.state, st1 = s1.state;
+    const bool stop = in.switches & CORE_IN_BTN_STOP;
+    const bool lneg = in.switches & CORE_IN_LIMIT_NEG, lpos = in.switches & CORE_IN_LIMIT_POS;
+    const bool jneg = in.switches & CORE_IN_BTN_JOG_NEG, jpos = in.switches & CORE_IN_BTN_JOG_POS;
+    bool predicted = false;
+
+    if (M.params_known) {
+        const uint8_t code = binary_of(in.gray_port);
+        const bool sensor_ok = code >= pf(HP_gray_min_code) && code <= pf(HP_gray_max_code);
+        float theta = ((float)code - pf(HP_theta_zero_code)) * pf(HP_theta_rad_per_count);
+        if (pf(HP_theta_invert) != 0.0f) theta = -theta;
+        float x = (float)(M.count - M.zero) * pf(HP_x_m_per_count);
+        if (pf(HP_x_invert) != 0.0f) x = -x;
+        const bool cart_out = fabsf(x) > pf(HP_cart_soft_limit);
+        const bool silent = M.heartbeat_known && M.heartbeat_ticks != 0 &&
+                            (uint32_t)(s1.tick - M.last_frame_tick) > M.heartbeat_ticks;
+        CHECK(s1.sensor_ok == sensor_ok, "sensor_ok %u for code %u", s1.sensor_ok, code);
+
+        if (known_state(st0) && M.heartbeat_known) {
+            /* docs "Supervisor": panel press, stop, faults while ARMED/RUNNING in order, capture */
+            predicted = true;
+            int st = st0, reason = K.f_none;
+            if (pressed & CORE_IN_BTN_ARM) {
+                if (st == K.idle && sensor_ok && !lneg && !lpos && !stop && !cart_out && failing_rule(M.params) < 0) {
+                    st = K.armed;
+                    M.capture = 0;
+                    M.capture_known = true;
+                } else if (st == K.fault && sensor_ok && !lneg && !lpos && !stop) {
+                    st = K.idle;
+                }
+            }
+            if ((pressed & CORE_IN_BTN_ZERO) && (st == K.idle || st == K.fault)) M.zero_request = true;
+            if (stop) {
+                if (st != K.fault) reason = K.f_stop;
+                st = K.fault;
+            }
+            if (st == K.armed || st == K.running) {
+                int want = K.f_none;
+                if (in.overrun) want = K.f_overrun;
+                else if (lneg || lpos) want = K.f_limit;
+                else if (!sensor_ok) want = K.f_sensor;
+                else if (edges_missed && K.f_encoder >= 0) want = K.f_encoder;
+                else if (cart_out) want = K.f_cart;
+                else if (st == K.running && fabsf(theta) > pf(HP_angle_limit)) want = K.f_angle;
+                else if (silent) want = K.f_heartbeat;
+                if (want != K.f_none) {
+                    st = K.fault;
+                    reason = want;
+                }
+            }
+            if (st == K.armed) {
+                M.capture = fabsf(theta) <= pf(HP_capture_window) ? M.capture + 1 : 0;
+                if (M.capture_known && M.capture >= (int)pf(HP_capture_ticks)) {
+                    st = K.running;
+                    M.capture = 0;
+                }
+            }
+            if (st == K.running && st1 == K.fault && s1.fault == K.f_estimator) {
+                /* a diverged estimate latched ESTIMATOR with the drive off: allowed */
+            } else if (st0 == K.armed && !M.capture_known) {
+                CHECK(st1 == st || (st == K.armed && st1 == K.running), "ARMED -> %u, expected %d", st1, st);
+            } else {
+                CHECK(st1 == st, "tick: state %u -> %u, the documented supervisor says %d (switches 0x%02x, code %u, "
+                      "x %g, theta %g)", st0, st1, st, in.switches, code, (double)x, (double)theta);
+                if (reason != K.f_none)
+                    CHECK(s1.fault == reason, "tick: fault %u latched, the documented order gives %d", s1.fault, reason);
+                else if (st0 == K.fault && st == K.fault)
+                    CHECK(s1.fault == s0.fault, "the first fault reason changed %u -> %u", s0.fault, s1.fault);
+            }
+            if (st1 == K.running && st0 == K.armed) M.capture_known = true;
+        }
+        /* drive and jog */
+        const bool jog_side_ok = st1 == K.idle && jneg != jpos &&
+                                 ((jpos && !lpos && x < pf(HP_cart_soft_limit)) ||
+                                  (jneg && !lneg && x > -pf(HP_cart_soft_limit)));
+        if (st1 == K.idle) {
+            CHECK(out.drive_enable == (jog_side_ok ? 1 : 0), "IDLE: drive %u, jog %d (x %g)", out.drive_enable,
+                  jog_side_ok, (double)x);
+            if (jog_side_ok) {
+                CHECK(out.dac_code == (uint16_t)pf(HP_jog_dac_code), "jog DAC code %u", out.dac_code);
+                const uint8_t dir = (uint8_t)((jpos ? 1 : 0) ^ (pf(HP_dir_invert) != 0.0f ? 1 : 0));
+                CHECK(out.direction == dir, "jog direction %u", out.direction);
+            }
+        }
+        if (st1 == K.running) {
+            const float umax = pf(HP_u_max), ufs = pf(HP_u_full_scale);
+            const float half_lsb = ufs / (2.0f * 4095.0f);
+            CHECK(isfinite(s1.u) && fabsf(s1.u) <= umax + half_lsb * 1.0001f, "|u| = %g > u_max %g (+ half LSB)",
+                  (double)s1.u, (double)umax);
+            CHECK(out.drive_enable == 1, "RUNNING with the drive off");
+            const float applied = (float)out.dac_code * ufs / 4095.0f;
+            CHECK(fabsf(fabsf(s1.u) - applied) <= 1e-4f * ufs, "u %g but DAC code %u gives %g", (double)s1.u,
+                  out.dac_code, (double)applied);
+            if (out.dac_code == 0) CHECK(out.direction == 0 && s1.u == 0.0f, "code 0 with direction/u");
+            else
+                CHECK(out.direction == (uint8_t)((s1.u > 0.0f ? 1 : 0) ^ (pf(HP_dir_invert) != 0.0f ? 1 : 0)),
+                      "direction %u for u %g", out.direction, (double)s1.u);
+        }
+    }
+    if (!predicted) {
+        if (st0 == K.armed) M.capture_known = false;
+        if ((pressed & CORE_IN_BTN_ZERO) && (st1 == K.idle || st1 == K.fault)) M.zero_request = true;
+        /* state changes on a tick: a fault with its reason, the capture, a panel press, a procedure ending */
+        if (st1 != st0) {
+            bool ok = st1 == K.fault;
+            if (st0 == K.armed && st1 == K.running) ok = true;
+            if (st0 == K.idle && (st1 == K.armed || st1 == K.running) && (pressed & CORE_IN_BTN_ARM)) ok = true;
+            if (st0 == K.fault && st1 == K.idle && (pressed & CORE_IN_BTN_ARM)) ok = true;
+            if (!known_state(st0) && st1 == K.idle) ok = true;
+            CHECK(ok, "state %u -> %u on a tick (switches 0x%02x, pressed 0x%02x)", st0, st1, in.switches, pressed);
+        }
+    }
+    /* drive off outside the states that move the cart */
+    const bool motion_state = st1 >= 0 && st1 < 32 && (K.motion_states & (1u << st1));
+    if (!motion_state && st1 != K.idle) {
+        CHECK(out.drive_enable == 0 && out.dac_code == 0 && out.direction == 0, "state %u: drive %u code %u dir %u",
+              st1, out.drive_enable, out.dac_code, out.direction);
+        CHECK(s1.u == 0.0f, "u %g outside RUNNING", (double)s1.u);
+    }
+    if (st1 == K.idle && !(jneg != jpos)) CHECK(out.drive_enable == 0 && out.dac_code == 0, "IDLE drive on, no jog");
+    if (known_state(st1)) {
+        CHECK(((out.lamps & CORE_LAMP_FAULT) != 0) == (st1 == K.fault), "FAULT lamp");
+        CHECK(((out.lamps & CORE_LAMP_RUNNING) != 0) == (st1 == K.running), "RUNNING lamp");
+        CHECK(((out.lamps & CORE_LAMP_ARMED) != 0) == (st1 == K.armed), "ARMED lamp");
+    }
+    if (st1 == K.fault && st0 != K.fault && s1.fault == K.f_estimator)
+        CHECK(st0 == K.running || st0 == K.armed || st0 == K.idle, "ESTIMATOR latched from state %u", st0);
+    M.drive_on = out.drive_enable != 0;
+    M.last_in = in;
+    M.snap = s1;
+}
+
+/* ------------------------------------------------------------------ encoder */
+
+static void quad_edge(uint8_t ab) {
+    ab &= 3u;
+    core_quad_edge(ab);
+    static const int8_t table[16] = {0, +1, -1, 9, -1, 0, 9, +1, +1, 9, 0, -1, 9, -1, +1, 0};
+    if (M.prev_ab < 0) {
+        M.prev_ab = ab;
+        return;
+    }
+    /* x4 decoding, forward (+x) = 00 -> 01 -> 11 -> 10 (docs/wiring.md); both bits at once = missed edge */
+    const int8_t step = table[(M.prev_ab << 2) | ab];
+    M.prev_ab = ab;
+    if (step == 9) {
+        sat_inc(&M.illegal);
+        M.edges_missed = true;
+    }
+    else M.count += step;
+}
+
+/* ------------------------------------------------------------------ boot and power */
+
+static void boot(uint8_t flags) {
+    hal_native_eeprom_set_write_budget(-1);
+    M.params_known = false;
+    core_init(flags);
+    /* tx buffer and partial frames are gone with the power */
+    M.txbuf.clear();
+    M.expect.clear();
+    M.expect_head = 0;
+    M.rxbuf.clear();
+    M.discarding = false;
+    M.hold.clear();
+    M.losing = false;
+    M.drive_on = false;
+    M.edges_missed = false;
+    M.last_value_id = -1;
+    M.ok = M.crc = M.cobs = M.ovf = M.short_ = 0;
+    M.decimation = 0;
+    M.telemetry_next = 0;
+    M.telemetry.clear();
+    M.telemetry_head = 0;
+    M.nacks_seen = 0;
+    M.prev_ab = -1;
+    M.count = 0;
+    M.illegal = 0;
+    M.zero = 0;
+    M.zero_request = false;
+    M.switches_prev = 0;
+    M.heartbeat_ticks = 0;
+    M.last_frame_tick = 0;
+    M.heartbeat_known = true;
+    M.capture = 0;
+    M.capture_known = true;
+    const core_snapshot_t s = snapshot();
+    check_snapshot(s);
+    CHECK(s.tick == 0 && s.quad_count == 0, "boot: tick %u count %d", s.tick, s.quad_count);
+    CHECK(s.state == K.idle || s.state == K.fault, "boot state %u", s.state);
+    if (flags & CORE_BOOT_WATCHDOG_RESET)
+        CHECK(s.state == K.fault, "watchdog boot flag but state %u", s.state);
+    M.snap = s;
+    const bool defaulted = s.params_defaulted;
+    if (defaulted) CHECK(s.state == K.fault, "defaults at boot but no FAULT");
+    if (defaulted) {
+        M.params = default_set(); /* the next read-back compares */
+        M.params_known = true;
+    } else if (M.persisted_known && !M.persisted_none && M.persisted.size() == 1) {
+        M.params = M.persisted[0]; /* the one image saved: the next read-back compares */
+        M.params_known = true;
+    } else {
+        read_back("boot");
+    }
+    if (M.persisted_known) {
+        bool match = defaulted ? M.persisted_none : false;
+        for (const ParamSet &c : M.persisted)
+            if (!defaulted && c == M.params) match = true;
+        CHECK(match, "boot loaded %s, neither the old nor the new image (%zu candidates, none %d)",
+              defaulted ? "defaults" : "a set", M.persisted.size(), M.persisted_none);
+    }
+    M.persisted.clear();
+    M.persisted_known = true;
+    M.persisted_none = defaulted;
+    if (!defaulted) M.persisted.push_back(M.params);
+}
+
+/* A SAVE_PARAMS whose power fails after `budget` EEPROM byte writes, then a reboot. */
+static void power_cut_save(uint16_t budget) {
+    const uint8_t delimiter = 0;
+    rx_bytes(&delimiter, 1); /* whatever the line held ends here */
+    drain_all();
+    hal_native_eeprom_set_write_budget(budget);
+    g_cut_budget = budget;
+    g_cut_writes0 = hal_native_eeprom_writes();
+    send_frame((uint8_t)K.m_save, 0x5A, nullptr, 0);
+    g_cut_budget = -1;
+    drain_all(); /* the reply, checked like any other */
+    boot(0);     /* power comes back */
+}
+
+/* ------------------------------------------------------------------ input decoding */
+
+struct Reader {
+    const uint8_t *p;
+    size_t n;
+    uint8_t u8() {
+        if (!n) return 0;
+        n--;
+        return *p++;
+    }
+    uint16_t u16() { return (uint16_t)(u8() | (u8() << 8)); }
+    uint32_t u32() { return (uint32_t)u16() | ((uint32_t)u16() << 16); }
+};
+
+/* A value for parameter row i, chosen by the fuzzer: in range, on the edges, outside, raw. */
+static uint32_t choose_value(Reader &r, int i) {
+    const uint8_t mode = r.u8();
+    if (i < 0) return r.u32();
+    const ParamDef &d = PARAMS[i];
+    float v;
+    switch (mode % 8) {
+    case 0: return r.u32();
+    case 1: v = d.min + (d.max - d.min) * (float)r.u16() / 65535.0f; break;
+    case 2: v = d.def; break;
+    case 3: v = d.min; break;
+    case 4: v = d.max; break;
+    case 5: return mode & 0x80 ? 0x7F800000u : 0x7FC00000u; /* inf, NaN */
+    case 6: v = (mode & 0x80) ? d.max + 1.0f : d.min - 1.0f; break;
+    default: v = bits_float(float_bits(d.def) + (uint32_t)(int8_t)r.u8()); break; /* near the default */
+    }
+    if (d.type == HT_F32) return float_bits(v);
+    if (!(v >= 0.0f)) return 0;
+    return v >= 4294967040.0f ? 0xFFFFFFFFu : (uint32_t)lrintf(v);
+}
+
+static uint8_t choose_param_id(Reader &r, int *index) {
+    const uint8_t b = r.u8();
+    if (b >= 0xF0) {
+        const uint8_t id = r.u8();
+        *index = param_index(id);
+        return id;
+    }
+    *index = (int)(b % N_PARAMS);
+    return PARAMS[*index].id;
+}
+
+static size_t build_payload(Reader &r, const PayloadSpec &ps, uint8_t *out) {
+    size_t len = 0;
+    int reps = 1;
+    if (ps.kind == PayloadSpec::REPEAT) {
+        const uint8_t b = r.u8();
+        reps = ps.rep_min + b % (ps.rep_max - ps.rep_min + 2); /* sometimes one too many */
+    }
+    for (int k = 0; k < reps && len + ps.size <= 250; k++) {
+        int index = -1;
+        for (int f = 0; f < ps.nfields; f++) {
+            const Field &fd = ps.fields[f];
+            if (!strcmp(fd.name, "id") && fd.size == 1) {
+                out[len++] = choose_param_id(r, &index);
+            } else if (!strcmp(fd.name, "value") && fd.size == 4) {
+                const uint32_t v = choose_value(r, index);
+                for (int b = 0; b < 4; b++) out[len++] = (uint8_t)(v >> (8 * b));
+            } else {
+                for (int b = 0; b < fd.size; b++) out[len++] = r.u8();
+            }
+        }
+    }
+    return len;
+}
+
+static void op_frame(Reader &r) {
+    const uint8_t sel = r.u8();
+    uint8_t type;
+    int mi;
+    if (sel >= 0xF8) {
+        type = r.u8();
+        const MsgDef *m = msg_by_id(type);
+        mi = m ? (int)(m - MSGS) : -1;
+    } else {
+        mi = H2B_INDEX[sel % N_H2B];
+        type = MSGS[mi].id;
+    }
+    const uint8_t seq = r.u8();
+    const uint8_t mode = r.u8();
+    uint8_t payload[256];
+    size_t len = 0;
+    if (mode % 4 == 1 || mi < 0 || SPECS[mi].kind == PayloadSpec::UNKNOWN) {
+        len = r.u8() % 66;
+        for (size_t i = 0; i < len; i++) payload[i] = r.u8();
+    } else {
+        len = build_payload(r, SPECS[mi], payload);
+    }
+    if (len > 64) len = 64;
+    std::vector<uint8_t> f = make_frame(type, seq, payload, len);
+    if (mode % 4 == 3 && f.size() > 1) { /* one byte damaged on the line */
+        const size_t at = r.u8() % (f.size() - 1);
+        const uint8_t x = r.u8();
+        f[at] ^= x ? x : 1;
+    }
+    rx_bytes(f.data(), f.size());
+}
+
+static void op_tick(Reader &r) {
+    const uint8_t mode = r.u8();
+    const uint8_t g = r.u8();
+    const uint8_t sw = r.u8();
+    const uint8_t us = r.u8();
+    core_inputs_t in;
+    memset(&in, 0, sizeof in);
+    in.gray_port = (mode & 1) ? g : gray_of(g);
+    in.switches = (uint8_t)(sw & 0x7F);
+    in.overrun = (mode & 2) ? 1 : 0;
+    in.last_step_us = (uint16_t)(us * 40u);
+    const int repeat = 1 + (mode >> 2) % 64;
+    for (int i = 0; i < repeat; i++) {
+        do_tick(in);
+        in.overrun = 0;
+    }
+}
+
+static void op_quad(Reader &r) {
+    const uint8_t mode = r.u8();
+    const uint8_t nb = r.u8();
+    static const uint8_t fwd[4] = {0, 1, 3, 2};
+    switch (mode % 4) {
+    case 0:
+    case 1: {
+        const int steps = (1 + nb) * ((mode & 0x80) ? 64 : 1);
+        int phase = 0;
+        for (int k = 0; k < 4; k++)
+            if (M.prev_ab == fwd[k]) phase = k;
+        for (int i = 0; i < steps; i++) {
+            phase = (mode % 4 == 0) ? (phase + 1) & 3 : (phase + 3) & 3;
+            quad_edge(fwd[phase]);
+        }
+        break;
+    }
+    default:
+        for (int i = 0; i < 1 + nb % 32; i++) quad_edge(r.u8());
+        break;
+    }
+    const core_snapshot_t s = snapshot();
+    check_snapshot(s);
+}
+
+static void op_reboot(Reader &r) {
+    const uint8_t flags = r.u8();
+    const int k = flags % 8;
+    uint8_t *ee = hal_native_eeprom();
+    for (int i = 0; i < k; i++) {
+        const uint16_t at = (uint16_t)(r.u16() % HAL_EEPROM_SIZE);
+        ee[at] = r.u8();
+        M.persisted_known = false; /* a damaged image: whatever loads must still be valid */
+    }
+    boot((flags & 0x80) ? CORE_BOOT_WATCHDOG_RESET : 0);
+}
+
+static void run_input(const uint8_t *data, size_t size) {
+    init_specs();
+    Reader r{data, size};
+    g_op_index = 0;
+    g_op_name = "prelude";
+    hal_native_eeprom_set_write_budget(-1);
+    memset(hal_native_eeprom(), 0xFF, HAL_EEPROM_SIZE);
+    M = Model();
+    M.persisted_none = true;
+    M.persisted_known = true;
+    const uint8_t prelude = r.u8();
+    boot(0);
+    if (prelude & 1) { /* a board that was saved once with its defaults */
+        send_frame((uint8_t)K.m_save, 1, nullptr, 0);
+        drain_all();
+        boot(0);
+    }
+    if (prelude & 2) boot(CORE_BOOT_WATCHDOG_RESET);
+    for (unsigned op = 0; op < 400 && r.n > 0; op++) {
+        g_op_index = op + 1;
+        const uint8_t o = r.u8();
+        switch (o % 8) {
+        case 0: {
+            g_op_name = "rx-bytes";
+            const size_t n = r.u8() % 90;
+            uint8_t b[90];
+            for (size_t i = 0; i < n; i++) b[i] = r.u8();
+            rx_bytes(b, n);
+            break;
+        }
+        case 1:
+        case 2:
+            g_op_name = "frame";
+            op_frame(r);
+            break;
+        case 3:
+            g_op_name = "tick";
+            op_tick(r);
+            break;
+        case 4:
+            g_op_name = "quad";
+            op_quad(r);
+            break;
+        case 5: {
+            g_op_name = "tx-read";
+            const uint8_t b = r.u8();
+            if (b == 0) drain_all();
+            else drain(b);
+            break;
+        }
+        case 6:
+            g_op_name = "reboot";
+            op_reboot(r);
+            break;
+        default:
+            g_op_name = (o & 0x80) ? "read-back" : "power-cut-save";
+            if (o & 0x80) read_back("read-back");
+            else power_cut_save((uint16_t)(r.u16() % 1200));
+            break;
+        }
+        if (!M.params_known) read_back("after an unknown command");
+    }
+    g_op_name = "end";
+    drain_all();
+    const ParamSet expected = M.params;
+    read_back("end");
+    CHECK(M.params == expected, "the parameters read back differ from what was set");
+}
+
+/* ------------------------------------------------------------------ entry points */
+
+extern "C" int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size) {
+    g_input = data;
+    g_input_size = size;
+    run_input(data, size);
+    return 0;
+}
+
+#ifdef FUZZ_STANDALONE
+/* g++ fallback: runs the given corpus files, then N inputs mutated from them with a fixed seed.
+ *   fuzz_core_standalone [-runs=N] [-seed=S] [-max_len=L] [-artifact_prefix=P] FILE_OR_DIR...  */
+#include <dirent.h>
+#include <algorithm>
+#include <sys/stat.h>
+
+#include <sanitizer/common_interface_defs.h>
+#include <string>
+
+static std::string g_artifact_prefix = "./";
+
+extern "C" void fuzz_save_input(void) {
+    static bool saved;
+    if (saved || !g_input) return;
+    saved = true;
+    uint32_t h = 2166136261u;
+    for (size_t i = 0; i < g_input_size; i++) h = (h ^ g_input[i]) * 16777619u;
+    char name[64];
+    snprintf(name, sizeof name, "crash-%08x", h);
+    const std::string path = g_artifact_prefix + name;
+    FILE *f = fopen(path.c_str(), "wb");
+    if (f) {
+        fwrite(g_input, 1, g_input_size, f);
+        fclose(f);
+    }
+    fprintf(stderr, "Test unit written to %s\n", path.c_str());
+}
+
+static uint64_t rng_state;
+static uint64_t rnd() {
+    rng_state ^= rng_state << 13;
+    rng_state ^= rng_state >> 7;
+    rng_state ^= rng_state << 17;
+    return rng_state;
+}
+
+static void add_path(const std::string &p, std::vector<std::vector<uint8_t>> *out) {
+    struct stat st;
+    if (stat(p.c_str(), &st) != 0) return;
+    if (S_ISDIR(st.st_mode)) {
+        DIR *d = opendir(p.c_str());
+        if (!d) return;
+        std::vector<std::string> names;
+        while (struct dirent *e = readdir(d))
+            if (e->d_name[0] != '.') names.push_back(p + "/" + e->d_name);
+        closedir(d);
+        std::sort(names.begin(), names.end());
+        for (const auto &n : names) add_path(n, out);
+        return;
+    }
+    FILE *f = fopen(p.c_str(), "rb");
+    if (!f) return;
+    std::vector<uint8_t> b;
+    int c;
+    while ((c = fgetc(f)) != EOF) b.push_back((uint8_t)c);
+    fclose(f);
+    out->push_back(b);
+}
+
+int main(int argc, char **argv) {
+    long runs = 10000, max_len = 4096;
+    uint64_t seed = 1;
+    std::vector<std::vector<uint8_t>> corpus;
+    for (int i = 1; i < argc; i++) {
+        const std::string a = argv[i];
+        if (a.rfind("-runs=", 0) == 0) runs = atol(a.c_str() + 6);
+        else if (a.rfind("-seed=", 0) == 0) seed = strtoull(a.c_str() + 6, nullptr, 10);
+        else if (a.rfind("-max_len=", 0) == 0) max_len = atol(a.c_str() + 9);
+        else if (a.rfind("-artifact_prefix=", 0) == 0) g_artifact_prefix = a.substr(17);
+        else if (a[0] == '-') continue; /* libFuzzer flags this driver does not have */
+        else add_path(a, &corpus);
+    }
+    __sanitizer_set_death_callback(fuzz_save_input);
+    rng_state = seed * 0x9E3779B97F4A7C15ull + 1;
+    for (const auto &c : corpus) LLVMFuzzerTestOneInput(c.data(), c.size());
+    fprintf(stderr, "standalone: %zu corpus inputs passed\n", corpus.size());
+    std::vector<uint8_t> buf;
+    for (long run = 0; run < runs; run++) {
+        if (!corpus.empty() && rnd() % 4 != 0) {
+            buf = corpus[rnd() % corpus.size()];
+            const int edits = 1 + (int)(rnd() % 8);
+            for (int e = 0; e < edits; e++) {
+                const uint64_t k = rnd();
+                const size_t at = buf.empty() ? 0 : (size_t)(rnd() % buf.size());
+                switch (k % 4) {
+                case 0: if (!buf.empty()) buf[at] = (uint8_t)rnd(); break;
+                case 1: if (!buf.empty()) buf[at] ^= (uint8_t)(1u << (rnd() % 8)); break;
+                case 2: if ((long)buf.size() < max_len) buf.insert(buf.begin() + (long)at, (uint8_t)rnd()); break;
+                default: if (!buf.empty()) buf.erase(buf.begin() + (long)at); break;
+                }
+            }
+        } else {
+            buf.resize((size_t)(rnd() % (uint64_t)(max_len < 256 ? max_len : 256)));
+            for (auto &b : buf) b = (uint8_t)rnd();
+        }
+        LLVMFuzzerTestOneInput(buf.data(), buf.size());
+    }
+    fprintf(stderr, "standalone: %ld random inputs passed (seed %llu)\n", runs, (unsigned long long)seed);
+    return 0;
+}
+#endif
