@@ -84,7 +84,7 @@ def probe(port: str, baud: int = 115200, timeout: float = PROBE_TIMEOUT, attempt
             return None
         try:
             status = c.status()
-        except BoardTimeout:
+        except BoardError:                 # no answer, or a NACK from firmware that lacks it
             status = None
         return info, status if isinstance(status, P.Status) else None
 
