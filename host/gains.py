@@ -214,23 +214,81 @@ def _qr(Q, R, n):
 
 
 def lqr(A, B, Q, R):
+    """Continuous-time linear-quadratic regulator.
+
+    Parameters
+    ----------
+    A : (n, n) array_like
+        State matrix.
+    B : (n, 1) array_like
+        Input matrix.
+    Q : (n,) or (n, n) array_like
+        State weights (a vector is the diagonal); positive semi-definite.
+    R : float
+        Input weight, positive.
+
+    Returns
+    -------
+    K : (1, n) ndarray
+        The gain minimising the integral of x'Qx + u'Ru under u = -K x.
+
+    Raises
+    ------
+    DesignError
+        (A, B) not controllable, bad weights, or no stabilising solution of the Riccati equation.
+
+    Notes
+    -----
+    K = R^-1 B' P with P the stabilising solution of A'P + PA - PBR^-1B'P + Q = 0
+    (``scipy.linalg.solve_continuous_are``); tests check it against python-control's ``lqr``.
+    """
+    A, B = np.asarray(A, float), np.atleast_2d(np.asarray(B, float)).reshape(len(A), -1)
     Q, R = _qr(Q, R, A.shape[0])
     _require_controllable(A, B)
     try:
-        K, _, _ = _control().lqr(A, B, Q, R)
-    except Exception as e:
+        P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    except (ValueError, np.linalg.LinAlgError) as e:
         raise DesignError(f"LQR failed: {e}") from None
-    return np.atleast_2d(K)
+    return np.atleast_2d(np.linalg.solve(R, B.T @ P))
 
 
 def dlqr(Ad, Bd, Q, R):
+    """Discrete-time linear-quadratic regulator.
+
+    Parameters
+    ----------
+    Ad : (n, n) array_like
+        Discrete state matrix (e.g. from :func:`c2d`).
+    Bd : (n, 1) array_like
+        Discrete input matrix.
+    Q : (n,) or (n, n) array_like
+        State weights (a vector is the diagonal); positive semi-definite.
+    R : float
+        Input weight, positive.
+
+    Returns
+    -------
+    K : (1, n) ndarray
+        The gain minimising the sum of x'Qx + u'Ru under u[k] = -K x[k].
+
+    Raises
+    ------
+    DesignError
+        (Ad, Bd) not controllable, bad weights, or no stabilising solution of the Riccati equation.
+
+    Notes
+    -----
+    K = (R + Bd'P Bd)^-1 Bd'P Ad with P the stabilising solution of the discrete algebraic Riccati
+    equation (``scipy.linalg.solve_discrete_are``); tests check it against python-control's ``dlqr``.
+    """
+    Ad, Bd = np.asarray(Ad, float), np.atleast_2d(np.asarray(Bd, float)).reshape(len(Ad), -1)
     Q, R = _qr(Q, R, Ad.shape[0])
     _require_controllable(Ad, Bd, "(Ad, Bd)")
     try:
-        K, _, _ = _control().dlqr(Ad, Bd, Q, R)
-    except Exception as e:
+        P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
+    except (ValueError, np.linalg.LinAlgError) as e:
         raise DesignError(f"discrete LQR failed: {e}") from None
-    return np.atleast_2d(K)
+    return np.atleast_2d(np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad))
 
 
 def bryson(limits: dict | None = None, u_max: float = 30.0):

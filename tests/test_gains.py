@@ -42,20 +42,21 @@ def test_repeated_poles_ackermann(AB):
     assert np.allclose(np.poly(A - B @ K), np.poly([-2, -2, -2, -2]), atol=1e-6)
 
 
-def test_lqr_matches_riccati_from_first_principles(AB):
+def test_lqr_matches_python_control(AB):
+    # gains.lqr solves the Riccati equation with scipy; python-control (slycot or its own path) is the check
     A, B = AB
     Q, R = np.diag([1.0, 2.0, 3.0, 4.0]), np.array([[0.5]])
-    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
-    assert np.allclose(gains.lqr(A, B, Q, R), np.linalg.solve(R, B.T @ P), rtol=1e-7)
+    Kc, _, _ = control.lqr(A, B, Q, R)
+    assert np.allclose(gains.lqr(A, B, Q, R), Kc, rtol=1e-7)
 
 
-def test_dlqr_matches_discrete_riccati(AB):
+def test_dlqr_matches_python_control(AB):
     A, B = AB
     Ad, Bd = gains.c2d(A, B, 0.01)
     Q, R = np.diag([1.0, 2.0, 3.0, 4.0]), np.array([[0.5]])
-    P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R)
-    K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)
-    assert np.allclose(gains.dlqr(Ad, Bd, Q, R), K, rtol=1e-7)
+    Kc, _, _ = control.dlqr(Ad, Bd, Q, R)
+    K = gains.dlqr(Ad, Bd, Q, R)
+    assert K.shape == (1, 4) and np.allclose(K, Kc, rtol=1e-7)
     assert max(abs(np.linalg.eigvals(Ad - Bd @ K))) < 1
 
 

@@ -137,3 +137,23 @@ def test_nonlinear_energy_conserved_without_friction():
     for _ in range(2000):
         s = rk4_step(lambda z: m.f(z, 0.0), s, 1e-3)
     assert energy(s) == pytest.approx(e0, rel=1e-6)
+
+
+def test_linearisation_cache_round_trip(tmp_path, monkeypatch):
+    # the cached lambdified A(x), B(x) (~/.cache/pendulum) give the same matrices as a fresh derivation
+    from host.model import lagrangian as lg
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    lg._cart_pendulum_jacobian_functions.cache_clear()
+    params = load_model("seed002").params
+    x0 = [0.1, -0.2, 0.3, 0.4]
+    A1, B1 = lg.cart_pendulum_linearisation(params, x0, 1.5)         # derives, writes the cache
+    assert list((tmp_path / "pendulum").glob("cart_pendulum_AB_*.json"))
+    lg._cart_pendulum_jacobian_functions.cache_clear()
+    A2, B2 = lg.cart_pendulum_linearisation(params, x0, 1.5)         # loads it
+    lg._cart_pendulum_jacobian_functions.cache_clear()
+    assert np.array_equal(A1, A2) and np.array_equal(B1, B2)
+    d = lg.cart_pendulum_derivation()
+    vals = {**params, "coulomb": 0.0}
+    assert np.allclose(A1, d.A_num(np.array(x0), 1.5, vals)) and np.allclose(B1.ravel(), d.B_num(np.array(x0), 1.5, vals).ravel())
+    Anum, _ = load_model("seed002").numeric_jacobian(np.array(x0), 1.5)
+    assert np.allclose(A1, Anum, rtol=1e-5, atol=1e-6)

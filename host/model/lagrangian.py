@@ -35,6 +35,7 @@ from __future__ import annotations
 import functools
 import io
 import math
+import os
 import re
 import tokenize
 from dataclasses import dataclass, field
@@ -694,15 +695,64 @@ def cart_pendulum_derivation() -> Derivation:
     return _cart_pendulum_derivation()
 
 
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "pendulum"
+
+
+@functools.lru_cache(maxsize=None)
+def _cart_pendulum_jacobian_functions():
+    """The generic cart-pendulum's A(x, u, p) and B(x, u, p) as NumPy functions.
+
+    They are sympy's lambdified code of the derivation above.  Deriving takes about a second (and importing
+    sympy another half), which every ``pendulum gains`` would pay, so the generated source is kept in a
+    cache file (``~/.cache/pendulum``, or ``$XDG_CACHE_HOME/pendulum``) keyed by a hash of this module's
+    source, the Lagrangian's structure and sympy's version; any change to either derives anew.  Without
+    a writable cache the derivation simply runs every time.
+    """
+    import hashlib
+    import inspect
+    import json
+    from importlib.metadata import version
+    spec = cart_pendulum_spec({})
+    key = hashlib.sha256(repr((_structure(spec, frozenset()), version("sympy"),
+                               Path(__file__).read_bytes())).encode()).hexdigest()[:24]
+    path = _cache_dir() / f"cart_pendulum_AB_{key}.json"
+    try:
+        cached = json.loads(path.read_text())
+    except (OSError, ValueError):
+        d = cart_pendulum_derivation()
+        cached = {"params": [str(s) for s in d.param_symbols]}
+        for name in ("A", "B"):
+            fn, shape = d._fn(name)
+            cached[name] = {"source": inspect.getsource(fn), "shape": list(shape)}
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(cached))
+            os.replace(tmp, path)
+        except OSError:
+            pass
+    out = []
+    for name in ("A", "B"):
+        namespace = dict(vars(np))
+        exec(compile(cached[name]["source"], f"<cart_pendulum {name}>", "exec"), namespace)
+        out.append((namespace["_lambdifygenerated"], tuple(cached[name]["shape"])))
+    return cached["params"], out[0], out[1]
+
+
 def cart_pendulum_linearisation(params: dict, x0=None, u0=0.0):
-    """(A, B) of host.model.plant' cart_pendulum at (x0, u0) from the symbolic A(x), B(x).
+    """(A, B) of the cart_pendulum model at (x0, u0), from the symbolic A(x), B(x) of its Lagrangian.
 
     Coulomb friction is left out, as the numeric Jacobian of host.model.plant does
     (Derivation.A itself keeps the Coulomb force and takes d sign/d xdot = 0).
     """
-    d = cart_pendulum_derivation()
+    names, (fA, shA), (fB, shB) = _cart_pendulum_jacobian_functions()
     vals = {"M": 0.0, "m": 0.0, "l": 0.0, "I": 0.0, "b": 0.0, "g": 0.0, "c": 0.0}
     vals.update({k: float(v) for k, v in params.items() if k in vals})
-    vals["coulomb"] = 0.0   # left out entirely, as host.model.plant always did (not differentiable at rest)
-    x0 = np.zeros(4) if x0 is None else np.asarray(x0, float)
-    return d.A_num(x0, u0, vals), d.B_num(x0, u0, vals).reshape(4, 1)
+    vals["coulomb"] = 0.0   # left out entirely (not differentiable at rest)
+    p = [vals[n] for n in names]
+    x0 = [0.0] * 4 if x0 is None else [float(v) for v in np.asarray(x0, float)]
+    A = np.array(fA(x0, float(u0), p), dtype=float).reshape(shA)
+    B = np.array(fB(x0, float(u0), p), dtype=float).reshape(shB)
+    return A, B.reshape(4, 1)
