@@ -184,6 +184,8 @@ def test_equilibria_upright_and_hanging(seed000):
     assert up["verdict"] == "unstable" and up["max_real_part"] == pytest.approx(math.sqrt(2.1 * 9.81 / 1.0), abs=1e-9)
     down = classify_equilibrium(d, eqs[1])
     assert down["verdict"] == "marginal" and down["n_right_half_plane"] == 0
+    # x is cyclic: stability in theta and the velocities only (Routh reduction), not in x
+    assert "Routh reduction" in down["note"] and "not in x" in down["note"]
     assert down["potential_minimum"] and not up["potential_minimum"]
     assert max(abs(e.imag) for e in down["eigenvalues"]) == pytest.approx(math.sqrt(2.1 * 9.81), abs=1e-9)
 
@@ -351,3 +353,33 @@ def test_seed000_printed_eq_13_does_not_conserve_energy(seed000):
         E = [d.energy(x) for x in sol.y.T]
         drift[name] = max(E) - min(E)
     assert drift["derived"] < 1e-8 and drift["printed"] > 0.05
+
+
+def test_cli_derive_symbolic_gain_is_the_closed_loop(capsys):
+    """--symbolic-gain: closed-loop equilibria and A(K), in the gains; controllability of the open loop."""
+    rc, out, _ = _run(capsys, "derive", "--model", "seed000", "--symbolic-gain", "--json")
+    assert rc == 0
+    r = json.loads(out)
+    syms = {k: sp.Symbol(k, real=True) for k in ("K_x", "K_xdot", "K_theta", "K_thetadot", "M", "m", "l", "g")}
+    cl = r["closed_loop"]
+    # at rest the x equation is u = 0, i.e. K_x x + K_theta theta = 0; the theta equation sin(theta) = 0
+    eqs = {(sp.sympify(p["theta"], locals=syms), sp.simplify(sp.sympify(p["x"], locals=syms))) for p in cl["equilibria"]}
+    assert eqs == {(0, 0), (sp.pi, -sp.pi * syms["K_theta"] / syms["K_x"])}
+    assert cl["valid_if_nonzero"] == ["K_x"]
+    # the closed-loop characteristic polynomial at the origin, with seed 000's gains for -1 +- j sqrt(3), -5, -5
+    L0 = next(L for L in r["linearisations"] if sp.sympify(L["point"]["theta"]) == 0)
+    K = dict(zip(("K_x", "K_xdot", "K_theta", "K_thetadot"), (-10.19368, -9.174312, -74.69784, -16.58716)))
+    s = sp.Symbol("s")
+    cp = sp.sympify(L0["characteristic_polynomial"], locals={**syms, "s": s}).subs({syms[k]: v for k, v in K.items()})
+    assert [float(c) for c in sp.Poly(cp, s).all_coeffs()] == pytest.approx([1, 12, 49, 90, 100], rel=1e-5)
+    # controllability: the open loop's (seed 000 eq. 20 corrected), never a zero matrix
+    M, m, l, g = (syms[k] for k in ("M", "m", "l", "g"))
+    ctrb = sp.Matrix([[sp.sympify(e, locals=syms) for e in row] for row in r["open_loop"]["controllability_matrix"]["text"]])
+    eq20 = sp.Matrix([[0, 1 / M, 0, m * g / (M ** 2 * l)], [1 / M, 0, m * g / (M ** 2 * l), 0],
+                      [0, -1 / (M * l), 0, -(M + m) * g / (M ** 2 * l ** 2)],
+                      [-1 / (M * l), 0, -(M + m) * g / (M ** 2 * l ** 2), 0]])
+    assert sp.simplify(ctrb - eq20) == sp.zeros(4, 4)
+    assert sp.simplify(sp.sympify(r["open_loop"]["controllability_det"], locals=syms) - g ** 2 / (M ** 4 * l ** 4)) == 0
+    rc, out, _ = _run(capsys, "derive", "--model", "seed000", "--symbolic-gain")
+    assert rc == 0 and "x = -pi*K_theta/K_x, theta = pi" in out and "arbitrary" not in out
+    assert "eigenvalues:" not in out and "open loop (u the input" in out

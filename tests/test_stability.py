@@ -270,6 +270,8 @@ def test_cli_analyze_seed000_poles_json(capsys):
     assert cl["krasovskii"]["negative_definite_at_origin"] is False
     assert cl["krasovskii_generalised"]["negative_definite_at_origin"] is True
     assert cl["region_of_attraction"]["available"] and cl["sampled"]["stable"]
+    # seed 000 gives no x_max / theta_max: the box borrowed from the rig is said so
+    assert cl["box"] == [0.46, 1.0, 0.354, 1.0] and "has no x_max or theta_max" in cl["box_source"]
     verdicts = sorted(e["verdict"] for e in r["equilibria"])
     assert verdicts == ["marginal", "unstable"]
 
@@ -300,11 +302,20 @@ def test_cli_analyze_user_model_and_errors(capsys):
 def test_coulomb_friction_leaves_no_quadratic_region(capsys):
     # seed 001's rig has 2.53 N of Coulomb friction: dV/dt >= 0 arbitrarily near the origin
     rc, out, _ = _run(capsys, "analyze", "--model", "seed001_lagrangian", "--json", "--samples", "200", "--ts", "0")
-    r = json.loads(out)["closed_loop"]["region_of_attraction"]
+    full = json.loads(out)
+    r = full["closed_loop"]["region_of_attraction"]
     assert rc == 0 and r["available"] and r["empty"] and r["c"] == 0.0
+    # f is not C^1 there: the linear verdict carries the caveat, Krasovskii's test is withheld
+    assert full["nonsmooth"]["terms"] == ["sign(xdot)"]
+    assert "sign(xdot)" in full["closed_loop"]["lyapunov_indirect"]["caveat"]
+    for key in ("krasovskii", "krasovskii_generalised"):
+        assert full["closed_loop"][key]["withheld"] and "continuously differentiable" in full["closed_loop"][key]["reason"]
     rc, out, _ = _run(capsys, "analyze", "--model", "seed001_lagrangian", "--json", "--samples", "200", "--ts", "0",
                       "--set", "coulomb=0")
-    r = json.loads(out)["closed_loop"]["region_of_attraction"]
+    full = json.loads(out)
+    r = full["closed_loop"]["region_of_attraction"]
     assert rc == 0 and not r["empty"] and r["c"] > 0
+    assert "nonsmooth" not in full and "caveat" not in full["closed_loop"]["lyapunov_indirect"]
+    assert full["closed_loop"]["krasovskii_generalised"]["r"] > 0
     rc, out, err = _run(capsys, "analyze", "--model", "seed001_lagrangian", "--set", "nope=1")
     assert rc == 2 and "not a parameter" in err

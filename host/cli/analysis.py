@@ -55,7 +55,9 @@ def register_derive(sub, shared) -> None:
                         "instead of at every equilibrium")
     p.add_argument("--u0", type=float, default=0.0, help="constant input for equilibria and linearisation")
     p.add_argument("--symbolic-gain", action="store_true",
-                   help="replace u by -(K_x x + K_xdot xdot + ...) with gain symbols, as seed 000 does")
+                   help="replace u by -(K_x x + K_xdot xdot + ...) with gain symbols, as seed 000 does: "
+                        "M, K, C, the closed-loop equilibria and A(K) in the gains; the controllability "
+                        "matrix is the open loop's")
     p.add_argument("--keep-zero", action="store_true",
                    help="keep parameters whose value is 0 as symbols (default: substituted, "
                         "so seed 000 reads like the paper)")
@@ -172,15 +174,86 @@ def _sym_rows(M, indent="    "):
 
 
 # ---- derive ------------------------------------------------------------------------------------
-def derive_report(spec, at=None, u0=0.0, drop_zero=True, latex=False, verbose=0):
-    """Everything ``pendulum derive`` shows, as a dict of sympy objects and numbers."""
+def _ctrb_charpoly(A0, B0):
+    """Controllability matrix, its determinant and det(sI - A), symbolically (seed 000 eqs. 20-21)."""
     import sympy as sp
-    from host.model.lagrangian import classify_equilibrium, derive, simplify
+    n = A0.shape[0]
+    cols = [B0]
+    for _ in range(n - 1):
+        cols.append((A0 * cols[-1]).applyfunc(sp.cancel))
+    ctrb = sp.Matrix.hstack(*cols).applyfunc(lambda e: sp.factor(sp.cancel(e)))
+    s = sp.Symbol("s")
+    return {"ctrb": ctrb, "charpoly": sp.collect(sp.expand(A0.charpoly(s).as_expr()), s, sp.factor),
+            "ctrb_det": sp.factor(ctrb.det()) if n <= 4 else None}
+
+
+def _closed_loop_report(rep, d, spec, at, open_spec, drop_zero):
+    """--symbolic-gain: equilibria and linearisations of u = -K x with the gains as symbols.
+
+    No numbers that would need gain values: the linearisation A(K) and its characteristic polynomial
+    are shown with the parameter values substituted; controllability (eqs. 20-21) is the open loop's.
+    """
+    import sympy as sp
+    from host.model.lagrangian import closed_loop_equilibria, derive, gain_symbols, simplify
+    gains = gain_symbols(spec)
+    gset = {d.symbols[g] for g in gains}
+    vals = {s: v for s, v in d.numeric_subs().items() if s not in gset}
+    s = sp.Symbol("s")
+    rep["gains"] = gains
+    eq = closed_loop_equilibria(d)
+    rep["cl_equilibria"] = eq
+    if at is not None:
+        pts = [{k: sp.nsimplify(v, [sp.pi]) for k, v in at.items()}]
+    else:
+        pts = eq["solutions"]
+    lin = []
+    for pt in pts:
+        full = {st: pt.get(st, 0) for st in spec.state_names}
+        sub = {d.symbols[k]: v for k, v in full.items()}
+        resid = [simplify(e.subs(sub)) for e in d.f]
+        A0 = d.A.subs(sub).applyfunc(simplify)
+        Av = A0.subs(vals).applyfunc(lambda e: _tidy(sp.expand(simplify(e))))
+        coeffs = sp.Poly(sp.expand(Av.charpoly(s).as_expr()), s).all_coeffs()
+        cp = sp.Add(*[_tidy(sp.expand(c)) * s ** (len(coeffs) - 1 - i) for i, c in enumerate(coeffs)],
+                    evaluate=False)
+        lin.append({"point": full, "equilibrium": all(r == 0 for r in resid), "residual": resid,
+                    "A": A0, "A_values": Av, "charpoly": cp})
+    rep["linearisations"] = lin
+    # controllability is a property of the open loop (u the input), at its operating point
+    if open_spec is not None:
+        do = derive(open_spec, drop_zero=drop_zero)
+        op = {k: sp.nsimplify(v, [sp.pi]) for k, v in dict(open_spec.linearise_at).items()}
+        Ao, Bo = do.linearise_symbolic(op, 0)
+        rep.update(_ctrb_charpoly(Ao, Bo))
+        rep["ctrb_point"] = {st: float(dict(open_spec.linearise_at).get(st, 0.0)) for st in open_spec.state_names}
+        rep["ctrb_open_loop"] = True
+    return rep
+
+
+def _tidy(e, digits=6):
+    """Display: floats with ``digits`` significant digits, integer-valued floats as integers."""
+    import sympy as sp
+    return e.xreplace({a: (sp.Integer(int(a)) if float(a) == int(a) else sp.Float(a, digits))
+                       for a in e.atoms(sp.Float)})
+
+
+def derive_report(spec, at=None, u0=0.0, drop_zero=True, latex=False, verbose=0, open_spec=None):
+    """Everything ``pendulum derive`` shows, as a dict of sympy objects and numbers.
+
+    A spec from :func:`host.model.lagrangian.with_symbolic_feedback` is reported as the closed loop
+    with the gains as symbols (``open_spec``, the spec before it, gives the controllability matrix).
+    """
+    import sympy as sp
+    from host.model.lagrangian import classify_equilibrium, derive, gain_symbols, simplify, simplify_light
     d = derive(spec, drop_zero=drop_zero)
     rep = {"d": d, "spec": spec}
     rep["accelerations"] = d.accelerations.applyfunc(simplify)
     rep["f"] = d.f.applyfunc(simplify)
-    rep["A"] = d.A.applyfunc(simplify) if (verbose or latex is None) else d.A
+    # A(x) with gain symbols is large: full simplification would take tens of seconds
+    tidy_A = simplify_light if gain_symbols(spec) else simplify
+    rep["A"] = d.A.applyfunc(tidy_A) if (verbose or latex is None) else d.A
+    if gain_symbols(spec):
+        return _closed_loop_report(rep, d, spec, at, open_spec, drop_zero)
     if at is not None:
         points = [{"state": {s: float(at.get(s, 0.0)) for s in spec.state_names}, "free": [],
                    "requested": True}]
@@ -200,15 +273,8 @@ def derive_report(spec, at=None, u0=0.0, drop_zero=True, latex=False, verbose=0)
     rep["linearisations"] = lin
     # controllability matrix and characteristic polynomial at the first point (seed 000 eqs. 20-21)
     if lin:
-        A0, B0 = lin[0]["A"], lin[0]["B"]
-        n = A0.shape[0]
-        cols = [B0]
-        for _ in range(n - 1):
-            cols.append((A0 * cols[-1]).applyfunc(sp.cancel))
-        rep["ctrb"] = sp.Matrix.hstack(*cols).applyfunc(lambda e: sp.factor(sp.cancel(e)))
-        s = sp.Symbol("s")
-        rep["charpoly"] = sp.collect(sp.expand(A0.charpoly(s).as_expr()), s, sp.factor)
-        rep["ctrb_det"] = sp.factor(rep["ctrb"].det()) if n <= 4 else None
+        rep.update(_ctrb_charpoly(lin[0]["A"], lin[0]["B"]))
+        rep["ctrb_point"] = lin[0]["point"]
     return rep
 
 
@@ -236,6 +302,25 @@ def _derive_json(rep, latex):
            "f": [str(e) for e in rep["f"]],
            "A_of_x": m(rep["A"]), "B_of_x": m(d.B),
            "linearisations": []}
+    if rep.get("gains") is not None:
+        eq = rep["cl_equilibria"]
+        out["closed_loop"] = {
+            "feedback": f"{spec.input} = -(" + " + ".join(f"{g}*{s}" for g, s in zip(rep["gains"], spec.state_names))
+                        + ")", "gains": rep["gains"],
+            "equilibrium_equations": [f"{e} = 0" for e in eq["equations"]],
+            "equilibria": [{k: str(v) for k, v in p.items()} for p in eq["solutions"]],
+            "equilibria_solved": eq["solved"], "valid_if_nonzero": [str(c) for c in eq["conditions"]],
+            "note": "angles repeat every 2 pi; numbers need gain values (pendulum analyze --K)"}
+        for L in rep["linearisations"]:
+            out["linearisations"].append({
+                "point": {k: str(v) for k, v in L["point"].items()}, "is_equilibrium": L["equilibrium"],
+                "A": m(L["A"]), "A_with_parameter_values": m(L["A_values"]),
+                "characteristic_polynomial": str(L["charpoly"])})
+        if "ctrb" in rep:
+            out["open_loop"] = {"point": rep["ctrb_point"], "controllability_matrix": m(rep["ctrb"]),
+                                "controllability_det": str(rep["ctrb_det"]),
+                                "characteristic_polynomial": str(rep["charpoly"])}
+        return out
     for L in rep["linearisations"]:
         c = L["class"]
         out["linearisations"].append({
@@ -301,6 +386,9 @@ def _print_derive(rep, latex, verbose):
         nz = sum(1 for e in rep["A"] if e != 0)
         w(f"A(x) = df/dx: {nz} non-zero entries (shown with -v, and in --json)")
     w("")
+    if rep.get("gains") is not None:
+        _print_closed_loop(rep, show, latex)
+        return
     for L in rep["linearisations"]:
         c = L["class"]
         pt = ", ".join(f"{k} = {v:.6g}" for k, v in L["point"].items())
@@ -316,22 +404,59 @@ def _print_derive(rep, latex, verbose):
             w(f"  note: {c['note']}")
         w("")
     if "ctrb" in rep:
-        p0 = ", ".join(f"{k} = {v:.6g}" for k, v in rep["linearisations"][0]["point"].items())
+        p0 = ", ".join(f"{k} = {v:.6g}" for k, v in rep["ctrb_point"].items())
         show(f"controllability matrix [B AB A^2B ...] at {p0}  (seed 000 eq. 20)", rep["ctrb"])
         w(f"  det = {sp.latex(rep['ctrb_det']) if latex else rep['ctrb_det']}")
         w(f"characteristic polynomial det(sI - A)  (eq. 21): "
           f"{sp.latex(rep['charpoly']) if latex else rep['charpoly']}")
 
 
+def _print_closed_loop(rep, show, latex):
+    """The --symbolic-gain part of ``pendulum derive``: the closed loop, gains as symbols."""
+    import sympy as sp
+    spec = rep["spec"]
+    w = print
+    tx = (lambda e: sp.latex(e)) if latex else str
+    eq = rep["cl_equilibria"]
+    fb = " + ".join(f"{g}*{s}" for g, s in zip(rep["gains"], spec.state_names))
+    w(f"closed loop {spec.input} = -({fb}); the gains stay symbols, so no eigenvalues are computed here "
+      "(pendulum analyze --K gives numbers)")
+    w("closed-loop equilibria (qdot = 0): " + ";  ".join(f"{tx(e)} = 0" for e in eq["equations"]))
+    if not eq["solved"]:
+        w("  not solvable in closed form (the solutions depend on the gains); the origin is linearised"
+          if eq["solutions"] else "  not solvable in closed form (the solutions depend on the gains)")
+    for p in eq["solutions"]:
+        w("  " + ", ".join(f"{k} = {tx(v)}" for k, v in p.items()))
+    if eq["conditions"]:
+        w(f"  (where {', '.join(f'{tx(c)} != 0' for c in eq['conditions'])}; angles repeat every 2 pi)")
+    w("")
+    for L in rep["linearisations"]:
+        pt = ", ".join(f"{k} = {tx(v)}" for k, v in L["point"].items())
+        tag = "closed-loop equilibrium" if L["equilibrium"] else "NOT an equilibrium for every gain"
+        w(f"closed-loop linearisation at {pt}  ({tag})")
+        show("  A(K) =", L["A"])
+        show("  with the parameter values:", L["A_values"])
+        w(f"  det(sI - A(K)) = {tx(L['charpoly'])}")
+        w("")
+    if "ctrb" in rep:
+        p0 = ", ".join(f"{k} = {v:.6g}" for k, v in rep["ctrb_point"].items())
+        w(f"open loop ({spec.input} the input; controllability is a property of the open loop):")
+        show(f"controllability matrix [B AB A^2B ...] at {p0}  (seed 000 eq. 20)", rep["ctrb"])
+        w(f"  det = {tx(rep['ctrb_det'])}")
+        w(f"open-loop characteristic polynomial det(sI - A)  (eq. 21): {tx(rep['charpoly'])}")
+
+
 def cmd_derive(args) -> int:
     from host.model.catalog import load_spec
     from host.model.lagrangian import with_symbolic_feedback
-    spec = _with_overrides(load_spec(args.model), args.set)
+    spec = open_spec = _with_overrides(load_spec(args.model), args.set)
     if args.symbolic_gain:
         spec = with_symbolic_feedback(spec)
+        if args.u0:
+            raise _user_error("--u0 and --symbolic-gain: the input is the feedback -K x, not a constant")
     at = _point(args.at, spec.state_names) if args.at else None
     rep = derive_report(spec, at=at, u0=args.u0, drop_zero=not args.keep_zero, latex=args.latex,
-                        verbose=args.verbose or args.json)
+                        verbose=args.verbose or args.json, open_spec=open_spec)
     if args.json:
         print(json.dumps(_derive_json(rep, args.latex)))
     else:

@@ -545,8 +545,11 @@ def derive(spec: LagrangianSpec, drop_zero: bool = False) -> Derivation:
 def with_symbolic_feedback(spec: LagrangianSpec) -> LagrangianSpec:
     """Replace the input by u = -(K_<state> * state + ...) with gain symbols (seed 000's Fnc).
 
-    The gains become parameters (value 0) so they show in the stiffness and
-    damping matrices as in seed 000 eqs. 7-8.
+    The gains become parameters so they show in the stiffness and damping
+    matrices as in seed 000 eqs. 7-8.  Their stored value (0) is a
+    placeholder, not a design: numbers evaluated with it are the open loop's;
+    use :func:`gain_symbols` and :func:`closed_loop_equilibria`, which keep
+    the gains symbolic.
     """
     names = [f"K_{s}" for s in spec.state_names]
     fb = "(-(" + " + ".join(f"{k}*{s}" for k, s in zip(names, spec.state_names)) + "))"
@@ -555,6 +558,52 @@ def with_symbolic_feedback(spec: LagrangianSpec) -> LagrangianSpec:
     return LagrangianSpec(**{**spec.__dict__, "forces": forces,
                              "parameters": spec.parameters + tuple((k, 0.0) for k in names),
                              "keep_symbolic": spec.keep_symbolic + tuple(names)})
+
+
+def gain_symbols(spec: LagrangianSpec) -> list[str]:
+    """The gain names :func:`with_symbolic_feedback` added (empty for an open-loop spec)."""
+    return [k for k in spec.keep_symbolic if k in {f"K_{s}" for s in spec.state_names}]
+
+
+def closed_loop_equilibria(d: Derivation) -> dict:
+    """Equilibria of u = -K x with the gains kept symbolic (a spec from :func:`with_symbolic_feedback`).
+
+    Solves Lagrange's equations at rest (qdot = qddot = 0) with the other
+    parameters at their values.  Returns a dict with ``equations`` (the
+    conditions, sympy expressions = 0), ``solutions`` (list of {coordinate:
+    expression}; angles in [0, pi], repeating every 2 pi), ``conditions``
+    (denominators that must not vanish, e.g. K_x) and ``solved`` (False when
+    sympy cannot solve them in closed form; then only the origin is listed, if
+    it is a solution).
+    """
+    sp = _sp()
+    gains = set(gain_symbols(d.spec))
+    vals = {s: v for s, v in d.numeric_subs().items() if str(s) not in gains}
+    sub = {a: 0 for a in d.qd + d.qdd}
+    eqs = [sp.nsimplify(sp.simplify(e.subs(sub).subs(vals)), rational=False) for e in d.finer]
+    eqs = [e for e in eqs if e != 0]
+    unknown = [c for c in d.q if any(e.has(c) for e in eqs)]
+    solved = True
+    try:
+        sols = sp.solve(eqs, unknown, dict=True) if eqs else [{}]
+    except (NotImplementedError, ValueError, TypeError):
+        solved, sols = False, []
+    if not solved:
+        zero = {c: 0 for c in d.q}
+        sols = [zero] if all(sp.simplify(e.subs(zero)) == 0 for e in eqs) else []
+    out, conds = [], set()
+    for s in sols:
+        pt = {str(c): sp.simplify(s.get(c, 0)) for c in d.q}
+        if any(v.has(sp.I) for v in pt.values()):
+            continue
+        for v in pt.values():
+            den = sp.denom(sp.together(v))
+            if den.free_symbols & {d.symbols[g] for g in gains}:
+                conds.add(den)
+        out.append(pt)
+    free = [str(c) for c in d.q if c not in unknown]
+    return {"equations": eqs, "solutions": out, "solved": solved, "free": free,
+            "conditions": sorted(conds, key=str)}
 
 
 # ---- equilibria ------------------------------------------------------------------------------
@@ -675,10 +724,26 @@ def classify_equilibrium(d: Derivation, eq: dict, u0=0.0) -> dict:
     else:
         out["potential_minimum"] = False
     out["cyclic_coordinates"] = [str(c) for c in d.q if not d.V.has(c)]
-    if out["verdict"] == "marginal" and out["potential_minimum"]:
-        out["note"] = ("no eigenvalue in the right half-plane and V has a strict minimum in "
-                       f"{', '.join(str(c) for c in inV)}: stable in those coordinates "
-                       "(Lagrange-Dirichlet); the linearisation alone is inconclusive")
+    cyclic = [c for c in d.q if not d.L.has(c)]          # L independent of c: its momentum is conserved
+    others = [c for c in d.q if c not in inV and c not in cyclic]
+    if out["verdict"] == "marginal" and out["potential_minimum"] and not others:
+        vel = ", ".join([str(c) for c in inV] + [str(v) for v in d.qd])
+        if cyclic:
+            cyc = ", ".join(str(c) for c in cyclic)
+            out["note"] = (f"no eigenvalue in the right half-plane; V has a strict minimum in "
+                           f"{', '.join(str(c) for c in inV)} and {cyc} is cyclic: after Routh reduction of "
+                           f"{cyc}, Lagrange-Dirichlet gives stability in ({vel}) (E = T + V is positive "
+                           "definite in them and does not grow while the forces do no positive work, u = 0); "
+                           f"not in {cyc}, which drifts with its momentum. The linearisation alone is "
+                           "inconclusive")
+        else:
+            out["note"] = ("no eigenvalue in the right half-plane and V has a strict minimum: stable "
+                           "(Lagrange-Dirichlet, while the forces do no positive work, u = 0); the "
+                           "linearisation alone is inconclusive")
+    elif out["verdict"] == "marginal" and out["potential_minimum"]:
+        out["note"] = (f"V has a strict minimum in {', '.join(str(c) for c in inV)} only and "
+                       f"{', '.join(str(c) for c in others)} is not cyclic: Lagrange-Dirichlet does not "
+                       "apply; the linearisation alone is inconclusive")
     elif out["verdict"] == "marginal":
         out["note"] = "eigenvalues on the imaginary axis: the linearisation is inconclusive"
     return out
