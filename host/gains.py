@@ -56,7 +56,8 @@ CONTINUOUS = ("lqr", "place", "ackermann", "bass-gura")
 
 # Recommended design for the rig (documented in docs/reproduction.md):
 # Bryson's rule: Q_ii = 1/max_i^2, R = 1/u_max^2.
-BRYSON_MAX = {"x": 0.46, "xdot": 1.0, "theta": 0.35, "thetadot": 1.0}
+# x is the model's rail half-travel (limits.x_max); the others are the design's own choices.
+BRYSON_MAX = {"xdot": 1.0, "theta": 0.35, "thetadot": 1.0}
 DEFAULT_FORCE_NOISE = 1.0   # [N] std of the force disturbance the Kalman filter assumes
 DEFAULT_STATE_NOISE = 1e-4  # small white noise on every state (keeps the DARE well posed)
 
@@ -291,8 +292,26 @@ def dlqr(Ad, Bd, Q, R):
     return np.atleast_2d(np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad))
 
 
-def bryson(limits: dict | None = None, u_max: float = 30.0):
-    lim = {**BRYSON_MAX, **(limits or {})}
+def bryson(x_max: float, u_max: float, limits: dict | None = None):
+    """Bryson's rule: Q_ii = 1 / (largest acceptable state_i)^2, R = 1 / u_max^2.
+
+    Parameters
+    ----------
+    x_max : float
+        Largest acceptable cart excursion [m] (the rail's half-travel).
+    u_max : float
+        Actuator limit [N].
+    limits : dict, optional
+        Overrides of :data:`BRYSON_MAX` by state name (xdot, theta, thetadot).
+
+    Returns
+    -------
+    Q : (4,) ndarray
+        Diagonal state weights in (x, xdot, theta, thetadot) order.
+    R : float
+        Input weight.
+    """
+    lim = {"x": float(x_max), **BRYSON_MAX, **(limits or {})}
     Q = np.array([1.0 / lim[s] ** 2 for s in STATE_ORDER])
     return Q, 1.0 / u_max ** 2
 
@@ -479,9 +498,10 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
 
     if method in ("lqr", "dlqr"):
         if Q is None and R is None:
-            Q, R = bryson(u_max=u_max)
-            d.notes.append("Q, R from Bryson's rule: x 0.46 m, xdot 1 m/s, theta 0.35 rad, "
-                           f"thetadot 1 rad/s, u {u_max:g} N")
+            x_max = model.limits["x_max"]
+            Q, R = bryson(x_max, u_max)
+            d.notes.append(f"Q, R from Bryson's rule: x {x_max:g} m, xdot {BRYSON_MAX['xdot']:g} m/s, "
+                           f"theta {BRYSON_MAX['theta']:g} rad, thetadot {BRYSON_MAX['thetadot']:g} rad/s, u {u_max:g} N")
         elif Q is None or R is None:
             raise DesignError("give both Q and R (or neither, for Bryson's rule)")
         Qm, Rm = _qr(Q, R, 4)

@@ -1,9 +1,12 @@
 """Smoke test of the control benchmark (benchmarks/control_benchmark.py): one short row runs on the
 simulated board and gives finite figures, and the shipped default holds the pendulum.
-The benchmark itself (python -m benchmarks.control_benchmark) is not run here; no timing assertions."""
+The slow test recomputes the deterministic rows of docs/control.md (`--check`); no timing assertions."""
 import math
+import subprocess
 import sys
 from pathlib import Path
+
+import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # benchmarks/ is not an installed package
 
@@ -30,3 +33,11 @@ def test_linear_bound_is_rail_over_equivalent_length():
     m = load_model("seed002")
     assert abs(bounds.effective_length(m) - 5.4949) < 1e-3
     assert abs(bounds.xi_bound(m) - 0.46 / 5.4949) < 1e-4
+
+
+@pytest.mark.slow
+def test_documented_table_matches_the_benchmark():
+    # docs/control.md's deterministic rows (no added noise), recomputed: the table cannot go stale
+    r = subprocess.run([sys.executable, "-m", "benchmarks.control_benchmark", "--check", "docs/control.md", "--out", ""],
+                       cwd=Path(__file__).resolve().parent.parent, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stdout + r.stderr[-2000:]

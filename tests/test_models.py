@@ -157,3 +157,9 @@ def test_linearisation_cache_round_trip(tmp_path, monkeypatch):
     assert np.allclose(A1, d.A_num(np.array(x0), 1.5, vals)) and np.allclose(B1.ravel(), d.B_num(np.array(x0), 1.5, vals).ravel())
     Anum, _ = load_model("seed002").numeric_jacobian(np.array(x0), 1.5)
     assert np.allclose(A1, Anum, rtol=1e-5, atol=1e-6)
+
+
+def test_default_limits_are_the_rigs():
+    # a model file that states no [limits] gets the rig's: one home, seed002.toml, mirrored in DEFAULT_LIMITS
+    from host.model.plant import DEFAULT_LIMITS
+    assert load_model("seed002").limits == DEFAULT_LIMITS

@@ -44,7 +44,8 @@ _ORDER_ALIASES = {"x": "x", "xdot": "xdot", "theta": "theta", "phi": "theta",
 
 _PHYS_REQUIRED = ("M", "m", "l", "I", "b", "g")
 _PHYS_OPTIONAL = {"c": 0.0, "coulomb": 0.0}
-_LIMIT_DEFAULTS = {"u_max": 30.0, "x_max": 0.46, "theta_max": 0.354}
+# The limits a model file does not state: the rig's (seed002.toml [limits]); a test keeps them equal.
+DEFAULT_LIMITS = {"u_max": 30.0, "x_max": 0.46, "theta_max": 0.354}
 # The sensors a model does not describe default to what the firmware is calibrated for.
 _SENSOR_DEFAULTS = {name: params_by_name()[name].default for name in ("x_m_per_count", "theta_rad_per_count")}
 
@@ -56,7 +57,7 @@ class Model:
     kind: str
     description: str = ""
     params: dict = field(default_factory=dict)
-    limits: dict = field(default_factory=lambda: dict(_LIMIT_DEFAULTS))
+    limits: dict = field(default_factory=lambda: dict(DEFAULT_LIMITS))
     sensors: dict = field(default_factory=lambda: dict(_SENSOR_DEFAULTS))
     native_order: tuple = STATE_ORDER
     angle_sign: float = 1.0
@@ -160,10 +161,10 @@ def model_from_dict(data: dict, source: str = "") -> Model:
     kind = meta.get("kind")
     if kind not in ("cart_pendulum", "linear"):
         raise ModelError(f"{where}: [model] kind must be 'cart_pendulum' or 'linear', got {kind!r}")
-    limits = dict(_LIMIT_DEFAULTS)
+    limits = dict(DEFAULT_LIMITS)
     for k, v in data.get("limits", {}).items():
-        if k not in _LIMIT_DEFAULTS:
-            raise ModelError(f"{where}: unknown key limits.{k} (known: {', '.join(_LIMIT_DEFAULTS)})")
+        if k not in DEFAULT_LIMITS:
+            raise ModelError(f"{where}: unknown key limits.{k} (known: {', '.join(DEFAULT_LIMITS)})")
         limits[k] = _number("limits", k, v)
         if limits[k] <= 0:
             raise ModelError(f"{where}: limits.{k} must be positive, got {v}")
