@@ -65,7 +65,25 @@ DEFAULT_STATE_NOISE = 1e-4  # small white noise on every state (keeps the DARE w
 
 # ---- basic linear algebra helpers -----------------------------------------
 def c2d(A, B, ts=TICK_S):
-    """Zero-order-hold discretisation via the block matrix exponential."""
+    """Zero-order-hold discretisation.
+
+    Parameters
+    ----------
+    A : (n, n) array_like
+        Continuous state matrix.
+    B : (n, m) array_like
+        Continuous input matrix (a vector is one column).
+    ts : float
+        Sample period [s] (default: the firmware's tick).
+
+    Returns
+    -------
+    Ad : (n, n) ndarray
+    Bd : (n, m) ndarray
+        x[k+1] = Ad x[k] + Bd u[k] with u held over each period (the block matrix exponential).
+    """
+    A = np.asarray(A, float)
+    B = np.asarray(B, float).reshape(A.shape[0], -1)
     n, m = A.shape[0], B.shape[1]
     blk = np.zeros((n + m, n + m))
     blk[:n, :n], blk[:n, n:] = A, B
@@ -146,10 +164,32 @@ def _charpoly_real(poles):
 
 # ---- pole placement ---------------------------------------------------------
 def bass_gura(A, B, poles):
-    """Seed 000's form: K = (alpha - a) T^-1, T = ctrb(A, B) W.
+    """Pole placement by the Bass-Gura formula (seed 000's form).
 
-    a = open-loop characteristic coefficients (a1..an of s^n + a1 s^(n-1) + ...),
-    alpha = desired ones, W the upper-left Hankel matrix of (a_{n-1}, ..., a1, 1).
+    Parameters
+    ----------
+    A : (n, n) array_like
+        State matrix.
+    B : (n,) or (n, 1) array_like
+        Input matrix (single input).
+    poles : sequence of complex
+        The n desired closed-loop poles (complex ones in conjugate pairs).
+
+    Returns
+    -------
+    K : (1, n) ndarray
+        eig(A - B K) = poles.
+
+    Raises
+    ------
+    DesignError
+        Wrong number of poles, poles not in conjugate pairs, or (A, B) not controllable.
+
+    Notes
+    -----
+    K = (alpha - a) T^-1 with T = ctrb(A, B) W, a the open-loop characteristic coefficients
+    (a1..an of s^n + a1 s^(n-1) + ...), alpha the desired ones and W the upper-left Hankel matrix of
+    (a_{n-1}, ..., a1, 1).
     """
     A = np.asarray(A, float)
     B = np.asarray(B, float).reshape(-1, 1)
@@ -170,7 +210,27 @@ def bass_gura(A, B, poles):
 
 
 def ackermann(A, B, poles):
-    """Ackermann's formula: K = [0 ... 0 1] ctrb^-1 phi(A)."""
+    """Pole placement by Ackermann's formula, K = [0 ... 0 1] ctrb(A, B)^-1 phi(A).
+
+    Parameters
+    ----------
+    A : (n, n) array_like
+        State matrix.
+    B : (n,) or (n, 1) array_like
+        Input matrix (single input).
+    poles : sequence of complex
+        The n desired closed-loop poles; repeated poles are allowed.
+
+    Returns
+    -------
+    K : (1, n) ndarray
+        eig(A - B K) = poles.
+
+    Raises
+    ------
+    DesignError
+        Wrong number of poles, poles not in conjugate pairs, or (A, B) not controllable.
+    """
     A = np.asarray(A, float)
     B = np.asarray(B, float).reshape(-1, 1)
     n = A.shape[0]
@@ -186,7 +246,22 @@ def ackermann(A, B, poles):
 
 
 def place(A, B, poles):
-    """python-control's place, with its failures turned into DesignError."""
+    """Pole placement by python-control's ``place`` (robust, Tits-Yang), failures as DesignError.
+
+    Parameters
+    ----------
+    A : (n, n) array_like
+        State matrix.
+    B : (n, m) array_like
+        Input matrix.
+    poles : sequence of complex
+        The n desired closed-loop poles; with one input none may repeat (use :func:`ackermann`).
+
+    Returns
+    -------
+    K : (m, n) ndarray
+        eig(A - B K) = poles.
+    """
     A = np.asarray(A, float)
     B = np.asarray(B, float).reshape(A.shape[0], -1)
     poles = _check_poles(poles, A.shape[0])
@@ -194,7 +269,7 @@ def place(A, B, poles):
     rounded = [complex(round(p.real, 9), round(p.imag, 9)) for p in poles]
     if B.shape[1] == 1 and len(set(rounded)) < len(rounded):
         raise DesignError("control.place cannot place a repeated pole with one input "
-                          "(multiplicity exceeds rank(B) = 1); use --method ackermann")
+                          "(multiplicity exceeds rank(B) = 1); use the ackermann or bass-gura method")
     try:
         return np.atleast_2d(_control().place(A, B, poles))
     except Exception as e:  # scipy raises ValueError/LinAlgError with varied wording
@@ -318,11 +393,25 @@ def bryson(x_max: float, u_max: float, limits: dict | None = None):
 
 # ---- observers ----------------------------------------------------------------
 def kalman_filter_gain(Ad, Bd, C, Qw, Rv):
-    """Steady-state Kalman gain in current-estimator (filter) form.
+    """Steady-state Kalman gain in current-estimator (filter) form, as the firmware runs it.
 
-    Qw: 4x4 process noise covariance (on x_{k+1} = Ad x + Bd u + w),
-    Rv: measurement noise covariance.  Returns (L, P) with P the a-priori
-    covariance (the DARE solution) and L = P C' (C P C' + Rv)^-1.
+    Parameters
+    ----------
+    Ad, Bd : ndarray
+        Discrete model x[k+1] = Ad x[k] + Bd u[k] + w[k] (Bd is not used by the gain).
+    C : (p, n) ndarray
+        Measurement matrix (the firmware's y = [x, theta]: :data:`host.model.plant.MEAS_C`).
+    Qw : (n, n) ndarray
+        Process noise covariance of w.
+    Rv : (p, p) ndarray
+        Measurement noise covariance.
+
+    Returns
+    -------
+    L : (n, p) ndarray
+        The filter gain L = P C' (C P C' + Rv)^-1 (x_hat = x_bar + L (y - C x_bar)).
+    P : (n, n) ndarray
+        The a-priori error covariance, the stabilising solution of the DARE.
     """
     try:
         P = scipy.linalg.solve_discrete_are(Ad.T, C.T, Qw, Rv)
@@ -450,6 +539,11 @@ def simulate_recovery(model: Model, K, theta0=0.05, t_end=10.0, ts=TICK_S, subst
 # ---- the design record ---------------------------------------------------------
 @dataclass
 class Design:
+    """A designed controller: state feedback u = -K x and the observer, with what the design checked.
+
+    ``K`` is always a (1, n) array (n = 4 in (x, xdot, theta, thetadot) order, 5 with ``delay``);
+    ``observer`` holds ``A``, ``B``, ``L`` in the firmware's current-estimator form.
+    """
     model: str
     method: str
     K: np.ndarray                     # 1 x n (n = 4, or 5 with delay)
@@ -481,6 +575,51 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
            delay: bool = False, poles_in_z: bool = False, observer: str = "kalman",
            observer_poles_z=None, force_std=DEFAULT_FORCE_NOISE, theta0: float = 0.04,
            u_max: float | None = None, simulate: bool = True) -> Design:
+    """Design the state feedback and the observer the firmware runs, for a plant model.
+
+    Parameters
+    ----------
+    model : Model
+        The plant (:func:`host.model.catalog.load_model`); linearised at the upright equilibrium.
+    method : str
+        One of :data:`METHODS`: ``dlqr`` (default), ``lqr``, ``place``, ``ackermann``, ``bass-gura``, ``dplace``.
+    poles : str or sequence of complex, optional
+        Desired closed-loop poles for the pole-placement methods (s plane; z plane for ``dplace`` with
+        ``poles_in_z``).
+    Q, R : array_like and float, optional
+        LQR weights in (x, xdot, theta, thetadot) order; both or neither (then Bryson's rule on the
+        model's rail, :func:`bryson`).
+    ts : float
+        Sample period [s]; the firmware's tick by default.
+    delay : bool
+        Design for one sample of computation delay (five gains; not flashable).
+    poles_in_z : bool
+        ``dplace``: the poles are z-plane poles.
+    observer : {'kalman', 'poles', 'none'}
+        The firmware's estimator: the steady-state Kalman filter from the sensors' quantisation noise and
+        ``force_std``, placed z-plane poles ``observer_poles_z``, or none (finite differences).
+    observer_poles_z : str or sequence of complex, optional
+        The observer's z-plane poles for ``observer='poles'``.
+    force_std : float
+        Kalman process noise: standard deviation of a force disturbance [N].
+    theta0 : float
+        Initial angle [rad] of the nonlinear recovery check.
+    u_max : float, optional
+        Actuator limit [N]; the model's by default.
+    simulate : bool
+        Run the nonlinear recovery check (``Design.saturation``).
+
+    Returns
+    -------
+    Design
+        ``K`` is (1, n) with u = -K x (n = 4, or 5 with ``delay``); the record also holds the models, the
+        closed-loop poles, the observer matrices and the recovery check.
+
+    Raises
+    ------
+    DesignError
+        An impossible or ill-posed request (uncontrollable model, wrong pole count, bad weights).
+    """
     if method not in METHODS:
         raise DesignError(f"unknown method {method!r} (choose from {', '.join(METHODS)})")
     if not (ts > 0 and math.isfinite(ts)):
@@ -494,7 +633,7 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
     d.observability = rank_report(obsv(A, MEAS_C))
     d.open_loop = [complex(p) for p in np.linalg.eigvals(A)]
     if delay and not d.discrete:
-        raise DesignError("--delay needs a discrete method (dlqr or dplace)")
+        raise DesignError("a design for one sample of delay needs a discrete method (dlqr or dplace)")
 
     if method in ("lqr", "dlqr"):
         if Q is None and R is None:
@@ -517,7 +656,7 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
             d.K = dlqr(Ad, Bd, Qm, Rm)
     else:
         if poles is None:
-            raise DesignError(f"method {method} needs --poles")
+            raise DesignError(f"method {method} needs the desired closed-loop poles")
         poles = parse_poles(poles)
         d.poles_requested = poles
         if method == "dplace":
@@ -558,7 +697,7 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
                       "Rv": np.diag(Rv), "force_std": force_std, "state_std": DEFAULT_STATE_NOISE}
     elif observer == "poles":
         if observer_poles_z is None:
-            raise DesignError("--observer poles needs --observer-poles")
+            raise DesignError("a pole-placed observer needs its (z-plane) observer poles")
         zp = parse_poles(observer_poles_z)
         L = observer_place(Ad, MEAS_C, zp)
         d.observer = {"kind": "poles", "A": Ad, "B": Bd.reshape(-1), "L": L}
@@ -581,10 +720,26 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
 
 
 def firmware_params(d: Design) -> dict:
-    """Firmware parameter names -> values for this design."""
+    """The design as firmware parameters (names of param_table.def -> values).
+
+    Parameters
+    ----------
+    d : Design
+        A design without delay (four gains).
+
+    Returns
+    -------
+    dict
+        ``k_x .. k_thetadot``, ``estimator`` and, with an observer, ``obs_a*``, ``obs_b*``, ``obs_l*``.
+
+    Raises
+    ------
+    DesignError
+        For a one-sample-delay design (five gains), which the firmware cannot run.
+    """
     if d.delay or d.K.shape[1] != 4:
         raise DesignError("a one-sample-delay design has 5 gains; the firmware applies u in the "
-                          "same tick and takes 4 (design without --delay to write a parameter file)")
+                          "same tick and takes 4 (design without the delay to write a parameter file)")
     out = {"k_x": d.K[0, 0], "k_xdot": d.K[0, 1], "k_theta": d.K[0, 2], "k_thetadot": d.K[0, 3]}
     if d.observer is None:
         out["estimator"] = 0

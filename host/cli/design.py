@@ -86,6 +86,12 @@ def design_from_args(args):
         raise UserError(f"--poles is not used by --method {args.method}")
     if args.method not in ("lqr", "dlqr") and (args.q or args.r is not None):
         raise UserError(f"--q/--r are not used by --method {args.method}")
+    if args.method not in ("lqr", "dlqr") and not args.poles:
+        raise UserError(f"--method {args.method} needs --poles (e.g. --poles=-1+1.732j,-1-1.732j,-5,-5)")
+    if args.observer == "poles" and not args.observer_poles:
+        raise UserError("--observer poles needs --observer-poles (z plane, e.g. --observer-poles 0.5,0.5,0.6,0.6)")
+    if args.delay and args.method not in ("dlqr", "dplace"):
+        raise UserError("--delay needs a discrete method (--method dlqr or dplace)")
     d = design(model, method=args.method, poles=args.poles, Q=Q, R=R, ts=args.ts, delay=args.delay,
                poles_in_z=args.poles_in_z, observer=args.observer,
                observer_poles_z=args.observer_poles,
