@@ -319,3 +319,46 @@ def test_coulomb_friction_leaves_no_quadratic_region(capsys):
     assert full["closed_loop"]["krasovskii_generalised"]["r"] > 0
     rc, out, err = _run(capsys, "analyze", "--model", "seed001_lagrangian", "--set", "nope=1")
     assert rc == 2 and "not a parameter" in err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, extra", [("seed000", {"poles": "-1+1.732j,-1-1.732j,-5,-5"}), ("seed000", {}),
+                                         ("seed002", {}), ("seed001_lagrangian", {}),
+                                         ("seed001_lagrangian", {"sets": ["coulomb=0"]}),
+                                         ("damped_pendulum", {"K": [0.0, 0.0]})])
+def test_every_builtin_region_passes_an_independent_dense_check(name, extra):
+    """`analyze` on each built-in: its Krasovskii box and level set pass a dense check of our own."""
+    from host.cli.analysis import _with_overrides, analyze
+    spec = _with_overrides(load_spec(name), extra.get("sets", []))
+    r = analyze(spec, K=extra.get("K"), poles=extra.get("poles"), ts=0, samples=4000, seed=3)
+    d, cl = derive(spec), r["closed_loop"]
+    K, n, u_max = np.array(r["K"]), len(r["K"]), r["u_max"]
+    rng = np.random.default_rng(21)
+
+    def g(Z):
+        return d.f_batch(Z, np.clip(-Z @ K, -u_max, u_max))
+    roa = cl["region_of_attraction"]
+    if not roa["empty"]:
+        P, c = np.array(roa["P"]), roa["c"]
+        Lc = np.linalg.cholesky(P)
+        W = rng.standard_normal((200000, n))
+        W /= np.linalg.norm(W, axis=1, keepdims=True)
+        W *= np.sqrt(c) * rng.uniform(0, 1, (200000, 1)) ** (1 / n)
+        Z = np.linalg.solve(Lc.T, W.T).T
+        assert np.all(2 * np.einsum("ni,ij,nj->n", Z, P, g(Z)) < 0)
+    else:
+        assert r.get("nonsmooth")
+    kg = cl["krasovskii_generalised"]
+    if kg.get("withheld"):
+        assert r.get("nonsmooth")
+        return
+    half = np.array(kg["largest_box"])
+    P = np.array(roa["P"])
+    Z = rng.uniform(-1, 1, (3000, n)) * half
+    Z[:1000, :] = np.sign(Z[:1000, :]) * half          # corners
+    face = rng.integers(0, n, 1000)                     # points on the faces
+    Z[1000 + np.arange(1000), face] = np.sign(Z[1000 + np.arange(1000), face]) * half[face]
+    for z in Z[::3]:
+        eps = 1e-6
+        A = np.column_stack([(g((z + e)[None])[0] - g((z - e)[None])[0]) / (2 * eps) for e in np.eye(n) * eps])
+        assert np.max(np.linalg.eigvalsh(A.T @ P + P @ A)) < 0
