@@ -19,7 +19,8 @@ it this module simulates what the board is wired to:
 * the **UART**: 115200 baud 8N1 carries at most 115.2 bytes per 10 ms; the board's output is
   drained at that rate, so telemetry that would not fit on the real line does not fit here either;
 * an optional **hand** that holds the pendulum at ``hold_theta`` until the controller is RUNNING,
-  as a person holds the real one up while arming.
+  as a person holds the real one up while arming, and after a run (the drive off for ``HAND_DELAY_S``)
+  puts the pendulum upright and the cart back at ``x0`` and holds it again for the next ARM.
 
 :class:`SimBoard` is the in-process API (lockstep: one :meth:`SimBoard.tick` is 10 ms of
 simulated time). :func:`serve_pty` puts a board on a pseudo-terminal, in real time or as fast as
@@ -41,7 +42,7 @@ from host.firmware import corelib
 from host.firmware.defs import TICK_S, codes, params_by_name, serial_baud
 from host.model.catalog import load_model
 from host.model.dynamics import cart_friction, cart_pendulum_accel, pendulum_accel_given_cart, rk4_step
-from host.model.plant import Model
+from host.model.plant import DEFAULT_LIMITS, Model
 
 UART_BYTES_PER_TICK = serial_baud() / 10 * TICK_S  # 8N1: 10 bit times per byte
 
@@ -65,8 +66,8 @@ class PlantConfig:
     c: float = 0.0                 # pivot viscous friction [N m s/rad]
     coulomb: float = 0.0           # cart Coulomb friction [N]
     static_friction: float = 0.0   # cart breakaway force at rest [N] (0 = none)
-    x_max: float = 0.46            # rail end stops [m]
-    theta_max: float = 0.354       # pendulum mechanical stops [rad]
+    x_max: float = DEFAULT_LIMITS["x_max"]          # rail end stops [m]
+    theta_max: float = DEFAULT_LIMITS["theta_max"]  # pendulum mechanical stops [rad]
     limit_switch_at: float = 0.45  # |x| where the rail-end switches close [m]
     actuator_full_scale: float = _firmware_default("u_full_scale")  # force at DAC code 4095 [N]
     vfd_tau: float = 0.0           # > 0: VFD speed mode with this lag [s]
@@ -233,6 +234,8 @@ class SimBoard:
         return gray_from_code(code & 0xFF)
 
     def limit_switches(self) -> int:
+        self._idle_ticks = 0          # ticks the drive has been off since a run (the hand's timer)
+        self.hand_resets = 0          # times the hand put the pendulum and the cart back
         x = self.plant.state[0]
         bits = 0
         if x <= -self.plant_cfg.limit_switch_at:
@@ -281,7 +284,7 @@ class SimBoard:
         self.core.quad_move(target)
         self.outputs = self.core.tick(self.gray_port(), self.switches | self.limit_switches())
         if self.plant.hold_theta is not None:
-            if self.core.snapshot().state == STATE_RUNNING:
+            if state == STATE_RUNNING:
                 self.plant.hold_theta = None
                 self.released = True
         while self.scheduled and self.scheduled[0][0] <= self.time_s + 1e-9:
@@ -314,10 +317,13 @@ class SimBoard:
             if not data:
                 self._uart_credit = min(self._uart_credit, UART_BYTES_PER_TICK)
 
+        state = self.core.snapshot().state
     def _persist_eeprom(self) -> None:
         if not self.eeprom_path:
             return
         image = self.core.eeprom()
+        elif self.hold:
+            self._hand_after(state)
         if image != self._eeprom_seen:
             tmp = Path(str(self.eeprom_path) + ".tmp")
             tmp.write_bytes(image)
@@ -334,6 +340,22 @@ class SimBoard:
 
     def state_name(self) -> str:
         return STATE_NAMES.get(self.core.snapshot().state, "?")
+    def _hand_after(self, state: int) -> None:
+        """The hand after a run: once the drive has been off (IDLE or FAULT: a DISARM, a STOP, a fault) for
+        HAND_DELAY_S, put the pendulum upright at theta0 and the cart back at x0, and hold it for the next
+        ARM, as a person at the rig does; so `pendulum clear` is not refused by a limit switch the fallen
+        cart rests on, and a session goes on without restarting the simulator."""
+        if state in DRIVE_STATES:
+            self._idle_ticks = 0
+            return
+        self._idle_ticks += 1
+        if self._idle_ticks * TICK_S >= HAND_DELAY_S:
+            self.plant.state = [self.x0, 0.0, self.theta0, 0.0]
+            self.plant.hold_theta = self.theta0
+            self.released = False
+            self.hand_resets += 1
+            self._idle_ticks = 0
+
 
 
 STATE_NAMES = {code: name for name, code in codes("STATE").items()}
@@ -353,13 +375,12 @@ def serve_pty(board: SimBoard, realtime: bool = True, link: str | None = None, d
     path = os.ttyname(slave)
     if link:
         try:
-            if os.path.islink(link) or os.path.exists(link):
-                os.unlink(link)
+            claim_link(link)
             os.symlink(path, link)
         except OSError as e:
             os.close(master)
             os.close(slave)
-            raise OSError(f"cannot create link {link}: {e.strerror}") from None
+            raise OSError(f"cannot create link {link}: {e.strerror or e}") from None
     if on_ready:
         on_ready(path)
     period = TICK_S / speed if realtime else 0.0
@@ -373,6 +394,9 @@ def serve_pty(board: SimBoard, realtime: bool = True, link: str | None = None, d
                     select.select([master], [], [], delay)
                     if time.monotonic() < next_tick:
                         _pump_in(master, board)
+# states in which the firmware may drive the cart (the hand keeps off): ARMED, RUNNING, HOMING if it has one
+DRIVE_STATES = {code for name, code in codes("STATE").items() if name in ("ARMED", "RUNNING", "HOMING")}
+HAND_DELAY_S = 1.0       # the hand puts the pendulum back this long after the drive went off
                         continue
                 elif delay < -0.5:  # fell far behind (machine busy): do not try to catch up in a burst
                     next_tick = time.monotonic()
@@ -389,7 +413,7 @@ def serve_pty(board: SimBoard, realtime: bool = True, link: str | None = None, d
     finally:
         os.close(master)
         os.close(slave)
-        if link and os.path.islink(link):
+        if link and os.path.islink(link) and os.readlink(link) == path:    # ours still: remove it
             os.unlink(link)
 
 
@@ -404,3 +428,15 @@ def _pump_in(master: int, board: SimBoard) -> None:
         if not data:
             return
         board.write(data)
+def claim_link(link: str) -> None:
+    """Makes ``link`` free for a new board's symlink: a dangling link (its board gone) is removed; a link to
+    a live pty (another board is serving it) or anything that is not a symlink is refused (OSError)."""
+    if os.path.islink(link):
+        if os.path.exists(link):          # the pty it names exists: its board is running
+            raise OSError(errno.EEXIST, f"it points at a live board ({os.readlink(link)}); stop that one "
+                                        "(Ctrl-C in its terminal) or choose another --link")
+        os.unlink(link)                   # dangling: left by a board that was killed
+    elif os.path.exists(link):
+        raise OSError(errno.EEXIST, "it exists and is not a link; choose another --link")
+
+

@@ -109,3 +109,11 @@ def test_human_output_mentions_saturation_and_poles(capsys):
     rc, out, _ = run(capsys, "gains")
     assert rc == 0
     assert "closed-loop poles" in out and "saturation check" in out and "zeta" in out
+
+
+def test_models_lists_plants_and_lagrangians(capsys):
+    rc, out, _ = run(capsys, "models", "--json")
+    rows = {r["name"]: r for r in json.loads(out)["models"]}
+    assert rc == 0 and {"seed000", "seed001", "seed002", "seed001_lagrangian", "damped_pendulum"} <= set(rows)
+    assert rows["seed001"]["kind"] == "linear" and rows["seed001_lagrangian"]["kind"] == "lagrangian"
+    assert "derive" in rows["seed001_lagrangian"]["used_by"] and "derive" not in rows["seed001"]["used_by"]

@@ -15,9 +15,12 @@ import time
 
 from host.firmware import defs as fd
 from host.link import protocol as P
-from host.errors import BoardError, PendulumError, UserError
+from host.errors import BoardError, BoardRefused, PendulumError, UserError
 from host.link import session
-from host.link.client import Client, TelemetryStats
+from host.link.client import Client, NackError, TelemetryStats
+from host.cli.common import writable
+
+EXIT_GAPS = 1        # pendulum log: the log was written but frames were dropped or corrupted
 
 
 def _user_error(text: str) -> UserError:
@@ -118,10 +121,12 @@ def cmd_flash(args) -> int:
     if not values:
         raise _user_error(f"{args.params}: no parameters")
     with _open(args) as c:
-        rep = session.flash(c, values, save=args.save)
+        rep = session.flash(c, values, save=args.save, live=args.live)
     rep["file"] = args.params
     text = [f"flashed {rep['written']} parameters from {args.params} to {rep['port']} in {rep['frames']} frame(s); "
-            f"all read back identical; {len(rep['changed'])} changed"]
+            f"all read back identical; {len(rep['changed'])} changed"
+            + (f"; {len(rep['skipped_same'])} not LIVE and equal to the board's, not sent (board {rep['state']})"
+               if rep.get("skipped_same") else "")]
     if args.verbose:
         text += [f"  {n}: {a!r} -> {b!r}" for n, (a, b) in rep["changed"].items()]
     text.append("saved to EEPROM" if rep["saved"] else "not saved: RAM only until power-off (add --save)")
@@ -193,36 +198,57 @@ def cmd_log(args) -> int:
                     f"dropped {rep['dropped']}, corrupted {rep['corrupted']}; peak |theta| "
                     f"{rep['peak_abs_theta']:.4f} rad, peak |x| {rep['peak_abs_x']:.3f} m")
     return 0
+            self.enabled = False
 
 
 # ---- plot ------------------------------------------------------------------------------------------------------
 @_board_command
 def cmd_plot(args) -> int:
     from host.link.plot import plot
-    out = plot(args.csv, args.out)
+    from pathlib import Path
+    out = plot(args.csv, writable(args.out or Path(args.csv).with_suffix(".png"), "--out" if args.out else "plot"))
     _out(args, {"csv": args.csv, "out": str(out)}, f"wrote {out}")
     return 0
 
+    writable(args.out)
 
+    seen: list[TelemetryStats] = []
 # ---- monitor -------------------------------------------------------------------------------------------------------
 @_board_command
+        if not seen:
+            seen.append(stats)
 def cmd_monitor(args) -> int:
     with _open(args) as c:
         st = c.status()
         if st.heartbeat_timeout_ms:
+        except (BoardError, KeyboardInterrupt) as e:
+            bar.close()
+            st = seen[0] if seen else TelemetryStats()
+            secs = (st.last_tick - st.first_tick) * fd.TICK_S if st.received else 0.0
+            why = "interrupted" if isinstance(e, KeyboardInterrupt) else str(e)
+            msg = (f"log cut short ({why}); kept {args.out}: {st.received} frames over {secs:.2f} s of board "
+                   f"time of the {args.duration:g} s planned, marked complete=False in its last line")
+            if isinstance(e, KeyboardInterrupt):
+                print(f"pendulum log: {msg}", file=sys.stderr)
+                return 130
+            raise BoardError(msg) from None
             c.heartbeat_ms = st.heartbeat_timeout_ms
         c.telemetry(args.decimation)
         stats = TelemetryStats()
         last_print = 0.0
         line = ""
+    if rep["dropped"] or rep["corrupted"]:
+        print(f"pendulum log: {rep['out']} has gaps: {rep['dropped']} frames dropped, {rep['corrupted']} corrupted "
+              f"(exit {EXIT_GAPS}); is another program using the port, or the decimation too low for the link?",
+              file=sys.stderr)
+        return EXIT_GAPS
         width = 0
-        live = _LivePlot() if args.plot else None
         try:
             for t in c.telemetry_frames(duration=args.duration, stats=stats):
                 now = time.monotonic()
                 if live:
                     live.add(t)
-                if now - last_print < 0.1:
+                if tty and now - last_print < 0.1:     # a terminal: redraw one line 10 times a second
                     continue
                 last_print = now
                 line = (f"{t.state_name:<7} theta {t.theta:+8.4f} rad  x {t.x:+7.3f} m  u {t.u:+7.2f} N  "
@@ -230,9 +256,15 @@ def cmd_monitor(args) -> int:
                         f"corrupt {stats.corrupted}  step {t.step_us} us")
                 if args.json:
                     print(json.dumps({"tick": t.tick, "state": t.state_name, "theta": t.theta, "x": t.x, "u": t.u,
+    if not 1 <= args.decimation <= 255:
+        raise _user_error("--decimation must be 1..255")
+    if args.duration is not None and args.duration <= 0:
+        raise _user_error("--duration must be positive")
+    live = _LivePlot() if args.plot else None        # refuses first when there is no display
+    tty = sys.stdout.isatty()
                                       "fault": t.fault_name, "rate_hz": round(stats.rate_hz, 2),
                                       "dropped": stats.dropped}), flush=True)
-                else:
+                elif tty:
                     sys.stdout.write("\r" + line.ljust(width))
                     width = len(line)
                     sys.stdout.flush()
@@ -246,7 +278,8 @@ def cmd_monitor(args) -> int:
             except BoardError:
                 pass
     if not args.json:
-        print()
+        if tty:
+            print()
         print(f"{stats.received} frames, dropped {stats.dropped}, corrupted {stats.corrupted}")
     return 0
 
@@ -259,6 +292,8 @@ class _LivePlot:
         plt.ion()
         self.fig, self.axes = plt.subplots(3, 1, sharex=True)
         self.data = collections.deque(maxlen=window)
+                else:                                    # a file or a pipe: one line per frame
+                    print(f"{t.tick * fd.TICK_S:9.2f} s  " + line, flush=True)
         self.lines = [ax.plot([], [])[0] for ax in self.axes]
         for ax, lab in zip(self.axes, ("theta [rad]", "x [m]", "u [N]")):
             ax.set_ylabel(lab)
@@ -277,7 +312,15 @@ class _LivePlot:
         self.plt.pause(0.001)
 
 
+        import os
+        import matplotlib
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise UserError("--plot needs a display (DISPLAY is not set; over ssh use -X); without one, record "
+                            "with pendulum log --out run.csv and draw it with pendulum plot run.csv")
 # ---- registration --------------------------------------------------------------------------------------------------
+        if matplotlib.get_backend().lower() in ("agg", "pdf", "ps", "svg", "cairo", "template"):
+            raise UserError(f"--plot needs an interactive matplotlib backend (this one is "
+                            f"{matplotlib.get_backend()}); use pendulum log, then pendulum plot")
 def _common(p) -> None:
     p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for each reply (default 1)")
 
@@ -296,12 +339,21 @@ def register(sub, shared) -> None:
     p = sub.add_parser("flash", parents=[shared], formatter_class=fmt,
                        help="upload a parameter file to the board and read it back",
                        description="Upload a parameter file (pendulum gains --out FILE), read back every value "
-                                   "and compare it bit for bit. Refused while ARMED or RUNNING. If the board "
-                                   "refuses any value, nothing is applied and the parameter is named.",
-                       epilog="example:\n  pendulum gains --out rig.toml && pendulum flash --port /tmp/pendulum "
-                              "rig.toml --save")
+                                   "and compare it bit for bit. Refused while ARMED or RUNNING unless --live. If "
+                                   "the board refuses any value, nothing is applied and the parameter is named.\n\n"
+                                   "--live: also while ARMED/RUNNING (tuning while it balances). Only LIVE "
+                                   "parameters change then (pendulum params marks them); a non-LIVE one in the "
+                                   "file that equals the board's value is not sent (so the file of a new design "
+                                   "with the same observer goes through), one that differs refuses the whole "
+                                   "file. --save is IDLE only.",
+                       epilog="examples:\n  pendulum gains --out rig.toml && pendulum flash --port /tmp/pendulum "
+                              "rig.toml --save\n"
+                              "  pendulum gains --q 20,1,10,1 --r 0.01 --out new.toml && "
+                              "pendulum flash --port /tmp/pendulum --live new.toml")
     p.add_argument("params", metavar="PARAMS.toml", help="parameter file (name = value lines)")
-    p.add_argument("--save", action="store_true", help="also write the parameters to EEPROM")
+    p.add_argument("--save", action="store_true", help="also write the parameters to EEPROM (IDLE only)")
+    p.add_argument("--live", action="store_true",
+                   help="allow the upload while ARMED/RUNNING: LIVE parameters only (see above)")
     _common(p)
     p.set_defaults(handler=cmd_flash)
 
@@ -314,8 +366,15 @@ def register(sub, shared) -> None:
                        description="Record TELEMETRY frames to a CSV whose commented header records the firmware "
                                    "and protocol versions, the parameter-table hash, every parameter value (gains "
                                    "included) and the start time. Rows are flushed as they arrive; the dropped-frame "
-                                   "count is reported at the end (and written as the last comment line).",
-                       epilog="example:\n  pendulum log --port /tmp/pendulum --duration 20 --out run.csv")
+                                   "count is reported at the end (and written as the last comment line). A log cut "
+                                   "short (board gone, Ctrl-C) is kept, its last line says complete=False.",
+                       epilog="example:\n  pendulum log --port /tmp/pendulum --duration 20 --out run.csv\n"
+                              "load it:  pandas.read_csv('run.csv', comment='#')  or\n"
+                              "          numpy.genfromtxt('run.csv', names=True, delimiter=',', comments='#', "
+                              "dtype=None, encoding='utf-8')\n"
+                              f"exit status: 0 complete and gap-free; {EXIT_GAPS} written but frames were dropped or "
+                              "corrupted;\n  2 error (no board, port busy, unwritable --out, log cut short: file "
+                              "kept); 130 Ctrl-C (file kept)")
     p.add_argument("--duration", type=float, required=True, metavar="S", help="seconds to record")
     p.add_argument("--out", required=True, metavar="CSV", help="output file")
     p.add_argument("--decimation", type=int, default=1, metavar="N",
@@ -329,8 +388,12 @@ def register(sub, shared) -> None:
     p.add_argument("--out", metavar="PNG", help="output image (default: the CSV's name with .png)")
     p.set_defaults(handler=cmd_plot)
 
-    p = sub.add_parser("monitor", parents=[shared], help="live view of telemetry (Ctrl-C to stop)")
-    p.add_argument("--decimation", type=int, default=5, metavar="N", help="one frame every N ticks (default 5)")
+    p = sub.add_parser("monitor", parents=[shared], help="live view of telemetry (Ctrl-C to stop)",
+                       description="Live telemetry: on a terminal one line redrawn 10 times a second; into a file "
+                                   "or a pipe one line per frame (board time first); with --json one JSON object "
+                                   "per line. --plot needs a display.")
+    p.add_argument("--decimation", type=int, default=5, metavar="N",
+                   help="one frame every N ticks, 1..255 (default 5 = 20 Hz)")
     p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
     p.add_argument("--plot", action="store_true", help="also a live matplotlib plot")
     _common(p)

@@ -85,6 +85,14 @@ def writable(path, what: str = "--out"):
         raise UserError(f"{what} {path}: the folder {parent} does not exist; create it or choose another path")
     if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
         raise UserError(f"{what} {path}: not writable; choose another path")
+    existed = p.exists()
+    try:                      # the real test (root passes os.access, /proc refuses anyway)
+        with open(p, "a"):
+            pass
+    except OSError as e:
+        raise UserError(f"{what} {path}: not writable ({e.strerror}); choose another path") from None
+    if not existed:
+        p.unlink()
     return path
 
 

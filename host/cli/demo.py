@@ -12,9 +12,11 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
+from host.cli.common import writable
 from host.errors import BoardError, UserError
 from host.model.catalog import load_model
 
@@ -40,22 +42,77 @@ def _step(text: str) -> None:
     print(f"==> {text}", flush=True)
 
 
-def _start_sim(model: str, link: Path, eeprom: Path, theta0: float, push: str) -> subprocess.Popen:
+START_TIMEOUT = 30.0     # seconds for the simulated board to come up (it may compile the core first)
+
+
+def _start_sim(model: str, link: Path, eeprom: Path, theta0: float, push: str,
+               timeout: float = START_TIMEOUT) -> subprocess.Popen:
+    """Starts ``pendulum sim`` and waits (at most ``timeout``) for its link; a board that does not come up
+    is killed and reported in one line. Paths are made absolute, so any working directory works."""
+    link, eeprom = Path(link).absolute(), Path(eeprom).absolute()
     cmd = [sys.executable, "-m", "host", "sim", "--model", model, "--link", str(link),
            "--eeprom", str(eeprom), "--theta0", str(theta0)]
     if push != "none":
         cmd += ["--push", push]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    repo = Path(__file__).resolve().parent.parent
-    proc = subprocess.Popen(cmd, cwd=repo, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 30
+    repo = Path(__file__).resolve().parents[2]
+    env["PYTHONPATH"] = str(repo) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    log = tempfile.TemporaryFile(mode="w+")          # never a pipe: nothing can block on reading it
+    proc = subprocess.Popen(cmd, cwd=repo, env=env, stdout=log, stderr=subprocess.STDOUT, text=True,
+                            stdin=subprocess.DEVNULL)
+    deadline = time.monotonic() + timeout
+    try:
+        _wait_for_link(proc, link, log, cmd, deadline, timeout)
+    except BaseException:                 # Ctrl-C while waiting included: no board left behind
+        _stop_sim(proc)
+        raise
+    proc.output = log
+    return proc
+
+
+def _wait_for_link(proc, link: Path, log, cmd: list, deadline: float, timeout: float) -> None:
     while not link.exists():
         if proc.poll() is not None or time.monotonic() > deadline:
-            out = proc.stdout.read() if proc.stdout else ""
-            proc.kill()
-            raise RuntimeError(f"the simulated board did not start:\n{out}")
+            why = f"exited with status {proc.returncode}" if proc.poll() is not None else f"not up after {timeout:g} s"
+            _stop_sim(proc)
+            log.seek(0)
+            lines = [ln.strip() for ln in log.read().splitlines() if ln.strip()]
+            log.close()
+            raise BoardError(f"the simulated board did not start ({why})"
+                             + (f": {lines[-1]}" if lines else "") + f"; try it alone: pendulum {' '.join(cmd[3:])}")
         time.sleep(0.05)
-    return proc
+
+
+def _stop_sim(proc: subprocess.Popen) -> None:
+    """SIGINT (the board removes its link), then kill if it does not end; never leaves it running."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    out = getattr(proc, "output", None)
+    if out is not None:
+        out.close()
+
+
+def _push_inside(push: str, log_path: Path) -> tuple[float, float] | None:
+    """(force, t in the log) of the --push when it happened inside the log, else None. The push is at AT
+    seconds of simulated time, i.e. board tick AT / TICK_S since the board's boot."""
+    if push == "none":
+        return None
+    from host.firmware.defs import TICK_S
+    from host.link import logfile
+    at, force, dur = (float(v) for v in push.split(":"))
+    _, _, cols = logfile.read(log_path)
+    ticks = cols["tick"]
+    if not len(ticks):
+        return None
+    t_board = at / TICK_S
+    if ticks[0] <= t_board and t_board + dur / TICK_S <= ticks[-1]:
+        return force, (t_board - ticks[0]) * TICK_S
+    return None
 
 
 def cmd_demo(args) -> int:
@@ -65,8 +122,12 @@ def cmd_demo(args) -> int:
     from host.link.plot import plot
     from host.link.session import flash, record
 
-    out = args.out_dir
-    out.mkdir(parents=True, exist_ok=True)
+    out = args.out_dir.absolute()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise UserError(f"--out-dir {args.out_dir}: cannot create it ({e.strerror}); choose another folder") from None
+    writable(out / "run.csv", "--out-dir")
     link, eeprom = out / "board.pty", out / "board.eeprom"
     for stale in (link, eeprom):
         if stale.is_symlink() or stale.exists():
@@ -93,6 +154,8 @@ def cmd_demo(args) -> int:
             _step(f"flashing {len(values)} parameters, reading every one back, saving to EEPROM")
             rep = flash(c, values, save=True)
             print(f"    {rep['written']} parameters in {rep['frames']} frames, all identical on read-back")
+            _step("referencing the cart: the simulated board's cart starts at the centre (ZERO_CART)")
+            c.zero_cart()
             _step(f"arming: the simulated hand holds the pendulum at {args.theta0} rad until the loop closes")
             c.arm()
             deadline = time.monotonic() + 5
@@ -106,22 +169,20 @@ def cmd_demo(args) -> int:
             status = c.status()
             _step("stopping (emergency stop: drive off, fault latched for acknowledgement)")
             c.stop()
-    except BoardError as e:
-        raise UserError(str(e)) from None
     finally:
-        sim.send_signal(signal.SIGINT)
-        try:
-            sim.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            sim.kill()
+        _stop_sim(sim)
     _step("plotting")
-    png = plot(csv, out / "run.png")
+    pushed = _push_inside(args.push, csv)
+    png = plot(csv, out / "run.png", marks=[(pushed[1], f"{pushed[0]:g} N push")] if pushed else None)
     stayed = status.state_name == "RUNNING"
     print()
-    print(f"Summary: the default design for {args.model} held the pendulum for {log['board_seconds']:.1f} s of board "
-          f"time{' through a ' + args.push.split(':')[1] + ' N push' if args.push != 'none' else ''}"
-          f" ({'still RUNNING at the end' if stayed else 'state ' + status.state_name + ', fault ' + status.fault_name}). "
+    print(f"Summary: the default design for {args.model} "
+          + (f"held the pendulum for {log['board_seconds']:.1f} s of board time" if stayed else
+             f"ran {log['board_seconds']:.1f} s of board time")
+          + (f" through a {pushed[0]:g} N push at t = {pushed[1]:.1f} s of the log" if pushed else "")
+          + (" (the push fell outside the log)" if args.push != "none" and not pushed else "")
+          + f" ({'still RUNNING at the end' if stayed else 'state ' + status.state_name + ', fault ' + status.fault_name}). "
           f"Peak |theta| {log['peak_abs_theta']:.4f} rad ({log['peak_abs_theta'] * 57.29578:.2f} deg), "
-          f"peak |x| {log['peak_abs_x']:.3f} m (rail +-0.46 m); {log['frames']} telemetry frames, "
+          f"peak |x| {log['peak_abs_x']:.3f} m (rail +-{model.limits['x_max']:g} m); {log['frames']} telemetry frames, "
           f"{log['dropped']} dropped, {log['corrupted']} corrupted. Log {csv}, plot {png}, design {gains_file}.")
     return 0 if stayed and log["dropped"] == 0 else 1

@@ -229,23 +229,40 @@ def cmd_gains(args) -> int:
 
 # ---- small informational commands ------------------------------------------------
 def _add_models(sub, shared):
-    p = sub.add_parser("models", parents=[shared], help="list the built-in plant models")
+    p = sub.add_parser("models", parents=[shared], help="list the built-in models (plants and Lagrangians)",
+                       description="The built-in models: plants for gains and sim (kind cart_pendulum or linear; "
+                                   "'rig' is an alias of seed002) and Lagrangians for derive and analyze (every "
+                                   "cart_pendulum plant is also one). A TOML file path works wherever a name does.")
     p.set_defaults(handler=cmd_models)
 
 
+def _lagrangian_description(path) -> str:
+    import tomllib
+    try:
+        return str(tomllib.loads(path.read_text()).get("model", {}).get("description", ""))
+    except (OSError, tomllib.TOMLDecodeError):
+        return ""
+
+
 def cmd_models(args) -> int:
-    from host.model.catalog import builtin_names, load_model
+    from host.model.catalog import LAGRANGIAN_DIR, builtin_lagrangian_names, builtin_names, load_model
     rows = []
     for n in builtin_names():
         m = load_model(n)
         A, _ = m.linearise()
         rows.append({"name": n, "kind": m.kind, "description": m.description, "source": m.source,
+                     "used_by": "gains, sim, derive, analyze" if m.kind == "cart_pendulum" else "gains",
                      "open_loop_poles": [complex_pair(p) for p in np.linalg.eigvals(A)]})
+    for n in builtin_lagrangian_names():
+        path = LAGRANGIAN_DIR / f"{n}.toml"
+        rows.append({"name": n, "kind": "lagrangian", "description": _lagrangian_description(path),
+                     "source": str(path), "used_by": "derive, analyze"})
     if args.json:
         print(json.dumps({"models": rows}))
     else:
+        width = max(len(r["name"]) for r in rows) + 2
         for r in rows:
-            print(f"{r['name']:10} {r['kind']:14} {r['description']}")
+            print(f"{r['name']:{width}} {r['kind']:14} {r['used_by']:28} {r['description']}")
     return 0
 
 

@@ -15,6 +15,7 @@ deadline (:class:`BoardTimeout`), every refusal becomes a :class:`NackError` nam
 from __future__ import annotations
 
 import collections
+import errno
 import os
 import re
 import time
@@ -26,9 +27,9 @@ import serial.tools.list_ports
 
 from host.firmware import defs as fd
 from host.link import protocol as P
-from host.errors import BoardError, BoardTimeout, BoardNotFound, ProtocolMismatch
+from host.errors import BoardError, BoardTimeout, BoardNotFound, PortBusy, ProtocolMismatch
 
-DEFAULT_BAUD = 115200
+DEFAULT_BAUD = fd.serial_baud()   # the firmware's (main.cpp SERIAL_BAUD)
 DEFAULT_TIMEOUT = 1.0
 SAVE_TIMEOUT = 5.0           # an EEPROM write of the whole set takes ~1 s on the AVR
 RESET_DELAY = 2.0            # opening a Mega's USB port resets it (DTR); its bootloader then waits
@@ -61,7 +62,8 @@ class NackError(BoardError):
         p = nack.param
         self.param = p.name if p else None
         prefix = context + ": " if context and context != self.cmd else ""
-        super().__init__(prefix + nack.describe())
+        # the error descriptions carry notes for implementers ("(detail = id)"): not for the user
+        super().__init__(prefix + re.sub(r"\s*\(detail = [^)]*\)", "", nack.describe()))
 
 
 # ---- port discovery -------------------------------------------------------------------------------
@@ -83,6 +85,20 @@ def resolve_port(port: str | None) -> str:
         raise BoardNotFound("several boards found (" + ", ".join(p.device for p in found)
                             + "); choose one with --port")
     return found[0].device
+
+
+def open_port(url: str, baud: int = DEFAULT_BAUD, write_timeout: float = DEFAULT_TIMEOUT):
+    """Opens url with pyserial; a device or pty path exclusively (POSIX ``flock``, what pyserial's
+    ``exclusive=True`` does), so a second client gets :class:`PortBusy` instead of stealing the
+    replies and telemetry of the first. URLs (socket://, loop://) are opened as they are."""
+    kwargs = {} if "://" in url else {"exclusive": True}
+    try:
+        return serial.serial_for_url(url, baudrate=baud, timeout=0.05, write_timeout=write_timeout, **kwargs)
+    except (serial.SerialException, OSError, ValueError) as e:
+        if "exclusively lock" in str(e) or getattr(e, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
+            raise PortBusy(f"port busy: {url} is open in another program (another pendulum command, a "
+                           "serial monitor); close that one first") from None
+        raise BoardError(f"cannot open {url}: {e}") from None
 
 
 def _resets_on_open(url: str) -> bool:
@@ -142,10 +158,7 @@ class Client:
             self._ser = port
         else:
             self.url = resolve_port(url)
-            try:
-                self._ser = serial.serial_for_url(self.url, baudrate=baud, timeout=0.05, write_timeout=timeout)
-            except (serial.SerialException, OSError, ValueError) as e:
-                raise BoardError(f"cannot open {self.url}: {e}") from None
+            self._ser = open_port(self.url, baud, timeout)
             usb = _resets_on_open(self.url)
             if usb:
                 _keep_dtr_on_close(self._ser)

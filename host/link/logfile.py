@@ -1,22 +1,23 @@
-"""Telemetry logs: CSV with a commented header (``pendulum log`` writes, ``pendulum plot`` reads).
+"""Telemetry logs: CSV with commented metadata (``pendulum log`` writes, ``pendulum plot`` reads).
 
+    t_s,tick,seq,state,state_name,fault,fault_name,flags,flag_names,...
     # pendulum telemetry log
     # start_time: 2025-01-01T12:00:00+00:00
     # firmware_version: 0.1.0
-    # protocol_version: 1
-    # param_table_hash: 0xEE98
     # ...
     # param k_x = -3.1623
     # ...
-    t_s,tick,state,fault,flags,...
-    0.00,1234,2,0,7,...
-    # end: frames=2000 dropped=0 corrupted=0
+    0.00,1234,17,2,RUNNING,0,NONE,7,direction|drive_enabled|sensor_ok,...
+    # end: frames=2000 dropped=0 corrupted=0 board_seconds=19.99 wall_seconds=20.0 complete=True
 
-Meta lines are ``# key: value``; parameter lines ``# param NAME = VALUE``; every other line
-starting with '#' is a comment. The columns are :data:`COLUMNS`. ``theta_raw`` and ``x_raw``
-are the sensors converted with the logged calibration parameters (the Gray code through
-theta_zero_code, theta_rad_per_count, theta_invert; the count times x_m_per_count, x_invert),
-next to the firmware's estimates ``theta`` and ``x``.
+The column names are the first line (so ``np.genfromtxt(f, names=True, delimiter=",", comments="#")``
+and ``pd.read_csv(f, comment="#")`` both read the file as it is); every other line starting with '#' is a
+comment: meta lines ``# key: value``, parameter lines ``# param NAME = VALUE``, the footer ``# end: ...``.
+The columns are :data:`COLUMNS`. ``state``, ``fault`` and ``flags`` are the protocol's codes, and next to
+them ``state_name``, ``fault_name`` and ``flag_names`` (set flags joined by '|') say the same in words.
+``theta_raw`` and ``x_raw`` are the sensors converted with the logged calibration parameters (the Gray
+code through theta_zero_code, theta_rad_per_count, theta_invert; the count times x_m_per_count,
+x_invert), next to the firmware's estimates ``theta`` and ``x``.
 """
 from __future__ import annotations
 
@@ -29,9 +30,10 @@ from host.errors import LogFileError
 from host.firmware.defs import TICK_S
 from host.link import protocol as P
 
-COLUMNS = ("t_s", "tick", "seq", "state", "fault", "flags", "gray_raw", "gray_code", "theta_raw", "quad_count",
+COLUMNS = ("t_s", "tick", "seq", "state", "state_name", "fault", "fault_name", "flags", "flag_names", "gray_raw", "gray_code", "theta_raw", "quad_count",
            "x_raw", "x", "xdot", "theta", "thetadot", "u", "dac_code", "step_us", "overruns", "quad_illegal",
            "rx_errors")
+TEXT_COLUMNS = ("state_name", "fault_name", "flag_names")     # words; every other column is a number
 
 
 def gray_to_binary(g: int) -> int:
@@ -65,14 +67,20 @@ class LogWriter:
     def __init__(self, path: str | Path, meta: dict, params: dict):
         self.path = Path(path)
         self.params = dict(params)
-        self._f = open(self.path, "w", newline="")
+        try:
+            self._f = open(self.path, "w", newline="")
+        except OSError as e:
+            raise LogFileError(f"{self.path}: cannot write: {e.strerror}") from None
         self._w = csv.writer(self._f, lineterminator="\n")
+        self._w.writerow(COLUMNS)
         self._f.write("# pendulum telemetry log\n")
         for k, v in meta.items():
             self._f.write(f"# {k}: {v}\n")
+        self._f.write("# codes: state " + " ".join(f"{c}={n}" for c, n in sorted(P.STATE_NAME.items()))
+                      + "; fault " + " ".join(f"{c}={n}" for c, n in sorted(P.FAULT_NAME.items()))
+                      + "; flags (bit) " + " ".join(f"{i}={n}" for i, n in enumerate(P.FLAG_NAMES)) + "\n")
         for name, v in params.items():
             self._f.write(f"# param {name} = {_fmt(v)}\n")
-        self._w.writerow(COLUMNS)
         self._f.flush()
         self._t0: int | None = None
         self.rows = 0
@@ -80,7 +88,8 @@ class LogWriter:
     def write(self, t: P.Telemetry, seq: int | str = "") -> None:
         if self._t0 is None:
             self._t0 = t.tick
-        row = (round((t.tick - self._t0) * TICK_S, 4), t.tick, seq, t.state, t.fault, t.flags, t.gray_raw,
+        row = (round((t.tick - self._t0) * TICK_S, 4), t.tick, seq, t.state, t.state_name, t.fault, t.fault_name,
+               t.flags, "|".join(P.flag_names(t.flags)) or "-", t.gray_raw,
                gray_to_binary(t.gray_raw), raw_angle(t.gray_raw, self.params), t.quad_count,
                raw_position(t.quad_count, self.params), t.x, t.xdot, t.theta, t.thetadot, t.u, t.dac_code,
                t.step_us, t.overruns, t.quad_illegal, t.rx_errors)
@@ -115,7 +124,8 @@ def _value(text: str):
 
 
 def read(path: str | Path):
-    """(meta, params, columns): meta and params as dicts, columns name -> numpy array."""
+    """(meta, params, columns): meta and params as dicts, columns name -> numpy array (floats; strings for
+    :data:`TEXT_COLUMNS`). Reads logs with the column names first and with them after the comments."""
     import numpy as np
     try:
         text = Path(path).read_text()
@@ -149,6 +159,9 @@ def read(path: str | Path):
         raise LogFileError(f"{path}: columns {sorted(missing)} missing")
     cols = {}
     for i, name in enumerate(header):
+        if name in TEXT_COLUMNS:
+            cols[name] = np.array([r[i] for r in data if len(r) == len(header)], dtype=str)
+            continue
         try:
             cols[name] = np.array([float(r[i]) if r[i] != "" else math.nan for r in data if len(r) == len(header)])
         except ValueError:

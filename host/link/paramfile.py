@@ -63,7 +63,10 @@ def dumps(values: dict, header: list[str] | None = None) -> str:
 
 def write(path: str | Path, values: dict, header: list[str] | None = None) -> None:
     text = dumps(values, header)
-    Path(path).write_text(text)
+    try:
+        Path(path).write_text(text)
+    except OSError as e:
+        raise ParamFileError(f"{path}: cannot write: {e.strerror}") from None
 
 
 def loads(text: str, source: str = "parameter file") -> dict:
@@ -84,3 +87,23 @@ def read(path: str | Path) -> dict:
     except OSError as e:
         raise ParamFileError(f"{path}: cannot read: {e.strerror}") from None
     return loads(text, str(path))
+
+
+def broken_rules(values: dict, base: dict | None = None, base_name: str = "default") -> list[str]:
+    """The firmware's cross-parameter rules (RULE lines of param_table.def) that ``values`` break, each as
+    a sentence naming the parameter the board would blame. A parameter not in ``values`` takes its value
+    from ``base`` (the board's, say) or else the table default, and is marked so."""
+    from host.firmware.defs import load_rules
+    table = params_by_name()
+    merged = {n: p.default for n, p in table.items()}
+    merged.update(base or {})
+    merged.update(values)
+
+    def show(n):
+        return f"{n} = {float(merged[n]):g}" + ("" if n in values else f" ({base_name if base and n in base else 'default'})")
+    out = []
+    for r in load_rules():
+        if not r.holds(merged):
+            out.append(f"{r.blame}: the rule {r} is broken ({show(r.lhs)}, {show(r.rhs)})"
+                       + (f": {r.why}" if r.why else ""))
+    return out

@@ -5,11 +5,15 @@ from pathlib import Path
 
 import numpy as np
 
+from host.errors import LogFileError
 from host.link import logfile
 from host.link import protocol as P
 
 
-def plot(csv_path: str | Path, out: str | Path | None = None) -> Path:
+def plot(csv_path: str | Path, out: str | Path | None = None, marks: list[tuple[float, str]] | None = None) -> Path:
+    """theta, x, u against the log's time; the limits the firmware enforces as labelled dashed lines, RUNNING
+    shaded green and FAULT red (labelled with the fault), and ``marks`` [(t_s, label)] (e.g. a push) as
+    labelled vertical lines. Returns the PNG's path."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -24,29 +28,42 @@ def plot(csv_path: str | Path, out: str | Path | None = None) -> Path:
     a1.set_ylabel("θ [deg]")
     if "angle_limit" in params:
         for s in (-1, 1):
-            a1.axhline(s * np.degrees(params["angle_limit"]), color="r", lw=0.6, ls="--")
+            a1.axhline(s * np.degrees(params["angle_limit"]), color="r", lw=0.6, ls="--",
+                       label=f"angle_limit ±{np.degrees(params['angle_limit']):.1f}°" if s > 0 else None)
     a1.legend(loc="upper right", fontsize=8)
     if "x_raw" in c and np.isfinite(c["x_raw"]).any():
         a2.step(t, c["x_raw"], where="post", lw=0.8, color="0.6", label="raw (count × m/count)")
     a2.plot(t, c["x"], lw=1.2, label="estimated x")
     if "cart_soft_limit" in params:
         for s in (-1, 1):
-            a2.axhline(s * params["cart_soft_limit"], color="r", lw=0.6, ls="--")
+            a2.axhline(s * params["cart_soft_limit"], color="r", lw=0.6, ls="--",
+                       label=f"cart_soft_limit ±{params['cart_soft_limit']:g} m" if s > 0 else None)
     a2.set_ylabel("x [m]")
     a2.legend(loc="upper right", fontsize=8)
     a3.plot(t, c["u"], lw=1.0, label="u applied")
     if "u_max" in params:
         for s in (-1, 1):
-            a3.axhline(s * params["u_max"], color="r", lw=0.6, ls="--")
+            a3.axhline(s * params["u_max"], color="r", lw=0.6, ls="--",
+                       label=f"u_max ±{params['u_max']:g} N" if s > 0 else None)
     a3.set_ylabel("u [N]")
     a3.set_xlabel("t [s]")
-    # shade the RUNNING stretches
+    # shade the RUNNING and FAULT stretches
     if "state" in c and len(t):
         running = c["state"] == P.STATE["RUNNING"]
-        for ax in (a1, a2, a3):
+        fault = c["state"] == P.STATE["FAULT"]
+        faults = sorted({P.fault_name(int(f)) for f in c["fault"][fault]}) if "fault" in c else []
+        for i, ax in enumerate((a1, a2, a3)):
             ax.fill_between(t, 0, 1, where=running, transform=ax.get_xaxis_transform(), color="g", alpha=0.06,
-                            step="post", lw=0)
+                            step="post", lw=0, label="RUNNING" if i == 2 and running.any() else None)
+            ax.fill_between(t, 0, 1, where=fault, transform=ax.get_xaxis_transform(), color="r", alpha=0.12,
+                            step="post", lw=0,
+                            label=f"FAULT {', '.join(faults)}" if i == 2 and fault.any() else None)
             ax.grid(True, lw=0.3)
+    for tm, label in marks or []:
+        for i, ax in enumerate((a1, a2, a3)):
+            ax.axvline(tm, color="m", lw=1.0, ls=":", label=label if i == 0 else None)
+    for ax in (a1, a2, a3):
+        ax.legend(loc="upper right", fontsize=8)
     title = f"{Path(csv_path).name}"
     if meta.get("start_time"):
         title += f" — {meta['start_time']}"
@@ -54,8 +71,14 @@ def plot(csv_path: str | Path, out: str | Path | None = None) -> Path:
         title += f" — firmware {meta['firmware_version']}"
     if "end_dropped" in meta:
         title += f" — dropped {meta['end_dropped']}"
+    if str(meta.get("end_complete", "True")) == "False":
+        title += " — INCOMPLETE (cut short)"
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
+    try:
+        fig.savefig(out, dpi=110)
+    except OSError as e:
+        raise LogFileError(f"{out}: cannot write the plot: {e.strerror}") from None
+    finally:
+        plt.close(fig)
     return out

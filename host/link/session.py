@@ -55,7 +55,8 @@ def flash(c: Client, values: dict, save: bool = False, live: bool = False) -> di
     save : bool
         Also write the parameters to EEPROM (refused by the board while the drive is enabled).
     live : bool
-        Allow the upload while ARMED or RUNNING; then every value must be a LIVE parameter.
+        Allow the upload while ARMED or RUNNING; then every value must be a LIVE parameter, or a non-LIVE
+        one equal to the board's (not sent: a file of new gains whose observer is the board's goes through).
 
     Returns
     -------
@@ -65,16 +66,22 @@ def flash(c: Client, values: dict, save: bool = False, live: bool = False) -> di
     Nothing changes when the board refuses any value (the client rolls back what earlier frames applied).
     """
     table = fd.params_by_name()
+    asked = list(values)
     st = c.status()
     if st.state_name in ("ARMED", "RUNNING"):
         if not live:
             raise BoardRefused(f"the board is {st.state_name}: disarm it first (pendulum disarm), or upload "
                                "LIVE parameters only with --live")
         not_live = [n for n in values if n in table and not table[n].live]
+        if not_live:                   # a file from `pendulum gains --out`: its observer is most often the board's
+            current = c.get_params(not_live)
+            not_live = [n for n in not_live if not same_value(table[n], values[n], current[n])]
+            values = {n: v for n, v in values.items() if table[n].live or n in not_live}
         if not_live:
-            raise BoardRefused(f"the board is {st.state_name} and {', '.join(not_live)} "
-                               f"{'is' if len(not_live) == 1 else 'are'} not LIVE (changeable while running): "
-                               "disarm first (pendulum disarm)")
+            shown = ", ".join(not_live[:6]) + (f" and {len(not_live) - 6} more" if len(not_live) > 6 else "")
+            raise BoardRefused(f"the board is {st.state_name} and {shown} "
+                               f"{'is' if len(not_live) == 1 else 'are'} not LIVE (changeable only while IDLE) "
+                               "and differ from the board's: disarm first (pendulum disarm); nothing was applied")
         if save:
             raise BoardRefused(f"the board is {st.state_name}: saving to EEPROM stops the loop; disarm first, "
                                "then pendulum flash --save")
@@ -92,6 +99,7 @@ def flash(c: Client, values: dict, save: bool = False, live: bool = False) -> di
         c.save()
     changed = {n: [before[n], after[n]] for n in values if not same_value(table[n], before[n], after[n])}
     return {"port": c.url, "written": len(values), "frames": frames, "verified": True, "saved": save,
+            "skipped_same": [n for n in asked if n not in values], "state": st.state_name,
             "changed": changed}
 
 
@@ -100,8 +108,9 @@ def record(c: Client, out: str, duration: float, decimation: int = 1,
     """Log telemetry for ``duration`` seconds to the CSV ``out``; return the summary.
 
     ``on_frame(frame, stats, elapsed_s)`` is called for every frame (progress display).  The log's footer
-    records the frames received, dropped and corrupted and the board time covered; a log cut short (the
-    board gone, Ctrl-C) is closed with ``complete = false`` and the exception propagates.
+    records the frames received, dropped and corrupted, the board time covered (``board_seconds``, first to
+    last frame) and the host time spent (``wall_seconds``); a log cut short (the board gone, Ctrl-C) is kept,
+    closed with ``complete=False``, and the exception propagates.
     """
     from host.link.logfile import LogWriter
     tick_s = fd.TICK_S
@@ -121,6 +130,7 @@ def record(c: Client, out: str, duration: float, decimation: int = 1,
     peak_theta = peak_x = 0.0
     w = LogWriter(out, meta, params)
     complete = False
+    t0 = time.monotonic()
     try:
         c.telemetry(decimation)
         t0 = time.monotonic()
@@ -137,8 +147,89 @@ def record(c: Client, out: str, duration: float, decimation: int = 1,
         except BoardError:
             pass
         ticks = (stats.last_tick - stats.first_tick) if stats.received else 0
+        wall = round(time.monotonic() - t0, 3)
         w.close({"frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted,
-                 "board_seconds": round(ticks * tick_s, 3), "complete": complete})
+                 "board_seconds": round(ticks * tick_s, 3), "wall_seconds": wall, "complete": complete})
     return {"out": str(out), "frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted,
-            "duration_s": duration, "board_seconds": round(ticks * tick_s, 3), "peak_abs_theta": peak_theta,
+            "duration_s": duration, "board_seconds": round(ticks * tick_s, 3), "wall_seconds": wall,
+            "peak_abs_theta": peak_theta,
             "peak_abs_x": peak_x, "firmware_version": info.firmware_version, "complete": complete}
+
+
+# ---- refusals in words -------------------------------------------------------------------------------
+def _descriptions(kind: str) -> dict[str, str]:
+    return {c.name: c.description for c in fd.load_protocol()[1][kind]}
+
+
+def plain(description: str) -> str:
+    """A protocol_defs.def description without its notes for implementers ("(detail = ...)")."""
+    return re.sub(r"\s*\(detail = [^)]*\)", "", description)
+
+
+def _measured(c: Client) -> P.Telemetry | None:
+    """One TELEMETRY frame (outside RUNNING its x and theta are the measured ones), or None."""
+    try:
+        before = c.status().telemetry_decimation
+        c.telemetry(1)
+        try:
+            return next(iter(c.telemetry_frames(count=1, idle_timeout=0.5, keepalive=False)), None)
+        finally:
+            c.telemetry(before)
+    except BoardError:
+        return None
+
+
+def unsafe_causes(c: Client, st: P.Status, arming: bool) -> list[str]:
+    """What makes the board answer UNSAFE, from the STATUS flags (the switches), a measured x against
+    cart_soft_limit (ARM only) and, by elimination, the panel stop button."""
+    flags = set(P.flag_names(st.flags))
+    words = _descriptions("FLAG")
+    causes = [f"the {words[n.upper()].replace(' closed', '')} is closed: move the cart off it (panel jog)"
+              for n in ("limit_neg", "limit_pos") if n in flags]
+    if arming and not causes:
+        t = _measured(c)
+        limit = c.get_param("cart_soft_limit")
+        if t is not None and abs(t.x) > limit:
+            causes.append(f"the cart is at x = {t.x:+.3f} m, outside cart_soft_limit = {limit:g} m: move it back "
+                          "(panel jog) or make where it stands x = 0 (pendulum zero)")
+    if not causes:
+        causes.append("the panel stop button is held: release it")
+    return causes
+
+
+def explain_refusal(c: Client, e: NackError) -> str:
+    """A NACK of a supervisor command (ARM, CLEAR_FAULT, DISARM, ZERO_CART, ...) as one sentence: the
+    board's state and fault, the cause, and the command to run next."""
+    try:
+        st = c.status()
+    except BoardError:
+        return f"{e.cmd} refused: {e.error} ({plain(P.ERR_DESCRIPTION.get(e.nack.error, '?'))})"
+    state, fault = st.state_name, st.fault_name
+    where = f"the board is in {state}" + (f" {fault}" if st.fault else "")
+    why = plain(_descriptions("FAULT").get(fault, "")) if st.fault else ""
+    head = f"{e.cmd} refused ({e.error}): {where}"
+    nxt = ""
+    if e.error == "WRONG_STATE":
+        if state == "FAULT":
+            nxt = f" ({why}); acknowledge it first: pendulum clear"
+            if fault == "PARAMS_INVALID":
+                nxt += ", then pendulum flash FILE --save to keep your parameters"
+        elif state in ("ARMED", "RUNNING") and e.cmd == "ARM":
+            nxt = "; it is already armed (pendulum disarm to stop)"
+        elif e.cmd == "CLEAR_FAULT":
+            nxt = "; there is no fault to clear"
+    elif e.error == "UNSAFE":
+        nxt = "; " + "; ".join(unsafe_causes(c, st, arming=e.cmd == "ARM"))
+    elif e.error == "SENSOR_INVALID":
+        nxt = ("; the angle encoder reads a code outside [gray_min_code, gray_max_code]: bring the pendulum "
+               "into the encoder's range (or check its cable)")
+    elif e.error == "PARAMS_INVALID":
+        nxt = "; the parameters break a cross-parameter rule: pendulum params --port PORT shows them"
+    elif e.error == "BUSY":
+        nxt = "; disarm first (pendulum disarm)"
+    elif "REFERENC" in e.error:
+        nxt = ("; the cart position is not referenced since boot: put the cart at the centre and run "
+               "pendulum zero" + (", or let the board find it with pendulum home" if "HOME" in P.MSG else ""))
+    else:
+        nxt = f"; {plain(P.ERR_DESCRIPTION.get(e.nack.error, '?'))}"
+    return head + nxt
