@@ -148,7 +148,10 @@ def _action(name):
     @_board_command
     def cmd(args) -> int:
         with _open(args) as c:
-            getattr(c, method)()
+            try:
+                getattr(c, method)()
+            except NackError as e:
+                raise BoardRefused(session.explain_refusal(c, e)) from None
             s = c.status()
         d = {"command": name, "ok": True, "state": s.state_name, "fault": s.fault_name}
         _out(args, d, f"{name}: ok; state {s.state_name}" + (f", fault {s.fault_name}" if s.fault else ""))
