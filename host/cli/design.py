@@ -8,7 +8,7 @@ import json
 import numpy as np
 
 from host import __version__
-from host.cli.common import complex_pair, floats, fmt_complex, fmt_matrix
+from host.cli.common import complex_pair, floats, fmt_complex, fmt_matrix, writable
 from host.errors import UserError
 from host.firmware.defs import TICK_S
 
@@ -59,7 +59,10 @@ def _add_gains(sub, shared):
     p.add_argument("--native-order", action="store_true",
                    help="also show K in the model's own state order (e.g. seed001's x, phi, xdot, phidot); "
                         "--q is then read in that order")
-    p.add_argument("--out", metavar="FILE", help="write a firmware parameter file (TOML) for pendulum flash")
+    p.add_argument("--out", metavar="FILE", help="write a firmware parameter file (TOML) for pendulum flash; "
+                                                 "refused (exit 2) for a design this report calls unstable or "
+                                                 "not recovered, unless --force")
+    p.add_argument("--force", action="store_true", help="--out: write the file even for such a design")
     p.set_defaults(handler=cmd_gains)
 
 
@@ -102,7 +105,6 @@ def design_from_args(args):
 
 def design_to_json(model, d, native=False) -> dict:
     from host.gains import pole_info
-    from host.model.plant import gain_to_native
     out = {
         "model": model.name, "model_source": model.source, "method": d.method,
         "discrete": d.discrete, "ts": d.ts, "delay": d.delay,
@@ -137,15 +139,25 @@ def design_to_json(model, d, native=False) -> dict:
         out["saturation_check"] = {k: (bool(v) if isinstance(v, (bool, np.bool_)) else
                                        float(v) if isinstance(v, (float, np.floating)) else v)
                                    for k, v in d.saturation.items()}
-    if native and model.kind == "linear" and not d.delay:
-        out["native_state_order"] = list(model.native_order)
-        out["K_native"] = gain_to_native(d.K, model.native_order, model.angle_sign).ravel().tolist()
+    nat = native_gain(model, d) if native else None
+    if nat is not None:
+        out["native_state_order"], out["K_native"] = nat
     return out
+
+
+def native_gain(model, d):
+    """(the model's own state order, K in it) for --native-order, the same for text and JSON; None with
+    --delay (K then has the delayed input as a fifth state). A physical model's own order is the project's."""
+    from host.model.plant import gain_to_native
+    if d.delay:
+        return None
+    if model.kind == "linear":
+        return list(model.native_order), gain_to_native(d.K, model.native_order, model.angle_sign).ravel().tolist()
+    return list(d.state_order), [float(v) for v in d.K.ravel()]
 
 
 def _print_design(model, d, native, verbose):
     from host.gains import pole_info
-    from host.model.plant import gain_to_native
     w = print
     w(f"model   {model.name}: {model.description}")
     w(f"method  {d.method}" + (f" (discrete, ZOH at {d.ts * 1e3:g} ms)" if d.discrete else " (continuous)")
@@ -160,9 +172,10 @@ def _print_design(model, d, native, verbose):
     w("")
     w(f"K ({', '.join(d.state_order)}), u = -K x:")
     w("    [" + ", ".join(f"{v:.6g}" for v in d.K.ravel()) + "]")
-    if native and model.kind == "linear" and not d.delay:
-        Kn = gain_to_native(d.K, model.native_order, model.angle_sign).ravel()
-        w(f"K in the model's own order ({', '.join(model.native_order)}):")
+    nat = native_gain(model, d) if native else None
+    if nat is not None:
+        order, Kn = nat
+        w(f"K in the model's own order ({', '.join(order)}):")
         w("    [" + ", ".join(f"{v:.6g}" for v in Kn) + "]")
     w("")
     w(f"closed-loop poles ({'z' if d.discrete else 's'} plane design; s = ln(z)/Ts):")
@@ -202,8 +215,12 @@ def _print_design(model, d, native, verbose):
 def cmd_gains(args) -> int:
     from host.link import paramfile
     from host.gains import firmware_params
-    model, d = design_from_args(args)
     if args.out:
+        writable(args.out)
+    model, d = design_from_args(args)
+    problems = design_problems(d)
+    refused = bool(args.out and problems and not args.force)
+    if args.out and not refused:
         values = firmware_params(d)
         header = [
             f"pendulum gains parameter file (host {__version__})",
@@ -217,14 +234,33 @@ def cmd_gains(args) -> int:
         paramfile.write(args.out, values, header)
     if args.json:
         out = design_to_json(model, d, args.native_order)
-        if args.out:
+        out["problems"] = problems
+        if args.out and not refused:
             out["written"] = args.out
         print(json.dumps(out))
     else:
         _print_design(model, d, args.native_order, args.verbose)
-        if args.out:
-            print(f"\nwrote {args.out} ({len(firmware_params(d))} parameters)")
+        if args.out and not refused:
+            print(f"\nwrote {args.out} ({len(firmware_params(d))} parameters)"
+                  + (f" despite: {'; '.join(problems)} (--force)" if problems else ""))
+    if refused:
+        raise UserError(f"not writing {args.out}: {'; '.join(problems)}; change the design, or add --force "
+                        "to write it anyway")
     return 0
+
+
+def design_problems(d) -> list[str]:
+    """Why the design's own report says it should not be flashed: an unstable sampled loop or observer, or
+    no recovery inside the limits in the saturation check."""
+    out = []
+    if d.closed_loop_z is not None and len(d.closed_loop_z) and max(abs(z) for z in d.closed_loop_z) >= 1:
+        out.append(f"the sampled closed loop is unstable (max |z| = {max(abs(z) for z in d.closed_loop_z):.4f})")
+    if d.observer is not None and max(abs(z) for z in d.observer["poles_z"]) >= 1:
+        out.append(f"the observer is unstable (max |z| = {max(abs(z) for z in d.observer['poles_z']):.4f})")
+    if d.saturation is not None and not d.saturation["stayed_inside"]:
+        out.append(f"the saturation check did not recover from theta0 = {d.saturation['theta0']:g} rad inside "
+                   "the limits")
+    return out
 
 
 # ---- small informational commands ------------------------------------------------
@@ -267,28 +303,60 @@ def cmd_models(args) -> int:
 
 
 def _add_params(sub, shared):
-    p = sub.add_parser("params", parents=[shared], help="show the firmware parameter table and its hash")
-    p.add_argument("--check", metavar="FILE", help="validate a parameter file against the table")
+    p = sub.add_parser("params", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
+                       help="show the firmware parameter table (and a board's values with --port)",
+                       description="The firmware's parameter table: id, name, type, default, range, unit, LIVE "
+                                   "(changeable while RUNNING). With --port, the board's current values next to the "
+                                   "defaults (* marks a value that differs). --check FILE validates a parameter "
+                                   "file: names, ranges and the cross-parameter rules the board enforces (a "
+                                   "parameter the file leaves out counts with its default, or with the board's "
+                                   "value when --port is given).",
+                       epilog="examples:\n  pendulum params\n  pendulum params --port /tmp/pendulum\n"
+                              "  pendulum params --check rig.toml [--port /tmp/pendulum]")
+    p.add_argument("--check", metavar="FILE", help="validate a parameter file against the table and the rules")
+    p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for each reply with --port (default 1)")
     p.set_defaults(handler=cmd_params)
 
 
+def _board_values(args) -> dict | None:
+    if not args.port:
+        return None
+    from host.link.client import Client
+    with Client(args.port, baud=args.baud, timeout=args.timeout) as c:
+        c.hello(attempts=3)
+        return c.get_params()
+
+
 def cmd_params(args) -> int:
+    from host.errors import ParamFileError
     from host.firmware import defs as fd
     from host.link import paramfile
+    board = _board_values(args)
     if args.check:
         vals = paramfile.read(args.check)
+        broken = paramfile.broken_rules(vals, board, "board's")
+        if broken:
+            raise ParamFileError(f"{args.check}: " + "; ".join(broken))
         if args.json:
             print(json.dumps({"file": args.check, "valid": True, "values": vals}))
         else:
-            print(f"{args.check}: {len(vals)} parameters, all inside the firmware's ranges")
+            print(f"{args.check}: {len(vals)} parameters, all inside the firmware's ranges, and the "
+                  f"cross-parameter rules hold (with the {'board' if board else 'default'} values of the others)")
         return 0
     ps = fd.load_params()
     if args.json:
-        print(json.dumps({"hash": fd.table_hash(), "params": [p.__dict__ for p in ps]}))
+        rows = [dict(p.__dict__, **({"board": board[p.name]} if board else {})) for p in ps]
+        print(json.dumps({"hash": fd.table_hash(), "params": rows, **({"port": args.port} if board else {})}))
     else:
-        print(f"parameter table hash 0x{fd.table_hash():04X} ({len(ps)} parameters)")
+        print(f"parameter table hash 0x{fd.table_hash():04X} ({len(ps)} parameters)"
+              + (f"; board values from {args.port} (* = differs from the default)" if board else ""))
         for p in ps:
-            print(f"{p.id:4} {p.name:20} {p.type:4} {p.default:>12g} [{p.min:g}, {p.max:g}] {p.unit:8} "
+            col = ""
+            if board:
+                from host.link.session import same_value
+                v = board[p.name]
+                col = f" {v:>12.7g}{' ' if same_value(p, p.default, v) else '*'}"
+            print(f"{p.id:4} {p.name:20} {p.type:4} {p.default:>12g}{col} [{p.min:g}, {p.max:g}] {p.unit:8} "
                   f"{'LIVE' if p.live else '    '} {p.description}")
     return 0
 
