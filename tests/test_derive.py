@@ -308,6 +308,9 @@ def test_cli_derive_text_and_at(capsys, tmp_path):
     assert rc == 0 and "mass matrix" in out and "linearisation at x = 0, xdot = 0, theta = 3.14159" in out
     rc, out, _ = _run(capsys, "derive", "--model", "seed000", "--symbolic-gain")
     assert rc == 0 and "K_theta" in out
+    # the closed loop: its equilibria, no open-loop eigenvalues, controllability labelled as the open loop's
+    assert "x = -pi*K_theta/K_x, theta = pi" in out and "arbitrary" not in out
+    assert "eigenvalues:" not in out and "open loop (u the input" in out
     p = tmp_path / "rig.toml"
     p.write_text(RIG_TOML)
     rc, out, _ = _run(capsys, "derive", "--model", str(p))
@@ -380,6 +383,3 @@ def test_cli_derive_symbolic_gain_is_the_closed_loop(capsys):
                       [-1 / (M * l), 0, -(M + m) * g / (M ** 2 * l ** 2), 0]])
     assert sp.simplify(ctrb - eq20) == sp.zeros(4, 4)
     assert sp.simplify(sp.sympify(r["open_loop"]["controllability_det"], locals=syms) - g ** 2 / (M ** 4 * l ** 4)) == 0
-    rc, out, _ = _run(capsys, "derive", "--model", "seed000", "--symbolic-gain")
-    assert rc == 0 and "x = -pi*K_theta/K_x, theta = pi" in out and "arbitrary" not in out
-    assert "eigenvalues:" not in out and "open loop (u the input" in out

@@ -248,7 +248,8 @@ def derive_report(spec, at=None, u0=0.0, drop_zero=True, latex=False, verbose=0,
     d = derive(spec, drop_zero=drop_zero)
     rep = {"d": d, "spec": spec}
     rep["accelerations"] = d.accelerations.applyfunc(simplify)
-    rep["f"] = d.f.applyfunc(simplify)
+    # f = (q1dot, q1ddot, q2dot, ...): the accelerations simplified once
+    rep["f"] = sp.Matrix([e for k, qd in enumerate(d.qd) for e in (qd, rep["accelerations"][k])])
     # A(x) with gain symbols is large: full simplification would take tens of seconds
     tidy_A = simplify_light if gain_symbols(spec) else simplify
     rep["A"] = d.A.applyfunc(tidy_A) if (verbose or latex is None) else d.A
