@@ -197,7 +197,8 @@ def _closed_loop_report(rep, d, spec, at, open_spec, drop_zero):
     from host.model.lagrangian import closed_loop_equilibria, derive, gain_symbols, simplify
     gains = gain_symbols(spec)
     gset = {d.symbols[g] for g in gains}
-    vals = {s: v for s, v in d.numeric_subs().items() if s not in gset}
+    # exact (rational) parameter values, so that the polynomial's coefficients have no rounding residue
+    vals = {s: sp.Rational(repr(float(v))) for s, v in d.numeric_subs().items() if s not in gset}
     s = sp.Symbol("s")
     rep["gains"] = gains
     eq = closed_loop_equilibria(d)
@@ -212,9 +213,10 @@ def _closed_loop_report(rep, d, spec, at, open_spec, drop_zero):
         sub = {d.symbols[k]: v for k, v in full.items()}
         resid = [simplify(e.subs(sub)) for e in d.f]
         A0 = d.A.subs(sub).applyfunc(simplify)
-        Av = A0.subs(vals).applyfunc(lambda e: _tidy(sp.expand(simplify(e))))
-        coeffs = sp.Poly(sp.expand(Av.charpoly(s).as_expr()), s).all_coeffs()
-        cp = sp.Add(*[_tidy(sp.expand(c)) * s ** (len(coeffs) - 1 - i) for i, c in enumerate(coeffs)],
+        Ax = A0.subs(vals).applyfunc(lambda e: sp.expand(simplify(e)))
+        Av = Ax.applyfunc(lambda e: _tidy(e.evalf(6)))
+        coeffs = sp.Poly(sp.expand(Ax.charpoly(s).as_expr()), s).all_coeffs()
+        cp = sp.Add(*[_tidy(sp.expand(c).evalf(6)) * s ** (len(coeffs) - 1 - i) for i, c in enumerate(coeffs)],
                     evaluate=False)
         lin.append({"point": full, "equilibrium": all(r == 0 for r in resid), "residual": resid,
                     "A": A0, "A_values": Av, "charpoly": cp})
