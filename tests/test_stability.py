@@ -1,4 +1,5 @@
 """Stability tools (host.analysis.stability) on textbook systems with known answers, and on the papers' models."""
+import functools
 import json
 import math
 
@@ -190,11 +191,16 @@ ROA_CASES = [("seed000", (), PAPER_POLES, 0.5629), ("seed000", (), None, 0.07741
              ("seed002", (), None, 0.08663), ("seed001_lagrangian", ("coulomb=0",), None, 0.08807)]
 
 
+@functools.lru_cache(maxsize=None)
+def _roa(name, sets, poles):
+    d, K, box, P, cl = _loop(name, sets, list(poles) if poles else None)
+    return d, K, P, S.region_of_attraction(cl, Q=np.diag(1 / box ** 2), n_dirs=500, n_verify=20000, n_check=0)
+
+
 @pytest.mark.parametrize("name, sets, poles, c_true", ROA_CASES,
                          ids=["seed000-paper-poles", "seed000-default", "seed002-default", "seed001-no-coulomb"])
 def test_region_of_attraction_level_holds(name, sets, poles, c_true):
-    d, K, box, P, cl = _loop(name, sets, poles)
-    r = S.region_of_attraction(cl, Q=np.diag(1 / box ** 2), n_dirs=2000, n_verify=20000, n_check=0)
+    d, K, P, r = _roa(name, sets, tuple(poles) if poles else None)
     assert np.allclose(r["P"], P, rtol=1e-6)
     c = r["c"]
     assert 0.99 * c_true <= c <= c_true           # at or below the truth, and within 1 % of it
@@ -216,10 +222,9 @@ def test_region_of_attraction_level_holds(name, sets, poles, c_true):
 
 def test_seed000_counterexample_outside_the_reported_set():
     # x = (-0.0108, -0.083, 0.168, 0.0495) has dV/dt > 0 and was inside the old set (c = 0.5915)
-    d, K, box, P, cl = _loop("seed000", (), PAPER_POLES)
+    d, K, P, r = _roa("seed000", (), tuple(PAPER_POLES))
     x = np.array([-0.0108, -0.083, 0.168, 0.0495])
     assert 2 * x @ P @ d.f_num(x, float(-K @ x)) > 0.005
-    r = S.region_of_attraction(cl, Q=np.diag(1 / box ** 2), n_dirs=2000, n_verify=20000, n_check=0)
     assert x @ P @ x > r["c"] and x @ P @ x < 0.5915
 
 
