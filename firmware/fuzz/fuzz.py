@@ -223,6 +223,15 @@ def seeds() -> dict[str, bytes]:
         _tick(UPRIGHT + 3, repeat=5) + TX_ALL
     out["scenario-reboot"] = bytes([3]) + bytes([OP_REBOOT, 0x83, 0x00, 0x00, 0x00, 0x07, 0x00, 0x11,
                                                  0x02, 0x02, 0x05]) + _frame_op("RESTORE_DEFAULTS") + TX_ALL
+    out["scenario-encoder"] = bytes([1]) + bytes([OP_QUAD, 2, 2, 0, 3, 1]) + _tick(UPRIGHT) + _frame_op("ARM") + \
+        bytes([OP_QUAD, 2, 1, 0, 3]) + _tick(UPRIGHT) + TX_ALL
+    # commands sent far ahead of reading: replies fill the transmit buffer, frames are held, then lost
+    ahead = b"".join(_frame_op("GET_STATUS", seq=i) for i in range(12)) + _frame_op("HELLO") + \
+        bytes([OP_RX, 80]) + bytes(range(1, 81))
+    out["scenario-hold"] = bytes([1]) + ahead + bytes([OP_TX, 100]) + ahead + _tick(UPRIGHT) + TX_ALL
+    out["scenario-cut-sweep"] = bytes([1]) + b"".join(
+        _frame_op("SET_PARAM", _value("k_x", -30.0 - i)) + bytes([OP_POWER]) + struct.pack("<H", b)
+        for i, b in enumerate((0, 1, 7, 120, 200, 203, 205, 1000)))
     out["scenario-rx-garbage"] = bytes([1, OP_RX, 89]) + bytes(range(1, 90)) + bytes([OP_RX, 5, 0, 0, 1, 0, 0]) + \
         bytes([OP_FRAME, 0xF8, 0x7F, 1, 3, 0, 1, 2, 0]) + bytes([OP_FRAME, 0, 1, 3, 2, 0x55]) + TX_ALL
     return out
@@ -244,6 +253,9 @@ def _stats(log: str) -> dict[str, float]:
         m = re.findall(rf"stat::{key}:\s*(\d+)", log)
         if m:
             st[key] = float(m[-1])
+    total = re.findall(r"\((\d+) inline 8-bit counters\)", log)
+    if total:
+        st["edges_total"] = float(total[0])
     cov = re.findall(r"cov: (\d+) ft: (\d+)", log)
     if cov:
         st["edges"] = float(cov[-1][0])
@@ -299,9 +311,11 @@ def run(engine: str = "auto", seconds: int | None = None, runs: int | None = Non
     (BUILD / "last_run.log").write_text(log)
     elapsed = time.time() - started
     st = _stats(log)
+    if engine != "libfuzzer" and elapsed > 0:
+        st["average_exec_per_sec"] = st.get("number_of_executed_units", 0) / elapsed
     print(f"fuzz: {engine}, exit {r.returncode}, {elapsed:.1f} s, "
           f"runs {int(st.get('number_of_executed_units', 0))}, exec/s {int(st.get('average_exec_per_sec', 0))}, "
-          f"edges {int(st.get('edges', 0))}, features {int(st.get('features', 0))}, "
+          f"edges {int(st.get('edges', 0))} of {int(st.get('edges_total', 0))}, features {int(st.get('features', 0))}, "
           f"new units {int(st.get('new_units_added', 0))}")
     if r.returncode != 0:
         tail = "\n".join(log.splitlines()[-60:])

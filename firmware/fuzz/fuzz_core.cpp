@@ -152,6 +152,9 @@ static struct Codes {
     bool ready;
 } K;
 
+static CodeDef MODELLED_FAULTS[16];
+static size_t N_MODELLED;
+
 static void init_codes() {
     if (K.ready) return;
     K.idle = code_of(STATES, NSTATES, "IDLE");
@@ -196,6 +199,13 @@ static void init_codes() {
     K.m_param_value = msg_id("PARAM_VALUE");
     K.m_telemetry = msg_id("TELEMETRY");
     K.m_status = msg_id("STATUS");
+    N_MODELLED = 0;
+    const char *modelled[] = {"STOP_REQUESTED", "OVERRUN", "LIMIT_SWITCH", "SENSOR", "ENCODER", "CART_LIMIT",
+                              "ANGLE_LIMIT", "HEARTBEAT", "ESTIMATOR"};
+    for (const char *n : modelled) {
+        const int c = code_of(FAULTS, NFAULTS, n);
+        if (c >= 0) MODELLED_FAULTS[N_MODELLED++] = CodeDef{c, n};
+    }
     K.motion_states = 0;
     for (size_t i = 0; i < NSTATES; i++) {
         const char *n = STATES[i].name;
@@ -216,7 +226,7 @@ static int documented_length(const char *name) {
 /* A payload description of protocol_defs.def, parsed: fixed fields ("id u8, value 4B"), or
  * "N..M x (fields)" repeated, or "(empty)". Unparseable descriptions give kind UNKNOWN. */
 struct Field {
-    char name[16];
+    char name[32];
     uint8_t size;
 };
 struct PayloadSpec {
@@ -477,7 +487,8 @@ struct Expect {
     int param_id;    /* GET_PARAM: id asked for */
     uint32_t param_raw;
     bool param_known;
-    core_snapshot_t snap; /* right after the command: STATUS / HELLO_INFO must match */
+    core_snapshot_t snap0, snap; /* around the call that took the command: STATUS / HELLO_INFO lie between */
+    bool snap_exact;             /* nothing else was taken in that call: STATUS equals snap */
 };
 
 struct Model {
@@ -643,15 +654,21 @@ static void on_tx_frame(const std::vector<uint8_t> &raw) {
         CHECK(pl[8] == e.snap.state && pl[9] == e.snap.fault, "HELLO_INFO state/fault %u/%u, snapshot %u/%u", pl[8],
               pl[9], e.snap.state, e.snap.fault);
     } else if (type == K.m_status && len >= 38) {
-        const core_snapshot_t &s = e.snap;
+        const core_snapshot_t &s = e.snap, &a = e.snap0;
         CHECK(pl[0] == s.state && pl[1] == s.fault && le16(pl + 2) == s.fault_mask, "STATUS state/fault");
         CHECK(le32(pl + 5) == s.tick, "STATUS tick");
-        CHECK(le16(pl + 12) == s.rx_ok && le16(pl + 14) == s.rx_crc_errors && le16(pl + 16) == s.rx_cobs_errors &&
-                  le16(pl + 18) == s.rx_overflows && le16(pl + 20) == s.rx_too_short,
-              "STATUS rx counters");
-        CHECK(le16(pl + 22) == s.nacks_sent && le16(pl + 24) == s.tx_dropped && le16(pl + 26) == s.quad_illegal &&
-                  le16(pl + 28) == s.overruns,
+        /* counters: between the snapshots around the call (equal to the later one when the command was
+         * the last thing taken) */
+#define IN_RANGE(off, f) (le16(pl + (off)) >= a.f && le16(pl + (off)) <= s.f && (!e.snap_exact || le16(pl + (off)) == s.f))
+        CHECK(IN_RANGE(12, rx_ok) && IN_RANGE(14, rx_crc_errors) && IN_RANGE(16, rx_cobs_errors) &&
+                  IN_RANGE(18, rx_overflows) && IN_RANGE(20, rx_too_short),
+              "STATUS rx counters %u/%u/%u/%u/%u, snapshot %u/%u/%u/%u/%u", le16(pl + 12), le16(pl + 14),
+              le16(pl + 16), le16(pl + 18), le16(pl + 20), s.rx_ok, s.rx_crc_errors, s.rx_cobs_errors,
+              s.rx_overflows, s.rx_too_short);
+        CHECK(IN_RANGE(22, nacks_sent) && IN_RANGE(24, tx_dropped) && IN_RANGE(26, quad_illegal) &&
+                  IN_RANGE(28, overruns),
               "STATUS counters");
+#undef IN_RANGE
         CHECK((int32_t)le32(pl + 34) == s.quad_count, "STATUS quad_count");
     }
 }
@@ -673,6 +690,7 @@ static void tx_bytes(const uint8_t *b, size_t n) {
 
 /* ------------------------------------------------------------------ receive side */
 
+static bool g_call_exact = true; /* the call that took the current frame took nothing after it */
 static int32_t g_cut_budget = -1; /* a power cut is armed for this SAVE_PARAMS */
 static uint32_t g_cut_writes0;
 
@@ -740,7 +758,9 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
     e.want_error = -1;
     e.want_detail = -1;
     e.param_id = -1;
+    e.snap0 = s0;
     e.snap = s1;
+    e.snap_exact = g_call_exact;
 
     if (!command) {
         CHECK(saturated || !accepted, "type 0x%02x is no command, but it was not NACKed", type);
@@ -965,19 +985,23 @@ static uint16_t tx_read_call(uint16_t max) {
     raw.clear();
     first.clear();
     int frames = 0;
+    bool taken_after = false;
     while (!M.hold.empty()) {
         const uint8_t b = M.hold.front();
         if (b == 0 && tx_free < LARGEST_FRAME) break;
         M.hold.pop_front();
+        if (frames > 0) taken_after = true;
         if (recv_byte(b, &raw)) {
             if (++frames == 1) first = raw;
             tx_free = TX_BUFFER - after; /* its reply is in the buffer now */
         }
     }
+    g_call_exact = !taken_after;
     CHECK(frames <= 1, "one read let %d frames in, with room for one reply", frames);
     if (frames == 0) CHECK(after == before - n, "tx_pending %u after reading %u of %u", after, n, before);
     else CHECK(after > before - n, "a frame taken on reading, but no reply queued");
     after_rx_call(s0, s1, frames, first);
+    g_call_exact = true;
     return n;
 }
 
@@ -1109,44 +1133,69 @@ static void do_tick(const core_inputs_t &in) {
         if (known_state(st0) && M.heartbeat_known) {
             /* docs "Supervisor": panel press, stop, faults while ARMED/RUNNING in order, capture */
             predicted = true;
-            int st = st0, reason = K.f_none;
-            if (pressed & CORE_IN_BTN_ARM) {
-                if (st == K.idle && sensor_ok && !lneg && !lpos && !stop && !cart_out && failing_rule(M.params) < 0) {
-                    st = K.armed;
-                    M.capture = 0;
-                    M.capture_known = true;
-                } else if (st == K.fault && sensor_ok && !lneg && !lpos && !stop) {
-                    st = K.idle;
+            /* One tick of the documented supervisor from st0; `press` = the arm button may act. */
+            auto predict = [&](bool press, int *reason_out, int *capture_out, bool *zero_out) {
+                int st = st0, reason = K.f_none, capture = M.capture;
+                if (press && (pressed & CORE_IN_BTN_ARM)) {
+                    if (st == K.idle && sensor_ok && !lneg && !lpos && !stop && !cart_out && failing_rule(M.params) < 0) {
+                        st = K.armed;
+                        capture = 0;
+                    } else if (st == K.fault && sensor_ok && !lneg && !lpos && !stop) {
+                        st = K.idle;
+                    }
                 }
-            }
-            if ((pressed & CORE_IN_BTN_ZERO) && (st == K.idle || st == K.fault)) M.zero_request = true;
-            if (stop) {
-                if (st != K.fault) reason = K.f_stop;
-                st = K.fault;
-            }
-            if (st == K.armed || st == K.running) {
-                int want = K.f_none;
-                if (in.overrun) want = K.f_overrun;
-                else if (lneg || lpos) want = K.f_limit;
-                else if (!sensor_ok) want = K.f_sensor;
-                else if (edges_missed && K.f_encoder >= 0) want = K.f_encoder;
-                else if (cart_out) want = K.f_cart;
-                else if (st == K.running && fabsf(theta) > pf(HP_angle_limit)) want = K.f_angle;
-                else if (silent) want = K.f_heartbeat;
-                if (want != K.f_none) {
+                *zero_out = (pressed & CORE_IN_BTN_ZERO) && (st == K.idle || st == K.fault);
+                if (stop) {
+                    if (st != K.fault) reason = K.f_stop;
                     st = K.fault;
-                    reason = want;
+                }
+                if (st == K.armed || st == K.running) {
+                    int want = K.f_none;
+                    if (in.overrun) want = K.f_overrun;
+                    else if (lneg || lpos) want = K.f_limit;
+                    else if (!sensor_ok) want = K.f_sensor;
+                    else if (edges_missed && K.f_encoder >= 0) want = K.f_encoder;
+                    else if (cart_out) want = K.f_cart;
+                    else if (st == K.running && fabsf(theta) > pf(HP_angle_limit)) want = K.f_angle;
+                    else if (silent) want = K.f_heartbeat;
+                    if (want != K.f_none) {
+                        st = K.fault;
+                        reason = want;
+                    }
+                }
+                if (st == K.armed) {
+                    capture = fabsf(theta) <= pf(HP_capture_window) ? capture + 1 : 0;
+                    if (M.capture_known && capture >= (int)pf(HP_capture_ticks)) {
+                        st = K.running;
+                        capture = 0;
+                    }
+                }
+                *reason_out = reason;
+                *capture_out = capture;
+                return st;
+            };
+            int reason, capture;
+            bool zero;
+            int st = predict(true, &reason, &capture, &zero);
+            if (st1 != st && (pressed & CORE_IN_BTN_ARM) && (st0 == K.idle || st0 == K.fault)) {
+                /* The button may be refused for a precondition this model does not know: refusing to arm
+                 * or to clear is the safe side. Moving into ARMED or IDLE against the docs is not. */
+                int r2, c2;
+                bool z2;
+                const int alt = predict(false, &r2, &c2, &z2);
+                if (st1 == alt) {
+                    st = alt;
+                    reason = r2;
+                    capture = c2;
+                    zero = z2;
                 }
             }
-            if (st == K.armed) {
-                M.capture = fabsf(theta) <= pf(HP_capture_window) ? M.capture + 1 : 0;
-                if (M.capture_known && M.capture >= (int)pf(HP_capture_ticks)) {
-                    st = K.running;
-                    M.capture = 0;
-                }
-            }
+            M.capture = capture;
+            if (zero) M.zero_request = true;
             if (st == K.running && st1 == K.fault && s1.fault == K.f_estimator) {
                 /* a diverged estimate latched ESTIMATOR with the drive off: allowed */
+            } else if (st1 == K.fault && st != K.fault && !known_code(MODELLED_FAULTS, N_MODELLED, s1.fault)) {
+                /* a fault reason this model does not know (a newer .def): only its reason is checked */
             } else if (st0 == K.armed && !M.capture_known) {
                 CHECK(st1 == st || (st == K.armed && st1 == K.running), "ARMED -> %u, expected %d", st1, st);
             } else {
