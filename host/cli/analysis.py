@@ -486,7 +486,7 @@ def _default_K(spec, A, B, u_max):
 
 
 def analyze(spec, K=None, poles=None, design="default", box=None, u_max=None, ts=0.01,
-            samples=2000, seed=0) -> dict:
+            samples=20000, seed=0) -> dict:
     """Everything ``pendulum analyze`` reports (plain numbers)."""
     from host.model.lagrangian import classify_equilibrium, derive
     from host.errors import DesignError
