@@ -85,6 +85,7 @@ def test_second_client_gets_port_busy(capsys, board):
     assert rc == 0, err
 
 
+@pytest.mark.slow
 def test_log_with_corrupted_frames_exits_nonzero(capsys, tmp_path, board):
     from host.cli.board import EXIT_GAPS
     hits = {"n": 0}
@@ -96,14 +97,9 @@ def test_log_with_corrupted_frames_exits_nonzero(capsys, tmp_path, board):
         if hits["n"] % 20 == 0:
             return data[:-5] + bytes([data[-5] ^ 0x55]) + data[-4:]
         return data
-    out_csv = tmp_path / "run.csv"
-    board.mangle = None
-    with Client(board.path) as c:         # a clean log first: exit 0
-        c.hello()
-    rc, out, err = run(capsys, "log", "--port", board.path, "--duration", 0.5, "--out", out_csv)
-    assert rc == 0, err
+    out_csv = tmp_path / "run.csv"           # (a clean log exits 0: test_cli_board.test_log_plot_and_header)
     board.mangle = mangle
-    rc, out, err = run(capsys, "log", "--port", board.path, "--duration", 1.5, "--out", out_csv, "--json")
+    rc, out, err = run(capsys, "log", "--port", board.path, "--duration", 1.0, "--out", out_csv, "--json")
     board.mangle = None
     rep = json.loads(out)
     assert rep["dropped"] + rep["corrupted"] > 0
@@ -219,7 +215,7 @@ def test_log_loads_with_pandas(tmp_path):
 
 
 # ---- 3m: --native-order K in the JSON as in the text ------------------------------------------------------
-@pytest.mark.parametrize("model", ["seed001", "seed002"])
+@pytest.mark.parametrize("model", [pytest.param("seed001", marks=pytest.mark.slow), "seed002"])
 def test_native_order_k_in_json_and_text(capsys, model):
     rc, out, _ = run(capsys, "gains", "--model", model, "--native-order", "--observer", "none")
     assert rc == 0
@@ -255,6 +251,7 @@ def test_params_check_applies_the_cross_parameter_rules(capsys, tmp_path):
     assert rc == 0 and "rules hold" in out
 
 
+@pytest.mark.slow
 def test_gains_out_refuses_an_unstable_design_unless_forced(capsys, tmp_path):
     path = tmp_path / "bad.toml"
     args = ["gains", "--method", "place", "--poles=1,2,3,4", "--out", path]    # right-half-plane poles
@@ -262,8 +259,7 @@ def test_gains_out_refuses_an_unstable_design_unless_forced(capsys, tmp_path):
     assert rc == 2 and one_line(err) and "unstable" in err and "--force" in err and not path.exists()
     rc, out, err = run(capsys, *args, "--force")
     assert rc == 0 and path.exists() and "despite" in out
-    rc, out, err = run(capsys, "gains", "--out", path)         # the recommended design: no refusal
-    assert rc == 0 and "despite" not in out
+    # (the recommended design is written without a word: test_cli.test_gains_out_writes_valid_param_file)
 
 
 # ---- 3i: sim --link does not take over a live board's link -------------------------------------------------

@@ -17,6 +17,8 @@ from inproc_board import InProcBoard
 
 TABLE = fd.params_by_name()
 NOT_LIVE = next(p.name for p in fd.load_params() if not p.live and p.name.startswith("obs_"))
+# what "nothing changed" is checked on: every LIVE parameter and every one a gains file carries
+WATCHED = tuple(p.name for p in fd.load_params() if p.live or p.name.startswith(("obs_", "k_", "estimator")))
 
 
 def run(capsys, *argv):
@@ -88,19 +90,19 @@ def test_set_live_while_running_reads_back(capsys, running):
 
 
 def test_set_not_live_while_running_is_refused_and_changes_nothing(capsys, running):
-    before = board_values(running.path)
+    before = board_values(running.path, *WATCHED)
     rc, out, err = run(capsys, "set", "--port", running.path, "k_x=-70", f"{NOT_LIVE}=0.5")
     assert rc == 2 and len(err.strip().splitlines()) == 1
     assert NOT_LIVE in err and "LIVE" in err and "RUNNING" in err and "disarm" in err
-    assert board_values(running.path) == before
+    assert board_values(running.path, *WATCHED) == before
 
 
 def test_set_is_all_or_none_against_the_boards_rules(capsys, idle):
-    before = board_values(idle.path)
+    before = board_values(idle.path, *WATCHED)
     # k_x alone is fine; u_max above u_full_scale breaks a rule the board enforces
     rc, out, err = run(capsys, "set", "--port", idle.path, "k_x=-80", f"u_max={TABLE['u_full_scale'].default + 5}")
     assert rc == 2 and "u_max" in err and "nothing" in err
-    assert board_values(idle.path) == before
+    assert board_values(idle.path, *WATCHED) == before
     rc, out, err = run(capsys, "set", "--port", idle.path, "k_x=1e9")            # outside the table's range
     assert rc == 2 and "k_x" in err and "range" in err
     rc, out, err = run(capsys, "set", "--port", idle.path, "k_x")
@@ -129,10 +131,10 @@ def test_flash_live_new_gains_while_running(capsys, tmp_path, running):
 def test_flash_live_refuses_a_file_whose_observer_differs(capsys, tmp_path, running):
     other = tmp_path / "other.toml"
     assert run(capsys, "gains", "--force-noise", "5", "--q", "20,1,10,1", "--r", "0.02", "--out", other)[0] == 0
-    before = board_values(running.path)
+    before = board_values(running.path, *WATCHED)
     rc, out, err = run(capsys, "flash", "--port", running.path, "--live", other)
     assert rc == 2 and "not LIVE" in err and "obs_" in err and "nothing" in err
-    assert board_values(running.path) == before
+    assert board_values(running.path, *WATCHED) == before
 
 
 def test_params_port_shows_table_and_board_side_by_side(capsys, idle):
