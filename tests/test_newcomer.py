@@ -327,3 +327,26 @@ def test_no_hold_means_no_hand():
     host = Host(board)
     host.run(int(HAND_DELAY_S / fd.TICK_S) * 3)
     assert board.hand_resets == 0 and board.plant.hold_theta is None and abs(board.plant.state[2]) > 0.3
+
+
+# ---- 3g: the plot labels its limit lines and shading, shows FAULT stretches and marks pushes ----------------
+def test_plot_labels_limits_running_fault_and_marks(tmp_path, monkeypatch):
+    import matplotlib.figure
+    from host.link.plot import plot
+    path = tmp_path / "run.csv"
+    write_log(path)                                  # 5 frames RUNNING, then FAULT ANGLE_LIMIT
+    seen = {}
+
+    def capture(fig, out, **kw):
+        seen["labels"] = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+        seen["title"] = fig.texts[0].get_text() if fig.texts else ""
+        seen["vlines"] = sum(1 for ax in fig.axes for ln in ax.get_lines() if ln.get_label() == "5 N push"
+                             or (len(set(ln.get_xdata())) == 1 and ln.get_linestyle() == ":"))
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", capture)
+    plot(path, tmp_path / "run.png", marks=[(0.02, "5 N push")])
+    labels = " | ".join(seen["labels"])
+    for want in ("angle_limit", "cart_soft_limit", "u_max", "RUNNING", "FAULT ANGLE_LIMIT", "5 N push"):
+        assert want in labels, (want, labels)
+    assert seen["vlines"] == 3                       # the mark on every axis
+    plot(path, tmp_path / "run.png")
+    assert "5 N push" not in " | ".join(seen["labels"]) and "INCOMPLETE" not in seen["title"]
