@@ -350,3 +350,17 @@ def test_plot_labels_limits_running_fault_and_marks(tmp_path, monkeypatch):
     assert seen["vlines"] == 3                       # the mark on every axis
     plot(path, tmp_path / "run.png")
     assert "5 N push" not in " | ".join(seen["labels"]) and "INCOMPLETE" not in seen["title"]
+
+
+def test_unsafe_names_the_soft_limit_with_the_measured_x(capsys):
+    from host.sim_plant import SimBoard
+    with InProcBoard(sim=SimBoard(theta0=0.01)) as b:
+        assert run(capsys, "clear", "--port", b.path)[0] == 0
+        assert run(capsys, "zero", "--port", b.path)[0] == 0            # referenced at the centre
+        limit = fd.params_by_name()["cart_soft_limit"].default
+        x = (limit + b.sim.plant_cfg.limit_switch_at) / 2                 # past the soft limit, before the switch
+        b.call(lambda core: b.sim.plant.state.__setitem__(0, x))          # a person pushes the cart there
+        time.sleep(0.1)
+        rc, out, err = run(capsys, "arm", "--port", b.path)
+        assert rc == 2 and one_line(err) and "UNSAFE" in err and "cart_soft_limit" in err
+        assert f"{x:+.3f}" in err and "switch" not in err
