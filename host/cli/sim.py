@@ -33,7 +33,9 @@ def register(sub, shared) -> None:
                "  pendulum sim --eeprom board.eeprom       # 'save' survives a restart\n"
                "limits: one board per process; the UART is limited to 115200 baud as on the rig.")
     p.add_argument("--model", default="seed002", help="plant model: built-in name or TOML path (default seed002)")
-    p.add_argument("--link", metavar="PATH", help="also make PATH a symlink to the pty (stable name)")
+    p.add_argument("--link", metavar="PATH",
+                   help="also make PATH a symlink to the pty (stable name), removed on exit; refused when PATH "
+                        "links to a live board or is not a symlink, a dangling link (its board killed) is replaced")
     p.add_argument("--lockstep", action="store_true",
                    help="run as fast as the machine allows instead of in real time (same code path)")
     p.add_argument("--speed", type=float, default=1.0, help="real-time factor when not lockstep (default 1)")
@@ -41,8 +43,9 @@ def register(sub, shared) -> None:
     p.add_argument("--theta0", type=float, default=0.02, help="initial angle [rad] (default 0.02)")
     p.add_argument("--x0", type=float, default=0.0, help="initial cart position [m] (default 0)")
     p.add_argument("--no-hold", action="store_true",
-                   help="do not hold the pendulum at theta0 until RUNNING (by default a 'hand' holds it, "
-                        "as a person does on the rig while arming)")
+                   help="no hand: by default a 'hand' holds the pendulum at theta0 until RUNNING, as a person "
+                        "does on the rig while arming, and 1 s after the drive goes off (disarm, stop, a fault) "
+                        "puts the pendulum upright and the cart back at x0 for the next run (docs/simulator.md)")
     p.add_argument("--noise", type=float, default=0.0, metavar="RAD",
                    help="uniform angle noise amplitude [rad] (the paper used 0.06)")
     p.add_argument("--push", type=_push, action="append", default=[], metavar="AT:FORCE:DURATION",
