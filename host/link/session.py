@@ -81,7 +81,8 @@ def flash(c: Client, values: dict, save: bool = False, live: bool = False) -> di
             shown = ", ".join(not_live[:6]) + (f" and {len(not_live) - 6} more" if len(not_live) > 6 else "")
             raise BoardRefused(f"the board is {st.state_name} and {shown} "
                                f"{'is' if len(not_live) == 1 else 'are'} not LIVE (changeable only while IDLE) "
-                               "and differ from the board's: disarm first (pendulum disarm); nothing was applied")
+                               f"and {'differs' if len(not_live) == 1 else 'differ'} from the board's: disarm "
+                               "first (pendulum disarm); nothing was applied")
         if save:
             raise BoardRefused(f"the board is {st.state_name}: saving to EEPROM stops the loop; disarm first, "
                                "then pendulum flash --save")
