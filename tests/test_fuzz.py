@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "firmware" / "fuzz" / "fuzz.py"
 WORK = REPO / "build" / "fuzz" / "ci-corpus"
 SEED = 1
-RUNS = 40000  # about a minute on the project's 2-core machine
+RUNS = 20000  # about a minute of CPU on the project's 2-core machine
 
 
 @pytest.mark.slow

@@ -328,6 +328,11 @@ static void init_specs() {
 
 /* ------------------------------------------------------------------ failure reporting */
 
+static bool g_trace; /* FUZZ_TRACE=1: print every operation, frame taken and frame sent */
+#define TRACE(...)                            \
+    do {                                      \
+        if (g_trace) fprintf(stderr, __VA_ARGS__); \
+    } while (0)
 static const uint8_t *g_input;
 static size_t g_input_size;
 static unsigned g_op_index;
@@ -597,6 +602,8 @@ static void on_tx_frame(const std::vector<uint8_t> &raw) {
     const uint8_t type = raw[0], seq = raw[1];
     const uint8_t *pl = raw.data() + 2;
     const int len = (int)body - 2;
+    TRACE("  sent 0x%02x seq %u len %d%s%s\n", type, seq, len, len >= 3 && type == 0x83 ? " NACK error " : "",
+          len >= 3 && type == 0x83 ? (pl[1] < NERRS ? ERRS[pl[1]].name : "?") : "");
     const MsgDef *m = msg_by_id(type);
     CHECK(m && m->dir == DIR_B2H, "transmitted frame of type 0x%02x, not a board-to-host message", type);
     const size_t mi = (size_t)(m - MSGS);
@@ -742,6 +749,8 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
     const MsgDef *m = msg_by_id(type);
     const bool command = m && m->dir == DIR_H2B;
     const int nacked = s1.nacks_sent - s0.nacks_sent;
+    TRACE("  taken %s (0x%02x) seq %u len %zu: %s, state %u -> %u\n", m ? m->name : "?", type, seq, len,
+          nacked ? "NACK" : "accepted", s0.state, s1.state);
     const bool saturated = s0.nacks_sent == 0xFFFF;
     if (!saturated) CHECK(nacked == 0 || nacked == 1, "one frame, %d NACKs", nacked);
     M.last_frame_tick = s1.tick;
@@ -1034,10 +1043,17 @@ static void drain_all() {
 }
 
 /* Reads every parameter back (draining first so the replies fit) and checks the set. */
-static void read_back(const char *where) {
-    const uint8_t delimiter = 0;
-    rx_bytes(&delimiter, 1); /* whatever the line held ends here */
+/* Every reply read, every held byte taken, and the receiver between frames (a delimiter sent only
+ * once the hold is empty, so it is not lost). */
+static void line_flush() {
     drain_all();
+    const uint8_t delimiter = 0;
+    rx_bytes(&delimiter, 1);
+    drain_all();
+}
+
+static void read_back(const char *where) {
+    line_flush();
     ParamSet got(N_PARAMS);
     for (size_t i = 0; i < N_PARAMS; i++) {
         const uint8_t id = PARAMS[i].id;
@@ -1356,9 +1372,7 @@ static void boot(uint8_t flags) {
 
 /* A SAVE_PARAMS whose power fails after `budget` EEPROM byte writes, then a reboot. */
 static void power_cut_save(uint16_t budget) {
-    const uint8_t delimiter = 0;
-    rx_bytes(&delimiter, 1); /* whatever the line held ends here */
-    drain_all();
+    line_flush();
     hal_native_eeprom_set_write_budget(budget);
     g_cut_budget = budget;
     g_cut_writes0 = hal_native_eeprom_writes();
@@ -1527,6 +1541,7 @@ static void op_reboot(Reader &r) {
 
 static void run_input(const uint8_t *data, size_t size) {
     init_specs();
+    g_trace = getenv("FUZZ_TRACE") != nullptr;
     Reader r{data, size};
     g_op_index = 0;
     g_op_name = "prelude";
@@ -1546,6 +1561,7 @@ static void run_input(const uint8_t *data, size_t size) {
     for (unsigned op = 0; op < 400 && r.n > 0; op++) {
         g_op_index = op + 1;
         const uint8_t o = r.u8();
+        TRACE("op %u: opcode 0x%02x (%u), state %u\n", op + 1, o, o % 8, M.snap.state);
         switch (o % 8) {
         case 0: {
             g_op_name = "rx-bytes";
@@ -1588,10 +1604,12 @@ static void run_input(const uint8_t *data, size_t size) {
         if (!M.params_known) read_back("after an unknown command");
     }
     g_op_name = "end";
-    drain_all();
+    line_flush(); /* a frame left on the line without its delimiter is taken here */
     const ParamSet expected = M.params;
     read_back("end");
-    CHECK(M.params == expected, "the parameters read back differ from what was set");
+    for (size_t i = 0; i < N_PARAMS; i++)
+        CHECK(M.params[i] == expected[i], "%s reads back 0x%08x, it was set to 0x%08x", PARAMS[i].name, M.params[i],
+              expected[i]);
 }
 
 /* ------------------------------------------------------------------ entry points */
