@@ -14,6 +14,7 @@ traceback.  The library layers raise the specific classes below; none of them me
     ├── DesignError           a requested design is impossible or its inputs invalid
     ├── ParamFileError        a parameter file or value is invalid
     ├── LogFileError          a telemetry log cannot be read
+    │   └── IdentifyError     a log does not hold what the identification asks of it (kind, length, frames)
     ├── ProtocolError         bytes that are not a valid frame or message
     └── BoardError            talking to the board went wrong
         ├── BoardTimeout      no (valid) answer in time
@@ -62,6 +63,10 @@ class ParamFileError(PendulumError, ValueError):
 
 class LogFileError(PendulumError, ValueError):
     """A log file that cannot be read."""
+
+
+class IdentifyError(LogFileError):
+    """A log that cannot serve the identification asked of it: wrong kind, too short, cut short, frames lost."""
 
 
 class ProtocolError(PendulumError, ValueError):

@@ -4,9 +4,11 @@ Everything here is in the firmware's state order (x, xdot, theta, thetadot),
 SI units, u = -K x.  The firmware runs at TICK_S = 10 ms (core.h CORE_TICK_S), samples y = [x, theta]
 and applies u in the same tick, with the observer in current-estimator form::
 
-    x_hat = x_bar + L (y - C x_bar)     # L is 4x2 (params obs_l{row}{col})
+    e     = y - C x_bar - [0, d_bar]    # innovation; d = the angle-zero error (measured theta = theta + d)
+    x_hat = x_bar + L e                 # L is 4x2 (params obs_l{row}{col})
+    d_hat = d_bar + L_d e               # L_d = params obs_l40, obs_l41 (0: d not estimated)
     u     = sat(-K x_hat)
-    x_bar = A x_hat + B u               # params obs_a{row}{col}, obs_b{row}
+    x_bar = A x_hat + B u               # params obs_a{row}{col}, obs_b{row}; d_bar = d_hat
 
 so the Kalman gain designed here is the *filter* gain L = P C' (C P C' + R)^-1
 with P the steady-state a-priori covariance of the DARE (python-control's dlqe
@@ -21,6 +23,12 @@ Methods (``METHODS``):
 * ``dlqr``   discrete LQR on the ZOH model at TICK_S (the default);
 * ``dplace`` discrete pole placement on the ZOH model (poles given in s are
   mapped by z = exp(s Ts), or given in z with ``poles_in_z``).
+
+Actuator kinds (the model's ``[actuator]``): for ``force`` u is a force [N]; for ``vfd`` u is the commanded
+cart speed [m/s] and the model's (A, B) are the drive's (:func:`host.model.plant.vfd_linearisation`), so K is
+in m/s per unit of state (k_x in (m/s)/m, ...), R = 1/u_max^2 with u_max in m/s, and
+:func:`firmware_params` sets the firmware's ``u_full_scale`` (and ``u_max``) to the drive's full-scale speed,
+which makes the firmware's u that speed.
 
 ``delay=True`` designs for one sample of computation delay (u computed at k is
 applied at k+1) on the augmented state (x, u_prev); the gain then has five
@@ -37,7 +45,7 @@ import scipy.linalg
 
 from host import STATE_ORDER
 from host.firmware.defs import TICK_S
-from host.model.dynamics import cart_pendulum_derivative, rk4_step
+from host.model.dynamics import plant_derivative, rk4_step
 from host.model.plant import MEAS_C, Model, ctrb, obsv, rank_report
 from host.errors import DesignError
 
@@ -59,7 +67,9 @@ CONTINUOUS = ("lqr", "place", "ackermann", "bass-gura")
 # x is the model's rail half-travel (limits.x_max); the others are the design's own choices.
 BRYSON_MAX = {"xdot": 1.0, "theta": 0.35, "thetadot": 1.0}
 DEFAULT_FORCE_NOISE = 1.0   # [N] std of the force disturbance the Kalman filter assumes
+DEFAULT_SPEED_NOISE = 0.03  # [m/s] the same for a VFD: std of a disturbance on the speed command
 DEFAULT_STATE_NOISE = 1e-4  # small white noise on every state (keeps the DARE well posed)
+DEFAULT_BIAS_NOISE = 1e-4   # [rad per tick] random walk of the angle-zero error d the observer estimates
 
 
 
@@ -432,6 +442,34 @@ def default_process_noise(Bd, force_std=DEFAULT_FORCE_NOISE, state_std=DEFAULT_S
     return force_std ** 2 * (b @ b.T) + state_std ** 2 * np.eye(b.shape[0])
 
 
+def augment_bias(Ad, Bd, C=MEAS_C):
+    """The model with a constant angle-zero error d as a fifth state: measured theta = theta + d, d' = d.
+
+    Parameters
+    ----------
+    Ad, Bd : ndarray
+        The discrete (4-state) model.
+    C : (2, 4) ndarray
+        Measurement matrix, y = [x, theta].
+
+    Returns
+    -------
+    Aa : (5, 5) ndarray
+    Ba : (5, 1) ndarray
+    Ca : (2, 5) ndarray
+        The augmented model; the state is (x, xdot, theta, thetadot, d).
+    """
+    n = Ad.shape[0]
+    Aa = np.eye(n + 1)
+    Aa[:n, :n] = Ad
+    Ba = np.zeros((n + 1, 1))
+    Ba[:n, 0] = np.asarray(Bd).reshape(-1)
+    Ca = np.zeros((C.shape[0], n + 1))
+    Ca[:, :n] = C
+    Ca[1, n] = 1.0
+    return Aa, Ba, Ca
+
+
 def observer_place(Ad, C, poles):
     """Current-estimator gain L with eig(Ad - L C Ad) = poles (z plane)."""
     n = Ad.shape[0]
@@ -486,7 +524,7 @@ def simulate_recovery(model: Model, K, theta0=0.05, t_end=10.0, ts=TICK_S, subst
     u_max = model.u_max if u_max is None else u_max
     if model.kind == "cart_pendulum":
         def deriv(z, u):
-            return cart_pendulum_derivative(model.params, z, u)
+            return plant_derivative(model.params, model.actuator, z, u)
     else:
         def deriv(z, u):
             return model.f(z, u)
@@ -494,8 +532,10 @@ def simulate_recovery(model: Model, K, theta0=0.05, t_end=10.0, ts=TICK_S, subst
     qx, qt = model.sensors["x_m_per_count"], model.sensors["theta_rad_per_count"]
     if observer is not None:
         Ad, Bd, L = observer["A"], observer["B"].reshape(-1), observer["L"]
-        # the firmware starts its estimate from the first measurement
+        L_bias = np.asarray(observer.get("L_bias", np.zeros(2)), float)
+        # the firmware starts its estimate from the first measurement, the angle-zero error d from 0
         xbar = np.array([0.0, 0.0, 0.0, 0.0])
+        dbar = 0.0
     peak_u = peak_x = peak_th = 0.0
     u_prev = 0.0
     h = ts / substeps
@@ -508,7 +548,9 @@ def simulate_recovery(model: Model, K, theta0=0.05, t_end=10.0, ts=TICK_S, subst
         if observer is not None:
             if k == 0:
                 xbar = np.array([y[0], 0.0, y[1], 0.0])
-            xhat = xbar + L @ (y - MEAS_C @ xbar)
+            innovation = y - MEAS_C @ xbar - np.array([0.0, dbar])
+            xhat = xbar + L @ innovation
+            dbar = dbar + float(L_bias @ innovation)
         else:
             xhat = x.copy()
         z = np.append(xhat, u_prev) if delay else xhat
@@ -560,6 +602,8 @@ class Design:
     closed_loop: list = field(default_factory=list)       # the design's own poles (s or z)
     closed_loop_z: list = field(default_factory=list)     # sampled loop at ts, z plane
     observer: dict | None = None
+    u_max: float | None = None        # the actuator limit the design used, in u's unit
+    actuator: dict | None = None      # the model's [actuator] (kind, full_scale, ...)
     saturation: dict | None = None
     controllability: dict | None = None
     observability: dict | None = None
@@ -573,8 +617,9 @@ class Design:
 
 def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: float = TICK_S,
            delay: bool = False, poles_in_z: bool = False, observer: str = "kalman",
-           observer_poles_z=None, force_std=DEFAULT_FORCE_NOISE, theta0: float = 0.04,
-           u_max: float | None = None, simulate: bool = True) -> Design:
+           observer_poles_z=None, force_std: float | None = None, theta0: float = 0.04,
+           u_max: float | None = None, simulate: bool = True, angle_noise: float | None = None,
+           bias_std: float | None = None) -> Design:
     """Design the state feedback and the observer the firmware runs, for a plant model.
 
     Parameters
@@ -600,12 +645,21 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
         ``force_std``, placed z-plane poles ``observer_poles_z``, or none (finite differences).
     observer_poles_z : str or sequence of complex, optional
         The observer's z-plane poles for ``observer='poles'``.
-    force_std : float
-        Kalman process noise: standard deviation of a force disturbance [N].
+    force_std : float, optional
+        Kalman process noise: standard deviation of a disturbance on u, in u's unit (default
+        :data:`DEFAULT_FORCE_NOISE` N for a force actuator, :data:`DEFAULT_SPEED_NOISE` m/s for a VFD).
+    angle_noise : float, optional
+        Standard deviation [rad] of the angle sensor's noise beyond quantisation (+-a uniform is
+        a / sqrt(3)), added to the Kalman measurement variance; default the model's
+        ``sensors.theta_noise_std`` (0: quantisation only).
+    bias_std : float, optional
+        Kalman: random walk [rad per tick] of the angle-zero error d, which the observer then estimates
+        as a fifth state (measured theta = theta + d, :func:`augment_bias`), so that a zero off by a
+        count does not move the cart; 0 = no such state (default :data:`DEFAULT_BIAS_NOISE`).
     theta0 : float
         Initial angle [rad] of the nonlinear recovery check.
     u_max : float, optional
-        Actuator limit [N]; the model's by default.
+        Actuator limit in u's unit (N, or m/s for a VFD); the model's by default.
     simulate : bool
         Run the nonlinear recovery check (``Design.saturation``).
 
@@ -627,8 +681,14 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
     A, B = model.linearise()
     Ad, Bd = c2d(A, B, ts)
     u_max = model.u_max if u_max is None else float(u_max)
+    unit = model.u_unit
+    if force_std is None:
+        force_std = DEFAULT_SPEED_NOISE if model.actuator_kind == "vfd" else DEFAULT_FORCE_NOISE
     d = Design(model=model.name, method=method, K=np.zeros((1, 4)), discrete=method not in CONTINUOUS,
-               ts=ts, delay=delay, A=A, B=B, Ad=Ad, Bd=Bd)
+               ts=ts, delay=delay, A=A, B=B, Ad=Ad, Bd=Bd, u_max=u_max, actuator=dict(model.actuator))
+    if model.actuator_kind == "vfd":
+        d.notes.append(f"actuator vfd: u is the commanded cart speed [m/s] (full scale "
+                       f"{model.actuator['full_scale']:g} m/s, lag {model.actuator['tau']:g} s)")
     d.controllability = rank_report(ctrb(A, B))
     d.observability = rank_report(obsv(A, MEAS_C))
     d.open_loop = [complex(p) for p in np.linalg.eigvals(A)]
@@ -640,7 +700,7 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
             x_max = model.limits["x_max"]
             Q, R = bryson(x_max, u_max)
             d.notes.append(f"Q, R from Bryson's rule: x {x_max:g} m, xdot {BRYSON_MAX['xdot']:g} m/s, "
-                           f"theta {BRYSON_MAX['theta']:g} rad, thetadot {BRYSON_MAX['thetadot']:g} rad/s, u {u_max:g} N")
+                           f"theta {BRYSON_MAX['theta']:g} rad, thetadot {BRYSON_MAX['thetadot']:g} rad/s, u {u_max:g} {unit}")
         elif Q is None or R is None:
             raise DesignError("give both Q and R (or neither, for Bryson's rule)")
         Qm, Rm = _qr(Q, R, 4)
@@ -689,24 +749,47 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
             d.notes.append(f"WARNING: this continuous design is unstable when sampled at {ts * 1e3:g} ms")
 
     # observer in the firmware's form
+    if angle_noise is None:
+        angle_noise = float(model.sensors.get("theta_noise_std", 0.0))
+    if bias_std is None:
+        bias_std = DEFAULT_BIAS_NOISE
+    if not (angle_noise >= 0 and math.isfinite(angle_noise)):
+        raise DesignError("the angle noise must be a finite standard deviation >= 0 [rad]")
+    if not (bias_std >= 0 and math.isfinite(bias_std)):
+        raise DesignError("the angle-zero error's random walk must be finite and >= 0 [rad per tick]")
     if observer == "kalman":
-        Rv = quantisation_noise(model)
+        Rv = quantisation_noise(model) + np.diag([0.0, angle_noise ** 2])
         Qw = default_process_noise(Bd, force_std)
-        L, P = kalman_filter_gain(Ad, Bd, MEAS_C, Qw, Rv)
-        d.observer = {"kind": "kalman", "A": Ad, "B": Bd.reshape(-1), "L": L,
-                      "Rv": np.diag(Rv), "force_std": force_std, "state_std": DEFAULT_STATE_NOISE}
+        if bias_std > 0:
+            Aa, Ba, Ca = augment_bias(Ad, Bd)
+            Qa = np.zeros((5, 5))
+            Qa[:4, :4] = Qw
+            Qa[4, 4] = bias_std ** 2
+            La, P = kalman_filter_gain(Aa, Ba, Ca, Qa, Rv)
+            L, L_bias = La[:4], La[4]
+        else:
+            L, P = kalman_filter_gain(Ad, Bd, MEAS_C, Qw, Rv)
+            L_bias = np.zeros(2)
+        d.observer = {"kind": "kalman", "A": Ad, "B": Bd.reshape(-1), "L": L, "L_bias": L_bias,
+                      "Rv": np.diag(Rv), "force_std": force_std, "state_std": DEFAULT_STATE_NOISE,
+                      "angle_noise": angle_noise, "bias_std": bias_std}
     elif observer == "poles":
         if observer_poles_z is None:
             raise DesignError("a pole-placed observer needs its (z-plane) observer poles")
         zp = parse_poles(observer_poles_z)
         L = observer_place(Ad, MEAS_C, zp)
-        d.observer = {"kind": "poles", "A": Ad, "B": Bd.reshape(-1), "L": L}
+        d.observer = {"kind": "poles", "A": Ad, "B": Bd.reshape(-1), "L": L, "L_bias": np.zeros(2)}
     elif observer in (None, "none"):
         d.observer = None
     else:
         raise DesignError(f"unknown observer {observer!r} (kalman, poles, none)")
     if d.observer is not None:
-        d.observer["poles_z"] = sort_poles(observer_poles(Ad, MEAS_C, d.observer["L"]))
+        if np.any(d.observer["L_bias"] != 0):   # the error poles of the augmented (5-state) observer
+            Aa, _, Ca = augment_bias(Ad, Bd)
+            La = np.vstack([d.observer["L"], d.observer["L_bias"].reshape(1, 2)])
+            d.observer["poles_z"] = sort_poles(observer_poles(Aa, Ca, La))
+        else:
+            d.observer["poles_z"] = sort_poles(observer_poles(Ad, MEAS_C, d.observer["L"]))
 
     if simulate and model.kind == "cart_pendulum":
         d.saturation = simulate_recovery(model, d.K, theta0=theta0, ts=ts, u_max=u_max,
@@ -730,7 +813,10 @@ def firmware_params(d: Design) -> dict:
     Returns
     -------
     dict
-        ``k_x .. k_thetadot``, ``estimator`` and, with an observer, ``obs_a*``, ``obs_b*``, ``obs_l*``.
+        ``k_x .. k_thetadot``, ``estimator``, ``u_max`` and ``u_full_scale`` (the actuator's output at DAC
+        code 4095: newtons, or the full-scale speed in m/s for a VFD, so the firmware's u is in the model's
+        unit) and, with an observer, ``obs_a*``, ``obs_b*``, ``obs_l*`` (``obs_l40``, ``obs_l41``: the
+        angle-zero error's row, 0 without that state).
 
     Raises
     ------
@@ -741,6 +827,9 @@ def firmware_params(d: Design) -> dict:
         raise DesignError("a one-sample-delay design has 5 gains; the firmware applies u in the "
                           "same tick and takes 4 (design without the delay to write a parameter file)")
     out = {"k_x": d.K[0, 0], "k_xdot": d.K[0, 1], "k_theta": d.K[0, 2], "k_thetadot": d.K[0, 3]}
+    if d.actuator is not None:
+        out["u_max"] = min(float(d.u_max), float(d.actuator["full_scale"]))
+        out["u_full_scale"] = float(d.actuator["full_scale"])
     if d.observer is None:
         out["estimator"] = 0
         return out
@@ -754,4 +843,7 @@ def firmware_params(d: Design) -> dict:
     for i in range(4):
         for j in range(2):
             out[f"obs_l{i}{j}"] = L[i, j]
+    L_bias = d.observer.get("L_bias", np.zeros(2))
+    for j in range(2):
+        out[f"obs_l4{j}"] = L_bias[j]
     return {k: (float(v) if not isinstance(v, int) else v) for k, v in out.items()}

@@ -52,10 +52,17 @@ def _add_gains(sub, shared):
                         "poles: placed estimator poles (z plane); none: finite differences")
     p.add_argument("--observer-poles", help="z-plane estimator poles for --observer poles")
     p.add_argument("--force-noise", type=float, default=None,
-                   help="Kalman process noise: std of a force disturbance [N] (default 1.0)")
+                   help="Kalman process noise: std of a disturbance on u [N, or m/s for a vfd actuator] "
+                        "(default 1.0 N, 0.03 m/s)")
+    p.add_argument("--angle-noise", type=float, default=None, metavar="RAD",
+                   help="Kalman: std of the angle sensor's noise beyond quantisation [rad] (+-a uniform is "
+                        "a/sqrt(3)); default the model file's sensors.theta_noise_std, else 0")
+    p.add_argument("--bias-noise", type=float, default=None, metavar="RAD",
+                   help="Kalman: random walk of the angle-zero error per tick [rad], estimated as a fifth "
+                        "state (obs_l40, obs_l41); 0 = no such state (default 1e-4)")
     p.add_argument("--theta0", type=float, default=0.04,
                    help="initial angle [rad] of the saturation-check recovery (default 0.04)")
-    p.add_argument("--u-max", type=float, help="actuator limit [N] (default: the model's)")
+    p.add_argument("--u-max", type=float, help="actuator limit [N, or m/s for a vfd actuator] (default: the model's)")
     p.add_argument("--native-order", action="store_true",
                    help="also show K in the model's own state order (e.g. seed001's x, phi, xdot, phidot); "
                         "--q is then read in that order")
@@ -67,7 +74,7 @@ def _add_gains(sub, shared):
 
 
 def design_from_args(args):
-    from host.gains import DEFAULT_FORCE_NOISE, design
+    from host.gains import design
     from host.model.catalog import load_model
     from host.model.plant import order_transform
     model = load_model(args.model)
@@ -98,8 +105,8 @@ def design_from_args(args):
     d = design(model, method=args.method, poles=args.poles, Q=Q, R=R, ts=args.ts, delay=args.delay,
                poles_in_z=args.poles_in_z, observer=args.observer,
                observer_poles_z=args.observer_poles,
-               force_std=DEFAULT_FORCE_NOISE if args.force_noise is None else args.force_noise,
-               theta0=args.theta0, u_max=args.u_max)
+               force_std=args.force_noise,
+               theta0=args.theta0, u_max=args.u_max, angle_noise=args.angle_noise, bias_std=args.bias_noise)
     return model, d
 
 
@@ -107,6 +114,7 @@ def design_to_json(model, d, native=False) -> dict:
     from host.gains import pole_info
     out = {
         "model": model.name, "model_source": model.source, "method": d.method,
+        "actuator": dict(model.actuator), "u_unit": model.u_unit,
         "discrete": d.discrete, "ts": d.ts, "delay": d.delay,
         "state_order": d.state_order,
         "K": [float(v) for v in d.K.ravel()],
@@ -131,10 +139,13 @@ def design_to_json(model, d, native=False) -> dict:
         out["observer"] = {"kind": ob["kind"], "form": "current estimator: x_hat = x_bar + L (y - C x_bar); "
                            "u = sat(-K x_hat); x_bar = A x_hat + B u",
                            "A": ob["A"].tolist(), "B": ob["B"].tolist(), "L": ob["L"].tolist(),
+                           "L_bias": [float(v) for v in ob["L_bias"]],
                            "poles_z": [complex_pair(p) for p in ob["poles_z"]]}
         if ob["kind"] == "kalman":
             out["observer"]["measurement_variance"] = [float(v) for v in ob["Rv"]]
             out["observer"]["force_noise_std"] = ob["force_std"]
+            out["observer"]["angle_noise_std"] = ob["angle_noise"]
+            out["observer"]["bias_noise_std"] = ob["bias_std"]
     if d.saturation is not None:
         out["saturation_check"] = {k: (bool(v) if isinstance(v, (bool, np.bool_)) else
                                        float(v) if isinstance(v, (float, np.floating)) else v)
@@ -160,6 +171,8 @@ def _print_design(model, d, native, verbose):
     from host.gains import pole_info
     w = print
     w(f"model   {model.name}: {model.description}")
+    w(f"actuator {model.actuator_kind}: u in {model.u_unit}, full scale {model.actuator['full_scale']:g} "
+      f"{model.u_unit}" + (f", lag {model.actuator['tau']:g} s" if model.actuator_kind == "vfd" else ""))
     w(f"method  {d.method}" + (f" (discrete, ZOH at {d.ts * 1e3:g} ms)" if d.discrete else " (continuous)")
       + (" with one sample of computation delay" if d.delay else ""))
     w(f"open-loop poles (s): {', '.join(fmt_complex(p) for p in sorted(d.open_loop, key=lambda c: c.real))}")
@@ -192,10 +205,11 @@ def _print_design(model, d, native, verbose):
         w(f"observer ({ob['kind']}), firmware form: x_hat = x_bar + L (y - C x_bar); "
           "u = sat(-K x_hat); x_bar = A x_hat + B u")
         if ob["kind"] == "kalman":
-            w(f"  measurement variances (q^2/12): x {ob['Rv'][0]:.4g} m^2, theta {ob['Rv'][1]:.4g} rad^2; "
-              f"force noise std {ob['force_std']:g} N")
-        w("  L (columns x, theta):")
-        w(fmt_matrix(ob["L"]))
+            w(f"  measurement variances (q^2/12 + noise^2): x {ob['Rv'][0]:.4g} m^2, theta {ob['Rv'][1]:.4g} rad^2 "
+              f"(angle noise std {ob['angle_noise']:g} rad); input noise std {ob['force_std']:g} {model.u_unit}; "
+              f"angle-zero error random walk {ob['bias_std']:g} rad/tick")
+        w("  L (columns x, theta; last row: the angle-zero error d, measured theta = theta + d):")
+        w(fmt_matrix(np.vstack([ob["L"], np.asarray(ob["L_bias"]).reshape(1, 2)])))
         if verbose:
             w("  A:")
             w(fmt_matrix(ob["A"]))
@@ -206,7 +220,7 @@ def _print_design(model, d, native, verbose):
         w("")
         w(f"saturation check: recovery from theta0 = {s['theta0']:g} rad "
           f"({'observer on quantised sensors' if s['with_observer'] else 'full state'}, nonlinear plant)")
-        w(f"  peak |u| demanded {s['peak_u_demand']:.4g} N vs limit {s['u_max']:g} N"
+        w(f"  peak |u| demanded {s['peak_u_demand']:.4g} {model.u_unit} vs limit {s['u_max']:g} {model.u_unit}"
           f" -> {'SATURATES' if s['saturates'] else 'within limit'}")
         w(f"  peak |x| {s['peak_x']:.3f} m, peak |theta| {s['peak_theta']:.4f} rad, "
           f"{'recovered inside the limits' if s['stayed_inside'] else 'NOT recovered inside the limits'}")
@@ -229,7 +243,8 @@ def cmd_gains(args) -> int:
             + (f", Q = diag({', '.join(f'{v:.6g}' for v in np.diag(d.Q))}), R = {d.R:.6g}" if d.Q is not None else "")
             + (f", poles {', '.join(fmt_complex(p) for p in d.poles_requested)}" if d.poles_requested else ""),
             f"observer: {d.observer['kind'] if d.observer else 'none (finite differences)'}",
-            "state order (x, xdot, theta, thetadot), SI, u = -K x",
+            "state order (x, xdot, theta, thetadot), SI, u = -K x, u in "
+            + ("m/s (a VFD's speed command)" if model.actuator_kind == "vfd" else "N"),
         ]
         paramfile.write(args.out, values, header)
     if args.json:

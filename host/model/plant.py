@@ -18,6 +18,17 @@ Two kinds of model:
     (host/model/lagrangian.py: A(x), B(x) evaluated at the point), not typed in by hand;
     :meth:`Model.numeric_jacobian` is the independent numeric check.
 
+Either kind has an ``[actuator]`` table (optional; default a force actuator with the firmware's 30 N full
+scale), see :data:`ACTUATOR_KEYS`:
+
+``kind = "force"``
+    u is a force [N].  ``full_scale`` the force at DAC code 4095 [N] (the firmware's ``u_full_scale``),
+    ``deadband`` the drive's dead zone [N] (it delivers sign(u)(|u| - deadband), nothing below).
+``kind = "vfd"`` (``cart_pendulum`` only)
+    u is a commanded cart speed [m/s]: the speed follows it with a first-order lag ``tau`` [s], at most
+    ``accel_max`` [m/s^2] (the drive's ramp; 0 = none); ``full_scale`` is the speed at DAC code 4095 [m/s].
+    ``limits.u_max`` is then a speed too (default: the full scale).  M, b and coulomb do not enter.
+
 ``linear``
     A numeric (A, B) in the model's own state order, e.g. seed 001's
     (x, phi, xdot, phidot) with phi = -theta.  It is converted at the edge to
@@ -33,7 +44,7 @@ import numpy as np
 from host import STATE_ORDER
 from host.firmware.defs import params_by_name
 from host.errors import ModelError
-from host.model.dynamics import cart_pendulum_derivative
+from host.model.dynamics import ACTUATOR_KINDS, plant_derivative
 from host.model.lagrangian import cart_pendulum_linearisation
 from host.model.numbers import finite_number
 
@@ -48,6 +59,19 @@ _PHYS_OPTIONAL = {"c": 0.0, "coulomb": 0.0}
 DEFAULT_LIMITS = {"u_max": 30.0, "x_max": 0.46, "theta_max": 0.354}
 # The sensors a model does not describe default to what the firmware is calibrated for.
 _SENSOR_DEFAULTS = {name: params_by_name()[name].default for name in ("x_m_per_count", "theta_rad_per_count")}
+# theta_noise_std [rad]: the angle's noise beyond quantisation (standard deviation; +-a uniform is a/sqrt(3)),
+# what the Kalman observer is designed for (host.gains.design's angle_noise); 0 = quantisation only.
+_SENSOR_OPTIONAL = {"theta_noise_std": 0.0}
+# [actuator] keys per kind and their defaults (None = required); full_scale maps to the firmware's u_full_scale.
+ACTUATOR_KEYS = {
+    "force": {"full_scale": params_by_name()["u_full_scale"].default, "deadband": 0.0},
+    "vfd": {"full_scale": None, "tau": None, "accel_max": 0.0},
+}
+ACTUATOR_UNITS = {"force": "N", "vfd": "m/s"}
+
+
+def default_actuator() -> dict:
+    return {"kind": "force", **ACTUATOR_KEYS["force"]}
 
 
 
@@ -59,6 +83,7 @@ class Model:
     params: dict = field(default_factory=dict)
     limits: dict = field(default_factory=lambda: dict(DEFAULT_LIMITS))
     sensors: dict = field(default_factory=lambda: dict(_SENSOR_DEFAULTS))
+    actuator: dict = field(default_factory=default_actuator)
     native_order: tuple = STATE_ORDER
     angle_sign: float = 1.0
     A_native: np.ndarray | None = None
@@ -72,7 +97,7 @@ class Model:
         if self.kind == "linear":
             A, B = self.linearise()
             return A @ x + B[:, 0] * float(u)
-        return np.array(cart_pendulum_derivative(self.params, [float(v) for v in x], float(u)))
+        return np.array(plant_derivative(self.params, self.actuator, [float(v) for v in x], float(u)))
 
     def linearise(self, x0=None, u0=0.0, eps=1e-6):
         """(A, B) at (x0, u0) in (x, xdot, theta, thetadot).
@@ -84,6 +109,8 @@ class Model:
         """
         if self.kind == "linear":
             return native_to_ours(self.A_native, self.B_native, self.native_order, self.angle_sign)
+        if self.actuator_kind == "vfd":
+            return vfd_linearisation(self.params, self.actuator)
         # one path for the physical models: the symbolic A(x), B(x) of the Lagrangian
         # derivation, evaluated at the point; tests pin it to numeric_jacobian below.
         return cart_pendulum_linearisation(self.params, x0, u0)
@@ -91,7 +118,8 @@ class Model:
     def numeric_jacobian(self, x0=None, u0=0.0, eps=1e-6):
         """Central-difference Jacobian of :meth:`f` (Coulomb friction left out)."""
         x0 = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float)
-        smooth = Model(**{**self.__dict__, "params": {**self.params, "coulomb": 0.0}})
+        smooth = Model(**{**self.__dict__, "params": {**self.params, "coulomb": 0.0},
+                          "actuator": {**self.actuator, "deadband": 0.0, "accel_max": 0.0}})
         A = np.zeros((4, 4))
         for j in range(4):
             d = np.zeros(4)
@@ -102,7 +130,17 @@ class Model:
 
     @property
     def u_max(self) -> float:
+        """The actuator limit, in u's unit (:attr:`u_unit`)."""
         return float(self.limits["u_max"])
+
+    @property
+    def actuator_kind(self) -> str:
+        return self.actuator.get("kind", "force")
+
+    @property
+    def u_unit(self) -> str:
+        """u's unit: 'N' for a force actuator, 'm/s' for a VFD (a speed command)."""
+        return ACTUATOR_UNITS[self.actuator_kind]
 
     def effective_length(self) -> float | None:
         """(I + m l^2)/(m l): length of the equivalent point pendulum."""
@@ -110,6 +148,23 @@ class Model:
             return None
         p = self.params
         return (p["I"] + p["m"] * p["l"] ** 2) / (p["m"] * p["l"])
+
+
+def vfd_linearisation(params: dict, actuator: dict):
+    """(A, B) at upright for a VFD: xdd = (u - xdot)/tau, and the pendulum's equation for that xdd.
+
+    With J = I + m l^2:  thdd = (m g l theta - c thetadot - m l xdd) / J, i.e.
+    L thdd = g theta - xdd - (c / (m l)) thetadot with L = J / (m l).  The drive's ramp is left out (not
+    differentiable); tests pin this to :meth:`Model.numeric_jacobian`.
+    """
+    p, tau = params, float(actuator["tau"])
+    J, ml = p["I"] + p["m"] * p["l"] ** 2, p["m"] * p["l"]
+    A = np.array([[0.0, 1.0, 0.0, 0.0],
+                  [0.0, -1.0 / tau, 0.0, 0.0],
+                  [0.0, 0.0, 0.0, 1.0],
+                  [0.0, ml / (J * tau), ml * p["g"] / J, -p.get("c", 0.0) / J]])
+    B = np.array([[0.0], [1.0 / tau], [0.0], [-ml / (J * tau)]])
+    return A, B
 
 
 # ---- state-order conversion at the edge ----------------------------------
@@ -168,15 +223,22 @@ def model_from_dict(data: dict, source: str = "") -> Model:
         limits[k] = _number("limits", k, v)
         if limits[k] <= 0:
             raise ModelError(f"{where}: limits.{k} must be positive, got {v}")
-    sensors = dict(_SENSOR_DEFAULTS)
+    sensors = {**_SENSOR_DEFAULTS, **_SENSOR_OPTIONAL}
     for k, v in data.get("sensors", {}).items():
-        if k not in _SENSOR_DEFAULTS:
-            raise ModelError(f"{where}: unknown key sensors.{k} (known: {', '.join(_SENSOR_DEFAULTS)})")
+        if k not in sensors:
+            raise ModelError(f"{where}: unknown key sensors.{k} (known: {', '.join(sensors)})")
         sensors[k] = _number("sensors", k, v)
-        if sensors[k] <= 0:
-            raise ModelError(f"{where}: sensors.{k} must be positive, got {v}")
+        if sensors[k] < 0 or (sensors[k] == 0 and k in _SENSOR_DEFAULTS):
+            raise ModelError(f"{where}: sensors.{k} must be positive{' or 0' if k in _SENSOR_OPTIONAL else ''}, got {v}")
+    actuator = _actuator(data.get("actuator", {}), kind, where)
+    if actuator["kind"] == "vfd" and "u_max" not in data.get("limits", {}):
+        limits["u_max"] = actuator["full_scale"]
+    if limits["u_max"] > actuator["full_scale"] * (1 + 1e-9):
+        raise ModelError(f"{where}: limits.u_max ({limits['u_max']:g}) exceeds actuator.full_scale "
+                         f"({actuator['full_scale']:g} {ACTUATOR_UNITS[actuator['kind']]}, DAC code 4095): "
+                         "lower u_max or state the actuator's full scale")
     model = Model(name=name, kind=kind, description=str(meta.get("description", "")),
-                  limits=limits, sensors=sensors, source=source)
+                  limits=limits, sensors=sensors, actuator=actuator, source=source)
     if kind == "cart_pendulum":
         raw = data.get("parameters")
         if not isinstance(raw, dict):
@@ -224,6 +286,37 @@ def model_from_dict(data: dict, source: str = "") -> Model:
 
 
 
+def _actuator(raw, kind: str, where: str) -> dict:
+    """The [actuator] table, validated, with its defaults filled in."""
+    if not isinstance(raw, dict):
+        raise ModelError(f"{where}: [actuator] must be a table")
+    akind = raw.get("kind", "force")
+    if akind not in ACTUATOR_KINDS:
+        raise ModelError(f"{where}: actuator.kind must be one of {', '.join(ACTUATOR_KINDS)}, got {akind!r}")
+    if akind == "vfd" and kind != "cart_pendulum":
+        raise ModelError(f"{where}: a vfd actuator needs a cart_pendulum model (physical parameters)")
+    keys = ACTUATOR_KEYS[akind]
+    out = {"kind": akind}
+    for k, v in raw.items():
+        if k == "kind":
+            continue
+        if k not in keys:
+            raise ModelError(f"{where}: unknown key actuator.{k} for kind {akind} (known: {', '.join(keys)})")
+        out[k] = _number("actuator", k, v)
+    for k, default in keys.items():
+        if k not in out:
+            if default is None:
+                raise ModelError(f"{where}: a {akind} actuator needs actuator.{k}")
+            out[k] = float(default)
+    for k in ("full_scale", "tau"):
+        if k in out and not out[k] > 0:
+            raise ModelError(f"{where}: actuator.{k} must be positive, got {out[k]:g}")
+    for k in ("deadband", "accel_max"):
+        if k in out and out[k] < 0:
+            raise ModelError(f"{where}: actuator.{k} must not be negative, got {out[k]:g}")
+    return out
+
+
 # ---- structural checks -----------------------------------------------------
 def ctrb(A, B) -> np.ndarray:
     n = A.shape[0]
@@ -250,3 +343,37 @@ def rank_report(M, tol_rel=1e-9) -> dict:
 
 
 MEAS_C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])
+
+
+# ---- writing a model file ------------------------------------------------------------
+def _toml_value(v) -> str:
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return repr(float(v)) if isinstance(v, float) else str(v)
+
+
+def model_to_toml(model: Model, comments: dict | None = None, header: str = "") -> str:
+    """A ``cart_pendulum`` model as the TOML text :func:`model_from_dict` reads back (round trip).
+
+    ``comments`` maps ``"section.key"`` to a trailing comment (e.g. an estimate's uncertainty); ``header`` is
+    put first as comment lines.
+    """
+    if model.kind != "cart_pendulum":
+        raise ModelError(f"model {model.name!r} is {model.kind}: only cart_pendulum models are written")
+    comments = comments or {}
+    lines = [f"# {ln}" if ln else "#" for ln in header.splitlines()]
+
+    def table(name, items):
+        lines.append(f"\n[{name}]")
+        for k, v in items.items():
+            c = comments.get(f"{name}.{k}")
+            lines.append(f"{k} = {_toml_value(v)}" + (f"  # {c}" if c else ""))
+
+    table("model", {"name": model.name, "kind": model.kind, "description": model.description})
+    table("parameters", {k: model.params[k] for k in _PHYS_REQUIRED + tuple(_PHYS_OPTIONAL)})
+    table("actuator", model.actuator)
+    table("limits", model.limits)
+    table("sensors", model.sensors)
+    return "\n".join(lines).lstrip("\n") + "\n"
