@@ -26,8 +26,12 @@ def register(sub, shared) -> None:
         "demo", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
         help="the whole story on the simulated board: design, flash, arm, log, stop, plot",
         description=__doc__.split("\n\n")[1].replace("\n", " "),
-        epilog="writes into --out-dir: gains.toml (the design), run.csv (the log), run.png (the plot),\n"
-               "board.eeprom (the simulated board's EEPROM). Takes about --duration seconds plus a few.")
+        epilog="writes into --out-dir (relative to the current directory; any directory works): gains.toml (the\n"
+               "design), run.csv (the log), run.png (the plot, the push marked), board.eeprom (the simulated\n"
+               "board's EEPROM). Takes about --duration seconds plus a few. The summary names the push only when\n"
+               "it fell inside the log. A simulated board that does not come up within 30 s is a one-line error\n"
+               "(and is stopped); the board is always stopped at the end. Exit 0 when the pendulum was still\n"
+               "balanced at the end with no frame dropped, 1 otherwise, 2 on an error.")
     p.add_argument("--model", default="seed002", help="plant and design model (default seed002, the rig)")
     p.add_argument("--duration", type=float, default=20.0, help="seconds of logging (default 20)")
     p.add_argument("--theta0", type=float, default=0.03, help="angle the pendulum is held at before the loop closes [rad]")
