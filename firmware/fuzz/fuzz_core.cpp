@@ -527,7 +527,11 @@ struct Model {
     int32_t count = 0;
     uint16_t illegal = 0;
     int32_t zero = 0;
-    bool zero_request = false;
+    bool zero_request = false; /* a zero is due: at the command's count, or the next tick's (see below) */
+    int32_t zero_now = 0;       /* the count when it was asked for */
+    bool zero_two = false;      /* zero is one of {zero, zero_b} until a snapshot tells */
+    int32_t zero_b = 0;
+    bool x_known = true;        /* false after a state this model does not know (homing sets x itself) */
     /* supervisor side */
     uint8_t switches_prev = 0;
     uint16_t heartbeat_ticks = 0;
@@ -820,7 +824,10 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
             M.capture = 0;
             M.capture_known = true;
         }
-        if (type == K.m_zero && accepted) M.zero_request = true;
+        if (type == K.m_zero && accepted) {
+            M.zero_request = true;
+            M.zero_now = M.count;
+        }
         if (type == K.m_telemetry_cfg && accepted && len == 1) M.decimation = pl[0];
         if (type == K.m_heartbeat && accepted && len == 2) {
             const uint16_t ms = le16(pl);
@@ -1121,10 +1128,31 @@ static void do_tick(const core_inputs_t &in) {
           out.dac_code);
     CHECK(out.drive_enable <= 1 && out.direction <= 1, "output levels %u %u", out.drive_enable, out.direction);
 
-    /* the model's view of this tick's inputs */
+    /* the model's view of this tick's inputs. ZERO_CART / the zero button: "the current position
+     * becomes x = 0" -- the count when asked, or the count this tick reads (the same unless edges came
+     * in between); this tick's snapshot outside RUNNING tells which. */
     if (M.zero_request) {
-        M.zero = M.count;
+        M.zero = M.zero_now;
+        M.zero_b = M.count;
+        M.zero_two = M.zero_b != M.zero;
         M.zero_request = false;
+        M.x_known = true;
+    }
+    if (!known_state(s0.state) || !known_state(s1.state)) M.x_known = false;
+    if (M.zero_two && M.params_known) {
+        auto x_of = [&](int32_t z) {
+            const float x = (float)(M.count - z) * pf(HP_x_m_per_count);
+            return pf(HP_x_invert) != 0.0f ? -x : x;
+        };
+        if (s1.state != K.running && known_state(s1.state)) {
+            const float xa = x_of(M.zero), xb = x_of(M.zero_b);
+            CHECK(s1.x == xa || s1.x == xb, "x = %g after a zero: neither %g (count when asked) nor %g (this tick's)",
+                  (double)s1.x, (double)xa, (double)xb);
+            if (s1.x != xa) M.zero = M.zero_b;
+        } else {
+            M.x_known = false;
+        }
+        M.zero_two = false;
     }
     const uint8_t pressed = (uint8_t)(in.switches & ~M.switches_prev);
     M.switches_prev = in.switches;
@@ -1142,11 +1170,13 @@ static void do_tick(const core_inputs_t &in) {
         float x = (float)(M.count - M.zero) * pf(HP_x_m_per_count);
         if (pf(HP_x_invert) != 0.0f) x = -x;
         const bool cart_out = fabsf(x) > pf(HP_cart_soft_limit);
+        if (M.x_known && st1 != K.running && known_state(st1))
+            CHECK(s1.x == x, "x = %g, the count says %g", (double)s1.x, (double)x);
         const bool silent = M.heartbeat_known && M.heartbeat_ticks != 0 &&
                             (uint32_t)(s1.tick - M.last_frame_tick) > M.heartbeat_ticks;
         CHECK(s1.sensor_ok == sensor_ok, "sensor_ok %u for code %u", s1.sensor_ok, code);
 
-        if (known_state(st0) && M.heartbeat_known) {
+        if (known_state(st0) && M.heartbeat_known && M.x_known) {
             /* docs "Supervisor": panel press, stop, faults while ARMED/RUNNING in order, capture */
             predicted = true;
             /* One tick of the documented supervisor from st0; `press` = the arm button may act. */
@@ -1207,7 +1237,10 @@ static void do_tick(const core_inputs_t &in) {
                 }
             }
             M.capture = capture;
-            if (zero) M.zero_request = true;
+            if (zero) {
+                M.zero_request = true;
+                M.zero_now = M.count;
+            }
             if (st == K.running && st1 == K.fault && s1.fault == K.f_estimator) {
                 /* a diverged estimate latched ESTIMATOR with the drive off: allowed */
             } else if (st1 == K.fault && st != K.fault && !known_code(MODELLED_FAULTS, N_MODELLED, s1.fault)) {
@@ -1228,7 +1261,7 @@ static void do_tick(const core_inputs_t &in) {
         const bool jog_side_ok = st1 == K.idle && jneg != jpos &&
                                  ((jpos && !lpos && x < pf(HP_cart_soft_limit)) ||
                                   (jneg && !lneg && x > -pf(HP_cart_soft_limit)));
-        if (st1 == K.idle) {
+        if (st1 == K.idle && M.x_known) {
             CHECK(out.drive_enable == (jog_side_ok ? 1 : 0), "IDLE: drive %u, jog %d (x %g)", out.drive_enable,
                   jog_side_ok, (double)x);
             if (jog_side_ok) {
@@ -1254,7 +1287,10 @@ static void do_tick(const core_inputs_t &in) {
     }
     if (!predicted) {
         if (st0 == K.armed) M.capture_known = false;
-        if ((pressed & CORE_IN_BTN_ZERO) && (st1 == K.idle || st1 == K.fault)) M.zero_request = true;
+        if ((pressed & CORE_IN_BTN_ZERO) && (st1 == K.idle || st1 == K.fault)) {
+            M.zero_request = true;
+            M.zero_now = M.count;
+        }
         /* state changes on a tick: a fault with its reason, the capture, a panel press, a procedure ending */
         if (st1 != st0) {
             bool ok = st1 == K.fault;
@@ -1333,6 +1369,8 @@ static void boot(uint8_t flags) {
     M.illegal = 0;
     M.zero = 0;
     M.zero_request = false;
+    M.zero_two = false;
+    M.x_known = true;
     M.switches_prev = 0;
     M.heartbeat_ticks = 0;
     M.last_frame_tick = 0;
