@@ -42,7 +42,7 @@ from host.firmware import corelib
 from host.firmware.defs import TICK_S, codes, params_by_name, serial_baud
 from host.model.catalog import load_model
 from host.model.dynamics import cart_friction, cart_pendulum_accel, pendulum_accel_given_cart, rk4_step
-from host.model.plant import DEFAULT_LIMITS, Model
+from host.model.plant import Model
 
 UART_BYTES_PER_TICK = serial_baud() / 10 * TICK_S  # 8N1: 10 bit times per byte
 
@@ -66,8 +66,8 @@ class PlantConfig:
     c: float = 0.0                 # pivot viscous friction [N m s/rad]
     coulomb: float = 0.0           # cart Coulomb friction [N]
     static_friction: float = 0.0   # cart breakaway force at rest [N] (0 = none)
-    x_max: float = DEFAULT_LIMITS["x_max"]          # rail end stops [m]
-    theta_max: float = DEFAULT_LIMITS["theta_max"]  # pendulum mechanical stops [rad]
+    x_max: float = 0.46            # rail end stops [m]
+    theta_max: float = 0.354       # pendulum mechanical stops [rad]
     limit_switch_at: float = 0.45  # |x| where the rail-end switches close [m]
     actuator_full_scale: float = _firmware_default("u_full_scale")  # force at DAC code 4095 [N]
     vfd_tau: float = 0.0           # > 0: VFD speed mode with this lag [s]
@@ -204,6 +204,8 @@ class SimBoard:
         self._outbox = bytearray()
         self._eeprom_seen: bytes | None = None
         self.released = not self.hold
+        self._idle_ticks = 0          # ticks the drive has been off since a run (the hand's timer)
+        self.hand_resets = 0          # times the hand put the pendulum and the cart back
         self.boot()
 
     # -- power
@@ -234,8 +236,6 @@ class SimBoard:
         return gray_from_code(code & 0xFF)
 
     def limit_switches(self) -> int:
-        self._idle_ticks = 0          # ticks the drive has been off since a run (the hand's timer)
-        self.hand_resets = 0          # times the hand put the pendulum and the cart back
         x = self.plant.state[0]
         bits = 0
         if x <= -self.plant_cfg.limit_switch_at:
@@ -283,10 +283,13 @@ class SimBoard:
         target = self._cart_count()
         self.core.quad_move(target)
         self.outputs = self.core.tick(self.gray_port(), self.switches | self.limit_switches())
+        state = self.core.snapshot().state
         if self.plant.hold_theta is not None:
             if state == STATE_RUNNING:
                 self.plant.hold_theta = None
                 self.released = True
+        elif self.hold:
+            self._hand_after(state)
         while self.scheduled and self.scheduled[0][0] <= self.time_s + 1e-9:
             _, force, duration = self.scheduled.pop(0)
             self.pushes.append(Push(force, duration))
@@ -303,43 +306,6 @@ class SimBoard:
         self.ticks += 1
         return self.outputs
 
-    def run(self, seconds: float) -> None:
-        for _ in range(int(round(seconds / TICK_S))):
-            self.tick()
-
-    def _uart(self) -> None:
-        self._uart_credit = min(self._uart_credit + UART_BYTES_PER_TICK, 4 * UART_BYTES_PER_TICK)
-        n = int(self._uart_credit)
-        if n:
-            data = self.core.tx(n)
-            self._uart_credit -= len(data)
-            self._outbox += data
-            if not data:
-                self._uart_credit = min(self._uart_credit, UART_BYTES_PER_TICK)
-
-        state = self.core.snapshot().state
-    def _persist_eeprom(self) -> None:
-        if not self.eeprom_path:
-            return
-        image = self.core.eeprom()
-        elif self.hold:
-            self._hand_after(state)
-        if image != self._eeprom_seen:
-            tmp = Path(str(self.eeprom_path) + ".tmp")
-            tmp.write_bytes(image)
-            tmp.replace(self.eeprom_path)
-            self._eeprom_seen = image
-
-    # -- observation
-    @property
-    def time_s(self) -> float:
-        return self.ticks * TICK_S
-
-    def snapshot(self) -> corelib.CoreSnapshot:
-        return self.core.snapshot()
-
-    def state_name(self) -> str:
-        return STATE_NAMES.get(self.core.snapshot().state, "?")
     def _hand_after(self, state: int) -> None:
         """The hand after a run: once the drive has been off (IDLE or FAULT: a DISARM, a STOP, a fault) for
         HAND_DELAY_S, put the pendulum upright at theta0 and the cart back at x0, and hold it for the next
@@ -356,11 +322,48 @@ class SimBoard:
             self.hand_resets += 1
             self._idle_ticks = 0
 
+    def run(self, seconds: float) -> None:
+        for _ in range(int(round(seconds / TICK_S))):
+            self.tick()
+
+    def _uart(self) -> None:
+        self._uart_credit = min(self._uart_credit + UART_BYTES_PER_TICK, 4 * UART_BYTES_PER_TICK)
+        n = int(self._uart_credit)
+        if n:
+            data = self.core.tx(n)
+            self._uart_credit -= len(data)
+            self._outbox += data
+            if not data:
+                self._uart_credit = min(self._uart_credit, UART_BYTES_PER_TICK)
+
+    def _persist_eeprom(self) -> None:
+        if not self.eeprom_path:
+            return
+        image = self.core.eeprom()
+        if image != self._eeprom_seen:
+            tmp = Path(str(self.eeprom_path) + ".tmp")
+            tmp.write_bytes(image)
+            tmp.replace(self.eeprom_path)
+            self._eeprom_seen = image
+
+    # -- observation
+    @property
+    def time_s(self) -> float:
+        return self.ticks * TICK_S
+
+    def snapshot(self) -> corelib.CoreSnapshot:
+        return self.core.snapshot()
+
+    def state_name(self) -> str:
+        return STATE_NAMES.get(self.core.snapshot().state, "?")
 
 
 STATE_NAMES = {code: name for name, code in codes("STATE").items()}
 FAULT_NAMES = {code: name for name, code in codes("FAULT").items()}
 STATE_RUNNING = codes("STATE")["RUNNING"]
+# states in which the firmware may drive the cart (the hand keeps off): ARMED, RUNNING, HOMING if it has one
+DRIVE_STATES = {code for name, code in codes("STATE").items() if name in ("ARMED", "RUNNING", "HOMING")}
+HAND_DELAY_S = 1.0       # the hand puts the pendulum back this long after the drive went off
 
 
 def serve_pty(board: SimBoard, realtime: bool = True, link: str | None = None, duration_s: float | None = None,
@@ -394,9 +397,6 @@ def serve_pty(board: SimBoard, realtime: bool = True, link: str | None = None, d
                     select.select([master], [], [], delay)
                     if time.monotonic() < next_tick:
                         _pump_in(master, board)
-# states in which the firmware may drive the cart (the hand keeps off): ARMED, RUNNING, HOMING if it has one
-DRIVE_STATES = {code for name, code in codes("STATE").items() if name in ("ARMED", "RUNNING", "HOMING")}
-HAND_DELAY_S = 1.0       # the hand puts the pendulum back this long after the drive went off
                         continue
                 elif delay < -0.5:  # fell far behind (machine busy): do not try to catch up in a burst
                     next_tick = time.monotonic()
@@ -417,17 +417,6 @@ HAND_DELAY_S = 1.0       # the hand puts the pendulum back this long after the d
             os.unlink(link)
 
 
-def _pump_in(master: int, board: SimBoard) -> None:
-    while True:
-        try:
-            data = os.read(master, 4096)
-        except OSError as e:
-            if e.errno in (errno.EAGAIN, errno.EIO):
-                return
-            raise
-        if not data:
-            return
-        board.write(data)
 def claim_link(link: str) -> None:
     """Makes ``link`` free for a new board's symlink: a dangling link (its board gone) is removed; a link to
     a live pty (another board is serving it) or anything that is not a symlink is refused (OSError)."""
@@ -440,3 +429,14 @@ def claim_link(link: str) -> None:
         raise OSError(errno.EEXIST, "it exists and is not a link; choose another --link")
 
 
+def _pump_in(master: int, board: SimBoard) -> None:
+    while True:
+        try:
+            data = os.read(master, 4096)
+        except OSError as e:
+            if e.errno in (errno.EAGAIN, errno.EIO):
+                return
+            raise
+        if not data:
+            return
+        board.write(data)

@@ -178,6 +178,7 @@ class _Bar:
 
     def close(self) -> None:
         if self.enabled:
+            self.enabled = False
             sys.stderr.write("\n")
             sys.stderr.flush()
 
@@ -188,42 +189,17 @@ def cmd_log(args) -> int:
         raise _user_error("--duration must be positive")
     if not 1 <= args.decimation <= 255:
         raise _user_error("--decimation must be 1..255")
+    writable(args.out)
     bar = _Bar(args.duration, not args.no_progress and sys.stderr.isatty() and not args.json)
+    seen: list[TelemetryStats] = []
 
     def progress(t, stats, elapsed):
+        if not seen:
+            seen.append(stats)
         bar.update(elapsed, f"{stats.received} frames, dropped {stats.dropped}, state {t.state_name}")
     with _open(args) as c:
         try:
             rep = session.record(c, args.out, args.duration, args.decimation, on_frame=progress)
-        finally:
-            bar.close()
-    _out(args, rep, f"wrote {rep['out']}: {rep['frames']} frames over {rep['board_seconds']} s of board time, "
-                    f"dropped {rep['dropped']}, corrupted {rep['corrupted']}; peak |theta| "
-                    f"{rep['peak_abs_theta']:.4f} rad, peak |x| {rep['peak_abs_x']:.3f} m")
-    return 0
-            self.enabled = False
-
-
-# ---- plot ------------------------------------------------------------------------------------------------------
-@_board_command
-def cmd_plot(args) -> int:
-    from host.link.plot import plot
-    from pathlib import Path
-    out = plot(args.csv, writable(args.out or Path(args.csv).with_suffix(".png"), "--out" if args.out else "plot"))
-    _out(args, {"csv": args.csv, "out": str(out)}, f"wrote {out}")
-    return 0
-
-    writable(args.out)
-
-    seen: list[TelemetryStats] = []
-# ---- monitor -------------------------------------------------------------------------------------------------------
-@_board_command
-        if not seen:
-            seen.append(stats)
-def cmd_monitor(args) -> int:
-    with _open(args) as c:
-        st = c.status()
-        if st.heartbeat_timeout_ms:
         except (BoardError, KeyboardInterrupt) as e:
             bar.close()
             st = seen[0] if seen else TelemetryStats()
@@ -235,16 +211,46 @@ def cmd_monitor(args) -> int:
                 print(f"pendulum log: {msg}", file=sys.stderr)
                 return 130
             raise BoardError(msg) from None
-            c.heartbeat_ms = st.heartbeat_timeout_ms
-        c.telemetry(args.decimation)
-        stats = TelemetryStats()
-        last_print = 0.0
-        line = ""
+        finally:
+            bar.close()
+    _out(args, rep, f"wrote {rep['out']}: {rep['frames']} frames over {rep['board_seconds']} s of board time, "
+                    f"dropped {rep['dropped']}, corrupted {rep['corrupted']}; peak |theta| "
+                    f"{rep['peak_abs_theta']:.4f} rad, peak |x| {rep['peak_abs_x']:.3f} m")
     if rep["dropped"] or rep["corrupted"]:
         print(f"pendulum log: {rep['out']} has gaps: {rep['dropped']} frames dropped, {rep['corrupted']} corrupted "
               f"(exit {EXIT_GAPS}); is another program using the port, or the decimation too low for the link?",
               file=sys.stderr)
         return EXIT_GAPS
+    return 0
+
+
+# ---- plot ------------------------------------------------------------------------------------------------------
+@_board_command
+def cmd_plot(args) -> int:
+    from host.link.plot import plot
+    from pathlib import Path
+    out = plot(args.csv, writable(args.out or Path(args.csv).with_suffix(".png"), "--out" if args.out else "plot"))
+    _out(args, {"csv": args.csv, "out": str(out)}, f"wrote {out}")
+    return 0
+
+
+# ---- monitor -------------------------------------------------------------------------------------------------------
+@_board_command
+def cmd_monitor(args) -> int:
+    if not 1 <= args.decimation <= 255:
+        raise _user_error("--decimation must be 1..255")
+    if args.duration is not None and args.duration <= 0:
+        raise _user_error("--duration must be positive")
+    live = _LivePlot() if args.plot else None        # refuses first when there is no display
+    tty = sys.stdout.isatty()
+    with _open(args) as c:
+        st = c.status()
+        if st.heartbeat_timeout_ms:
+            c.heartbeat_ms = st.heartbeat_timeout_ms
+        c.telemetry(args.decimation)
+        stats = TelemetryStats()
+        last_print = 0.0
+        line = ""
         width = 0
         try:
             for t in c.telemetry_frames(duration=args.duration, stats=stats):
@@ -259,18 +265,14 @@ def cmd_monitor(args) -> int:
                         f"corrupt {stats.corrupted}  step {t.step_us} us")
                 if args.json:
                     print(json.dumps({"tick": t.tick, "state": t.state_name, "theta": t.theta, "x": t.x, "u": t.u,
-    if not 1 <= args.decimation <= 255:
-        raise _user_error("--decimation must be 1..255")
-    if args.duration is not None and args.duration <= 0:
-        raise _user_error("--duration must be positive")
-    live = _LivePlot() if args.plot else None        # refuses first when there is no display
-    tty = sys.stdout.isatty()
                                       "fault": t.fault_name, "rate_hz": round(stats.rate_hz, 2),
                                       "dropped": stats.dropped}), flush=True)
                 elif tty:
                     sys.stdout.write("\r" + line.ljust(width))
                     width = len(line)
                     sys.stdout.flush()
+                else:                                    # a file or a pipe: one line per frame
+                    print(f"{t.tick * fd.TICK_S:9.2f} s  " + line, flush=True)
                 if live:
                     live.draw()
         except KeyboardInterrupt:
@@ -290,13 +292,19 @@ def cmd_monitor(args) -> int:
 class _LivePlot:
     def __init__(self, window: int = 500):
         import collections
+        import os
+        import matplotlib
+        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise UserError("--plot needs a display (DISPLAY is not set; over ssh use -X); without one, record "
+                            "with pendulum log --out run.csv and draw it with pendulum plot run.csv")
         import matplotlib.pyplot as plt
+        if matplotlib.get_backend().lower() in ("agg", "pdf", "ps", "svg", "cairo", "template"):
+            raise UserError(f"--plot needs an interactive matplotlib backend (this one is "
+                            f"{matplotlib.get_backend()}); use pendulum log, then pendulum plot")
         self.plt = plt
         plt.ion()
         self.fig, self.axes = plt.subplots(3, 1, sharex=True)
         self.data = collections.deque(maxlen=window)
-                else:                                    # a file or a pipe: one line per frame
-                    print(f"{t.tick * fd.TICK_S:9.2f} s  " + line, flush=True)
         self.lines = [ax.plot([], [])[0] for ax in self.axes]
         for ax, lab in zip(self.axes, ("theta [rad]", "x [m]", "u [N]")):
             ax.set_ylabel(lab)
@@ -315,15 +323,7 @@ class _LivePlot:
         self.plt.pause(0.001)
 
 
-        import os
-        import matplotlib
-        if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-            raise UserError("--plot needs a display (DISPLAY is not set; over ssh use -X); without one, record "
-                            "with pendulum log --out run.csv and draw it with pendulum plot run.csv")
 # ---- registration --------------------------------------------------------------------------------------------------
-        if matplotlib.get_backend().lower() in ("agg", "pdf", "ps", "svg", "cairo", "template"):
-            raise UserError(f"--plot needs an interactive matplotlib backend (this one is "
-                            f"{matplotlib.get_backend()}); use pendulum log, then pendulum plot")
 def _common(p) -> None:
     p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for each reply (default 1)")
 
@@ -386,7 +386,11 @@ def register(sub, shared) -> None:
     _common(p)
     p.set_defaults(handler=cmd_log)
 
-    p = sub.add_parser("plot", parents=[shared], help="plot a telemetry CSV (theta, x, u) to PNG")
+    p = sub.add_parser("plot", parents=[shared], help="plot a telemetry CSV (theta, x, u) to PNG",
+                       description="theta, x and u against time, each with its raw sensor value; the limits "
+                                   "the firmware enforces (angle_limit, cart_soft_limit, u_max, from the log's "
+                                   "parameters) as labelled dashed lines; RUNNING shaded green, FAULT red "
+                                   "(labelled with the fault); a log cut short says so in the title.")
     p.add_argument("csv", metavar="run.csv")
     p.add_argument("--out", metavar="PNG", help="output image (default: the CSV's name with .png)")
     p.set_defaults(handler=cmd_plot)
