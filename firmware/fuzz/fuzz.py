@@ -194,12 +194,14 @@ def seeds() -> dict[str, bytes]:
     for mid, name in _h2b():
         out[f"msg-{name}"] = bytes([1, OP_FRAME, [n for _, n in _h2b()].index(name), 7, 0]) + bytes(16) + TX_ALL
     out["msg-GET_PARAM-first"] = bytes([1]) + _frame_op("GET_PARAM", bytes([first_id])) + TX_ALL
-    run = _tick(UPRIGHT) + _frame_op("ARM") + _tick(UPRIGHT, repeat=25)
+    # ZERO_CART first: a referenced cart, for firmware that arms only then
+    run = _tick(UPRIGHT) + _frame_op("ZERO_CART") + _tick(UPRIGHT) + _frame_op("ARM") + _tick(UPRIGHT, repeat=25)
     out["scenario-run"] = bytes([1]) + run + bytes([OP_QUAD, 0, 200]) + _tick(UPRIGHT, repeat=10) + TX_ALL + \
         _frame_op("GET_STATUS") + _frame_op("DISARM") + _tick(UPRIGHT) + TX_ALL
-    out["scenario-first-boot"] = bytes([0]) + _tick(UPRIGHT) + _frame_op("CLEAR_FAULT") + _frame_op("ARM") + \
+    out["scenario-first-boot"] = bytes([0]) + _tick(UPRIGHT) + _frame_op("CLEAR_FAULT") + _frame_op("ZERO_CART") + \
+        _tick(UPRIGHT) + _frame_op("ARM") + \
         _tick(UPRIGHT, repeat=25) + _frame_op("STOP") + _tick(UPRIGHT) + TX_ALL
-    out["scenario-panel"] = bytes([1]) + _tick(UPRIGHT) + _tick(UPRIGHT, IN_ARM) + _tick(UPRIGHT, repeat=25) + \
+    out["scenario-panel"] = bytes([1]) + _tick(UPRIGHT, IN_ZERO) + _tick(UPRIGHT) + _tick(UPRIGHT, IN_ARM) + _tick(UPRIGHT, repeat=25) + \
         _tick(UPRIGHT, IN_STOP) + _tick(UPRIGHT) + _tick(UPRIGHT, IN_ARM) + _tick(UPRIGHT, IN_ZERO) + TX_ALL
     out["scenario-jog"] = bytes([1]) + _tick(UPRIGHT, IN_JOG_POS, repeat=5) + bytes([OP_QUAD, 0x80, 200]) + \
         _tick(UPRIGHT, IN_JOG_POS, repeat=3) + _tick(UPRIGHT, IN_JOG_NEG | IN_LIMIT_NEG) + \
@@ -232,6 +234,12 @@ def seeds() -> dict[str, bytes]:
     out["scenario-cut-sweep"] = bytes([1]) + b"".join(
         _frame_op("SET_PARAM", _value("k_x", -30.0 - i)) + bytes([OP_POWER]) + struct.pack("<H", b)
         for i, b in enumerate((0, 1, 7, 120, 200, 203, 205, 1000)))
+    if "HOME" in [n for _, n in _h2b()]:
+        # seek the -x switch, back off it, then the cart is carried to x = 0 and rests there
+        out["scenario-homing"] = bytes([1]) + _tick(UPRIGHT) + _frame_op("HOME") + _tick(UPRIGHT, repeat=5) + \
+            bytes([OP_QUAD, 1, 40]) + _tick(UPRIGHT, IN_LIMIT_NEG, repeat=3) + bytes([OP_QUAD, 0, 20]) + \
+            _tick(UPRIGHT, repeat=3) + bytes([OP_QUAD, 0x80, 139]) + _tick(UPRIGHT, repeat=40) + \
+            _frame_op("ARM") + _tick(UPRIGHT, repeat=25) + TX_ALL
     out["scenario-rx-garbage"] = bytes([1, OP_RX, 89]) + bytes(range(1, 90)) + bytes([OP_RX, 5, 0, 0, 1, 0, 0]) + \
         bytes([OP_FRAME, 0xF8, 0x7F, 1, 3, 0, 1, 2, 0]) + bytes([OP_FRAME, 0, 1, 3, 2, 0x55]) + TX_ALL
     return out
