@@ -77,6 +77,12 @@ class PlantConfig:
     theta_zero_code: float = _firmware_default("theta_zero_code")
     gray_min_code: int = field(default_factory=lambda: int(params_by_name()["gray_min_code"].default))
     gray_max_code: int = field(default_factory=lambda: int(params_by_name()["gray_max_code"].default))
+    # Miswiring, as a rig can be built (what `pendulum calibrate` must find): the angle encoder counting
+    # down towards +x, the cart encoder counting down towards +x, the direction output driving towards -x
+    # when high. theta_zero_code and x_m_per_count above are the rig's too, the firmware's by default.
+    theta_invert: bool = False
+    x_invert: bool = False
+    dir_invert: bool = False
     angle_noise: float = 0.0       # uniform noise amplitude on the sensed angle [rad]
     substeps: int = 4
     seed: int = 0
@@ -99,6 +105,30 @@ class PlantConfig:
                 raise ValueError(f"unknown plant option {k!r}")
             setattr(cfg, k, v)
         return cfg
+
+
+    def miswire(self, zero_code_offset: float = 0.0, theta_invert: bool = False, x_invert: bool = False,
+                dir_invert: bool = False, x_m_per_count: float | None = None) -> "PlantConfig":
+        """Builds the rig differently from what the firmware's defaults assume (``pendulum sim`` options):
+        the angle encoder mounted ``zero_code_offset`` counts round (its whole window moves with it),
+        the angle or cart encoder counting the other way, the direction output driving towards -x when
+        high, another cart travel per count. Returns self."""
+        if zero_code_offset:
+            shift = round(zero_code_offset)
+            self.theta_zero_code += float(zero_code_offset)
+            self.gray_min_code = max(0, min(255, self.gray_min_code + shift))
+            self.gray_max_code = max(0, min(255, self.gray_max_code + shift))
+            if not self.gray_min_code <= self.theta_zero_code <= self.gray_max_code:
+                raise ValueError(f"zero-code offset {zero_code_offset:g}: upright would be code "
+                                 f"{self.theta_zero_code:g}, outside the 8-bit encoder's 0..255")
+        self.theta_invert = bool(theta_invert)
+        self.x_invert = bool(x_invert)
+        self.dir_invert = bool(dir_invert)
+        if x_m_per_count is not None:
+            if not x_m_per_count > 0:
+                raise ValueError(f"metres per count must be positive, got {x_m_per_count:g}")
+            self.x_m_per_count = float(x_m_per_count)
+        return self
 
 
 class Plant:
@@ -223,13 +253,16 @@ class SimBoard:
 
     # -- wiring
     def _cart_count(self) -> int:
-        return math.floor(self.plant.state[0] / self.plant_cfg.x_m_per_count)
+        x = -self.plant.state[0] if self.plant_cfg.x_invert else self.plant.state[0]
+        return math.floor(x / self.plant_cfg.x_m_per_count)
 
     def gray_port(self) -> int:
         c = self.plant_cfg
         theta = self.plant.state[2]
         if c.angle_noise > 0.0:
             theta += self.rng.uniform(-c.angle_noise, c.angle_noise)
+        if c.theta_invert:
+            theta = -theta
         # code c covers [c - zero - 1/2, c - zero + 1/2) counts around upright
         code = math.floor(theta / c.theta_rad_per_count + c.theta_zero_code + 0.5)
         code = max(c.gray_min_code, min(c.gray_max_code, code))  # the encoder's mechanical window
@@ -251,7 +284,8 @@ class SimBoard:
             return 0.0
         full = c.vfd_full_speed if c.vfd_tau > 0 else c.actuator_full_scale
         magnitude = o.dac_code / 4095.0 * full
-        return magnitude if o.direction else -magnitude
+        towards_pos = bool(o.direction) != c.dir_invert
+        return magnitude if towards_pos else -magnitude
 
     # -- host side
     def write(self, data: bytes) -> None:

@@ -142,6 +142,20 @@ _ACTIONS = {"arm": ("arm", "IDLE -> ARMED: the loop closes once the pendulum is 
             "zero": ("zero_cart", "the cart's current position becomes x = 0 (IDLE/FAULT)")}
 
 
+_ARM_DESCRIPTION = """\
+IDLE -> ARMED: the loop closes (RUNNING) once the pendulum is held upright in the capture window.
+This command arms and exits; nothing supervises the run unless a heartbeat is set. With --heartbeat MS
+the board latches FAULT HEARTBEAT (drive off) when no host sends a valid frame for MS, so the next
+command must start within MS: pendulum log and pendulum monitor keep the heartbeat fed while they run,
+and the board faults within MS after they end. For one process that arms, watches, logs and always
+disarms, use pendulum run."""
+_ARM_EPILOG = """\
+examples:
+  pendulum arm --port /tmp/pendulum                       # unsupervised (heartbeat as it is, off after boot)
+  pendulum arm --port /tmp/pendulum --heartbeat 2000 && pendulum log --port /tmp/pendulum --duration 20 --out run.csv
+  pendulum run --port /tmp/pendulum --heartbeat 500 --out run.csv   # the supervised session"""
+
+
 def _action(name):
     method = _ACTIONS[name][0]
 
@@ -149,6 +163,9 @@ def _action(name):
     def cmd(args) -> int:
         with _open(args) as c:
             try:
+                if getattr(args, "heartbeat", None):      # arm --heartbeat MS: supervised from now on
+                    from host.link.supervise import check_heartbeat
+                    c.heartbeat(check_heartbeat(args.heartbeat))
                 getattr(c, method)()
             except NackError as e:
                 raise BoardRefused(session.explain_refusal(c, e)) from None
@@ -361,7 +378,15 @@ def register(sub, shared) -> None:
     p.set_defaults(handler=cmd_flash)
 
     for name, (_, text) in _ACTIONS.items():
-        p = sub.add_parser(name, parents=[shared], help=text)
+        if name == "arm":
+            p = sub.add_parser(name, parents=[shared], help=text, formatter_class=fmt, description=_ARM_DESCRIPTION,
+                               epilog=_ARM_EPILOG)
+            p.add_argument("--heartbeat", type=int, metavar="MS",
+                           help="first set the board's heartbeat timeout [ms] (50..65535): with no valid frame "
+                                "from a host for MS while ARMED/RUNNING the board latches FAULT HEARTBEAT "
+                                "(default: the board's current setting, off after boot)")
+        else:
+            p = sub.add_parser(name, parents=[shared], help=text)
         _common(p)
         p.set_defaults(handler=_action(name))
 

@@ -31,6 +31,7 @@ def register(sub, shared) -> None:
                "  pendulum sim --link /tmp/pendulum        # then: pendulum status --port /tmp/pendulum\n"
                "  pendulum sim --noise 0.06 --push 5:8:0.1 # the paper's angle noise, an 8 N push at t = 5 s\n"
                "  pendulum sim --eeprom board.eeprom       # 'save' survives a restart\n"
+               "  pendulum sim --invert-direction --zero-code-offset 6   # a miswired rig: pendulum calibrate\n"
                "limits: one board per process; the UART is limited to 115200 baud as on the rig.")
     p.add_argument("--model", default="seed002", help="plant model: built-in name or TOML path (default seed002)")
     p.add_argument("--link", metavar="PATH",
@@ -59,6 +60,20 @@ def register(sub, shared) -> None:
     p.add_argument("--vfd-tau", type=float, default=0.0, metavar="S",
                    help="model the VFD: cart speed follows the command with this lag [s] (default: force actuator)")
     p.add_argument("--eeprom", type=Path, metavar="FILE", help="persist the board's EEPROM in FILE")
+    w = p.add_argument_group("miswiring (a rig built unlike the firmware's defaults; pendulum calibrate finds "
+                             "each)")
+    w.add_argument("--zero-code-offset", type=float, default=0.0, metavar="COUNTS",
+                   help="the angle encoder mounted COUNTS codes round: upright reads the default "
+                        "theta_zero_code + COUNTS (its whole window moves with it)")
+    w.add_argument("--invert-angle", action="store_true",
+                   help="the angle encoder counts down when the pendulum tilts towards +x")
+    w.add_argument("--invert-cart", action="store_true",
+                   help="the cart encoder counts down when the cart moves towards +x")
+    w.add_argument("--invert-direction", action="store_true",
+                   help="the direction output high drives the cart towards -x")
+    w.add_argument("--m-per-count", type=float, metavar="M",
+                   help="the rig's cart travel per quadrature count [m] (default: the model's, which the "
+                        "firmware's x_m_per_count assumes)")
     p.add_argument("--seed", type=int, default=0, help="random seed for the noise (default 0)")
     p.set_defaults(handler=cmd_sim)
 
@@ -73,6 +88,11 @@ def cmd_sim(args) -> int:
     except (ModelError, ValueError) as e:
         raise UserError(str(e)) from None
     cfg.actuator_full_scale *= args.actuator_gain
+    try:
+        cfg.miswire(zero_code_offset=args.zero_code_offset, theta_invert=args.invert_angle,
+                    x_invert=args.invert_cart, dir_invert=args.invert_direction, x_m_per_count=args.m_per_count)
+    except ValueError as e:
+        raise UserError(str(e)) from None
     board = SimBoard(cfg, theta0=args.theta0, x0=args.x0, hold=not args.no_hold, eeprom_path=args.eeprom)
     for at, force, duration in args.push:
         board.push(force, duration, at_s=at)

@@ -1,0 +1,177 @@
+"""``pendulum calibrate``: the guided calibration's prompts and report (the procedure: host.link.calibrate)."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from host.cli.common import writable
+from host.errors import BoardRefused, UserError
+from host.link import calibrate as cal
+from host.link import paramfile
+from host.link.client import Client, NackError
+
+DESCRIPTION = """\
+Walk through the rig's calibration with prompts, measuring what the board's raw sensors say (the Gray
+code, the cart count, the limit switches) rather than trusting its present parameters:
+
+  1. the angle zero: hold the pendulum upright; the code is averaged over a second (theta_zero_code, to
+     a fraction of a count when it flickers; the Gray window moves with it);
+  2. the angle sign: tilt the pendulum towards +x (theta_invert);
+  3. the drive direction and the cart encoder's sign: hold jog +x on the panel for a moment and say
+     whether the cart moved towards +x (dir_invert, x_invert);
+  4. the travel: jog to the -x end, then to the +x end; the counts between the switches' trip points and
+     their distance (--switch-distance, or asked; or --measure-distance: a distance you measure) give
+     x_m_per_count, and half the distance less --soft-margin gives cart_soft_limit;
+  5. put the cart in the middle between the switches (shown live): it is zeroed there.
+
+The board must be IDLE (pendulum clear first) with the motor able to move the cart and the pendulum
+in your hand. The results go to --out (a parameter file for pendulum flash) and onto the board (RAM);
+--save also writes them to the board's EEPROM. A step the host can see ends by itself; the others wait
+for Enter. Ctrl-C or a failed step puts the board's parameters back as they were."""
+
+EPILOG = """\
+examples:
+  pendulum calibrate --port /dev/ttyACM0 --switch-distance 0.90 --out rig-cal.toml --save
+  pendulum calibrate --port /dev/ttyACM0 --measure-distance --out rig-cal.toml
+  printf '\\n\\ny\\n' | pendulum calibrate ...      # answers from stdin (one line per prompt)
+limits: the zero is as good as the person's "upright" (use a spirit level); the switch trip points are
+taken at 100 Hz while jogging (half a tick of travel each); theta_rad_per_count (the encoder's
+resolution) and the gains are not calibrated here. docs/commissioning.md has the whole path."""
+
+
+def register(sub, shared) -> None:
+    p = sub.add_parser("calibrate", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
+                       help="guided calibration: angle zero and sign, drive direction, cart sign, metres per count, "
+                            "soft limit", description=DESCRIPTION, epilog=EPILOG)
+    p.add_argument("--out", default="calibration.toml", metavar="FILE",
+                   help="parameter file to write (default calibration.toml)")
+    p.add_argument("--save", action="store_true", help="also save the parameters in the board's EEPROM")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--switch-distance", type=float, metavar="M",
+                   help="distance between the two limit switches' trip points [m] (default: asked)")
+    g.add_argument("--measure-distance", action="store_true",
+                   help="instead, jog at least 30 cm and enter the distance you measured on the rail")
+    p.add_argument("--soft-margin", type=float, default=0.05, metavar="M",
+                   help="cart_soft_limit = half the switch distance less this [m] (default 0.05)")
+    p.add_argument("--centre-tolerance", type=float, default=5.0, metavar="MM",
+                   help="how close to the middle the cart must be when it is zeroed [mm] (default 5)")
+    p.add_argument("--step-timeout", type=float, default=60.0, metavar="S",
+                   help="give up a watched step after S seconds of board time (default 60)")
+    p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for each reply (default 1)")
+    p.set_defaults(handler=cmd_calibrate)
+
+
+class TerminalOperator:
+    """The person at the terminal: prompts on stdout, answers on stdin (a pipe works: one line each)."""
+
+    def __init__(self, args):
+        self.tty = sys.stdout.isatty()
+        self.step = 0
+        self._last = 0.0
+        self._width = 0
+
+    def _say(self, key: str, text: str) -> None:
+        self._end_progress()
+        self.step += 1
+        print(f"\n[{self.step}] {text}", flush=True)
+
+    def _line(self, prompt: str) -> str:
+        self._end_progress()
+        try:
+            return input(prompt)
+        except EOFError:
+            raise UserError("no answer: stdin closed (give one line per prompt when piping answers)") from None
+
+    def _end_progress(self) -> None:
+        if self._width:
+            print(flush=True)
+            self._width = 0
+
+    def instruct(self, key: str, text: str) -> None:
+        self._say(key, text)
+        self._line("    press Enter when done ")
+
+    def show(self, key: str, text: str) -> None:
+        self._say(key, text)
+
+    def progress(self, key: str, text: str) -> None:
+        now = time.monotonic()
+        if not self.tty or now - self._last < 0.1:
+            return
+        self._last = now
+        sys.stdout.write("\r    " + text.ljust(self._width))
+        self._width = len(text)
+        sys.stdout.flush()
+
+    def ask_yes_no(self, key: str, text: str) -> bool:
+        self._say(key, text)
+        while True:
+            a = self._line("    [y/n] ").strip().lower()
+            if a in ("y", "yes"):
+                return True
+            if a in ("n", "no"):
+                return False
+            print("    answer y or n")
+
+    def ask_number(self, key: str, text: str) -> float:
+        self._say(key, text)
+        while True:
+            a = self._line("    > ").strip()
+            try:
+                v = float(a)
+                if v > 0:
+                    return v
+            except ValueError:
+                pass
+            print("    a positive number, please (metres)")
+
+
+def _client(args) -> Client:
+    c = Client(args.port, baud=args.baud, timeout=args.timeout)
+    try:
+        c.hello(check=True, attempts=3)
+    except BaseException:
+        c.close()
+        raise
+    return c
+
+
+def cmd_calibrate(args) -> int:
+    writable(args.out)
+    if args.switch_distance is not None and not args.switch_distance > 0:
+        raise UserError("--switch-distance must be positive [m]")
+    if args.soft_margin < 0 or args.centre_tolerance <= 0 or args.step_timeout <= 0:
+        raise UserError("--soft-margin must be >= 0, --centre-tolerance and --step-timeout positive")
+    op = TerminalOperator(args)
+    with _client(args) as c:
+        res = cal.Calibration(c, op, switch_distance=args.switch_distance, measure_distance=args.measure_distance,
+                              soft_margin=args.soft_margin, centre_tolerance=args.centre_tolerance / 1000.0,
+                              step_timeout=args.step_timeout).run()
+        paramfile.write(args.out, res.values, cal.parameter_file_header(res, c.url))
+        if args.save:
+            try:
+                c.save()
+            except NackError as e:
+                raise BoardRefused(f"the calibration is in {args.out} and on the board (RAM), but the board refused "
+                                   f"to save it: {e}; release the jog buttons and run pendulum flash {args.out} "
+                                   "--save") from None
+    changed = res.changed()
+    d = {"out": args.out, "saved": bool(args.save), "values": res.values, "before": res.before,
+         "changed": {n: list(v) for n, v in changed.items()}, "measurements": res.measurements, "notes": res.notes}
+    if args.json:
+        print(json.dumps(d))
+        return 0
+    print("\ncalibration:")
+    for n, v in res.values.items():
+        mark = f"   (was {res.before[n]:g})" if n in changed else "   (unchanged)"
+        print(f"  {n:<16} {v:g}{mark}")
+    m = res.measurements
+    print(f"  angle zero measured over {m['zero_frames']} frames: sd {m['zero_code_sd']:.2f} counts, "
+          f"+-{m['zero_code_resolution']:.2f} count; switches {m['switch_counts']:.0f} counts apart")
+    for note in res.notes:
+        print(f"  note: {note}")
+    print(f"wrote {args.out}; on the board (RAM) and the cart zeroed in the middle; "
+          + ("saved to EEPROM" if args.save else "not saved: add --save, or pendulum flash " + args.out + " --save"))
+    return 0

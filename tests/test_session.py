@@ -1,0 +1,167 @@
+"""2e, host supervision: `pendulum run` (arm under a heartbeat, live view and log, disarm at the end) and
+`pendulum arm --heartbeat MS`, against the firmware core driving the simulated plant on a pty. The slow test
+kills the host with SIGKILL and asserts what the board did about it. No timing assertions: states are polled
+with generous deadlines."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from host.firmware import corelib
+from host.link import logfile
+from host.link.client import Client
+from inproc_board import InProcBoard
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def run(capsys, *argv):
+    from host import bench
+    rc = bench.main(list(argv))
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def ready(port: str) -> None:
+    """First boot: acknowledge PARAMS_INVALID, reference the cart where it stands (the sim starts centred)."""
+    with Client(port, timeout=2) as c:
+        c.connect()
+        if c.status().state_name == "FAULT":
+            c.clear_fault()
+        c.zero_cart()
+
+
+def wait_state(port: str, want: str, deadline_s: float = 20.0, poll_s: float = 0.05):
+    """Polls GET_STATUS until the state is `want`. Every frame feeds the board's heartbeat: to watch a
+    heartbeat expire, poll_s must be longer than its timeout."""
+    end = time.monotonic() + deadline_s
+    with Client(port, timeout=2) as c:
+        c.connect()
+        while True:
+            time.sleep(poll_s)
+            st = c.status()
+            if st.state_name == want or time.monotonic() > end:
+                return st
+
+
+@pytest.fixture
+def simboard():
+    from host.sim_plant import SimBoard
+    with InProcBoard(sim=SimBoard(theta0=0.02)) as b:
+        ready(b.path)
+        yield b
+
+
+def test_run_arms_logs_and_disarms_at_the_end(capsys, simboard, tmp_path):
+    out = tmp_path / "run.csv"
+    rc, text, err = run(capsys, "run", "--port", simboard.path, "--duration", "2", "--heartbeat", "400",
+                        "--out", str(out), "--json")
+    assert rc == 0, err
+    lines = [json.loads(line) for line in text.splitlines()]
+    rep = lines[-1]
+    assert rep["ended"] == "duration" and rep["disarmed"] and rep["state"] == "IDLE" and rep["fault"] == "NONE"
+    assert "RUNNING" in {d.get("state") for d in lines[:-1]}
+    assert rep["running_s"] > 0.5                     # the loop closed and held while supervised
+    meta, params, cols = logfile.read(out)
+    assert "RUNNING" in set(cols["state_name"]) and str(meta["heartbeat_ms"]) == "400"
+    with Client(simboard.path, timeout=2) as c:
+        c.connect()
+        st = c.status()
+    assert st.state_name == "IDLE" and st.heartbeat_timeout_ms == 0     # put back as it was
+    assert st.telemetry_decimation == 0
+
+
+def test_run_ends_with_a_named_fault_when_the_board_faults(capsys, simboard):
+    def press_stop():                                  # the panel STOP, pressed once the loop runs
+        end = time.monotonic() + 20
+        while simboard.call(lambda core: simboard.sim.state_name()) != "RUNNING" and time.monotonic() < end:
+            time.sleep(0.02)
+        time.sleep(0.3)
+        simboard.call(lambda core: setattr(simboard.sim, "switches", corelib.IN_BTN_STOP))
+    threading.Thread(target=press_stop, daemon=True).start()
+    rc, text, err = run(capsys, "run", "--port", simboard.path, "--duration", "20", "--json")
+    simboard.call(lambda core: setattr(simboard.sim, "switches", 0))
+    assert rc == 2 and "STOP_REQUESTED" in err and "pendulum clear" in err
+    rep = json.loads(text.splitlines()[-1])
+    assert rep["ended"] == "fault" and rep["fault"] == "STOP_REQUESTED" and rep["state"] == "FAULT"
+
+
+def test_run_refuses_a_board_in_fault_without_arming(capsys):
+    from host.sim_plant import SimBoard
+    with InProcBoard(sim=SimBoard()) as b:                 # blank EEPROM: FAULT PARAMS_INVALID
+        rc, _, err = run(capsys, "run", "--port", b.path, "--duration", "1")
+        assert rc == 2 and "PARAMS_INVALID" in err and "pendulum clear" in err
+        assert b.call(lambda core: b.sim.state_name()) == "FAULT"
+
+
+def test_run_heartbeat_out_of_range_is_one_line(capsys):
+    rc, _, err = run(capsys, "run", "--port", "loop://", "--heartbeat", "10")
+    assert rc == 2 and "--heartbeat" in err and "50" in err
+
+
+def test_arm_with_heartbeat_faults_when_nobody_feeds_it(capsys, simboard):
+    rc, _, err = run(capsys, "arm", "--port", simboard.path, "--heartbeat", "200")
+    assert rc == 0, err
+    st = wait_state(simboard.path, "FAULT", poll_s=1.0)   # this process says nothing for 1 s at a time
+    assert st.state_name == "FAULT" and st.fault_name == "HEARTBEAT" and st.heartbeat_timeout_ms == 200
+    assert not st.flags & 0b10                           # drive_enabled off
+
+
+def test_plain_arm_leaves_the_heartbeat_alone(capsys, simboard):
+    rc, _, err = run(capsys, "arm", "--port", simboard.path)
+    assert rc == 0, err
+    with Client(simboard.path, timeout=2) as c:
+        c.connect()
+        assert c.status().heartbeat_timeout_ms == 0
+        c.disarm()
+
+
+@pytest.mark.slow
+def test_sigkill_of_the_host_leaves_the_drive_off(tmp_path):
+    """`pendulum run` in its own process, killed with SIGKILL while RUNNING: the board latches FAULT
+    HEARTBEAT and the drive is off (the delay is measured by benchmarks/heartbeat_kill.py, not here)."""
+    link = tmp_path / "board.pty"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    sim = subprocess.Popen([sys.executable, "-m", "host", "sim", "--link", str(link), "--theta0", "0.02"],
+                           cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    host = None
+    try:
+        deadline = time.monotonic() + 30
+        while not link.exists():
+            assert sim.poll() is None and time.monotonic() < deadline, "pendulum sim did not start"
+            time.sleep(0.05)
+        ready(str(link))
+        host = subprocess.Popen([sys.executable, "-m", "host", "run", "--port", str(link), "--heartbeat", "300",
+                                 "--json"], cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True)
+        running = 0
+        for line in host.stdout:                         # the live view, one JSON line per state change / 0.5 s
+            if json.loads(line).get("state") == "RUNNING":
+                running += 1
+                if running >= 3:                         # balancing for a second or so
+                    break
+        assert running >= 3, host.stderr.read()
+        host.send_signal(signal.SIGKILL)
+        host.wait(timeout=10)
+        st = wait_state(str(link), "FAULT", poll_s=1.0)
+        assert st.state_name == "FAULT" and st.fault_name == "HEARTBEAT"
+        assert not st.flags & 0b10                       # drive_enabled off
+        with Client(str(link), timeout=2) as c:          # and the plant coasts: DAC code 0, enable off
+            c.connect()
+            c.telemetry(1)
+            t = next(c.telemetry_frames(count=1))
+            assert t.dac_code == 0 and not t.flags & 0b10 and t.state_name == "FAULT"
+            c.telemetry(0)
+    finally:
+        if host is not None and host.poll() is None:
+            host.kill()
+        sim.send_signal(signal.SIGTERM)
+        sim.communicate(timeout=20)
