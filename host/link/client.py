@@ -93,7 +93,12 @@ def open_port(url: str, baud: int = DEFAULT_BAUD, write_timeout: float = DEFAULT
     replies and telemetry of the first. URLs (socket://, loop://) are opened as they are."""
     kwargs = {} if "://" in url else {"exclusive": True}
     try:
-        return serial.serial_for_url(url, baudrate=baud, timeout=0.05, write_timeout=write_timeout, **kwargs)
+        ser = serial.serial_for_url(url, baudrate=baud, timeout=0.05, write_timeout=write_timeout, do_not_open=True,
+                                    **kwargs)
+        if _resets_on_open(url):
+            _quiet_modem_lines(ser)
+        ser.open()
+        return ser
     except (serial.SerialException, OSError, ValueError) as e:
         if "exclusively lock" in str(e) or getattr(e, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
             raise PortBusy(f"port busy: {url} is open in another program (another pendulum command, a "
@@ -107,6 +112,21 @@ def _resets_on_open(url: str) -> bool:
         return False
     real = os.path.realpath(url)
     return bool(re.search(r"(ttyACM|ttyUSB|cu\.usb|tty\.usb)", real) or re.fullmatch(r"COM\d+", url, re.I))
+
+
+def _quiet_modem_lines(ser) -> None:
+    """Before opening a Mega's USB port: ask pyserial not to toggle DTR (the Mega's auto-reset line).
+
+    Windows: DTR and RTS off in the port's settings before it opens, so they are never asserted and the
+    board does not reset (pyserial applies them when it opens the port). Linux and macOS: the kernel
+    asserts DTR when the port opens, which no program can prevent; pyserial is told to keep DTR and RTS
+    asserted (as the kernel left them), so it adds no toggle of its own, and after the open the client
+    clears HUPCL (:func:`_keep_dtr_on_close`) so that closing leaves DTR asserted and the next open does
+    not reset the board. The first open after the board is plugged in still resets it; the hardware fix
+    (auto-reset disabled after flashing) is in docs/wiring.md."""
+    quiet = os.name == "nt"
+    ser.dtr = not quiet
+    ser.rts = not quiet
 
 
 def _keep_dtr_on_close(ser) -> None:
