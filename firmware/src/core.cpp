@@ -134,10 +134,16 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     panel_buttons(c, in->switches);
     const uint8_t entered_running = sup_step(&c->sup, si, p);
 
-    /* 5. Estimate and output. */
+    /* 5. Estimate and output. The observer runs from the first ARMED tick (started from this
+     * sample, rates zero), so RUNNING begins from a settled estimate, not from one sample. */
     float fd[4];
     est_finite_difference(&c->est, x, theta, fd);
-    if (entered_running) est_restart_observer(&c->est, x, theta);
+    const uint8_t observe = p->estimator == 1 && (c->sup.state == STATE_ARMED || c->sup.state == STATE_RUNNING);
+    if (!observe) {
+        c->est.observing = 0;
+    } else if (!c->est.observing) {
+        est_restart_observer(&c->est, x, theta);
+    }
 
     dac_cfg_t dac;
     dac.u_max = p->u_max;
@@ -149,11 +155,11 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     c->u = 0.0f;
     if (c->sup.state == STATE_RUNNING) {
         if (p->estimator == 1) {
-            est_observer_correct(&c->est, p, x, theta, c->xhat);
+            est_observer_correct(&c->est, p, x, theta, c->xhat, 1);
         } else {
             memcpy(c->xhat, fd, sizeof fd);
         }
-        const float u = ctl_law(p, c->xhat);
+        const float u = ctl_law(&c->est, p, c->xhat, entered_running);
         if (!isfinite(u)) {
             /* A diverged estimate (e.g. observer matrices that are not a stable design): the
              * drive stays off from this tick and the reason is latched. */
@@ -167,6 +173,13 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
             out->drive_enable = 1;
             if (cmd.saturated) c->flags |= TLM_FLAG_U_SATURATED;
         }
+    }
+    if (c->sup.state == STATE_ARMED && observe) {
+        /* Drive off (u = 0 applied); a hand may hold the pendulum, which the model cannot tell
+         * from an angle-zero error, so d is held here and learnt only while RUNNING. */
+        float xo[4];
+        est_observer_correct(&c->est, p, x, theta, xo, 0);
+        est_observer_predict(&c->est, p, xo, 0.0f);
     }
     if (c->sup.state != STATE_RUNNING) {
         memcpy(c->xhat, fd, sizeof fd);

@@ -143,7 +143,8 @@ TEST_F(Control, GainChangeWhileRunningTakesEffectNextTick) {
  * with x_bar = (x, 0, theta, 0) on the tick ARMED -> RUNNING. */
 struct Obs {
     double A[4][4], B[4], L[4][2];
-    double xbar[4];
+    double Ld[2]; /* the angle-zero error's row (obs_l40, obs_l41); d_bar starts at 0 */
+    double xbar[4], dbar;
     double xhat[4], u, u_cmd;
     /* The matrices as the board holds them: rounded to float. */
     void load(const double a[4][4], const double b[4], const double l[4][2]) {
@@ -152,6 +153,7 @@ struct Obs {
             B[i] = (float)b[i];
             for (int j = 0; j < 2; j++) L[i][j] = (float)l[i][j];
         }
+        Ld[0] = Ld[1] = 0;
     }
     double umax = 30;
     int saturated_ticks = 0;
@@ -160,10 +162,12 @@ struct Obs {
         xbar[1] = 0;
         xbar[2] = th;
         xbar[3] = 0;
+        dbar = 0;
     }
     void step(double x, double th) {
-        double e0 = x - xbar[0], e1 = th - xbar[2];
+        double e0 = x - xbar[0], e1 = th - xbar[2] - dbar;
         for (int i = 0; i < 4; i++) xhat[i] = xbar[i] + L[i][0] * e0 + L[i][1] * e1;
+        dbar += Ld[0] * e0 + Ld[1] * e1; /* d_hat, and the next d_bar (d' = d) */
         u = 0;
         for (int i = 0; i < 4; i++) u -= K[i] * xhat[i];
         if (fabs(u) > umax) {
@@ -200,6 +204,10 @@ static void set_observer(Core *c, Rig &r, const Obs &o) {
         }
     ASSERT_EQ(bl.size(), 60u);
     r.ack(MSG_SET_PARAM, bl); /* 12 pairs */
+    bytes ld = Rig::pair_f(PID_obs_l40, (float)o.Ld[0]);
+    const bytes ld1 = Rig::pair_f(PID_obs_l41, (float)o.Ld[1]);
+    ld.insert(ld.end(), ld1.begin(), ld1.end());
+    r.ack(MSG_SET_PARAM, ld);
     (void)c;
 }
 
@@ -294,6 +302,9 @@ TEST_F(Control, ObserverWithTheTableDefaultMatrices) {
     for (int i = 0; i < 4; i++) o.B[i] = val(PID_obs_b0 + i);
     for (int i = 0; i < 4; i++)
         for (int j = 0; j < 2; j++) o.L[i][j] = val(PID_obs_l00 + 2 * i + j);
+    o.Ld[0] = val(PID_obs_l40);
+    o.Ld[1] = val(PID_obs_l41);
+    ASSERT_NE(o.Ld[1], 0.0) << "the shipped observer estimates the angle-zero error";
     r.set_code(153);
     r.tick();
     run_observer_sequence(r, o);

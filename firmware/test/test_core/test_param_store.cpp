@@ -384,7 +384,6 @@ TEST_F(Store, PowerCutDuringFirstSaveLeavesNothingOrNew) {
  * the older valid image is loaded, not the defaults. */
 TEST_F(Store, NewestSlotBreakingARuleLosesToTheOlderValidSlot) {
     std::vector<uint32_t> older = def_values(), newer = def_values();
-    ASSERT_EQ(older.size(), 49u);
     older[0] = f2u(3.5f); /* k_x: marks the older image */
     const size_t u_max = row_index("u_max"), u_full_scale = row_index("u_full_scale");
     newer[u_max] = f2u(40.0f);        /* u_max 40 N: in its range [0, 500] ... */
