@@ -70,6 +70,14 @@ DEFAULT_FORCE_NOISE = 1.0   # [N] std of the force disturbance the Kalman filter
 DEFAULT_SPEED_NOISE = 0.03  # [m/s] the same for a VFD: std of a disturbance on the speed command
 DEFAULT_STATE_NOISE = 1e-4  # small white noise on every state (keeps the DARE well posed)
 DEFAULT_BIAS_NOISE = 1e-4   # [rad per tick] random walk of the angle-zero error d the observer estimates
+# The catch (firmware ctl_law): K_c = CATCH_SCALE (0, k_xdot, k_theta, k_thetadot) from RUNNING entry at
+# |theta| >= CATCH["catch_theta_min"] until the pendulum stands over the cart, then the LQR towards a cart target
+# that returns to x = 0 at return_rate.  Tuned on the simulated board for seed002 (docs/control.md, "The catch");
+# 1.25 ... 1.5 recover the same, 2 less.  Force actuators only: a VFD design leaves the catch off.
+CATCH_SCALE = 1.5
+CATCH = {"catch_theta_min": 0.02, "catch_exit_theta": 0.005, "catch_exit_thetadot": 0.007,
+         "catch_exit_xdot": 0.05, "catch_max_ticks": 300, "return_rate": 1.0 / 12.0}
+CATCH_OFF = 1.0             # catch_theta_min above any capture window: never catch
 
 
 
@@ -603,6 +611,7 @@ class Design:
     closed_loop_z: list = field(default_factory=list)     # sampled loop at ts, z plane
     observer: dict | None = None
     u_max: float | None = None        # the actuator limit the design used, in u's unit
+    catch: dict | None = None         # the catch law's gains and hand-over settings (None: no catch)
     actuator: dict | None = None      # the model's [actuator] (kind, full_scale, ...)
     saturation: dict | None = None
     controllability: dict | None = None
@@ -619,7 +628,7 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
            delay: bool = False, poles_in_z: bool = False, observer: str = "kalman",
            observer_poles_z=None, force_std: float | None = None, theta0: float = 0.04,
            u_max: float | None = None, simulate: bool = True, angle_noise: float | None = None,
-           bias_std: float | None = None) -> Design:
+           bias_std: float | None = None, catch_scale: float | None = None) -> Design:
     """Design the state feedback and the observer the firmware runs, for a plant model.
 
     Parameters
@@ -656,6 +665,10 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
         Kalman: random walk [rad per tick] of the angle-zero error d, which the observer then estimates
         as a fifth state (measured theta = theta + d, :func:`augment_bias`), so that a zero off by a
         count does not move the cart; 0 = no such state (default :data:`DEFAULT_BIAS_NOISE`).
+    catch_scale : float, optional
+        The catch gain K_c = catch_scale (0, k_xdot, k_theta, k_thetadot) the firmware runs from release
+        until the pendulum stands over the cart (``Design.catch``, :data:`CATCH`); 0 = no catch. Default
+        :data:`CATCH_SCALE` for a force actuator, 0 for a VFD.
     theta0 : float
         Initial angle [rad] of the nonlinear recovery check.
     u_max : float, optional
@@ -682,8 +695,15 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
     Ad, Bd = c2d(A, B, ts)
     u_max = model.u_max if u_max is None else float(u_max)
     unit = model.u_unit
+    # Coulomb friction on a force actuator (an identified rig's): the cart sticks while |u| < coulomb, so the
+    # loop limit-cycles with a state error of about coulomb/|K|.  Told of it, the design treats it as the force
+    # disturbance it is (the Kalman filter's input noise) and makes u cheaper by (1 N / coulomb)^2 in Bryson's R,
+    # which keeps that limit cycle the size a 1-N-friction rig would have.
+    coulomb = float(model.params.get("coulomb", 0.0) or 0.0) if model.kind == "cart_pendulum" else 0.0
+    friction_scale = (DEFAULT_FORCE_NOISE / coulomb) ** 2 \
+        if model.actuator_kind == "force" and coulomb > DEFAULT_FORCE_NOISE else 1.0
     if force_std is None:
-        force_std = DEFAULT_SPEED_NOISE if model.actuator_kind == "vfd" else DEFAULT_FORCE_NOISE
+        force_std = DEFAULT_SPEED_NOISE if model.actuator_kind == "vfd" else max(DEFAULT_FORCE_NOISE, coulomb)
     d = Design(model=model.name, method=method, K=np.zeros((1, 4)), discrete=method not in CONTINUOUS,
                ts=ts, delay=delay, A=A, B=B, Ad=Ad, Bd=Bd, u_max=u_max, actuator=dict(model.actuator))
     if model.actuator_kind == "vfd":
@@ -701,6 +721,10 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
             Q, R = bryson(x_max, u_max)
             d.notes.append(f"Q, R from Bryson's rule: x {x_max:g} m, xdot {BRYSON_MAX['xdot']:g} m/s, "
                            f"theta {BRYSON_MAX['theta']:g} rad, thetadot {BRYSON_MAX['thetadot']:g} rad/s, u {u_max:g} {unit}")
+            if friction_scale != 1.0:
+                R = R * friction_scale
+                d.notes.append(f"Coulomb friction {coulomb:g} N: R x (1 N / {coulomb:g} N)^2 = x {friction_scale:.3g} "
+                               f"and Kalman force noise {force_std:g} N, against its stick-slip limit cycle")
         elif Q is None or R is None:
             raise DesignError("give both Q and R (or neither, for Bryson's rule)")
         Qm, Rm = _qr(Q, R, 4)
@@ -791,6 +815,14 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
         else:
             d.observer["poles_z"] = sort_poles(observer_poles(Ad, MEAS_C, d.observer["L"]))
 
+    if catch_scale is None:
+        catch_scale = 0.0 if model.actuator_kind == "vfd" else CATCH_SCALE
+    if not (catch_scale >= 0 and math.isfinite(catch_scale)):
+        raise DesignError("the catch scale must be finite and >= 0")
+    if catch_scale > 0 and d.K.shape[1] == 4:
+        d.catch = {**CATCH, "scale": float(catch_scale), "kc_xdot": catch_scale * float(d.K[0, 1]),
+                   "kc_theta": catch_scale * float(d.K[0, 2]), "kc_thetadot": catch_scale * float(d.K[0, 3])}
+
     if simulate and model.kind == "cart_pendulum":
         d.saturation = simulate_recovery(model, d.K, theta0=theta0, ts=ts, u_max=u_max,
                                          observer=d.observer, delay=delay)
@@ -816,7 +848,8 @@ def firmware_params(d: Design) -> dict:
         ``k_x .. k_thetadot``, ``estimator``, ``u_max`` and ``u_full_scale`` (the actuator's output at DAC
         code 4095: newtons, or the full-scale speed in m/s for a VFD, so the firmware's u is in the model's
         unit) and, with an observer, ``obs_a*``, ``obs_b*``, ``obs_l*`` (``obs_l40``, ``obs_l41``: the
-        angle-zero error's row, 0 without that state).
+        angle-zero error's row, 0 without that state) and the catch's ``kc_*``, ``catch_*``, ``return_rate``
+        (without a catch only ``catch_theta_min`` = :data:`CATCH_OFF`).
 
     Raises
     ------
@@ -827,6 +860,10 @@ def firmware_params(d: Design) -> dict:
         raise DesignError("a one-sample-delay design has 5 gains; the firmware applies u in the "
                           "same tick and takes 4 (design without the delay to write a parameter file)")
     out = {"k_x": d.K[0, 0], "k_xdot": d.K[0, 1], "k_theta": d.K[0, 2], "k_thetadot": d.K[0, 3]}
+    if d.catch is None:
+        out["catch_theta_min"] = CATCH_OFF
+    else:
+        out.update({k: v for k, v in d.catch.items() if k != "scale"})
     if d.actuator is not None:
         out["u_max"] = min(float(d.u_max), float(d.actuator["full_scale"]))
         out["u_full_scale"] = float(d.actuator["full_scale"])

@@ -41,8 +41,9 @@ from pathlib import Path
 from host.firmware import corelib
 from host.firmware.defs import TICK_S, codes, params_by_name, serial_baud
 from host.model.catalog import load_model
-from host.model.dynamics import cart_friction, cart_pendulum_accel, pendulum_accel_given_cart, rk4_step
-from host.model.plant import Model
+from host.model.dynamics import (cart_friction, cart_pendulum_accel, drive_force, pendulum_accel_given_cart,
+                                 rk4_step, vfd_cart_accel)
+from host.model.plant import DEFAULT_LIMITS, Model
 
 UART_BYTES_PER_TICK = serial_baud() / 10 * TICK_S  # 8N1: 10 bit times per byte
 
@@ -66,12 +67,14 @@ class PlantConfig:
     c: float = 0.0                 # pivot viscous friction [N m s/rad]
     coulomb: float = 0.0           # cart Coulomb friction [N]
     static_friction: float = 0.0   # cart breakaway force at rest [N] (0 = none)
-    x_max: float = 0.46            # rail end stops [m]
-    theta_max: float = 0.354       # pendulum mechanical stops [rad]
+    x_max: float = DEFAULT_LIMITS["x_max"]          # rail end stops [m]
+    theta_max: float = DEFAULT_LIMITS["theta_max"]  # pendulum mechanical stops [rad]
     limit_switch_at: float = 0.45  # |x| where the rail-end switches close [m]
     actuator_full_scale: float = _firmware_default("u_full_scale")  # force at DAC code 4095 [N]
     vfd_tau: float = 0.0           # > 0: VFD speed mode with this lag [s]
     vfd_full_speed: float = 1.0    # cart speed at DAC code 4095 in VFD mode [m/s]
+    vfd_accel_max: float = 0.0     # VFD mode: the drive's ramp, largest |cart acceleration| [m/s^2] (0 = none)
+    actuator_deadband: float = 0.0  # force mode: the drive's dead zone [N] (delivers sign(u)(|u| - deadband))
     x_m_per_count: float = _firmware_default("x_m_per_count")
     theta_rad_per_count: float = _firmware_default("theta_rad_per_count")
     theta_zero_code: float = _firmware_default("theta_zero_code")
@@ -93,9 +96,14 @@ class PlantConfig:
             model = load_model(model)
         if model.kind != "cart_pendulum":
             raise ValueError(f"model {model.name!r} is {model.kind}: the simulator needs physical parameters")
-        p = model.params
+        p, a = model.params, model.actuator
+        vfd = a["kind"] == "vfd"
         cfg = cls(M=p["M"], m=p["m"], l=p["l"], I=p["I"], b=p["b"], g=p["g"], c=p.get("c", 0.0),
                   coulomb=p.get("coulomb", 0.0),
+                  actuator_full_scale=a["full_scale"] if not vfd else params_by_name()["u_full_scale"].default,
+                  actuator_deadband=a.get("deadband", 0.0),
+                  vfd_tau=a["tau"] if vfd else 0.0, vfd_full_speed=a["full_scale"] if vfd else 1.0,
+                  vfd_accel_max=a.get("accel_max", 0.0),
                   x_max=model.limits["x_max"], theta_max=model.limits["theta_max"],
                   x_m_per_count=model.sensors["x_m_per_count"],
                   theta_rad_per_count=model.sensors["theta_rad_per_count"])
@@ -149,7 +157,7 @@ class Plant:
     def _deriv(self, s: list[float], drive: float) -> list[float]:
         _, xd, th, thd = s
         if self.cfg.vfd_tau > 0.0:
-            drive = (drive - xd) / self.cfg.vfd_tau
+            drive = vfd_cart_accel(drive, xd, self.cfg.vfd_tau, self.cfg.vfd_accel_max)
         if self.hold_theta is not None:
             # the hand holds the pendulum still: the cart carries it as a rigid load
             if self.cfg.vfd_tau > 0.0:
@@ -284,6 +292,8 @@ class SimBoard:
             return 0.0
         full = c.vfd_full_speed if c.vfd_tau > 0 else c.actuator_full_scale
         magnitude = o.dac_code / 4095.0 * full
+        if c.vfd_tau <= 0:
+            magnitude = drive_force(magnitude, c.actuator_deadband)
         towards_pos = bool(o.direction) != c.dir_invert
         return magnitude if towards_pos else -magnitude
 
@@ -319,7 +329,7 @@ class SimBoard:
         self.outputs = self.core.tick(self.gray_port(), self.switches | self.limit_switches())
         state = self.core.snapshot().state
         if self.plant.hold_theta is not None:
-            if state == STATE_RUNNING:
+            if state in RELEASE_STATES:   # the loop closed, or a fall test began: the hand lets go
                 self.plant.hold_theta = None
                 self.released = True
         elif self.hold:
@@ -395,8 +405,11 @@ class SimBoard:
 STATE_NAMES = {code: name for name, code in codes("STATE").items()}
 FAULT_NAMES = {code: name for name, code in codes("FAULT").items()}
 STATE_RUNNING = codes("STATE")["RUNNING"]
-# states in which the firmware may drive the cart (the hand keeps off): ARMED, RUNNING, HOMING if it has one
-DRIVE_STATES = {code for name, code in codes("STATE").items() if name in ("ARMED", "RUNNING", "HOMING")}
+RELEASE_STATES = {code for name, code in codes("STATE").items() if name in ("RUNNING", "FALL")}
+# states in which the firmware may drive the cart (the hand keeps off): ARMED, RUNNING, HOMING, and the
+# identification experiments (EXCITE, FALL)
+DRIVE_STATES = {code for name, code in codes("STATE").items()
+                if name in ("ARMED", "RUNNING", "HOMING", "EXCITE", "FALL")}
 HAND_DELAY_S = 1.0       # the hand puts the pendulum back this long after the drive went off
 
 

@@ -1,0 +1,349 @@
+"""Fitting the experiments: output-error least squares (``scipy.optimize.least_squares``) of the models in
+:mod:`host.model.dynamics` to the measured sensors.
+
+* :func:`fit_fall` -- fall tests: the equivalent point pendulum's length ``L = (I + m l^2)/(m l)`` and the
+  pivot damping ``zeta = c / (I + m l^2)`` from ``L thdd = g sin(th) - cos(th) xdd - zeta L thd`` with the
+  cart's measured acceleration as input (the pendulum's own equation; a point pendulum of length L is the
+  same motion).
+* :func:`fit_force` -- excitations of a force actuator with the pendulum held (the cart and pendulum move
+  as one rigid load of mass M + m): full-scale acceleration ``a = F_fs/(M + m)``, dead band, viscous and
+  Coulomb friction per unit mass.
+* :func:`fit_vfd` -- excitations of a VFD: full-scale speed, lag tau and the ramp (largest acceleration).
+
+Each simulates the model tick by tick with the logged command (held over the tick, RK4) from the first
+sample and fits the parameters (and each experiment's initial velocity) to the measured angle or cart
+position.  Uncertainties are one standard deviation from the Jacobian at the optimum (cov = s^2 (J'J)^-1,
+residuals taken as white: quantisation is nearly so, so they are optimistic where the model is not exact).
+A parameter the data do not pin down (its sigma larger than half its value and than a resolution floor, or a
+singular direction) is marked not determined, with the reason.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import savgol_filter
+
+from host.errors import IdentifyError
+from host.firmware.defs import TICK_S
+from host.identify.experiments import Experiment
+from host.model.dynamics import (cart_friction, drive_force, pendulum_accel_given_cart, rk4_step,
+                                 vfd_cart_accel)
+
+SUBSTEPS = 4
+
+
+@dataclass
+class Estimate:
+    """One identified quantity: value and one-sigma uncertainty, or not determined (value None) and why."""
+    name: str
+    value: float | None
+    sigma: float | None
+    unit: str
+    note: str = ""
+
+    @property
+    def determined(self) -> bool:
+        return self.value is not None
+
+    def text(self, digits: int = 4) -> str:
+        if not self.determined:
+            return f"not determined ({self.note})"
+        s = f"{self.value:.{digits}g}"
+        if self.sigma is not None and math.isfinite(self.sigma):
+            s += f" ± {self.sigma:.2g}"
+        return s + (f" {self.unit}" if self.unit else "") + (f"  ({self.note})" if self.note else "")
+
+    def as_dict(self) -> dict:
+        return {"value": self.value, "sigma": self.sigma, "unit": self.unit, "determined": self.determined,
+                "note": self.note}
+
+
+@dataclass
+class Series:
+    """Measured and modelled signal of one experiment, for the report's fit quality and the plot."""
+    experiment: Experiment
+    signal: str              # 'theta' or 'x'
+    t: np.ndarray
+    measured: np.ndarray
+    model: np.ndarray
+
+    @property
+    def fit_percent(self) -> float:
+        """100 (1 - |y - y_model| / |y - mean y|): 100 is exact, 0 no better than the mean."""
+        y, yh = self.measured, self.model
+        den = np.linalg.norm(y - np.mean(y))
+        return float(100.0 * (1.0 - np.linalg.norm(y - yh) / den)) if den > 0 else float("nan")
+
+    @property
+    def rms(self) -> float:
+        return float(np.sqrt(np.mean((self.measured - self.model) ** 2)))
+
+
+@dataclass
+class FitResult:
+    what: str                                 # 'pendulum', 'force' or 'vfd'
+    estimates: dict = field(default_factory=dict)
+    series: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
+    raw: dict = field(default_factory=dict)   # the fitted parameter vector by name (model units)
+
+
+def _covariance(res) -> np.ndarray:
+    """s^2 (J'J)^-1 on the parameters the residuals depend on; a parameter without effect (a zero Jacobian
+    column, e.g. a ramp never reached) or in a direction the data do not see gets infinite variance."""
+    J = res.jac
+    dof = max(1, J.shape[0] - J.shape[1])
+    s2 = float(2.0 * res.cost / dof)
+    norms = np.linalg.norm(J, axis=0)
+    active = norms > 1e-9 * (norms.max() if norms.size else 1.0)
+    cov = np.full((J.shape[1], J.shape[1]), np.inf)
+    Ja = J[:, active] / norms[active]          # column-scaled: the conditioning is the model's, not the units'
+    sv = np.linalg.svd(Ja, compute_uv=False)
+    if sv.size and sv[-1] > 1e-10 * sv[0]:
+        inv = np.linalg.inv(Ja.T @ Ja) / np.outer(norms[active], norms[active])
+        cov[np.ix_(active, active)] = inv * s2
+    return cov
+
+
+def _estimate(name, value, sigma, unit, floor, relative=0.5, why="the data do not pin it down") -> Estimate:
+    if not np.isfinite(sigma) or (sigma > relative * abs(value) and sigma > floor):
+        return Estimate(name, None, None, unit, why)
+    return Estimate(name, float(value), float(sigma), unit)
+
+
+def _smooth_derivative(y: np.ndarray, deriv: int) -> np.ndarray:
+    n = len(y)
+    win = min(9, n - (1 - n % 2))
+    if win < 5:
+        return np.zeros(n)
+    return savgol_filter(y, win, 3, deriv=deriv, delta=TICK_S, mode="interp")
+
+
+# ---- fall tests ---------------------------------------------------------------------------------------
+def _simulate_fall(L, zeta, th0, thd0, xdd, g):
+    """theta per tick of a point pendulum of length L with pivot damping zeta, cart acceleration xdd."""
+    c_point = zeta * L * L          # the point pendulum's (m = 1, l = L, I = 0) pivot friction
+    h = TICK_S / SUBSTEPS
+    s = [th0, thd0]
+    out = np.empty(len(xdd))
+    for k, a in enumerate(xdd):
+        out[k] = s[0]
+
+        def f(z, a=a):
+            return [z[1], pendulum_accel_given_cart(1.0, L, 0.0, g, c_point, z[0], z[1], a)]
+        for _ in range(SUBSTEPS):
+            s = rk4_step(f, s, h)
+        if not (abs(s[0]) < 10.0):   # diverged (a bad trial parameter): hold it, the cost says the rest
+            s = [math.copysign(10.0, s[0]), 0.0]
+    return out
+
+
+def fit_fall(experiments: list[Experiment], g: float, L_guess: float | None = None) -> FitResult:
+    """L and the pivot damping from one or more fall tests (shared), each with its own initial angle and rate.
+
+    Parameters
+    ----------
+    experiments : list of Experiment
+        Fall tests (``kind == 'fall'``).
+    g : float
+        Gravity [m/s^2] (the base model's): L = g / omega^2 is what the fall measures.
+    L_guess : float, optional
+        A starting value for L [m]; by default from the growth rate of |theta|.
+
+    Returns
+    -------
+    FitResult
+        Estimates ``L`` [m], ``omega`` [rad/s], ``zeta`` [1/s]; series of theta.
+    """
+    if not experiments:
+        raise IdentifyError("no fall test given: the pendulum's length L needs at least one (pendulum excite fall)")
+    xdds = [_smooth_derivative(e.x, 2) for e in experiments]
+    if L_guess is None:
+        rates = []
+        for e in experiments:
+            d = np.abs(e.theta - e.theta[0])
+            sel = d > 4 * e.theta_count
+            if np.sum(sel) >= 5:
+                rates.append(np.polyfit(e.t[sel], np.log(d[sel]), 1)[0])
+        lam = float(np.median(rates)) if rates else 1.0
+        L_guess = g / max(lam, 0.1) ** 2
+    q = experiments[0].theta_count
+
+    def solve(free_zeta: bool):
+        p0 = [L_guess] + ([0.0] if free_zeta else [])
+        lo, hi = [0.01] + ([-5.0] if free_zeta else []), [1000.0] + ([50.0] if free_zeta else [])
+        for e in experiments:
+            p0 += [float(e.theta[0]), 0.0]
+            lo += [-1.0, -5.0]
+            hi += [1.0, 5.0]
+        j = 1 + free_zeta
+
+        def unpack(p):
+            return p[0], (p[1] if free_zeta else 0.0), p[j:]
+
+        def residuals(p):
+            L, zeta, ic = unpack(p)
+            return np.concatenate([(_simulate_fall(L, zeta, ic[2 * i], ic[2 * i + 1], xdd, g) - e.theta) / q
+                                   for i, (e, xdd) in enumerate(zip(experiments, xdds))])
+
+        p0 = np.clip(p0, np.array(lo) + 1e-9, np.array(hi) - 1e-9)
+        res = least_squares(residuals, p0, bounds=(lo, hi), x_scale="jac", method="trf")
+        return res, unpack(res.x), np.sqrt(np.abs(np.diag(_covariance(res))))
+
+    res, (L, zeta, ic), sig = solve(True)
+    r = FitResult("pendulum")
+    zeta_est = _estimate("zeta", zeta, sig[1], "1/s", floor=0.02,
+                         why="no pivot damping seen above the angle resolution; 0 used")
+    if not zeta_est.determined or abs(zeta) < 2 * sig[1]:
+        # not distinguishable from none: fit without it, which pins L far better (the two trade off in a fall)
+        res, (L, zeta, ic), sig = solve(False)
+        if zeta_est.determined:
+            zeta_est = Estimate("zeta", 0.0, zeta_est.sigma, "1/s",
+                                "not distinguishable from 0; fitted as 0")
+    r.raw = {"L": float(L), "zeta": float(zeta)}
+    sL = float(sig[0])
+    r.estimates["L"] = _estimate("L", float(L), sL, "m", floor=0.0, relative=0.2)
+    if r.estimates["L"].determined:
+        w = math.sqrt(g / L)
+        r.estimates["omega"] = Estimate("omega", w, 0.5 * w * sL / L, "rad/s", "sqrt(g/L)")
+    r.estimates["zeta"] = zeta_est
+    for i, (e, xdd) in enumerate(zip(experiments, xdds)):
+        sim = _simulate_fall(L, zeta, ic[2 * i], ic[2 * i + 1], xdd, g)
+        r.series.append(Series(e, "theta", e.t, e.theta, sim))
+    return r
+
+
+# ---- excitations -----------------------------------------------------------------------------------
+def _simulate_cart(deriv, x, v, n, window: int):
+    """x per tick predicted from the measured state every ``window`` ticks (multiple shooting): a double
+    integrator simulated open loop for seconds drifts with any error in speed, which makes one long
+    simulation's cost too rough to fit; half-second predictions keep it smooth and still see the dynamics."""
+    h = TICK_S / SUBSTEPS
+    out = np.empty(len(n))
+    s = [0.0, 0.0]
+    for k, u in enumerate(n):
+        if k % window == 0:
+            s = [float(x[k]), float(v[k])]
+        out[k] = s[0]
+
+        def f(z, u=u):
+            return [z[1], deriv(u, z[1])]
+        for _ in range(SUBSTEPS):
+            s = rk4_step(f, s, h)
+        if not (abs(s[0]) < 100.0 and abs(s[1]) < 100.0):
+            s = [math.copysign(100.0, s[0]), 0.0]
+    return out
+
+
+WINDOW_S = 0.5
+
+
+def _fit_cart(experiments, make_deriv, p0, lo, hi):
+    """Shared actuator parameters fitted to x in counts, predicted WINDOW_S ahead from the measured state."""
+    q = experiments[0].x_count
+    w = max(2, int(round(WINDOW_S / TICK_S)))
+    speeds = [_smooth_derivative(e.x, 1) for e in experiments]
+    start = np.clip(np.array(p0, float), np.array(lo) + 1e-12, np.array(hi) - 1e-12)
+
+    def residuals(p):
+        deriv = make_deriv(p)
+        return np.concatenate([(_simulate_cart(deriv, e.x, v, e.n, w) - e.x) / q
+                               for e, v in zip(experiments, speeds)])
+
+    res = least_squares(residuals, start, bounds=(lo, hi), x_scale="jac", method="trf")
+    cov = _covariance(res)
+    deriv = make_deriv(res.x)
+    series = [Series(e, "x", e.t, e.x, _simulate_cart(deriv, e.x, v, e.n, w)) for e, v in zip(experiments, speeds)]
+    return res.x, np.sqrt(np.abs(np.diag(cov))), series
+
+
+def _regression(experiments, columns):
+    """Least-squares start values: the smoothed acceleration regressed on the given columns."""
+    rows, rhs = [], []
+    for e in experiments:
+        v = _smooth_derivative(e.x, 1)
+        a = _smooth_derivative(e.x, 2)
+        rows.append(np.column_stack([c(e, v) for c in columns]))
+        rhs.append(a)
+    sol, *_ = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)
+    return sol
+
+
+def _check_excitations(experiments):
+    if not experiments:
+        raise IdentifyError("no excitation given: the actuator needs at least one (pendulum excite chirp|step|prbs)")
+
+
+def fit_force(experiments: list[Experiment]) -> FitResult:
+    """A force actuator from excitations with the pendulum held: the rigid cart's acceleration
+    ``xdd = a dz(n) - beta xdot - gamma sign(xdot)`` with n the command (fraction of full scale) and dz its
+    dead zone of half-width ``delta`` (fraction of full scale).
+
+    Returns
+    -------
+    FitResult
+        Estimates per unit mass: ``accel_full_scale`` a [m/s^2], ``viscous`` beta [1/s], ``coulomb``
+        gamma [m/s^2] and ``deadband`` delta [fraction of full scale]; multiply by M + m for newtons
+        (:func:`host.identify.build.identified_model`).
+    """
+    _check_excitations(experiments)
+    a0, b0, c0 = _regression(experiments, [lambda e, v: e.n, lambda e, v: -v, lambda e, v: -np.sign(v)])
+    p0 = [max(abs(a0), 0.1), max(b0, 0.0), max(c0, 0.0), 0.0]
+
+    def make(p):
+        a, beta, gamma, delta = p
+        return lambda n, v: a * drive_force(n, delta) - cart_friction(beta, gamma, v)
+
+    p, s, series = _fit_cart(experiments, make, p0, [1e-3, 0.0, 0.0, 0.0], [1e3, 100.0, 100.0, 0.9])
+    a, beta, gamma, delta = (float(v) for v in p)
+    sa, sb, sc, sd = (float(v) for v in s)
+    r = FitResult("force", series=series, raw={"a": a, "beta": beta, "gamma": gamma, "delta": delta})
+    r.estimates["accel_full_scale"] = _estimate("accel_full_scale", a, sa, "m/s^2", 0.0, 0.2)
+    r.estimates["viscous"] = _estimate("viscous", beta, sb, "1/s", 0.01,
+                                       why="the speeds reached do not separate it from the rest")
+    r.estimates["coulomb"] = _estimate("coulomb", gamma, sc, "m/s^2", 0.005 * a,
+                                       why="no speed reversals to separate it")
+    r.estimates["deadband"] = _estimate("deadband", delta, sd, "of full scale", 0.002,
+                                        why="the command never dwelt near zero")
+    return r
+
+
+def fit_vfd(experiments: list[Experiment]) -> FitResult:
+    """A VFD in speed mode: ``xdd = (V n - xdot)/tau``, at most ``accel_max`` (the ramp).
+
+    Returns
+    -------
+    FitResult
+        Estimates ``full_scale`` V [m/s], ``tau`` [s] and ``accel_max`` [m/s^2] (not determined when the
+        drive never reached its ramp: then the model gets none).
+    """
+    _check_excitations(experiments)
+    p1, p2 = _regression(experiments, [lambda e, v: e.n, lambda e, v: -v])
+    tau0 = float(np.clip(1.0 / p2 if p2 > 0 else 0.1, 0.005, 5.0))
+    V0 = float(np.clip(p1 * tau0, 0.01, 50.0))
+    # the ramp as its inverse r = 1/accel_max, so 'no ramp' (r = 0) is inside the bounds
+    p0 = [V0, tau0, 0.0]
+
+    def make(p):
+        V, tau, r = p
+        amax = 1.0 / r if r > 1e-9 else 0.0
+        return lambda n, v: vfd_cart_accel(V * n, v, tau, amax)
+
+    p, s, series = _fit_cart(experiments, make, p0, [1e-3, 1e-3, 0.0], [100.0, 10.0, 10.0])
+    V, tau, r_inv = (float(v) for v in p)
+    sV, st, sr = (float(v) for v in s)
+    peak_acc = max(float(np.max(np.abs(_smooth_derivative(e.x, 2)))) for e in experiments)
+    res = FitResult("vfd", series=series, raw={"V": V, "tau": tau, "r": r_inv})
+    res.estimates["full_scale"] = _estimate("full_scale", V, sV, "m/s", 0.0, 0.2)
+    res.estimates["tau"] = _estimate("tau", tau, st, "s", 0.0, 0.3)
+    if r_inv > 1e-9 and np.isfinite(sr) and sr < 0.3 * r_inv:
+        amax = 1.0 / r_inv
+        res.estimates["accel_max"] = Estimate("accel_max", amax, amax * sr / r_inv, "m/s^2")
+    else:
+        res.estimates["accel_max"] = Estimate("accel_max", None, None, "m/s^2",
+                                              f"the drive never reached a ramp; accelerations up to "
+                                              f"{peak_acc:.2g} m/s^2 followed the lag")
+    return res
