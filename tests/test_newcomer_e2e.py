@@ -176,7 +176,8 @@ def test_readme_has_the_commands_we_think():
 def test_every_readme_command_runs_as_written(tmp_path):
     """The README's port /tmp/pendulum becomes this test's own link (other runs may use /tmp/pendulum); the
     files (rig.toml, run.csv, ...) are written in a scratch directory. `&` starts a background board as the
-    shell would; `monitor` without --duration runs until Ctrl-C, which the test sends after 2 s."""
+    shell would; `monitor` and `run` without --duration run until Ctrl-C, which the test sends after 2 s.
+    A command on a /dev/tty* port needs the rig and is not run here."""
     link = str(tmp_path / "pendulum")
     work = tmp_path / "work"
     work.mkdir()
@@ -190,8 +191,11 @@ def test_every_readme_command_runs_as_written(tmp_path):
                 background.append(start_sim(Path(words[3]), *words[4:-1]) if words[2] == "--link" else None)
                 ran.append(line)
                 continue
+            if any(w.startswith("/dev/tty") for w in words):     # needs the rig itself (e.g. upload)
+                ran.append(line)
+                continue
             argv = [PENDULUM, *words[1:]]
-            if words[1] == "monitor" and "--duration" not in words:
+            if words[1] in ("monitor", "run") and "--duration" not in words:      # until Ctrl-C
                 p = subprocess.Popen(argv, cwd=work, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True)
                 time.sleep(2.0)
