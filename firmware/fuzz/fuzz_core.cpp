@@ -1308,7 +1308,9 @@ static void do_tick(const core_inputs_t &in) {
               st1, out.drive_enable, out.dac_code, out.direction);
         CHECK(s1.u == 0.0f, "u %g outside RUNNING", (double)s1.u);
     }
-    if (st1 == K.idle && !(jneg != jpos)) CHECK(out.drive_enable == 0 && out.dac_code == 0, "IDLE drive on, no jog");
+    if (st1 == K.idle && !(jneg != jpos))
+        CHECK(out.drive_enable == 0 && out.dac_code == 0 && out.direction == 0, "IDLE drive on, no jog");
+    if (st1 == K.idle) CHECK(s1.u == 0.0f, "u %g in IDLE (a jog writes a code, not a force)", (double)s1.u);
     if (known_state(st1)) {
         CHECK(((out.lamps & CORE_LAMP_FAULT) != 0) == (st1 == K.fault), "FAULT lamp");
         CHECK(((out.lamps & CORE_LAMP_RUNNING) != 0) == (st1 == K.running), "RUNNING lamp");
