@@ -316,6 +316,8 @@ def run(engine: str = "auto", seconds: int | None = None, runs: int | None = Non
     env.setdefault("UBSAN_OPTIONS", "print_stacktrace=1:halt_on_error=1")
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=BUILD)
     log = r.stdout + r.stderr
+    if engine == "libfuzzer" and jobs > 1:  # each worker logs to build/fuzz/fuzz-N.log
+        log += "".join(p.read_text(errors="replace") for p in sorted(BUILD.glob("fuzz-*.log")))
     (BUILD / "last_run.log").write_text(log)
     elapsed = time.time() - started
     st = _stats(log)
