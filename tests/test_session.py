@@ -55,14 +55,14 @@ def wait_state(port: str, want: str, deadline_s: float = 20.0, poll_s: float = 0
 @pytest.fixture
 def simboard():
     from host.sim_plant import SimBoard
-    with InProcBoard(sim=SimBoard(theta0=0.02)) as b:
+    with InProcBoard(sim=SimBoard(theta0=0.02), tick_s=0.005) as b:     # twice real time
         ready(b.path)
         yield b
 
 
 def test_run_arms_logs_and_disarms_at_the_end(capsys, simboard, tmp_path):
     out = tmp_path / "run.csv"
-    rc, text, err = run(capsys, "run", "--port", simboard.path, "--duration", "2", "--heartbeat", "400",
+    rc, text, err = run(capsys, "run", "--port", simboard.path, "--duration", "1", "--heartbeat", "400",
                         "--out", str(out), "--json")
     assert rc == 0, err
     lines = [json.loads(line) for line in text.splitlines()]

@@ -44,6 +44,8 @@ def _refuse_unless_idle(st: P.Status) -> None:
     if st.state_name in ("ARMED", "RUNNING"):
         raise BoardRefused(f"the board is already {st.state_name} (armed by another command, unsupervised "
                            "by this one): pendulum disarm first")
+    if st.state_name != "IDLE":
+        raise BoardRefused(f"the board is {st.state_name}: wait until it is IDLE (pendulum status), then try again")
 
 
 def run(c: Client, out: str | None, heartbeat_ms: int = DEFAULT_HEARTBEAT_MS, duration: float | None = None,
@@ -90,7 +92,8 @@ def run(c: Client, out: str | None, heartbeat_ms: int = DEFAULT_HEARTBEAT_MS, du
         try:
             arm_with_heartbeat(c, heartbeat_ms)
         except NackError as e:
-            raise BoardRefused(f"the board refused ARM: {e.error} ({e}); nothing is moving") from None
+            from host.link.session import explain_refusal
+            raise BoardRefused(explain_refusal(c, e)) from None
         armed_seen = False
         for t in c.telemetry_frames(duration=duration, stats=stats):
             last = t
