@@ -258,3 +258,31 @@ def test_cli_writes_the_parameter_file_and_saves(tmp_path, monkeypatch, capsys):
     with Client(port=LockstepPort(fresh), timeout=1.0) as c:
         c.connect()
         assert c.get_param("dir_invert") == 1
+
+
+def test_terminal_prompts_read_one_line_each_and_a_closed_stdin_is_one_line(monkeypatch, capsys):
+    from host.cli.calibrate import TerminalOperator
+    from host.errors import UserError
+    answers = iter(["", "maybe", "y", "abc", "-1", "0.9"])
+    monkeypatch.setattr("builtins.input", lambda prompt="": next(answers))
+    op = TerminalOperator(None)
+    op.instruct("upright", "Hold the pendulum upright")
+    assert op.ask_yes_no("moved_pos", "Did the cart move towards +x?") is True
+    assert op.ask_number("switch_distance", "Distance?") == 0.9
+    out = capsys.readouterr().out
+    assert "[1] Hold the pendulum upright" in out and "answer y or n" in out and "positive number" in out
+
+    def closed(prompt=""):
+        raise EOFError
+    monkeypatch.setattr("builtins.input", closed)
+    with pytest.raises(UserError, match="stdin closed"):
+        op.ask_yes_no("moved_pos", "Did the cart move towards +x?")
+
+
+@pytest.mark.parametrize("command", ["calibrate", "run", "arm", "sim"])
+def test_help_has_examples(command, capsys):
+    from host import bench
+    with pytest.raises(SystemExit):
+        bench.main([command, "--help"])
+    out = capsys.readouterr().out
+    assert "example" in out and "pendulum " + command in out
