@@ -213,3 +213,27 @@ def test_every_readme_command_runs_as_written(tmp_path):
                 stop(p)
     assert len(ran) == len(readme_commands()) >= 15
     assert (work / "rig.toml").exists() and (work / "run.csv").exists() and (work / "run.png").exists()
+
+
+# ---- 3f: Ctrl-C during a log keeps the file, marked incomplete ------------------------------------------------
+@pytest.mark.slow
+def test_ctrl_c_during_a_log_keeps_it_marked_incomplete(tmp_path):
+    link = tmp_path / "board"
+    sim = start_sim(link)
+    try:
+        csv_path = tmp_path / "run.csv"
+        log = subprocess.Popen([PENDULUM, "log", "--port", str(link), "--duration", "30", "--out", str(csv_path)],
+                               env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 30
+        while not (csv_path.exists() and csv_path.read_text().count("\n") > 120):   # header + some rows
+            assert log.poll() is None and time.monotonic() < deadline, log.stderr.read()
+            time.sleep(0.1)
+        log.send_signal(signal.SIGINT)
+        out, err = log.communicate(timeout=30)
+    finally:
+        stop(sim)
+    assert log.returncode == 130 and "Traceback" not in err
+    assert "cut short" in err and "kept" in err and str(csv_path) in err and len(err.strip().splitlines()) == 1
+    meta, _, cols = logfile.read(csv_path)
+    assert meta["end_complete"] == "False" and meta["end_frames"] == len(cols["t_s"]) > 0
+    assert 0 < meta["end_board_seconds"] < 30 and float(meta["planned_duration_s"]) == 30
