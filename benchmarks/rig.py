@@ -76,6 +76,8 @@ def start(cfg: PlantConfig, params: dict, theta0: float, capture_window: float =
     values.update({"capture_window": capture_window, "capture_ticks": 1})
     values.update(params)
     link.set_params(values)
+    link.ok(pr.ZeroCart())        # the simulated cart starts at the centre: referenced there
+    board.tick()
     link.ok(pr.Arm())
     for _ in range(50):
         if board.snapshot().state == STATE_RUNNING:

@@ -60,6 +60,10 @@ def test_hello_and_status_json(capsys, board):
 def test_actions(capsys, board):
     rc, out, _ = run(capsys, "clear", "--port", board.path, "--json")
     assert rc == 0 and json.loads(out)["state"] == "IDLE"
+    rc, out, err = run(capsys, "arm", "--port", board.path)
+    assert rc == 2 and "NOT_REFERENCED" in err and "home" in err     # not referenced since boot
+    rc, out, _ = run(capsys, "zero", "--port", board.path, "--json")   # the simulated cart starts centred
+    assert rc == 0
     rc, out, _ = run(capsys, "arm", "--port", board.path, "--json")
     assert rc == 0 and json.loads(out)["state"] in ("ARMED", "RUNNING")
     rc, out, _ = run(capsys, "disarm", "--port", board.path, "--json")
@@ -126,6 +130,7 @@ def test_flash_refused_while_running(capsys, tmp_path, simboard):
     with Client(simboard.path, timeout=2) as c:
         c.connect()
         c.clear_fault()
+        c.zero_cart()
         c.arm()
     rc, out, err = run(capsys, "flash", "--port", simboard.path, str(path))
     assert rc == 2 and ("RUNNING" in err or "ARMED" in err) and "disarm" in err
@@ -135,6 +140,7 @@ def test_log_plot_and_header(capsys, tmp_path, simboard):
     with Client(simboard.path, timeout=2) as c:
         c.connect()
         c.clear_fault()
+        c.zero_cart()
         c.arm()
     csv_path = tmp_path / "run.csv"
     rc, out, err = run(capsys, "log", "--port", simboard.path, "--duration", "1.0", "--out", str(csv_path), "--json")
@@ -178,7 +184,7 @@ def test_register_on_a_plain_parser():
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
     cli_board.register(sub, shared_parser())
-    for name in ("hello", "status", "flash", "arm", "disarm", "stop", "clear", "zero", "log", "plot", "monitor"):
+    for name in ("hello", "status", "flash", "arm", "disarm", "stop", "clear", "zero", "home", "log", "plot", "monitor"):
         assert name in sub.choices
     args = parser.parse_args(["log", "--port", "x", "--duration", "2", "--out", "r.csv"])
     assert args.decimation == 1 and args.handler is cli_board.cmd_log

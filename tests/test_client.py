@@ -142,6 +142,10 @@ def test_nack_maps_to_named_exceptions(cl):
     with pytest.raises(C.NackError) as e:
         cl.clear_fault()
     assert e.value.error == "WRONG_STATE" and e.value.param is None
+    with pytest.raises(C.NackError) as e:                # not referenced since boot
+        cl.arm()
+    assert e.value.error == "NOT_REFERENCED" and "ZERO_CART" in str(e.value) and "HOME" in str(e.value)
+    cl.zero_cart()                                       # the simulated cart starts at the centre
     cl.arm()
     with pytest.raises(C.NackError) as e:
         cl.save()
@@ -238,6 +242,7 @@ def test_heartbeat_keepalive_and_fault(board, cl):
     cl.clear_fault()
     cl.heartbeat(200)
     cl.telemetry(5)
+    cl.zero_cart()
     cl.arm()
     # the iterator sends heartbeats, so no HEARTBEAT fault while we read
     frames = list(cl.telemetry_frames(duration=0.8))
@@ -255,6 +260,7 @@ def test_heartbeat_keepalive_and_fault(board, cl):
 
 def test_stop_latches_fault(cl):
     cl.clear_fault()
+    cl.zero_cart()
     cl.arm()
     cl.stop()
     st = cl.status()

@@ -79,6 +79,7 @@ def test_design_flash_arm_log_on_the_simulated_board(sim, tmp_path):
     assert info["fault"] == "PARAMS_INVALID"  # a blank EEPROM: defaults loaded and reported
     pendulum("clear", "--port", sim.port)
     pendulum("flash", "--port", sim.port, str(gains), "--save")
+    pendulum("zero", "--port", sim.port)     # the simulated cart starts at the centre
     pendulum("arm", "--port", sim.port)
     log = tmp_path / "run.csv"
     rep = json.loads(pendulum("log", "--port", sim.port, "--duration", "4", "--out", str(log), "--json").stdout)
@@ -111,6 +112,7 @@ def test_push_beyond_recovery_latches_a_fault_with_the_drive_off(tmp_path):
     sim = Sim(tmp_path, "--theta0", "0.0", "--push", f"{push_at}:300:0.3").start()
     try:
         pendulum("clear", "--port", sim.port)
+        pendulum("zero", "--port", sim.port)
         pendulum("arm", "--port", sim.port)
         with Client(sim.port) as c:
             c.hello()
@@ -137,6 +139,7 @@ def test_garbage_on_the_line_is_counted_and_control_goes_on(sim):
     with Client(sim.port) as c:
         c.hello(check=True)
         c.clear_fault()
+        c.zero_cart()
         c.arm()
         time.sleep(1.0)
         assert c.status().state_name == "RUNNING"

@@ -133,6 +133,7 @@ def armed_board(**kw) -> tuple[SimBoard, Host]:
     host.run(1)
     assert board.snapshot().fault == FAULT["PARAMS_INVALID"]  # blank EEPROM at first boot
     assert host.command("CLEAR_FAULT") == MSG["ACK"]
+    assert host.command("ZERO_CART") == MSG["ACK"]   # the simulated cart starts at the centre
     assert host.command("ARM") == MSG["ACK"]
     return board, host
 

@@ -87,10 +87,81 @@ static uint8_t jog_code(const core_ctx_t *c, uint8_t switches, int8_t *side) {
     return *side != 0;
 }
 
+/* x := x_known at the current count: the zero count follows, and the finite difference's last
+ * sample moves with it, so the speed does not see a jump. */
+static void set_reference(core_ctx_t *c, float x_now, float x_known) {
+    const float counts = x_known / c->params.x_m_per_count;
+    const int32_t offset = (int32_t)(counts < 0.0f ? counts - 0.5f : counts + 0.5f);
+    c->quad_zero = c->params.x_invert ? c->quad_count + offset : c->quad_count - offset;
+    c->est.prev_x += cart_position(c) - x_now;
+    c->referenced = 1;
+}
+
+void core_zero_now(void) {
+    core_ctx_t *c = &core_ctx;
+    const int32_t count = enc_count();
+    const float before = (float)(count - c->quad_zero) * c->params.x_m_per_count * (c->params.x_invert ? -1.0f : 1.0f);
+    c->quad_zero = count;
+    c->est.prev_x -= before; /* the finite difference sees no jump */
+    c->last_inputs.x = 0.0f; /* an ARM before the next tick checks the soft limits at the new x */
+    c->referenced = 1;       /* the operator says the cart stands at the centre */
+    c->last_inputs.referenced = 1;
+}
+
+/* One tick of HOMING (supervisor faults already checked): a speed loop u = home_gain (v_ref - xdot)
+ * with v_ref -home_speed to the -x switch, +home_speed / 4 off it (x is set where it opens), then a
+ * position loop to x = 0 (v_ref = -2 x, clipped to home_speed) until the cart rests within 2 mm. */
+static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const dac_cfg_t *dac, core_outputs_t *out) {
+    const params_t *p = &c->params;
+    if (++c->home_ticks > p->home_timeout_ticks) {
+        sup_latch(&c->sup, FAULT_HOMING);
+        return;
+    }
+    float v_ref = 0.0f;
+    switch (c->home_phase) {
+    case HOME_SEEK:
+        if (si->limit_neg) {
+            c->home_phase = HOME_BACKOFF;
+        } else {
+            v_ref = -p->home_speed;
+        }
+        break;
+    case HOME_BACKOFF:
+        if (!si->limit_neg) {
+            set_reference(c, si->x, p->home_switch_x);
+            c->home_phase = HOME_CENTRE;
+            c->home_still = 0;
+        } else {
+            v_ref = 0.25f * p->home_speed; /* slower off the switch: x is set within v T of where it opened */
+        }
+        break;
+    default: {
+        const float x = cart_position(c);
+        v_ref = -2.0f * x;
+        if (v_ref > p->home_speed) v_ref = p->home_speed;
+        if (v_ref < -p->home_speed) v_ref = -p->home_speed;
+        const uint8_t still = fabsf(x) <= 0.002f && fabsf(xdot) < 0.5f * p->x_m_per_count / CORE_TICK_S;
+        c->home_still = still ? (uint16_t)(c->home_still + 1u) : 0u;
+        if (c->home_still >= 10u) {
+            sup_home_done(&c->sup);
+            return;
+        }
+        break;
+    }
+    }
+    if (v_ref == 0.0f && c->home_phase != HOME_CENTRE) return; /* a phase change: zero output this tick */
+    const dac_cmd_t cmd = dac_from_u(dac, p->home_gain * (v_ref - xdot));
+    c->u = cmd.u_sat;
+    out->dac_code = cmd.code;
+    out->direction = cmd.direction;
+    out->drive_enable = 1;
+}
+
 static uint8_t lamps_for(const core_ctx_t *c) {
     switch (c->sup.state) {
-    case STATE_IDLE: return (c->flags & TLM_FLAG_SENSOR_OK) ? CORE_LAMP_READY : 0;
+    case STATE_IDLE: return ((c->flags & TLM_FLAG_SENSOR_OK) && c->referenced) ? CORE_LAMP_READY : 0;
     case STATE_ARMED: return CORE_LAMP_ARMED;
+    case STATE_HOMING: return CORE_LAMP_ARMED; /* moving by itself, not yet balancing */
     case STATE_RUNNING: return CORE_LAMP_RUNNING;
     default: return CORE_LAMP_FAULT;
     }
@@ -112,9 +183,11 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     if (sensor_ok) c->theta_last_valid = theta;
     c->quad_count = enc_count();
     const uint8_t edges_missed = enc_take_illegal();
-    if (c->zero_request) {
+    if (edges_missed) c->referenced = 0; /* an edge was lost: x is off by an unknown amount */
+    if (c->zero_request) { /* the panel's zero button, pressed in the previous tick */
         c->quad_zero = c->quad_count;
         c->zero_request = 0;
+        c->referenced = 1; /* the operator says the cart stands at the centre */
     }
     const float x = cart_position(c);
 
@@ -126,6 +199,8 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     si->overrun = in->overrun != 0;
     si->host_silent = c->heartbeat_ticks != 0 && (uint32_t)(c->tick - c->last_frame_tick) > c->heartbeat_ticks;
     si->quad_illegal = edges_missed;
+    si->referenced = c->referenced;
+    si->limit_neg_sought = c->sup.state == STATE_HOMING && c->home_phase != HOME_CENTRE;
     si->x = x;
     si->theta = theta;
 
@@ -181,10 +256,11 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
         est_observer_correct(&c->est, p, x, theta, xo, 0);
         est_observer_predict(&c->est, p, xo, 0.0f);
     }
+    if (c->sup.state == STATE_HOMING) homing_step(c, si, fd[1], &dac, out);
     if (c->sup.state != STATE_RUNNING) {
         memcpy(c->xhat, fd, sizeof fd);
         int8_t side;
-        if (jog_code(c, in->switches, &side)) {
+        if (c->sup.state == STATE_IDLE && jog_code(c, in->switches, &side)) {
             out->dac_code = p->jog_dac_code;
             out->direction = (uint8_t)((side > 0 ? 1u : 0u) ^ (p->dir_invert ? 1u : 0u));
             out->drive_enable = 1;
@@ -198,6 +274,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     if (si->limit_neg) c->flags |= TLM_FLAG_LIMIT_NEG;
     if (si->limit_pos) c->flags |= TLM_FLAG_LIMIT_POS;
     if (c->boot_flags & BOOT_FLAG_PARAMS_DEFAULTED) c->flags |= TLM_FLAG_PARAMS_DEFAULTED;
+    if (c->referenced) c->flags |= TLM_FLAG_REFERENCED;
     out->lamps = lamps_for(c);
 
     /* 6. Telemetry. */

@@ -35,15 +35,15 @@ enum {
     CORE_IN_LIMIT_POS   = 1u << 1, /* rail-end switch at the +x end */
     CORE_IN_BTN_JOG_NEG = 1u << 2, /* panel: jog cart towards -x while held (IDLE only) */
     CORE_IN_BTN_JOG_POS = 1u << 3, /* panel: jog cart towards +x while held (IDLE only) */
-    CORE_IN_BTN_ZERO    = 1u << 4, /* panel: current cart position becomes x = 0 */
+    CORE_IN_BTN_ZERO    = 1u << 4, /* panel: current cart position becomes x = 0 (referenced: the cart at the centre) */
     CORE_IN_BTN_ARM     = 1u << 5, /* panel: arm (IDLE), clear fault (FAULT) */
     CORE_IN_BTN_STOP    = 1u << 6  /* panel: emergency stop */
 };
 
 /* core_outputs_t.lamps */
 enum {
-    CORE_LAMP_READY   = 1u << 0, /* IDLE with valid sensors: may arm */
-    CORE_LAMP_ARMED   = 1u << 1, /* ARMED: waiting for the pendulum to be upright */
+    CORE_LAMP_READY   = 1u << 0, /* IDLE with valid sensors and a referenced cart: may arm */
+    CORE_LAMP_ARMED   = 1u << 1, /* ARMED: waiting for the pendulum to be upright; HOMING */
     CORE_LAMP_RUNNING = 1u << 2, /* RUNNING */
     CORE_LAMP_FAULT   = 1u << 3  /* FAULT latched */
 };

@@ -46,6 +46,9 @@ typedef struct {
     uint8_t boot_flags; /* BOOT_FLAG_* (protocol_codes.h) */
     store_report_t params_report; /* what store_load found at boot (HELLO_INFO) */
     uint8_t zero_request;
+    uint8_t referenced; /* x referenced since boot: ZERO_CART / zero button, or HOME past the switch */
+    uint8_t home_phase; /* HOME_* while HOMING */
+    uint16_t home_ticks, home_still;
 
     uint16_t heartbeat_ticks; /* 0 = not required */
     uint32_t last_frame_tick;
@@ -56,7 +59,12 @@ typedef struct {
     uint16_t nacks_sent, tx_dropped;
 } core_ctx_t;
 
+enum { HOME_SEEK = 0, HOME_BACKOFF = 1, HOME_CENTRE = 2 };
+
 extern core_ctx_t core_ctx;
+
+/* core.cpp: ZERO_CART: x := 0 at the count now, and the cart is referenced */
+void core_zero_now(void);
 
 /* protocol.cpp */
 void proto_on_frame(void *ctx, uint8_t type, uint8_t seq, const uint8_t *payload, uint8_t len);

@@ -46,7 +46,7 @@ static void reply(uint8_t seq, uint8_t cmd, uint8_t error) {
 
 static uint8_t busy(void) {
     const uint8_t state = core_ctx.sup.state;
-    return state == STATE_ARMED || state == STATE_RUNNING;
+    return state == STATE_ARMED || state == STATE_RUNNING || state == STATE_HOMING;
 }
 
 /* SAVE_PARAMS blocks the main loop for the EEPROM writes (~3.4 ms per changed byte on the chip,
@@ -233,7 +233,7 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
         if (busy()) {
             send_nack(seq, type, ERR_BUSY, 0);
         } else {
-            c->zero_request = 1;
+            core_zero_now(); /* at once: a following ARM already sees a referenced cart at x = 0 */
             send_ack(seq, type);
         }
         break;
@@ -250,6 +250,18 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
         if (!expect_length(seq, type, len, 1)) break;
         c->telemetry_decimation = payload[0];
         send_ack(seq, type);
+        break;
+    case MSG_HOME:
+        if (!expect_length(seq, type, len, 0)) break;
+        {
+            const uint8_t err = sup_home(&c->sup, &c->last_inputs, &c->params);
+            if (err == ERR_OK) {
+                c->home_phase = HOME_SEEK;
+                c->home_ticks = 0;
+                c->home_still = 0;
+            }
+            reply(seq, type, err);
+        }
         break;
     case MSG_GET_STATUS:
         if (expect_length(seq, type, len, 0)) send_status(seq);

@@ -25,6 +25,7 @@ static uint8_t cart_outside(const sup_inputs_t *in, const params_t *p) { return 
 
 uint8_t sup_arm(sup_t *s, const sup_inputs_t *in, const params_t *p) {
     if (s->state != STATE_IDLE) return ERR_WRONG_STATE;
+    if (!in->referenced) return ERR_NOT_REFERENCED; /* the soft limits mean nothing yet */
     if (!in->sensor_ok) return ERR_SENSOR_INVALID;
     if (in->limit_neg || in->limit_pos || in->stop_held || cart_outside(in, p)) return ERR_UNSAFE;
     uint8_t bad_id;
@@ -32,6 +33,21 @@ uint8_t sup_arm(sup_t *s, const sup_inputs_t *in, const params_t *p) {
     s->state = STATE_ARMED;
     s->capture_count = 0;
     return ERR_OK;
+}
+
+uint8_t sup_home(sup_t *s, const sup_inputs_t *in, const params_t *p) {
+    if (s->state != STATE_IDLE) return ERR_WRONG_STATE;
+    if (!in->sensor_ok) return ERR_SENSOR_INVALID;
+    if (in->limit_pos || in->stop_held) return ERR_UNSAFE; /* the -x switch closed is fine: homing backs off it */
+    uint8_t bad_id;
+    if (params_check_set(p, &bad_id) != ERR_OK) return ERR_PARAMS_INVALID;
+    s->state = STATE_HOMING;
+    s->capture_count = 0;
+    return ERR_OK;
+}
+
+void sup_home_done(sup_t *s) {
+    if (s->state == STATE_HOMING) s->state = STATE_IDLE;
 }
 
 uint8_t sup_disarm(sup_t *s) {
@@ -54,11 +70,13 @@ uint8_t sup_clear(sup_t *s, const sup_inputs_t *in) {
 }
 
 static uint8_t first_motion_fault(const sup_t *s, const sup_inputs_t *in, const params_t *p) {
+    const uint8_t homing = s->state == STATE_HOMING;
     if (in->overrun) return FAULT_OVERRUN;
-    if (in->limit_neg || in->limit_pos) return FAULT_LIMIT_SWITCH;
+    if (in->limit_pos || (in->limit_neg && !(homing && in->limit_neg_sought))) return FAULT_LIMIT_SWITCH;
     if (!in->sensor_ok) return FAULT_SENSOR;
     if (in->quad_illegal) return FAULT_ENCODER;
-    if (cart_outside(in, p)) return FAULT_CART_LIMIT;
+    /* Homing starts outside the soft limits by design; once x is referenced it must not pass +limit. */
+    if (homing ? (in->referenced && in->x > p->cart_soft_limit) : cart_outside(in, p)) return FAULT_CART_LIMIT;
     if (s->state == STATE_RUNNING && fabsf(in->theta) > p->angle_limit) return FAULT_ANGLE_LIMIT;
     if (in->host_silent) return FAULT_HEARTBEAT;
     return FAULT_NONE;
@@ -66,7 +84,7 @@ static uint8_t first_motion_fault(const sup_t *s, const sup_inputs_t *in, const 
 
 uint8_t sup_step(sup_t *s, const sup_inputs_t *in, const params_t *p) {
     if (in->stop_held) sup_latch(s, FAULT_STOP_REQUESTED);
-    if (s->state == STATE_ARMED || s->state == STATE_RUNNING) {
+    if (s->state == STATE_ARMED || s->state == STATE_RUNNING || s->state == STATE_HOMING) {
         sup_latch(s, first_motion_fault(s, in, p));
     }
     if (s->state == STATE_ARMED) {

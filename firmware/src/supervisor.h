@@ -15,6 +15,8 @@ typedef struct {
     uint8_t overrun;     /* a tick was missed */
     uint8_t host_silent; /* heartbeat required and expired */
     uint8_t quad_illegal; /* the cart encoder reported an illegal transition since the previous tick */
+    uint8_t referenced;   /* x is referenced since boot (ZERO_CART, HOME) */
+    uint8_t limit_neg_sought; /* HOMING: the -x switch is what the current phase drives to (or off) */
     float x, theta;      /* measured */
 } sup_inputs_t;
 
@@ -30,7 +32,9 @@ void sup_latch(sup_t *s, uint8_t fault);
 
 /* Commands: ERR_* (ERR_OK when done). */
 uint8_t sup_arm(sup_t *s, const sup_inputs_t *in, const params_t *p);
-uint8_t sup_disarm(sup_t *s);
+uint8_t sup_disarm(sup_t *s); /* ARMED, RUNNING, HOMING -> IDLE */
+uint8_t sup_home(sup_t *s, const sup_inputs_t *in, const params_t *p); /* IDLE -> HOMING */
+void sup_home_done(sup_t *s);                                          /* HOMING -> IDLE */
 void sup_stop(sup_t *s); /* latches at once; the drive is zeroed by the next tick's output */
 uint8_t sup_clear(sup_t *s, const sup_inputs_t *in);
 

@@ -139,7 +139,10 @@ _ACTIONS = {"arm": ("arm", "IDLE -> ARMED: the loop closes once the pendulum is 
             "disarm": ("disarm", "ARMED/RUNNING -> IDLE, drive off"),
             "stop": ("stop", "emergency stop: drive off, FAULT STOP_REQUESTED (pendulum clear to acknowledge)"),
             "clear": ("clear_fault", "clear a latched fault (FAULT -> IDLE)"),
-            "zero": ("zero_cart", "the cart's current position becomes x = 0 (IDLE/FAULT)")}
+            "zero": ("zero_cart", "the cart's current position becomes x = 0 and is referenced (IDLE/FAULT): "
+                                  "with the cart at the centre"),
+            "home": ("home", "reference the cart: slowly to the -x limit switch, back off, x from the switch "
+                             "(home_switch_x), to x = 0; waits until done (ARM needs a referenced cart)")}
 
 
 _ARM_DESCRIPTION = """\

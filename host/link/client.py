@@ -400,7 +400,30 @@ class Client:
     clear = clear_fault
 
     def zero_cart(self) -> None:
+        """x := 0 here. Also references the cart (ARM needs that): do it with the cart at the centre."""
         self.command(P.ZeroCart(), context="ZERO_CART")
+
+    def home(self, wait: bool = True, poll: float = 0.2) -> P.Status:
+        """HOME: the board drives slowly to the -x limit switch, backs off, sets x from the switch's
+        position (home_switch_x) and moves to x = 0, then stands IDLE, referenced. With wait, polls
+        STATUS until homing ends (at most home_timeout_ticks on the board, plus a margin) and raises
+        BoardError when it ended in a fault; returns the last STATUS."""
+        self.command(P.Home(), context="HOME")
+        if not wait:
+            return self.status()
+        limit = int(self.get_param("home_timeout_ticks")) * fd.TICK_S + 5.0
+        deadline = time.monotonic() + limit
+        while True:
+            s = self.status()
+            if s.state != P.STATE["HOMING"]:
+                break
+            if time.monotonic() > deadline:
+                self.stop()
+                raise BoardError(f"HOME: still homing after {limit:.0f} s; STOP sent")
+            time.sleep(poll)
+        if s.state == P.STATE["FAULT"]:
+            raise BoardError(f"HOME: homing ended in FAULT {s.fault_name}")
+        return s
 
     def heartbeat(self, timeout_ms: int = 0) -> None:
         if not 0 <= timeout_ms <= 0xFFFF:

@@ -356,6 +356,7 @@ Disarm = _empty("DISARM")
 Stop = _empty("STOP")
 ClearFault = _empty("CLEAR_FAULT")
 ZeroCart = _empty("ZERO_CART")
+Home = _empty("HOME")
 GetStatus = _empty("GET_STATUS")
 
 

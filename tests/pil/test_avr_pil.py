@@ -62,6 +62,7 @@ def _running(rig: pil.PilRig) -> None:
     info = rig.request(proto.Hello())
     if info.state == proto.STATE["FAULT"]:
         rig.command(proto.ClearFault())
+    rig.command(proto.ZeroCart())           # the rig's cart starts at the centre: referenced there
     rig.command(proto.Arm())
     for _ in range(100):
         rig.run(0.01)
@@ -80,6 +81,7 @@ def test_closed_loop_10_s_on_the_real_binary(rig):
     if info.state == proto.STATE["FAULT"]:
         rig.command(proto.ClearFault())
     rig.command(proto.TelemetryCfg(1))
+    rig.command(proto.ZeroCart())
     rig.command(proto.Arm())
     before = rig.request(proto.GetStatus())
     rig.board.frames.clear()

@@ -69,3 +69,32 @@ def test_pipelined_status_with_telemetry_all_answered(board):
     replies = [f for f in board.frames if f.type == proto.MSG["STATUS"]]
     assert [f.seq for f in replies] == seqs
     assert board.decoder.stats.errors == 0
+
+
+def test_arm_refused_until_homed_then_home_references_the_cart(avr_build):
+    """2b on the real binary: the rig boots with the cart 0.1 m off the centre (the board's x is
+    then off by 0.1 m); ARM is refused with NOT_REFERENCED; HOME finds the -x switch, sets x from
+    home_switch_x and stops at the centre."""
+    with pil.PilRig(theta0=0.03, x0=0.1) as rig:
+        _idle(rig)
+        reply = rig.request(proto.Arm())
+        assert isinstance(reply, proto.Nack) and reply.error == proto.ERR["NOT_REFERENCED"]
+        rig.set_params({"home_speed": 0.3})
+        rig.command(proto.TelemetryCfg(10))
+        rig.command(proto.Home())
+        lowest = rig.plant.state[0]
+        for _ in range(1500):                       # 15 s of simulated time at most
+            rig.run(0.01)
+            lowest = min(lowest, rig.plant.state[0])
+            tlm = [proto.parse(f) for f in rig.board.frames if f.type == proto.MSG["TELEMETRY"]]
+            if tlm and tlm[-1].state != proto.STATE["HOMING"] and rig.time_s > 0.5:
+                break
+        status = rig.request(proto.GetStatus())
+        assert status.state == proto.STATE["IDLE"], status.fault_name
+        assert "referenced" in proto.flag_names(status.flags)
+        assert lowest <= -0.45
+        rig.run(0.2)
+        last = [proto.parse(f) for f in rig.board.frames if f.type == proto.MSG["TELEMETRY"]][-1]
+        assert abs(rig.plant.state[0]) < 0.005
+        assert abs(last.x - rig.plant.state[0]) < 0.001
+        assert isinstance(rig.request(proto.Arm()), proto.Ack)

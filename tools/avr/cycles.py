@@ -131,6 +131,8 @@ def main() -> int:
         rig.run(0.1)
         idle_total, idle_pure = running_steps(rig, 0)
         rig.board.isr_stats(reset=True)
+        rig.command(proto.ZeroCart())   # the rig's cart starts at the centre: referenced there
+        rig.run(0.02)
         rig.command(proto.Arm())
         rig.run(0.4)  # capture: 20 ticks inside the window, then the hand lets go
         if not rig.released:

@@ -179,7 +179,8 @@ struct Rig {
 };
 
 /* Fixture: valid EEPROM with the defaults, booted, one tick with the pendulum upright
- * (code 153: theta = +0.5 count) and the cart at 0: IDLE, sensors valid. */
+ * (code 153: theta = +0.5 count) and the cart at 0, referenced there by ZERO_CART (ARM needs a
+ * referenced cart): IDLE, sensors valid. */
 class Core : public ::testing::Test {
   protected:
     Rig r;
@@ -189,6 +190,9 @@ class Core : public ::testing::Test {
         r.set_code(153);
         r.tick();
         ASSERT_EQ(r.state(), STATE_IDLE);
+        r.ack(MSG_ZERO_CART);
+        r.tick();
+        ASSERT_TRUE(r.snapshot().quad_count == 0);
     }
     void TearDown() override { hal_native_eeprom_set_write_budget(-1); }
 

@@ -28,6 +28,9 @@ TEST(CoreBoot, FirstTicksOutputZeroInIdle) {
     r.expect_drive_off("first tick");
     EXPECT_EQ(r.snap.params_defaulted, 0);
     EXPECT_EQ(r.snap.tick, 1u);
+    EXPECT_FALSE(r.out.lamps & CORE_LAMP_READY) << "not referenced yet: may not arm";
+    r.ack(MSG_ZERO_CART);
+    r.tick();
     EXPECT_TRUE(r.out.lamps & CORE_LAMP_READY);
     EXPECT_FALSE(r.out.lamps & (CORE_LAMP_FAULT | CORE_LAMP_RUNNING | CORE_LAMP_ARMED));
 }
@@ -68,6 +71,9 @@ TEST(CoreBoot, BlankEepromGivesDefaultsAndFaultParamsInvalid) {
     r.ack(MSG_CLEAR_FAULT);
     r.tick();
     EXPECT_EQ(r.state(), STATE_IDLE);
+    r.nack(MSG_ARM, {}, ERR_NOT_REFERENCED);
+    r.ack(MSG_ZERO_CART);
+    r.tick();
     r.ack(MSG_ARM);
 }
 
@@ -256,7 +262,7 @@ TEST_F(Core, MalformedInputCountedAndAnswered) {
     EXPECT_TRUE(r.drain().empty());
     /* unknown type */
     r.nack(0x55, {}, ERR_UNKNOWN_MESSAGE);
-    r.nack(0x0E, {1, 2}, ERR_UNKNOWN_MESSAGE);
+    r.nack(0x3E, {1, 2}, ERR_UNKNOWN_MESSAGE);
     /* wrong lengths */
     r.nack(MSG_HELLO, {0}, ERR_BAD_LENGTH);
     r.nack(MSG_ARM, {1}, ERR_BAD_LENGTH);
@@ -272,7 +278,7 @@ TEST_F(Core, MalformedInputCountedAndAnswered) {
     EXPECT_EQ(tu::get_u16(s, 18), 1) << "rx_overflows";
     EXPECT_EQ(tu::get_u16(s, 20), 1) << "rx_too_short";
     EXPECT_EQ(tu::get_u16(s, 22), 9) << "nacks_sent";
-    EXPECT_EQ(tu::get_u16(s, 12), 10) << "rx_ok: 9 NACKed + GET_STATUS";
+    EXPECT_EQ(tu::get_u16(s, 12), 11) << "rx_ok: ZERO_CART (fixture), 9 NACKed, GET_STATUS";
     core_snapshot_t sn = r.snapshot();
     EXPECT_EQ(sn.rx_crc_errors, 1);
     EXPECT_EQ(sn.rx_cobs_errors, 1);
@@ -327,10 +333,10 @@ TEST_F(Core, StatusFields) {
     EXPECT_EQ(s[1], FAULT_NONE);
     EXPECT_EQ(tu::get_u16(s, 2), 0);
     EXPECT_TRUE(s[4] & SENSOR_OK_FLAG);
-    EXPECT_EQ(tu::get_u32(s, 5), 3u) << "tick";
+    EXPECT_EQ(tu::get_u32(s, 5), 4u) << "tick (two in the fixture)";
     EXPECT_EQ(tu::get_u16(s, 9), 500);
     EXPECT_EQ(s[11], 10);
-    EXPECT_EQ(tu::get_u16(s, 12), 3) << "rx_ok: HEARTBEAT, TELEMETRY_CFG, GET_STATUS";
+    EXPECT_EQ(tu::get_u16(s, 12), 4) << "rx_ok: ZERO_CART (fixture), HEARTBEAT, TELEMETRY_CFG, GET_STATUS";
     EXPECT_EQ(tu::get_u16(s, 30), 300) << "step_us";
     EXPECT_EQ(tu::get_u16(s, 32), 812) << "step_us_max";
     EXPECT_EQ((int32_t)tu::get_u32(s, 34), 1234);
@@ -393,7 +399,7 @@ TEST_F(Core, TelemetryFieldLayout) {
     ASSERT_EQ(p.size(), 42u);
     core_snapshot_t s = r.snapshot();
     EXPECT_EQ(tu::get_u32(p, 0), s.tick);
-    EXPECT_EQ(tu::get_u32(p, 0), 2u);
+    EXPECT_EQ(tu::get_u32(p, 0), 3u);
     EXPECT_EQ(p[4], tu::ref_gray(160));
     EXPECT_EQ((int32_t)tu::get_u32(p, 5), -321);
     EXPECT_NEAR(tu::get_f32(p, 9), -321 * 5e-5, 1e-6) << "x";

@@ -439,6 +439,7 @@ def closed_loop(seconds: float = 10.0) -> int:
         if info.state == proto.STATE["FAULT"]:
             rig.command(proto.ClearFault())
         rig.command(proto.TelemetryCfg(1))
+        rig.command(proto.ZeroCart())   # the rig's cart starts at the centre: referenced there
         rig.command(proto.Arm())
         rig.board.frames.clear()
         worst = [0.0, 0.0]
