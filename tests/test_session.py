@@ -94,6 +94,21 @@ def test_run_ends_with_a_named_fault_when_the_board_faults(capsys, simboard):
     assert rep["ended"] == "fault" and rep["fault"] == "STOP_REQUESTED" and rep["state"] == "FAULT"
 
 
+def test_ctrl_c_ends_the_session_and_disarms(simboard):
+    """Ctrl-C (KeyboardInterrupt) while RUNNING: the session ends normally, disarmed, heartbeat as before."""
+    from host.link import supervise
+
+    def on_frame(t, stats, elapsed):
+        if t.state_name == "RUNNING" and stats.received > 50:
+            raise KeyboardInterrupt
+    with Client(simboard.path, timeout=2) as c:
+        c.connect()
+        rep = supervise.run(c, None, heartbeat_ms=300, duration=20, on_frame=on_frame)
+        st = c.status()
+    assert rep["ended"] == "interrupted" and rep["disarmed"] and rep["state"] == "IDLE"
+    assert st.state_name == "IDLE" and st.heartbeat_timeout_ms == 0 and st.telemetry_decimation == 0
+
+
 def test_run_refuses_a_board_in_fault_without_arming(capsys):
     from host.sim_plant import SimBoard
     with InProcBoard(sim=SimBoard()) as b:                 # blank EEPROM: FAULT PARAMS_INVALID
@@ -163,5 +178,42 @@ def test_sigkill_of_the_host_leaves_the_drive_off(tmp_path):
     finally:
         if host is not None and host.poll() is None:
             host.kill()
+        sim.send_signal(signal.SIGTERM)
+        sim.communicate(timeout=20)
+
+
+@pytest.mark.slow
+def test_sigint_and_sigterm_end_the_run_disarmed(tmp_path):
+    """Ctrl-C (SIGINT) and SIGTERM to `pendulum run` in its own process: exit 0, the board IDLE (disarmed)."""
+    link = tmp_path / "board.pty"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    sim = subprocess.Popen([sys.executable, "-m", "host", "sim", "--link", str(link), "--theta0", "0.02"],
+                           cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 30
+        while not link.exists():
+            assert sim.poll() is None and time.monotonic() < deadline, "pendulum sim did not start"
+            time.sleep(0.05)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            time.sleep(1.5)                              # the simulated hand puts the pendulum back
+            ready(str(link))
+            # a long heartbeat: a busy test machine must not stall the host into FAULT HEARTBEAT here
+            host = subprocess.Popen([sys.executable, "-m", "host", "run", "--port", str(link), "--json",
+                                     "--heartbeat", "5000"],
+                                    cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            seen = False
+            for line in host.stdout:
+                if json.loads(line).get("state") == "RUNNING":
+                    seen = True
+                    break
+            assert seen, host.communicate(timeout=20)[1]
+            host.send_signal(sig)
+            out, err = host.communicate(timeout=20)
+            assert host.returncode == 0, err
+            rep = json.loads(out.strip().splitlines()[-1])
+            assert rep["ended"] == "interrupted" and rep["state"] == "IDLE" and rep["disarmed"], rep
+            st = wait_state(str(link), "IDLE", deadline_s=5)
+            assert st.state_name == "IDLE" and st.heartbeat_timeout_ms == 0
+    finally:
         sim.send_signal(signal.SIGTERM)
         sim.communicate(timeout=20)

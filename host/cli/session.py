@@ -123,6 +123,10 @@ def cmd_run(args) -> int:
     else:
         print(summary)
     if rep["ended"] in ("fault", "left_running"):
+        if rep["fault"] == "HEARTBEAT":
+            raise BoardRefused(f"the board latched FAULT HEARTBEAT during the run (drive off): this host was silent "
+                               f"for more than {args.heartbeat} ms (a busy or suspended machine?); pendulum clear, "
+                               "then give a longer --heartbeat")
         raise BoardRefused(f"the board latched FAULT {rep['fault']} during the run (drive off): remove the "
                            "cause, then pendulum clear" if rep["fault"] != "NONE" else
                            f"the board left the run by itself (state {rep['state']})")
