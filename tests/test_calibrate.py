@@ -177,6 +177,20 @@ def test_without_calibration_the_miswired_rig_does_not_hold(case):
     assert r["running_s"] > 0 and r["state"] == "FAULT", r      # the loop closed, and lost the pendulum or the cart
 
 
+def test_an_old_zero_far_off_does_not_stop_the_jogs():
+    """The board booted with the cart at the -x end (x = 0 there); the person then pushed it to the middle:
+    by the board's x it stands beyond the soft limit, where a jog +x is refused -- unless the procedure
+    keeps the soft limit out of the way."""
+    cfg = PlantConfig.from_model("seed002", angle_noise=RPC, seed=3)
+    board = SimBoard(cfg, theta0=0.0, x0=-0.44, hold=True)
+    board.tick()
+    with connect(board) as c:
+        c.zero_cart()                                   # referenced at the -x end
+        board.plant.state[0] = 0.0                      # pushed by hand to the middle: x reads +0.44
+        res = Calibration(c, SimPerson(board), switch_distance=0.9).run()
+        assert res.values["x_m_per_count"] == pytest.approx(cfg.x_m_per_count, rel=0.02)
+
+
 def test_measured_distance_instead_of_the_switch_distance():
     board = rig(x_m_per_count=6.5e-5, x_invert=True)
     with connect(board) as c:

@@ -168,10 +168,12 @@ class Calibration:
         try:
             zero, lo, hi = self._angle_zero()
             invert = self._angle_sign(zero)
-            x_invert, dir_invert = self._cart_and_direction()
+            # x_m_per_count at its minimum while jogging: |x| stays tiny, so the soft limit (which a wrong
+            # calibration or an old zero would place anywhere) cannot refuse a jog; the switches still stop it
             touched = True
-            self._set({"x_invert": x_invert, "dir_invert": dir_invert,
-                       "x_m_per_count": fd.params_by_name()["x_m_per_count"].min})
+            self._set({"x_m_per_count": fd.params_by_name()["x_m_per_count"].min})
+            x_invert, dir_invert = self._cart_and_direction()
+            self._set({"x_invert": x_invert, "dir_invert": dir_invert})
             trip_neg, trip_pos = self._travel(x_invert)
             mpc, distance = self._metres_per_count(trip_neg, trip_pos)
             soft = self._soft_limit(distance)
