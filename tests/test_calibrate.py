@@ -279,7 +279,7 @@ def test_terminal_prompts_read_one_line_each_and_a_closed_stdin_is_one_line(monk
     from host.errors import UserError
     answers = iter(["", "maybe", "y", "abc", "-1", "0.9"])
     monkeypatch.setattr("builtins.input", lambda prompt="": next(answers))
-    op = TerminalOperator(None)
+    op = TerminalOperator(type("Args", (), {"json": False})())
     op.instruct("upright", "Hold the pendulum upright")
     assert op.ask_yes_no("moved_pos", "Did the cart move towards +x?") is True
     assert op.ask_number("switch_distance", "Distance?") == 0.9
@@ -291,6 +291,12 @@ def test_terminal_prompts_read_one_line_each_and_a_closed_stdin_is_one_line(monk
     monkeypatch.setattr("builtins.input", closed)
     with pytest.raises(UserError, match="stdin closed"):
         op.ask_yes_no("moved_pos", "Did the cart move towards +x?")
+    capsys.readouterr()
+    quiet = TerminalOperator(type("Args", (), {"json": True})())     # --json: prompts on stderr
+    monkeypatch.setattr("builtins.input", lambda prompt="": "n")
+    assert quiet.ask_yes_no("moved_pos", "Did the cart move towards +x?") is False
+    out, err = capsys.readouterr()
+    assert out == "" and "towards +x" in err
 
 
 @pytest.mark.parametrize("command", ["calibrate", "run", "arm", "sim"])

@@ -67,7 +67,9 @@ class TerminalOperator:
     """The person at the terminal: prompts on stdout, answers on stdin (a pipe works: one line each)."""
 
     def __init__(self, args):
-        self.tty = sys.stdout.isatty()
+        # with --json the prompts go to stderr, so stdout carries the one JSON object only
+        self.out = sys.stderr if getattr(args, "json", False) else sys.stdout
+        self.tty = self.out.isatty()
         self.step = 0
         self._last = 0.0
         self._width = 0
@@ -75,18 +77,20 @@ class TerminalOperator:
     def _say(self, key: str, text: str) -> None:
         self._end_progress()
         self.step += 1
-        print(f"\n[{self.step}] {text}", flush=True)
+        print(f"\n[{self.step}] {text}", file=self.out, flush=True)
 
     def _line(self, prompt: str) -> str:
         self._end_progress()
+        self.out.write(prompt)
+        self.out.flush()
         try:
-            return input(prompt)
+            return input()
         except EOFError:
             raise UserError("no answer: stdin closed (give one line per prompt when piping answers)") from None
 
     def _end_progress(self) -> None:
         if self._width:
-            print(flush=True)
+            print(file=self.out, flush=True)
             self._width = 0
 
     def instruct(self, key: str, text: str) -> None:
@@ -101,9 +105,9 @@ class TerminalOperator:
         if not self.tty or now - self._last < 0.1:
             return
         self._last = now
-        sys.stdout.write("\r    " + text.ljust(self._width))
+        self.out.write("\r    " + text.ljust(self._width))
         self._width = len(text)
-        sys.stdout.flush()
+        self.out.flush()
 
     def ask_yes_no(self, key: str, text: str) -> bool:
         self._say(key, text)
@@ -113,7 +117,7 @@ class TerminalOperator:
                 return True
             if a in ("n", "no"):
                 return False
-            print("    answer y or n")
+            print("    answer y or n", file=self.out)
 
     def ask_number(self, key: str, text: str) -> float:
         self._say(key, text)
@@ -125,7 +129,7 @@ class TerminalOperator:
                     return v
             except ValueError:
                 pass
-            print("    a positive number, please (metres)")
+            print("    a positive number, please (metres)", file=self.out)
 
 
 def _client(args) -> Client:
