@@ -330,6 +330,7 @@ def test_no_hold_means_no_hand():
 
 
 # ---- 3g: the plot labels its limit lines and shading, shows FAULT stretches and marks pushes ----------------
+@pytest.mark.slow
 def test_plot_labels_limits_running_fault_and_marks(tmp_path, monkeypatch):
     import matplotlib.figure
     from host.link.plot import plot

@@ -128,6 +128,7 @@ def test_flash_live_new_gains_while_running(capsys, tmp_path, running):
     assert state(running.path) == "RUNNING"
 
 
+@pytest.mark.slow
 def test_flash_live_refuses_a_file_whose_observer_differs(capsys, tmp_path, running):
     other = tmp_path / "other.toml"
     assert run(capsys, "gains", "--force-noise", "5", "--q", "20,1,10,1", "--r", "0.02", "--out", other)[0] == 0
@@ -137,6 +138,7 @@ def test_flash_live_refuses_a_file_whose_observer_differs(capsys, tmp_path, runn
     assert board_values(running.path, *WATCHED) == before
 
 
+@pytest.mark.slow
 def test_params_port_shows_table_and_board_side_by_side(capsys, idle):
     with Client(idle.path, timeout=2) as c:
         c.hello()
