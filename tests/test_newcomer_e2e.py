@@ -38,9 +38,15 @@ def start_sim(link: Path, *extra) -> subprocess.Popen:
     return proc
 
 
+def ctrl_c_works() -> None:
+    """In the child: SIGINT back to its default, so Python turns it into Ctrl-C even when the tests run in a
+    background job (which starts with SIGINT ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def stop(proc: subprocess.Popen) -> None:
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)          # the board's Ctrl-C (SIGINT may be ignored in a background job)
         try:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
@@ -197,7 +203,7 @@ def test_every_readme_command_runs_as_written(tmp_path):
             argv = [PENDULUM, *words[1:]]
             if words[1] in ("monitor", "run") and "--duration" not in words:      # until Ctrl-C
                 p = subprocess.Popen(argv, cwd=work, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True)
+                                     text=True, preexec_fn=ctrl_c_works)
                 time.sleep(2.0)
                 p.send_signal(signal.SIGINT)
                 out, err = p.communicate(timeout=30)
@@ -223,7 +229,8 @@ def test_ctrl_c_during_a_log_keeps_it_marked_incomplete(tmp_path):
     try:
         csv_path = tmp_path / "run.csv"
         log = subprocess.Popen([PENDULUM, "log", "--port", str(link), "--duration", "30", "--out", str(csv_path)],
-                               env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=ctrl_c_works)
         deadline = time.monotonic() + 30
         while not (csv_path.exists() and csv_path.read_text().count("\n") > 120):   # header + some rows
             assert log.poll() is None and time.monotonic() < deadline, log.stderr.read()

@@ -88,9 +88,10 @@ def _wait_for_link(proc, link: Path, log, cmd: list, deadline: float, timeout: f
 
 
 def _stop_sim(proc: subprocess.Popen) -> None:
-    """SIGINT (the board removes its link), then kill if it does not end; never leaves it running."""
+    """SIGTERM (the board removes its link, as on Ctrl-C; SIGINT would be ignored by a board started from a
+    background job), then kill if it does not end; never leaves it running."""
     if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGTERM)
         try:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
