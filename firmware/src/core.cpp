@@ -8,10 +8,30 @@
 #include "dac_spi.h"
 #include "encoder.h"
 #include "gray.h"
+#include "hal.h"
 #include "param_store.h"
 #include "protocol_codes.h"
 
 core_ctx_t core_ctx;
+
+/* The count at the tick instant (core_sample_isr, interrupt context) for the next core_tick. */
+static volatile int32_t sampled_count;
+static volatile uint8_t sampled;
+
+void core_sample_isr(void) {
+    sampled_count = enc_count();
+    sampled = 1;
+}
+
+/* The count the tick works with: the one sampled at the tick instant, else the count now. */
+static int32_t tick_count(void) {
+    const uint8_t saved = hal_irq_save();
+    const uint8_t have = sampled;
+    const int32_t at_tick = sampled_count;
+    sampled = 0;
+    hal_irq_restore(saved);
+    return have ? at_tick : enc_count();
+}
 
 void core_safe_outputs(core_outputs_t *out) {
     out->dac_code = 0;
@@ -30,6 +50,7 @@ void core_init(uint8_t boot_flags) {
     frame_rx_init(&c->rx, proto_on_frame, 0);
     (void)params_table_hash(); /* computed now, at boot, rather than on the first HELLO */
     enc_init(ENC_UNKNOWN, 0);
+    sampled = 0;
     params_defaults(&c->params);
     if (!store_load(&c->params, &c->params_report)) {
         params_defaults(&c->params); /* store_load leaves p alone on failure; be explicit */
@@ -181,7 +202,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     float theta = c->theta_last_valid;
     const uint8_t sensor_ok = gray_angle(&cal, in->gray_port, &c->gray_code, &theta);
     if (sensor_ok) c->theta_last_valid = theta;
-    c->quad_count = enc_count();
+    c->quad_count = tick_count();
     const uint8_t edges_missed = enc_take_illegal();
     if (edges_missed) c->referenced = 0; /* an edge was lost: x is off by an unknown amount */
     if (c->zero_request) { /* the panel's zero button, pressed in the previous tick */

@@ -7,6 +7,7 @@
  *
  *   core_init()            once at boot, after the platform put the drive in a safe state
  *   core_quad_edge(ab)     from the quadrature pin-change interrupt, with the new A/B levels
+ *   core_sample_isr()      from the tick timer's interrupt: the cart count at the tick instant
  *   core_rx(bytes, n)      serial bytes as they arrive (main context, between ticks)
  *   core_tick(in, out)     every 10 ms, from main context when the timer flagged a tick
  *   core_tx_read(buf, n)   bytes to send on the serial line
@@ -94,6 +95,11 @@ void core_init(uint8_t boot_flags);
 void core_safe_outputs(core_outputs_t *out);
 void core_tick(const core_inputs_t *in, core_outputs_t *out);
 void core_quad_edge(uint8_t ab); /* ab = (A << 1) | B, levels after the edge */
+/* From the tick timer's interrupt, at the tick instant: records the quadrature count there, which the
+ * next core_tick uses instead of the count at its own start (the platform snapshots the Gray port and
+ * the switches in the same interrupt and passes them in core_inputs_t). Platforms that never call it
+ * (native tests, the simulated board) get the count at core_tick. */
+void core_sample_isr(void);
 void core_rx(const uint8_t *bytes, uint16_t n);
 uint16_t core_tx_pending(void);
 uint16_t core_tx_read(uint8_t *buf, uint16_t max);

@@ -4,7 +4,8 @@
  *
  *   setup(): safe outputs first, reset cause, Serial, core_init, watchdog, 100 Hz timer,
  *            quadrature interrupts.
- *   loop():  on each timer tick: one Gray port read, one switch port read, core_tick,
+ *   loop():  on each timer tick (whose interrupt sampled the Gray port, the switches and the
+ *            cart count at the tick instant): core_tick,
  *            DAC word over SPI, direction/enable/lamps, watchdog kick. Between ticks: serial
  *            bytes into core_rx (bounded per pass) and core_tx_read into Serial without
  *            blocking, then idle sleep until the next interrupt.
@@ -52,8 +53,9 @@ static void control_tick(uint8_t elapsed) {
 
     PinDebugStep::high();
     const uint32_t t0 = micros();
-    in.gray_port = avr_read_gray();     /* one snapshot of all 8 Gray bits */
-    in.switches = avr_read_switches();  /* one read of all switches, active low -> CORE_IN_* */
+    /* sampled by the Timer1 interrupt at the tick instant: one snapshot of all 8 Gray bits, one
+     * read of all switches (active low -> CORE_IN_*); the cart count likewise (core_sample_isr) */
+    avr_tick_inputs(&in.gray_port, &in.switches);
     in.overrun = elapsed > 1u;
     in.reserved = 0;
     in.last_step_us = last_step_us;

@@ -36,6 +36,7 @@ from host.model import plant as models  # noqa: E402
 from host.link import protocol as proto  # noqa: E402
 
 TARGET_STEP, TARGET_TICK, TARGET_ISR = 16_000, 32_000, 200
+TARGET_JITTER_US = 20.0   # issue 11, 2c: sampling jitter under a command storm
 VECTOR_NAME = {v: k for k, v in pil.VECTOR.items()}
 
 
@@ -107,6 +108,68 @@ def edge_rate_sweep(intervals, burst: int = 2000, repeats: int = 4):
     return best, lines
 
 
+# LIVE parameters a storm re-sends at their current values (10 pairs: the review's 10-pair SET_PARAM)
+STORM_PARAMS = ("k_x", "k_xdot", "k_theta", "k_thetadot", "u_max", "u_deadband", "angle_limit",
+                "cart_soft_limit", "capture_window", "capture_ticks")
+
+
+def sampling_jitter(params: dict, seconds: float = 3.0):
+    """Issue 11, 2c: when the inputs are sampled, relative to the 10 ms tick, while RUNNING under a
+    command storm (a 10-pair SET_PARAM of LIVE parameters back to back at the line rate, and a
+    GET_STATUS every 50 ms). The Timer1 interrupt samples the Gray port, the switches and the count:
+    its entry cycle against the ideal tick (a whole number of 160 000 cycles after the first) is the
+    sampling instant's jitter. The main loop's step start (debug pin rise), where the inputs were
+    read before 2c, shows the delay a frame in progress still adds to the step."""
+    from host.firmware import defs as fd
+    table = fd.params_by_name()
+    live = {k: params.get(k, table[k].default) for k in STORM_PARAMS}
+    with pil.PilRig(theta0=0.03) as rig:
+        rig.run(0.05)
+        info = rig.request(proto.Hello())
+        rig.set_params(params)
+        if info.state == proto.STATE["FAULT"]:
+            rig.command(proto.ClearFault())
+        rig.command(proto.ZeroCart())
+        rig.command(proto.Arm())
+        rig.run(0.4)
+        if not rig.released:
+            return None
+        rig.board.log_isr(pil.VECTOR["TIMER1_COMPA"])
+        rig.board.isr_entries.clear()
+        start = rig.board.cycle
+        frame = proto.SetParam.from_values(dict(list(live.items())[:10]))
+        line_ms = len(proto.encode(frame, 0)) * 10 / 115.2       # bytes at 11.52 bytes per ms
+        state = {"next": 0.0, "status": 0.0}
+
+        def storm(r):
+            t = r.time_s * 1000.0
+            if t >= state["next"]:
+                r.board.send(frame)
+                state["next"] = t + line_ms
+            if t >= state["status"]:
+                r.board.send(proto.GetStatus())
+                state["status"] = t + 50.0
+            r.board.frames.clear()
+
+        rig.run(seconds, every=storm)
+        rig.run(0.1)
+        rig.board.frames.clear()
+        status = rig.request(proto.GetStatus())
+        entries = [c for v, c in rig.board.isr_entries if c >= start]
+        rises = [rise for rise, _, _ in rig.board.steps if rise >= start]
+    tick = pil.TICK_CYCLES
+    e0 = entries[0]
+    phase = [((c - e0 + tick // 2) % tick) - tick // 2 for c in entries]
+    delays = []
+    for rise in rises:
+        before = [c for c in entries if c <= rise]
+        if before:
+            delays.append(rise - before[-1])
+    return {"n": len(entries), "jitter": max(phase) - min(phase), "delay_min": min(delays),
+            "delay_max": max(delays), "state": status.state_name, "overruns": status.overruns,
+            "sent_ms": line_ms}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--no-build", action="store_true", help="use build/avr/firmware.elf as it is")
@@ -169,7 +232,18 @@ def main() -> int:
         print(f"  highest exact rate: one edge per {best} cycles = {16e6 / best / 1000:.1f} k edges/s "
               f"(x4: {16e6 / best / 4 / 900:.1f} rev/s of a 900-pulse encoder; "
               f"{16e6 / best * 5e-5:.2f} m/s at the default 5e-5 m per count)")
-    ok = (obs_pure and max(obs_pure) <= TARGET_STEP and tick_pure and max(tick_pure) <= TARGET_TICK)
+    jit = sampling_jitter(gains.firmware_params(d), seconds=args.seconds)
+    print("sampling instant, RUNNING, command storm (10-pair SET_PARAM back to back, GET_STATUS every 50 ms):")
+    if jit is None:
+        print("  the firmware did not reach RUNNING")
+    else:
+        print(f"  Timer1 ISR entry (Gray port, switches, count sampled there) vs the ideal tick over {jit['n']} ticks: "
+              f"jitter {jit['jitter']} cycles = {jit['jitter'] / 16:.1f} us   target <= {TARGET_JITTER_US:.0f} us")
+        print(f"  step start (debug pin rise, where the inputs were read before) after the tick: "
+              f"{jit['delay_min']} .. {jit['delay_max']} cycles = {jit['delay_min'] / 16:.0f} .. {jit['delay_max'] / 16:.0f} us")
+        print(f"  state after the storm: {jit['state']}, overruns {jit['overruns']}")
+    ok = (obs_pure and max(obs_pure) <= TARGET_STEP and tick_pure and max(tick_pure) <= TARGET_TICK
+          and jit is not None and jit["jitter"] / 16 <= TARGET_JITTER_US)
     return 0 if ok else 1
 
 

@@ -138,7 +138,24 @@ void avr_tick_timer_start(void) {
 }
 static_assert(F_CPU / 64u % CORE_TICK_HZ == 0, "tick period must be a whole number of timer counts");
 
-ISR(TIMER1_COMPA_vect) { avr_tick_count++; }
+static volatile uint8_t tick_gray, tick_switches;
+
+/* The tick instant: everything the step uses is sampled here, so a frame being handled in the main
+ * loop (or a slow previous step) delays the step but not the samples. */
+ISR(TIMER1_COMPA_vect) {
+    tick_gray = avr_read_gray();
+    tick_switches = avr_read_switches();
+    core_sample_isr();
+    avr_tick_count++;
+}
+
+void avr_tick_inputs(uint8_t *gray, uint8_t *switches) {
+    const uint8_t s = SREG;
+    cli();
+    *gray = tick_gray;
+    *switches = tick_switches;
+    SREG = s;
+}
 
 /* ---- quadrature ------------------------------------------------------------------------ */
 

@@ -127,9 +127,13 @@ uint8_t avr_boot_flags(void);
 void avr_watchdog_start(void);
 HAL_AVR_INLINE static void avr_watchdog_kick(void) { __asm__ __volatile__("wdr"); }
 
-/* Timer1 CTC, 16 MHz / 64 / 2500 = 100 Hz; its ISR only increments the tick counter. */
+/* Timer1 CTC, 16 MHz / 64 / 2500 = 100 Hz. Its ISR samples the inputs at the tick instant (one
+ * PINA read for the Gray code, one PINC read for the switches, the quadrature count through
+ * core_sample_isr), then increments the tick counter. */
 void avr_tick_timer_start(void);
 extern volatile uint8_t avr_tick_count;
+/* The Gray port and the switches (CORE_IN_*) as sampled by the latest tick interrupt, read together. */
+void avr_tick_inputs(uint8_t *gray, uint8_t *switches);
 
 /* Tells the core the current A/B levels, then INT4/INT5 on any edge; the ISR calls core_quad_edge((A << 1) | B) from one PINE read. */
 void avr_quad_start(void);

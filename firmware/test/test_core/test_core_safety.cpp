@@ -194,3 +194,29 @@ TEST_F(Replies, NacksCountedWhenSent) {
 }
 
 }  // namespace
+
+/* 2c: the cart count the step uses is the one sampled at the tick instant (core_sample_isr, from the
+ * tick timer's interrupt), not the count when the (possibly delayed) step starts. */
+namespace {
+
+class Sampling : public Core {};
+
+TEST_F(Sampling, TheStepUsesTheCountSampledAtTheTickInstant) {
+    r.move(100);
+    core_sample_isr(); /* the tick instant */
+    r.move(40);        /* edges while a frame delays the step */
+    r.tick();
+    EXPECT_EQ(r.snapshot().quad_count, 100);
+    /* no sample this time (as on the native and simulated boards): the count at the step */
+    r.tick();
+    EXPECT_EQ(r.snapshot().quad_count, 140);
+    /* a sample is used once */
+    core_sample_isr();
+    r.move(-10);
+    r.tick();
+    EXPECT_EQ(r.snapshot().quad_count, 140);
+    r.tick();
+    EXPECT_EQ(r.snapshot().quad_count, 130);
+}
+
+}  // namespace

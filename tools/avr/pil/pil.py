@@ -128,6 +128,7 @@ class RunResult:
     steps: list[tuple[int, int, int]] = field(default_factory=list)   # (rise, fall, isr cycles inside)
     pins: list[tuple[str, int, int]] = field(default_factory=list)    # (name, cycle, level)
     resets: list[int] = field(default_factory=list)
+    isr_entries: list[tuple[int, int]] = field(default_factory=list)  # (vector, cycle) of logged vectors
     halted: str | None = None
 
 
@@ -146,6 +147,7 @@ class PilBoard:
         self.dac_words: list[tuple[int, int]] = []
         self.steps: list[tuple[int, int, int]] = []
         self.pin_log: list[tuple[str, int, int]] = []
+        self.isr_entries: list[tuple[int, int]] = []   # vectors logged with log_isr()
         self.levels: dict[str, int] = {}
         self.cycle = 0
         self.awake = 0
@@ -231,6 +233,8 @@ class PilBoard:
                 self.levels[w[1]] = int(w[3])
             elif kind == "reset":
                 r.resets.append(int(w[1]))
+            elif kind == "ientry":
+                r.isr_entries.append((int(w[1]), int(w[2])))
             elif kind == "halt":
                 r.halted = line.strip()
             elif kind == "done":
@@ -244,12 +248,17 @@ class PilBoard:
         self.dac_words += r.dac
         self.steps += r.steps
         self.pin_log += r.pins
+        self.isr_entries += r.isr_entries
         if r.halted:
             raise RuntimeError(f"firmware halted: {r.halted}")
         return r
 
     def run_ms(self, ms: float) -> RunResult:
         return self.run(int(ms * F_CPU / 1000))
+
+    def log_isr(self, vector: int) -> None:
+        """Record the cycle of every entry of an interrupt vector (in isr_entries)."""
+        self._cmd(f"isrlog {int(vector)}")
 
     def isr_stats(self, reset: bool = False) -> dict[int, tuple[int, int, int, int]]:
         """Per interrupt vector served: (count, total cycles, min, max)."""

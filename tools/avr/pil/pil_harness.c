@@ -30,6 +30,8 @@
  *   stats                      isr <vec> <count> <total> <min> <max>  per vector served, then  end;
  *                              cycles from acceptance (5-cycle response) to RETI inclusive
  *   statsreset                 zero those counters
+ *   isrlog <vec>               report every entry of that interrupt vector:  ientry <vec> <cycle>
+ *                              (the cycle its vector slot is reached, i.e. after the 5-cycle response)
  *   quit
  *
  * Errors: "err <text>". A crash or the firmware stopping prints "halt <cycle> <state>".
@@ -259,6 +261,7 @@ typedef struct {
 } isr_prof_t;
 static isr_prof_t isrs[N_VECTORS];
 static int in_isr = -1;
+static uint8_t isr_log[N_VECTORS];
 static uint64_t isr_acc;
 
 static int vector_at(avr_flashaddr_t pc) {
@@ -304,6 +307,7 @@ static int run_until(uint64_t target) {
             if (v > 0) {
                 in_isr = v;
                 isr_acc = AVR_INT_RESPONSE;
+                if (isr_log[v]) fprintf(out, "ientry %d %llu\n", v, (unsigned long long)avr->cycle);
             }
         }
         if (avr->pc == 0 && pc0 != 0) fprintf(out, "reset %llu\n", (unsigned long long)avr->cycle);
@@ -406,6 +410,10 @@ static void command(char *line) {
                         (unsigned long long)isrs[i].total, (unsigned long long)isrs[i].min,
                         (unsigned long long)isrs[i].max);
         fprintf(out, "end\n");
+    } else if (!strcmp(cmd, "isrlog")) {
+        const int v = a1 ? atoi(a1) : -1;
+        if (v <= 0 || v >= N_VECTORS) goto bad;
+        isr_log[v] = 1;
     } else if (!strcmp(cmd, "statsreset")) {
         memset(isrs, 0, sizeof isrs);
     } else if (!strcmp(cmd, "quit")) {
