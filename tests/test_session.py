@@ -117,6 +117,20 @@ def test_run_refuses_a_board_in_fault_without_arming(capsys):
         assert b.call(lambda core: b.sim.state_name()) == "FAULT"
 
 
+def test_run_refuses_an_unreferenced_cart_with_the_next_step(capsys):
+    from host.sim_plant import SimBoard
+    with InProcBoard(sim=SimBoard()) as b:
+        with Client(b.path, timeout=2) as c:
+            c.connect()
+            c.clear_fault()                                # IDLE, but the cart never zeroed nor homed
+        rc, _, err = run(capsys, "run", "--port", b.path, "--duration", "1")
+        assert rc == 2 and "REFERENCED" in err and ("pendulum zero" in err or "pendulum home" in err)
+        with Client(b.path, timeout=2) as c:
+            c.connect()
+            st = c.status()
+        assert st.state_name == "IDLE" and st.heartbeat_timeout_ms == 0 and st.telemetry_decimation == 0
+
+
 def test_run_heartbeat_out_of_range_is_one_line(capsys):
     rc, _, err = run(capsys, "run", "--port", "loop://", "--heartbeat", "10")
     assert rc == 2 and "--heartbeat" in err and "50" in err
