@@ -232,8 +232,12 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
 
     /* 5. Estimate and output. The observer runs from the first ARMED tick (started from this
      * sample, rates zero), so RUNNING begins from a settled estimate, not from one sample. */
-    float fd[4];
-    est_finite_difference(&c->est, x, theta, fd);
+    float fd[4] = {x, 0.0f, theta, 0.0f};
+    if (c->sup.state == STATE_RUNNING && p->estimator == 1) {
+        est_fd_advance(&c->est, x, theta); /* the rates are not used: about 700 cycles saved */
+    } else {
+        est_finite_difference(&c->est, x, theta, fd);
+    }
     const uint8_t observe = p->estimator == 1 && (c->sup.state == STATE_ARMED || c->sup.state == STATE_RUNNING);
     if (!observe) {
         c->est.observing = 0;

@@ -40,34 +40,49 @@ void est_finite_difference(est_t *e, float x, float theta, float xhat[4]) {
     e->primed = 1;
 }
 
+void est_fd_advance(est_t *e, float x, float theta) {
+    e->prev_x = x;
+    e->prev_theta = theta;
+    e->primed = 1;
+}
+
 /* The observer matrices are consecutive float fields of params_t, row-major (table order). */
 #define OBS_SPAN(first, last) (offsetof(params_t, last) - offsetof(params_t, first) + sizeof(float))
 static_assert(OBS_SPAN(obs_a00, obs_a33) == 16 * sizeof(float), "A is 16 consecutive floats");
 static_assert(OBS_SPAN(obs_b0, obs_b3) == 4 * sizeof(float), "B is 4 consecutive floats");
 static_assert(OBS_SPAN(obs_l00, obs_l41) == 10 * sizeof(float), "L (with the bias row) is 10 consecutive floats");
 
-static void obs_copy(const params_t *p, size_t offset, float *out, size_t n) {
-    memcpy(out, (const uint8_t *)p + offset, n * sizeof(float));
+/* The observer's entries are read in place (no copy to the stack) and a product with an entry that is
+ * exactly zero is skipped: A's x column below the diagonal is 0 for every cart-pendulum model (the
+ * dynamics do not depend on x), and L's last row is 0 when d is not estimated. On the AVR a float
+ * multiply-add is about 250 cycles; the test of the entry's bits about 10. */
+static inline float obs_entry(const params_t *p, size_t offset, uint8_t k) {
+    float v;
+    memcpy(&v, (const uint8_t *)p + offset + k * sizeof(float), sizeof v);
+    return v;
+}
+
+static inline float mac(float acc, float a, float b) {
+    uint32_t bits;
+    memcpy(&bits, &a, sizeof bits);
+    return (bits & 0x7FFFFFFFu) ? acc + a * b : acc;
 }
 
 void est_observer_correct(est_t *e, const params_t *p, float x, float theta, float xhat[4], uint8_t learn_bias) {
+    const size_t l = offsetof(params_t, obs_l00);
     const float innovation_x = x - e->xbar[0];
     const float innovation_theta = theta - e->xbar[2] - e->dbar;
-    float l[10];
-    obs_copy(p, offsetof(params_t, obs_l00), l, 10);
     for (uint8_t i = 0; i < 4; i++) {
-        xhat[i] = e->xbar[i] + l[2 * i] * innovation_x + l[2 * i + 1] * innovation_theta;
+        xhat[i] = mac(mac(e->xbar[i], obs_entry(p, l, 2 * i), innovation_x), obs_entry(p, l, 2 * i + 1), innovation_theta);
     }
-    e->dhat = learn_bias ? e->dbar + l[8] * innovation_x + l[9] * innovation_theta : e->dbar;
+    e->dhat = learn_bias ? mac(mac(e->dbar, p->obs_l40, innovation_x), p->obs_l41, innovation_theta) : e->dbar;
 }
 
 void est_observer_predict(est_t *e, const params_t *p, const float xhat[4], float u_applied) {
-    float a[16], b[4];
-    obs_copy(p, offsetof(params_t, obs_a00), a, 16);
-    obs_copy(p, offsetof(params_t, obs_b0), b, 4);
+    const size_t a = offsetof(params_t, obs_a00), b = offsetof(params_t, obs_b0);
     for (uint8_t i = 0; i < 4; i++) {
-        float sum = b[i] * u_applied;
-        for (uint8_t j = 0; j < 4; j++) sum += a[4 * i + j] * xhat[j];
+        float sum = mac(0.0f, obs_entry(p, b, i), u_applied);
+        for (uint8_t j = 0; j < 4; j++) sum = mac(sum, obs_entry(p, a, (uint8_t)(4 * i + j)), xhat[j]);
         e->xbar[i] = sum;
     }
     e->dbar = e->dhat;
@@ -88,9 +103,12 @@ float ctl_law(est_t *e, const params_t *p, const float xhat[4], uint8_t entered_
         e->catching = 0; /* hand-over: the LQR takes the cart from where it stands */
         e->x_ref = xhat[0];
     }
-    const float xref_dot = -p->return_rate * e->x_ref;
-    const float u = -(p->k_x * (xhat[0] - e->x_ref) + p->k_xdot * (xhat[1] - xref_dot) + p->k_theta * xhat[2] +
-                      p->k_thetadot * xhat[3]);
-    e->x_ref += CORE_TICK_S * xref_dot;
+    float u = -(p->k_x * xhat[0] + p->k_xdot * xhat[1] + p->k_theta * xhat[2] + p->k_thetadot * xhat[3]);
+    if (e->x_ref != 0.0f) {
+        const float xref_dot = -p->return_rate * e->x_ref;
+        u += p->k_x * e->x_ref + p->k_xdot * xref_dot;
+        e->x_ref += CORE_TICK_S * xref_dot;
+        if (fabsf(e->x_ref) < 1.0e-4f) e->x_ref = 0.0f; /* back at the centre (2 counts): done */
+    }
     return u;
 }

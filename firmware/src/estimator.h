@@ -27,6 +27,8 @@ void est_init(est_t *e);
 void est_restart_observer(est_t *e, float x, float theta);
 /* Finite difference of consecutive samples; also advances its history. */
 void est_finite_difference(est_t *e, float x, float theta, float xhat[4]);
+/* Only the history of the finite difference (when the observer's estimate is the one used). */
+void est_fd_advance(est_t *e, float x, float theta);
 /* Observer correction x_hat = x_bar + L (y - C x_bar - [0, d_bar]); with learn_bias also
  * d_hat = d_bar + L_d (same innovation), else d_hat = d_bar (held: e.g. while a hand holds the
  * pendulum, which the model cannot tell from a zero error). */

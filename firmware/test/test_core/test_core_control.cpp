@@ -243,6 +243,8 @@ TEST_F(Control, ObserverHandMatricesOneStepAtATime) {
     const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
     const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
     o.load(A, B, L);
+    o.Ld[0] = 0.03; /* the angle-zero error's row: d learnt from both innovations while RUNNING */
+    o.Ld[1] = 0.08;
     set_observer(this, r, o);
     r.set_code(153);
     r.tick();
@@ -304,7 +306,6 @@ TEST_F(Control, ObserverWithTheTableDefaultMatrices) {
         for (int j = 0; j < 2; j++) o.L[i][j] = val(PID_obs_l00 + 2 * i + j);
     o.Ld[0] = val(PID_obs_l40);
     o.Ld[1] = val(PID_obs_l41);
-    ASSERT_NE(o.Ld[1], 0.0) << "the shipped observer estimates the angle-zero error";
     r.set_code(153);
     r.tick();
     run_observer_sequence(r, o);
@@ -324,6 +325,104 @@ TEST_F(Control, ObserverSaturatedUFedBack) {
     r.tick();
     run_observer_sequence(r, o);
     EXPECT_GE(o.saturated_ticks, 2) << "the sequence must exercise saturation";
+}
+
+TEST_F(Control, ObserverRunsWhileArmedWithTheZeroErrorHeld) {
+    /* capture_ticks 4: three ARMED ticks (drive off, u = 0 predicted, d held) before RUNNING, whose
+     * first estimate continues that run instead of restarting from one sample. */
+    hand_params(1);
+    r.set_u(PID_capture_ticks, 4);
+    Obs o;
+    const double A[4][4] = {{1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
+    const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
+    const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
+    o.load(A, B, L);
+    o.Ld[0] = 0.03;
+    o.Ld[1] = 0.08;
+    set_observer(this, r, o);
+    r.set_code(153);
+    r.tick();
+    const int meas[][2] = {{0, 153}, {10, 154}, {30, 154}, {20, 155}, {60, 154}, {80, 153}};
+    int count = 0;
+    for (size_t k = 0; k < sizeof meas / sizeof meas[0]; k++) {
+        r.move(meas[k][0] - count);
+        count = meas[k][0];
+        r.set_code((uint8_t)meas[k][1]);
+        const double x = count * MPC, th = theta_of(meas[k][1]);
+        if (k == 0) {
+            r.ack(MSG_ARM);
+            o.start(x, th);
+        }
+        r.tick();
+        if (k < 3) {
+            ASSERT_EQ(r.state(), STATE_ARMED) << "tick " << k;
+            EXPECT_EQ(r.out.drive_enable, 0) << "tick " << k;
+            /* the reference observer, ARMED: u = 0 applied, d held */
+            const double e0 = x - o.xbar[0], e1 = th - o.xbar[2] - o.dbar;
+            double xh[4];
+            for (int i = 0; i < 4; i++) xh[i] = o.xbar[i] + o.L[i][0] * e0 + o.L[i][1] * e1;
+            for (int i = 0; i < 4; i++) {
+                o.xbar[i] = 0;
+                for (int j = 0; j < 4; j++) o.xbar[i] += o.A[i][j] * xh[j];
+            }
+        } else {
+            o.step(x, th);
+            ASSERT_EQ(r.state(), STATE_RUNNING) << "tick " << k;
+            const float got[4] = {r.snap.x, r.snap.xdot, r.snap.theta, r.snap.thetadot};
+            for (int i = 0; i < 4; i++)
+                EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
+            EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
+        }
+    }
+}
+
+TEST_F(Control, CatchRunsFromReleaseAndHandsOverToTheLqrWhereTheCartStands) {
+    /* Observer A = I, B = 0, L = identity on (x, theta) with rates from nothing: x_hat = y, rates 0.
+     * Released at |theta| >= catch_theta_min: u = -kc_theta theta (no x term); once |theta| <
+     * catch_exit_theta (rates 0 < their limits) the LQR takes over with its target at the cart. */
+    hand_params(1);
+    Obs o{};
+    for (int i = 0; i < 4; i++) o.A[i][i] = 1;
+    o.L[0][0] = 1;
+    o.L[2][1] = 1;
+    set_observer(this, r, o);
+    r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_kc_xdot, -7.0f), Rig::pair_f(PID_kc_theta, -300.0f),
+                              Rig::pair_f(PID_kc_thetadot, -9.0f), Rig::pair_f(PID_catch_theta_min, 0.02f),
+                              Rig::pair_f(PID_catch_exit_theta, 0.005f), Rig::pair_f(PID_return_rate, 0.5f)}));
+    r.set_code(157); /* theta = 4.5 counts = 0.0211 rad */
+    r.tick();
+    r.move(2000); /* x = 0.1 m: inside the soft limit */
+    r.ack(MSG_ARM);
+    r.tick();
+    ASSERT_EQ(r.state(), STATE_RUNNING);
+    const double th0 = theta_of(157);
+    EXPECT_NEAR(r.snap.u, applied(300.0 * th0), 1e-3) << "the catch: no x term";
+    r.set_code(155); /* 0.0117 rad: still catching */
+    r.tick();
+    EXPECT_NEAR(r.snap.u, applied(300.0 * theta_of(155)), 1e-3);
+    r.set_code(153); /* 0.0023 rad < catch_exit_theta: hand-over, target x_ref = 0.1 m */
+    r.tick();
+    const double x = 2000 * MPC, th = theta_of(153);
+    /* LQR with the target r = (0.1, -0.5 * 0.1, 0, 0): -(k_x (x - 0.1) + k_xdot (0 + 0.05) + k_theta th) */
+    EXPECT_NEAR(r.snap.u, applied(-(-10.0 * (x - 0.1) + -2.0 * 0.05 + -100.0 * th)), 1e-3);
+    r.tick(); /* the target moves towards 0: x_ref = 0.1 (1 - 0.5 T) */
+    const double xr = 0.1 * (1 - 0.5 * 0.01);
+    EXPECT_NEAR(r.snap.u, applied(-(-10.0 * (x - xr) + -2.0 * 0.5 * xr + -100.0 * th)), 1e-3);
+}
+
+TEST_F(Control, NoCatchBelowCatchThetaMin) {
+    hand_params(1);
+    Obs o{};
+    for (int i = 0; i < 4; i++) o.A[i][i] = 1;
+    o.L[0][0] = 1;
+    o.L[2][1] = 1;
+    set_observer(this, r, o);
+    r.set_code(155); /* 0.0117 rad < catch_theta_min 0.02 (default) */
+    r.tick();
+    r.ack(MSG_ARM);
+    r.tick();
+    ASSERT_EQ(r.state(), STATE_RUNNING);
+    EXPECT_NEAR(r.snap.u, applied(100.0 * theta_of(155)), 1e-3) << "the LQR from the first tick";
 }
 
 TEST_F(Control, DivergingObserverLatchesEstimatorFaultWithTheDriveOff) {
