@@ -69,7 +69,8 @@ BRYSON_MAX = {"xdot": 1.0, "theta": 0.35, "thetadot": 1.0}
 DEFAULT_FORCE_NOISE = 1.0   # [N] std of the force disturbance the Kalman filter assumes
 DEFAULT_SPEED_NOISE = 0.03  # [m/s] the same for a VFD: std of a disturbance on the speed command
 DEFAULT_STATE_NOISE = 1e-4  # small white noise on every state (keeps the DARE well posed)
-DEFAULT_BIAS_NOISE = 1e-4   # [rad per tick] random walk of the angle-zero error d the observer estimates
+DEFAULT_BIAS_NOISE = 0.0    # [rad per tick] random walk of the angle-zero error d the observer estimates (0: no d)
+OFFSET_FREE_BIAS_NOISE = 1e-4  # what `--bias-noise` needs for a +-1 count zero error (docs/control.md; costs robustness)
 # The catch (firmware ctl_law): K_c = CATCH_SCALE (0, k_xdot, k_theta, k_thetadot) from RUNNING entry at
 # |theta| >= CATCH["catch_theta_min"] until the pendulum stands over the cart, then the LQR towards a cart target
 # that returns to x = 0 at return_rate.  Tuned on the simulated board for seed002 (docs/control.md, "The catch");
@@ -664,7 +665,8 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
     bias_std : float, optional
         Kalman: random walk [rad per tick] of the angle-zero error d, which the observer then estimates
         as a fifth state (measured theta = theta + d, :func:`augment_bias`), so that a zero off by a
-        count does not move the cart; 0 = no such state (default :data:`DEFAULT_BIAS_NOISE`).
+        count does not move the cart; 0 = no such state (default :data:`DEFAULT_BIAS_NOISE`; offset-free within
+        10 s: :data:`OFFSET_FREE_BIAS_NOISE`).
     catch_scale : float, optional
         The catch gain K_c = catch_scale (0, k_xdot, k_theta, k_thetadot) the firmware runs from release
         until the pendulum stands over the cart (``Design.catch``, :data:`CATCH`); 0 = no catch. Default

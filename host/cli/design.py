@@ -59,7 +59,7 @@ def _add_gains(sub, shared):
                         "a/sqrt(3)); default the model file's sensors.theta_noise_std, else 0")
     p.add_argument("--bias-noise", type=float, default=None, metavar="RAD",
                    help="Kalman: random walk of the angle-zero error per tick [rad], estimated as a fifth "
-                        "state (obs_l40, obs_l41); 0 = no such state (default 1e-4)")
+                        "state (obs_l40, obs_l41), e.g. 1e-4 for a zero off by up to a count; 0 = no such state (default)")
     p.add_argument("--theta0", type=float, default=0.04,
                    help="initial angle [rad] of the saturation-check recovery (default 0.04)")
     p.add_argument("--u-max", type=float, help="actuator limit [N, or m/s for a vfd actuator] (default: the model's)")
