@@ -161,8 +161,6 @@ def cmd_demo(args) -> int:
             print(f"    {rep['written']} parameters in {rep['frames']} frames, all identical on read-back")
             _step("referencing the cart: the simulated board's cart starts at the centre (ZERO_CART)")
             c.zero_cart()
-            _step("referencing the cart: the simulated board's cart starts at the centre (ZERO_CART)")
-            c.zero_cart()
             _step(f"arming: the simulated hand holds the pendulum at {args.theta0} rad until the loop closes")
             c.arm()
             deadline = time.monotonic() + 5

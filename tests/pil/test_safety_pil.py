@@ -98,3 +98,15 @@ def test_arm_refused_until_homed_then_home_references_the_cart(avr_build):
         assert abs(rig.plant.state[0]) < 0.005
         assert abs(last.x - rig.plant.state[0]) < 0.001
         assert isinstance(rig.request(proto.Arm()), proto.Ack)
+
+
+def test_fault_lamp_is_not_on_the_bootloaders_led_pin(board):
+    """2g: the FAULT lamp is on pin 6 (PH3), not pin 13 (PB7), which the bootloader blinks."""
+    assert board.pins.outputs["lamp_fault"] == "H3"
+    board._cmd("watch led13 B7")
+    board.set_gray(pil.gray_from_code(153))
+    board.run_ms(30)
+    board.request(proto.Stop())
+    board.run_ms(30)
+    assert board.levels.get("lamp_fault") == 1
+    assert board.levels.get("led13", 0) == 0

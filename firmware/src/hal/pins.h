@@ -31,11 +31,12 @@
 #define PIN_VFD_DIRECTION 8
 #define PIN_VFD_ENABLE    9
 
-/* Panel lamps through 5 V -> 24 V drivers. */
+/* Panel lamps through 5 V -> 24 V drivers. Not pin 13 (PB7, the board's "L" LED): the stk500v2
+ * bootloader blinks it at every reset, which would flash a lamp on its driver. */
 #define PIN_LAMP_READY   10
 #define PIN_LAMP_ARMED   11
 #define PIN_LAMP_RUNNING 12
-#define PIN_LAMP_FAULT   13
+#define PIN_LAMP_FAULT   6 /* PH3 */
 
 /* High while the control step runs (scope / processor-in-the-loop timing). */
 #define PIN_DEBUG_STEP 7
