@@ -100,6 +100,30 @@ def test_arm_refused_until_homed_then_home_references_the_cart(avr_build):
         assert isinstance(rig.request(proto.Arm()), proto.Ack)
 
 
+MCUSR, UCSR0B = 0x54, 0xC1          # data-space addresses (ATmega2560 datasheet, register summary)
+
+
+def _boot_after(registers: dict) -> "proto.HelloInfo":
+    with pil.PilBoard() as b:
+        for addr, value in registers.items():
+            b._cmd(f"poke {addr:#x} {value:02x}")
+        b.set_gray(pil.gray_from_code(153))
+        b.run_ms(50)
+        return b.request(proto.Hello())
+
+
+def test_a_watchdog_reset_through_the_stock_bootloader_is_reported(avr_build):
+    """2h: the stk500v2 bootloader clears MCUSR; after a watchdog reset it jumps to the application
+    before touching UART0 (UCSR0B still 0), after any other reset it leaves UART0 on (RXEN0|TXEN0).
+    The registers the bootloader leaves are poked before the first instruction of the image."""
+    after_watchdog = _boot_after({MCUSR: 0x00, UCSR0B: 0x00})
+    assert after_watchdog.watchdog_reset and after_watchdog.state == proto.STATE["FAULT"]
+    after_dtr = _boot_after({MCUSR: 0x00, UCSR0B: 0x18})
+    assert not after_dtr.watchdog_reset
+    power_on = _boot_after({})                     # no bootloader: simavr's power-on MCUSR
+    assert not power_on.watchdog_reset
+
+
 def test_fault_lamp_is_not_on_the_bootloaders_led_pin(board):
     """2g: the FAULT lamp is on pin 6 (PH3), not pin 13 (PB7), which the bootloader blinks."""
     assert board.pins.outputs["lamp_fault"] == "H3"

@@ -16,12 +16,18 @@
 
 /* ---- reset cause ----------------------------------------------------------------------
  * The Mega's stk500v2 bootloader reads and clears MCUSR itself, so after a watchdog reset
- * the application normally sees MCUSR = 0. The watchdog runs in interrupt-and-reset mode:
- * its ISR leaves this marker in RAM that the C runtime does not initialise (.noinit), and
- * the next boot reports a watchdog reset when either the marker or MCUSR.WDRF says so. */
+ * the application normally sees MCUSR = 0. Two ways still tell a watchdog reset:
+ *  - the watchdog runs in interrupt-and-reset mode; its ISR leaves this marker in RAM that the
+ *    C runtime does not initialise (.noinit). A hang with interrupts disabled never runs it;
+ *  - the bootloader itself: after a watchdog reset it jumps to the application at once
+ *    (stk500boot.c, "_FIX_ISSUE_181_"), before it configures UART0; after any other reset it
+ *    waits for a programmer with UART0 on (RXEN0 | TXEN0) and leaves it so. So MCUSR = 0 with
+ *    UCSR0B still at its reset value 0 at .init3 is the bootloader's watchdog path, hang with
+ *    interrupts disabled included. (Without a bootloader MCUSR is intact and WDRF says it.) */
 #define WDT_MARKER_MAGIC 0x57D06A11UL
 static uint32_t wdt_marker __attribute__((section(".noinit")));
 static uint8_t reset_cause __attribute__((section(".noinit")));
+static uint8_t uart_at_reset __attribute__((section(".noinit")));
 
 /* Runs in .init3: stack and r1 are set up, .data/.bss are not yet. Earliest point of the
  * program: stop a watchdog left running by a watchdog reset (after one, WDE stays set with
@@ -30,6 +36,7 @@ static uint8_t reset_cause __attribute__((section(".noinit")));
 extern "C" void avr_early_init(void) __attribute__((naked, used, section(".init3")));
 extern "C" void avr_early_init(void) {
     reset_cause = MCUSR;
+    uart_at_reset = UCSR0B;
     MCUSR = 0;
     wdt_disable();
     PinEnable::output_low();
@@ -39,7 +46,8 @@ extern "C" void avr_early_init(void) {
 uint8_t avr_boot_flags(void) {
     uint8_t flags = 0;
     const bool power_on = (reset_cause & (_BV(PORF) | _BV(BORF))) != 0; /* RAM content is random */
-    if ((reset_cause & _BV(WDRF)) || (!power_on && wdt_marker == WDT_MARKER_MAGIC))
+    const bool bootloader_watchdog_path = reset_cause == 0 && uart_at_reset == 0;
+    if ((reset_cause & _BV(WDRF)) || bootloader_watchdog_path || (!power_on && wdt_marker == WDT_MARKER_MAGIC))
         flags |= CORE_BOOT_WATCHDOG_RESET;
     wdt_marker = 0;
     return flags;
@@ -106,11 +114,11 @@ void avr_watchdog_start(void) {
     cli();
     wdt_reset();
     WDTCSR = _BV(WDCE) | _BV(WDE);                       /* timed sequence: 4 cycles */
-    WDTCSR = _BV(WDIE) | _BV(WDE) | _BV(WDP1);           /* 64 ms: interrupt, then reset */
+    WDTCSR = _BV(WDIE) | _BV(WDE) | _BV(WDP0);           /* 32 ms: interrupt, then reset */
     SREG = s;
 }
 
-/* First watchdog time-out: the main loop has not ticked for 64 ms. Switch the drive off,
+/* First watchdog time-out: the main loop has not ticked for 32 ms. Switch the drive off,
  * leave the marker, and wait for the second time-out to reset the chip. */
 ISR(WDT_vect) {
     PinEnable::low();

@@ -122,7 +122,7 @@ void avr_board_safe(void);
 /* CORE_BOOT_* flags from the reset cause saved at .init3 (watchdog reset). */
 uint8_t avr_boot_flags(void);
 
-/* Watchdog in interrupt-and-reset mode, 60 ms + 60 ms: the first time-out runs an ISR that
+/* Watchdog in interrupt-and-reset mode, 32 ms + 32 ms: the first time-out runs an ISR that
  * switches the VFD off and leaves a marker for the next boot, the second one resets. */
 void avr_watchdog_start(void);
 HAL_AVR_INLINE static void avr_watchdog_kick(void) { __asm__ __volatile__("wdr"); }

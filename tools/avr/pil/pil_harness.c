@@ -30,6 +30,8 @@
  *   stats                      isr <vec> <count> <total> <min> <max>  per vector served, then  end;
  *                              cycles from acceptance (5-cycle response) to RETI inclusive
  *   statsreset                 zero those counters
+ *   poke <addr> <hex>          write a data-space byte (e.g. before the first run: the register state a
+ *                              bootloader leaves behind)
  *   isrlog <vec>               report every entry of that interrupt vector:  ientry <vec> <cycle>
  *                              (the cycle its vector slot is reached, i.e. after the 5-cycle response)
  *   quit
@@ -410,6 +412,11 @@ static void command(char *line) {
                         (unsigned long long)isrs[i].total, (unsigned long long)isrs[i].min,
                         (unsigned long long)isrs[i].max);
         fprintf(out, "end\n");
+    } else if (!strcmp(cmd, "poke")) {
+        if (!a1 || !a2) goto bad;
+        const unsigned long addr = strtoul(a1, NULL, 0);
+        if (addr >= 0x2200u) goto bad; /* ATmega2560 data space: registers, I/O, 8 KiB SRAM */
+        avr->data[addr] = (uint8_t)strtoul(a2, NULL, 16);
     } else if (!strcmp(cmd, "isrlog")) {
         const int v = a1 ? atoi(a1) : -1;
         if (v <= 0 || v >= N_VECTORS) goto bad;
