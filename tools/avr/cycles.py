@@ -21,6 +21,7 @@ Targets of issue 5: control step <= 16,000 cycles, whole tick <= 32,000, ISR <= 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import subprocess
 import sys
@@ -129,7 +130,9 @@ def sampling_jitter(params: dict, seconds: float = 3.0):
         rig.set_params(params)
         if info.state == proto.STATE["FAULT"]:
             rig.command(proto.ClearFault())
+        rig.command(proto.SaveParams(), timeout_ms=pil.SAVE_TIMEOUT_MS)   # the deepest call paths, for the stack peak
         rig.command(proto.ZeroCart())
+        rig.command(proto.TelemetryCfg(1))
         rig.command(proto.Arm())
         rig.run(0.4)
         if not rig.released:
@@ -155,6 +158,7 @@ def sampling_jitter(params: dict, seconds: float = 3.0):
         rig.run(0.1)
         rig.board.frames.clear()
         status = rig.request(proto.GetStatus())
+        stack = rig.board.stack_peak()
         entries = [c for v, c in rig.board.isr_entries if c >= start]
         rises = [rise for rise, _, _ in rig.board.steps if rise >= start]
     tick = pil.TICK_CYCLES
@@ -166,7 +170,7 @@ def sampling_jitter(params: dict, seconds: float = 3.0):
         if before:
             delays.append(rise - before[-1])
     return {"n": len(entries), "jitter": max(phase) - min(phase), "delay_min": min(delays),
-            "delay_max": max(delays), "state": status.state_name, "overruns": status.overruns,
+            "delay_max": max(delays), "state": status.state_name, "overruns": status.overruns, "stack": stack,
             "sent_ms": line_ms}
 
 
@@ -242,6 +246,11 @@ def main() -> int:
         print(f"  step start (debug pin rise, where the inputs were read before) after the tick: "
               f"{jit['delay_min']} .. {jit['delay_max']} cycles = {jit['delay_min'] / 16:.0f} .. {jit['delay_max'] / 16:.0f} us")
         print(f"  state after the storm: {jit['state']}, overruns {jit['overruns']}")
+        size = json.loads((HERE.parents[1] / "build" / "avr" / "size.json").read_text())
+        total = size["ram"] + jit["stack"]
+        print(f"RAM: static {size['ram']} B (.data + .bss + .noinit) + stack peak {jit['stack']} B (lowest SP seen: "
+              f"boot, SAVE_PARAMS, telemetry, the storm, RUNNING) = {total} B of the chip's 8192 B "
+              f"({100 * total / 8192:.1f} %; {8192 - total} B left)")
     ok = (obs_pure and max(obs_pure) <= TARGET_STEP and tick_pure and max(tick_pure) <= TARGET_TICK
           and jit is not None and jit["jitter"] / 16 <= TARGET_JITTER_US)
     return 0 if ok else 1

@@ -256,6 +256,12 @@ class PilBoard:
     def run_ms(self, ms: float) -> RunResult:
         return self.run(int(ms * F_CPU / 1000))
 
+    def stack_peak(self) -> int:
+        """Bytes of stack used at most since the harness started (RAMEND - the lowest SP seen)."""
+        self._cmd("sp")
+        w = self.proc.stdout.readline().split()
+        return int(w[2]) - int(w[1])
+
     def log_isr(self, vector: int) -> None:
         """Record the cycle of every entry of an interrupt vector (in isr_entries)."""
         self._cmd(f"isrlog {int(vector)}")

@@ -32,6 +32,7 @@
  *   statsreset                 zero those counters
  *   poke <addr> <hex>          write a data-space byte (e.g. before the first run: the register state a
  *                              bootloader leaves behind)
+ *   sp                         the lowest stack pointer seen since start:  sp <lowest> <RAMEND>
  *   isrlog <vec>               report every entry of that interrupt vector:  ientry <vec> <cycle>
  *                              (the cycle its vector slot is reached, i.e. after the 5-cycle response)
  *   quit
@@ -274,6 +275,9 @@ static int vector_at(avr_flashaddr_t pc) {
 /* ---- run -------------------------------------------------------------------------------- */
 
 static uint64_t awake_total;
+static uint16_t sp_lowest = 0xFFFF;
+#define SPL_ADDR 0x5D
+#define RAMEND_2560 0x21FF
 
 static void no_sleep(avr_t *a, avr_cycle_count_t how_long) {
     (void)a;
@@ -288,6 +292,8 @@ static int run_until(uint64_t target) {
         const int st = avr_run(avr);
         const uint64_t d = avr->cycle - c0;
         if (st0 == cpu_Running) awake_total += d;
+        const uint16_t sp = (uint16_t)(avr->data[SPL_ADDR] | (avr->data[SPL_ADDR + 1] << 8));
+        if (sp < sp_lowest && sp > 0x200u) sp_lowest = sp; /* above the registers: set up by the C runtime */
 
         if (in_isr >= 0) {
             const uint16_t op = (uint16_t)(avr->flash[pc0] | (avr->flash[pc0 + 1] << 8));
@@ -412,6 +418,8 @@ static void command(char *line) {
                         (unsigned long long)isrs[i].total, (unsigned long long)isrs[i].min,
                         (unsigned long long)isrs[i].max);
         fprintf(out, "end\n");
+    } else if (!strcmp(cmd, "sp")) {
+        fprintf(out, "sp %u %u\n", (unsigned)sp_lowest, (unsigned)RAMEND_2560);
     } else if (!strcmp(cmd, "poke")) {
         if (!a1 || !a2) goto bad;
         const unsigned long addr = strtoul(a1, NULL, 0);
