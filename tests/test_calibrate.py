@@ -15,83 +15,10 @@ from host.link import paramfile
 from host.link.calibrate import Calibration, CalibrationError
 from host.link.client import Client
 from host.sim_plant import PlantConfig, SimBoard
-from lockstep_port import LockstepPort
+from host.link.sim_person import LockstepPort, SimPerson
 
 RPC = fd.params_by_name()["theta_rad_per_count"].default
 DEFAULT_ZERO = fd.params_by_name()["theta_zero_code"].default
-
-
-class SimPerson:
-    """The person at the rig, acting on the simulated plant (never reading the board)."""
-
-    def __init__(self, board: SimBoard):
-        self.b = board
-        self.said: list[str] = []
-        self.asked: list[str] = []
-        self.x_start = 0.0
-        self.moved = 0.0
-
-    @property
-    def x(self) -> float:
-        return self.b.plant.state[0]
-
-    def _press(self, bits: int) -> None:
-        self.b.switches = bits
-
-    def _hold(self, theta: float) -> None:
-        self.b.plant.hold_theta = theta
-        self.b.plant.state[2], self.b.plant.state[3] = theta, 0.0
-
-    def instruct(self, key: str, text: str) -> None:
-        self.said.append(key)
-        if key == "upright":
-            self._hold(0.0)
-        elif key == "tilt_pos":
-            self._hold(+0.06)                       # towards +x: theta > 0 in the plant's own convention
-        elif key == "jog_ready":                    # the cart pushed by hand to the middle, at rest
-            self._hold(0.0)
-            self.b.plant.state[0], self.b.plant.state[1] = 0.0, 0.0
-        elif key == "mark":
-            self.mark = self.x
-        elif key == "move":                          # jog -x about 35 cm, stop, read the tape measure
-            self._press(corelib.IN_BTN_JOG_NEG)
-            for _ in range(3000):
-                if self.mark - self.x >= 0.35:
-                    break
-                self.b.tick()
-            self._press(0)
-            self.b.plant.state[1] = 0.0                 # and stops it by hand to measure
-            self.moved = self.mark - self.x
-
-    def show(self, key: str, text: str) -> None:
-        self.said.append(key)
-        if key == "jog_pos":
-            self.x_start = self.x
-            self._press(corelib.IN_BTN_JOG_POS)
-        elif key == "release":
-            self._press(0)
-        elif key == "to_neg":
-            self._press(corelib.IN_BTN_JOG_NEG)
-        elif key == "to_pos":
-            self._press(corelib.IN_BTN_JOG_POS)
-        elif key == "centre":                        # release and push the cart by hand to the rail's middle
-            self._press(0)
-            self.b.plant.state[0], self.b.plant.state[1] = 0.0, 0.0
-
-    def progress(self, key: str, text: str) -> None:
-        pass
-
-    def ask_yes_no(self, key: str, text: str) -> bool:
-        self.asked.append(key)
-        assert key == "moved_pos"
-        return self.x > self.x_start
-
-    def ask_number(self, key: str, text: str) -> float:
-        self.asked.append(key)
-        if key == "switch_distance":
-            return 2 * self.b.plant_cfg.limit_switch_at
-        assert key == "measured"
-        return round(self.moved, 3)                  # a tape measure: to the millimetre
 
 
 def rig(**miswiring) -> SimBoard:
@@ -306,3 +233,19 @@ def test_help_has_examples(command, capsys):
         bench.main([command, "--help"])
     out = capsys.readouterr().out
     assert "example" in out and "pendulum " + command in out
+
+
+def test_cli_simulate_finds_the_miswiring_and_the_loop_holds(tmp_path, capsys):
+    """`pendulum calibrate --simulate`: the no-rig demonstration, a miswired simulated rig and person."""
+    import json
+    from host import bench
+    out = tmp_path / "sim-cal.toml"
+    rc = bench.main(["calibrate", "--simulate", "--invert-direction", "--invert-cart", "--zero-code-offset", "-3.5",
+                     "--out", str(out), "--json"])
+    o, e = capsys.readouterr()
+    assert rc == 0, e
+    d = json.loads(o)
+    assert d["values"]["dir_invert"] == 1 and d["values"]["x_invert"] == 1
+    assert abs(d["values"]["theta_zero_code"] - (DEFAULT_ZERO - 3.5)) < 0.25
+    assert d["simulated"]["loop"].startswith("the loop held")
+    assert "simulated person" in e and paramfile.read(out)["dir_invert"] == 1

@@ -36,6 +36,7 @@ examples:
   pendulum calibrate --port /dev/ttyACM0 --switch-distance 0.90 --out rig-cal.toml --save
   pendulum calibrate --port /dev/ttyACM0 --measure-distance --out rig-cal.toml
   printf '\\n\\ny\\n' | pendulum calibrate ...      # answers from stdin (one line per prompt)
+  pendulum calibrate --simulate --invert-direction --zero-code-offset 6 --out sim-cal.toml   # no rig
 limits: the zero is as good as the person's "upright" (use a spirit level); the switch trip points are
 taken at 100 Hz while jogging (half a tick of travel each); theta_rad_per_count (the encoder's
 resolution) and the gains are not calibrated here. docs/commissioning.md has the whole path."""
@@ -60,6 +61,17 @@ def register(sub, shared) -> None:
     p.add_argument("--step-timeout", type=float, default=60.0, metavar="S",
                    help="give up a watched step after S seconds of board time (default 60)")
     p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for each reply (default 1)")
+    s = p.add_argument_group("no rig at hand: --simulate runs the procedure on a simulated rig (the firmware's own "
+                             "core, lockstep) with a simulated person who does what each prompt asks; the "
+                             "miswiring options build that rig as pendulum sim does, and afterwards the loop is "
+                             "armed for 5 s to show it holds")
+    s.add_argument("--simulate", action="store_true", help="a simulated rig and person instead of --port")
+    s.add_argument("--zero-code-offset", type=float, default=0.0, metavar="COUNTS",
+                   help="(--simulate) the angle encoder mounted COUNTS codes round")
+    s.add_argument("--invert-angle", action="store_true", help="(--simulate) the angle encoder counts the other way")
+    s.add_argument("--invert-cart", action="store_true", help="(--simulate) the cart encoder counts the other way")
+    s.add_argument("--invert-direction", action="store_true", help="(--simulate) the direction output reversed")
+    s.add_argument("--m-per-count", type=float, metavar="M", help="(--simulate) the rig's cart travel per count [m]")
     p.set_defaults(handler=cmd_calibrate)
 
 
@@ -132,6 +144,75 @@ class TerminalOperator:
             print("    a positive number, please (metres)", file=self.out)
 
 
+class _Narrated:
+    """--simulate: the prompts as a person would read them, and what the simulated person does."""
+
+    def __init__(self, person, terminal: "TerminalOperator"):
+        self.person, self.t = person, terminal
+        person.narrate = lambda text: print(f"    (simulated person {text})", file=terminal.out, flush=True)
+
+    def instruct(self, key, text):
+        self.t.show(key, text)
+        self.person.instruct(key, text)
+
+    def show(self, key, text):
+        self.t.show(key, text)
+        self.person.show(key, text)
+
+    def progress(self, key, text):
+        pass
+
+    def ask_yes_no(self, key, text):
+        self.t.show(key, text)
+        return self.person.ask_yes_no(key, text)
+
+    def ask_number(self, key, text):
+        self.t.show(key, text)
+        return self.person.ask_number(key, text)
+
+
+def _simulated(args):
+    """A simulated rig (miswired as asked), its client and the simulated person; the first boot acknowledged."""
+    from host.link.sim_person import LockstepPort, SimPerson
+    from host.sim_plant import PlantConfig, SimBoard
+    cfg = PlantConfig.from_model("seed002", angle_noise=params_default("theta_rad_per_count"), seed=1)
+    try:
+        cfg.miswire(zero_code_offset=args.zero_code_offset, theta_invert=args.invert_angle, x_invert=args.invert_cart,
+                    dir_invert=args.invert_direction, x_m_per_count=args.m_per_count)
+    except ValueError as e:
+        raise UserError(str(e)) from None
+    board = SimBoard(cfg, theta0=0.0, hold=True)
+    board.tick()
+    c = Client(port=LockstepPort(board), timeout=args.timeout)
+    c.connect()
+    if c.status().state_name == "FAULT":
+        c.clear_fault()                           # a blank EEPROM's PARAMS_INVALID, as a person acknowledges it
+    return board, c, SimPerson(board)
+
+
+def params_default(name: str) -> float:
+    from host.firmware.defs import params_by_name
+    return params_by_name()[name].default
+
+
+def _loop_holds(board, c, seconds: float = 5.0) -> str:
+    """--simulate: arm with the pendulum held at 0.02 rad and watch; one line on how it went."""
+    board.plant.hold_theta = board.plant.state[2] = 0.02
+    c.arm()
+    c.telemetry(1)
+    running, last = 0, None
+    for t in c.telemetry_frames(count=int(seconds * 100) + 100, idle_timeout=5):
+        last = t
+        if t.state_name == "FAULT":
+            break
+        running += t.state_name == "RUNNING"
+    c.telemetry(0)
+    if last is not None and last.state_name == "RUNNING":
+        c.disarm()
+        return f"the loop held: {running / 100:.1f} s RUNNING, |x| {abs(board.plant.state[0]):.3f} m at the end"
+    return f"the loop did NOT hold: FAULT {last.fault_name if last else '?'} after {running / 100:.1f} s RUNNING"
+
+
 def _client(args) -> Client:
     c = Client(args.port, baud=args.baud, timeout=args.timeout)
     try:
@@ -149,7 +230,13 @@ def cmd_calibrate(args) -> int:
     if args.soft_margin < 0 or args.centre_tolerance <= 0 or args.step_timeout <= 0:
         raise UserError("--soft-margin must be >= 0, --centre-tolerance and --step-timeout positive")
     op = TerminalOperator(args)
-    with _client(args) as c:
+    board = None
+    if args.simulate:
+        board, c, person = _simulated(args)
+        op = _Narrated(person, op)
+    else:
+        c = _client(args)
+    with c:
         res = cal.Calibration(c, op, switch_distance=args.switch_distance, measure_distance=args.measure_distance,
                               soft_margin=args.soft_margin, centre_tolerance=args.centre_tolerance / 1000.0,
                               step_timeout=args.step_timeout).run()
@@ -161,9 +248,12 @@ def cmd_calibrate(args) -> int:
                 raise BoardRefused(f"the calibration is in {args.out} and on the board (RAM), but the board refused "
                                    f"to save it: {e}; release the jog buttons and run pendulum flash {args.out} "
                                    "--save") from None
+        held = _loop_holds(board, c) if board is not None else None
     changed = res.changed()
     d = {"out": args.out, "saved": bool(args.save), "values": res.values, "before": res.before,
          "changed": {n: list(v) for n, v in changed.items()}, "measurements": res.measurements, "notes": res.notes}
+    if held is not None:
+        d["simulated"] = {"loop": held}
     if args.json:
         print(json.dumps(d))
         return 0
@@ -178,4 +268,6 @@ def cmd_calibrate(args) -> int:
         print(f"  note: {note}")
     print(f"wrote {args.out}; on the board (RAM) and the cart zeroed in the middle; "
           + ("saved to EEPROM" if args.save else "not saved: add --save, or pendulum flash " + args.out + " --save"))
+    if held is not None:
+        print(f"simulated rig: {held}")
     return 0
