@@ -47,7 +47,8 @@ def test_protocol_tables_hand_read():
     assert msgs["STATUS"].id == 0x86
     assert fd.codes("ERR")["OUT_OF_RANGE"] == 4
     assert fd.codes("ERR")["PARAMS_INVALID"] == 11
-    assert fd.codes("STATE") == {"IDLE": 0, "ARMED": 1, "RUNNING": 2, "FAULT": 3, "HOMING": 4}
+    assert fd.codes("STATE") == {"IDLE": 0, "ARMED": 1, "RUNNING": 2, "FAULT": 3, "HOMING": 4, "EXCITE": 5, "FALL": 6}
+    assert msgs["EXCITE"].id == 0x0F and msgs["EXCITE"].direction == "H2B"
     assert msgs["HOME"].id == 0x0E and msgs["HOME"].direction == "H2B"
     assert fd.codes("ERR")["NOT_REFERENCED"] == 12 and fd.codes("FAULT")["HOMING"] == 12
     assert fd.codes("FAULT")["WATCHDOG_RESET"] == 9 and fd.codes("FAULT")["NONE"] == 0

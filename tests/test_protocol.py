@@ -188,7 +188,7 @@ def test_core_hello_matches_this_tree(core):
 def test_core_answers_every_command(core, cls):
     core.init()
     args = {P.GetParam: (1,), P.SetParam: (((1, P.value_to_raw(2, -1.0)),),), P.Heartbeat: (0,),
-            P.TelemetryCfg: (0,)}.get(cls, ())
+            P.TelemetryCfg: (0,), P.Excite: (3, 0.0, 1.0, 0.0, 0.0)}.get(cls, ())
     reply = one(core, cls(*args), 77)
     expected = {P.Hello: P.HelloInfo, P.GetParam: P.ParamValue, P.GetStatus: P.Status}.get(cls, (P.Ack, P.Nack))
     assert isinstance(reply, expected)

@@ -178,11 +178,30 @@ static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const
     out->drive_enable = 1;
 }
 
+/* EXCITE: this tick's signal through the same output path as RUNNING (u_max, dead band, direction);
+ * FALL: drive off, ended by the measured angle passing angle_limit. Either ends at its duration. */
+static void excite_step(core_ctx_t *c, float theta, const dac_cfg_t *dac, core_outputs_t *out) {
+    if (excite_done(&c->excite) || (c->sup.state == STATE_FALL && fabsf(theta) > c->params.angle_limit)) {
+        sup_excite_done(&c->sup);
+        return;
+    }
+    const float u = excite_next(&c->excite, CORE_TICK_S);
+    if (c->sup.state != STATE_EXCITE) return;
+    const dac_cmd_t cmd = dac_from_u(dac, u);
+    c->u = cmd.u_sat;
+    out->dac_code = cmd.code;
+    out->direction = cmd.direction;
+    out->drive_enable = 1;
+    if (cmd.saturated) c->flags |= TLM_FLAG_U_SATURATED;
+}
+
 static uint8_t lamps_for(const core_ctx_t *c) {
     switch (c->sup.state) {
     case STATE_IDLE: return ((c->flags & TLM_FLAG_SENSOR_OK) && c->referenced) ? CORE_LAMP_READY : 0;
     case STATE_ARMED: return CORE_LAMP_ARMED;
     case STATE_HOMING: return CORE_LAMP_ARMED; /* moving by itself, not yet balancing */
+    case STATE_EXCITE: return CORE_LAMP_ARMED;
+    case STATE_FALL: return CORE_LAMP_ARMED;
     case STATE_RUNNING: return CORE_LAMP_RUNNING;
     default: return CORE_LAMP_FAULT;
     }
@@ -282,6 +301,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
         est_observer_predict(&c->est, p, xo, 0.0f);
     }
     if (c->sup.state == STATE_HOMING) homing_step(c, si, fd[1], &dac, out);
+    if (c->sup.state == STATE_EXCITE || c->sup.state == STATE_FALL) excite_step(c, theta, &dac, out);
     if (c->sup.state != STATE_RUNNING) {
         memcpy(c->xhat, fd, sizeof fd);
         int8_t side;

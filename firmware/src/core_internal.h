@@ -6,6 +6,7 @@
 
 #include "core.h"
 #include "estimator.h"
+#include "excite.h"
 #include "frame.h"
 #include "param_store.h"
 #include "params.h"
@@ -49,6 +50,7 @@ typedef struct {
     uint8_t referenced; /* x referenced since boot: ZERO_CART / zero button, or HOME past the switch */
     uint8_t home_phase; /* HOME_* while HOMING */
     uint16_t home_ticks, home_still;
+    excite_t excite; /* the identification experiment while EXCITE or FALL */
 
     uint16_t heartbeat_ticks; /* 0 = not required */
     uint32_t last_frame_tick;

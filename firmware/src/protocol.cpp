@@ -46,7 +46,8 @@ static void reply(uint8_t seq, uint8_t cmd, uint8_t error) {
 
 static uint8_t busy(void) {
     const uint8_t state = core_ctx.sup.state;
-    return state == STATE_ARMED || state == STATE_RUNNING || state == STATE_HOMING;
+    return state == STATE_ARMED || state == STATE_RUNNING || state == STATE_HOMING || state == STATE_EXCITE ||
+           state == STATE_FALL;
 }
 
 /* SAVE_PARAMS blocks the main loop for the EEPROM writes (~3.4 ms per changed byte on the chip,
@@ -263,6 +264,20 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
             reply(seq, type, err);
         }
         break;
+    case MSG_EXCITE: {
+        /* the payload first (BAD_LENGTH, OUT_OF_RANGE / NOT_A_NUMBER with the field), then the supervisor */
+        excite_t e;
+        uint8_t field;
+        uint8_t err = excite_parse(payload, len, c->params.u_max, CORE_TICK_S, &e, &field);
+        if (err != ERR_OK) {
+            send_nack(seq, type, err, field);
+            break;
+        }
+        err = sup_excite(&c->sup, &c->last_inputs, &c->params, e.signal == EXCITE_FALL);
+        if (err == ERR_OK) c->excite = e;
+        reply(seq, type, err);
+        break;
+    }
     case MSG_GET_STATUS:
         if (expect_length(seq, type, len, 0)) send_status(seq);
         break;

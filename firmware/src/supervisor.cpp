@@ -46,6 +46,22 @@ uint8_t sup_home(sup_t *s, const sup_inputs_t *in, const params_t *p) {
     return ERR_OK;
 }
 
+uint8_t sup_excite(sup_t *s, const sup_inputs_t *in, const params_t *p, uint8_t fall) {
+    if (s->state != STATE_IDLE) return ERR_WRONG_STATE;
+    if (!in->referenced) return ERR_NOT_REFERENCED; /* the soft limits mean nothing yet */
+    if (!in->sensor_ok) return ERR_SENSOR_INVALID;
+    if (in->limit_neg || in->limit_pos || in->stop_held || cart_outside(in, p)) return ERR_UNSAFE;
+    uint8_t bad_id;
+    if (params_check_set(p, &bad_id) != ERR_OK) return ERR_PARAMS_INVALID;
+    s->state = fall ? STATE_FALL : STATE_EXCITE;
+    s->capture_count = 0;
+    return ERR_OK;
+}
+
+void sup_excite_done(sup_t *s) {
+    if (s->state == STATE_EXCITE || s->state == STATE_FALL) s->state = STATE_IDLE;
+}
+
 void sup_home_done(sup_t *s) {
     if (s->state == STATE_HOMING) s->state = STATE_IDLE;
 }
@@ -84,7 +100,8 @@ static uint8_t first_motion_fault(const sup_t *s, const sup_inputs_t *in, const 
 
 uint8_t sup_step(sup_t *s, const sup_inputs_t *in, const params_t *p) {
     if (in->stop_held) sup_latch(s, FAULT_STOP_REQUESTED);
-    if (s->state == STATE_ARMED || s->state == STATE_RUNNING || s->state == STATE_HOMING) {
+    if (s->state == STATE_ARMED || s->state == STATE_RUNNING || s->state == STATE_HOMING || s->state == STATE_EXCITE ||
+        s->state == STATE_FALL) {
         sup_latch(s, first_motion_fault(s, in, p));
     }
     if (s->state == STATE_ARMED) {

@@ -243,7 +243,9 @@ def cmd_validate(args) -> int:
         return 0
     print(f"{Path(args.log).name}: {e.duration:.1f} s of closed loop, model {model.name} ({model.actuator_kind}), "
           f"{args.horizon:g}-s predictions from the firmware's estimate")
-    print(f"  theta: fit {v.theta.fit_percent:.1f} %, RMS error {v.theta.rms:.3g} rad")
+    q = e.theta_count
+    print(f"  theta: fit {v.theta.fit_percent:.1f} %, RMS error {v.theta.rms:.3g} rad (the angle's quantisation "
+          f"alone is {q / 12 ** 0.5:.3g} rad RMS)")
     print(f"  x:     fit {v.x.fit_percent:.1f} %, RMS error {v.x.rms:.3g} m")
     if png:
         print(f"plot: {png}")

@@ -170,16 +170,16 @@ def _experiment(path, kind, meta, params, cols, a, b) -> Experiment:
                                 f"to fit (need >= {MIN_FALL_S:g} s and {MIN_FALL_RISE:g} rad): release the "
                                 "pendulum closer to upright, or raise angle_limit")
     else:
-        travel = float(np.ptp(e.x))
-        if e.duration < MIN_EXCITE_S or travel < MIN_EXCITE_TRAVEL:
-            raise IdentifyError(f"{path}: the excitation lasts {e.duration:.2f} s and moves the cart "
-                                f"{travel * 1000:.1f} mm: too short to fit (need >= {MIN_EXCITE_S:g} s and "
-                                f"{MIN_EXCITE_TRAVEL * 1000:g} mm): a longer duration or a larger amplitude")
         full = np.abs(cols["dac_code"][a:b]) >= DAC_FULL
         if np.mean(full) > 0.02:
             raise IdentifyError(f"{path}: the drive was at full scale (DAC code {DAC_FULL}) in "
                                 f"{100 * np.mean(full):.0f} % of the excitation (saturated): the amplitude must "
                                 "stay below u_full_scale")
+        travel = float(np.ptp(e.x))
+        if e.duration < MIN_EXCITE_S or travel < MIN_EXCITE_TRAVEL:
+            raise IdentifyError(f"{path}: the excitation lasts {e.duration:.2f} s and moves the cart "
+                                f"{travel * 1000:.1f} mm: too short to fit (need >= {MIN_EXCITE_S:g} s and "
+                                f"{MIN_EXCITE_TRAVEL * 1000:g} mm): a longer duration or a larger amplitude")
         if kind == "excite" and np.any(np.abs(e.x) >= float(params.get("cart_soft_limit", np.inf)) - 1e-9):
             raise IdentifyError(f"{path}: the cart reached cart_soft_limit during the excitation (clipped)")
     return e

@@ -36,7 +36,7 @@ FAULT: dict[str, int] = fd.codes("FAULT")
 FAULT_NAME: dict[int, str] = {v: k for k, v in FAULT.items()}
 ERR_DESCRIPTION: dict[int, str] = {c.code: c.description for c in fd.load_protocol()[1]["ERR"]}
 
-PROTOCOL_VERSION = 2          # the version of docs/protocol.md this module implements
+PROTOCOL_VERSION = 3          # the version of docs/protocol.md this module implements
 MAX_PAYLOAD = 64
 HEADER = 2
 CRC_LEN = 2
@@ -370,6 +370,17 @@ class Heartbeat(Message):
 @dataclass(frozen=True)
 class TelemetryCfg(Message):
     decimation: int
+
+
+@_msg("EXCITE", "<Bffff")
+@dataclass(frozen=True)
+class Excite(Message):
+    """An identification experiment: signal 0 step, 1 chirp, 2 prbs, 3 fall (host.link.experiment.SIGNALS)."""
+    signal: int
+    amplitude: float
+    duration_s: float
+    f_start: float
+    f_end: float
 
 
 # board to host

@@ -126,7 +126,7 @@ TEST_F(Core, HelloInfo) {
     rframe h = r.cmd(MSG_HELLO);
     ASSERT_EQ(h.type, MSG_HELLO_INFO);
     ASSERT_EQ(h.payload.size(), 13u);
-    EXPECT_EQ(h.payload[0], 2);  /* protocol version */
+    EXPECT_EQ(h.payload[0], 3);  /* protocol version (3: EXCITE, the EXCITE and FALL states) */
     EXPECT_EQ(h.payload[1], 0);  /* fw 0.2.0 */
     EXPECT_EQ(h.payload[2], 2);
     EXPECT_EQ(h.payload[3], 0);
