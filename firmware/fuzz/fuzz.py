@@ -240,6 +240,13 @@ def seeds() -> dict[str, bytes]:
             bytes([OP_QUAD, 1, 40]) + _tick(UPRIGHT, IN_LIMIT_NEG, repeat=3) + bytes([OP_QUAD, 0, 20]) + \
             _tick(UPRIGHT, repeat=3) + bytes([OP_QUAD, 0x80, 139]) + _tick(UPRIGHT, repeat=40) + \
             _frame_op("ARM") + _tick(UPRIGHT, repeat=25) + TX_ALL
+    if "EXCITE" in [n for _, n in _h2b()]:
+        # a 2 N step for 0.5 s, a chirp, a PRBS, a fall (signals 0..3), each on a referenced cart
+        for sig, name in enumerate(("step", "chirp", "prbs", "fall")):
+            amp = 0.0 if sig == 3 else 2.0
+            payload = bytes([sig]) + struct.pack("<ffff", amp, 0.5, 0.5, 2.0)
+            out[f"scenario-excite-{name}"] = bytes([1]) + _tick(UPRIGHT) + _frame_op("ZERO_CART") + \
+                _tick(UPRIGHT) + _frame_op("EXCITE", payload) + _tick(UPRIGHT, repeat=60) + TX_ALL
     out["scenario-rx-garbage"] = bytes([1, OP_RX, 89]) + bytes(range(1, 90)) + bytes([OP_RX, 5, 0, 0, 1, 0, 0]) + \
         bytes([OP_FRAME, 0xF8, 0x7F, 1, 3, 0, 1, 2, 0]) + bytes([OP_FRAME, 0, 1, 3, 2, 0x55]) + TX_ALL
     return out

@@ -228,6 +228,7 @@ static int documented_length(const char *name) {
 struct Field {
     char name[32];
     uint8_t size;
+    bool is_float;
 };
 struct PayloadSpec {
     enum { UNKNOWN, FIXED, REPEAT, AT_LEAST } kind = UNKNOWN;
@@ -256,6 +257,7 @@ static bool parse_fields(const char *s, PayloadSpec *ps) {
         if (sz < 0 || ps->nfields >= 8) return false;
         snprintf(ps->fields[ps->nfields].name, sizeof ps->fields[0].name, "%s", name);
         ps->fields[ps->nfields].size = (uint8_t)sz;
+        ps->fields[ps->nfields].is_float = strcmp(type, "f32") == 0;
         ps->nfields++;
         ps->size += sz;
     }
@@ -1483,6 +1485,18 @@ static size_t build_payload(Reader &r, const PayloadSpec &ps, uint8_t *out) {
                 out[len++] = choose_param_id(r, &index);
             } else if (!strcmp(fd.name, "value") && fd.size == 4) {
                 const uint32_t v = choose_value(r, index);
+                for (int b = 0; b < 4; b++) out[len++] = (uint8_t)(v >> (8 * b));
+            } else if (fd.is_float) {
+                /* a float field of a command (EXCITE's amplitude, duration, frequencies): mostly small
+                 * numbers, so the command's own checks pass often enough to run it */
+                const uint8_t mode = r.u8();
+                uint32_t v;
+                switch (mode % 4) {
+                case 0: v = r.u32(); break;
+                case 1: v = float_bits((float)(int8_t)r.u8() / 4.0f); break;
+                case 2: v = float_bits((float)r.u8() / 16.0f); break;
+                default: v = float_bits((float)(mode >> 2)); break;
+                }
                 for (int b = 0; b < 4; b++) out[len++] = (uint8_t)(v >> (8 * b));
             } else {
                 for (int b = 0; b < fd.size; b++) out[len++] = r.u8();
