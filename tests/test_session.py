@@ -144,6 +144,21 @@ def test_arm_with_heartbeat_faults_when_nobody_feeds_it(capsys, simboard):
     assert not st.flags & 0b10                           # drive_enabled off
 
 
+@pytest.mark.slow
+def test_arm_heartbeat_then_log_keeps_it_fed_and_the_board_faults_after(capsys, simboard, tmp_path):
+    """The documented pair: `arm --heartbeat MS` then `pendulum log` -- the log keeps the heartbeat fed while
+    it runs (the loop stays RUNNING), and once it ends the board latches FAULT HEARTBEAT."""
+    rc, _, err = run(capsys, "arm", "--port", simboard.path, "--heartbeat", "1000")
+    assert rc == 0, err
+    rc, _, err = run(capsys, "log", "--port", simboard.path, "--duration", "3", "--out", str(tmp_path / "r.csv"))
+    assert rc in (0, 1), err
+    from host.link import logfile as lf
+    _, _, cols = lf.read(tmp_path / "r.csv")
+    assert set(cols["state_name"][-50:]) == {"RUNNING"}     # still balancing at the log's end: fed throughout
+    st = wait_state(simboard.path, "FAULT", poll_s=1.5)
+    assert st.fault_name == "HEARTBEAT" and not st.flags & 0b10
+
+
 def test_plain_arm_leaves_the_heartbeat_alone(capsys, simboard):
     rc, _, err = run(capsys, "arm", "--port", simboard.path)
     assert rc == 0, err
