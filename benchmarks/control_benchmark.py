@@ -50,8 +50,10 @@ import time
 import numpy as np
 
 from host.firmware import defs as fd
-from host.gains import design, firmware_params
+from host.gains import OFFSET_FREE_BIAS_NOISE, design, firmware_params
 from host.model.catalog import load_model
+from host.model.plant import model_from_dict
+from host.sim_plant import PlantConfig
 
 from . import bounds, rig
 
@@ -75,7 +77,14 @@ ROBUST_FACTORS = ("M", "m", "I", "b", "gain")
 CONTROLLER_PARAMS = (["k_x", "k_xdot", "k_theta", "k_thetadot", "estimator"]
                      + [f"obs_a{i}{j}" for i in range(4) for j in range(4)]
                      + [f"obs_b{i}" for i in range(4)]
-                     + [f"obs_l{i}{j}" for i in range(4) for j in range(2)])
+                     + [f"obs_l{i}{j}" for i in range(5) for j in range(2)]
+                     + ["kc_xdot", "kc_theta", "kc_thetadot", "catch_theta_min", "catch_exit_theta",
+                        "catch_exit_thetadot", "catch_exit_xdot", "catch_max_ticks", "return_rate"])
+# Issue 13's extra figures.
+ZERO_ERROR_COUNTS = (1.0, -1.0)   # theta_zero_code off by one count either way (the plant's zero stays)
+LONG_NOISE_S, LONG_NOISE_SEEDS = 300.0, 20
+NOISE_STD = NOISE / math.sqrt(3.0)   # the paper's +-0.06 rad uniform noise as a standard deviation
+VFD = {"kind": "vfd", "full_scale": 0.8, "tau": 0.1}   # the VFD rig of issue 13 (speed mode, 0.8 m/s at 4095)
 
 # Proposed replacements for the default, by name: keyword arguments of host.gains.design().
 CANDIDATES: dict[str, dict] = {
@@ -95,9 +104,16 @@ def shipped_default() -> dict:
 
 
 def controllers(model, candidate: str | None = None) -> dict[str, dict]:
-    paper = design(model, method="place", poles=PAPER_POLES, observer="none", simulate=False)
-    lqr_fd = design(model, method="dlqr", observer="none", simulate=False)
-    out = {"paper": firmware_params(paper), "lqr-fd": firmware_params(lqr_fd), "default": shipped_default()}
+    """The benched controllers: ``paper`` and ``lqr-fd`` (finite differences, no catch), ``before`` (the
+    default before issue 13: no catch), ``default`` (the shipped parameters), ``offset-free`` (the default
+    with the angle-zero error state) and ``noise-aware`` (the Kalman filter told of the paper's noise)."""
+    paper = design(model, method="place", poles=PAPER_POLES, observer="none", simulate=False, catch_scale=0.0)
+    lqr_fd = design(model, method="dlqr", observer="none", simulate=False, catch_scale=0.0)
+    out = {"paper": firmware_params(paper), "lqr-fd": firmware_params(lqr_fd),
+           "before": firmware_params(design(model, simulate=False, catch_scale=0.0)),
+           "default": shipped_default(),
+           "offset-free": firmware_params(design(model, simulate=False, bias_std=OFFSET_FREE_BIAS_NOISE)),
+           "noise-aware": firmware_params(design(model, simulate=False, angle_noise=NOISE_STD))}
     if candidate:
         out["candidate"] = firmware_params(design(model, simulate=False, **CANDIDATES[candidate]))
     return out
@@ -138,6 +154,97 @@ def settle_time(t, x, th, t_push, fell_at) -> float:
     if t[-1] - last < SETTLE_HOLD:
         return math.inf
     return float(last + rig.TICK_S - t_push)
+
+
+def zero_error(params: dict, u_max: float, counts: float, cfg=None) -> dict:
+    """Steady state (as steady_and_push, without the push) with the firmware's angle zero off by `counts`
+    encoder counts: mean and peak |x| of the true cart position over the steady-state window."""
+    cfg = cfg or rig.plant_config(MODEL)
+    by = fd.params_by_name()
+    board, _ = rig.start(cfg, {**params, "u_max": u_max, "u_full_scale": params.get("u_full_scale", cfg.actuator_full_scale),
+                               "theta_zero_code": by["theta_zero_code"].default + counts}, THETA0_STEADY)
+    t0 = board.time_s
+    tr = rig.run(board, SS_END, t0=t0)
+    t, x, th = (np.array(v) for v in (tr.t, tr.x, tr.theta))
+    if tr.fell_at is not None:
+        return {"fell_at": tr.fell_at, "mean_x": math.nan, "peak_x": math.nan, "peak_theta": math.nan}
+    ss = (t >= SS_START) & (t < SS_END)
+    return {"fell_at": None, "mean_x": float(np.mean(np.abs(x[ss]))), "peak_x": float(np.max(np.abs(x[ss]))),
+            "peak_theta": float(np.max(np.abs(th[ss])))}
+
+
+def zero_error_worst(params: dict, u_max: float, cfg=None) -> dict:
+    runs = [zero_error(params, u_max, c, cfg) for c in ZERO_ERROR_COUNTS]
+    if any(r["fell_at"] is not None for r in runs):
+        return {"mean_x": math.inf, "peak_x": math.inf}
+    return {"mean_x": max(r["mean_x"] for r in runs), "peak_x": max(r["peak_x"] for r in runs)}
+
+
+def long_noise(params: dict, u_max: float = 30.0, seeds: int = LONG_NOISE_SEEDS, seconds: float = LONG_NOISE_S) -> dict:
+    """Seeds (of the paper's +-0.06 rad noise) that stay up `seconds` after release at THETA0_STEADY."""
+    falls = []
+    for k in range(seeds):
+        cfg = rig.plant_config(MODEL, angle_noise=NOISE, seed=7000 + k)
+        board, _ = rig.start(cfg, {**params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale}, THETA0_STEADY)
+        tr = rig.run(board, seconds)
+        if tr.fell_at is not None:
+            falls.append(tr.fell_at)
+    return {"seeds": seeds, "up": seeds - len(falls), "median_fall": float(np.median(falls)) if falls else math.nan,
+            "seconds": seconds}
+
+
+def vfd_model(model):
+    """Seed 002 with issue 13's VFD actuator (speed mode, tau 0.1 s, 0.8 m/s full scale)."""
+    import tomllib
+    from pathlib import Path
+    data = tomllib.loads(Path(model.source).read_text())
+    data["model"]["name"] = "seed002-vfd"
+    data["actuator"] = dict(VFD)
+    data["limits"].pop("u_max", None)
+    return model_from_dict(data, "seed002 + vfd")
+
+
+def vfd_figures(model) -> dict:
+    """The design for the VFD (pendulum gains on the VFD model) on the simulated VFD rig: steady state
+    and the +-1-count zero error (its own and with the angle-zero state)."""
+    vm = vfd_model(model)
+    out = {}
+    for name, kw in (("vfd", {}), ("vfd offset-free", {"bias_std": OFFSET_FREE_BIAS_NOISE})):
+        fp = firmware_params(design(vm, simulate=False, **kw))
+        cfg = PlantConfig.from_model(vm)
+        clean = zero_error(fp, fp["u_max"], 0.0, cfg)
+        worst = zero_error_worst(fp, fp["u_max"], cfg)
+        out[name] = {"peak_theta": clean["peak_theta"], "peak_x": clean["peak_x"], "fell_at": clean["fell_at"],
+                     "zero_mean_x": worst["mean_x"], "zero_peak_x": worst["peak_x"]}
+    return out
+
+
+def lqg_noise_bound(model, x_limit: float = 0.45, seconds: float = LONG_NOISE_S) -> list[dict]:
+    """Linear-controller limit under the paper's angle noise: the LQG designs that minimise E[x^2] + rho E[u^2]
+    on the sampled linear model with only sensor noise (std NOISE_STD on theta, quantisation on x), their
+    stationary std of x, xdot and u, and Rice's estimate of the chance to stay inside |x| < x_limit for
+    `seconds` (Gaussian x: crossing rate (sigma_xdot / (pi sigma_x)) exp(-a^2 / 2 sigma_x^2))."""
+    import scipy.linalg as sl
+    from host.gains import c2d, dlqr, kalman_filter_gain, quantisation_noise
+    from host.model.plant import MEAS_C as C
+    A, B = model.linearise()
+    Ad, Bd = c2d(A, B, rig.TICK_S)
+    Rv = quantisation_noise(model) + np.diag([0.0, NOISE_STD ** 2])
+    W = 1e-12 * np.eye(4)
+    L, _ = kalman_filter_gain(Ad, Bd, C, W + 1e-8 * Bd @ Bd.T, Rv)
+    I4 = np.eye(4)
+    out = []
+    for rho in (1e-8, 1e-6, 1e-5, 1e-4):
+        K = dlqr(Ad, Bd, np.diag([1.0, 0.0, 1e-6, 0.0]), np.array([[rho]]))
+        F = np.block([[Ad - Bd @ K, Bd @ K @ (I4 - L @ C)], [np.zeros((4, 4)), Ad @ (I4 - L @ C)]])
+        G = np.block([[I4, -Bd @ K @ L], [I4, -Ad @ L]])
+        P = sl.solve_discrete_lyapunov(F, G @ sl.block_diag(W, Rv) @ G.T)
+        H = np.hstack([I4, -(I4 - L @ C)])
+        su = math.sqrt(float((K @ (H @ P @ H.T + L @ Rv @ L.T) @ K.T)[0, 0]))
+        sx, sv = math.sqrt(P[0, 0]), math.sqrt(P[1, 1])
+        rate = (sv / (math.pi * sx)) * math.exp(-x_limit ** 2 / (2 * sx ** 2))
+        out.append({"rho": rho, "sigma_x": sx, "sigma_xdot": sv, "sigma_u": su, "p_up": math.exp(-rate * seconds)})
+    return out
 
 
 def stays_up(params: dict, theta0: float, cfg, seconds: float, push_at: float | None = None) -> bool:
@@ -196,6 +303,11 @@ def bench_row(params: dict, u_max: float, noise: float, seed: int) -> dict:
     recs = [recovery(params, u_max, noise, s) for s in seeds[:RECOVERY_SEEDS if noise else 1]]
     r["recovered"] = float(np.median(recs))
     r["recovered_all"] = recs
+    if not noise and params.get("estimator", 1) == 1:
+        z = zero_error_worst(params, u_max)
+        r["zero_mean_x"], r["zero_peak_x"] = z["mean_x"], z["peak_x"]
+    else:
+        r["zero_mean_x"] = r["zero_peak_x"] = math.nan
     return r
 
 
@@ -223,6 +335,15 @@ def _f(v, fmt):
     return format(v, fmt)
 
 
+def _zero(r) -> str:
+    m, p = r.get("zero_mean_x", math.nan), r.get("zero_peak_x", math.nan)
+    if isinstance(m, float) and math.isnan(m):
+        return "—"
+    if math.isinf(m):
+        return "falls"
+    return f"{m:.3f} / {p:.3f}"
+
+
 def _rec(r) -> str:
     recs = r["recovered_all"]
     if len(recs) == 1:
@@ -234,8 +355,8 @@ def markdown(rows, bnd, robust, model) -> str:
     L = bounds.effective_length(model)
     lines = [
         "| controller | u_max [N] | noise [rad] | stays up | falls: when (why) | RMS θ [rad] | peak θ [rad] | RMS x [m] | peak x [m] | "
-        "RMS u [N] | push settle [s] | θ0 recovered [rad] | LP bound [rad] |",
-        "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        "RMS u [N] | push settle [s] | θ0 recovered [rad] | LP bound [rad] | ±1-count zero: mean / peak \\|x\\| [m] |",
+        "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         if not r["falls"]:
             fell = "—"
@@ -247,7 +368,7 @@ def markdown(rows, bnd, robust, model) -> str:
             f"| {r['controller']} | {r['u_max']:g} | {r['noise']:g} | {r['up']}/{r['runs']} | {fell} | {_f(r['rms_theta'], '.4f')} | "
             f"{_f(r['peak_theta'], '.4f')} | {_f(r['rms_x'], '.3f')} | {_f(r['peak_x'], '.3f')} | "
             f"{_f(r['rms_u'], '.2f')} | {_f(r['settle'], '.2f')} | {_rec(r)} | "
-            f"{bnd[r['u_max']]:.4f} |")
+            f"{bnd[r['u_max']]:.4f} | {_zero(r)} |")
     lines.append("")
     lines.append(f"Linear bound with unlimited force: x_max / L = {model.limits['x_max']:g} / {L:.3f} = {bounds.xi_bound(model):.4f} rad "
                  f"(L = (I + m l²)/(m l), the equivalent point pendulum). LP bound: the same with |u| ≤ u_max "
@@ -270,30 +391,89 @@ DOC_END = "<!-- generated (end) -->"
 CHECK_NOISES = (0.0,)
 
 
-def targets_table(rows, robust) -> str:
-    """The default's targets against its measured figures (30 N, no added noise)."""
-    r = next((r for r in rows if r["controller"] == "default" and r["u_max"] == 30.0 and r["noise"] == 0.0), None)
-    if r is None:
-        return ""
+def _row(rows, name, u_max=30.0, noise=0.0):
+    return next((r for r in rows if r["controller"] == name and r["u_max"] == u_max and r["noise"] == noise), None)
+
+
+def targets_table(rows, robust, extras=None) -> str:
+    """Issue 13's targets against the measured figures (30 N and no added noise unless stated)."""
+    extras = extras or {}
     def met(ok):
         return "met" if ok else "NOT met"
-    lines = ["| target | measured | |", "| --- | --- | --- |",
-             f"| steady-state peak \\|θ\\| ≤ 0.005 rad | {_f(r['peak_theta'], '.4f')} rad | {met(r['peak_theta'] <= 0.005)} |",
-             f"| steady-state peak \\|x\\| ≤ 0.07 m | {_f(r['peak_x'], '.3f')} m | {met(r['peak_x'] <= 0.07)} |",
-             f"| recovery from θ0 ≥ 0.04 rad inside the rail | {r['recovered']:.4f} rad (LP bound {r['bound']:.4f}) | "
-             f"{met(r['recovered'] >= 0.04)} |"]
-    rb = robust.get("default")
-    if rb:
-        lines.append(f"| ≥ 95 % of the ±20 % plants stay up | {rb['up']}/{rb['n']} = {100 * rb['fraction']:.1f} % | "
-                     f"{met(rb['fraction'] >= 0.95)} |")
+    d30, d10, off = _row(rows, "default"), _row(rows, "default", 10.0), _row(rows, "offset-free")
+    b30, b10 = _row(rows, "before"), _row(rows, "before", 10.0)
+    if d30 is None:
+        return ""
+    sw = extras.get("switch_bound", {})
+    lines = ["| target | controller | measured | before (issue 13) | |", "| --- | --- | --- | --- | --- |",
+             f"| steady-state peak \\|θ\\| ≤ 0.005 rad | default | {_f(d30['peak_theta'], '.4f')} rad | "
+             f"{_f(b30['peak_theta'], '.4f') if b30 else '—'} rad | {met(d30['peak_theta'] <= 0.005)} |",
+             f"| steady-state peak \\|x\\| ≤ 0.07 m | default | {_f(d30['peak_x'], '.3f')} m | "
+             f"{_f(b30['peak_x'], '.3f') if b30 else '—'} m | {met(d30['peak_x'] <= 0.07)} |"]
+    for r, name in ((d30, "default"), (off, "offset-free")):
+        if r is not None:
+            ok = r["zero_mean_x"] <= 0.01 and r["zero_peak_x"] <= 0.07
+            lines.append(f"| ±1-count angle-zero error: mean \\|x\\| ≤ 0.01 m, peak ≤ 0.07 m | {name} | {_zero(r)} m | "
+                         f"{_zero(b30) if b30 else '—'} m | {met(ok)} |")
+    for u, r, b, target in ((30.0, d30, b30, 0.053), (10.0, d10, b10, 0.040)):
+        if r is not None:
+            lines.append(f"| θ0 recovered ≥ {target} rad at {u:g} N | default | {r['recovered']:.4f} rad (LP bound {r['bound']:.4f}; "
+                         f"{sw.get(u, math.nan):.4f} with the 0.45 m switch) | {b['recovered']:.4f} rad | {met(r['recovered'] >= target)} |")
+    ln = extras.get("long_noise", {})
+    if ln:
+        best = max(ln.values(), key=lambda v: v["up"])
+        lqg = extras.get("lqg", [])
+        pmax = max((v["p_up"] for v in lqg), default=math.nan)
+        lines.append(f"| ±0.06 rad noise: ≥ 19/20 seeds up for {LONG_NOISE_S:g} s | "
+                     + ", ".join(f"{k} {v['up']}/{v['seeds']}" for k, v in ln.items())
+                     + f" | best {best['up']}/{best['seeds']} | — | NOT met; bound: no linear controller above "
+                       f"P = {pmax:.2f} (below) |")
+    vf = extras.get("vfd", {}).get("vfd")
+    if vf:
+        lines.append(f"| VFD rig (τ 0.1 s, 0.8 m/s): peak \\|θ\\| ≤ 0.005 rad, peak \\|x\\| ≤ 0.07 m | vfd design | "
+                     f"{_f(vf['peak_theta'], '.4f')} rad, {_f(vf['peak_x'], '.3f')} m | — | "
+                     f"{met(vf['peak_theta'] <= 0.005 and vf['peak_x'] <= 0.07)} |")
+    for name in ("default", "offset-free"):
+        rb = robust.get(name)
+        if rb:
+            rbb = robust.get("before")
+            before = f"{100 * rbb['fraction']:.1f} %" if rbb else "—"
+            lines.append(f"| ≥ 99 % of the ±20 % plants stay up | {name} | {rb['up']}/{rb['n']} = {100 * rb['fraction']:.1f} % | "
+                         f"{before} | {met(rb['fraction'] >= 0.99)} |")
     return "\n".join(lines)
 
 
-def doc_block(rows, bnd, robust, model) -> str:
+def extras_block(extras) -> list[str]:
+    """Issue 13's figures outside the table: the long noise runs, the LQG bound, the VFD rig."""
+    out = []
+    ln = extras.get("long_noise")
+    if ln:
+        out.append(f"±0.06 rad uniform angle noise, 30 N, released at {THETA0_STEADY} rad, {LONG_NOISE_SEEDS} seeds of "
+                   f"{LONG_NOISE_S:g} s: " + "; ".join(
+                       f"{k} {v['up']}/{v['seeds']} stay up" + (f" (median fall {v['median_fall']:.0f} s)" if v["up"] < v["seeds"] else "")
+                       for k, v in ln.items()) + ".")
+    lqg = extras.get("lqg")
+    if lqg:
+        out.append("Linear bound under that noise (LQG on the sampled linear model, sensor noise only, cost E[x²] + ρ E[u²]; "
+                   "Rice's rate for \\|x\\| to reach the 0.45 m switch): " + "; ".join(
+                       f"ρ {v['rho']:g}: σx {v['sigma_x']:.3f} m, σu {v['sigma_u']:.0f} N, P(up {LONG_NOISE_S:g} s) {v['p_up']:.2f}"
+                       for v in lqg) + ".")
+    vf = extras.get("vfd")
+    if vf:
+        out.append("VFD rig (seed 002 with a speed-mode drive, τ 0.1 s, 0.8 m/s at code 4095; `pendulum gains` on that model): "
+                   + "; ".join(f"{k}: peak \\|θ\\| {_f(v['peak_theta'], '.4f')} rad, peak \\|x\\| {_f(v['peak_x'], '.3f')} m, "
+                               f"±1-count zero mean / peak \\|x\\| {_f(v['zero_mean_x'], '.3f')} / {_f(v['zero_peak_x'], '.3f')} m"
+                               for k, v in vf.items()) + ".")
+    return out
+
+
+def doc_block(rows, bnd, robust, model, extras=None) -> str:
+    extras = extras or {}
     parts = [DOC_BEGIN, "", "### The table", "", markdown(rows, bnd, robust, model), ""]
-    parts += ["- " + c for c in claims(model)]
-    parts += ["", "### The default's targets", "", "Seed 002, 30 N, quantisation, no added noise:", "",
-              targets_table(rows, robust), "", DOC_END]
+    parts += extras_block(extras)
+    parts += ["", *("- " + c for c in claims(model))]
+    parts += ["", "### The targets (issue 13)", "", "Seed 002, quantisation, no added noise unless stated:", "",
+              targets_table(rows, robust, extras), "", DOC_END]
     return "\n".join(parts)
 
 
@@ -337,7 +517,8 @@ def plot(rows, robust, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(3, 2, figsize=(13, 11))
-    colors = {"paper": "tab:red", "lqr-fd": "tab:orange", "default": "tab:blue", "candidate": "tab:green"}
+    colors = {"paper": "tab:red", "lqr-fd": "tab:orange", "before": "tab:gray", "default": "tab:blue",
+              "offset-free": "tab:purple", "noise-aware": "tab:brown", "candidate": "tab:green"}
     for col, noise in enumerate((0.0, NOISE)):
         for r in rows:
             if r["u_max"] != 30.0 or r["noise"] != noise:
@@ -427,6 +608,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the figures (without traces) to this JSON file")
     ap.add_argument("--candidate", choices=sorted(CANDIDATES), help="also bench a proposed default design")
     ap.add_argument("--no-robustness", action="store_true", help="skip the 243-plant grid")
+    ap.add_argument("--no-long", action="store_true", help=f"skip the {LONG_NOISE_SEEDS} x {LONG_NOISE_S:g} s noise runs")
+    ap.add_argument("--controllers", help="comma-separated subset of the controllers (default: all)")
     ap.add_argument("--quick", action="store_true", help="30 N, no noise, default only (smoke test)")
     ap.add_argument("--write-doc", metavar="MD", help="also replace the generated block of this Markdown file "
                                                       "(docs/control.md) with the table, claims and targets")
@@ -443,7 +626,7 @@ def main(argv=None) -> int:
     noises = (0.0,) if args.quick else CHECK_NOISES if args.check else (0.0, NOISE)
     bnd = {u: bounds.lp_bound(model, u) for u in u_maxes}
     rows = []
-    names = ["default"] if args.quick else list(ctl)
+    names = ["default"] if args.quick else args.controllers.split(",") if args.controllers else list(ctl)
     for ci, name in enumerate(names):
         for u_max in u_maxes:
             for noise in noises:
@@ -462,10 +645,23 @@ def main(argv=None) -> int:
         return 1 if problems else 0
     robust = {}
     if not args.no_robustness and not args.quick:
-        for name in [n for n in ("default", "candidate") if n in ctl]:
+        for name in [n for n in ("before", "default", "offset-free", "candidate") if n in ctl]:
             log(f"[{time.time() - t_start:6.1f} s] robustness grid for {name} ...")
             robust[name] = robustness(ctl[name])
+    extras = {}
+    if not args.quick:
+        extras["switch_bound"] = {u: bounds.lp_bound(model, u, x_max=rig.plant_config(MODEL).limit_switch_at) for u in u_maxes}
+        if not args.no_long:
+            for name in ("before", "default", "noise-aware"):
+                log(f"[{time.time() - t_start:6.1f} s] {name}: {LONG_NOISE_SEEDS} seeds x {LONG_NOISE_S:g} s with noise ...")
+                extras.setdefault("long_noise", {})[name] = long_noise(ctl[name])
+        extras["lqg"] = lqg_noise_bound(model)
+        log(f"[{time.time() - t_start:6.1f} s] VFD rig ...")
+        extras["vfd"] = vfd_figures(model)
     print(markdown(rows, bnd, robust, model))
+    print()
+    for line in extras_block(extras):
+        print(line)
     print()
     for c in claims(model):
         print("- " + c)
@@ -473,11 +669,11 @@ def main(argv=None) -> int:
         plot(rows, robust, args.out)
         log(f"wrote {args.out}")
     if args.write_doc:
-        write_doc(args.write_doc, doc_block(rows, bnd, robust, model))
+        write_doc(args.write_doc, doc_block(rows, bnd, robust, model, extras))
         log(f"wrote the generated block of {args.write_doc}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"rows": [{k: v for k, v in r.items() if k != "trace"} for r in rows],
+            json.dump({"rows": [{k: v for k, v in r.items() if k != "trace"} for r in rows], "extras": extras,
                        "robustness": {k: {kk: vv for kk, vv in v.items()} for k, v in robust.items()},
                        "bounds": bnd, "controllers": ctl}, f, indent=1, default=float)
     log(f"done in {time.time() - t_start:.1f} s")

@@ -73,9 +73,10 @@ DEFAULT_BIAS_NOISE = 0.0    # [rad per tick] random walk of the angle-zero error
 OFFSET_FREE_BIAS_NOISE = 1e-4  # what `--bias-noise` needs for a +-1 count zero error (docs/control.md; costs robustness)
 # The catch (firmware ctl_law): K_c = CATCH_SCALE (0, k_xdot, k_theta, k_thetadot) from RUNNING entry at
 # |theta| >= CATCH["catch_theta_min"] until the pendulum stands over the cart, then the LQR towards a cart target
-# that returns to x = 0 at return_rate.  Tuned on the simulated board for seed002 (docs/control.md, "The catch");
-# 1.25 ... 1.5 recover the same, 2 less.  Force actuators only: a VFD design leaves the catch off.
-CATCH_SCALE = 1.5
+# that returns to x = 0 at return_rate.  Tuned on the simulated board for seed002 (docs/control.md, "The catch"):
+# the LQR's own gains with the x term off (scale 1) recover most; 0.8, 1.25, 1.5, 2 a little less.  Force
+# actuators only: a VFD design leaves the catch off.
+CATCH_SCALE = 1.0
 CATCH = {"catch_theta_min": 0.02, "catch_exit_theta": 0.005, "catch_exit_thetadot": 0.007,
          "catch_exit_xdot": 0.05, "catch_max_ticks": 300, "return_rate": 1.0 / 12.0}
 CATCH_OFF = 1.0             # catch_theta_min above any capture window: never catch

@@ -73,9 +73,9 @@ TEST(Params, TableHashMatchesIndependentPython) {
      *      for l in open('firmware/src/param_table.def')) if m]; \
      *   print(hex(binascii.crc_hqx(b''.join(bytes([int(i),T[t]])+n.encode()+b'\0'+f(d)+f(a)+f(b) \
      *      for i,n,t,d,a,b in R),0xFFFF)))"
-     * -> 0x45ca (64 rows: issue 13 added obs_l40, obs_l41 and the catch's 110-118; 0x693a with the 53 rows
+     * -> 0x29cb (64 rows: issue 13 added obs_l40, obs_l41 and the catch's 110-118; 0x693a with the 53 rows
      * of issue 11's home_* parameters, 0xee98 with 49). Re-run and update when the table changes. */
-    EXPECT_EQ(params_table_hash(), 0x45CA);
+    EXPECT_EQ(params_table_hash(), 0x29CB);
 }
 
 TEST(Params, HashRecomputedFromParsedDef) {
