@@ -32,6 +32,7 @@ def register(sub, shared) -> None:
                "  pendulum sim --noise 0.06 --push 5:8:0.1 # the paper's angle noise, an 8 N push at t = 5 s\n"
                "  pendulum sim --eeprom board.eeprom       # 'save' survives a restart\n"
                "  pendulum sim --invert-direction --zero-code-offset 6   # a miswired rig: pendulum calibrate\n"
+               "  pendulum sim --link /tmp/pendulum --panel   # then type: hold 0, jog+, release, where, ...\n"
                "limits: one board per process; the UART is limited to 115200 baud as on the rig.")
     p.add_argument("--model", default="seed002", help="plant model: built-in name or TOML path (default seed002)")
     p.add_argument("--link", metavar="PATH",
@@ -60,6 +61,9 @@ def register(sub, shared) -> None:
     p.add_argument("--vfd-tau", type=float, default=0.0, metavar="S",
                    help="model the VFD: cart speed follows the command with this lag [s] (default: force actuator)")
     p.add_argument("--eeprom", type=Path, metavar="FILE", help="persist the board's EEPROM in FILE")
+    p.add_argument("--panel", action="store_true",
+                   help="read panel and hand commands on stdin (jog+, jog-, stop, arm, zero, release, hold RAD, "
+                        "let-go, cart X, where): the person at the simulated rig, e.g. for pendulum calibrate")
     w = p.add_argument_group("miswiring (a rig built unlike the firmware's defaults; pendulum calibrate finds "
                              "each)")
     w.add_argument("--zero-code-offset", type=float, default=0.0, metavar="COUNTS",
@@ -96,6 +100,9 @@ def cmd_sim(args) -> int:
     board = SimBoard(cfg, theta0=args.theta0, x0=args.x0, hold=not args.no_hold, eeprom_path=args.eeprom)
     for at, force, duration in args.push:
         board.push(force, duration, at_s=at)
+    if args.panel:
+        from host.cli.sim_panel import Panel
+        Panel(board).feed(sys.stdin)
 
     def ready(path: str) -> None:
         where = f"{path}" + (f" (linked as {args.link})" if args.link else "")
