@@ -9,7 +9,7 @@ import pytest
 
 from host.firmware import defs as fd
 from host import gains
-from host.model import plant as models
+from host.model import catalog
 from host.link import protocol as proto
 
 TICK = pil.TICK_CYCLES
@@ -76,7 +76,7 @@ def _running(rig: pil.PilRig) -> None:
 def test_closed_loop_10_s_on_the_real_binary(rig):
     rig.run(0.03)
     info = rig.request(proto.Hello())
-    design = gains.design(models.load_model("seed002"))
+    design = gains.design(catalog.load_model("seed002"))
     rig.set_params(gains.firmware_params(design))                 # gains over the simulated UART
     if info.state == proto.STATE["FAULT"]:
         rig.command(proto.ClearFault())

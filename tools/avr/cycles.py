@@ -33,7 +33,7 @@ sys.path.insert(0, str(HERE.parents[1]))
 
 import pil  # noqa: E402
 from host import gains
-from host.model import plant as models  # noqa: E402
+from host.model import catalog  # noqa: E402
 from host.link import protocol as proto  # noqa: E402
 
 TARGET_STEP, TARGET_TICK, TARGET_ISR = 16_000, 32_000, 200
@@ -187,7 +187,7 @@ def main() -> int:
         print(r.stdout.rstrip())
         print()
 
-    d = gains.design(models.load_model("seed002"))
+    d = gains.design(catalog.load_model("seed002"))
     with pil.PilRig(theta0=0.03) as rig:
         rig.run(0.05)
         info = rig.request(proto.Hello())

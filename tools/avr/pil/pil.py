@@ -442,9 +442,9 @@ def telemetry_gaps(frames: list[proto.Frame]) -> int:
 
 def closed_loop(seconds: float = 10.0) -> int:
     from host import gains
-    from host.model import plant as models
+    from host.model import catalog
 
-    d = gains.design(models.load_model("seed002"))
+    d = gains.design(catalog.load_model("seed002"))
     with PilRig(theta0=0.03) as rig:
         rig.run(0.05)
         info = rig.request(proto.Hello())
