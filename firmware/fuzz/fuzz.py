@@ -95,9 +95,12 @@ def target_path(engine: str) -> Path:
 def build(engine: str = "auto", quiet: bool = False) -> Path:
     engine = pick_engine(engine)
     out = target_path(engine)
+    stamp = BUILD / f"flags-{engine}.txt"
+    flags_now = os.environ.get("FUZZ_CXXFLAGS", "")
     inputs = core_sources() + [HARNESS] + sorted(SRC.rglob("*.h")) + sorted(SRC.rglob("*.def")) + [
         FIRMWARE / "platformio.ini"]
-    if out.exists() and all(p.stat().st_mtime <= out.stat().st_mtime for p in inputs):
+    same_flags = stamp.exists() and stamp.read_text() == flags_now
+    if out.exists() and same_flags and all(p.stat().st_mtime <= out.stat().st_mtime for p in inputs):
         return out
     BUILD.mkdir(parents=True, exist_ok=True)
     if engine == "libfuzzer":
@@ -116,7 +119,9 @@ def build(engine: str = "auto", quiet: bool = False) -> Path:
     # Coverage instrumentation for the core only: the edges libFuzzer reports are the core's, and
     # the harness's own checks cost no tracing.
     core_cov = ["-fsanitize=fuzzer-no-link"] if engine == "libfuzzer" else []
-    base = [cxx, *_compile_flags(), "-O1"] + (["-DFUZZ_STANDALONE"] if engine != "libfuzzer" else [])
+    # FUZZ_CXXFLAGS: extra flags, e.g. -fno-sanitize=float-cast-overflow to look past a known finding
+    extra_flags = os.environ.get("FUZZ_CXXFLAGS", "").split()
+    base = [cxx, *_compile_flags(), "-O1", *extra_flags] + (["-DFUZZ_STANDALONE"] if engine != "libfuzzer" else [])
     objs = []
     for src in core_sources() + [HARNESS]:
         obj = objdir / (src.relative_to(FIRMWARE).as_posix().replace("/", "_") + ".o")
@@ -127,12 +132,13 @@ def build(engine: str = "auto", quiet: bool = False) -> Path:
             sys.stderr.write(" ".join(cmd) + "\n" + r.stderr[-6000:])
             raise SystemExit("fuzz: build failed")
         objs.append(str(obj))
-    link = [cxx, *_compile_flags(), *sanitize, *objs, "-o", str(tmp)]
+    link = [cxx, *_compile_flags(), *extra_flags, *sanitize, *objs, "-o", str(tmp)]
     r = subprocess.run(link, capture_output=True, text=True)
     if r.returncode != 0:
         sys.stderr.write(" ".join(link) + "\n" + r.stderr[-6000:])
         raise SystemExit("fuzz: build failed")
     tmp.replace(out)
+    stamp.write_text(flags_now)
     return out
 
 

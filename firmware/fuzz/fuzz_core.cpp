@@ -1289,9 +1289,13 @@ static void do_tick(const core_inputs_t &in) {
     }
     if (!predicted) {
         if (st0 == K.armed) M.capture_known = false;
-        if ((pressed & CORE_IN_BTN_ZERO) && (st1 == K.idle || st1 == K.fault)) {
+        /* the button acts on the state before this tick's supervisor step: certain only from IDLE or
+         * FAULT with no arm press in the same tick; otherwise x is no longer known */
+        if ((pressed & CORE_IN_BTN_ZERO) && (st0 == K.idle || st0 == K.fault) && !(pressed & CORE_IN_BTN_ARM)) {
             M.zero_request = true;
             M.zero_now = M.count;
+        } else if (pressed & CORE_IN_BTN_ZERO) {
+            M.x_known = false;
         }
         /* state changes on a tick: a fault with its reason, the capture, a panel press, a procedure ending */
         if (st1 != st0) {
