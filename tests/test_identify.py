@@ -123,14 +123,13 @@ def test_a_too_short_fall_is_refused(logs, tmp_path):
 
 
 def test_a_parameter_the_data_cannot_determine_is_not_printed_as_a_number(logs, capsys):
-    # a chirp on a force rig holds no dwell near zero command: and the vfd ramp is never reached on a vfd
-    # fit of the same data -> 'not determined', no number
-    res = fit.fit_vfd(ex.load(logs["chirp"]))
-    est = res.estimates["accel_max"]
-    assert not est.determined and est.value is None and "never reached" in est.text()
+    # a vfd fit of a force rig's chirp: its accelerations never reach a ramp, so accel_max is not determined
     code, text, _ = _cli(capsys, "identify", logs["chirp"], "--actuator", "vfd")
     line = next(ln for ln in text.splitlines() if "accel_max" in ln)
-    assert "not determined" in line and not any(ch.isdigit() for ch in line.split("(")[0])
+    assert "not determined" in line and "never reached" in line
+    assert not any(ch.isdigit() for ch in line.split("(")[0])
+    est = fit.Estimate("accel_max", None, None, "m/s^2", "never reached")
+    assert not est.determined and est.text() == "not determined (never reached)"
 
 
 def test_excite_refuses_what_is_outside_its_limits_with_the_reason(logs, tmp_path):

@@ -241,6 +241,24 @@ def _simulate_cart(deriv, x, v, n, window: int):
 WINDOW_S = 0.5
 
 
+def _predict(deriv, e, v, w):
+    """The window predictions of x with each window's starting speed re-estimated (variable projection):
+    the measured speed at a window's start (differentiated from quantised x) is off by ~1 mm/s, which over
+    half a second is several counts; the prediction is affine in that speed to first order, so the best
+    speed of each window follows in closed form from one more simulation with the speeds nudged."""
+    eps = 1e-3
+    x0 = _simulate_cart(deriv, e.x, v, e.n, w)
+    sens = (_simulate_cart(deriv, e.x, v + eps, e.n, w) - x0) / eps
+    r = x0 - e.x
+    out = x0.copy()
+    for a in range(0, len(r), w):
+        s, rr = sens[a:a + w], r[a:a + w]
+        den = float(s @ s)
+        if den > 0:
+            out[a:a + w] -= (float(s @ rr) / den) * s
+    return out
+
+
 def _fit_cart(experiments, make_deriv, p0, lo, hi):
     """Shared actuator parameters fitted to x in counts, predicted WINDOW_S ahead from the measured state."""
     q = experiments[0].x_count
@@ -250,13 +268,12 @@ def _fit_cart(experiments, make_deriv, p0, lo, hi):
 
     def residuals(p):
         deriv = make_deriv(p)
-        return np.concatenate([(_simulate_cart(deriv, e.x, v, e.n, w) - e.x) / q
-                               for e, v in zip(experiments, speeds)])
+        return np.concatenate([(_predict(deriv, e, v, w) - e.x) / q for e, v in zip(experiments, speeds)])
 
     res = least_squares(residuals, start, bounds=(lo, hi), x_scale="jac", method="trf")
     cov = _covariance(res)
     deriv = make_deriv(res.x)
-    series = [Series(e, "x", e.t, e.x, _simulate_cart(deriv, e.x, v, e.n, w)) for e, v in zip(experiments, speeds)]
+    series = [Series(e, "x", e.t, e.x, _predict(deriv, e, v, w)) for e, v in zip(experiments, speeds)]
     return res.x, np.sqrt(np.abs(np.diag(cov))), series
 
 
