@@ -35,7 +35,14 @@ Robustness: the default on a 3^5 grid of plants with M, m, I, b and the actuator
 (actuator_full_scale) each at 0.8, 1.0, 1.2 of nominal (243 plants), 30 N, no added noise:
 held at 0.02 rad, released, a standard push at 10 s, 20 s in all; "stays up" = no fall.
 
-Fixed seeds throughout (the noise generator of every run is seeded by the row).  Progress on
+Issue 13 adds the controllers ``before`` (the default without the catch), ``offset-free`` (the default with
+the angle-zero error state, ``--bias-noise 1e-4``) and ``noise-aware`` (Kalman told of the paper's noise);
+the column "±1-count zero" (steady state with ``theta_zero_code`` off by one count either way: the worse mean
+and peak |x|); 20 seeds x 300 s with the paper's noise; the LQG bound under that noise; the VFD rig; the
+LP bound with the 0.45 m switch; and the targets table of issue 13.
+
+Fixed seeds throughout: the noise generator of a run is seeded by u_max and the run's index, the same for
+every controller, so the rows compare on the same noise.  Progress on
 stderr, the table (Markdown) on stdout, the plot to --out.
 """
 from __future__ import annotations
@@ -50,7 +57,7 @@ import time
 import numpy as np
 
 from host.firmware import defs as fd
-from host.gains import OFFSET_FREE_BIAS_NOISE, design, firmware_params
+from host.gains import CATCH_OFF, OFFSET_FREE_BIAS_NOISE, design, firmware_params
 from host.model.catalog import load_model
 from host.model.plant import model_from_dict
 from host.sim_plant import PlantConfig
@@ -110,7 +117,9 @@ def controllers(model, candidate: str | None = None) -> dict[str, dict]:
     paper = design(model, method="place", poles=PAPER_POLES, observer="none", simulate=False, catch_scale=0.0)
     lqr_fd = design(model, method="dlqr", observer="none", simulate=False, catch_scale=0.0)
     out = {"paper": firmware_params(paper), "lqr-fd": firmware_params(lqr_fd),
-           "before": firmware_params(design(model, simulate=False, catch_scale=0.0)),
+           # the shipped digits without the catch (the table's 7 digits, not the design's doubles: the
+           # quantisation limit cycle follows the last digit)
+           "before": {**shipped_default(), "catch_theta_min": CATCH_OFF},
            "default": shipped_default(),
            "offset-free": firmware_params(design(model, simulate=False, bias_std=OFFSET_FREE_BIAS_NOISE)),
            "noise-aware": firmware_params(design(model, simulate=False, angle_noise=NOISE_STD))}
@@ -627,10 +636,11 @@ def main(argv=None) -> int:
     bnd = {u: bounds.lp_bound(model, u) for u in u_maxes}
     rows = []
     names = ["default"] if args.quick else args.controllers.split(",") if args.controllers else list(ctl)
-    for ci, name in enumerate(names):
+    for name in names:
         for u_max in u_maxes:
             for noise in noises:
-                seed = 1000 + 100 * ci + 10 * int(u_max) + (1 if noise else 0)
+                # the same noise seeds for every controller (common random numbers: rows compare)
+                seed = 1000 + 10 * int(u_max) + (1 if noise else 0)
                 log(f"[{time.time() - t_start:6.1f} s] {name:9} u_max {u_max:g} N noise {noise:g}: steady/push ...")
                 r = bench_row(ctl[name], u_max, noise, seed)
                 r.update(controller=name, u_max=u_max, noise=noise, seed=seed, bound=bnd[u_max],
