@@ -1,0 +1,90 @@
+#!/usr/bin/env python3
+"""Where the control step's cycles go (issue 13): the AVR image on simavr, closed loop with the seed002
+plant, RUNNING with telemetry off, one variant of the controller per run; the differences of the medians
+attribute the cycles to the estimator and the law.
+
+    python3 tools/avr/step_breakdown.py [--no-build] [--seconds S]
+
+Variants: IDLE (sensors, panel, supervisor, outputs: no estimate, no law); RUNNING with finite differences
+(+ rates, LQR, saturation, DAC code); RUNNING with the shipped observer (4-state Kalman, catch at the
+release from 0.03 rad, then the LQR towards the returning target); the same with the angle-zero error
+row (``pendulum gains --bias-noise 1e-4``); and that one released at 0.01 rad (no catch, x_ref = 0).
+Each figure without the interrupts served meanwhile, and their max with them.
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE / "pil"))
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parents[1]))
+
+import pil  # noqa: E402
+from cycles import measure_running, running_steps  # noqa: E402
+from host import gains  # noqa: E402
+from host.link import protocol as proto  # noqa: E402
+from host.model import catalog  # noqa: E402
+
+
+def run_variant(params: dict, seconds: float, theta0: float):
+    with pil.PilRig(theta0=theta0) as rig:
+        rig.run(0.05)
+        info = rig.request(proto.Hello())
+        rig.set_params(params)
+        if info.state == proto.STATE["FAULT"]:
+            rig.command(proto.ClearFault())
+        rig.command(proto.TelemetryCfg(0))
+        rig.run(0.1)
+        idle_total, idle_pure = running_steps(rig, 0)
+        rig.command(proto.ZeroCart())
+        rig.run(0.02)
+        rig.command(proto.Arm())
+        rig.run(0.4)
+        if not rig.released:
+            raise SystemExit("the firmware did not reach RUNNING")
+        total, pure, _ = measure_running(rig, seconds, telemetry=0)
+    return (idle_total, idle_pure), (total, pure)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--no-build", action="store_true")
+    ap.add_argument("--seconds", type=float, default=3.0)
+    args = ap.parse_args()
+    if not args.no_build:
+        r = subprocess.run([sys.executable, str(HERE / "build.py")], capture_output=True, text=True)
+        if r.returncode:
+            print(r.stdout + r.stderr)
+            return 1
+    model = catalog.load_model("seed002")
+    shipped = gains.firmware_params(gains.design(model, simulate=False))
+    fdiff = gains.firmware_params(gains.design(model, simulate=False, observer="none", catch_scale=0.0))
+    bias = gains.firmware_params(gains.design(model, simulate=False, bias_std=gains.OFFSET_FREE_BIAS_NOISE))
+    rows = []
+    (idle_t, idle_p), fd_run = run_variant(fdiff, args.seconds, 0.01)
+    rows.append(("IDLE: sensors, panel, supervisor, outputs", idle_t, idle_p))
+    rows.append(("RUNNING, finite differences + LQR + DAC code", *fd_run))
+    rows.append(("RUNNING, shipped observer + catch / LQR to the target", *run_variant(shipped, args.seconds, 0.03)[1]))
+    rows.append(("RUNNING, observer with the angle-zero row, caught from 0.03", *run_variant(bias, args.seconds, 0.03)[1]))
+    rows.append(("RUNNING, observer with the angle-zero row, from 0.01 (no catch)", *run_variant(bias, args.seconds, 0.01)[1]))
+    print("control step cycles (debug pin high, SPI excluded), ATmega2560 @ 16 MHz on simavr:")
+    print(f"  {'variant':66s} {'median':>7s} {'max':>7s} {'max with ISRs':>14s}")
+    top = []
+    for name, total, pure in rows:
+        top.append(max(pure))
+        print(f"  {name:66s} {int(statistics.median(pure)):7d} {max(pure):7d} {max(total):14d}")
+    # by the maxima: the finite-difference design falls within a second (then the steps are IDLE's),
+    # and the budget is a worst case anyway
+    print(f"  rates by finite difference, LQR, saturation, DAC code (max RUNNING fd - max IDLE): {top[1] - top[0]:6d}")
+    print(f"  the observer's correction and prediction, the catch / target in place of them:    {top[2] - top[1]:6d}")
+    print(f"  the angle-zero error row (caught from 0.03 rad, both with the catch):             {top[3] - top[2]:6d}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
