@@ -43,6 +43,12 @@ def rig_model(name: str) -> Model:
         del data["limits"]["u_max"]
     elif name == "coulomb":
         data = _seed002(parameters={"coulomb": 2.0})
+    elif name == "damped":           # pivot friction: zeta = c / (I + m l^2) = 0.1 1/s
+        J = p["I"] + p["m"] * p["l"] ** 2
+        data = _seed002(parameters={"c": 0.1 * J})
+    elif name == "vfd_ramp":         # a drive whose ramp limits the acceleration to 1.5 m/s^2
+        data = _seed002(actuator={"kind": "vfd", "full_scale": 1.2, "tau": 0.15, "accel_max": 1.5})
+        del data["limits"]["u_max"]
     else:
         raise ValueError(name)
     data["model"]["name"] = f"hidden-{name}"
@@ -97,7 +103,7 @@ def standard_experiments(rig: Rig, where: Path) -> list[str]:
         # knows beforehand, and the identification does not depend on it (it fits fractions of full scale)
         rig.client.set_params({"u_max": 1.0, "u_full_scale": 1.0})
         rig.run(where / f"{rig.name}_chirp.csv", "chirp", 0.4, 10.0, 0.3, 3.0)
-        rig.run(where / f"{rig.name}_step.csv", "step", 0.3, 1.5)
+        rig.run(where / f"{rig.name}_step.csv", "step", 0.25, 1.0)
     else:
         rig.run(where / f"{rig.name}_chirp.csv", "chirp", 15.0, 10.0, 1.0, 4.0)
         rig.run(where / f"{rig.name}_chirp_slow.csv", "chirp", 5.0, 8.0, 1.0, 3.0)

@@ -14,8 +14,7 @@ from host.model.catalog import load_model
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.parametrize("name", ["table1", "pivot", "vfd", "coulomb"])
-def test_identified_model_meets_the_targets_on_a_hidden_rig(name, tmp_path):
+def identify(name, tmp_path):
     rig = R.open_rig(name)
     logs = R.standard_experiments(rig, tmp_path)
     assert rig.rig_seconds <= 60.0
@@ -27,13 +26,21 @@ def test_identified_model_meets_the_targets_on_a_hidden_rig(name, tmp_path):
     pend = fit.fit_fall(falls, base.params["g"], base.effective_length())
     act = fit.fit_vfd(excites) if kind == "vfd" else fit.fit_force(excites)
     model, _, _ = build.identified_model(base, pend, act, kind)
+    return rig, pend, act, model
 
-    truth = rig.truth
+
+@pytest.mark.parametrize("name", ["table1", "pivot", "vfd", "coulomb", "vfd_ramp"])
+def test_identified_model_meets_the_targets_on_a_hidden_rig(name, tmp_path):
+    rig, pend, act, model = identify(name, tmp_path)
+    truth, kind = rig.truth, rig.truth.actuator_kind
     assert R.rel_error(model.effective_length(), truth.effective_length()) <= 0.03
     assert R.rel_error(model.actuator["full_scale"], truth.actuator["full_scale"]) <= 0.05
     if kind == "vfd":
         assert R.rel_error(model.actuator["tau"], truth.actuator["tau"]) <= 0.10
-        assert not act.estimates["accel_max"].determined      # the hidden drive has no ramp: none seen
+        if truth.actuator["accel_max"] == 0:
+            assert not act.estimates["accel_max"].determined  # the hidden drive has no ramp: none seen
+        else:
+            assert R.rel_error(model.actuator["accel_max"], truth.actuator["accel_max"]) <= 0.10
     else:
         assert model.params["coulomb"] == pytest.approx(truth.params["coulomb"], abs=0.2)
 
@@ -41,3 +48,15 @@ def test_identified_model_meets_the_targets_on_a_hidden_rig(name, tmp_path):
     assert loop["state"] == "RUNNING"
     assert loop["peak_theta"] <= 0.005
     assert loop["peak_x"] <= 0.07
+
+
+def test_pivot_damping_is_reported_with_the_uncertainty_it_leaves_on_L(tmp_path):
+    """A fall pins its growth rate -zeta/2 + sqrt(zeta^2/4 + g/L), not L and zeta apart (docs/identification.md,
+    limits): on a rig with zeta = 0.1 1/s, L comes out several percent off, but with an uncertainty that says
+    so, the damping is reported, and the design from it still meets the closed-loop targets."""
+    rig, pend, act, model = identify("damped", tmp_path)
+    L, sigma = pend.estimates["L"].value, pend.estimates["L"].sigma
+    assert abs(L - rig.truth.effective_length()) <= 3 * sigma
+    assert pend.estimates["zeta"].determined and pend.estimates["zeta"].value > 0
+    loop = R.closed_loop(rig.truth, R.design_params(model))
+    assert loop["state"] == "RUNNING" and loop["peak_theta"] <= 0.005 and loop["peak_x"] <= 0.07

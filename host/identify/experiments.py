@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from host.errors import IdentifyError
+from host.firmware.defs import TICK_S
 from host.link import logfile
 
 DAC_FULL = 4095
@@ -55,7 +56,7 @@ class Experiment:
 
     @property
     def duration(self) -> float:
-        return float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
+        return len(self.t) * TICK_S            # ticks logged: a 1-s experiment is 100 rows
 
     @property
     def x_count(self) -> float:

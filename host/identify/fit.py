@@ -259,7 +259,7 @@ def _predict(deriv, e, v, w):
     return out
 
 
-def _fit_cart(experiments, make_deriv, p0, lo, hi):
+def _fit_cart(experiments, make_deriv, p0, lo, hi, with_cost=False):
     """Shared actuator parameters fitted to x in counts, predicted WINDOW_S ahead from the measured state."""
     q = experiments[0].x_count
     w = max(2, int(round(WINDOW_S / TICK_S)))
@@ -274,6 +274,8 @@ def _fit_cart(experiments, make_deriv, p0, lo, hi):
     cov = _covariance(res)
     deriv = make_deriv(res.x)
     series = [Series(e, "x", e.t, e.x, _predict(deriv, e, v, w)) for e, v in zip(experiments, speeds)]
+    if with_cost:
+        return res.x, np.sqrt(np.abs(np.diag(cov))), series, float(res.cost)
     return res.x, np.sqrt(np.abs(np.diag(cov))), series
 
 
@@ -349,10 +351,14 @@ def fit_vfd(experiments: list[Experiment]) -> FitResult:
         amax = 1.0 / r if r > 1e-9 else 0.0
         return lambda n, v: vfd_cart_accel(V * n, v, tau, amax)
 
-    p, s, series = _fit_cart(experiments, make, p0, [1e-3, 1e-3, 0.0], [100.0, 10.0, 10.0])
+    # two starts: no ramp, and a ramp at the largest acceleration seen (from 'no ramp' the cost is flat in
+    # the ramp wherever it is not reached, so a ramp that is reached would not be found from there)
+    peak_acc = max(float(np.max(np.abs(_smooth_derivative(e.x, 2)))) for e in experiments)
+    fits = [_fit_cart(experiments, make, start, [1e-3, 1e-3, 0.0], [100.0, 10.0, 10.0], with_cost=True)
+            for start in (p0, [V0, tau0, 1.0 / max(peak_acc, 0.1)])]
+    p, s, series, _ = min(fits, key=lambda f: f[3])
     V, tau, r_inv = (float(v) for v in p)
     sV, st, sr = (float(v) for v in s)
-    peak_acc = max(float(np.max(np.abs(_smooth_derivative(e.x, 2)))) for e in experiments)
     res = FitResult("vfd", series=series, raw={"V": V, "tau": tau, "r": r_inv})
     res.estimates["full_scale"] = _estimate("full_scale", V, sV, "m/s", 0.0, 0.2)
     res.estimates["tau"] = _estimate("tau", tau, st, "s", 0.0, 0.3)
