@@ -23,7 +23,8 @@ from host.link.logfile import LogWriter  # noqa: E402
 from host.model.catalog import load_model  # noqa: E402
 
 RIGS = {"table1": "Table I as printed (force)", "pivot": "Table I, I about the pivot (force)",
-        "vfd": "VFD, tau 0.1 s, 0.8 m/s full scale", "coulomb": "force, 2 N Coulomb friction"}
+        "vfd": "VFD, tau 0.1 s, 0.8 m/s full scale", "coulomb": "force, 2 N Coulomb friction",
+        "vfd_ramp": "VFD, tau 0.15 s, 1.2 m/s, ramp 1.5 m/s^2", "damped": "Table I with pivot damping 0.1 1/s"}
 
 
 def main() -> int:
@@ -45,6 +46,10 @@ def main() -> int:
                 "full_scale": R.rel_error(model.actuator["full_scale"], truth.actuator["full_scale"])}
         if truth.actuator_kind == "vfd":
             errs["tau"] = R.rel_error(model.actuator["tau"], truth.actuator["tau"])
+            if truth.actuator["accel_max"]:
+                print(f"{name}: accel_max {truth.actuator['accel_max']:g} -> {model.actuator['accel_max']:.4g}")
+        if truth.params["c"]:
+            print(f"{name}: c {truth.params['c']:.4g} -> {model.params['c']:.4g}")
         ident = R.closed_loop(truth, R.design_params(model))
         default = R.closed_loop(truth, R.design_params(load_model("seed002")))
         rows.append((label, rig.rig_seconds, model, truth, errs, ident, default))
