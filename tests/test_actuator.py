@@ -114,3 +114,13 @@ def test_gains_design_for_a_vfd_in_speed_units():
 def test_force_design_parameter_file_keeps_the_firmware_scale():
     fw = firmware_params(design(load_model("seed002"), simulate=False))
     assert fw["u_full_scale"] == 30.0 and fw["u_max"] == 30.0
+
+
+def test_pendulum_sim_runs_a_vfd_model_file(tmp_path, capsys):
+    from host import bench
+    path = tmp_path / "vfd.toml"
+    path.write_text(model_to_toml(vfd_model()))
+    code = bench.main(["sim", "--model", str(path), "--lockstep", "--duration", "0.2"])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    assert f"model {path}" in out.out and "stopped after 0.20 simulated s" in out.err
