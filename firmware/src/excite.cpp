@@ -45,7 +45,8 @@ uint8_t excite_parse(const uint8_t *payload, uint8_t len, float u_max, float tic
         if (f_end < f_start || f_end > EXCITE_CHIRP_MAX_HZ) return ERR_OUT_OF_RANGE;
     } else if (signal == EXCITE_PRBS) {
         *field = EXCITE_FIELD_F_START;
-        if (!(f_start > 0.0f) || f_start > EXCITE_PRBS_MAX_HZ) return ERR_OUT_OF_RANGE;
+        /* at least one bit within the experiment: also keeps the bit period inside its uint16_t */
+        if (!(f_start > 0.0f) || f_start > EXCITE_PRBS_MAX_HZ || f_start * duration < 1.0f) return ERR_OUT_OF_RANGE;
     }
     *field = 0;
     memset(e, 0, sizeof *e);

@@ -47,6 +47,13 @@ TEST(Excite, RefusesWhatIsOutsideItsLimitsNamingTheField) {
     EXPECT_EQ(parse(payload(EXCITE_CHIRP, 5.0f, 1.0f, 1.0f, 11.0f), &e, &f), ERR_OUT_OF_RANGE);
     EXPECT_EQ(parse(payload(EXCITE_PRBS, 5.0f, 1.0f, 60.0f), &e, &f), ERR_OUT_OF_RANGE);
     EXPECT_EQ(f, EXCITE_FIELD_F_START);
+    /* a PRBS needs one bit within the experiment: 0.5 bit/s over 1 s is refused, 1 bit/s over 1 s taken;
+       the fuzzer's f_start of 1e-30 (a bit period past uint16_t, undefined behaviour) is refused too */
+    EXPECT_EQ(parse(payload(EXCITE_PRBS, 5.0f, 1.0f, 0.5f), &e, &f), ERR_OUT_OF_RANGE);
+    EXPECT_EQ(f, EXCITE_FIELD_F_START);
+    EXPECT_EQ(parse(payload(EXCITE_PRBS, 5.0f, 30.0f, 1e-30f), &e, &f), ERR_OUT_OF_RANGE);
+    EXPECT_EQ(parse(payload(EXCITE_PRBS, 5.0f, 1.0f, 1.0f), &e, &f), ERR_OK);
+    EXPECT_EQ(e.bit_ticks, 100u);
     EXPECT_EQ(parse(payload(EXCITE_FALL, 1.0f, 5.0f), &e, &f), ERR_OUT_OF_RANGE);  /* a fall drives nothing */
     EXPECT_EQ(f, EXCITE_FIELD_AMPLITUDE);
     EXPECT_EQ(parse(payload(EXCITE_FALL, 0.0f, 5.0f), &e, &f), ERR_OK);
