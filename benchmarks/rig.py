@@ -9,19 +9,20 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from host.firmware.defs import TICK_S, params_by_name
 from host.link import protocol as pr
+from host.model.catalog import load_model
 from host.sim_plant import PlantConfig, SimBoard, STATE_RUNNING
 
-TICK_S = 0.01
-
-# Benchmark limits: the ones the issue names (pendulum window ±20.3°, rail ±0.46 m).
-THETA_LIMIT = 0.354
-X_LIMIT = 0.46
+# Benchmark limits: the rig's mechanical ones (seed002.toml: pendulum window ±20.3°, rail ±0.46 m).
+_RIG_LIMITS = load_model("seed002").limits
+THETA_LIMIT = _RIG_LIMITS["theta_max"]
+X_LIMIT = _RIG_LIMITS["x_max"]
 
 # Supervisor settings used on every bench run.  The supervisor's own limits are set to
 # their maxima so that the bench, not a soft limit, decides "fell"; the rail-end switches
 # (closing at 0.45 m in the simulator) still latch LIMIT_SWITCH, which counts as a failure.
-BENCH_SUPERVISOR = {"angle_limit": 0.354, "cart_soft_limit": 0.46}
+BENCH_SUPERVISOR = {name: params_by_name()[name].max for name in ("angle_limit", "cart_soft_limit")}
 
 
 class BoardError(RuntimeError):
