@@ -167,3 +167,8 @@ def test_validate_predicts_the_true_rig_better_than_a_wrong_model(logs, capsys, 
     code, text, err = _cli(capsys, "validate", logs["run"], "--model", "seed002", "--plot", tmp_path / "v.png")
     assert code == 0, err
     assert "theta: fit" in text and (tmp_path / "v.png").exists()
+
+
+def test_a_prbs_without_one_whole_bit_is_refused(logs, tmp_path):
+    with pytest.raises(BoardRefused, match=r"bit rate 0.1 must be in \[1/duration, 50\]"):
+        experiment.run(logs["rig"].client, str(tmp_path / "p.csv"), "prbs", 5.0, 4.0, 0.1)

@@ -37,7 +37,8 @@ def refusal(e: NackError, signal: str, amplitude: float, duration: float, f_star
                              f"{params.get('u_max', float('nan')):g}"),
                "duration": f"duration {duration:g} s must be in (0, 30] s",
                "f_start": (f"f_start {f_start:g} must be in (0, 10] Hz" if signal == "chirp"
-                           else f"the bit rate {f_start:g} must be in (0, 50] bit/s"),
+                           else f"the bit rate {f_start:g} must be in [1/duration, 50] bit/s (at least one "
+                           "bit within the experiment)"),
                "f_end": f"f_end {f_end:g} must be in [f_start, 10] Hz",
                "signal": "unknown signal"}.get(field, "a value is out of range")
         return f"EXCITE refused: {why}"
