@@ -1663,6 +1663,7 @@ static void run_input(const uint8_t *data, size_t size) {
     }
     g_op_name = "end";
     line_flush(); /* a frame left on the line without its delimiter is taken here */
+    if (!M.params_known) read_back("end, after a command this model does not know");
     const ParamSet expected = M.params;
     read_back("end");
     for (size_t i = 0; i < N_PARAMS; i++)
