@@ -226,6 +226,7 @@ class SimBoard:
     theta0: float = 0.02
     x0: float = 0.0
     hold: bool = True            # hold the pendulum at theta0 until RUNNING
+    release_in_excite: bool = False  # the hand also lets go when an EXCITE starts (a "released" excitation)
     eeprom_path: Path | None = None
     boot_flags: int = 0
 
@@ -329,7 +330,8 @@ class SimBoard:
         self.outputs = self.core.tick(self.gray_port(), self.switches | self.limit_switches())
         state = self.core.snapshot().state
         if self.plant.hold_theta is not None:
-            if state in RELEASE_STATES:   # the loop closed, or a fall test began: the hand lets go
+            if state in RELEASE_STATES or (self.release_in_excite and state == STATE_EXCITE):
+                # the loop closed, or a fall test (or a released excitation) began: the hand lets go
                 self.plant.hold_theta = None
                 self.released = True
         elif self.hold:
@@ -406,6 +408,7 @@ STATE_NAMES = {code: name for name, code in codes("STATE").items()}
 FAULT_NAMES = {code: name for name, code in codes("FAULT").items()}
 STATE_RUNNING = codes("STATE")["RUNNING"]
 RELEASE_STATES = {code for name, code in codes("STATE").items() if name in ("RUNNING", "FALL")}
+STATE_EXCITE = codes("STATE").get("EXCITE", -1)
 # states in which the firmware may drive the cart (the hand keeps off): ARMED, RUNNING, HOMING, and the
 # identification experiments (EXCITE, FALL)
 DRIVE_STATES = {code for name, code in codes("STATE").items()

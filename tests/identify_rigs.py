@@ -64,10 +64,12 @@ class Rig:
     logs: list = field(default_factory=list)
     rig_seconds: float = 0.0
 
-    def run(self, out: Path, signal: str, amplitude=0.0, duration=5.0, f_start=0.0, f_end=0.0, theta0=0.02):
+    def run(self, out: Path, signal: str, amplitude=0.0, duration=5.0, f_start=0.0, f_end=0.0, theta0=0.02,
+            release=False):
         """One experiment, after a person has put the cart back at the centre (a force rig's cart coasts on
-        after an excitation) and holds the pendulum at theta0."""
+        after an excitation) and holds the pendulum at theta0; with release, lets go when an EXCITE starts."""
         self.park(theta0)
+        self.board.release_in_excite = release
         rep = experiment.run(self.client, str(out), signal, amplitude, duration, f_start, f_end)
         self.logs.append(str(out))
         self.rig_seconds += rep["experiment_s"]
@@ -95,9 +97,16 @@ def open_rig(name: str, seed: int = 1) -> Rig:
 
 
 def standard_experiments(rig: Rig, where: Path) -> list[str]:
-    """The experiments of docs/identification.md: three falls, then the drive's (about 36 s of rig time)."""
+    """The experiments of docs/identification.md: three falls, two short chirps with the pendulum let go, then
+    the drive's with it held (about 31 s of rig time)."""
     for i, th in enumerate((0.02, -0.02, 0.025)):
         rig.run(where / f"{rig.name}_fall{i + 1}.csv", "fall", theta0=th)
+    vfd = rig.truth.actuator_kind == "vfd"
+    if vfd:
+        rig.client.set_params({"u_max": 1.0, "u_full_scale": 1.0})
+    for i, th in enumerate((0.01, -0.01)):
+        rig.run(where / f"{rig.name}_released{i + 1}.csv", "chirp", 0.4 if vfd else 15.0, 2.5, 0.7, 1.5,
+                theta0=th, release=True)
     if rig.truth.actuator_kind == "vfd":
         # a VFD: u is a speed; the drive's nominal full scale (1 m/s, say from its manual) is all the user
         # knows beforehand, and the identification does not depend on it (it fits fractions of full scale)

@@ -123,11 +123,13 @@ def test_a_too_short_fall_is_refused(logs, tmp_path):
 
 
 def test_a_parameter_the_data_cannot_determine_is_not_printed_as_a_number(logs, capsys):
-    # a vfd fit of a force rig's chirp: its accelerations never reach a ramp, so accel_max is not determined
-    code, text, _ = _cli(capsys, "identify", logs["chirp"], "--actuator", "vfd")
-    line = next(ln for ln in text.splitlines() if "accel_max" in ln)
-    assert "not determined" in line and "never reached" in line
+    # one fall of an undamped pendulum: no pivot damping above the angle resolution -> 'not determined'
+    code, text, _ = _cli(capsys, "identify", logs["fall"])
+    assert code == 0
+    line = next(ln for ln in text.splitlines() if ln.strip().startswith("zeta"))
+    assert "not determined" in line and "no pivot damping seen" in line
     assert not any(ch.isdigit() for ch in line.split("(")[0])
+    assert "actuator: no excitation given" in text
     est = fit.Estimate("accel_max", None, None, "m/s^2", "never reached")
     assert not est.determined and est.text() == "not determined (never reached)"
 

@@ -1,6 +1,7 @@
 """Issue 12's targets: the experiments run by the firmware on simulated rigs whose parameters the identification
 is not told (quantisation and angle noise on, at most 60 s of rig time), identified against the base model
-seed002 (Table I), and the controller designed from the identified model run on the same rig.
+seed002 (Table I), and the controller designed from the identified model run on the same rig. The four rigs
+of the issue, and a VFD with a ramp and a pivot with damping.
 
   L within 3 %; full-scale force or speed within 5 %; tau within 10 %; the identified design's steady
   peak |theta| <= 0.005 rad and peak |x| <= 0.07 m (docs/control.md's measurement).
@@ -29,7 +30,7 @@ def identify(name, tmp_path):
     return rig, pend, act, model
 
 
-@pytest.mark.parametrize("name", ["table1", "pivot", "vfd", "coulomb", "vfd_ramp"])
+@pytest.mark.parametrize("name", ["table1", "pivot", "vfd", "coulomb", "vfd_ramp", "damped"])
 def test_identified_model_meets_the_targets_on_a_hidden_rig(name, tmp_path):
     rig, pend, act, model = identify(name, tmp_path)
     truth, kind = rig.truth, rig.truth.actuator_kind
@@ -44,19 +45,13 @@ def test_identified_model_meets_the_targets_on_a_hidden_rig(name, tmp_path):
     else:
         assert model.params["coulomb"] == pytest.approx(truth.params["coulomb"], abs=0.2)
 
+    if truth.params["c"] > 0:
+        # a fall alone cannot tell L from the damping; the released chirps can (docs/identification.md)
+        J = truth.params["I"] + truth.params["m"] * truth.params["l"] ** 2
+        assert pend.estimates["zeta"].value == pytest.approx(truth.params["c"] / J, rel=0.5)
+
     loop = R.closed_loop(truth, R.design_params(model))
     assert loop["state"] == "RUNNING"
     assert loop["peak_theta"] <= 0.005
     assert loop["peak_x"] <= 0.07
 
-
-def test_pivot_damping_is_reported_with_the_uncertainty_it_leaves_on_L(tmp_path):
-    """A fall pins its growth rate -zeta/2 + sqrt(zeta^2/4 + g/L), not L and zeta apart (docs/identification.md,
-    limits): on a rig with zeta = 0.1 1/s, L comes out several percent off, but with an uncertainty that says
-    so, the damping is reported, and the design from it still meets the closed-loop targets."""
-    rig, pend, act, model = identify("damped", tmp_path)
-    L, sigma = pend.estimates["L"].value, pend.estimates["L"].sigma
-    assert abs(L - rig.truth.effective_length()) <= 3 * sigma
-    assert pend.estimates["zeta"].determined and pend.estimates["zeta"].value > 0
-    loop = R.closed_loop(rig.truth, R.design_params(model))
-    assert loop["state"] == "RUNNING" and loop["peak_theta"] <= 0.005 and loop["peak_x"] <= 0.07

@@ -48,6 +48,9 @@ def register(sub, shared) -> None:
                    help="no hand: by default a 'hand' holds the pendulum at theta0 until RUNNING, as a person "
                         "does on the rig while arming, and 1 s after the drive goes off (disarm, stop, a fault) "
                         "puts the pendulum upright and the cart back at x0 for the next run (docs/simulator.md)")
+    p.add_argument("--release-in-excite", action="store_true",
+                   help="the hand also lets go when an EXCITE starts (a released excitation: "
+                        "docs/identification.md); by default it holds the pendulum through it")
     p.add_argument("--noise", type=float, default=0.0, metavar="RAD",
                    help="uniform angle noise amplitude [rad] (the paper used 0.06)")
     p.add_argument("--push", type=_push, action="append", default=[], metavar="AT:FORCE:DURATION",
@@ -97,7 +100,8 @@ def cmd_sim(args) -> int:
                     x_invert=args.invert_cart, dir_invert=args.invert_direction, x_m_per_count=args.m_per_count)
     except ValueError as e:
         raise UserError(str(e)) from None
-    board = SimBoard(cfg, theta0=args.theta0, x0=args.x0, hold=not args.no_hold, eeprom_path=args.eeprom)
+    board = SimBoard(cfg, theta0=args.theta0, x0=args.x0, hold=not args.no_hold, eeprom_path=args.eeprom,
+                     release_in_excite=args.release_in_excite)
     for at, force, duration in args.push:
         board.push(force, duration, at_s=at)
     if args.panel:

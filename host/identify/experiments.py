@@ -28,6 +28,7 @@ MIN_FALL_S = 0.8          # seconds of falling
 MIN_FALL_RISE = 0.08      # rad: the fall must get this far from where it started
 MIN_EXCITE_S = 1.0        # seconds of excitation
 MIN_EXCITE_TRAVEL = 0.01  # m: the cart must move at least this much
+RELEASED_COUNTS = 6       # an excitation whose angle moves more than this many counts had the pendulum free
 
 
 @dataclass
@@ -129,10 +130,16 @@ def load(path: str | Path, want: str | None = None) -> list[Experiment]:
     kinds = {"fall": {"FALL"}, "excite": {"EXCITE"}, "closed_loop": {"RUNNING"}}
     found = []
     for kind, names in kinds.items():
-        if want is not None and kind != want:
+        if want is not None and kind != want and not (want == "fall" and kind == "excite"):
             continue
         for a, b in _segments(states, names):
             found.append(_experiment(path, kind, meta, params, cols, a, b))
+            if kind == "excite" and want in (None, "fall"):
+                released = _released_part(found[-1])
+                if released is not None:
+                    found.append(released)
+    if want == "fall":
+        found = [e for e in found if e.kind == "fall"]
     if not found:
         seen = ", ".join(sorted(set(states.tolist()))) or "no rows"
         noun, how = {"fall": ("fall test (FALL rows)", "record one with pendulum excite fall"),
@@ -142,6 +149,23 @@ def load(path: str | Path, want: str | None = None) -> list[Experiment]:
         raise IdentifyError(f"{path}: holds no {noun} (states in the log: {seen}); {how}")
     found.sort(key=lambda e: e.t[0])
     return found
+
+
+def _released_part(e: Experiment) -> Experiment | None:
+    """An excitation with the pendulum let go (it moved by more than RELEASED_COUNTS counts) is also a
+    pendulum experiment: the cart's measured acceleration drives it (L thdd = g theta - xdd), which pins L
+    apart from the pivot damping where a fall alone cannot.  Its rows until |theta| reaches angle_limit (or
+    the stop), when they last MIN_FALL_S; else None."""
+    if np.ptp(e.theta) <= RELEASED_COUNTS * e.theta_count:
+        return None
+    limit = min(float(e.params.get("angle_limit", 0.3)), 0.354 - 2 * e.theta_count)
+    over = np.nonzero(np.abs(e.theta) >= limit)[0]
+    k = int(over[0]) if over.size else len(e.theta)
+    if k * TICK_S < MIN_FALL_S:
+        return None
+    return Experiment(path=e.path, kind="fall", signal=f"released {e.signal}", t=e.t[:k], x=e.x[:k],
+                      theta=e.theta[:k], n=e.n[:k], u=e.u[:k], params=e.params, meta=e.meta,
+                      notes=["the pendulum was let go during the excitation"])
 
 
 def _experiment(path, kind, meta, params, cols, a, b) -> Experiment:

@@ -351,11 +351,11 @@ def fit_vfd(experiments: list[Experiment]) -> FitResult:
         amax = 1.0 / r if r > 1e-9 else 0.0
         return lambda n, v: vfd_cart_accel(V * n, v, tau, amax)
 
-    # two starts: no ramp, and a ramp at the largest acceleration seen (from 'no ramp' the cost is flat in
+    # three starts: no ramp, a ramp at the largest acceleration seen and at half of it (from 'no ramp' the cost is flat in
     # the ramp wherever it is not reached, so a ramp that is reached would not be found from there)
     peak_acc = max(float(np.max(np.abs(_smooth_derivative(e.x, 2)))) for e in experiments)
     fits = [_fit_cart(experiments, make, start, [1e-3, 1e-3, 0.0], [100.0, 10.0, 10.0], with_cost=True)
-            for start in (p0, [V0, tau0, 1.0 / max(peak_acc, 0.1)])]
+            for start in (p0, [V0, tau0, 1.0 / max(peak_acc, 0.1)], [V0, tau0, 2.0 / max(peak_acc, 0.1)])]
     p, s, series, _ = min(fits, key=lambda f: f[3])
     V, tau, r_inv = (float(v) for v in p)
     sV, st, sr = (float(v) for v in s)
