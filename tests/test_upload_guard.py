@@ -122,6 +122,7 @@ def test_upload_refused_while_armed_on_the_simulated_board_then_done_once_disarm
     with Client(sim) as c:
         if c.hello(check=False).state == P.STATE["FAULT"]:
             c.clear_fault()                     # a first boot: PARAMS_INVALID
+        c.zero_cart()                           # the simulated cart starts centred: referenced there
         c.arm()
     with pytest.raises(BoardRefused, match="ARMED|RUNNING"):
         upload(sim, hex_file=hex_file, avrdude=str(fake), echo=False, log=lambda s: None)
