@@ -17,8 +17,8 @@ from host.firmware import defs as fd
 from host.link import protocol as P
 from host.errors import BoardError, BoardRefused, PendulumError, UserError
 from host.link import session
-from host.link.client import Client, NackError, TelemetryStats
-from host.cli.common import writable
+from host.link.client import NackError, TelemetryStats
+from host.cli.common import open_board, writable
 
 EXIT_GAPS = 1        # pendulum log: the log was written but frames were dropped or corrupted
 
@@ -40,14 +40,7 @@ def _board_command(fn):
     return wrapper
 
 
-def _open(args, check: bool = True) -> Client:
-    c = Client(args.port, baud=args.baud, timeout=args.timeout)
-    try:
-        c.hello(check=check, attempts=3)
-    except BaseException:
-        c.close()
-        raise
-    return c
+_open = open_board
 
 
 def _out(args, obj: dict, text: str | list[str]) -> None:

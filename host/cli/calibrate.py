@@ -6,7 +6,7 @@ import json
 import sys
 import time
 
-from host.cli.common import writable
+from host.cli.common import open_board, writable
 from host.errors import BoardRefused, UserError
 from host.link import calibrate as cal
 from host.link import paramfile
@@ -213,14 +213,7 @@ def _loop_holds(board, c, seconds: float = 5.0) -> str:
     return f"the loop did NOT hold: FAULT {last.fault_name if last else '?'} after {running / 100:.1f} s RUNNING"
 
 
-def _client(args) -> Client:
-    c = Client(args.port, baud=args.baud, timeout=args.timeout)
-    try:
-        c.hello(check=True, attempts=3)
-    except BaseException:
-        c.close()
-        raise
-    return c
+_client = open_board
 
 
 def cmd_calibrate(args) -> int:

@@ -98,3 +98,17 @@ def writable(path, what: str = "--out"):
 
 def stdout_is_terminal() -> bool:
     return sys.stdout.isatty()
+
+
+def open_board(args, check: bool = True):
+    """A client on ``args.port`` (``args.baud``, ``args.timeout``) that has said HELLO; with ``check`` the board
+    must speak this host's protocol and parameter table (a :class:`host.errors.ProtocolMismatch` otherwise)."""
+    from host.link.client import Client
+    c = Client(args.port, baud=args.baud, timeout=getattr(args, "timeout", 1.0))
+    try:
+        c.hello(check=check, attempts=3)
+    except BaseException:
+        c.close()
+        raise
+    return c
+

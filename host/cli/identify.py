@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from host.cli.common import writable
+from host.cli.common import open_board, writable
 from host.errors import IdentifyError, UserError
 
 UNIDENTIFIABLE = ("m and l separately (a fall gives only L = (I + m l^2)/(m l); kept from the base model, the "
@@ -50,11 +50,10 @@ def _add_excite(sub, shared):
 
 
 def cmd_excite(args) -> int:
-    from host.cli.board import _open
     from host.link import experiment
     duration = args.duration if args.duration is not None else (5.0 if args.signal == "fall" else 10.0)
     writable(args.out)
-    with _open(args) as c:
+    with open_board(args) as c:
         rep = experiment.run(c, args.out, args.signal, args.amplitude, duration, args.f_start, args.f_end)
     if args.json:
         print(json.dumps(rep))

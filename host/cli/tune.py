@@ -7,21 +7,13 @@ from __future__ import annotations
 import argparse
 import difflib
 
-from host.cli.common import emit
+from host.cli.common import emit, open_board
 from host.errors import UserError
 from host.firmware import defs as fd
 from host.link import paramfile, session
-from host.link.client import Client
 
 
-def _open(args) -> Client:
-    c = Client(args.port, baud=args.baud, timeout=args.timeout)
-    try:
-        c.hello(attempts=3)
-    except BaseException:
-        c.close()
-        raise
-    return c
+_open = open_board
 
 
 def _param(name: str) -> fd.Param:

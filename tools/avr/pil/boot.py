@@ -14,7 +14,6 @@ section starts erased unless an application hex is given.
 from __future__ import annotations
 
 import queue
-import shutil
 import subprocess
 import sys
 import threading
@@ -32,21 +31,8 @@ F_CPU = 16_000_000
 
 def build_harness() -> Path:
     """Compiles boot_harness into build/avr/ when missing or older than its source."""
-    if HARNESS.exists() and HARNESS.stat().st_mtime >= SRC.stat().st_mtime:
-        return HARNESS
-    flags = ["-I/usr/include/simavr", "-lsimavr"]          # Debian's layout, if pkg-config is missing
-    if shutil.which("pkg-config"):
-        r = subprocess.run(["pkg-config", "--cflags", "--libs", "simavr"], capture_output=True, text=True)
-        if r.returncode == 0:
-            flags = r.stdout.split()
-    if not Path("/usr/include/simavr/sim_avr.h").exists() and "-I/usr/include/simavr" in flags:
-        raise SystemExit("libsimavr not found: apt-get install -y simavr libsimavr-dev libelf-dev")
-    BUILD.mkdir(parents=True, exist_ok=True)
-    tmp = HARNESS.with_suffix(".tmp")
-    subprocess.run(["cc", "-O2", "-Wall", "-Wextra", "-Werror", "-std=gnu11", str(SRC), *flags, "-lelf", "-lutil",
-                    "-o", str(tmp)], check=True)
-    tmp.replace(HARNESS)
-    return HARNESS
+    from pil import compile_simavr_program     # the one build recipe for simavr harnesses
+    return compile_simavr_program(SRC, HARNESS, ("-lutil",))
 
 
 class SimMega:

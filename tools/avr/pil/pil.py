@@ -99,10 +99,11 @@ class PinMap:
 
 
 # ---- harness -----------------------------------------------------------------------------------
-def build_harness() -> Path:
-    """Compiles pil_harness when missing or older than its source."""
-    if HARNESS.exists() and HARNESS.stat().st_mtime >= HARNESS_SRC.stat().st_mtime:
-        return HARNESS
+def compile_simavr_program(src: Path, out: Path, extra: tuple[str, ...] = ()) -> Path:
+    """Compiles a simavr harness ``src`` into ``out`` when missing or older than its source (both harnesses:
+    pil_harness for the processor in the loop, boot_harness for the upload test)."""
+    if out.exists() and out.stat().st_mtime >= src.stat().st_mtime:
+        return out
     flags = ["-I/usr/include/simavr", "-lsimavr"]        # Debian's layout, if pkg-config is missing
     if shutil.which("pkg-config"):
         r = subprocess.run(["pkg-config", "--cflags", "--libs", "simavr"], capture_output=True, text=True)
@@ -110,11 +111,17 @@ def build_harness() -> Path:
             flags = r.stdout.split()
     if not Path("/usr/include/simavr/sim_avr.h").exists() and "-I/usr/include/simavr" in flags:
         raise SystemExit("libsimavr not found: apt-get install -y simavr libsimavr-dev libelf-dev")
-    BUILD.mkdir(parents=True, exist_ok=True)
-    cmd = ["cc", "-O2", "-Wall", "-Wextra", "-Werror", "-std=gnu11", str(HARNESS_SRC), *flags,
-           "-lelf", "-o", str(HARNESS)]
-    subprocess.run(cmd, check=True)
-    return HARNESS
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_suffix(".tmp")
+    subprocess.run(["cc", "-O2", "-Wall", "-Wextra", "-Werror", "-std=gnu11", str(src), *flags, "-lelf", *extra,
+                    "-o", str(tmp)], check=True)
+    tmp.replace(out)
+    return out
+
+
+def build_harness() -> Path:
+    """Compiles pil_harness when missing or older than its source."""
+    return compile_simavr_program(HARNESS_SRC, HARNESS)
 
 
 @dataclass
