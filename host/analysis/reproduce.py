@@ -12,7 +12,7 @@ import numpy as np
 
 from host.gains import ackermann, bass_gura, lqr, place, sort_poles
 from host.model.catalog import load_model
-from host.model.plant import gain_from_native, gain_to_native
+from host.model.plant import gain_to_native
 
 SEED000_POLES_PRINTED = [-1 + 1.732j, -1 - 1.732j, -5, -5]
 # -1 +- j1.732 is -1 +- j sqrt(3) (wn = 2, zeta = 0.5) rounded; with sqrt(3) every printed digit matches.

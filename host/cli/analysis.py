@@ -23,6 +23,7 @@ import numpy as np
 
 from host.cli.common import complex_pair, floats, fmt_complex, fmt_matrix
 from host.errors import UserError
+from host.model.limits import DEFAULT_LIMITS
 
 DESCRIPTION_MODELS = ("built-in (seed000, seed002 = rig: cart_pendulum; seed001_lagrangian, damped_pendulum: "
                       "Lagrangian files) or a TOML path (cart_pendulum or kind = 'lagrangian')")
@@ -96,7 +97,8 @@ def register_analyze(sub, shared) -> None:
                         "10 ms, Bryson's rule) for 4-state models; none: open loop only")
     a.add_argument("--box", help="half-widths of the analysis box around the operating point, in the "
                                  "state order (default: the model's; cart-pendulum: x_max, 1, theta_max, 1, "
-                                 "or the rig's 0.46 m and 0.354 rad when the model has no x_max/theta_max)")
+                                 f"or the rig's {DEFAULT_LIMITS['x_max']:g} m and {DEFAULT_LIMITS['theta_max']:g} rad "
+                                 "when the model has no x_max/theta_max)")
     a.add_argument("--u-max", type=float, help="actuator limit [N] for the saturation (default: the model's)")
     a.add_argument("--ts", type=float, default=0.01,
                    help="also check the region of attraction with the controller sampled at TS s "
@@ -480,7 +482,7 @@ def _default_K(spec, A, B, u_max):
         model = None  # a kind = "lagrangian" file: not a host.model.plant model
     if model is None or model.kind != "cart_pendulum":
         model = Model(name=spec.name, kind="linear", A_native=A, B_native=B,
-                      limits={"u_max": u_max, "x_max": 0.46, "theta_max": 0.354})
+                      limits={**DEFAULT_LIMITS, "u_max": u_max})
     d = design(model, method="dlqr", observer="none", simulate=False, u_max=u_max)
     return d.K.ravel(), d
 
@@ -629,8 +631,9 @@ def _box_source(spec):
         lim = data.get("limits", {}) if isinstance(data.get("limits"), dict) else {}
         missing = [k for k in ("x_max", "theta_max") if k not in lim]
         if missing:
-            return (f"the model has no {' or '.join(missing)}: the rig's x_max = 0.46 m and theta_max = "
-                    "0.354 rad are used, 1 for the velocities (give --box for others)")
+            return (f"the model has no {' or '.join(missing)}: the rig's x_max = {DEFAULT_LIMITS['x_max']:g} m and "
+                    f"theta_max = {DEFAULT_LIMITS['theta_max']:g} rad are used, 1 for the velocities "
+                    "(give --box for others)")
         return "the model's x_max and theta_max, 1 for the velocities"
     return "the model's [analysis] box (1 for states it leaves out)"
 

@@ -21,6 +21,7 @@ import numpy as np
 from host.errors import IdentifyError
 from host.firmware.defs import TICK_S
 from host.link import logfile
+from host.model.limits import DEFAULT_LIMITS
 
 DAC_FULL = 4095
 # Least a log must hold to be worth fitting (below this the estimates mean nothing).
@@ -158,7 +159,7 @@ def _released_part(e: Experiment) -> Experiment | None:
     the stop), when they last MIN_FALL_S; else None."""
     if np.ptp(e.theta) <= RELEASED_COUNTS * e.theta_count:
         return None
-    limit = min(float(e.params.get("angle_limit", 0.3)), 0.354 - 2 * e.theta_count)
+    limit = min(float(e.params.get("angle_limit", 0.3)), DEFAULT_LIMITS["theta_max"] - 2 * e.theta_count)
     over = np.nonzero(np.abs(e.theta) >= limit)[0]
     k = int(over[0]) if over.size else len(e.theta)
     if k * TICK_S < MIN_FALL_S:

@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from host.model.limits import DEFAULT_LIMITS
 from host.model.numbers import finite_number
 from host.errors import DeriveError
 
@@ -247,7 +248,8 @@ def cart_pendulum_spec(params: dict, name="cart_pendulum", description="", sourc
     full = {"M": 0.0, "m": 0.0, "l": 0.0, "I": 0.0, "b": 0.0, "g": 0.0, "c": 0.0, "coulomb": 0.0}
     full.update({k: float(v) for k, v in params.items() if k in full})
     lim = limits or {}
-    box = (("x", lim.get("x_max", 0.46)), ("xdot", 1.0), ("theta", lim.get("theta_max", 0.354)),
+    box = (("x", lim.get("x_max", DEFAULT_LIMITS["x_max"])), ("xdot", 1.0),
+           ("theta", lim.get("theta_max", DEFAULT_LIMITS["theta_max"])),
            ("thetadot", 1.0))
     return LagrangianSpec(name=name, coordinates=("x", "theta"), T=T, V=V, forces=forces,
                           parameters=tuple(full.items()), description=description, source=source,

@@ -46,6 +46,7 @@ from host.firmware.defs import params_by_name
 from host.errors import ModelError
 from host.model.dynamics import ACTUATOR_KINDS, plant_derivative
 from host.model.lagrangian import cart_pendulum_linearisation
+from host.model.limits import DEFAULT_LIMITS
 from host.model.numbers import finite_number
 
 ANGLE_NAMES = {"theta", "phi"}
@@ -55,8 +56,6 @@ _ORDER_ALIASES = {"x": "x", "xdot": "xdot", "theta": "theta", "phi": "theta",
 
 _PHYS_REQUIRED = ("M", "m", "l", "I", "b", "g")
 _PHYS_OPTIONAL = {"c": 0.0, "coulomb": 0.0}
-# The limits a model file does not state: the rig's (seed002.toml [limits]); a test keeps them equal.
-DEFAULT_LIMITS = {"u_max": 30.0, "x_max": 0.46, "theta_max": 0.354}
 # The sensors a model does not describe default to what the firmware is calibrated for.
 _SENSOR_DEFAULTS = {name: params_by_name()[name].default for name in ("x_m_per_count", "theta_rad_per_count")}
 # theta_noise_std [rad]: the angle's noise beyond quantisation (standard deviation; +-a uniform is a/sqrt(3)),
