@@ -697,6 +697,10 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
     A, B = model.linearise()
     Ad, Bd = c2d(A, B, ts)
     u_max = model.u_max if u_max is None else float(u_max)
+    full_scale = float(model.actuator["full_scale"]) if getattr(model, "actuator", None) else math.inf
+    if u_max > full_scale:
+        raise DesignError(f"u_max {u_max:g} exceeds the actuator's full scale {full_scale:g} (its output at the "
+                          "largest DAC code): the drive cannot deliver it; give at most that")
     unit = model.u_unit
     # Coulomb friction on a force actuator (an identified rig's): the cart sticks while |u| < coulomb, so the
     # loop limit-cycles with a state error of about coulomb/|K|.  Told of it, the design treats it as the force

@@ -117,3 +117,9 @@ def test_models_lists_plants_and_lagrangians(capsys):
     assert rc == 0 and {"seed000", "seed001", "seed002", "seed001_lagrangian", "damped_pendulum"} <= set(rows)
     assert rows["seed001"]["kind"] == "linear" and rows["seed001_lagrangian"]["kind"] == "lagrangian"
     assert "derive" in rows["seed001_lagrangian"]["used_by"] and "derive" not in rows["seed001"]["used_by"]
+
+
+def test_u_max_above_the_actuators_full_scale_is_refused(capsys, tmp_path):
+    # seed002's actuator delivers 30 N at full scale: a 40 N design would be flashed as 30 N without a word
+    rc, out, err = run(capsys, "gains", "--u-max", "40", "--out", str(tmp_path / "u40.toml"))
+    assert rc == 2 and "full scale 30" in err and not (tmp_path / "u40.toml").exists()

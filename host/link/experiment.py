@@ -8,6 +8,8 @@ writes the experiment's settings into the log's header (``experiment_signal``, `
 from __future__ import annotations
 
 import datetime as _dt
+import os
+from pathlib import Path
 from typing import Callable
 
 from host.errors import BoardError, BoardRefused
@@ -57,6 +59,9 @@ def run(c: Client, out: str, signal: str, amplitude: float = 0.0, duration: floa
         The board refused (its reason, in words: not IDLE, cart not referenced, a limit broken).
     BoardError
         The link failed; the log is kept, closed with ``complete=False``.
+
+    The log is written beside ``out`` and takes its name only once the board has accepted the experiment: a
+    refused request leaves an existing file of that name as it was.
     """
     from host.link.logfile import LogWriter
     from host.link.session import explain_refusal
@@ -75,14 +80,17 @@ def run(c: Client, out: str, signal: str, amplitude: float = 0.0, duration: floa
         c.heartbeat_ms = st.heartbeat_timeout_ms
     stats = TelemetryStats()
     c.telemetry(1)
-    w = LogWriter(out, meta, params)
+    partial = Path(f"{out}.partial")
+    w = LogWriter(partial, meta, params)
     complete, seen, after, end_state, end_fault = False, 0, 0, "", ""
+    accepted = False
     try:
         try:
             c.command(msg, context="EXCITE")
         except NackError as e:
             text = refusal(e, signal, amplitude, duration, f_start, f_end, params) or explain_refusal(c, e)
             raise BoardRefused(text) from None
+        accepted = True
         limit = int((duration + 5.0) / fd.TICK_S)       # the board ends it; this only guards a silent board
         for t in c.telemetry_frames(stats=stats):
             w.write(t, c.last_telemetry_seq)
@@ -106,6 +114,10 @@ def run(c: Client, out: str, signal: str, amplitude: float = 0.0, duration: floa
         w.close({"frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted,
                  "board_seconds": round(((stats.last_tick or 0) - (stats.first_tick or 0)) * fd.TICK_S, 3),
                  "complete": complete})
+        if accepted:
+            os.replace(partial, out)
+        else:
+            partial.unlink(missing_ok=True)
     return {"out": str(out), "signal": signal, "frames": stats.received, "dropped": stats.dropped,
             "experiment_s": round(seen * fd.TICK_S, 3), "ended_in": end_state, "fault": end_fault,
             "complete": complete}
