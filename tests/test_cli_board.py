@@ -188,3 +188,13 @@ def test_register_on_a_plain_parser():
         assert name in sub.choices
     args = parser.parse_args(["log", "--port", "x", "--duration", "2", "--out", "r.csv"])
     assert args.decimation == 1 and args.handler is cli_board.cmd_log
+
+
+def test_arm_says_when_an_earlier_heartbeat_is_still_active(capsys, simboard):
+    with Client(simboard.path, timeout=2) as c:
+        c.connect()
+        c.clear_fault()
+        c.zero_cart()
+        c.heartbeat(5000)              # set by an earlier `arm --heartbeat 5000`, say
+    rc, out, err = run(capsys, "arm", "--port", simboard.path)
+    assert rc == 0 and "heartbeat 5000 ms is active" in out, out + err

@@ -166,8 +166,14 @@ def _action(name):
             except NackError as e:
                 raise BoardRefused(session.explain_refusal(c, e)) from None
             s = c.status()
-        d = {"command": name, "ok": True, "state": s.state_name, "fault": s.fault_name}
-        _out(args, d, f"{name}: ok; state {s.state_name}" + (f", fault {s.fault_name}" if s.fault else ""))
+        d = {"command": name, "ok": True, "state": s.state_name, "fault": s.fault_name,
+             "heartbeat_ms": s.heartbeat_timeout_ms}
+        text = f"{name}: ok; state {s.state_name}" + (f", fault {s.fault_name}" if s.fault else "")
+        if name == "arm" and s.heartbeat_timeout_ms:
+            # a heartbeat set earlier still holds: silence now faults the board (pendulum run keeps it fed)
+            text += (f"; heartbeat {s.heartbeat_timeout_ms} ms is active: the board faults HEARTBEAT unless a "
+                     "command keeps talking (pendulum run, log or monitor)")
+        _out(args, d, text)
         return 0
     return cmd
 
