@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from inproc_board import InProcBoard
+
 _SLOW_PATHS = ("pil", "test_e2e.py")
 
 
@@ -18,3 +20,18 @@ def pytest_collection_modifyitems(config, items):
         rel = Path(str(item.fspath)).resolve().relative_to(here).parts
         if rel and rel[0] in _SLOW_PATHS:
             item.add_marker(pytest.mark.slow)
+
+
+@pytest.fixture
+def board():
+    """The bare firmware core ticking in process behind a pty (tests/inproc_board.py)."""
+    with InProcBoard() as b:
+        yield b
+
+
+@pytest.fixture
+def simboard():
+    """The simulated board (the core and the nonlinear plant, with the hand) behind a pty."""
+    from host.sim_plant import SimBoard
+    with InProcBoard(sim=SimBoard()) as b:
+        yield b

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 
-import pytest
 
 from host.cli import board as cli_board
 from host.link import logfile
@@ -12,7 +11,6 @@ from host.link import paramfile
 from host.firmware import defs as fd
 from host.link import protocol as P
 from host.link.client import Client
-from inproc_board import InProcBoard
 
 
 def run(capsys, *argv):
@@ -20,19 +18,6 @@ def run(capsys, *argv):
     rc = bench.main(list(argv))
     out, err = capsys.readouterr()
     return rc, out, err
-
-
-@pytest.fixture
-def board():
-    with InProcBoard() as b:
-        yield b
-
-
-@pytest.fixture
-def simboard():
-    from host.sim_plant import SimBoard
-    with InProcBoard(sim=SimBoard()) as b:
-        yield b
 
 
 def defaults():

@@ -17,12 +17,6 @@ from inproc_board import InProcBoard
 
 
 @pytest.fixture
-def board():
-    with InProcBoard() as b:
-        yield b
-
-
-@pytest.fixture
 def cl(board):
     c = C.Client(board.path, timeout=2.0)
     c.connect()

@@ -36,19 +36,6 @@ def one_line(err: str) -> bool:
     return len(err.strip().splitlines()) == 1 and "Traceback" not in err
 
 
-@pytest.fixture
-def board():
-    with InProcBoard() as b:
-        yield b
-
-
-@pytest.fixture
-def simboard():
-    from host.sim_plant import SimBoard
-    with InProcBoard(sim=SimBoard()) as b:
-        yield b
-
-
 def unwritable(tmp_path, name: str) -> str:
     """A path no user (root included) can create: its folder is a regular file."""
     blocker = tmp_path / "not_a_folder"
