@@ -81,7 +81,7 @@ def test_out_of_range_param_file_rejected(capsys, tmp_path, line, msg):
     (["gains", "--q", "1,1,1"], "expected 4 numbers"),
     (["gains", "--q", "1,1,1,1"], "give both --q and --r"),
     (["gains", "--delay", "--out", "x.toml"], "5 gains"),
-    (["status", "--port", "/nonexistent/tty"], "cannot open /nonexistent/tty"),
+    (["status", "--port", "/nonexistent/tty"], "cannot open /nonexistent/tty: no such port; check --port"),
 ])
 def test_user_errors_are_one_line_exit_2(capsys, argv, msg):
     rc, out, err = run(capsys, *argv)

@@ -103,7 +103,12 @@ def open_port(url: str, baud: int = DEFAULT_BAUD, write_timeout: float = DEFAULT
         if "exclusively lock" in str(e) or getattr(e, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
             raise PortBusy(f"port busy: {url} is open in another program (another pendulum command, a "
                            "serial monitor); close that one first") from None
-        raise BoardError(f"cannot open {url}: {e}") from None
+        if "://" not in url and not os.path.exists(url):
+            raise BoardError(f"cannot open {url}: no such port; check --port (a plugged-in Mega, or the link of a "
+                             "running pendulum sim), or omit it to find a Mega by its USB id") from None
+        why = getattr(e, "strerror", None) or str(e)
+        raise BoardError(f"cannot open {url}: {why}; check --port and that you may use it "
+                         "(the dialout group on Linux)") from None
 
 
 def _resets_on_open(url: str) -> bool:
