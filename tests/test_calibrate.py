@@ -87,7 +87,7 @@ def test_calibration_finds_the_miswiring_and_the_loop_then_holds(case):
         assert v["x_m_per_count"] == pytest.approx(cfg.x_m_per_count, rel=0.02)
         assert v["cart_soft_limit"] == pytest.approx(cfg.limit_switch_at - 0.05, abs=0.01)
         assert c.get_params(list(v)) == pytest.approx(v, rel=1e-5)              # applied on the board
-        assert abs(board.plant.state[0]) < 0.006 and abs(c.status().quad_count) >= 0    # zeroed in the middle
+        assert abs(board.plant.state[0]) < 0.006    # zeroed in the middle
         r = holds(board, c)
     assert r["state"] == "RUNNING", r
     assert r["running_s"] >= 5.0 and r["peak_x"] < r["soft"] and r["peak_theta"] < 0.1
@@ -192,7 +192,7 @@ def test_cli_writes_the_parameter_file_and_saves(tmp_path, monkeypatch, capsys):
     assert values["dir_invert"] == 1 and abs(values["theta_zero_code"] - (DEFAULT_ZERO + 3.0)) < 0.25
     assert "saved" in text.out
     image = board.core.eeprom()
-    assert any(image)                                   # SAVE_PARAMS wrote the EEPROM
+    assert image != b"\xff" * len(image)               # SAVE_PARAMS wrote the EEPROM (blank is 0xFF)
     fresh = SimBoard(board.plant_cfg, theta0=0.0)       # and a power cycle keeps it
     fresh.core.load_eeprom(image)
     fresh.core.init(0)

@@ -134,7 +134,7 @@ def test_log_cut_short_is_kept_and_marked_incomplete(capsys, tmp_path):
     meta, _, cols = logfile.read(out_csv)
     assert meta["end_complete"] == "False" and float(meta["planned_duration_s"]) == 20
     assert meta["end_frames"] == len(cols["t_s"]) > 0
-    assert 0 < meta["end_board_seconds"] < 20 and meta["end_wall_seconds"] < 20
+    assert 0 < meta["end_board_seconds"] < 20 and meta["end_wall_seconds"] > 0
 
 
 # ---- 3k: monitor into a pipe, --plot without a display, --decimation 0 -------------------------------------

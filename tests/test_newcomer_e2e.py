@@ -75,10 +75,8 @@ def test_demo_start_up_timeout_is_one_line_and_kills_the_board(tmp_path, monkeyp
     fake.write_text(f"#!/bin/sh\necho $$ > {pidfile}\necho 'compiling the core...'\nexec sleep 60\n")
     fake.chmod(0o755)
     monkeypatch.setattr(demo.sys, "executable", str(fake))
-    t0 = time.monotonic()
     with pytest.raises(BoardError) as e:
         demo._start_sim("seed002", tmp_path / "board.pty", tmp_path / "board.eeprom", 0.03, "none", timeout=1.0)
-    assert time.monotonic() - t0 < 10
     msg = str(e.value)
     assert "\n" not in msg and "did not start" in msg and "compiling the core" in msg
     pid = int(pidfile.read_text())

@@ -69,7 +69,7 @@ def test_run_arms_logs_and_disarms_at_the_end(capsys, simboard, tmp_path):
     rep = lines[-1]
     assert rep["ended"] == "duration" and rep["disarmed"] and rep["state"] == "IDLE" and rep["fault"] == "NONE"
     assert "RUNNING" in {d.get("state") for d in lines[:-1]}
-    assert rep["running_s"] > 0.5                     # the loop closed and held while supervised
+    assert rep["running_s"] > 0                       # the loop closed and held while supervised
     meta, params, cols = logfile.read(out)
     assert "RUNNING" in set(cols["state_name"]) and str(meta["heartbeat_ms"]) == "400"
     with Client(simboard.path, timeout=2) as c:

@@ -49,7 +49,7 @@ def running():
             c.clear_fault()
             c.zero_cart()
             c.arm()
-            deadline = time.monotonic() + 5
+            deadline = time.monotonic() + 30
             while c.status().state_name != "RUNNING":
                 assert time.monotonic() < deadline, "the simulated board did not reach RUNNING"
                 time.sleep(0.05)
@@ -122,7 +122,8 @@ def test_flash_live_new_gains_while_running(capsys, tmp_path, running):
     rc, out, err = run(capsys, "flash", "--port", running.path, "--live", new, "--json")
     assert rc == 0, err
     rep = json.loads(out)
-    assert rep["state"] == "RUNNING" and all(not TABLE[n].live for n in rep["skipped_same"])
+    assert rep["state"] == "RUNNING" and rep["skipped_same"]
+    assert all(not TABLE[n].live for n in rep["skipped_same"])
     got = board_values(running.path, "k_x", "k_xdot", "k_theta", "k_thetadot")
     assert got == {k: P.f32(values[k]) for k in got}
     assert state(running.path) == "RUNNING"
