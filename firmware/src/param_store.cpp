@@ -118,6 +118,7 @@ static uint8_t slot_read(uint16_t base, params_t *out, store_report_t *rep, uint
     }
     rep->defaulted = (uint8_t)(params_count() - rep->kept);
     if (same_table && (rep->dropped != 0 || rep->defaulted != 0)) return 0;
+    if (!same_table && rep->kept == 0) return 0; /* nothing of it survives: a blank store, fault and all */
     rep->source = same_table ? STORE_SOURCE_SAME_TABLE : STORE_SOURCE_MIGRATED;
     *generation = read_u16(base + OFF_GENERATION);
     return 1;

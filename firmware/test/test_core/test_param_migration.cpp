@@ -289,3 +289,16 @@ TEST(MigrationBoot, HelloReportsTheMigrationWithoutAFault) {
 }
 
 }  // namespace
+
+TEST_F(Migration, AnImageFromAnotherTableThatKeepsNothingIsNoImage) {
+    /* every record of an unknown id: nothing survives, so the board must not boot IDLE as if migrated */
+    std::vector<tu::def_row> old_rows = tu::load_def();
+    old_rows[0].def += 1.0f;
+    const uint16_t old_hash = tu::rows_hash(old_rows);
+    std::vector<rec> recs = default_records();
+    for (auto &r : recs) r.id = 250;   /* no such parameter here */
+    recs.resize(1);
+    put(STORE_SLOT_A, image_v2(4, old_hash, recs));
+    params_t p;
+    EXPECT_EQ(store_load(&p, nullptr), 0);
+}
