@@ -125,6 +125,13 @@ static void set_params(uint8_t seq, const uint8_t *payload, uint8_t len) {
         send_nack(seq, MSG_SET_PARAM, ERR_PARAMS_INVALID, bad_id);
         return;
     }
+    /* x = 0 was set with the old scale, sign or switch position: a new one leaves the cart unreferenced */
+    const params_t *old = &core_ctx.params;
+    if (candidate.x_m_per_count != old->x_m_per_count || candidate.x_invert != old->x_invert ||
+        candidate.home_switch_x != old->home_switch_x) {
+        core_ctx.referenced = 0;
+        core_ctx.last_inputs.referenced = 0;
+    }
     core_ctx.params = candidate;
     send_ack(seq, MSG_SET_PARAM);
 }

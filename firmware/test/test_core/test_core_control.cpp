@@ -91,6 +91,7 @@ TEST_F(Control, FiniteDifferenceHandComputed) {
 TEST_F(Control, FiniteDifferenceWithAllSignsInverted) {
     hand_params(0);
     r.ack(MSG_SET_PARAM, cat({Rig::pair_u(PID_x_invert, 1), Rig::pair_u(PID_theta_invert, 1), Rig::pair_u(PID_dir_invert, 1)}));
+    r.ack(MSG_ZERO_CART); /* a new cart sign unreferences the cart */
     r.set_code(153);
     r.tick();
     run();

@@ -223,3 +223,23 @@ TEST_F(Homing, HomeRefusedWhenNotIdleOrUnsafe) {
 }
 
 }  // namespace
+
+/* x = 0 was set with the scale, sign and switch position of the time: a SET_PARAM that changes one of them
+   leaves the cart unreferenced; one that writes the same values (a whole parameter file) does not. */
+TEST_F(Homing, ANewScaleSignOrSwitchPositionUnreferences) {
+    r.ack(MSG_ZERO_CART);
+    r.set_f(PID_x_m_per_count, 5e-5f); /* the default again: unchanged */
+    r.set_u(PID_x_invert, 0);
+    r.ack(MSG_ARM);
+    r.ack(MSG_DISARM);
+    r.set_f(PID_x_m_per_count, 6e-5f);
+    r.nack(MSG_ARM, {}, ERR_NOT_REFERENCED);
+    r.ack(MSG_ZERO_CART);
+    r.set_u(PID_x_invert, 1);
+    r.nack(MSG_ARM, {}, ERR_NOT_REFERENCED);
+    r.ack(MSG_ZERO_CART);
+    r.set_f(PID_home_switch_x, -0.40f);
+    r.nack(MSG_ARM, {}, ERR_NOT_REFERENCED);
+    r.ack(MSG_ZERO_CART);
+    r.ack(MSG_ARM);
+}

@@ -49,6 +49,7 @@ TEST_F(Sup, ArmRefusedWithLimitSwitchOrCartOutside) {
     r.nack(MSG_ARM, {}, ERR_UNSAFE);
     r.in.switches = 0;
     r.set_f(PID_x_m_per_count, 1e-3f);
+    r.ack(MSG_ZERO_CART); /* a new scale unreferences the cart */
     r.move(401); /* 0.401 m > 0.40 */
     r.tick();
     r.nack(MSG_ARM, {}, ERR_UNSAFE);
@@ -418,6 +419,7 @@ TEST_F(Sup, JogInIdleOnly) {
     r.tick();
     r.expect_drive_off("released");
     r.set_f(PID_x_m_per_count, 1e-3f);
+    r.ack(MSG_ZERO_CART); /* a new scale unreferences the cart */
     r.move(-405);
     r.in.switches = CORE_IN_BTN_JOG_NEG;
     r.tick();
