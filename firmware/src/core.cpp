@@ -129,6 +129,20 @@ void core_zero_now(void) {
     c->last_inputs.referenced = 1;
 }
 
+/* u onto the outputs through the actuator's path (dac_from_u: u_max, dead band, DAC scaling,
+ * direction), the one way RUNNING, HOMING and EXCITE drive the cart: the drive on, c->u the force the
+ * code delivers (TELEMETRY u), flags.u_saturated when |u| was clipped to u_max. Returns that force
+ * (what the observer is told was applied). */
+static float drive_u(core_ctx_t *c, const dac_cfg_t *dac, float u, core_outputs_t *out) {
+    const dac_cmd_t cmd = dac_from_u(dac, u);
+    c->u = cmd.u_sat;
+    out->dac_code = cmd.code;
+    out->direction = cmd.direction;
+    out->drive_enable = 1;
+    if (cmd.saturated) c->flags |= TLM_FLAG_U_SATURATED;
+    return cmd.u_sat;
+}
+
 /* One tick of HOMING (supervisor faults already checked): a speed loop u = home_gain (v_ref - xdot)
  * with v_ref -home_speed to the -x switch, +home_speed / 4 off it (x is set where it opens), then a
  * position loop to x = 0 (v_ref = -2 x, clipped to home_speed) until the cart rests within 2 mm. */
@@ -171,11 +185,7 @@ static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const
     }
     }
     if (v_ref == 0.0f && c->home_phase != HOME_CENTRE) return; /* a phase change: zero output this tick */
-    const dac_cmd_t cmd = dac_from_u(dac, p->home_gain * (v_ref - xdot));
-    c->u = cmd.u_sat;
-    out->dac_code = cmd.code;
-    out->direction = cmd.direction;
-    out->drive_enable = 1;
+    (void)drive_u(c, dac, p->home_gain * (v_ref - xdot), out);
 }
 
 /* EXCITE: this tick's signal through the same output path as RUNNING (u_max, dead band, direction);
@@ -187,12 +197,7 @@ static void excite_step(core_ctx_t *c, float theta, const dac_cfg_t *dac, core_o
     }
     const float u = excite_next(&c->excite, CORE_TICK_S);
     if (c->sup.state != STATE_EXCITE) return;
-    const dac_cmd_t cmd = dac_from_u(dac, u);
-    c->u = cmd.u_sat;
-    out->dac_code = cmd.code;
-    out->direction = cmd.direction;
-    out->drive_enable = 1;
-    if (cmd.saturated) c->flags |= TLM_FLAG_U_SATURATED;
+    (void)drive_u(c, dac, u, out);
 }
 
 static uint8_t lamps_for(const core_ctx_t *c) {
@@ -284,13 +289,8 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
              * drive stays off from this tick and the reason is latched. */
             sup_latch(&c->sup, FAULT_ESTIMATOR);
         } else {
-            const dac_cmd_t cmd = dac_from_u(&dac, u);
-            if (p->estimator == 1) est_observer_predict(&c->est, p, c->xhat, cmd.u_sat);
-            c->u = cmd.u_sat;
-            out->dac_code = cmd.code;
-            out->direction = cmd.direction;
-            out->drive_enable = 1;
-            if (cmd.saturated) c->flags |= TLM_FLAG_U_SATURATED;
+            const float applied = drive_u(c, &dac, u, out);
+            if (p->estimator == 1) est_observer_predict(&c->est, p, c->xhat, applied);
         }
     }
     if (c->sup.state == STATE_ARMED && observe) {

@@ -71,6 +71,32 @@ TEST_F(ExciteCore, StepDrivesThroughTheOutputPathThenIdleWithTheDriveOff) {
     EXPECT_EQ(r.fault(), FAULT_NONE);
 }
 
+/* EXCITE's u goes through RUNNING's output path (protocol.md: "clipped to u_max ..."), and u_max is LIVE:
+ * lowered under a running step, the step is clipped and flags.u_saturated (bit 5) says so in TELEMETRY. */
+TEST_F(ExciteCore, AClippedExperimentForceIsFlaggedInTelemetry) {
+    r.ack(MSG_TELEMETRY_CFG, {1});
+    r.ack(MSG_EXCITE, excite_payload(EXCITE_STEP, 5.0f, 1.0f));
+    r.drain_all();
+    r.tick();
+    r.drain();
+    ASSERT_EQ(r.telemetry.size(), 1u);
+    bytes t = r.telemetry[0].payload;
+    EXPECT_EQ(t.at(31), STATE_EXCITE);
+    EXPECT_EQ(tu::get_u16(t, 29), 683); /* round(5 / 30 * 4095 = 682.5), u_max 30 */
+    EXPECT_FALSE(t.at(33) & (1u << 5)) << "5 N under u_max 30 N is not clipped";
+    r.set_f(PID_u_max, 2.0f);
+    r.drain_all();
+    r.tick();
+    r.drain();
+    ASSERT_EQ(r.telemetry.size(), 1u);
+    t = r.telemetry[0].payload;
+    EXPECT_EQ(t.at(31), STATE_EXCITE);
+    EXPECT_EQ(tu::get_u16(t, 29), 273); /* 2 / 30 * 4095 = 273 exactly */
+    EXPECT_FLOAT_EQ(tu::get_f32(t, 25), 2.0f);
+    EXPECT_TRUE(t.at(33) & (1u << 5)) << "u_saturated";
+    EXPECT_TRUE(t.at(33) & (1u << 0)) << "direction 1: towards +x";
+}
+
 TEST_F(ExciteCore, EveryLimitStaysActive) {
     r.ack(MSG_EXCITE, excite_payload(EXCITE_CHIRP, 8.0f, 10.0f, 1.0f, 3.0f));
     r.tick(3);

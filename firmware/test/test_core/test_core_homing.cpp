@@ -205,6 +205,42 @@ TEST_F(Homing, StopDisarmAndMissedEdgesWhileHoming) {
     r.expect_drive_off("missed edge");
 }
 
+/* Homing's u goes through RUNNING's output path (protocol.md "Homing": the same saturation u_max, dead
+ * band and DAC scaling), so a clipped u sets flags.u_saturated (bit 5: "|u| was clipped to u_max this
+ * tick") in TELEMETRY like RUNNING's. First HOMING tick, cart at rest (finite-difference xdot 0), seeking
+ * the -x switch: u = home_gain (v_ref - xdot) = 60 * (-0.1 - 0) = -6 N. */
+TEST_F(Homing, ASaturatedHomingForceIsFlaggedInTelemetry) {
+    r.ack(MSG_TELEMETRY_CFG, {1});
+    /* u_max 30 N (default): -6 N is not clipped: code round(6 / 30 * 4095) = 819, no flag */
+    r.ack(MSG_HOME);
+    r.drain_all();
+    tick();
+    r.drain();
+    ASSERT_EQ(r.telemetry.size(), 1u);
+    bytes t = r.telemetry[0].payload;
+    EXPECT_EQ(t.at(31), STATE_HOMING);
+    EXPECT_EQ(tu::get_u16(t, 29), 819);
+    EXPECT_FLOAT_EQ(tu::get_f32(t, 25), -819.0f * 30.0f / 4095.0f);
+    EXPECT_FALSE(t.at(33) & (1u << 5)) << "u_saturated without a clip";
+    r.ack(MSG_DISARM);
+    tick();
+
+    /* u_max 2 N: -6 N is clipped to -2 N: code 2 / 30 * 4095 = 273 exactly, u = -2 N, towards -x, flagged */
+    r.set_f(PID_u_max, 2.0f);
+    r.ack(MSG_HOME);
+    r.drain_all();
+    tick();
+    r.drain();
+    ASSERT_EQ(r.telemetry.size(), 1u);
+    t = r.telemetry[0].payload;
+    EXPECT_EQ(t.at(31), STATE_HOMING);
+    EXPECT_EQ(tu::get_u16(t, 29), 273);
+    EXPECT_FLOAT_EQ(tu::get_f32(t, 25), -2.0f);
+    EXPECT_TRUE(t.at(33) & (1u << 5)) << "u_saturated";
+    EXPECT_FALSE(t.at(33) & (1u << 0)) << "direction 0: towards -x";
+    EXPECT_TRUE(t.at(33) & (1u << 1)) << "drive_enabled";
+}
+
 TEST_F(Homing, HomeRefusedWhenNotIdleOrUnsafe) {
     r.in.switches = CORE_IN_LIMIT_POS;
     r.tick();
