@@ -76,10 +76,12 @@ static gray_cal_t angle_calibration(const params_t *p) {
     return cal;
 }
 
-static float cart_position(const core_ctx_t *c) {
-    const float x = (float)(c->quad_count - c->quad_zero) * c->params.x_m_per_count;
+static float position_at(const core_ctx_t *c, int32_t count) {
+    const float x = (float)(count - c->quad_zero) * c->params.x_m_per_count;
     return c->params.x_invert ? -x : x;
 }
+
+static float cart_position(const core_ctx_t *c) { return position_at(c, c->quad_count); }
 
 /* The panel acts on presses (released -> pressed), so a held button is one request. */
 static void panel_buttons(core_ctx_t *c, uint8_t switches) {
@@ -108,26 +110,24 @@ static uint8_t jog_code(const core_ctx_t *c, uint8_t switches, int8_t *side) {
     return *side != 0;
 }
 
-/* x := x_known at the current count: the zero count follows, and the finite difference's last
- * sample moves with it, so the speed does not see a jump. */
-static void set_reference(core_ctx_t *c, float x_now, float x_known) {
+/* The one re-zero (ZERO_CART, the zero button, homing past the switch): x := x_known at count. The zero
+ * count follows, and the finite difference's last sample moves with it, so the next xdot is the cart's
+ * motion, not the reference's jump; the cart is referenced, and the inputs commands see between ticks
+ * (an ARM checks the soft limits) have the new x. */
+static void set_reference(core_ctx_t *c, int32_t count, float x_known) {
+    const float before = position_at(c, count);
     const float counts = x_known / c->params.x_m_per_count;
     const int32_t offset = (int32_t)(counts < 0.0f ? counts - 0.5f : counts + 0.5f);
-    c->quad_zero = c->params.x_invert ? c->quad_count + offset : c->quad_count - offset;
-    c->est.prev_x += cart_position(c) - x_now;
+    c->quad_zero = c->params.x_invert ? count + offset : count - offset;
+    const float after = position_at(c, count);
+    c->est.prev_x += after - before;
     c->referenced = 1;
-}
-
-void core_zero_now(void) {
-    core_ctx_t *c = &core_ctx;
-    const int32_t count = enc_count();
-    const float before = (float)(count - c->quad_zero) * c->params.x_m_per_count * (c->params.x_invert ? -1.0f : 1.0f);
-    c->quad_zero = count;
-    c->est.prev_x -= before; /* the finite difference sees no jump */
-    c->last_inputs.x = 0.0f; /* an ARM before the next tick checks the soft limits at the new x */
-    c->referenced = 1;       /* the operator says the cart stands at the centre */
+    c->last_inputs.x = after;
     c->last_inputs.referenced = 1;
 }
+
+/* ZERO_CART: at once, at the count now (the operator says the cart stands at the centre). */
+void core_zero_now(void) { set_reference(&core_ctx, enc_count(), 0.0f); }
 
 /* u onto the outputs through the actuator's path (dac_from_u: u_max, dead band, DAC scaling,
  * direction), the one way RUNNING, HOMING and EXCITE drive the cart: the drive on, c->u the force the
@@ -163,7 +163,7 @@ static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const
         break;
     case HOME_BACKOFF:
         if (!si->limit_neg) {
-            set_reference(c, si->x, p->home_switch_x);
+            set_reference(c, c->quad_count, p->home_switch_x);
             c->home_phase = HOME_CENTRE;
             c->home_still = 0;
         } else {
@@ -230,9 +230,8 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     const uint8_t edges_missed = enc_take_illegal();
     if (edges_missed) c->referenced = 0; /* an edge was lost: x is off by an unknown amount */
     if (c->zero_request) { /* the panel's zero button, pressed in the previous tick */
-        c->quad_zero = c->quad_count;
         c->zero_request = 0;
-        c->referenced = 1; /* the operator says the cart stands at the centre */
+        set_reference(c, c->quad_count, 0.0f); /* the operator says the cart stands at the centre */
     }
     const float x = cart_position(c);
 

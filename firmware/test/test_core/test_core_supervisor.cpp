@@ -394,6 +394,45 @@ TEST_F(Sup, ZeroCart) {
     EXPECT_NEAR(r.snap.x, 0.0, 1e-9);
 }
 
+/* The zero button moves the reference like ZERO_CART does: the finite difference's previous sample moves
+ * with it, so the first xdot after the zero is the cart's own motion (protocol.md: xdot = (x_k - x_k-1) / T,
+ * both in the same reference), not the jump of x from where it stood to 0. */
+TEST_F(Sup, PanelZeroLeavesNoSpikeInTheFiniteDifference) {
+    r.move(1000); /* 5 cm from the fixture's zero, at rest */
+    r.tick(2);
+    EXPECT_NEAR(r.snap.x, 0.05, 1e-7);
+    EXPECT_NEAR(r.snap.xdot, 0.0, 1e-6);
+    r.in.switches = CORE_IN_BTN_ZERO; /* pressed: the zero is taken at the next tick's count */
+    r.tick();
+    EXPECT_NEAR(r.snap.x, 0.05, 1e-7);
+    r.in.switches = 0;
+    r.move(20); /* and the cart moves 20 counts = 1 mm in that tick */
+    r.tick();
+    EXPECT_NEAR(r.snap.x, 0.0, 1e-9) << "x = 0 at this tick's count";
+    /* the cart moved 1 mm in 10 ms: +0.1 m/s (without the shift: (0 - 0.05) / 0.01 = -5 m/s) */
+    EXPECT_NEAR(r.snap.xdot, 0.1, 1e-4);
+    r.tick();
+    EXPECT_NEAR(r.snap.x, 0.0, 1e-9);
+    EXPECT_NEAR(r.snap.xdot, 0.0, 1e-6);
+
+    /* the same with the sign flipped (x_invert 1: x = -(count - zero) * 5e-5 m) */
+    r.set_u(PID_x_invert, 1);
+    r.tick();
+    r.move(-400); /* x = +0.02 m */
+    r.tick(2);
+    EXPECT_NEAR(r.snap.x, 0.02, 1e-7);
+    EXPECT_NEAR(r.snap.xdot, 0.0, 1e-6);
+    r.in.switches = CORE_IN_BTN_ZERO;
+    r.tick();
+    r.in.switches = 0;
+    r.move(-10); /* +0.5 mm in the tick */
+    r.tick();
+    EXPECT_NEAR(r.snap.x, 0.0, 1e-9);
+    EXPECT_NEAR(r.snap.xdot, 0.05, 1e-4); /* without the shift: (0 - 0.02) / 0.01 = -2 m/s */
+    bytes st = r.status();
+    EXPECT_TRUE(st[4] & (1u << 7)) << "referenced by the button";
+}
+
 TEST_F(Sup, JogInIdleOnly) {
     r.set_u(PID_jog_dac_code, 600);
     r.in.switches = CORE_IN_BTN_JOG_POS;
