@@ -94,7 +94,7 @@ static void panel_buttons(core_ctx_t *c, uint8_t switches) {
             (void)sup_clear(&c->sup, &c->last_inputs);
         }
     }
-    if ((pressed & CORE_IN_BTN_ZERO) && (c->sup.state == STATE_IDLE || c->sup.state == STATE_FAULT)) {
+    if ((pressed & CORE_IN_BTN_ZERO) && !sup_motion_state(c->sup.state)) { /* as ZERO_CART: IDLE, FAULT */
         c->zero_request = 1;
     }
 }
@@ -201,15 +201,11 @@ static void excite_step(core_ctx_t *c, float theta, const dac_cfg_t *dac, core_o
 }
 
 static uint8_t lamps_for(const core_ctx_t *c) {
-    switch (c->sup.state) {
-    case STATE_IDLE: return ((c->flags & TLM_FLAG_SENSOR_OK) && c->referenced) ? CORE_LAMP_READY : 0;
-    case STATE_ARMED: return CORE_LAMP_ARMED;
-    case STATE_HOMING: return CORE_LAMP_ARMED; /* moving by itself, not yet balancing */
-    case STATE_EXCITE: return CORE_LAMP_ARMED;
-    case STATE_FALL: return CORE_LAMP_ARMED;
-    case STATE_RUNNING: return CORE_LAMP_RUNNING;
-    default: return CORE_LAMP_FAULT;
-    }
+    const uint8_t state = c->sup.state;
+    if (state == STATE_RUNNING) return CORE_LAMP_RUNNING;
+    if (sup_motion_state(state)) return CORE_LAMP_ARMED; /* ARMED, or moving by itself (HOMING, EXCITE, FALL) */
+    if (state == STATE_IDLE) return ((c->flags & TLM_FLAG_SENSOR_OK) && c->referenced) ? CORE_LAMP_READY : 0;
+    return CORE_LAMP_FAULT;
 }
 
 void core_tick(const core_inputs_t *in, core_outputs_t *out) {

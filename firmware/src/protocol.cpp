@@ -44,11 +44,7 @@ static void reply(uint8_t seq, uint8_t cmd, uint8_t error) {
     }
 }
 
-static uint8_t busy(void) {
-    const uint8_t state = core_ctx.sup.state;
-    return state == STATE_ARMED || state == STATE_RUNNING || state == STATE_HOMING || state == STATE_EXCITE ||
-           state == STATE_FALL;
-}
+static uint8_t busy(void) { return sup_motion_state(core_ctx.sup.state); }
 
 /* SAVE_PARAMS blocks the main loop for the EEPROM writes (~3.4 ms per changed byte on the chip,
  * up to about a second): no tick runs, so nothing could stop a moving cart. Refused whenever the

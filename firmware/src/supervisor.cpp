@@ -100,10 +100,7 @@ static uint8_t first_motion_fault(const sup_t *s, const sup_inputs_t *in, const 
 
 uint8_t sup_step(sup_t *s, const sup_inputs_t *in, const params_t *p) {
     if (in->stop_held) sup_latch(s, FAULT_STOP_REQUESTED);
-    if (s->state == STATE_ARMED || s->state == STATE_RUNNING || s->state == STATE_HOMING || s->state == STATE_EXCITE ||
-        s->state == STATE_FALL) {
-        sup_latch(s, first_motion_fault(s, in, p));
-    }
+    if (sup_motion_state(s->state)) sup_latch(s, first_motion_fault(s, in, p));
     if (s->state == STATE_ARMED) {
         if (fabsf(in->theta) <= p->capture_window) {
             if (s->capture_count < 0xFFFFu) s->capture_count++;

@@ -6,6 +6,16 @@
 #include <stdint.h>
 
 #include "params.h"
+#include "protocol_codes.h"
+
+/* The states in which the board drives the cart or stands ready to (ARMED, RUNNING, HOMING, EXCITE,
+ * FALL; docs/protocol.md "Supervisor"): the one list of them. In these every motion fault is checked
+ * (sup_step), ZERO_CART, the zero button, SAVE_PARAMS, RESTORE_DEFAULTS and non-LIVE parameters are
+ * refused, and a lamp other than READY and FAULT is lit (RUNNING's, else ARMED's). */
+static inline uint8_t sup_motion_state(uint8_t state) {
+    return state == STATE_ARMED || state == STATE_RUNNING || state == STATE_HOMING || state == STATE_EXCITE ||
+           state == STATE_FALL;
+}
 
 /* What the supervisor looks at, refreshed every tick. */
 typedef struct {

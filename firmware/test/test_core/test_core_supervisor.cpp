@@ -1,5 +1,6 @@
 /* Supervisor transitions and faults (docs/protocol.md "Supervisor"), through core.h. */
 #include "core_rig.h"
+#include "excite.h"
 
 using namespace rig;
 using tu::bytes;
@@ -431,6 +432,80 @@ TEST_F(Sup, PanelZeroLeavesNoSpikeInTheFiniteDifference) {
     EXPECT_NEAR(r.snap.xdot, 0.05, 1e-4); /* without the shift: (0 - 0.02) / 0.01 = -2 m/s */
     bytes st = r.status();
     EXPECT_TRUE(st[4] & (1u << 7)) << "referenced by the button";
+}
+
+/* The motion states, as docs/protocol.md lists them: ARMED, RUNNING, HOMING, EXCITE, FALL. In each (and in
+ * no other) every motion fault is checked (step 3: an overrun latches OVERRUN), ZERO_CART and
+ * RESTORE_DEFAULTS are refused with BUSY (the command table, "Homing", "Identification experiments"), the
+ * zero button does nothing, and the lamp is ARMED's (HOMING, EXCITE, FALL light it) or RUNNING's. */
+TEST_F(Sup, TheMotionStatesAgreeOnFaultsRefusalsAndLamps) {
+    struct Case {
+        uint8_t state;
+        bool motion;
+        uint8_t lamp;
+    };
+    const Case cases[] = {
+        {STATE_IDLE, false, CORE_LAMP_READY},   {STATE_ARMED, true, CORE_LAMP_ARMED},
+        {STATE_RUNNING, true, CORE_LAMP_RUNNING}, {STATE_HOMING, true, CORE_LAMP_ARMED},
+        {STATE_EXCITE, true, CORE_LAMP_ARMED},  {STATE_FALL, true, CORE_LAMP_ARMED},
+        {STATE_FAULT, false, CORE_LAMP_FAULT},
+    };
+    auto f32s = [](uint8_t signal, float a, float d) {
+        bytes b = {signal};
+        for (float v : {a, d, 0.0f, 0.0f}) tu::put_u32(b, tu::f2u(v));
+        return b;
+    };
+    for (const Case &k : cases) {
+        SCOPED_TRACE("state " + std::to_string(k.state));
+        /* a fresh board as the fixture leaves it: IDLE, referenced at count 0, pendulum upright */
+        eeprom_with_defaults();
+        r.boot();
+        r.set_code(153);
+        r.tick();
+        r.ack(MSG_ZERO_CART);
+        r.tick();
+        switch (k.state) {
+        case STATE_ARMED: r.set_u(PID_capture_ticks, 1000); r.ack(MSG_ARM); break;
+        case STATE_RUNNING: run(); break;
+        case STATE_HOMING: r.ack(MSG_HOME); break;
+        case STATE_EXCITE: r.ack(MSG_EXCITE, f32s(EXCITE_STEP, 3.0f, 10.0f)); break;
+        case STATE_FALL: r.ack(MSG_EXCITE, f32s(EXCITE_FALL, 0.0f, 10.0f)); break;
+        case STATE_FAULT: r.ack(MSG_STOP); break;
+        default: break;
+        }
+        r.tick();
+        ASSERT_EQ(r.state(), k.state);
+        EXPECT_EQ(r.out.lamps, k.lamp);
+        if (k.motion) {
+            r.nack(MSG_ZERO_CART, {}, ERR_BUSY, 0);
+            r.nack(MSG_RESTORE_DEFAULTS, {}, ERR_BUSY, 0);
+        } else {
+            r.ack(MSG_ZERO_CART);
+            r.ack(MSG_RESTORE_DEFAULTS);
+        }
+        /* the zero button: x stays where the cart is in a motion state, else x := 0 */
+        r.move(100);
+        r.tick();
+        r.in.switches = CORE_IN_BTN_ZERO;
+        r.tick();
+        r.in.switches = 0;
+        r.tick();
+        ASSERT_EQ(r.state(), k.state);
+        if (k.state != STATE_RUNNING) { /* RUNNING's x is the observer's, not the measured one */
+            EXPECT_NEAR(r.snapshot().x, k.motion ? 100 * 5e-5 : 0.0, 1e-7);
+        }
+        /* a missed tick: a fault in a motion state, counted only otherwise */
+        r.in.overrun = 1;
+        r.tick();
+        r.in.overrun = 0;
+        if (k.motion) {
+            EXPECT_EQ(r.state(), STATE_FAULT);
+            EXPECT_EQ(r.fault(), FAULT_OVERRUN);
+        } else {
+            EXPECT_EQ(r.state(), k.state);
+            EXPECT_FALSE(r.snapshot().fault_mask & (1u << (FAULT_OVERRUN - 1)));
+        }
+    }
 }
 
 TEST_F(Sup, JogInIdleOnly) {
