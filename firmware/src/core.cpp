@@ -175,7 +175,8 @@ static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const
         v_ref = -2.0f * x;
         if (v_ref > p->home_speed) v_ref = p->home_speed;
         if (v_ref < -p->home_speed) v_ref = -p->home_speed;
-        const uint8_t still = fabsf(x) <= 0.002f && fabsf(xdot) < 0.5f * p->x_m_per_count / CORE_TICK_S;
+        /* at rest: less than half a count per tick (a constant reciprocal: no division per tick) */
+        const uint8_t still = fabsf(x) <= 0.002f && fabsf(xdot) < 0.5f * p->x_m_per_count * (1.0f / CORE_TICK_S);
         c->home_still = still ? (uint16_t)(c->home_still + 1u) : 0u;
         if (c->home_still >= 10u) {
             sup_home_done(&c->sup);

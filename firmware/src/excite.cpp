@@ -56,6 +56,7 @@ uint8_t excite_parse(const uint8_t *payload, uint8_t len, float u_max, float tic
     e->ticks = (uint16_t)(ticks < 1.0f ? 1.0f : ticks);
     e->f_start = f_start;
     e->f_end = f_end;
+    e->inv_ticks = 1.0f / (float)e->ticks; /* here, once: a float division is ~500 AVR cycles */
     e->lfsr = 0xACE1u;
     if (signal == EXCITE_PRBS) {
         const float bt = roundf(1.0f / (f_start * tick_s));
@@ -81,7 +82,7 @@ float excite_next(excite_t *e, float tick_s) {
         /* cos, so the command starts at +amplitude and the speed it gives a force actuator has no drift at
          * a fixed frequency; the frequency sweeps linearly from f_start to f_end over the duration */
         u = e->amplitude * cosf(e->phase);
-        const float f = e->f_start + (e->f_end - e->f_start) * ((float)e->k / (float)e->ticks);
+        const float f = e->f_start + (e->f_end - e->f_start) * ((float)e->k * e->inv_ticks);
         e->phase += TWO_PI * f * tick_s;
         if (e->phase >= TWO_PI) e->phase -= TWO_PI;
         break;

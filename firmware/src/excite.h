@@ -23,6 +23,7 @@ typedef struct {
     uint16_t ticks;     /* duration in ticks */
     uint16_t k;         /* ticks generated so far */
     float f_start, f_end;
+    float inv_ticks;    /* 1 / ticks: the chirp's sweep k / ticks without a division per tick */
     float phase;        /* chirp phase [rad], kept in [0, 2 pi) */
     uint16_t lfsr;      /* PRBS state */
     uint16_t bit_ticks; /* PRBS ticks per bit */

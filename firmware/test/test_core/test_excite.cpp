@@ -1,6 +1,8 @@
 /* The identification signals (excite.cpp): payload checks and the generated commands. */
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include <math.h>
 #include <string.h>
 
@@ -85,6 +87,26 @@ TEST(Excite, ChirpStartsAtTheAmplitudeAndSweepsItsFrequency) {
     for (size_t k = 1; k < u.size(); k++) crossings += (u[k - 1] > 0) != (u[k] > 0);
     EXPECT_NEAR(crossings, 40, 1);
     for (float v : u) EXPECT_LE(fabsf(v), 3.0f + 1e-6f);
+}
+
+/* The chirp tick by tick against docs/protocol.md's recurrence, computed here in double: u_k = |A| cos phi_k,
+ * phi_0 = 0, phi_k+1 = phi_k + 2 pi f_k T, f_k = f_start + (f_end - f_start) k / N, N = 7 s / T = 700 (not a
+ * power of two, so k / N is inexact in float). The board's float phase may drift by rounding only. */
+TEST(Excite, ChirpFollowsTheDocumentedRecurrence) {
+    excite_t e;
+    uint8_t f;
+    ASSERT_EQ(parse(payload(EXCITE_CHIRP, 4.0f, 7.0f, 0.5f, 9.5f), &e, &f), ERR_OK);
+    const int N = 700;
+    ASSERT_EQ(e.ticks, N);
+    double phi = 0.0, worst = 0.0;
+    for (int k = 0; k < N; k++) {
+        const double expect = 4.0 * cos(phi);
+        const float u = excite_next(&e, T);
+        worst = std::max(worst, fabs(u - expect));
+        phi += 2.0 * M_PI * (0.5 + (9.5 - 0.5) * k / (double)N) * (double)T;
+    }
+    EXPECT_LT(worst, 1e-4) << "|u - u_doc| at most 0.0025 % of the amplitude (float rounding)";
+    EXPECT_TRUE(excite_done(&e));
 }
 
 TEST(Excite, PrbsSwingsBetweenPlusAndMinusInWholeBits) {
