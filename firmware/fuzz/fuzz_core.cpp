@@ -17,7 +17,7 @@
  *   - SET_PARAM is all or none and accepted exactly when the docs say so; parameters read back
  *     always pass their ranges and the RULE lines; what the board reports is what was set;
  *   - the drive is off outside RUNNING and a panel jog in IDLE (and states whose names say
- *     they move the cart: HOM*, EXCIT*); |u| <= u_max (+ half a DAC step, as documented);
+ *     they move the cart: HOM*, EXCIT*); |u| <= u_max (+ the documented hundredth of a DAC step);
  *   - a power cut at any byte of a SAVE leaves the old or the new parameter set after reboot;
  *   - no state change without a valid, accepted command, a panel press, the capture, or a
  *     latched fault whose reason holds.
@@ -1274,9 +1274,11 @@ static void do_tick(const core_inputs_t &in) {
         }
         if (st1 == K.running) {
             const float umax = pf(HP_u_max), ufs = pf(HP_u_full_scale);
-            const float half_lsb = ufs / (2.0f * 4095.0f);
-            CHECK(isfinite(s1.u) && fabsf(s1.u) <= umax + half_lsb * 1.0001f, "|u| = %g > u_max %g (+ half LSB)",
-                  (double)s1.u, (double)umax);
+            /* protocol.md "Actuator output": the code is at most floor(u_max / u_full_scale * 4095 + 0.01), so
+             * |u| <= u_max + 0.01 of a step; doubled for the float rounding of u and of the bound */
+            const float tol = ufs * (0.02f / 4095.0f);
+            CHECK(isfinite(s1.u) && fabsf(s1.u) <= umax + tol, "|u| = %g > u_max %g (+ 0.01 LSB)", (double)s1.u,
+                  (double)umax);
             CHECK(out.drive_enable == 1, "RUNNING with the drive off");
             const float applied = (float)out.dac_code * ufs / 4095.0f;
             CHECK(fabsf(fabsf(s1.u) - applied) <= 1e-4f * ufs, "u %g but DAC code %u gives %g", (double)s1.u,

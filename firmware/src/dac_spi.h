@@ -26,7 +26,9 @@ typedef struct {
     float u_sat;       /* the force the code delivers, signed: sign(u) * code * u_full_scale / 4095
                           after saturation, dead band and DAC rounding (0 when code is 0) --
                           what the observer is told was applied */
-    uint16_t code;     /* round(|u_saturated| / u_full_scale * 4095), clamped to 4095; 0 inside the dead band */
+    uint16_t code;     /* round(|u_saturated| / u_full_scale * 4095), at most 4095 and at most u_max's code
+                          floor(u_max / u_full_scale * 4095 + 0.01), so the force it delivers is not above
+                          u_max; 0 inside the dead band */
     uint8_t direction; /* code > 0: 1 for u > 0 (towards +x), 0 for u < 0, both swapped by dir_invert;
                           code = 0: 0 (direction input released) */
     uint8_t saturated; /* |u| was clipped to u_max */

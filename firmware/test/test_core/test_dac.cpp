@@ -3,6 +3,8 @@
 
 #include <math.h>
 
+#include <algorithm>
+
 #include "dac_spi.h"
 
 TEST(DacWord, DatasheetBitLayout) {
@@ -92,6 +94,70 @@ TEST(DacFromU, SaturationAtUMax) {
     r = dac_from_u(&c, -19.0f);
     EXPECT_FLOAT_EQ(r.u_sat, -2594.0f * 30.0f / 4095.0f);
     EXPECT_EQ(r.saturated, 0);
+}
+
+/* docs/protocol.md "Actuator output": code = round(|u| / u_full_scale * 4095), at most 4095 and at most the
+ * code of u_max, floor(u_max / u_full_scale * 4095 + 0.01): the force a code delivers is never above u_max
+ * (rounding to nearest alone could pass it by half a step). Codes by hand. */
+TEST(DacFromU, RoundingNeverPassesUMax) {
+    /* u_max 5 N of 30 N: 5 / 30 * 4095 = 682.5; round gives 683 (5.0037 N > 5 N), u_max's code is 682 */
+    dac_cfg_t c = cfg(5.0f, 30.0f);
+    dac_cmd_t r = dac_from_u(&c, 5.0f);
+    EXPECT_EQ(r.code, 682);
+    EXPECT_FLOAT_EQ(r.u_sat, 682.0f * 30.0f / 4095.0f); /* 4.99634 N */
+    EXPECT_LE(r.u_sat, 5.0f);
+    EXPECT_EQ(r.saturated, 0) << "5 N is not clipped by u_max 5 N";
+    EXPECT_EQ(r.direction, 1);
+    r = dac_from_u(&c, -50.0f); /* clipped to -5 N: the same code, towards -x */
+    EXPECT_EQ(r.code, 682);
+    EXPECT_FLOAT_EQ(r.u_sat, -682.0f * 30.0f / 4095.0f);
+    EXPECT_EQ(r.saturated, 1);
+    EXPECT_EQ(r.direction, 0);
+    EXPECT_EQ(dac_from_u(&c, 4.999f).code, 682); /* 682.36 */
+    EXPECT_EQ(dac_from_u(&c, 4.997f).code, 682); /* 682.09 */
+    EXPECT_EQ(dac_from_u(&c, 4.99f).code, 681);  /* 681.14: below u_max's code, plain rounding */
+
+    /* u_max 10.005 N: 1365.68, so u_max's code is 1365; 10.004 N (1365.55) would round to 1366 */
+    c = cfg(10.005f, 30.0f);
+    EXPECT_EQ(dac_from_u(&c, 10.004f).code, 1365);
+    EXPECT_EQ(dac_from_u(&c, 11.0f).code, 1365);
+    EXPECT_EQ(dac_from_u(&c, 10.0f).code, 1365); /* 1365 exactly */
+    EXPECT_EQ(dac_from_u(&c, 9.996f).code, 1364); /* 1364.45 */
+
+    /* a u_max that is an exact code keeps it: 20 N of 30 N is 2730, 30 N of 30 N is 4095 */
+    c = cfg(20.0f, 30.0f);
+    EXPECT_EQ(dac_from_u(&c, 20.0f).code, 2730);
+    EXPECT_EQ(dac_from_u(&c, 19.999f).code, 2730); /* 2729.86 */
+    c = cfg(30.0f, 30.0f);
+    EXPECT_EQ(dac_from_u(&c, 30.0f).code, 4095);
+    EXPECT_EQ(dac_from_u(&c, 29.997f).code, 4095); /* 4094.59 */
+
+    /* a u_max below one step: 0.005 N of 30 N is 0.68 of a step, code 0 (round alone would give 1) */
+    c = cfg(0.005f, 30.0f);
+    r = dac_from_u(&c, 1.0f);
+    EXPECT_EQ(r.code, 0);
+    EXPECT_EQ(r.u_sat, 0.0f);
+    EXPECT_EQ(r.direction, 0);
+    EXPECT_EQ(r.saturated, 1);
+}
+
+/* The same rule over many u_max and u, the documented formula evaluated here in double (values within a
+ * thousandth of a step of a rounding boundary are skipped: float and double may fall either side). */
+TEST(DacFromU, CodeIsTheDocumentedMinimum) {
+    for (float u_max = 0.05f; u_max <= 30.0f; u_max += 0.731f) {
+        dac_cfg_t c = cfg(u_max, 30.0f);
+        const double s_max = (double)u_max / 30.0 * 4095.0 + 0.01;
+        for (float u = -32.0f; u <= 32.0f; u += 0.0917f) {
+            const double m = std::min(fabs((double)u), (double)u_max);
+            const double s = m / 30.0 * 4095.0 + 0.5;
+            if (fabs(s - floor(s + 0.5)) < 1e-3 || fabs(s_max - floor(s_max + 0.5)) < 1e-3) continue;
+            const double expect = std::min(floor(s), floor(s_max));
+            const dac_cmd_t r = dac_from_u(&c, u);
+            ASSERT_EQ(r.code, (uint16_t)expect) << "u_max " << u_max << " u " << u;
+            /* at most u_max (+ the documented hundredth of a step) */
+            EXPECT_LE((double)r.code * 30.0 / 4095.0, (double)u_max + 0.01 * 30.0 / 4095.0) << "u_max " << u_max << " u " << u;
+        }
+    }
 }
 
 TEST(DacFromU, UMaxAboveFullScaleClampsCode) {
