@@ -42,6 +42,18 @@ void core_safe_outputs(core_outputs_t *out) {
     out->reserved = 0;
 }
 
+/* After every write to core_ctx.params (boot's defaults / EEPROM load / migration, SET_PARAM,
+ * RESTORE_DEFAULTS): what the tick derives from them once rather than per tick. */
+void core_params_changed(void) {
+    core_ctx_t *c = &core_ctx;
+    dac_cfg_t cfg;
+    cfg.u_max = c->params.u_max;
+    cfg.u_full_scale = c->params.u_full_scale;
+    cfg.deadband = c->params.u_deadband;
+    cfg.dir_invert = c->params.dir_invert;
+    dac_prepare(&cfg, &c->dac);
+}
+
 void core_init(uint8_t boot_flags) {
     core_ctx_t *c = &core_ctx;
     memset(c, 0, sizeof *c);
@@ -60,6 +72,7 @@ void core_init(uint8_t boot_flags) {
         /* a valid set carried over from another table: reported, not a fault */
         c->boot_flags |= BOOT_FLAG_PARAMS_MIGRATED;
     }
+    core_params_changed();
     if (boot_flags & CORE_BOOT_WATCHDOG_RESET) {
         c->boot_flags |= BOOT_FLAG_WATCHDOG_RESET;
         sup_latch(&c->sup, FAULT_WATCHDOG_RESET);
@@ -133,8 +146,8 @@ void core_zero_now(void) { set_reference(&core_ctx, enc_count(), 0.0f); }
  * direction), the one way RUNNING, HOMING and EXCITE drive the cart: the drive on, c->u the force the
  * code delivers (TELEMETRY u), flags.u_saturated when |u| was clipped to u_max. Returns that force
  * (what the observer is told was applied). */
-static float drive_u(core_ctx_t *c, const dac_cfg_t *dac, float u, core_outputs_t *out) {
-    const dac_cmd_t cmd = dac_from_u(dac, u);
+static float drive_u(core_ctx_t *c, const dac_scale_t *dac, float u, core_outputs_t *out) {
+    const dac_cmd_t cmd = dac_from_u_prepared(dac, u);
     c->u = cmd.u_sat;
     out->dac_code = cmd.code;
     out->direction = cmd.direction;
@@ -146,7 +159,7 @@ static float drive_u(core_ctx_t *c, const dac_cfg_t *dac, float u, core_outputs_
 /* One tick of HOMING (supervisor faults already checked): a speed loop u = home_gain (v_ref - xdot)
  * with v_ref -home_speed to the -x switch, +home_speed / 4 off it (x is set where it opens), then a
  * position loop to x = 0 (v_ref = -2 x, clipped to home_speed) until the cart rests within 2 mm. */
-static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const dac_cfg_t *dac, core_outputs_t *out) {
+static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const dac_scale_t *dac, core_outputs_t *out) {
     const params_t *p = &c->params;
     if (++c->home_ticks > p->home_timeout_ticks) {
         sup_latch(&c->sup, FAULT_HOMING);
@@ -191,7 +204,7 @@ static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const
 
 /* EXCITE: this tick's signal through the same output path as RUNNING (u_max, dead band, direction);
  * FALL: drive off, ended by the measured angle passing angle_limit. Either ends at its duration. */
-static void excite_step(core_ctx_t *c, float theta, const dac_cfg_t *dac, core_outputs_t *out) {
+static void excite_step(core_ctx_t *c, float theta, const dac_scale_t *dac, core_outputs_t *out) {
     if (excite_done(&c->excite) || (c->sup.state == STATE_FALL && fabsf(theta) > c->params.angle_limit)) {
         sup_excite_done(&c->sup);
         return;
@@ -265,11 +278,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
         est_restart_observer(&c->est, x, theta);
     }
 
-    dac_cfg_t dac;
-    dac.u_max = p->u_max;
-    dac.u_full_scale = p->u_full_scale;
-    dac.deadband = p->u_deadband;
-    dac.dir_invert = p->dir_invert;
+    const dac_scale_t *dac = &c->dac; /* from the parameters, refreshed by core_params_changed */
 
     core_safe_outputs(out);
     c->u = 0.0f;
@@ -285,7 +294,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
              * drive stays off from this tick and the reason is latched. */
             sup_latch(&c->sup, FAULT_ESTIMATOR);
         } else {
-            const float applied = drive_u(c, &dac, u, out);
+            const float applied = drive_u(c, dac, u, out);
             if (p->estimator == 1) est_observer_predict(&c->est, p, c->xhat, applied);
         }
     }
@@ -296,8 +305,8 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
         est_observer_correct(&c->est, p, x, theta, xo, 0);
         est_observer_predict(&c->est, p, xo, 0.0f);
     }
-    if (c->sup.state == STATE_HOMING) homing_step(c, si, fd[1], &dac, out);
-    if (c->sup.state == STATE_EXCITE || c->sup.state == STATE_FALL) excite_step(c, theta, &dac, out);
+    if (c->sup.state == STATE_HOMING) homing_step(c, si, fd[1], dac, out);
+    if (c->sup.state == STATE_EXCITE || c->sup.state == STATE_FALL) excite_step(c, theta, dac, out);
     if (c->sup.state != STATE_RUNNING) {
         memcpy(c->xhat, fd, sizeof fd);
         int8_t side;

@@ -5,6 +5,7 @@
 #include <stdint.h>
 
 #include "core.h"
+#include "dac_spi.h"
 #include "estimator.h"
 #include "excite.h"
 #include "frame.h"
@@ -22,7 +23,8 @@
 
 
 typedef struct {
-    params_t params;
+    params_t params; /* written only with core_params_changed() after it */
+    dac_scale_t dac;  /* the actuator's scaling from params (u_max, u_full_scale, u_deadband, dir_invert) */
     sup_t sup;
     est_t est;
     frame_rx_t rx;
@@ -65,6 +67,9 @@ enum { HOME_SEEK = 0, HOME_BACKOFF = 1, HOME_CENTRE = 2 };
 
 extern core_ctx_t core_ctx;
 
+/* core.cpp: to be called after every change of core_ctx.params; refreshes what is derived from them
+ * (dac: u_max's code, 1 / u_full_scale), which would otherwise be stale */
+void core_params_changed(void);
 /* core.cpp: ZERO_CART: x := 0 at the count now, and the cart is referenced */
 void core_zero_now(void);
 

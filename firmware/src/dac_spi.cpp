@@ -7,7 +7,21 @@ uint16_t dac_word(uint16_t code) {
     return (uint16_t)(DAC_CMD_BITS | code);
 }
 
-dac_cmd_t dac_from_u(const dac_cfg_t *cfg, float u) {
+void dac_prepare(const dac_cfg_t *cfg, dac_scale_t *s) {
+    s->cfg = *cfg;
+    s->code_per_u = (float)DAC_MAX_CODE / cfg->u_full_scale;
+    s->u_per_code = cfg->u_full_scale * (1.0f / (float)DAC_MAX_CODE);
+    /* u_max's code (docs/protocol.md "Actuator output"): the hundredth of a step keeps a u_max that is an
+     * exact code despite float rounding (20 N of 30 N -> 2730). u_max >= 0 (its range), so no sign to handle;
+     * the comparison in float first, so a u_max far above full scale cannot overflow the integer. */
+    const float scaled_max = cfg->u_max / cfg->u_full_scale * (float)DAC_MAX_CODE + 0.01f;
+    s->code_max = scaled_max >= (float)DAC_MAX_CODE ? (uint16_t)DAC_MAX_CODE
+                  : scaled_max > 0.0f                ? (uint16_t)scaled_max
+                                                     : (uint16_t)0;
+}
+
+dac_cmd_t dac_from_u_prepared(const dac_scale_t *s, float u) {
+    const dac_cfg_t *cfg = &s->cfg;
     dac_cmd_t cmd = {0.0f, 0, 0, 0};
     if (!isfinite(u)) return cmd;
     if (u > cfg->u_max) {
@@ -17,30 +31,23 @@ dac_cmd_t dac_from_u(const dac_cfg_t *cfg, float u) {
         u = -cfg->u_max;
         cmd.saturated = 1;
     }
-    cmd.u_sat = u;
     const float magnitude = fabsf(u);
-    float applied = 0.0f;
     if (magnitude >= cfg->deadband && magnitude > 0.0f) {
-        /* Round to nearest: code = round(|u| / full_scale * 4095). */
-        float scaled = magnitude / cfg->u_full_scale * (float)DAC_MAX_CODE + 0.5f;
-        if (scaled > (float)DAC_MAX_CODE) scaled = (float)DAC_MAX_CODE;
-        cmd.code = (uint16_t)scaled;
-        /* What the DAC code delivers, so the observer is told the force actually applied. */
-        applied = (float)cmd.code * cfg->u_full_scale * (1.0f / (float)DAC_MAX_CODE); /* no division: ~500 AVR cycles */
-        /* Rounding up must not pass u_max: the code is at most u_max's, floor(u_max / full_scale * 4095 + 0.01)
-         * (docs/protocol.md "Actuator output"; the hundredth of a step keeps a u_max that is an exact code
-         * despite float rounding). Tested as code * full_scale / 4095 > u_max + 0.01 steps, without a division;
-         * round() is at most half a step above |u| <= u_max, so one step down is enough. */
-        if (applied > cfg->u_max + cfg->u_full_scale * (0.01f / (float)DAC_MAX_CODE)) {
-            cmd.code--;
-            applied = (float)cmd.code * cfg->u_full_scale * (1.0f / (float)DAC_MAX_CODE);
-        }
+        /* Round to nearest, code = round(|u| / full_scale * 4095), with the cached 4095 / full_scale (no
+         * division per tick); at most u_max's code (so the force a code delivers is not above u_max) and 4095. */
+        const float scaled = magnitude * s->code_per_u + 0.5f;
+        cmd.code = scaled >= (float)s->code_max ? s->code_max : (uint16_t)scaled;
     }
-    if (cmd.code == 0) {
-        cmd.u_sat = 0.0f; /* dead band, below half a DAC step, or a u_max below one step: nothing is applied */
-        return cmd;
-    }
+    if (cmd.code == 0) return cmd; /* dead band, below half a DAC step, or a u_max below one step: nothing is applied */
+    /* What the DAC code delivers, so the observer is told the force actually applied. */
+    const float applied = (float)cmd.code * s->u_per_code;
     cmd.u_sat = u > 0.0f ? applied : -applied;
     cmd.direction = (uint8_t)((u > 0.0f ? 1u : 0u) ^ (cfg->dir_invert ? 1u : 0u));
     return cmd;
+}
+
+dac_cmd_t dac_from_u(const dac_cfg_t *cfg, float u) {
+    dac_scale_t s;
+    dac_prepare(cfg, &s);
+    return dac_from_u_prepared(&s, u);
 }

@@ -34,7 +34,20 @@ typedef struct {
     uint8_t saturated; /* |u| was clipped to u_max */
 } dac_cmd_t;
 
-/* Non-finite u gives zero output. */
+/* dac_cfg_t with what dac_from_u needs derived from u_max and u_full_scale, computed once (dac_prepare) where
+ * the parameters change instead of every tick: a float division is ~500 AVR cycles. */
+typedef struct {
+    dac_cfg_t cfg;
+    float code_per_u;  /* 4095 / u_full_scale [1/N] */
+    float u_per_code;  /* u_full_scale / 4095 [N]: the force of one step */
+    uint16_t code_max; /* min(floor(u_max / u_full_scale * 4095 + 0.01), 4095): u_max's code */
+} dac_scale_t;
+
+/* Fills *s from *cfg. Whoever keeps a dac_scale_t must call it again after any change of *cfg's fields. */
+void dac_prepare(const dac_cfg_t *cfg, dac_scale_t *s);
+
+/* Non-finite u gives zero output. dac_from_u is dac_prepare then dac_from_u_prepared. */
+dac_cmd_t dac_from_u_prepared(const dac_scale_t *s, float u);
 dac_cmd_t dac_from_u(const dac_cfg_t *cfg, float u);
 
 #endif

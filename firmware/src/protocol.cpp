@@ -129,6 +129,7 @@ static void set_params(uint8_t seq, const uint8_t *payload, uint8_t len) {
         core_ctx.last_inputs.referenced = 0;
     }
     core_ctx.params = candidate;
+    core_params_changed();
     send_ack(seq, MSG_SET_PARAM);
 }
 
@@ -215,6 +216,7 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
             send_nack(seq, type, ERR_BUSY, 0);
         } else {
             params_defaults(&c->params);
+            core_params_changed();
             send_ack(seq, type);
         }
         break;
