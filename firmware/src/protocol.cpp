@@ -48,7 +48,7 @@ static uint8_t busy(void) { return sup_motion_state(core_ctx.sup.state); }
 
 /* SAVE_PARAMS blocks the main loop for the EEPROM writes (~3.4 ms per changed byte on the chip,
  * up to about a second): no tick runs, so nothing could stop a moving cart. Refused whenever the
- * drive may be on: ARMED/RUNNING, or the latest tick's output enabled it (a panel jog). */
+ * drive may be on: a motion state (sup_motion_state), or the latest tick's output enabled it (a panel jog). */
 static uint8_t drive_may_move(void) {
     return busy() || (core_ctx.flags & TLM_FLAG_DRIVE_ENABLED) != 0;
 }
