@@ -44,7 +44,7 @@ enum {
 /* core_outputs_t.lamps */
 enum {
     CORE_LAMP_READY   = 1u << 0, /* IDLE with valid sensors and a referenced cart: may arm */
-    CORE_LAMP_ARMED   = 1u << 1, /* ARMED: waiting for the pendulum to be upright; HOMING */
+    CORE_LAMP_ARMED   = 1u << 1, /* ARMED: waiting for the pendulum to be upright; HOMING, EXCITE, FALL */
     CORE_LAMP_RUNNING = 1u << 2, /* RUNNING */
     CORE_LAMP_FAULT   = 1u << 3  /* FAULT latched */
 };
