@@ -42,12 +42,12 @@ void sup_latch(sup_t *s, uint8_t fault);
 
 /* Commands: ERR_* (ERR_OK when done). */
 uint8_t sup_arm(sup_t *s, const sup_inputs_t *in, const params_t *p);
-uint8_t sup_disarm(sup_t *s); /* ARMED, RUNNING, HOMING -> IDLE */
+uint8_t sup_disarm(sup_t *s); /* ARMED, RUNNING, HOMING, EXCITE, FALL (and IDLE) -> IDLE; WRONG_STATE in FAULT */
 uint8_t sup_home(sup_t *s, const sup_inputs_t *in, const params_t *p); /* IDLE -> HOMING */
-void sup_home_done(sup_t *s);
+void sup_home_done(sup_t *s); /* HOMING -> IDLE */
 /* IDLE -> EXCITE (fall = 0) or FALL (fall = 1): an identification experiment; the same checks as ARM. */
 uint8_t sup_excite(sup_t *s, const sup_inputs_t *in, const params_t *p, uint8_t fall);
-void sup_excite_done(sup_t *s); /* EXCITE, FALL -> IDLE */                                          /* HOMING -> IDLE */
+void sup_excite_done(sup_t *s); /* EXCITE, FALL -> IDLE */
 void sup_stop(sup_t *s); /* latches at once; the drive is zeroed by the next tick's output */
 uint8_t sup_clear(sup_t *s, const sup_inputs_t *in);
 
