@@ -86,7 +86,8 @@ CONTROLLER_PARAMS = (["k_x", "k_xdot", "k_theta", "k_thetadot", "estimator"]
                      + [f"obs_b{i}" for i in range(4)]
                      + [f"obs_l{i}{j}" for i in range(5) for j in range(2)]
                      + ["kc_xdot", "kc_theta", "kc_thetadot", "catch_theta_min", "catch_exit_theta",
-                        "catch_exit_thetadot", "catch_exit_xdot", "catch_max_ticks", "return_rate"])
+                        "catch_exit_thetadot", "catch_exit_xdot", "catch_max_ticks", "return_rate",
+                        "catch_wide_theta", "kw_x", "kw_xdot", "kw_theta", "kw_thetadot"])
 # Issue 13's extra figures.
 ZERO_ERROR_COUNTS = (1.0, -1.0)   # theta_zero_code off by one count either way (the plant's zero stays)
 LONG_NOISE_S, LONG_NOISE_SEEDS = 300.0, 20
@@ -119,7 +120,7 @@ def controllers(model, candidate: str | None = None) -> dict[str, dict]:
     out = {"paper": firmware_params(paper), "lqr-fd": firmware_params(lqr_fd),
            # the shipped digits without the catch (the table's 7 digits, not the design's doubles: the
            # quantisation limit cycle follows the last digit)
-           "before": {**shipped_default(), "catch_theta_min": CATCH_OFF},
+           "before": {**shipped_default(), "catch_theta_min": CATCH_OFF, "catch_wide_theta": CATCH_OFF},
            "default": shipped_default(),
            "offset-free": firmware_params(design(model, simulate=False, bias_std=OFFSET_FREE_BIAS_NOISE)),
            "noise-aware": firmware_params(design(model, simulate=False, angle_noise=NOISE_STD))}

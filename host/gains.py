@@ -77,9 +77,16 @@ OFFSET_FREE_BIAS_NOISE = 1e-4  # what `--bias-noise` needs for a +-1 count zero 
 # the LQR's own gains with the x term off (scale 1) recover most; 0.8, 1.25, 1.5, 2 a little less.  Force
 # actuators only: a VFD design leaves the catch off.
 CATCH_SCALE = 1.0
-CATCH = {"catch_theta_min": 0.02, "catch_exit_theta": 0.005, "catch_exit_thetadot": 0.007,
-         "catch_exit_xdot": 0.05, "catch_max_ticks": 300, "return_rate": 1.0 / 12.0}
-CATCH_OFF = 1.0             # catch_theta_min above any capture window: never catch
+# The wide catch, for releases beyond the plain LQR's reach (|theta| >= catch_wide_theta at RUNNING entry):
+# K_w = CATCH_SCALE * WIDE_CATCH_FACTORS * K elementwise (x, xdot, theta, thetadot), a stiff law that saturates
+# from the first tick, brakes the cart before the rail end (the x factor is negative: a centring spring) and
+# hands over to the LQR as the cart turns back.  The factors are tuned on the simulated board for seed002 by
+# benchmarks/catch_tune.py (Nelder-Mead on the peak |x| of releases at 0.0536 rad with 30 N and 0.0405 rad
+# with 10 N); docs/control.md, "The catch", has what they recover.  Rerun the tuner for another rig.
+WIDE_CATCH_FACTORS = (-0.67, 0.568, 4.89, 0.893)
+CATCH = {"catch_theta_min": 0.02, "catch_wide_theta": 0.035, "catch_exit_theta": 0.005,
+         "catch_exit_thetadot": 0.007, "catch_exit_xdot": 0.05, "catch_max_ticks": 300, "return_rate": 1.0 / 12.0}
+CATCH_OFF = 1.0             # catch_theta_min, catch_wide_theta above any capture window: never catch
 
 
 
@@ -670,7 +677,9 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
         10 s: :data:`OFFSET_FREE_BIAS_NOISE`).
     catch_scale : float, optional
         The catch gain K_c = catch_scale (0, k_xdot, k_theta, k_thetadot) the firmware runs from release
-        until the pendulum stands over the cart (``Design.catch``, :data:`CATCH`); 0 = no catch. Default
+        until the pendulum stands over the cart, and the wide catch's K_w = catch_scale
+        :data:`WIDE_CATCH_FACTORS` K for releases at ``catch_wide_theta`` and beyond, until the cart turns
+        back (``Design.catch``, :data:`CATCH`); 0 = no catch. Default
         :data:`CATCH_SCALE` for a force actuator, 0 for a VFD.
     theta0 : float
         Initial angle [rad] of the nonlinear recovery check.
@@ -829,6 +838,8 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
     if catch_scale > 0 and d.K.shape[1] == 4:
         d.catch = {**CATCH, "scale": float(catch_scale), "kc_xdot": catch_scale * float(d.K[0, 1]),
                    "kc_theta": catch_scale * float(d.K[0, 2]), "kc_thetadot": catch_scale * float(d.K[0, 3])}
+        d.catch.update({f"kw_{s}": catch_scale * f * float(k)
+                        for s, f, k in zip(STATE_ORDER, WIDE_CATCH_FACTORS, d.K[0])})
 
     if simulate and model.kind == "cart_pendulum":
         d.saturation = simulate_recovery(model, d.K, theta0=theta0, ts=ts, u_max=u_max,
@@ -855,8 +866,8 @@ def firmware_params(d: Design) -> dict:
         ``k_x .. k_thetadot``, ``estimator``, ``u_max`` and ``u_full_scale`` (the actuator's output at DAC
         code 4095: newtons, or the full-scale speed in m/s for a VFD, so the firmware's u is in the model's
         unit) and, with an observer, ``obs_a*``, ``obs_b*``, ``obs_l*`` (``obs_l40``, ``obs_l41``: the
-        angle-zero error's row, 0 without that state) and the catch's ``kc_*``, ``catch_*``, ``return_rate``
-        (without a catch only ``catch_theta_min`` = :data:`CATCH_OFF`).
+        angle-zero error's row, 0 without that state) and the catches' ``kc_*``, ``kw_*``, ``catch_*``,
+        ``return_rate`` (without a catch only ``catch_theta_min`` = ``catch_wide_theta`` = :data:`CATCH_OFF`).
 
     Raises
     ------
@@ -868,7 +879,7 @@ def firmware_params(d: Design) -> dict:
                           "same tick and takes 4 (design without the delay to write a parameter file)")
     out = {"k_x": d.K[0, 0], "k_xdot": d.K[0, 1], "k_theta": d.K[0, 2], "k_thetadot": d.K[0, 3]}
     if d.catch is None:
-        out["catch_theta_min"] = CATCH_OFF
+        out["catch_theta_min"] = out["catch_wide_theta"] = CATCH_OFF
     else:
         out.update({k: v for k, v in d.catch.items() if k != "scale"})
     if d.actuator is not None:

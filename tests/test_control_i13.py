@@ -48,6 +48,24 @@ def test_the_catch_recovers_beyond_the_plain_lqr_and_stays_under_the_rail_bound(
     assert abs(x[-1]) < 0.5 * x.max() and abs(tr.theta[-1]) < 0.01
 
 
+@pytest.mark.slow
+def test_the_wide_catch_reaches_the_targets_and_nothing_passes_the_rail_bound():
+    """Issue 13's targets: 0.053 rad recovered at 30 N and 0.040 rad at 10 N (the same design, u_max lowered);
+    beyond the force-limited LP bound (plus the bisection's step) no controller can, so neither does this one."""
+    model = load_model("seed002")
+    default = cb.controllers(model)["default"]
+    for u_max, theta0 in ((30.0, 0.053), (10.0, 0.040)):
+        cfg = cb.rig.plant_config(cb.MODEL)
+        board, _ = cb.rig.start(cfg, {**default, "u_max": u_max}, theta0, capture_window=theta0 + 0.01)
+        tr = cb.rig.run(board, 20.0)
+        assert tr.fell_at is None, (u_max, theta0, tr.fault)
+        x = np.array(tr.x)
+        assert x.max() < 0.45                                   # the rail-end switch never closed
+        assert abs(x[-1]) < 0.5 * x.max() and abs(tr.theta[-1]) < 0.01, u_max   # handed back, returning
+        beyond = bounds.lp_bound(model, u_max) + 0.002
+        assert not cb.stays_up({**default, "u_max": u_max}, beyond, cb.rig.plant_config(cb.MODEL), cb.RECOVERY_S)
+
+
 def test_angle_noise_option_and_model_field_give_the_same_slower_observer():
     model = load_model("seed002")
     quiet = design(model, simulate=False)
@@ -66,3 +84,13 @@ def test_vfd_design_holds_the_vfd_rig_within_the_targets():
     vf = cb.vfd_figures(model)["vfd"]
     assert vf["fell_at"] is None
     assert vf["peak_theta"] <= 0.005 and vf["peak_x"] <= 0.07
+
+
+def test_catch_tuner_finds_the_shipped_factors_under_the_rail_switch(capsys):
+    """The tuner's objective at the shipped factors: both releases peak under the 0.45 m rail-end switch."""
+    from benchmarks import catch_tune
+    assert catch_tune.main(["--evals", "0"]) == 0
+    out = capsys.readouterr().out
+    peak = float(out.split("worse peak |x| of the two releases: ")[1].split(" m")[0])
+    assert peak < 0.45
+    assert "theta0 recovered at 30 N" in out and "theta0 recovered at 10 N" in out

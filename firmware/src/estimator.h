@@ -16,6 +16,9 @@ typedef struct {
     uint8_t observing;      /* the observer has been started (ARMED or RUNNING since) */
     uint8_t catching;       /* the catch law runs (from RUNNING entry to the hand-over) */
     uint16_t catch_ticks;   /* ticks since the catch began */
+    uint8_t catch_wide;     /* the wide catch (kw gains, hand-over as the cart turns back) */
+    uint8_t catch_ran_out;  /* the cart has run towards the lean at catch_exit_xdot or faster */
+    float catch_side;       /* +1 or -1: the side the pendulum leaned to when the catch began */
     float x_ref;            /* cart target of the LQR: where the catch left the cart, decaying to 0 */
     float prev_x, prev_theta;
     uint8_t primed;         /* a previous sample exists for the finite difference */

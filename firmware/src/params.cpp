@@ -17,14 +17,14 @@
 
 static const param_desc_t rom_table[] ROM = {
 #define PARAM(id, name, type, def, min, max, unit, flags, desc) \
-    {id, PT_##type, flags, (uint8_t)offsetof(params_t, name), def, min, max, name_##name},
+    {id, PT_##type, flags, (uint16_t)offsetof(params_t, name), def, min, max, name_##name},
 #include "param_table.def"
 #undef PARAM
 };
 
 #define TABLE_ROWS ((uint8_t)(sizeof rom_table / sizeof rom_table[0]))
 
-static_assert(sizeof(params_t) < 256, "param offsets are stored in a byte");
+static_assert(sizeof(params_t) <= 0xFFFF, "param offsets are stored in 16 bits");
 /* param_store.h: a slot of 512 bytes holds 7 + 6 n + 2 bytes */
 static_assert(sizeof rom_table / sizeof rom_table[0] <= (512 - 9) / 6, "the table no longer fits an EEPROM slot");
 

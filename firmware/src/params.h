@@ -29,7 +29,7 @@ typedef struct {
     uint8_t id;
     uint8_t type;
     uint8_t flags;
-    uint8_t offset; /* of the field in params_t */
+    uint16_t offset; /* of the field in params_t */
     float def, min, max;
     const char *name; /* in flash on AVR: read with rom_read_byte (hal/rom.h) */
 } param_desc_t;

@@ -57,6 +57,6 @@ def test_catch_recovers_beyond_the_plain_lqr_and_hands_back_inside_the_rail(avr_
     assert max(xs) > 5.0 * THETA0                                # the cart ran out under the pendulum (L theta0)
     assert abs(state[2]) < 0.01 and abs(xs[-1]) < max(xs)        # caught, and on its way back
     assert max(steps) <= 16_000                                  # the step budget, the catch included
-    plain = {**shipped, "catch_theta_min": gains.CATCH_OFF}
+    plain = {**shipped, "catch_theta_min": gains.CATCH_OFF, "catch_wide_theta": gains.CATCH_OFF}
     status, _, _, _ = _release(plain, 8.0)
     assert status.state == proto.STATE["FAULT"]                  # without the catch: the switch

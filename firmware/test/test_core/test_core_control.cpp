@@ -411,6 +411,75 @@ TEST_F(Control, CatchRunsFromReleaseAndHandsOverToTheLqrWhereTheCartStands) {
     EXPECT_NEAR(r.snap.u, applied(-(-10.0 * (x - xr) + -2.0 * 0.5 * xr + -100.0 * th)), 1e-3);
 }
 
+/* Observer A = diag(1, 0, 1, 0), B = 0, L = (1, 1/T) on x and 1 on theta: x_hat = y, xdot_hat the finite
+ * difference of x, thetadot_hat = 0, so each tick's estimate is known by hand. */
+static Obs difference_observer() {
+    Obs o{};
+    o.A[0][0] = o.A[2][2] = 1;
+    o.L[0][0] = 1;
+    o.L[1][0] = 1.0 / T;
+    o.L[2][1] = 1;
+    return o;
+}
+
+TEST_F(Control, WideCatchRunsItsOwnGainsAndHandsOverAsTheCartTurnsBack) {
+    /* Released at |theta| >= catch_wide_theta: u = -(kw_x x + kw_xdot xdot + kw_theta theta + kw_thetadot
+     * thetadot). Once the cart has run towards the lean at catch_exit_xdot or faster, the first tick it
+     * stops doing so (xdot towards the lean <= 0) hands over to the LQR with its target where the cart is. */
+    hand_params(1);
+    set_observer(this, r, difference_observer());
+    r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_catch_theta_min, 0.02f), Rig::pair_f(PID_catch_wide_theta, 0.03f),
+                              Rig::pair_f(PID_kw_x, 2.0f), Rig::pair_f(PID_kw_xdot, -3.0f),
+                              Rig::pair_f(PID_kw_theta, -400.0f), Rig::pair_f(PID_kw_thetadot, -9.0f),
+                              Rig::pair_f(PID_catch_exit_xdot, 0.05f), Rig::pair_f(PID_return_rate, 0.5f)}));
+    r.set_code(160); /* theta = 7.5 counts = 0.0352 rad: beyond catch_wide_theta */
+    r.move(2000);    /* x = 0.1 m */
+    r.tick();
+    r.ack(MSG_ARM);
+    r.tick();
+    ASSERT_EQ(r.state(), STATE_RUNNING);
+    const auto wide = [](double x, double xdot, double th) { return -(2.0 * x - 3.0 * xdot - 400.0 * th); };
+    int count = 2000;
+    /* ticks: counts moved, Gray code; the cart runs out (+x, towards the lean), slows, then turns back */
+    const int steps[][2] = {{40, 159}, {10, 158}, {1, 158}};
+    for (const auto &s : steps) {
+        r.move(s[0]);
+        count += s[0];
+        r.set_code((uint8_t)s[1]);
+        r.tick();
+        const double x = count * MPC, xdot = s[0] * MPC / T, th = theta_of(s[1]);
+        ASSERT_EQ(r.state(), STATE_RUNNING);
+        EXPECT_NEAR(r.snap.xdot, xdot, 1e-4);
+        EXPECT_NEAR(r.snap.u, applied(wide(x, xdot, th)), 1e-3) << "the wide catch, x moved " << s[0];
+    }
+    r.move(-1); /* xdot -0.005 m/s: the cart has turned back */
+    count -= 1;
+    r.tick();
+    const double x = count * MPC, xdot = -MPC / T, th = theta_of(158);
+    /* LQR with the target r = (x, -0.5 x, 0, 0): -(k_x 0 + k_xdot (xdot + 0.5 x) + k_theta th) */
+    EXPECT_NEAR(r.snap.u, applied(-(-2.0 * (xdot + 0.5 * x) + -100.0 * th)), 1e-3) << "hand-over as it turns";
+}
+
+TEST_F(Control, BelowCatchWideThetaTheCatchIgnoresTheCartTurningBack) {
+    /* The small catch hands over only when the pendulum stands still over the cart (or at catch_max_ticks). */
+    hand_params(1);
+    set_observer(this, r, difference_observer());
+    r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_kc_xdot, -7.0f), Rig::pair_f(PID_kc_theta, -300.0f),
+                              Rig::pair_f(PID_kc_thetadot, -9.0f), Rig::pair_f(PID_catch_theta_min, 0.02f),
+                              Rig::pair_f(PID_catch_wide_theta, 0.05f), Rig::pair_f(PID_catch_exit_xdot, 0.05f)}));
+    r.set_code(157); /* 0.0211 rad: the small catch */
+    r.tick();
+    r.ack(MSG_ARM);
+    r.tick();
+    ASSERT_EQ(r.state(), STATE_RUNNING);
+    r.move(40);
+    r.tick();
+    EXPECT_NEAR(r.snap.u, applied(-(-7.0 * 0.2 - 300.0 * theta_of(157))), 1e-3);
+    r.move(-10); /* turned back at 0.05 m/s */
+    r.tick();
+    EXPECT_NEAR(r.snap.u, applied(-(-7.0 * -0.05 - 300.0 * theta_of(157))), 1e-3) << "still the small catch";
+}
+
 TEST_F(Control, NoCatchBelowCatchThetaMin) {
     hand_params(1);
     Obs o{};
