@@ -8,7 +8,8 @@ attribute the cycles to the estimator and the law.
 Variants: IDLE (sensors, panel, supervisor, outputs: no estimate, no law); RUNNING with finite differences
 (+ rates, LQR, saturation, DAC code); RUNNING with the shipped observer (4-state Kalman, catch at the
 release from 0.03 rad, then the LQR towards the returning target); the same with the angle-zero error
-row (``pendulum gains --bias-noise 1e-4``); and that one released at 0.01 rad (no catch, x_ref = 0).
+row (``pendulum gains --bias-noise 1e-4``); that one released at 0.01 rad (no catch, x_ref = 0); and both
+released at 0.05 rad, beyond ``catch_wide_theta``, so the wide catch (four gains, the turn test) runs.
 Each figure without the interrupts served meanwhile, and their max with them.
 """
 from __future__ import annotations
@@ -72,6 +73,11 @@ def main() -> int:
     rows.append(("RUNNING, shipped observer + catch / LQR to the target", *run_variant(shipped, args.seconds, 0.03)[1]))
     rows.append(("RUNNING, observer with the angle-zero row, caught from 0.03", *run_variant(bias, args.seconds, 0.03)[1]))
     rows.append(("RUNNING, observer with the angle-zero row, from 0.01 (no catch)", *run_variant(bias, args.seconds, 0.01)[1]))
+    # the wide catch takes the cart to about 0.45 m: the supervisor's limits at their maxima, as the benchmark's
+    wide = {"capture_window": 0.06, "capture_ticks": 1, "angle_limit": 0.354, "cart_soft_limit": 0.46}
+    rows.append(("RUNNING, shipped observer + wide catch from 0.05 / LQR to the target",
+                 *run_variant({**shipped, **wide}, args.seconds, 0.05)[1]))
+    rows.append(("RUNNING, angle-zero row + wide catch from 0.05", *run_variant({**bias, **wide}, args.seconds, 0.05)[1]))
     print("control step cycles (debug pin high, SPI excluded), ATmega2560 @ 16 MHz on simavr:")
     print(f"  {'variant':66s} {'median':>7s} {'max':>7s} {'max with ISRs':>14s}")
     top = []
@@ -83,6 +89,8 @@ def main() -> int:
     print(f"  rates by finite difference, LQR, saturation, DAC code (max RUNNING fd - max IDLE): {top[1] - top[0]:6d}")
     print(f"  the observer's correction and prediction, the catch / target in place of them:    {top[2] - top[1]:6d}")
     print(f"  the angle-zero error row (caught from 0.03 rad, both with the catch):             {top[3] - top[2]:6d}")
+    print(f"  the wide catch in place of the catch (from 0.05 rad against 0.03 rad):             {top[5] - top[2]:6d}")
+    print(f"  the slowest step measured (angle-zero row, wide catch), with interrupts:           {max(rows[6][1]):6d}")
     return 0
 
 
