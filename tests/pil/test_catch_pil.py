@@ -22,12 +22,12 @@ pytestmark = pytest.mark.slow
 THETA0 = 0.048   # the plain LQR recovers 0.044 rad at most (docs/control.md); the LP bound is 0.056
 
 
-def _release(params: dict, seconds: float):
-    rig = pil.PilRig(theta0=THETA0)
+def _release(params: dict, seconds: float, theta0: float = THETA0):
+    rig = pil.PilRig(theta0=theta0)
     try:
         rig.run(0.03)
         info = rig.request(proto.Hello())
-        rig.set_params({**params, "capture_window": THETA0 + 0.01, "capture_ticks": 1,
+        rig.set_params({**params, "capture_window": theta0 + 0.01, "capture_ticks": 1,
                         "angle_limit": 0.354, "cart_soft_limit": 0.46})
         if info.state == proto.STATE["FAULT"]:
             rig.command(proto.ClearFault())
@@ -60,3 +60,14 @@ def test_catch_recovers_beyond_the_plain_lqr_and_hands_back_inside_the_rail(avr_
     plain = {**shipped, "catch_theta_min": gains.CATCH_OFF, "catch_wide_theta": gains.CATCH_OFF}
     status, _, _, _ = _release(plain, 8.0)
     assert status.state == proto.STATE["FAULT"]                  # without the catch: the switch
+
+
+def test_the_wide_catch_recovers_issue_13s_target_on_the_avr(avr_build):
+    """0.053 rad at 30 N (issue 13: 95 % of the 0.0561 LP bound) on the AVR binary, inside the rail."""
+    model = catalog.load_model("seed002")
+    shipped = gains.firmware_params(gains.design(model, simulate=False))
+    status, xs, state, steps = _release(shipped, 10.0, theta0=0.053)
+    assert status.state == proto.STATE["RUNNING"], status.fault_name
+    assert max(abs(x) for x in xs) < 0.45
+    assert abs(state[2]) < 0.01 and abs(xs[-1]) < max(xs)
+    assert max(steps) <= 16_000
