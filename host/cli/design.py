@@ -215,6 +215,16 @@ def _print_design(model, d, native, verbose):
             w(fmt_matrix(ob["A"]))
             w("  B: [" + ", ".join(f"{v:.7g}" for v in ob["B"]) + "]")
         w("  estimator poles (z): " + ", ".join(fmt_complex(p) for p in ob["poles_z"]))
+    if d.catch is not None:
+        c = d.catch
+        gains_of = lambda prefix, names: "[" + ", ".join(f"{c[prefix + n]:.6g}" for n in names) + "]"
+        w("")
+        w("catch laws (firmware, docs/protocol.md \"Catch\"), chosen once from |theta_hat| at the RUNNING entry:")
+        w(f"  from {c['catch_theta_min']:g} rad, the catch: u = -kc (xdot, theta, thetadot), "
+          f"kc = {gains_of('kc_', ('xdot', 'theta', 'thetadot'))}; hand-over once the pendulum stands still")
+        w(f"  from {c['catch_wide_theta']:g} rad, the wide catch: u = -kw x, "
+          f"kw = {gains_of('kw_', ('x', 'xdot', 'theta', 'thetadot'))}; hand-over as the cart turns back")
+        w(f"  then the LQR towards a cart target returning to x = 0 at {c['return_rate']:.4g} 1/s")
     if d.saturation is not None:
         s = d.saturation
         w("")
