@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from host.link import logfile
+from waiting import Output
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -180,7 +181,8 @@ def test_readme_has_the_commands_we_think():
 def test_every_readme_command_runs_as_written(tmp_path):
     """The README's port /tmp/pendulum becomes this test's own link (other runs may use /tmp/pendulum); the
     files (rig.toml, run.csv, ...) are written in a scratch directory. `&` starts a background board as the
-    shell would; `monitor` and `run` without --duration run until Ctrl-C, which the test sends after 2 s.
+    shell would; `monitor` and `run` without --duration run until Ctrl-C, which the test sends once the
+    command's live view has printed its first line.
     A command on a /dev/tty* port needs the rig and is not run here."""
     link = str(tmp_path / "pendulum")
     work = tmp_path / "work"
@@ -202,9 +204,14 @@ def test_every_readme_command_runs_as_written(tmp_path):
             if words[1] in ("monitor", "run") and "--duration" not in words:      # until Ctrl-C
                 p = subprocess.Popen(argv, cwd=work, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                      text=True, preexec_fn=ctrl_c_works)
-                time.sleep(2.0)
+                output = Output(p)
+                try:                              # its live view has begun: it has the port and frames come
+                    output.wait_for_line(str.strip, f"the first live-view line of `{line}`")
+                except AssertionError:
+                    p.kill()
+                    raise
                 p.send_signal(signal.SIGINT)
-                out, err = p.communicate(timeout=30)
+                out, err = output.communicate(timeout=30)
                 assert p.returncode == 0 and "frames" in out and "Traceback" not in err, (line, err)
             else:
                 r = subprocess.run(argv, cwd=work, env=ENV, capture_output=True, text=True, timeout=180)
