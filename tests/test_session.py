@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from host.firmware import corelib
+from host.firmware import defs as fd
 from host.link import logfile
 from host.link.client import Client
 from inproc_board import InProcBoard
@@ -50,6 +51,19 @@ def wait_state(port: str, want: str, deadline_s: float = 20.0, poll_s: float = 0
             st = c.status()
             if st.state_name == want or time.monotonic() > end:
                 return st
+
+
+def hand_has_reset(port: str, idle_since_tick: int, deadline_s: float = 60.0) -> None:
+    """Waits, on the board's own clock, until the simulated hand has put the pendulum back: HAND_DELAY_S
+    (plus a margin) of board ticks since `idle_since_tick`, a tick at which the drive was already off."""
+    from host.sim_plant import HAND_DELAY_S
+    want = idle_since_tick + int(round(1.5 * HAND_DELAY_S / fd.TICK_S))
+    end = time.monotonic() + deadline_s
+    with Client(port, timeout=2) as c:
+        c.connect()
+        while (tick := c.status().tick) < want:
+            assert time.monotonic() < end, f"the board's clock stood at tick {tick} < {want} after {deadline_s:g} s"
+            time.sleep(0.05)
 
 
 @pytest.fixture
@@ -223,8 +237,9 @@ def test_sigint_and_sigterm_end_the_run_disarmed(tmp_path):
         while not link.exists():
             assert sim.poll() is None and time.monotonic() < deadline, "pendulum sim did not start"
             time.sleep(0.05)
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            time.sleep(1.5)                              # the simulated hand puts the pendulum back
+        for n, sig in enumerate((signal.SIGINT, signal.SIGTERM)):
+            if n:                                        # the simulated hand puts the pendulum back once the
+                hand_has_reset(str(link), st.tick)       # drive has been off for HAND_DELAY_S of board time
             ready(str(link))
             # a long heartbeat: a busy test machine must not stall the host into FAULT HEARTBEAT here
             host = subprocess.Popen([sys.executable, "-m", "host", "run", "--port", str(link), "--json",
