@@ -9,7 +9,6 @@ import json
 import math
 import os
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -22,6 +21,7 @@ from host.link import logfile
 from host.link import protocol as P
 from host.link.client import Client
 from inproc_board import InProcBoard
+from waiting import wait_board_ticks, wait_until
 
 FAULT_DESCRIPTIONS = {c.name: c.description for c in fd.load_protocol()[1]["FAULT"]}
 
@@ -106,14 +106,17 @@ def test_unsafe_names_the_switch_or_the_stop_button(capsys, board):
     assert run(capsys, "clear", "--port", board.path)[0] == 0
     assert run(capsys, "zero", "--port", board.path)[0] == 0      # referenced: ARM's next check is the switches
     board.switches = corelib.IN_LIMIT_NEG
+    wait_board_ticks(board, 2, "a tick of the board with the -x switch closed")     # the core has sampled it
     rc, out, err = run(capsys, "arm", "--port", board.path)
     assert rc == 2 and one_line(err) and "UNSAFE" in err and "-x" in err and "switch" in err
     board.switches = corelib.IN_BTN_STOP             # held: latches STOP_REQUESTED, and clear is UNSAFE
-    time.sleep(0.1)
+    stop_requested = fd.codes("FAULT")["STOP_REQUESTED"]
+    wait_until(lambda: board.call(lambda core: core.snapshot().fault) == stop_requested,
+               "the board to latch FAULT STOP_REQUESTED with the stop button held")
     rc, out, err = run(capsys, "clear", "--port", board.path)
     assert rc == 2 and one_line(err) and "UNSAFE" in err and "stop button" in err and "STOP_REQUESTED" in err
     board.switches = 0
-    time.sleep(0.05)
+    wait_board_ticks(board, 2, "a tick of the board with the stop button released")
     assert run(capsys, "clear", "--port", board.path)[0] == 0
 
 
@@ -348,7 +351,8 @@ def test_unsafe_names_the_soft_limit_with_the_measured_x(capsys):
         limit = fd.params_by_name()["cart_soft_limit"].default
         x = (limit + b.sim.plant_cfg.limit_switch_at) / 2                 # past the soft limit, before the switch
         b.call(lambda core: b.sim.plant.state.__setitem__(0, x))          # a person pushes the cart there
-        time.sleep(0.1)
+        wait_until(lambda: f"{b.call(lambda core: core.snapshot().x):+.3f}" == f"{x:+.3f}",
+                   f"the board to measure the cart at x = {x:+.3f} m")
         rc, out, err = run(capsys, "arm", "--port", b.path)
         assert rc == 2 and one_line(err) and "UNSAFE" in err and "cart_soft_limit" in err
         assert f"{x:+.3f}" in err and "switch" not in err
