@@ -15,6 +15,7 @@ import pytest
 
 from host.firmware import defs as fd
 from host.link.client import Client
+from waiting import wait_until
 
 REPO = Path(__file__).resolve().parent.parent
 SPEED = 4.0  # the simulated board runs at 4x real time; the bench does not notice
@@ -141,7 +142,7 @@ def test_garbage_on_the_line_is_counted_and_control_goes_on(sim):
         c.clear_fault()
         c.zero_cart()
         c.arm()
-        time.sleep(1.0)
+        wait_until(lambda: c.status().state_name != "ARMED", "the board to leave ARMED (the loop closing)")
         assert c.status().state_name == "RUNNING"
         before = c.status()
         # a truncated frame, random bytes, a frame with a bad CRC, an oversized run of bytes
@@ -149,10 +150,10 @@ def test_garbage_on_the_line_is_counted_and_control_goes_on(sim):
         c.write_raw(bytes(range(1, 200)) + b"\x00")
         c.write_raw(b"\x06\x0d\x07\x99\x99\x99\x00")
         c.write_raw(b"\x11" * 300 + b"\x00")
-        time.sleep(0.5)
-        after = c.status()
-        assert after.state_name == "RUNNING" and after.fault_name == "NONE"
         errors = lambda s: s.rx_crc_errors + s.rx_cobs_errors + s.rx_overflows + s.rx_too_short  # noqa: E731
+        counted = lambda st: st if errors(st) >= errors(before) + 3 else None  # noqa: E731
+        after = wait_until(lambda: counted(c.status()), "the board to count the garbage as receive errors")
+        assert after.state_name == "RUNNING" and after.fault_name == "NONE"
         assert errors(after) >= errors(before) + 3
         assert after.overruns == 0
         c.telemetry(1)
