@@ -123,6 +123,43 @@ def _smooth_derivative(y: np.ndarray, deriv: int) -> np.ndarray:
 
 
 # ---- fall tests ---------------------------------------------------------------------------------------
+def _second_difference(x: np.ndarray) -> np.ndarray:
+    """The cart's acceleration at each sample, (x[k+1] - 2 x[k] + x[k-1]) / T^2, unsmoothed (0 at the ends).
+    The pendulum integrates it twice, so a count flip's +-1/T^2 spikes cancel within two ticks, while a
+    smoothing filter rounds off every change of acceleration (a VFD's ramp starting and stopping) and the
+    fall then reads the rounding as pivot damping (2-5 % of L on the ramp-limited VFD rig)."""
+    a = np.zeros(len(x))
+    if len(x) >= 3:
+        a[1:-1] = (x[2:] - 2.0 * x[1:-1] + x[:-2]) / TICK_S ** 2
+    return a
+
+
+def _correlation_inflation(r: np.ndarray, lengths: list[int]) -> float:
+    """How much a least-squares standard deviation understates the truth when the residuals are correlated:
+    sqrt((1 + rho) / (1 - rho)) for an AR(1) sequence with lag-1 correlation rho (pooled over the
+    experiments, never below 1).  The angle's quantisation error is a deterministic function of a slowly
+    moving angle, far from white over a fall, and white-residual sigmas made a pivot damping look
+    significant (2-4 sigma) on rigs that have none."""
+    num = den = 0.0
+    start = 0
+    for n in lengths:
+        seg = r[start:start + n] - np.mean(r[start:start + n])
+        start += n
+        num += float(np.dot(seg[1:], seg[:-1]))
+        den += float(np.dot(seg, seg))
+    rho = min(max(num / den, 0.0), 0.95) if den > 0 else 0.0
+    return math.sqrt((1.0 + rho) / (1.0 - rho))
+
+
+def _interval_mean(a: np.ndarray) -> np.ndarray:
+    """The mean of a sampled signal over each tick [t_k, t_k+1] (trapezoid), the value a simulation that holds
+    it over the tick must use: holding the sample at t_k instead delays it by half a tick, which in a fall
+    with the cart accelerating (a released excitation) reads as pivot damping."""
+    if len(a) < 2:
+        return a
+    return np.append(0.5 * (a[:-1] + a[1:]), a[-1])
+
+
 def _simulate_fall(L, zeta, th0, thd0, xdd, g):
     """theta per tick of a point pendulum of length L with pivot damping zeta, cart acceleration xdd."""
     c_point = zeta * L * L          # the point pendulum's (m = 1, l = L, I = 0) pivot friction
@@ -160,7 +197,7 @@ def fit_fall(experiments: list[Experiment], g: float, L_guess: float | None = No
     """
     if not experiments:
         raise IdentifyError("no fall test given: the pendulum's length L needs at least one (pendulum excite fall)")
-    xdds = [_smooth_derivative(e.x, 2) for e in experiments]
+    xdds = [_interval_mean(_second_difference(e.x)) for e in experiments]
     if L_guess is None:
         rates = []
         for e in experiments:
@@ -191,7 +228,8 @@ def fit_fall(experiments: list[Experiment], g: float, L_guess: float | None = No
 
         p0 = np.clip(p0, np.array(lo) + 1e-9, np.array(hi) - 1e-9)
         res = least_squares(residuals, p0, bounds=(lo, hi), x_scale="jac", method="trf")
-        return res, unpack(res.x), np.sqrt(np.abs(np.diag(_covariance(res))))
+        sig = np.sqrt(np.abs(np.diag(_covariance(res)))) * _correlation_inflation(res.fun, [len(e.t) for e in experiments])
+        return res, unpack(res.x), sig
 
     res, (L, zeta, ic), sig = solve(True)
     r = FitResult("pendulum")
