@@ -106,7 +106,7 @@ float ctl_law(est_t *e, const params_t *p, const float xhat[4], uint8_t entered_
             if (v_out >= p->catch_exit_xdot) e->catch_ran_out = 1;
             if (e->catch_ran_out && v_out <= 0.0f) done = 1; /* the cart has turned back: the rail's end is behind it */
         }
-        if (!done && ++e->catch_ticks < p->catch_max_ticks) {
+        if (!done && e->catch_ticks++ < p->catch_max_ticks) { /* ticks 0 .. catch_max_ticks - 1 of RUNNING */
             if (e->catch_wide)
                 return -(p->kw_x * xhat[0] + p->kw_xdot * xhat[1] + p->kw_theta * xhat[2] + p->kw_thetadot * xhat[3]);
             return -(p->kc_xdot * xhat[1] + p->kc_theta * xhat[2] + p->kc_thetadot * xhat[3]);

@@ -480,6 +480,31 @@ TEST_F(Control, BelowCatchWideThetaTheCatchIgnoresTheCartTurningBack) {
     EXPECT_NEAR(r.snap.u, applied(-(-7.0 * -0.05 - 300.0 * theta_of(157))), 1e-3) << "still the small catch";
 }
 
+TEST_F(Control, TheCatchRunsCatchMaxTicksTicksThenHandsOver) {
+    /* docs/protocol.md: hand-over "catch_max_ticks ticks after entry": with 3, the catch law on the entry tick
+     * and the two after it, the LQR (target at the cart) on the third tick after entry. */
+    hand_params(1);
+    set_observer(this, r, difference_observer());
+    r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_kc_xdot, -7.0f), Rig::pair_f(PID_kc_theta, -300.0f),
+                              Rig::pair_f(PID_kc_thetadot, -9.0f), Rig::pair_f(PID_catch_theta_min, 0.02f),
+                              Rig::pair_u(PID_catch_max_ticks, 3), Rig::pair_f(PID_return_rate, 0.5f)}));
+    r.set_code(157); /* 0.0211 rad, held there: never "still" */
+    r.move(2000);
+    r.tick();
+    r.ack(MSG_ARM);
+    r.tick();
+    ASSERT_EQ(r.state(), STATE_RUNNING);
+    const double th = theta_of(157), x = 2000 * MPC;
+    EXPECT_NEAR(r.snap.u, applied(300.0 * th + 7.0 * r.snap.xdot), 1e-3) << "entry tick: the catch";
+    for (int k = 1; k <= 2; k++) {
+        r.tick();
+        EXPECT_NEAR(r.snap.u, applied(300.0 * th), 1e-3) << "tick " << k << " after entry: the catch";
+    }
+    r.tick();
+    /* the LQR with r = (x, -0.5 x, 0, 0): -(k_xdot (0 + 0.5 x) + k_theta th) */
+    EXPECT_NEAR(r.snap.u, applied(-(-2.0 * 0.5 * x + -100.0 * th)), 1e-3) << "tick 3 after entry: hand-over";
+}
+
 TEST_F(Control, NoCatchBelowCatchThetaMin) {
     hand_params(1);
     Obs o{};
