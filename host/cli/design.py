@@ -225,7 +225,9 @@ def _print_design(model, d, native, verbose):
         w(f"  from {c['catch_wide_theta']:g} rad, the wide catch: u = -kw x, "
           f"kw = {gains_of('kw_', ('x', 'xdot', 'theta', 'thetadot'))}; hand-over as the cart turns back")
         w(f"  then the LQR towards a cart target returning to x = 0 at {c['return_rate']:.4g} 1/s")
-        w("  a wide catch runs the cart to about 0.45 m: with cart_soft_limit below that (the default 0.40 m)"
+        from host.firmware.defs import params_by_name
+        soft = params_by_name()["cart_soft_limit"].default
+        w(f"  a wide catch runs the cart to about 0.45 m: with cart_soft_limit below that (the default {soft:g} m)"
           " the supervisor faults first (docs/protocol.md \"Catch\")")
     if d.saturation is not None:
         s = d.saturation
