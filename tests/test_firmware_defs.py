@@ -22,12 +22,20 @@ def test_row_count_matches_param_lines():
     ("theta_rad_per_count", 53, "F32", 0.0046927, 1.0e-5, 0.1, "rad", False),
     ("x_m_per_count", 60, "F32", 5.0e-5, 1.0e-7, 1.0e-2, "m", False),
     ("capture_ticks", 73, "U16", 20.0, 1.0, 1000.0, "tick", True),
+    ("catch_wide_theta", 119, "F32", 0.035, 0.0, 1.0, "rad", True),
 ])
 def test_hand_read_rows(name, pid, typ, default, lo, hi, unit, live):
     p = fd.params_by_name()[name]
     assert (p.id, p.type, p.unit, p.live) == (pid, typ, unit, live)
     assert default is None or p.default == pytest.approx(default)
     assert p.min == pytest.approx(lo) and p.max == pytest.approx(hi)
+
+
+def test_new_off_flag_read_from_the_table():
+    """Hand-read: only catch_wide_theta is marked NEW_OFF (``LIVE | NEW_OFF``); every other row is not."""
+    flagged = [p.name for p in fd.load_params() if p.new_off]
+    assert flagged == ["catch_wide_theta"]
+    assert fd.params_by_name()["catch_wide_theta"].live
 
 
 def test_observer_params_present():

@@ -76,6 +76,7 @@ static const CodeDef FAULTS[] = {
 
 enum { HT_U8 = 0, HT_U16 = 1, HT_F32 = 2 }; /* PARAM_VALUE's type byte: table order of the type names */
 #define LIVE 1u
+#define NEW_OFF 2u
 struct ParamDef {
     uint8_t id;
     const char *name;
@@ -113,6 +114,7 @@ static const RuleDef RULES[] = {
 };
 #define N_RULES (sizeof RULES / sizeof RULES[0] - 1)
 #undef LIVE
+#undef NEW_OFF
 
 static int code_of(const CodeDef *t, size_t n, const char *name) {
     for (size_t i = 0; i < n; i++)

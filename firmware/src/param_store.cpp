@@ -104,6 +104,19 @@ static uint8_t slot_read(uint16_t base, params_t *out, store_report_t *rep, uint
         bit_set(kept_ids, id);
         rep->kept++;
     }
+    /* A parameter this image's table did not have starts at its default, except one marked NEW_OFF: it starts
+     * at its maximum, which turns its feature off (catch_wide_theta: a catch the saved gains were not designed
+     * with), until the user sets it. */
+    if (!same_table) {
+        for (uint8_t i = 0; i < params_count(); i++) {
+            const param_desc_t *d = params_desc_at(i);
+            if ((d->flags & PF_NEW_OFF) && !bit_get(kept_ids, d->id)) {
+                uint32_t bits;
+                memcpy(&bits, &d->max, sizeof bits);
+                params_put_raw(out, d, d->type == PT_F32 ? bits : (uint32_t)d->max);
+            }
+        }
+    }
     /* The rules: an image of this table must pass them as saved; a migrated one is repaired by
      * giving a kept value a rule names its default again (defaults alone pass every rule). */
     uint8_t lhs, rhs, blame;

@@ -9,6 +9,7 @@
 #include "rom.h"
 
 #define LIVE PF_LIVE
+#define NEW_OFF PF_NEW_OFF
 
 /* Names are in flash too: one string per row, declared separately so PROGMEM applies to each. */
 #define PARAM(id, name, type, def, min, max, unit, flags, desc) static const char name_##name[] ROM = #name;

@@ -5,7 +5,9 @@
 #include <stdint.h>
 
 enum param_type { PT_U8 = 0, PT_U16 = 1, PT_F32 = 2 };
-enum { PF_LIVE = 1u };
+/* PF_LIVE: settable while ARMED/RUNNING etc. (protocol.md); PF_NEW_OFF: an image saved by a table without
+ * this parameter loads it at its maximum, the value that turns its feature off, not at its default. */
+enum { PF_LIVE = 1u, PF_NEW_OFF = 2u };
 
 /* PID_<name> = id */
 enum param_id {

@@ -42,6 +42,7 @@ class Param:
     unit: str
     live: bool         # may be changed while RUNNING
     description: str
+    new_off: bool = False  # an EEPROM image saved without it loads its max (the feature off), not its default
 
     @property
     def type_code(self) -> int:
@@ -89,7 +90,7 @@ _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?[fF]?"
 _STR = r'"((?:[^"\\]|\\.)*)"'
 _PARAM_RE = re.compile(
     r"^\s*PARAM\(\s*(\d+)\s*,\s*([A-Za-z_][A-Za-z0-9_]*)\s*,\s*(U8|U16|F32)\s*,\s*"
-    rf"({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*,\s*{_STR}\s*,\s*(LIVE|0)\s*,\s*{_STR}\s*\)"
+    rf"({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*,\s*{_STR}\s*,\s*(LIVE\s*\|\s*NEW_OFF|NEW_OFF|LIVE|0)\s*,\s*{_STR}\s*\)"
 )
 _RULE_RE = re.compile(
     r"^\s*RULE\(\s*([A-Za-z_]\w*)\s*,\s*(LT|LE)\s*,\s*([A-Za-z_]\w*)\s*,\s*([A-Za-z_]\w*)\s*\)"
@@ -121,7 +122,7 @@ def parse_param_table(text: str) -> list[Param]:
             raise FirmwareDefsError(f"param table line {lineno}: cannot parse {stripped!r}")
         pid, name, typ, d, lo, hi, unit, flags, desc = m.groups()
         params.append(Param(int(pid), name, typ, _num(d), _num(lo), _num(hi), unit,
-                            flags == "LIVE", desc))
+                            "LIVE" in flags, desc, "NEW_OFF" in flags))
     ids = [p.id for p in params]
     names = [p.name for p in params]
     if len(set(ids)) != len(ids) or len(set(names)) != len(names):

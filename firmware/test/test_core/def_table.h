@@ -20,6 +20,7 @@ struct def_row {
     std::string name, type;
     float def, min, max;
     bool live;
+    bool new_off; /* PF_NEW_OFF: missing from a migrated image -> its maximum */
 };
 
 inline std::string def_path() { return firmware_file("PARAM_TABLE_DEF", "src/param_table.def"); }
@@ -61,7 +62,8 @@ inline std::vector<def_row> load_def() {
         r.def = strtof(f[3].c_str(), nullptr); /* strtof stops at the 'f' suffix */
         r.min = strtof(f[4].c_str(), nullptr);
         r.max = strtof(f[5].c_str(), nullptr);
-        r.live = f[7] == "LIVE";
+        r.live = f[7].find("LIVE") != std::string::npos;
+        r.new_off = f[7].find("NEW_OFF") != std::string::npos;
         rows.push_back(r);
     }
     fclose(fh);

@@ -161,6 +161,33 @@ TEST_F(Migration, NewAndRemovedParameters) {
     EXPECT_FLOAT_EQ(p.u_deadband, 0.0f);
 }
 
+TEST_F(Migration, ANewCatchThresholdMarkedNewOffStartsOff) {
+    /* An image saved before the wide catch (ids 119-123 unknown to its table), from a VFD rig whose design turned
+     * the catch off (catch_theta_min 1 rad): the new threshold must not switch a catch with gains the rig was
+     * never designed for on. catch_wide_theta is NEW_OFF: it loads at its maximum, 1 rad (never); the gains
+     * kw_* load at their defaults, unused. */
+    std::vector<rec> recs;
+    for (const rec &r : default_records())
+        if (r.id < PID_catch_wide_theta || r.id > PID_kw_thetadot) recs.push_back(r);
+    find(recs, "catch_theta_min")->raw = f2u(1.0f);
+    put(STORE_SLOT_A, image_v2(4, 0x29CB, recs));
+    params_t p;
+    store_report_t rep;
+    ASSERT_EQ(store_load(&p, &rep), 1);
+    EXPECT_EQ(rep.source, STORE_SOURCE_MIGRATED);
+    EXPECT_EQ(rep.defaulted, 5) << "the five new parameters";
+    EXPECT_FLOAT_EQ(p.catch_theta_min, 1.0f);
+    EXPECT_FLOAT_EQ(p.catch_wide_theta, 1.0f) << "its maximum, not the default 0.035";
+    EXPECT_FLOAT_EQ(p.kw_theta, -6834.782f) << "a plain new parameter: its default";
+    /* the same table saved with the wide catch on keeps it */
+    wipe();
+    std::vector<rec> all = default_records();
+    put(STORE_SLOT_A, image_v2(5, params_table_hash(), all));
+    ASSERT_EQ(store_load(&p, &rep), 1);
+    EXPECT_EQ(rep.source, STORE_SOURCE_SAME_TABLE);
+    EXPECT_FLOAT_EQ(p.catch_wide_theta, 0.035f);
+}
+
 TEST_F(Migration, TypeChangedOrOutOfRangeIsDropped) {
     std::vector<rec> recs = default_records();
     *find(recs, "jog_dac_code") = {PID_jog_dac_code, 2, f2u(700.0f)}; /* was F32 in the old table: now U16 */
