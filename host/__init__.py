@@ -6,6 +6,20 @@ towards +x.  Papers that use another order are converted at the edge
 (see host.model.plant).
 """
 
-__version__ = "0.1.0"
+def _version() -> str:
+    """The installed distribution's version (pyproject.toml is its one home)."""
+    try:
+        from importlib.metadata import version
+        return version("pendulum-host")
+    except Exception:       # run from a source tree without an install: read pyproject.toml itself
+        import tomllib
+        from pathlib import Path
+        try:
+            return tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text())["project"]["version"]
+        except (OSError, KeyError, ValueError):
+            return "unknown"
+
+
+__version__ = _version()
 
 STATE_ORDER = ("x", "xdot", "theta", "thetadot")

@@ -24,7 +24,7 @@ extern "C" {
 #endif
 
 #define CORE_FW_VERSION_MAJOR 0
-#define CORE_FW_VERSION_MINOR 2
+#define CORE_FW_VERSION_MINOR 3
 #define CORE_FW_VERSION_PATCH 0
 #define CORE_PROTOCOL_VERSION 3
 #define CORE_TICK_HZ 100

@@ -127,8 +127,8 @@ TEST_F(Core, HelloInfo) {
     ASSERT_EQ(h.type, MSG_HELLO_INFO);
     ASSERT_EQ(h.payload.size(), 13u);
     EXPECT_EQ(h.payload[0], 3);  /* protocol version (3: EXCITE, the EXCITE and FALL states) */
-    EXPECT_EQ(h.payload[1], 0);  /* fw 0.2.0 */
-    EXPECT_EQ(h.payload[2], 2);
+    EXPECT_EQ(h.payload[1], 0);  /* fw 0.3.0 (0.3: the wide catch, NEW_OFF migration) */
+    EXPECT_EQ(h.payload[2], 3);
     EXPECT_EQ(h.payload[3], 0);
     /* the image of this table: every parameter kept, none dropped or defaulted */
     EXPECT_EQ(h.payload[10], tu::load_def().size());
