@@ -1,5 +1,7 @@
 """Tune the wide catch's factors on the simulated board (issue 13): how host/gains.py WIDE_CATCH_FACTORS came about.
 
+From the repository root, with the venv active:
+
     python -m benchmarks.catch_tune                      # seed002, from the shipped factors (a few minutes)
     python -m benchmarks.catch_tune --model my_rig.toml --start 0 1 1 1 --evals 300
 
