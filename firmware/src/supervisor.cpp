@@ -23,16 +23,22 @@ void sup_latch(sup_t *s, uint8_t fault) {
 
 static uint8_t cart_outside(const sup_inputs_t *in, const params_t *p) { return fabsf(in->x) > p->cart_soft_limit; }
 
-uint8_t sup_arm(sup_t *s, const sup_inputs_t *in, const params_t *p) {
+/* The checks before a motion that needs a referenced cart inside the rail (ARM, EXCITE, FALL): the first
+ * that fails is the answer; into `to` when none does. */
+static uint8_t start_referenced_motion(sup_t *s, const sup_inputs_t *in, const params_t *p, uint8_t to) {
     if (s->state != STATE_IDLE) return ERR_WRONG_STATE;
     if (!in->referenced) return ERR_NOT_REFERENCED; /* the soft limits mean nothing yet */
     if (!in->sensor_ok) return ERR_SENSOR_INVALID;
     if (in->limit_neg || in->limit_pos || in->stop_held || cart_outside(in, p)) return ERR_UNSAFE;
     uint8_t bad_id;
     if (params_check_set(p, &bad_id) != ERR_OK) return ERR_PARAMS_INVALID;
-    s->state = STATE_ARMED;
+    s->state = to;
     s->capture_count = 0;
     return ERR_OK;
+}
+
+uint8_t sup_arm(sup_t *s, const sup_inputs_t *in, const params_t *p) {
+    return start_referenced_motion(s, in, p, STATE_ARMED);
 }
 
 uint8_t sup_home(sup_t *s, const sup_inputs_t *in, const params_t *p) {
@@ -47,15 +53,7 @@ uint8_t sup_home(sup_t *s, const sup_inputs_t *in, const params_t *p) {
 }
 
 uint8_t sup_excite(sup_t *s, const sup_inputs_t *in, const params_t *p, uint8_t fall) {
-    if (s->state != STATE_IDLE) return ERR_WRONG_STATE;
-    if (!in->referenced) return ERR_NOT_REFERENCED; /* the soft limits mean nothing yet */
-    if (!in->sensor_ok) return ERR_SENSOR_INVALID;
-    if (in->limit_neg || in->limit_pos || in->stop_held || cart_outside(in, p)) return ERR_UNSAFE;
-    uint8_t bad_id;
-    if (params_check_set(p, &bad_id) != ERR_OK) return ERR_PARAMS_INVALID;
-    s->state = fall ? STATE_FALL : STATE_EXCITE;
-    s->capture_count = 0;
-    return ERR_OK;
+    return start_referenced_motion(s, in, p, fall ? STATE_FALL : STATE_EXCITE);
 }
 
 void sup_excite_done(sup_t *s) {
