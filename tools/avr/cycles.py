@@ -174,17 +174,29 @@ def sampling_jitter(params: dict, seconds: float = 3.0):
             "sent_ms": line_ms}
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def bench_args(doc: str):
+    """The options every PIL benchmark here takes, parsed; the AVR image built first unless --no-build.
+    None when the build failed (its output printed), else (args, the build's report)."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--no-build", action="store_true", help="use build/avr/firmware.elf as it is")
     ap.add_argument("--seconds", type=float, default=3.0, help="simulated seconds per measurement")
     args = ap.parse_args()
-    if not args.no_build:
-        r = subprocess.run([sys.executable, str(HERE / "build.py")], capture_output=True, text=True)
-        if r.returncode:
-            print(r.stdout + r.stderr)
-            return 1
-        print(r.stdout.rstrip())
+    if args.no_build:
+        return args, ""
+    r = subprocess.run([sys.executable, str(HERE / "build.py")], capture_output=True, text=True)
+    if r.returncode:
+        print(r.stdout + r.stderr)
+        return None
+    return args, r.stdout.rstrip()
+
+
+def main() -> int:
+    parsed = bench_args(__doc__)
+    if parsed is None:
+        return 1
+    args, built = parsed
+    if built:
+        print(built)
         print()
 
     d = gains.design(catalog.load_model("seed002"))

@@ -14,9 +14,7 @@ Each figure without the interrupts served meanwhile, and their max with them.
 """
 from __future__ import annotations
 
-import argparse
 import statistics
-import subprocess
 import sys
 from pathlib import Path
 
@@ -26,7 +24,7 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parents[1]))
 
 import pil  # noqa: E402
-from cycles import measure_running, running_steps  # noqa: E402
+from cycles import bench_args, measure_running, running_steps  # noqa: E402
 from host import gains  # noqa: E402
 from host.link import protocol as proto  # noqa: E402
 from host.model import catalog  # noqa: E402
@@ -53,15 +51,10 @@ def run_variant(params: dict, seconds: float, theta0: float):
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--no-build", action="store_true")
-    ap.add_argument("--seconds", type=float, default=3.0)
-    args = ap.parse_args()
-    if not args.no_build:
-        r = subprocess.run([sys.executable, str(HERE / "build.py")], capture_output=True, text=True)
-        if r.returncode:
-            print(r.stdout + r.stderr)
-            return 1
+    parsed = bench_args(__doc__)
+    if parsed is None:
+        return 1
+    args = parsed[0]
     model = catalog.load_model("seed002")
     shipped = gains.firmware_params(gains.design(model, simulate=False))
     fdiff = gains.firmware_params(gains.design(model, simulate=False, observer="none", catch_scale=0.0))
