@@ -1,6 +1,5 @@
 """Identification: the experiments over the wire (EXCITE, FALL), what a log must hold, one-line errors for bad
 input, parameters the data cannot determine, the written model, and validate against the rig's hidden truth."""
-import math
 import tomllib
 
 import numpy as np
@@ -30,13 +29,8 @@ def logs(tmp_path_factory):
     rig.client.arm()
     path = where / "run.csv"
     c = rig.client
-    from host.link.logfile import LogWriter
-    w = LogWriter(path, {"source": "test"}, c.get_params())
-    c.telemetry(1)
-    for t in c.telemetry_frames(count=800):
-        w.write(t)
-    c.telemetry(0)
-    w.close({"frames": 800})
+    from host.link.session import record
+    assert record(c, path, None, frames=800)["frames"] == 800
     assert c.status().state_name == "RUNNING"
     rig.client.disarm()
     rig.run(where / "big.csv", "step", 25.0, 3.0)                 # runs into cart_soft_limit

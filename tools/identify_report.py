@@ -19,7 +19,7 @@ sys.path.insert(0, str(ROOT))
 
 import identify_rigs as R  # noqa: E402
 from host import bench  # noqa: E402
-from host.link.logfile import LogWriter  # noqa: E402
+from host.link.session import record  # noqa: E402
 from host.model.catalog import load_model  # noqa: E402
 
 RIGS = {"table1": "Table I as printed (force)", "pivot": "Table I, I about the pivot (force)",
@@ -84,12 +84,7 @@ def _closed_loop_log(truth, params, path: Path) -> None:
         c.zero_cart()
         c.set_params(params)
         c.arm()
-        w = LogWriter(path, {"source": "tools/identify_report.py"}, c.get_params())
-        c.telemetry(1)
-        for t in c.telemetry_frames(count=1500):
-            w.write(t)
-        c.telemetry(0)
-        w.close({"frames": 1500})
+        record(c, path, None, frames=1500)
 
 
 if __name__ == "__main__":

@@ -104,9 +104,11 @@ def flash(c: Client, values: dict, save: bool = False, live: bool = False) -> di
             "changed": changed}
 
 
-def record(c: Client, out: str, duration: float, decimation: int = 1,
-           on_frame: Callable[[P.Telemetry, TelemetryStats, float], None] | None = None) -> dict:
-    """Log telemetry for ``duration`` seconds to the CSV ``out``; return the summary.
+def record(c: Client, out: str, duration: float | None, decimation: int = 1,
+           on_frame: Callable[[P.Telemetry, TelemetryStats, float], None] | None = None,
+           frames: int | None = None) -> dict:
+    """Log telemetry for ``duration`` seconds (or, with ``frames``, that many frames) to the CSV ``out``;
+    return the summary.
 
     ``on_frame(frame, stats, elapsed_s)`` is called for every frame (progress display).  The log's footer
     records the frames received, dropped and corrupted, the board time covered (``board_seconds``, first to
@@ -124,7 +126,8 @@ def record(c: Client, out: str, duration: float, decimation: int = 1,
             "port": c.url, "firmware_version": info.firmware_version, "protocol_version": info.protocol_version,
             "param_table_hash": f"0x{info.param_table_hash:04X}", "param_count": info.param_count,
             "boot_flags": info.boot_flags, "state_at_start": st.state_name, "fault_at_start": st.fault_name,
-            "telemetry_decimation": decimation, "tick_s": tick_s, "planned_duration_s": duration,
+            "telemetry_decimation": decimation, "tick_s": tick_s,
+            **({"planned_duration_s": duration} if duration is not None else {"planned_frames": frames}),
             "state_order": "x, xdot, theta, thetadot (SI); u = -K x",
             "gains_K": ", ".join(f"{params[k]:.7g}" for k in ("k_x", "k_xdot", "k_theta", "k_thetadot"))}
     stats = TelemetryStats()
@@ -135,7 +138,7 @@ def record(c: Client, out: str, duration: float, decimation: int = 1,
     try:
         c.telemetry(decimation)
         t0 = time.monotonic()
-        for t in c.telemetry_frames(duration=duration, stats=stats):
+        for t in c.telemetry_frames(duration=duration, count=frames, stats=stats):
             w.write(t, c.last_telemetry_seq)
             peak_theta = max(peak_theta, abs(t.theta))
             peak_x = max(peak_x, abs(t.x))
