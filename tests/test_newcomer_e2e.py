@@ -55,6 +55,17 @@ def stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
+def start_log(link: Path, csv_path: Path, duration: int, rows: int, **popen) -> subprocess.Popen:
+    """`pendulum log` in the background, returned once its CSV holds `rows` lines (it has the port and records)."""
+    log = subprocess.Popen([PENDULUM, "log", "--port", str(link), "--duration", str(duration), "--out", str(csv_path)],
+                           env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
+    deadline = time.monotonic() + 30
+    while not (csv_path.exists() and csv_path.read_text().count("\n") >= rows):
+        assert log.poll() is None and time.monotonic() < deadline, log.stderr.read()
+        time.sleep(0.05)
+    return log
+
+
 def processes_mentioning(text: str) -> list[int]:
     found = []
     for d in Path("/proc").iterdir():
@@ -142,12 +153,8 @@ def test_status_during_a_log_is_refused_and_the_log_is_clean(tmp_path):
     sim = start_sim(link)
     try:
         csv_path = tmp_path / "run.csv"
-        log = subprocess.Popen([PENDULUM, "log", "--port", str(link), "--duration", "8", "--out", str(csv_path)],
-                               env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        deadline = time.monotonic() + 30
-        while not (csv_path.exists() and csv_path.stat().st_size):     # the log has the port and is recording
-            assert log.poll() is None and time.monotonic() < deadline, log.stderr.read()
-            time.sleep(0.05)
+        # 20 s of board time: the two refused `status` runs (about 0.5 s each) must come while it records
+        log = start_log(link, csv_path, 20, rows=1)
         busy = [pendulum("status", "--port", link) for _ in range(2)]
         assert log.poll() is None, "the log ended before the test was done"
         out, err = log.communicate(timeout=60)
@@ -233,13 +240,7 @@ def test_ctrl_c_during_a_log_keeps_it_marked_incomplete(tmp_path):
     sim = start_sim(link)
     try:
         csv_path = tmp_path / "run.csv"
-        log = subprocess.Popen([PENDULUM, "log", "--port", str(link), "--duration", "30", "--out", str(csv_path)],
-                               env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                               preexec_fn=ctrl_c_works)
-        deadline = time.monotonic() + 30
-        while not (csv_path.exists() and csv_path.read_text().count("\n") > 120):   # header + some rows
-            assert log.poll() is None and time.monotonic() < deadline, log.stderr.read()
-            time.sleep(0.1)
+        log = start_log(link, csv_path, 30, rows=121, preexec_fn=ctrl_c_works)   # header + some rows
         log.send_signal(signal.SIGINT)
         out, err = log.communicate(timeout=30)
     finally:
