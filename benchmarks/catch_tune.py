@@ -28,6 +28,7 @@ import sys
 import numpy as np
 import scipy.optimize
 
+from host.errors import PendulumError
 from host.gains import CATCH, WIDE_CATCH_FACTORS, design, firmware_params
 from host.model.catalog import load_model
 
@@ -68,8 +69,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if min(args.start[1:]) <= 0:
         ap.error("the xdot, theta and thetadot factors must be > 0 (they scale the LQR's gains)")
-    model = load_model(args.model)
-    base = {**cb.shipped_default(), **firmware_params(design(model, simulate=False))}
+    try:
+        model = load_model(args.model)
+        base = {**cb.shipped_default(), **firmware_params(design(model, simulate=False))}
+        rig.plant_config(args.model)
+    except PendulumError as e:
+        ap.error(str(e))
     base.update({k: v for k, v in CATCH.items()})
     count = [0]
 
@@ -95,7 +100,7 @@ def main(argv=None) -> int:
     print(f"factors (x, xdot, theta, thetadot): ({f[0]:.4g}, {f[1]:.4g}, {f[2]:.4g}, {f[3]:.4g})")
     print(f"worse peak |x| of the two releases: {best:.4f} m (rail-end switch at 0.45 m)")
     for u_max in (30.0, 10.0):
-        print(f"theta0 recovered at {u_max:g} N: {cb.recovery(p, u_max, 0.0, 0):.4f} rad")
+        print(f"theta0 recovered at {u_max:g} N: {cb.recovery(p, u_max, 0.0, 0, model=args.model):.4f} rad")
     return 0
 
 

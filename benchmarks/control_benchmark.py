@@ -264,10 +264,10 @@ def stays_up(params: dict, theta0: float, cfg, seconds: float, push_at: float | 
     return rig.run(board, seconds).fell_at is None
 
 
-def recovery(params: dict, u_max: float, noise: float, seed: int) -> float:
-    """Largest theta0 recovered (bisection; assumes failure is monotonic in theta0)."""
+def recovery(params: dict, u_max: float, noise: float, seed: int, model: str = MODEL) -> float:
+    """Largest theta0 recovered on ``model``'s rig (bisection; assumes failure is monotonic in theta0)."""
     def ok(th0):
-        cfg = rig.plant_config(MODEL, angle_noise=noise, seed=seed)
+        cfg = rig.plant_config(model, angle_noise=noise, seed=seed)
         return stays_up({**params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale}, th0, cfg, RECOVERY_S)
     lo, hi = 0.0, RECOVERY_HI
     if not ok(0.002):
