@@ -59,13 +59,14 @@ static uint8_t bit_get(const uint8_t *bits, uint8_t id) { return (bits[id >> 3] 
 static void bit_set(uint8_t *bits, uint8_t id) { bits[id >> 3] = (uint8_t)(bits[id >> 3] | (1u << (id & 7u))); }
 static void bit_clear(uint8_t *bits, uint8_t id) { bits[id >> 3] = (uint8_t)(bits[id >> 3] & ~(1u << (id & 7u))); }
 
-static void put_default(params_t *p, const param_desc_t *d) {
+/* A table value (default, min, max: held as float whatever the type) into the parameter. */
+static void put_table_value(params_t *p, const param_desc_t *d, float v) {
     if (d->type == PT_F32) {
         uint32_t bits;
-        memcpy(&bits, &d->def, sizeof bits);
+        memcpy(&bits, &v, sizeof bits);
         params_put_raw(p, d, bits);
     } else {
-        params_put_raw(p, d, (uint32_t)d->def);
+        params_put_raw(p, d, (uint32_t)v);
     }
 }
 
@@ -110,11 +111,7 @@ static uint8_t slot_read(uint16_t base, params_t *out, store_report_t *rep, uint
     if (!same_table) {
         for (uint8_t i = 0; i < params_count(); i++) {
             const param_desc_t *d = params_desc_at(i);
-            if ((d->flags & PF_NEW_OFF) && !bit_get(kept_ids, d->id)) {
-                uint32_t bits;
-                memcpy(&bits, &d->max, sizeof bits);
-                params_put_raw(out, d, d->type == PT_F32 ? bits : (uint32_t)d->max);
-            }
+            if ((d->flags & PF_NEW_OFF) && !bit_get(kept_ids, d->id)) put_table_value(out, d, d->max);
         }
     }
     /* The rules: an image of this table must pass them as saved; a migrated one is repaired by
@@ -124,7 +121,8 @@ static uint8_t slot_read(uint16_t base, params_t *out, store_report_t *rep, uint
         if (same_table) return 0;
         const uint8_t revert = bit_get(kept_ids, blame) ? blame : bit_get(kept_ids, lhs) ? lhs : rhs;
         if (!bit_get(kept_ids, revert)) return 0; /* cannot happen: the defaults pass the rules */
-        put_default(out, params_find(revert));
+        const param_desc_t *d = params_find(revert);
+        put_table_value(out, d, d->def);
         bit_clear(kept_ids, revert);
         rep->kept--;
         rep->dropped++;
