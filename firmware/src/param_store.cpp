@@ -18,6 +18,15 @@ enum {
 
 #define STORE_MAX_RECORDS ((STORE_SLOT_SIZE - OFF_DATA - 2u) / STORE_RECORD)
 
+/* Every parameter must fit one slot: the table's rows counted at compile time. */
+enum {
+    TABLE_ROWS_COUNTED = 0
+#define PARAM(id, name, type, def, min, max, unit, flags, desc) +1
+#include "param_table.def"
+#undef PARAM
+};
+static_assert(TABLE_ROWS_COUNTED <= STORE_MAX_RECORDS, "the parameter table no longer fits an EEPROM slot");
+
 /* Layout 1 (protocol version 1, firmware 0.1.0): the values of that table in its order. Frozen: the
  * ids and types of table hash 0xEE98, never to be edited. */
 static const uint8_t v1_ids[STORE_V1_COUNT] ROM = {

@@ -26,8 +26,6 @@ static const param_desc_t rom_table[] ROM = {
 #define TABLE_ROWS ((uint8_t)(sizeof rom_table / sizeof rom_table[0]))
 
 static_assert(sizeof(params_t) <= 0xFFFF, "param offsets are stored in 16 bits");
-/* param_store.h: a slot of 512 bytes holds 7 + 6 n + 2 bytes */
-static_assert(sizeof rom_table / sizeof rom_table[0] <= (512 - 9) / 6, "the table no longer fits an EEPROM slot");
 
 /* Descriptors are copied out of flash one at a time into this buffer (main context only). */
 static param_desc_t current;
