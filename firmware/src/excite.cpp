@@ -8,12 +8,6 @@
 
 #define TWO_PI 6.2831853f
 
-static float get_f32(const uint8_t *p) {
-    const uint32_t v = get_u32(p);
-    float f;
-    memcpy(&f, &v, sizeof f);
-    return f;
-}
 
 uint8_t excite_parse(const uint8_t *payload, uint8_t len, float u_max, float tick_s, excite_t *e, uint8_t *field) {
     *field = 0;

@@ -2,6 +2,7 @@
 
 #include <string.h>
 
+#include "bytes.h"
 #include "crc16.h"
 #include "hal.h"
 #include "protocol_codes.h"
@@ -70,13 +71,7 @@ static void bit_clear(uint8_t *bits, uint8_t id) { bits[id >> 3] = (uint8_t)(bit
 
 /* A table value (default, min, max: held as float whatever the type) into the parameter. */
 static void put_table_value(params_t *p, const param_desc_t *d, float v) {
-    if (d->type == PT_F32) {
-        uint32_t bits;
-        memcpy(&bits, &v, sizeof bits);
-        params_put_raw(p, d, bits);
-    } else {
-        params_put_raw(p, d, (uint32_t)v);
-    }
+    params_put_raw(p, d, d->type == PT_F32 ? float_bits(v) : (uint32_t)v);
 }
 
 /* Reads one slot into *out (from the defaults up). 1 when it holds a valid image (see param_store.h). */

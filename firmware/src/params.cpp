@@ -4,6 +4,7 @@
 #include <stddef.h>
 #include <string.h>
 
+#include "bytes.h"
 #include "crc16.h"
 #include "protocol_codes.h"
 #include "rom.h"
@@ -45,17 +46,6 @@ const param_desc_t *params_find(uint8_t id) {
     return NULL;
 }
 
-static uint32_t float_bits(float f) {
-    uint32_t u;
-    memcpy(&u, &f, sizeof u);
-    return u;
-}
-
-static float bits_float(uint32_t u) {
-    float f;
-    memcpy(&f, &u, sizeof f);
-    return f;
-}
 
 uint32_t params_get_raw(const params_t *p, const param_desc_t *d) {
     const uint8_t *field = (const uint8_t *)p + d->offset;
