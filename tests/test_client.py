@@ -4,8 +4,6 @@ exceptions, parameter upload all-or-nothing, telemetry loss and corruption count
 from __future__ import annotations
 
 import os
-import struct
-import time
 import tty
 
 import pytest
@@ -14,6 +12,7 @@ from host.link import client as C
 from host.firmware import defs as fd
 from host.link import protocol as P
 from inproc_board import InProcBoard
+from waiting import wait_board_ticks
 
 
 @pytest.fixture
@@ -243,9 +242,7 @@ def test_heartbeat_keepalive_and_fault(board, cl):
     assert frames and all(t.fault_name != "HEARTBEAT" for t in frames)
     assert cl.status().state_name in ("ARMED", "RUNNING")
     # silence: the board latches FAULT HEARTBEAT (wait on the board's own clock, not ours)
-    t0 = board.ticks
-    while board.ticks < t0 + 40:
-        time.sleep(0.02)
+    wait_board_ticks(board, 40, "40 ticks of the board with the host silent")
     st = cl.status()
     assert st.state_name == "FAULT" and st.fault_name == "HEARTBEAT"
     cl.heartbeat(0)
