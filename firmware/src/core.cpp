@@ -52,6 +52,9 @@ void core_params_changed(void) {
     cfg.deadband = c->params.u_deadband;
     cfg.dir_invert = c->params.dir_invert;
     dac_prepare(&cfg, &c->dac);
+    c->brake_half_inv_decel = 0.5f / c->params.brake_decel;
+    c->brake_dv = c->params.brake_decel * CORE_TICK_S;
+    c->v_per_count = (c->params.x_invert ? -c->params.x_m_per_count : c->params.x_m_per_count) * (float)CORE_TICK_HZ;
 }
 
 void core_init(uint8_t boot_flags) {
@@ -112,15 +115,26 @@ static void panel_buttons(core_ctx_t *c, uint8_t switches) {
     }
 }
 
-static uint8_t jog_code(const core_ctx_t *c, uint8_t switches, int8_t *side) {
+/* Jog (IDLE, a panel button held): the side it may drive this tick, 0 for none. Not towards a closed switch, nor
+ * where the cart would stop past the soft limit (x_stop; the cart need not be referenced: the jog is how it is
+ * brought to the centre). A rail switch that closes during the jog ends it; the far one latches LIMIT_SWITCH. */
+static int8_t jog_side(core_ctx_t *c, uint8_t switches, const sup_inputs_t *si) {
     const uint8_t neg = (switches & CORE_IN_BTN_JOG_NEG) != 0;
     const uint8_t pos = (switches & CORE_IN_BTN_JOG_POS) != 0;
-    *side = 0;
     if (c->sup.state != STATE_IDLE || neg == pos) return 0;
-    const float x = cart_position(c);
-    if (pos && !(switches & CORE_IN_LIMIT_POS) && x < c->params.cart_soft_limit) *side = 1;
-    if (neg && !(switches & CORE_IN_LIMIT_NEG) && x > -c->params.cart_soft_limit) *side = -1;
-    return *side != 0;
+    const uint8_t rail = (uint8_t)(switches & (CORE_IN_LIMIT_NEG | CORE_IN_LIMIT_POS));
+    if (c->jog_side == 0) c->jog_switches = rail; /* a jog off a closed switch is how the cart leaves it */
+    const uint8_t closed_since = (uint8_t)(rail & ~c->jog_switches);
+    const float limit = c->params.cart_soft_limit;
+    const int8_t side = pos ? 1 : -1;
+    const uint8_t ahead = pos ? CORE_IN_LIMIT_POS : CORE_IN_LIMIT_NEG;
+    if (closed_since & ~ahead) { /* the switch behind the cart closed: it moves against the command */
+        sup_latch(&c->sup, FAULT_LIMIT_SWITCH);
+        return 0;
+    }
+    if (rail & ahead) return 0;
+    if (pos ? (si->x >= limit || si->x_stop > limit) : (si->x <= -limit || si->x_stop < -limit)) return 0;
+    return side;
 }
 
 /* The one re-zero (ZERO_CART, the zero button, homing past the switch): x := x_known at count. The zero
@@ -156,13 +170,36 @@ static float drive_u(core_ctx_t *c, const dac_scale_t *dac, float u, core_output
     return cmd.u_sat;
 }
 
-/* One tick of HOMING (supervisor faults already checked): a speed loop u = home_gain (v_ref - xdot)
- * with v_ref -home_speed to the -x switch, +home_speed / 4 off it (x is set where it opens), then a
- * position loop to x = 0 (v_ref = -2 x, clipped to home_speed) until the cart rests within 2 mm. */
+/* Homing's fixed figures: the locate's speed against home_speed, the pull-off's position gain, the rest test. */
+#define HOME_LOCATE_FRACTION 0.25f /* slower off the switch: x is set within v T of where it opened */
+#define HOME_CENTRE_GAIN 2.0f      /* v_ref = -2 x on the way to x = 0 [1/s] */
+#define HOME_DONE_X 0.002f         /* done within 2 mm of x = 0 ... */
+#define HOME_DONE_TICKS 10u        /* ... at rest for 10 ticks */
+#define HOME_PULLOFF_MAX_M 0.05f   /* the -x switch still closed this far off it: stuck (FAULT HOMING) */
+#define HOME_TRAVEL_MARGIN_M 0.05f /* seeking farther than the rail (2 rail_switch_x) plus this: no switch (FAULT HOMING) */
+#define HOME_OVERSPEED_FRACTION 0.5f /* FAULT OVERSPEED above home_speed (1 + this) + HOME_OVERSPEED_M_S */
+#define HOME_OVERSPEED_M_S 0.05f
+#define HOME_STALL_TICKS 100u      /* commanded without a count change this long: FAULT STALL */
+
+/* A force drive is given home_gain (v_ref - xdot); a speed drive the speed itself. */
+static float speed_command(const params_t *p, float v_ref, float xdot, float gain) {
+    return p->drive_kind ? v_ref : gain * (v_ref - xdot);
+}
+
+/* One tick of HOMING (supervisor faults already checked): seek the -x switch at home_speed, locate (off it at
+ * HOME_LOCATE_FRACTION of that, x := home_switch_x where it opens), pull off to x = 0 (v_ref = -2 x, clipped to
+ * home_speed) until the cart rests within 2 mm; the plausibility faults of docs/protocol.md "Homing". */
 static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const dac_scale_t *dac, core_outputs_t *out) {
     const params_t *p = &c->params;
-    if (++c->home_ticks > p->home_timeout_ticks) {
+    const float travel = fabsf((float)(c->quad_count - c->home_phase_count) * p->x_m_per_count);
+    if (++c->home_ticks > p->home_timeout_ticks ||
+        (c->home_phase == HOME_SEEK && travel > 2.0f * p->rail_switch_x + HOME_TRAVEL_MARGIN_M) ||
+        (c->home_phase == HOME_BACKOFF && travel > HOME_PULLOFF_MAX_M)) {
         sup_latch(&c->sup, FAULT_HOMING);
+        return;
+    }
+    if (fabsf(xdot) > p->home_speed * (1.0f + HOME_OVERSPEED_FRACTION) + HOME_OVERSPEED_M_S) {
+        sup_latch(&c->sup, FAULT_OVERSPEED);
         return;
     }
     float v_ref = 0.0f;
@@ -170,6 +207,7 @@ static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const
     case HOME_SEEK:
         if (si->limit_neg) {
             c->home_phase = HOME_BACKOFF;
+            c->home_phase_count = c->quad_count;
         } else {
             v_ref = -p->home_speed;
         }
@@ -178,20 +216,21 @@ static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const
         if (!si->limit_neg) {
             set_reference(c, c->quad_count, p->home_switch_x);
             c->home_phase = HOME_CENTRE;
+            c->home_phase_count = c->quad_count;
             c->home_still = 0;
         } else {
-            v_ref = 0.25f * p->home_speed; /* slower off the switch: x is set within v T of where it opened */
+            v_ref = HOME_LOCATE_FRACTION * p->home_speed;
         }
         break;
     default: {
         const float x = cart_position(c);
-        v_ref = -2.0f * x;
+        v_ref = -HOME_CENTRE_GAIN * x;
         if (v_ref > p->home_speed) v_ref = p->home_speed;
         if (v_ref < -p->home_speed) v_ref = -p->home_speed;
-        /* at rest: less than half a count per tick (a constant reciprocal: no division per tick) */
-        const uint8_t still = fabsf(x) <= 0.002f && fabsf(xdot) < 0.5f * p->x_m_per_count * (1.0f / CORE_TICK_S);
+        /* at rest: less than half a count per tick */
+        const uint8_t still = fabsf(x) <= HOME_DONE_X && fabsf(xdot) < 0.5f * p->x_m_per_count * (float)CORE_TICK_HZ;
         c->home_still = still ? (uint16_t)(c->home_still + 1u) : 0u;
-        if (c->home_still >= 10u) {
+        if (c->home_still >= HOME_DONE_TICKS) {
             sup_home_done(&c->sup);
             return;
         }
@@ -199,7 +238,80 @@ static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const
     }
     }
     if (v_ref == 0.0f && c->home_phase != HOME_CENTRE) return; /* a phase change: zero output this tick */
-    (void)drive_u(c, dac, p->home_gain * (v_ref - xdot), out);
+    (void)drive_u(c, dac, speed_command(p, v_ref, xdot, p->home_gain), out);
+    /* stall: commanded, and the count has not changed (the seek and locate always command a speed) */
+    const uint8_t moved = c->quad_count != c->v_count_prev;
+    c->home_unmoved = (out->dac_code != 0 && !moved) ? (uint16_t)(c->home_unmoved + 1u) : 0u;
+    if (c->home_unmoved >= HOME_STALL_TICKS && c->home_phase != HOME_CENTRE) {
+        core_safe_outputs(out);
+        sup_latch(&c->sup, FAULT_STALL);
+    }
+}
+
+/* The braking stop's fixed figures. */
+#define BRAKE_REST_TICKS 2u           /* at rest (|xdot| <= SUP_REST_SPEED with the ramp at 0) this long: done */
+#define BRAKE_SPEED_TOLERANCE 0.1f    /* |xdot| above the start's by this (plus two ramp steps): pushing the wrong way */
+
+static void braking_start(core_ctx_t *c, float xdot) {
+    sup_begin_braking(&c->sup);
+    c->brake_v_ref = xdot;
+    c->brake_v_bound = fabsf(xdot) + BRAKE_SPEED_TOLERANCE + 2.0f * c->brake_dv;
+    c->brake_ticks = 0;
+    c->brake_rest_ticks = 0;
+}
+
+/* One tick of BRAKING: a force drive follows a speed ramp from the start's xdot to 0 at brake_decel (u =
+ * brake_gain (v_ref - xdot)); a speed drive is commanded 0 (its own ramp) with the drive left enabled. At rest,
+ * drive off and the state the stop ends in; a speed growing past brake_v_bound or no rest within brake_max_ticks
+ * cuts the drive (FAULT BRAKING). */
+static void braking_step(core_ctx_t *c, float xdot, const dac_scale_t *dac, core_outputs_t *out) {
+    const params_t *p = &c->params;
+    if (fabsf(xdot) > c->brake_v_bound || ++c->brake_ticks > p->brake_max_ticks) {
+        sup_latch(&c->sup, FAULT_BRAKING); /* category 0: the state is FAULT and the drive stays off */
+        return;
+    }
+    /* The ramp steps towards 0, and never above the cart's own speed nor across it: a cart that slows faster
+     * than the ramp (friction, an obstacle) is not pushed back up to it. */
+    float ramp = fabsf(c->brake_v_ref) - c->brake_dv;
+    if (c->brake_v_ref * xdot <= 0.0f || ramp < 0.0f) ramp = 0.0f;
+    if (ramp > fabsf(xdot)) ramp = fabsf(xdot);
+    c->brake_v_ref = c->brake_v_ref < 0.0f ? -ramp : ramp;
+    if (c->brake_v_ref == 0.0f && fabsf(xdot) <= SUP_REST_SPEED) {
+        if (++c->brake_rest_ticks >= BRAKE_REST_TICKS) {
+            sup_braking_done(&c->sup);
+            return;
+        }
+    } else {
+        c->brake_rest_ticks = 0;
+    }
+    (void)drive_u(c, dac, p->drive_kind ? 0.0f : p->brake_gain * (c->brake_v_ref - xdot), out);
+}
+
+/* FAULT DIRECTION: over ticks where the previous output pushed the cart one way (a force drive: the sign of
+ * a u of at least DIR_MIN_FRACTION of u_max; a speed drive: the sign of the speed asked minus the speed), the
+ * measured speed changed the other way by more than DIR_WRONG_DV in all. */
+#define DIR_MIN_FRACTION 0.05f
+#define DIR_WRONG_DV 0.05f
+static void push_check(core_ctx_t *c, float xdot_prev) {
+    if (c->push_prev == 0) {
+        c->push_wrong_dv = 0.0f;
+        return;
+    }
+    const float dv = (c->v_meas - xdot_prev) * (float)c->push_prev;
+    c->push_wrong_dv += dv;
+    if (c->push_wrong_dv > 0.0f) c->push_wrong_dv = 0.0f;
+    if (c->push_wrong_dv < -DIR_WRONG_DV) sup_latch(&c->sup, FAULT_DIRECTION);
+}
+
+static int8_t push_of(const core_ctx_t *c, const core_outputs_t *out, float xdot) {
+    if (!out->drive_enable || out->dac_code == 0) return 0;
+    const float u = c->u;
+    if (c->params.drive_kind) {
+        const float ask = u - xdot;
+        return ask > 0.02f ? 1 : (ask < -0.02f ? -1 : 0);
+    }
+    if (fabsf(u) < DIR_MIN_FRACTION * c->params.u_max) return 0;
+    return u > 0.0f ? 1 : -1;
 }
 
 /* EXCITE: this tick's signal through the same output path as RUNNING (u_max, dead band, direction);
@@ -217,6 +329,7 @@ static void excite_step(core_ctx_t *c, float theta, const dac_scale_t *dac, core
 static uint8_t lamps_for(const core_ctx_t *c) {
     const uint8_t state = c->sup.state;
     if (state == STATE_RUNNING) return CORE_LAMP_RUNNING;
+    if (state == STATE_BRAKING) return c->sup.brake_then == STATE_FAULT ? CORE_LAMP_FAULT : CORE_LAMP_ARMED;
     if (sup_motion_state(state)) return CORE_LAMP_ARMED; /* ARMED, or moving by itself (HOMING, EXCITE, FALL) */
     if (state == STATE_IDLE) return ((c->flags & TLM_FLAG_SENSOR_OK) && c->referenced) ? CORE_LAMP_READY : 0;
     return CORE_LAMP_FAULT;
@@ -244,6 +357,10 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
         set_reference(c, c->quad_count, 0.0f); /* the operator says the cart stands at the centre */
     }
     const float x = cart_position(c);
+    /* the measured speed: the count's change over the tick (set_reference moves the zero, not the count) */
+    const float xdot_prev = c->v_meas;
+    c->v_meas = (float)(c->quad_count - c->v_count_prev) * c->v_per_count;
+    const float v = c->v_meas;
 
     sup_inputs_t *si = &c->last_inputs;
     si->sensor_ok = sensor_ok;
@@ -257,10 +374,13 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     si->limit_neg_sought = c->sup.state == STATE_HOMING && c->home_phase != HOME_CENTRE;
     si->x = x;
     si->theta = theta;
+    si->xdot = v;
+    si->x_stop = x + v * fabsf(v) * c->brake_half_inv_decel + v * CORE_TICK_S;
 
-    /* 2.-4. Panel, stop, faults, capture. */
+    /* 2.-4. Panel, stop, faults, capture; a drive that pushed one way and saw the cart go the other. */
     c->flags = sensor_ok ? TLM_FLAG_SENSOR_OK : 0;
     panel_buttons(c, in->switches);
+    if (c->sup.state == STATE_HOMING || (c->sup.state == STATE_IDLE && c->jog_side != 0)) push_check(c, xdot_prev);
     const uint8_t entered_running = sup_step(&c->sup, si, p);
 
     /* 5. Estimate and output. The observer runs from the first ARMED tick (started from this
@@ -282,6 +402,8 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
 
     core_safe_outputs(out);
     c->u = 0.0f;
+    const uint8_t was_braking = c->sup.state == STATE_BRAKING;
+    if (was_braking) braking_step(c, v, dac, out);
     if (c->sup.state == STATE_RUNNING) {
         if (p->estimator == 1) {
             est_observer_correct(&c->est, p, x, theta, c->xhat, 1);
@@ -291,7 +413,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
         const float u = ctl_law(&c->est, p, c->xhat, entered_running);
         if (!isfinite(u)) {
             /* A diverged estimate (e.g. observer matrices that are not a stable design): the
-             * drive stays off from this tick and the reason is latched. */
+             * reason is latched and the cart braked on its measured speed from this tick. */
             sup_latch(&c->sup, FAULT_ESTIMATOR);
         } else {
             const float applied = drive_u(c, dac, u, out);
@@ -305,17 +427,38 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
         est_observer_correct(&c->est, p, x, theta, xo, 0);
         est_observer_predict(&c->est, p, xo, 0.0f);
     }
-    if (c->sup.state == STATE_HOMING) homing_step(c, si, fd[1], dac, out);
+    if (c->sup.state == STATE_HOMING) homing_step(c, si, v, dac, out);
     if (c->sup.state == STATE_EXCITE || c->sup.state == STATE_FALL) excite_step(c, theta, dac, out);
+    int8_t side = 0;
     if (c->sup.state != STATE_RUNNING) {
         memcpy(c->xhat, fd, sizeof fd);
-        int8_t side;
-        if (c->sup.state == STATE_IDLE && jog_code(c, in->switches, &side)) {
-            out->dac_code = p->jog_dac_code;
-            out->direction = (uint8_t)((side > 0 ? 1u : 0u) ^ (p->dir_invert ? 1u : 0u));
-            out->drive_enable = 1;
+        side = jog_side(c, in->switches, si);
+        if (side != 0) {
+            const uint16_t code = p->jog_dac_code < dac->code_max ? p->jog_dac_code : dac->code_max;
+            (void)drive_u(c, dac, (float)side * (float)code * dac->u_per_code, out);
         }
     }
+    /* A motion or a jog that ended this tick (a fault, DISARM, its own end) with the cart moving: a controlled
+     * stop, unless a fault latched since the last tick is one braking cannot survive (stop category 0). A cart
+     * already at rest (|xdot| <= SUP_REST_SPEED) has nothing to brake: the drive is off from this tick. */
+    const uint8_t state = c->sup.state;
+    if (!was_braking && c->moving_prev && (state == STATE_FAULT || state == STATE_IDLE) && side == 0 &&
+        fabsf(v) > SUP_REST_SPEED) {
+        const uint16_t new_faults = (uint16_t)(c->sup.fault_mask & ~c->fault_mask_prev);
+        uint8_t cut = 0;
+        for (uint8_t code = 1; code <= 16u; code++) {
+            if ((new_faults & (1u << (code - 1u))) && fault_stop_category(code) == 0) cut = 1;
+        }
+        if (!cut) {
+            braking_start(c, v);
+            braking_step(c, v, dac, out);
+        }
+    }
+    c->jog_side = side;
+    c->push_prev = (state == STATE_HOMING || side != 0) ? push_of(c, out, v) : 0;
+    c->moving_prev = (sup_motion_state(c->sup.state) && c->sup.state != STATE_BRAKING) || side != 0;
+    c->fault_mask_prev = c->sup.fault_mask;
+    c->v_count_prev = c->quad_count;
     out->dac_word = dac_word(out->dac_code);
     c->dac_code = out->dac_code;
 

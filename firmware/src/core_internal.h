@@ -52,6 +52,26 @@ typedef struct {
     uint8_t referenced; /* x referenced since boot: ZERO_CART / zero button, or HOME past the switch */
     uint8_t home_phase; /* HOME_* while HOMING */
     uint16_t home_ticks, home_still;
+    int32_t home_phase_count;  /* the count where the phase began (travel without the switch, pull-off) */
+    uint16_t home_unmoved;     /* ticks commanded without a count change (FAULT STALL) */
+
+    /* Derived from the parameters (core_params_changed): the braking stop and the measured speed. */
+    float brake_half_inv_decel; /* 1 / (2 brake_decel) [s^2/m] */
+    float brake_dv;             /* brake_decel T: the braking ramp's step per tick [m/s] */
+    float v_per_count;          /* x_m_per_count / T, signed by x_invert [m/s per count per tick] */
+
+    int32_t v_count_prev; /* the count one tick ago: xdot measured */
+    float v_meas;         /* xdot measured this tick */
+    float push_wrong_dv;  /* speed change against the drive's push, accumulated (<= 0): FAULT DIRECTION */
+    int8_t push_prev;     /* the way the previous tick's output pushed the cart: +1, -1, 0 */
+    uint8_t moving_prev;  /* the previous tick ended in a motion state other than BRAKING, or jogging */
+    uint16_t fault_mask_prev;
+    float brake_v_ref;    /* BRAKING: the speed ramp's value [m/s] */
+    float brake_v_bound;  /* BRAKING: |xdot| above this means the braking pushes the wrong way */
+    uint16_t brake_ticks;
+    uint8_t brake_rest_ticks;
+    int8_t jog_side;       /* the jog driving last tick: +1, -1, 0 */
+    uint8_t jog_switches;  /* the rail switches closed when the jog began */
     excite_t excite; /* the identification experiment while EXCITE or FALL */
 
     uint16_t heartbeat_ticks; /* 0 = not required */

@@ -112,13 +112,16 @@ enum { RULE_LT = 0, RULE_LE = 1 };
 #define RULE_OP_LE RULE_LE
 
 typedef struct {
-    uint8_t lhs, op, rhs, blame;
+    uint8_t lhs, plus, op, rhs, blame; /* lhs (+ plus, when not 0) op rhs */
 } param_rule_t;
 
+/* RULE and RULE_SUM lines in table order: a rule's place is its line's. */
 static const param_rule_t rom_rules[] ROM = {
 #define PARAM(id, name, type, def, min, max, unit, flags, desc)
-#define RULE(lhs, op, rhs, blame) {PID_##lhs, RULE_OP_##op, PID_##rhs, PID_##blame},
+#define RULE(lhs, op, rhs, blame) {PID_##lhs, 0, RULE_OP_##op, PID_##rhs, PID_##blame},
+#define RULE_SUM(lhs, plus, op, rhs, blame) {PID_##lhs, PID_##plus, RULE_OP_##op, PID_##rhs, PID_##blame},
 #include "param_table.def"
+#undef RULE_SUM
 #undef RULE
 #undef PARAM
 };
@@ -147,7 +150,7 @@ uint8_t params_broken_rule(const params_t *p, uint8_t *lhs_id, uint8_t *rhs_id, 
     for (uint8_t i = 0; i < sizeof rom_rules / sizeof rom_rules[0]; i++) {
         param_rule_t r;
         rom_copy(&r, &rom_rules[i], sizeof r);
-        const float lhs = value_of(p, r.lhs), rhs = value_of(p, r.rhs);
+        const float lhs = value_of(p, r.lhs) + (r.plus ? value_of(p, r.plus) : 0.0f), rhs = value_of(p, r.rhs);
         if (r.op == RULE_LT ? !(lhs < rhs) : !(lhs <= rhs)) {
             *lhs_id = r.lhs;
             *rhs_id = r.rhs;

@@ -265,6 +265,8 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
                 c->home_phase = HOME_SEEK;
                 c->home_ticks = 0;
                 c->home_still = 0;
+                c->home_unmoved = 0;
+                c->home_phase_count = c->quad_count;
             }
             reply(seq, type, err);
         }

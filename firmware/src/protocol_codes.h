@@ -32,4 +32,14 @@ enum boot_flag {
 #include "protocol_defs.def"
 };
 
+/* A fault's stop category (STOP_CATEGORY lines): 1 a controlled stop (BRAKING, then drive off), 0 the drive cut at once. */
+static inline uint8_t fault_stop_category(uint8_t fault) {
+    switch (fault) {
+#define STOP_CATEGORY(fault, category, desc) \
+    case FAULT_##fault: return category;
+#include "protocol_defs.def"
+    default: return 0;
+    }
+}
+
 #endif

@@ -9,11 +9,19 @@ void sup_init(sup_t *s) {
     s->fault = FAULT_NONE;
     s->fault_mask = 0;
     s->capture_count = 0;
+    s->brake_then = STATE_IDLE;
 }
 
 void sup_latch(sup_t *s, uint8_t fault) {
     if (fault == FAULT_NONE) return;
     s->fault_mask = (uint16_t)(s->fault_mask | (1u << (fault - 1u)));
+    if (s->state == STATE_BRAKING) {
+        /* A stop already under way: it ends in FAULT now; a fault that makes braking impossible cuts at once. */
+        if (s->fault == FAULT_NONE) s->fault = fault;
+        s->brake_then = STATE_FAULT;
+        if (fault_stop_category(fault) == 0) s->state = STATE_FAULT;
+        return;
+    }
     if (s->state != STATE_FAULT) {
         s->state = STATE_FAULT;
         s->fault = fault; /* the first reason stays: later ones are usually consequences */
@@ -22,6 +30,19 @@ void sup_latch(sup_t *s, uint8_t fault) {
 }
 
 static uint8_t cart_outside(const sup_inputs_t *in, const params_t *p) { return fabsf(in->x) > p->cart_soft_limit; }
+
+uint8_t sup_soft_limit_passed(const sup_t *s, const sup_inputs_t *in, const params_t *p) {
+    const float limit = p->cart_soft_limit;
+    const uint8_t out_pos = in->xdot > SUP_REST_SPEED && in->x_stop > limit;
+    const uint8_t out_neg = in->xdot < -SUP_REST_SPEED && in->x_stop < -limit;
+    if (s->state == STATE_HOMING) {
+        /* Homing starts anywhere and seeks the -x switch beyond -limit by design: nothing before x is referenced,
+         * then +x always, and -x once the phase no longer drives to the switch (the pull-off to x = 0). */
+        if (!in->referenced) return 0;
+        return in->x > limit || out_pos || (!in->limit_neg_sought && out_neg);
+    }
+    return cart_outside(in, p) || out_pos || out_neg;
+}
 
 /* The checks before a motion that needs a referenced cart inside the rail (ARM, EXCITE, FALL): the first
  * that fails is the answer; into `to` when none does. */
@@ -65,13 +86,23 @@ void sup_home_done(sup_t *s) {
 }
 
 uint8_t sup_disarm(sup_t *s) {
-    if (s->state == STATE_FAULT) return ERR_WRONG_STATE;
+    if (s->state == STATE_FAULT || s->state == STATE_BRAKING) return ERR_WRONG_STATE;
     s->state = STATE_IDLE;
     s->capture_count = 0;
     return ERR_OK;
 }
 
 void sup_stop(sup_t *s) { sup_latch(s, FAULT_STOP_REQUESTED); }
+
+void sup_begin_braking(sup_t *s) {
+    s->brake_then = s->state == STATE_FAULT ? STATE_FAULT : STATE_IDLE;
+    s->state = STATE_BRAKING;
+    s->capture_count = 0;
+}
+
+void sup_braking_done(sup_t *s) {
+    if (s->state == STATE_BRAKING) s->state = s->brake_then;
+}
 
 uint8_t sup_clear(sup_t *s, const sup_inputs_t *in) {
     if (s->state != STATE_FAULT) return ERR_WRONG_STATE;
@@ -89,8 +120,7 @@ static uint8_t first_motion_fault(const sup_t *s, const sup_inputs_t *in, const 
     if (in->limit_pos || (in->limit_neg && !(homing && in->limit_neg_sought))) return FAULT_LIMIT_SWITCH;
     if (!in->sensor_ok) return FAULT_SENSOR;
     if (in->quad_illegal) return FAULT_ENCODER;
-    /* Homing starts outside the soft limits by design; once x is referenced it must not pass +limit. */
-    if (homing ? (in->referenced && in->x > p->cart_soft_limit) : cart_outside(in, p)) return FAULT_CART_LIMIT;
+    if (sup_soft_limit_passed(s, in, p)) return FAULT_CART_LIMIT;
     if (s->state == STATE_RUNNING && fabsf(in->theta) > p->angle_limit) return FAULT_ANGLE_LIMIT;
     if (in->host_silent) return FAULT_HEARTBEAT;
     return FAULT_NONE;
@@ -98,6 +128,11 @@ static uint8_t first_motion_fault(const sup_t *s, const sup_inputs_t *in, const 
 
 uint8_t sup_step(sup_t *s, const sup_inputs_t *in, const params_t *p) {
     if (in->stop_held) sup_latch(s, FAULT_STOP_REQUESTED);
+    if (s->state == STATE_BRAKING) {
+        /* the conditions that started the stop persist; only what makes braking impossible escalates it */
+        if (in->quad_illegal) sup_latch(s, FAULT_ENCODER);
+        return 0;
+    }
     if (sup_motion_state(s->state)) sup_latch(s, first_motion_fault(s, in, p));
     if (s->state == STATE_ARMED) {
         if (fabsf(in->theta) <= p->capture_window) {

@@ -171,6 +171,12 @@ struct Rig {
         return r.payload;
     }
 
+    /* A controlled stop on a rig whose cart moves only when a test moves it: a jump of the count reads as a
+     * speed for one tick, so BRAKING finds the cart at rest on the next and ends within a few ticks. */
+    void settle_braking(const char *where) {
+        for (int i = 0; i < 5 && state() == STATE_BRAKING; i++) tick();
+        EXPECT_NE(state(), STATE_BRAKING) << where;
+    }
     void expect_drive_off(const char *where) {
         EXPECT_EQ(out.dac_code, 0) << where;
         EXPECT_EQ(out.dac_word, 0x3000) << where;

@@ -393,6 +393,7 @@ TEST_F(Control, CatchRunsFromReleaseAndHandsOverToTheLqrWhereTheCartStands) {
     r.set_code(157); /* theta = 4.5 counts = 0.0211 rad */
     r.tick();
     r.move(2000); /* x = 0.1 m: inside the soft limit */
+    r.tick();     /* at rest there before ARM (the jump would read as 10 m/s) */
     r.ack(MSG_ARM);
     r.tick();
     ASSERT_EQ(r.state(), STATE_RUNNING);

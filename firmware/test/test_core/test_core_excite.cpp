@@ -114,6 +114,7 @@ TEST_F(ExciteCore, EveryLimitStaysActive) {
     r.move(8001);  /* 0.40005 m: beyond cart_soft_limit 0.4 */
     r.tick();
     EXPECT_EQ(r.fault(), FAULT_CART_LIMIT);
+    r.settle_braking("soft limit");
     r.expect_drive_off("soft limit");
     r.move(-8001);
     r.tick();

@@ -50,6 +50,17 @@ class Homing : public ::testing::Test {
         r.tick();
         cart.step(r.out);
     }
+    /* A controlled stop of this test's cart: ticks while BRAKING (at most 1 s); returns them. The cart's
+     * travel meanwhile is at most v^2 / (2 brake_decel) + v T plus the loop's lag (checked by the callers). */
+    int brake_to_rest(uint8_t extra = 0) {
+        int t = 0;
+        while (t < 100 && r.state() == STATE_BRAKING) {
+            tick(extra);
+            t++;
+        }
+        EXPECT_NE(r.state(), STATE_BRAKING);
+        return t;
+    }
     int run_until_not_homing(int max_ticks, uint8_t extra = 0) {
         int t = 0;
         while (t < max_ticks && r.state() == STATE_HOMING) {
@@ -163,9 +174,17 @@ TEST_F(Homing, TheOtherSwitchIsAFault) {
     r.ack(MSG_HOME);
     for (int i = 0; i < 30; i++) tick();
     tick(CORE_IN_LIMIT_POS); /* the +x switch closes (miswired, or the cart goes the wrong way) */
-    EXPECT_EQ(r.state(), STATE_FAULT);
+    EXPECT_EQ(r.state(), STATE_BRAKING) << "a controlled stop: the cart moves at home_speed";
     EXPECT_EQ(r.fault(), FAULT_LIMIT_SWITCH);
+    EXPECT_EQ(r.out.drive_enable, 1);
+    EXPECT_EQ(r.out.direction, 1) << "braking a cart that moves towards -x pushes towards +x";
+    const double x_at_fault = cart.x;
+    brake_to_rest(CORE_IN_LIMIT_POS);
+    EXPECT_EQ(r.state(), STATE_FAULT);
     r.expect_drive_off("+x switch while homing");
+    EXPECT_LT(fabs(cart.v), 0.011);
+    /* 0.1 m/s at 3.8 m/s^2: 1.3 mm, plus a tick's travel and the speed loop's lag */
+    EXPECT_LT(fabs(cart.x - x_at_fault), 0.006);
 }
 
 TEST_F(Homing, NoSwitchWithinTheTimeoutIsAFault) {
@@ -175,6 +194,8 @@ TEST_F(Homing, NoSwitchWithinTheTimeoutIsAFault) {
     EXPECT_EQ(r.fault(), FAULT_HOMING);
     EXPECT_GE(t, 200);
     EXPECT_LE(t, 202);
+    brake_to_rest();
+    EXPECT_EQ(r.state(), STATE_FAULT);
     r.expect_drive_off("timeout");
 }
 
@@ -183,6 +204,8 @@ TEST_F(Homing, StopDisarmAndMissedEdgesWhileHoming) {
     for (int i = 0; i < 30; i++) tick();
     r.ack(MSG_DISARM);
     tick();
+    EXPECT_EQ(r.state(), STATE_BRAKING) << "DISARM of a moving cart brakes it";
+    brake_to_rest();
     EXPECT_EQ(r.state(), STATE_IDLE) << "DISARM ends homing";
     r.expect_drive_off("disarmed");
     r.nack(MSG_ARM, {}, ERR_NOT_REFERENCED); /* not referenced by an aborted homing */
@@ -192,6 +215,8 @@ TEST_F(Homing, StopDisarmAndMissedEdgesWhileHoming) {
     r.ack(MSG_STOP);
     tick();
     EXPECT_EQ(r.fault(), FAULT_STOP_REQUESTED);
+    brake_to_rest();
+    EXPECT_EQ(r.state(), STATE_FAULT);
     r.expect_drive_off("stopped");
 
     r.ack(MSG_CLEAR_FAULT);
@@ -202,6 +227,7 @@ TEST_F(Homing, StopDisarmAndMissedEdgesWhileHoming) {
     core_quad_edge(QUAD_FWD[r.phase]);
     tick();
     EXPECT_EQ(r.fault(), FAULT_ENCODER);
+    EXPECT_EQ(r.state(), STATE_FAULT) << "stop category 0: x is unknown, the drive is cut at once";
     r.expect_drive_off("missed edge");
 }
 

@@ -20,6 +20,8 @@ class Sup : public Core {
         ASSERT_EQ(r.out.drive_enable, 1);
     }
     void expect_fault_now(uint8_t fault, const char *what) {
+        EXPECT_EQ(r.fault(), fault) << what;
+        r.settle_braking(what);
         EXPECT_EQ(r.state(), STATE_FAULT) << what;
         EXPECT_EQ(r.fault(), fault) << what;
         EXPECT_TRUE(r.snap.fault_mask & (1u << (fault - 1))) << what;
@@ -139,14 +141,48 @@ TEST_F(Sup, NegativeAngleLimitWhileRunning) {
 }
 
 TEST_F(Sup, CartSoftLimitWhileRunning) {
-    running_with_output();
-    r.move(7990); /* 0.3995 m */
+    hand_params(0);
+    r.set_code(155);
+    r.move(7990); /* 0.3995 m, placed in IDLE */
+    r.tick(2);
+    run();
     r.tick();
-    /* a fast move: may be another fault? no: only the angle and cart limits are in play */
-    EXPECT_EQ(r.state(), STATE_RUNNING);
+    ASSERT_EQ(r.state(), STATE_RUNNING);
     r.move(20); /* 0.4005 m */
     r.tick();
     expect_fault_now(FAULT_CART_LIMIT, "cart soft limit");
+}
+
+/* The predictive soft limit (docs/protocol.md "Stopping"): braking starts where x + xdot |xdot| / (2 brake_decel)
+ * + xdot T would pass cart_soft_limit. By hand, brake_decel 3.8 m/s^2: at 0.318 m moving 0.6 m/s (120 counts a
+ * tick) towards +x the cart would stop at 0.318 + 0.36 / 7.6 + 0.006 = 0.371 m: no fault; 0.6 m/s towards the
+ * centre: none; at 0.324 m moving 1.2 m/s it would stop at 0.324 + 1.44 / 7.6 + 0.012 = 0.525 m > 0.40 m:
+ * CART_LIMIT with |x| still inside. */
+TEST_F(Sup, ThePredictiveSoftLimitFiresOnTheStoppingPoint) {
+    hand_params(0);
+    r.set_code(155);
+    r.move(6600 - 160 * 3); /* x = 0.306 m */
+    r.tick(2);
+    run();
+    r.move(120); /* 0.6 m/s for two ticks: to 0.318 m */
+    r.tick();
+    r.move(120); /* 0.324 m */
+    r.tick();
+    EXPECT_EQ(r.state(), STATE_RUNNING) << "0.6 m/s stops at 0.38 m";
+    r.move(-120); /* 0.6 m/s inwards */
+    r.tick();
+    EXPECT_EQ(r.state(), STATE_RUNNING);
+    r.move(120 + 120); /* 0.33 m at 1.2 m/s: too fast */
+    r.tick();
+    EXPECT_EQ(r.fault(), FAULT_CART_LIMIT) << "x = " << r.snapshot().x;
+    EXPECT_LT(r.snapshot().x, 0.40f);
+    EXPECT_EQ(r.state(), STATE_BRAKING) << "a controlled stop";
+    EXPECT_EQ(r.out.drive_enable, 1);
+    EXPECT_EQ(r.out.direction, 0) << "braking a cart moving towards +x pushes towards -x";
+    EXPECT_TRUE(r.out.lamps & CORE_LAMP_FAULT);
+    r.settle_braking("at rest");
+    EXPECT_EQ(r.state(), STATE_FAULT);
+    r.expect_drive_off("braked");
 }
 
 TEST_F(Sup, CartSoftLimitWhileArmed) {
@@ -474,7 +510,7 @@ TEST_F(Sup, TheMotionStatesAgreeOnFaultsRefusalsAndLamps) {
         default: break;
         }
         r.tick();
-        ASSERT_EQ(r.state(), k.state);
+        ASSERT_EQ(r.state(), k.state) << "fault " << (int)r.fault();
         EXPECT_EQ(r.out.lamps, k.lamp);
         if (k.motion) {
             r.nack(MSG_ZERO_CART, {}, ERR_BUSY, 0);
@@ -484,7 +520,10 @@ TEST_F(Sup, TheMotionStatesAgreeOnFaultsRefusalsAndLamps) {
             r.ack(MSG_RESTORE_DEFAULTS);
         }
         /* the zero button: x stays where the cart is in a motion state, else x := 0 */
-        r.move(100);
+        for (int i = 0; i < 20; i++) { /* 0.025 m/s: slower than homing's overspeed bound */
+            r.move(5);
+            r.tick();
+        }
         r.tick();
         r.in.switches = CORE_IN_BTN_ZERO;
         r.tick();
@@ -543,6 +582,7 @@ TEST_F(Sup, JogInIdleOnly) {
     EXPECT_EQ(r.out.dac_code, 600);
     /* not in ARMED or FAULT */
     r.in.switches = 0;
+    r.tick(); /* released at rest: no braking stop */
     r.move(405);
     r.tick();
     r.ack(MSG_ARM);

@@ -177,11 +177,12 @@ TEST_F(Migration, ANewCatchThresholdMarkedNewOffStartsOff) {
     EXPECT_EQ(rep.source, STORE_SOURCE_MIGRATED);
     EXPECT_EQ(rep.defaulted, 5) << "the five new parameters";
     EXPECT_FLOAT_EQ(p.catch_theta_min, 1.0f);
-    EXPECT_FLOAT_EQ(p.catch_wide_theta, 1.0f) << "its maximum, not the default 0.035";
+    EXPECT_FLOAT_EQ(p.catch_wide_theta, 1.0f) << "its maximum (the default is off too since issue 19)";
     EXPECT_FLOAT_EQ(p.kw_theta, -6834.782f) << "a plain new parameter: its default";
     /* the same table saved with the wide catch on keeps it */
     wipe();
     std::vector<rec> all = default_records();
+    find(all, "catch_wide_theta")->raw = tu::f2u(0.035f); /* a design that enabled it */
     put(STORE_SLOT_A, image_v2(5, params_table_hash(), all));
     ASSERT_EQ(store_load(&p, &rep), 1);
     EXPECT_EQ(rep.source, STORE_SOURCE_SAME_TABLE);
