@@ -7,6 +7,8 @@ the plant's true state (``board.plant.state``) and the core's snapshot.
 from __future__ import annotations
 
 import math
+
+import numpy as np
 from dataclasses import dataclass, field
 
 from host.firmware.defs import TICK_S, params_by_name
@@ -19,10 +21,25 @@ _RIG_LIMITS = load_model("seed002").limits
 THETA_LIMIT = _RIG_LIMITS["theta_max"]
 X_LIMIT = _RIG_LIMITS["x_max"]
 
-# Supervisor settings used on every bench run.  The supervisor's own limits are set to
-# their maxima so that the bench, not a soft limit, decides "fell"; the rail-end switches
+# Supervisor settings used on every bench run: the largest the firmware accepts, so that the bench, not a
+# soft limit, decides "fell": angle_limit at its maximum, cart_soft_limit at the largest its rule allows
+# (cart_soft_limit + soft_limit_margin <= rail_switch_x, the defaults: 0.43 m); the rail-end switches
 # (closing at 0.45 m in the simulator) still latch LIMIT_SWITCH, which counts as a failure.
-BENCH_SUPERVISOR = {name: params_by_name()[name].max for name in ("angle_limit", "cart_soft_limit")}
+_P = params_by_name()
+
+
+def largest_soft_limit(rail_switch_x: float, soft_limit_margin: float) -> float:
+    """The largest cart_soft_limit the firmware's float32 rule cart_soft_limit + soft_limit_margin <=
+    rail_switch_x accepts (0.43 + 0.02 rounds above 0.45 in float32: the answer is a hair below 0.43)."""
+    rail, margin = np.float32(rail_switch_x), np.float32(soft_limit_margin)
+    limit = np.float32(rail - margin)
+    while np.float32(limit + margin) > rail:
+        limit = np.nextafter(limit, np.float32(0))
+    return float(limit)
+
+
+BENCH_SUPERVISOR = {"angle_limit": _P["angle_limit"].max,
+                    "cart_soft_limit": largest_soft_limit(_P["rail_switch_x"].default, _P["soft_limit_margin"].default)}
 
 
 class BoardError(RuntimeError):
@@ -56,7 +73,7 @@ class Link:
     def set_params(self, values: dict):
         items = list(values.items())
         # parameters tied by a cross rule must travel in one frame: put them first
-        tied = ("u_max", "u_full_scale", "capture_window", "angle_limit")
+        tied = ("u_max", "u_full_scale", "capture_window", "capture_reach", "angle_limit")
         items.sort(key=lambda kv: 0 if kv[0] in tied else 1)
         for chunk in pr.chunk_pairs(items):
             self.ok(pr.SetParam.from_values(chunk))
@@ -74,8 +91,11 @@ def start(cfg: PlantConfig, params: dict, theta0: float, capture_window: float =
     board.tick()                  # one sample first: before it the core has no valid angle
     link.ok(pr.ClearFault())
     values = dict(BENCH_SUPERVISOR)
+    # the bench releases where it likes: the design's verified reach (capture_reach) is what it measures,
+    # so it is raised with the window (the rule capture_window <= capture_reach)
     values.update({"capture_window": capture_window, "capture_ticks": 1})
     values.update(params)
+    values["capture_reach"] = max(values.get("capture_reach", 0.0), values["capture_window"])
     link.set_params(values)
     link.ok(pr.ZeroCart())        # the simulated cart starts at the centre: referenced there
     board.tick()

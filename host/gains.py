@@ -84,7 +84,11 @@ CATCH_SCALE = 1.0
 # benchmarks/catch_tune.py (Nelder-Mead on the peak |x| of releases at 0.0536 rad with 30 N and 0.0405 rad
 # with 10 N); docs/control.md, "The catch", has what they recover.  Rerun the tuner for another rig.
 WIDE_CATCH_FACTORS = (-0.67, 0.568, 4.89, 0.893)
-CATCH = {"catch_theta_min": 0.02, "catch_wide_theta": 0.035, "catch_exit_theta": 0.005,
+# catch_wide_theta: the factors' threshold is 0.035 rad, but a design writes the wide catch off (CATCH_OFF)
+# until a sweep of every release below it passes on the design's own model (issue 19 item 3, not yet in
+# `pendulum gains`); set it by hand (pendulum set ... catch_wide_theta 0.035) after such a check.
+WIDE_CATCH_THETA = 0.035
+CATCH = {"catch_theta_min": 0.02, "catch_wide_theta": 1.0, "catch_exit_theta": 0.005,
          "catch_exit_thetadot": 0.007, "catch_exit_xdot": 0.05, "catch_max_ticks": 300, "return_rate": 1.0 / 12.0}
 CATCH_OFF = 1.0             # catch_theta_min, catch_wide_theta above any capture window: never catch
 
@@ -852,6 +856,35 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
     return d
 
 
+# A braking stop decelerates at this fraction of what u_max gives the model's cart (the rest is margin for
+# the pendulum's reaction and a drive weaker than its model); the speed loop's gain puts the loop's pole at
+# z = 0.5 (half the speed error left after one tick).
+BRAKE_FRACTION = 0.8
+BRAKE_POLE = 0.5
+
+
+def stopping_params(d: "Design") -> dict:
+    """The controlled stop's parameters from a design's model (docs/protocol.md "Stopping").
+
+    ``drive_kind`` 1 for a VFD (u is a speed; braking commands 0 and the drive's own ramp stops the cart:
+    ``brake_decel`` is the ramp, ``accel_max``, or full scale / (2 tau) without one), else 0 with
+    ``brake_decel`` = BRAKE_FRACTION u_max b and ``brake_gain`` = (1 - BRAKE_POLE) / (b T), b the model's
+    cart acceleration per newton (B[1]). Empty when the design has no linear model.
+    """
+    if d.B is None or not d.u_max:
+        return {}
+    act = d.actuator or {}
+    if act.get("kind") == "vfd":
+        accel = float(act.get("accel_max", 0.0) or 0.0)
+        decel = accel if accel > 0 else float(act["full_scale"]) / (2.0 * float(act["tau"]))
+        return {"drive_kind": 1, "brake_decel": decel}
+    b = abs(float(np.asarray(d.B, dtype=float).reshape(-1)[1]))
+    if b == 0.0:
+        return {}
+    return {"drive_kind": 0, "brake_decel": BRAKE_FRACTION * float(d.u_max) * b,
+            "brake_gain": (1.0 - BRAKE_POLE) / (b * d.ts)}
+
+
 def firmware_params(d: Design) -> dict:
     """The design as firmware parameters (names of param_table.def -> values).
 
@@ -885,6 +918,7 @@ def firmware_params(d: Design) -> dict:
     if d.actuator is not None:
         out["u_max"] = min(float(d.u_max), float(d.actuator["full_scale"]))
         out["u_full_scale"] = float(d.actuator["full_scale"])
+    out.update(stopping_params(d))
     if d.observer is None:
         out["estimator"] = 0
         return out

@@ -182,7 +182,9 @@ def _experiment(path, kind, meta, params, cols, a, b) -> Experiment:
     if not np.all(np.isfinite(e.theta)) or not np.all(np.isfinite(e.x)):
         raise IdentifyError(f"{path}: theta_raw/x_raw are not numbers: the log lacks the calibration "
                             "parameters (theta_zero_code, theta_rad_per_count, x_m_per_count)")
-    if after == "FAULT":
+    # a fault's controlled stop shows BRAKING with the fault named before FAULT itself
+    faulted_after = after == "FAULT" or (after == "BRAKING" and "fault_name" in cols and cols["fault_name"][b] != "NONE")
+    if faulted_after:
         fault = cols["fault_name"][b] if "fault_name" in cols else "?"
         raise IdentifyError(f"{path}: the {kind} experiment was cut short by FAULT {fault} at t = "
                             f"{t[-1]:.2f} s (clipped): use a smaller amplitude or a shorter duration, and start "

@@ -31,6 +31,8 @@ from host.errors import BoardError, BoardTimeout, BoardNotFound, PortBusy, Proto
 
 DEFAULT_BAUD = fd.serial_baud()   # the firmware's (main.cpp SERIAL_BAUD)
 DEFAULT_TIMEOUT = 1.0
+# a braking stop lasts at most brake_max_ticks (its largest value), then the drive is cut: plus a margin
+BRAKE_WAIT_S = fd.params_by_name()["brake_max_ticks"].max * fd.TICK_S + 2.0
 SAVE_TIMEOUT = 5.0           # an EEPROM write of the whole set takes ~1 s on the AVR
 RESET_DELAY = 2.0            # opening a Mega's USB port resets it (DTR); its bootloader then waits
 
@@ -393,11 +395,29 @@ class Client:
     def arm(self) -> None:
         self.command(P.Arm(), context="ARM")
 
-    def disarm(self) -> None:
+    def disarm(self, wait: bool = True) -> None:
+        """DISARM; a moving cart is braked to rest first (state BRAKING, docs/protocol.md "Stopping"): with
+        wait, returns once the board has left BRAKING."""
         self.command(P.Disarm(), context="DISARM")
+        if wait:
+            self.wait_stopped()
 
-    def stop(self) -> None:
+    def stop(self, wait: bool = True) -> None:
+        """STOP: a controlled stop (BRAKING to rest, then FAULT STOP_REQUESTED); with wait, returns once the
+        cart is at rest and the drive off."""
         self.command(P.Stop(), context="STOP")
+        if wait:
+            self.wait_stopped()
+
+    def wait_stopped(self, poll: float = 0.02) -> P.Status:
+        """Polls STATUS while the board is BRAKING (at most brake_max_ticks on the board, plus a margin);
+        returns the first STATUS outside it."""
+        deadline = time.monotonic() + BRAKE_WAIT_S
+        while True:
+            st = self.status()
+            if st.state_name != "BRAKING" or time.monotonic() > deadline:
+                return st
+            time.sleep(poll)
 
     def clear_fault(self) -> None:
         self.command(P.ClearFault(), context="CLEAR_FAULT")
@@ -420,7 +440,7 @@ class Client:
         deadline = time.monotonic() + limit
         while True:
             s = self.status()
-            if s.state != P.STATE["HOMING"]:
+            if s.state not in (P.STATE["HOMING"], P.STATE["BRAKING"]):
                 break
             if time.monotonic() > deadline:
                 self.stop()

@@ -273,6 +273,11 @@ class _StateFault:
     def fault_name(self) -> str:
         return fault_name(self.fault)
 
+    @property
+    def faulted(self) -> bool:
+        """A fault is latched: FAULT, or BRAKING on the way to it (a controlled stop of a fault)."""
+        return self.state == STATE["FAULT"] or (self.state == STATE["BRAKING"] and self.fault != FAULT["NONE"])
+
 
 def _msg(name: str, fmt: str | None = None):
     def deco(cls):

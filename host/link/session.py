@@ -214,7 +214,10 @@ def explain_refusal(c: Client, e: NackError) -> str:
     head = f"{e.cmd} refused ({e.error}): {where}"
     nxt = ""
     if e.error == "WRONG_STATE":
-        if state == "FAULT":
+        if state == "BRAKING":
+            nxt = ("; the board is braking the cart to rest (a controlled stop, at most brake_max_ticks): "
+                   "wait a moment and try again")
+        elif state == "FAULT":
             nxt = f" ({why}); acknowledge it first: pendulum clear"
             if fault == "PARAMS_INVALID":
                 nxt += ", then pendulum flash FILE --save to keep your parameters"

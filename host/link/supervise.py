@@ -111,8 +111,8 @@ def run(c: Client, out: str | None, heartbeat_ms: int = DEFAULT_HEARTBEAT_MS, du
                 on_frame(t, stats, time.monotonic() - t0)
             if t.state_name in ("ARMED", "RUNNING"):
                 armed_seen = True
-            elif armed_seen or t.state_name == "FAULT":
-                rep["ended"] = "fault" if t.state_name == "FAULT" else "left_running"
+            elif armed_seen or t.faulted:
+                rep["ended"] = "fault" if t.faulted else "left_running"
                 break
         else:
             rep["ended"] = "duration"

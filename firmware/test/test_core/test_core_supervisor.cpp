@@ -154,9 +154,9 @@ TEST_F(Sup, CartSoftLimitWhileRunning) {
 }
 
 /* The predictive soft limit (docs/protocol.md "Stopping"): braking starts where x + xdot |xdot| / (2 brake_decel)
- * + xdot T would pass cart_soft_limit. By hand, brake_decel 3.8 m/s^2: at 0.318 m moving 0.6 m/s (120 counts a
- * tick) towards +x the cart would stop at 0.318 + 0.36 / 7.6 + 0.006 = 0.371 m: no fault; 0.6 m/s towards the
- * centre: none; at 0.324 m moving 1.2 m/s it would stop at 0.324 + 1.44 / 7.6 + 0.012 = 0.525 m > 0.40 m:
+ * + xdot T would pass cart_soft_limit. By hand, brake_decel 3.84329 m/s^2: at 0.318 m moving 0.6 m/s (120 counts
+ * a tick) towards +x the cart would stop at 0.318 + 0.36 / 7.687 + 0.006 = 0.371 m: no fault; 0.6 m/s towards
+ * the centre: none; at 0.324 m moving 1.2 m/s it would stop at 0.324 + 1.44 / 7.687 + 0.012 = 0.523 m > 0.40 m:
  * CART_LIMIT with |x| still inside. */
 TEST_F(Sup, ThePredictiveSoftLimitFiresOnTheStoppingPoint) {
     hand_params(0);
