@@ -87,7 +87,10 @@ static uint8_t slot_read(uint16_t base, params_t *out, store_report_t *rep, uint
     }
     const uint16_t end = (uint16_t)(OFF_DATA + record_size(version) * count);
     uint16_t crc = CRC16_INIT;
-    for (uint16_t i = OFF_VERSION; i < end; i++) crc = crc16_update(crc, hal_eeprom_read((uint16_t)(base + i)));
+    for (uint16_t i = OFF_VERSION; i < end; i++) {
+        if ((i & 31u) == 0) hal_watchdog_kick(); /* a slot takes ~11 ms on the AVR, a save reads two */
+        crc = crc16_update(crc, hal_eeprom_read((uint16_t)(base + i)));
+    }
     if (read_u16((uint16_t)(base + end)) != crc) return 0;
 
     const uint8_t same_table = version == STORE_LAYOUT_VERSION && hash == params_table_hash();
@@ -98,8 +101,12 @@ static uint8_t slot_read(uint16_t base, params_t *out, store_report_t *rep, uint
     for (uint8_t i = 0; i < count; i++) {
         uint8_t id, type;
         uint32_t raw;
+        hal_watchdog_kick();
         read_record(base, version, i, &id, &type, &raw);
-        const param_desc_t *d = params_find(id);
+        /* this table's own image holds its rows in table order: the descriptor at the same index, without
+         * a search (a search per record made reading a slot quadratic in the parameter count) */
+        const param_desc_t *d = params_desc_at(i);
+        if (!d || d->id != id) d = params_find(id);
         if (d && bit_get(kept_ids, id)) return 0; /* the same id twice: no store wrote this */
         if (!d || d->type != type || params_check_raw(d, raw) != ERR_OK) {
             rep->dropped++;
@@ -121,7 +128,7 @@ static uint8_t slot_read(uint16_t base, params_t *out, store_report_t *rep, uint
     /* The rules: an image of this table must pass them as saved; a migrated one is repaired by
      * giving a kept value a rule names its default again (defaults alone pass every rule). */
     uint8_t lhs, rhs, blame;
-    while (params_broken_rule(out, &lhs, &rhs, &blame)) {
+    while (hal_watchdog_kick(), params_broken_rule(out, &lhs, &rhs, &blame)) {
         if (same_table) return 0;
         const uint8_t revert = bit_get(kept_ids, blame) ? blame : bit_get(kept_ids, lhs) ? lhs : rhs;
         if (!bit_get(kept_ids, revert)) return 0; /* cannot happen: the defaults pass the rules */

@@ -18,6 +18,10 @@ uint8_t hal_eeprom_read(uint16_t addr);
 /* Writes one byte; returns after the byte is stored (may take ~3.4 ms on AVR). */
 void hal_eeprom_write(uint16_t addr, uint8_t value);
 
+/* Resets the watchdog. Only for work that is bounded but may outlast the watchdog's 32 ms when done in one
+ * go between two ticks (the store reading its EEPROM slots); the main loop kicks it once per tick. */
+void hal_watchdog_kick(void);
+
 /* Puts the drive in its safe state at once (VFD enable and direction low, DAC code 0), before
  * the core blocks the main loop (an EEPROM save): no tick writes the outputs meanwhile. The next
  * tick's outputs replace these as usual. */
@@ -36,6 +40,8 @@ uint32_t hal_native_eeprom_writes(void);
 /* Native only: how often hal_drive_safe() ran, and hal_native_eeprom_writes() at its last call. */
 uint32_t hal_native_drive_safe_calls(void);
 uint32_t hal_native_drive_safe_at_write(void);
+/* Native only: how often hal_watchdog_kick() ran. */
+uint32_t hal_native_watchdog_kicks(void);
 #endif
 
 #ifdef __cplusplus

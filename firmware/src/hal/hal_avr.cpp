@@ -214,6 +214,8 @@ void hal_eeprom_write(uint16_t addr, uint8_t value) {
     wdt_reset();
 }
 
+void hal_watchdog_kick(void) { wdt_reset(); }
+
 void hal_drive_safe(void) {
     PinEnable::low(); /* the run relay first */
     PinDirection::low();

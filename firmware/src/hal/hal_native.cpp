@@ -8,7 +8,7 @@ static uint8_t native_eeprom[HAL_EEPROM_SIZE];
 static int32_t write_budget = -1;
 static uint32_t write_count;
 static bool erased;
-static uint32_t drive_safe_calls, drive_safe_at_write;
+static uint32_t drive_safe_calls, drive_safe_at_write, watchdog_kicks;
 
 static void ensure_erased(void) {
     if (!erased) { /* a new AVR's EEPROM reads 0xFF */
@@ -38,6 +38,8 @@ void hal_drive_safe(void) {
     drive_safe_at_write = write_count;
 }
 
+void hal_watchdog_kick(void) { watchdog_kicks++; }
+
 uint8_t hal_irq_save(void) { return 0; }
 void hal_irq_restore(uint8_t) {}
 
@@ -50,6 +52,7 @@ void hal_native_eeprom_set_write_budget(int32_t writes) { write_budget = writes;
 uint32_t hal_native_eeprom_writes(void) { return write_count; }
 uint32_t hal_native_drive_safe_calls(void) { return drive_safe_calls; }
 uint32_t hal_native_drive_safe_at_write(void) { return drive_safe_at_write; }
+uint32_t hal_native_watchdog_kicks(void) { return watchdog_kicks; }
 
 }
 #endif

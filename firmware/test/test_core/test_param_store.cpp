@@ -143,6 +143,24 @@ TEST_F(Store, RoundTrip) {
     EXPECT_FALSE(same(set_a(), set_b()));
 }
 
+/* Issue 19: a save reads both slots before its first write (~11 ms each on the AVR): the reads must feed the
+ * 32 ms watchdog themselves, at least once per record, or a save late in a tick resets the chip. */
+TEST_F(Store, ReadingASlotKicksTheWatchdogPerRecord) {
+    params_t a = set_a(), b = set_b(), p;
+    ASSERT_EQ(store_save(&a), 1);
+    ASSERT_EQ(store_save(&b), 1); /* both slots valid */
+    uint32_t k0 = hal_native_watchdog_kicks();
+    ASSERT_EQ(store_load(&p, nullptr), 1);
+    EXPECT_GE(hal_native_watchdog_kicks() - k0, 2u * N_PARAMS) << "both slots read, one kick per record at least";
+    const uint32_t w0 = hal_native_eeprom_writes();
+    k0 = hal_native_watchdog_kicks();
+    hal_native_eeprom_set_write_budget(0); /* stop at the first write: what ran before it */
+    store_save(&a);
+    hal_native_eeprom_set_write_budget(-1);
+    EXPECT_EQ(hal_native_eeprom_writes(), w0);
+    EXPECT_GE(hal_native_watchdog_kicks() - k0, 2u * N_PARAMS) << "kicks during the save's slot reads";
+}
+
 TEST_F(Store, ImageLayoutAsDocumented) {
     params_t a = set_a();
     ASSERT_EQ(store_save(&a), 1);

@@ -269,6 +269,17 @@ class PilBoard:
         w = self.proc.stdout.readline().split()
         return int(w[2]) - int(w[1])
 
+    def watchdog_kicks(self, reset: bool = False) -> tuple[int, int]:
+        """(WDR instructions executed, longest gap in cycles between two kicks, or from the last kick to now)
+        since the last call with reset=True; reset starts a new window from the last kick."""
+        self._cmd("wdr")
+        w = self.proc.stdout.readline().split()
+        assert w[0] == "wdr", w
+        count, gap, last = (int(v) for v in w[1:4])
+        if reset:
+            self._cmd("wdrreset")
+        return count, max(gap, self.cycle - last)
+
     def log_isr(self, vector: int) -> None:
         """Record the cycle of every entry of an interrupt vector (in isr_entries)."""
         self._cmd(f"isrlog {int(vector)}")

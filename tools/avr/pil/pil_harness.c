@@ -35,6 +35,10 @@
  *   sp                         the lowest stack pointer seen since start:  sp <lowest> <RAMEND>
  *   isrlog <vec>               report every entry of that interrupt vector:  ientry <vec> <cycle>
  *                              (the cycle its vector slot is reached, i.e. after the 5-cycle response)
+ *   wdr                        watchdog kicks (WDR instructions executed) since the last wdrreset:
+ *                              wdr <count> <longest gap between kicks, cycles> <cycle of the last kick>
+ *                              (the first gap of a window counts from the last kick before it)
+ *   wdrreset                   start a new window for wdr
  *   quit
  *
  * Errors: "err <text>". A crash or the firmware stopping prints "halt <cycle> <state>".
@@ -60,6 +64,7 @@
 #define UCSR0B_ADDR 0xC1
 #define RXEN0_BIT 4
 #define OPCODE_RETI 0x9518u
+#define OPCODE_WDR 0x95A8u
 #define AVR_INT_RESPONSE 5 /* cycles to accept an interrupt (3-byte PC) */
 #define AVR_RETI 5
 
@@ -275,6 +280,8 @@ static int vector_at(avr_flashaddr_t pc) {
 /* ---- run -------------------------------------------------------------------------------- */
 
 static uint64_t awake_total;
+/* watchdog kicks: every WDR executed */
+static uint64_t wdr_count, wdr_last, wdr_max_gap;
 static uint16_t sp_lowest = 0xFFFF;
 #define SPL_ADDR 0x5D
 #define RAMEND_2560 0x21FF
@@ -295,6 +302,11 @@ static int run_until(uint64_t target) {
         const uint16_t sp = (uint16_t)(avr->data[SPL_ADDR] | (avr->data[SPL_ADDR + 1] << 8));
         if (sp < sp_lowest && sp > 0x200u) sp_lowest = sp; /* above the registers: set up by the C runtime */
 
+        if (st0 == cpu_Running && (uint16_t)(avr->flash[pc0] | (avr->flash[pc0 + 1] << 8)) == OPCODE_WDR) {
+            if (avr->cycle - wdr_last > wdr_max_gap) wdr_max_gap = avr->cycle - wdr_last;
+            wdr_last = avr->cycle;
+            wdr_count++;
+        }
         if (in_isr >= 0) {
             const uint16_t op = (uint16_t)(avr->flash[pc0] | (avr->flash[pc0 + 1] << 8));
             if (op == OPCODE_RETI) {
@@ -429,6 +441,12 @@ static void command(char *line) {
         const int v = a1 ? atoi(a1) : -1;
         if (v <= 0 || v >= N_VECTORS) goto bad;
         isr_log[v] = 1;
+    } else if (!strcmp(cmd, "wdr")) {
+        fprintf(out, "wdr %llu %llu %llu\n", (unsigned long long)wdr_count, (unsigned long long)wdr_max_gap,
+                (unsigned long long)wdr_last);
+    } else if (!strcmp(cmd, "wdrreset")) {
+        wdr_count = 0;
+        wdr_max_gap = 0;
     } else if (!strcmp(cmd, "statsreset")) {
         memset(isrs, 0, sizeof isrs);
     } else if (!strcmp(cmd, "quit")) {
