@@ -346,6 +346,7 @@ static void rx_resume(core_ctx_t *c) {
         c->rx_hold_head = (uint16_t)((c->rx_hold_head + 1u) % CORE_RX_HOLD);
         c->rx_hold_count--;
         frame_rx_byte(&c->rx, b);
+        if (b == 0) return; /* one frame per call: the sketch bounds the work between two ticks */
     }
 }
 

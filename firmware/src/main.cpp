@@ -7,8 +7,10 @@
  *   loop():  on each timer tick (whose interrupt sampled the Gray port, the switches and the
  *            cart count at the tick instant): core_tick,
  *            DAC word over SPI, direction/enable/lamps, watchdog kick. Between ticks: serial
- *            bytes into core_rx (bounded per pass) and core_tx_read into Serial without
- *            blocking, then idle sleep until the next interrupt.
+ *            bytes into core_rx (at most one frame per pass, and a frame only when its handling
+ *            ends before the next tick) and core_tx_read into Serial without blocking, then idle
+ *            sleep until the next interrupt. So the step starts within a few hundred cycles of
+ *            the tick whatever the host sends (issue 19).
  *
  * PIN_DEBUG_STEP is high from just before the sensor reads until core_tick returned: the
  * control step, without the SPI transfer (4 us on the board; a fixed 100 us per byte in
@@ -22,25 +24,55 @@
 #include "hal_avr.h"
 
 static const uint32_t SERIAL_BAUD = 115200;
-static const uint8_t RX_CHUNK = 32; /* bytes handed to core_rx per loop pass (bounded work between ticks) */
-static const int TX_CHUNK = 32;     /* bytes moved from the core to Serial per loop pass */
+static const uint8_t RX_FIFO = 64;  /* received bytes waiting for core_rx (a power of two) */
+static const uint8_t RX_CHUNK = 16; /* bytes handed to core_rx per call */
+static const uint8_t TX_CHUNK = 8;  /* bytes moved from the core to Serial per call */
+/* The longest a frame's handling may take (decoding, the command, its reply), with a margin: a frame is
+ * handed to the core only while this much of the tick is left, so no command delays the control step.
+ * Measured on simavr (core_rx of the frame's delimiter, RUNNING, telemetry at 100 Hz): HOME 44 742 cycles,
+ * SET_PARAM of 10 LIVE pairs 35 547, 12 pairs 31 992, GET_STATUS 7 836, HELLO 3 833, the rest below 3 000. */
+static const uint32_t FRAME_BUDGET_CYCLES = 56000u;
 
 static uint8_t last_tick;
 static uint16_t last_step_us;
+static uint8_t rx_fifo[RX_FIFO];
+static uint8_t rx_head, rx_count;
 
+static inline bool tick_pending(void) { return avr_tick_count != last_tick; }
+
+/* Whether a frame handed to the core now (its delimiter: the command runs) is done before the tick. */
+static bool frame_fits_before_tick(void) { return !tick_pending() && avr_cycles_to_tick() >= FRAME_BUDGET_CYCLES; }
+
+/* Received bytes that core_rx may take now. */
+static bool rx_work_now(void) { return rx_count && (rx_fifo[rx_head] != 0 || frame_fits_before_tick()); }
+
+/* Bounded, cheap steps between ticks, each abandoned as soon as a tick is pending: received bytes into
+ * rx_fifo; from it into core_rx up to one frame delimiter, and the delimiter only when the frame's handling
+ * fits before the tick (else it waits, with the bytes behind it, until after the next step); the core's
+ * output into Serial without blocking (core_tx_read may hand the core a frame it held for want of reply
+ * room, so it too waits for a frame's time). */
 static void service_serial(void) {
-    uint8_t buf[RX_CHUNK > TX_CHUNK ? RX_CHUNK : TX_CHUNK];
-
-    uint8_t n = 0;
-    while (n < RX_CHUNK) {
+    while (rx_count < RX_FIFO && !tick_pending()) {
         const int c = Serial.read();
         if (c < 0) break;
-        buf[n++] = (uint8_t)c;
+        rx_fifo[(uint8_t)(rx_head + rx_count) & (RX_FIFO - 1u)] = (uint8_t)c;
+        rx_count++;
+    }
+
+    uint8_t buf[RX_CHUNK > TX_CHUNK ? RX_CHUNK : TX_CHUNK];
+    uint8_t n = 0;
+    while (rx_count && n < RX_CHUNK && !tick_pending()) {
+        const uint8_t b = rx_fifo[rx_head];
+        if (b == 0 && !frame_fits_before_tick()) break;
+        buf[n++] = b;
+        rx_head = (uint8_t)((rx_head + 1u) & (RX_FIFO - 1u));
+        rx_count--;
+        if (b == 0) break; /* at most one frame per pass */
     }
     if (n) core_rx(buf, n);
 
     const int room = Serial.availableForWrite();
-    if (room > 0 && core_tx_pending()) {
+    if (room > 0 && frame_fits_before_tick()) {
         const uint16_t max = (uint16_t)(room < TX_CHUNK ? room : TX_CHUNK);
         const uint16_t got = core_tx_read(buf, max);
         if (got) Serial.write(buf, got); /* fits: never blocks */
@@ -102,8 +134,8 @@ void loop() {
      * unless there is work left: a tick that came meanwhile, received bytes, or bytes the
      * core wants to send that Serial has room for. */
     cli();
-    if (avr_tick_count == last_tick && !Serial.available() &&
-        !(core_tx_pending() && Serial.availableForWrite() > 0)) {
+    if (avr_tick_count == last_tick && !Serial.available() && !rx_work_now() &&
+        !(core_tx_pending() && Serial.availableForWrite() > 0 && frame_fits_before_tick())) {
         avr_sleep_idle(); /* enables interrupts */
     }
     sei();

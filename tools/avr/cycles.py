@@ -38,6 +38,7 @@ from host.link import protocol as proto  # noqa: E402
 
 TARGET_STEP, TARGET_TICK, TARGET_ISR = 16_000, 32_000, 200
 TARGET_JITTER_US = 20.0   # issue 11, 2c: sampling jitter under a command storm
+TARGET_STEP_DELAY = 2_000  # issue 19: cycles from the tick interrupt to the step start, under any command load
 VECTOR_NAME = {v: k for k, v in pil.VECTOR.items()}
 
 
@@ -139,6 +140,8 @@ def sampling_jitter(params: dict, seconds: float = 3.0):
             return None
         rig.board.log_isr(pil.VECTOR["TIMER1_COMPA"])
         rig.board.isr_entries.clear()
+        rig.board.frames.clear()
+        overruns_before = rig.request(proto.GetStatus()).overruns   # SAVE_PARAMS above counts its missed ticks
         start = rig.board.cycle
         frame = proto.SetParam.from_values(dict(list(live.items())[:10]))
         line_ms = len(proto.encode(frame, 0)) * 10 / 115.2       # bytes at 11.52 bytes per ms
@@ -170,8 +173,9 @@ def sampling_jitter(params: dict, seconds: float = 3.0):
         if before:
             delays.append(rise - before[-1])
     return {"n": len(entries), "jitter": max(phase) - min(phase), "delay_min": min(delays),
-            "delay_max": max(delays), "state": status.state_name, "overruns": status.overruns, "stack": stack,
-            "sent_ms": line_ms}
+            "delay_max": max(delays), "delays": delays, "state": status.state_name,
+            "overruns": status.overruns - overruns_before, "stack": stack, "sent_ms": line_ms,
+            "rx_errors": status.rx_errors, "rx_ok": status.rx_ok, "nacks": status.nacks_sent}
 
 
 def bench_args(doc: str):
@@ -256,8 +260,10 @@ def main() -> int:
         print(f"  Timer1 ISR entry (Gray port, switches, count sampled there) vs the ideal tick over {jit['n']} ticks: "
               f"jitter {jit['jitter']} cycles = {jit['jitter'] / 16:.1f} us   target <= {TARGET_JITTER_US:.0f} us")
         print(f"  step start (debug pin rise, where the inputs were read before) after the tick: "
-              f"{jit['delay_min']} .. {jit['delay_max']} cycles = {jit['delay_min'] / 16:.0f} .. {jit['delay_max'] / 16:.0f} us")
-        print(f"  state after the storm: {jit['state']}, overruns {jit['overruns']}")
+              f"{jit['delay_min']} .. {jit['delay_max']} cycles = {jit['delay_min'] / 16:.0f} .. {jit['delay_max'] / 16:.0f} us"
+              f"   target <= {TARGET_STEP_DELAY}")
+        print(f"  state after the storm: {jit['state']}, overruns during it {jit['overruns']} (target 0), "
+              f"frames received {jit['rx_ok']}, receive errors {jit['rx_errors']}")
         size = json.loads((HERE.parents[1] / "build" / "avr" / "size.json").read_text())
         total = size["ram"] + jit["stack"]
         print(f"RAM: static {size['ram']} B (.data + .bss + .noinit) + stack peak {jit['stack']} B (lowest SP seen: "

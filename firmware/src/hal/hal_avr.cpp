@@ -157,6 +157,18 @@ ISR(TIMER1_COMPA_vect) {
     avr_tick_count++;
 }
 
+uint32_t avr_cycles_to_tick(void) {
+    const uint8_t s = SREG;
+    cli();
+    const uint16_t t = TCNT1; /* 16-bit read through TEMP: not interleaved with an ISR's */
+    const uint8_t pending = TIFR1 & _BV(OCF1A);
+    SREG = s;
+    /* A count just past 0 with the tick not yet seen is the match itself (seen on simavr: a count of 0 read
+     * just before the compare interrupt): no time left either. */
+    if (pending || t > OCR1A || t < 4u) return 0;
+    return (uint32_t)(OCR1A - t) * 64u;
+}
+
 void avr_tick_inputs(uint8_t *gray, uint8_t *switches) {
     const uint8_t s = SREG;
     cli();

@@ -134,6 +134,9 @@ void avr_tick_timer_start(void);
 extern volatile uint8_t avr_tick_count;
 /* The Gray port and the switches (CORE_IN_*) as sampled by the latest tick interrupt, read together. */
 void avr_tick_inputs(uint8_t *gray, uint8_t *switches);
+/* Cycles until the next tick interrupt (Timer1's count to its compare value, 64 cycles per count); 0 when
+ * the compare has matched and its interrupt is still pending. */
+uint32_t avr_cycles_to_tick(void);
 
 /* Tells the core the current A/B levels, then INT4/INT5 on any edge; the ISR calls core_quad_edge((A << 1) | B) from one PINE read. */
 void avr_quad_start(void);
