@@ -248,8 +248,10 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
     case MSG_HEARTBEAT:
         if (!expect_length(seq, type, len, 2)) break;
         {
-            const uint16_t ms = get_u16(payload);
-            const uint16_t tick_ms = (uint16_t)(1000u / CORE_TICK_HZ);
+            /* Rounded up to whole ticks in 32 bits: in the AVR's 16-bit int, ms + 9 wrapped for 65527..65535 ms
+             * and turned the heartbeat off. Every u16 gives a working timeout (65535 ms: 6554 ticks). */
+            const uint32_t ms = get_u16(payload);
+            const uint32_t tick_ms = 1000u / CORE_TICK_HZ;
             c->heartbeat_ticks = (uint16_t)((ms + tick_ms - 1u) / tick_ms);
         }
         send_ack(seq, type);

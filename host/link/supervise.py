@@ -22,13 +22,14 @@ from host.link.client import Client, NackError, TelemetryStats
 # The shortest heartbeat a host process can keep fed reliably: the client sends one every third of the
 # timeout, and a loaded machine may stall a Python process for tens of milliseconds.
 MIN_HEARTBEAT_MS = 50
+MAX_HEARTBEAT_MS = 0xFFFF   # the firmware takes every u16 (rounded up to whole 10 ms ticks; docs/protocol.md)
 DEFAULT_HEARTBEAT_MS = 500
 
 
 def check_heartbeat(ms: int) -> int:
     """ms when it is a usable heartbeat timeout, else ValueError naming the range."""
-    if not MIN_HEARTBEAT_MS <= int(ms) <= 0xFFFF or int(ms) != ms:
-        raise ValueError(f"heartbeat timeout {ms} ms: give {MIN_HEARTBEAT_MS} .. 65535 ms")
+    if not MIN_HEARTBEAT_MS <= int(ms) <= MAX_HEARTBEAT_MS or int(ms) != ms:
+        raise ValueError(f"heartbeat timeout {ms} ms: give {MIN_HEARTBEAT_MS} .. {MAX_HEARTBEAT_MS} ms")
     return int(ms)
 
 

@@ -252,6 +252,31 @@ TEST_F(Sup, HeartbeatIgnoredInIdleAndWhenZero) {
     EXPECT_EQ(r.state(), STATE_RUNNING);
 }
 
+/* Issue 19: every u16 timeout works, up to 65535 ms (6554 ticks); STATUS reports whole ticks in ms, saturated
+ * at 65535. (On the AVR the old 16-bit sum wrapped for 65527..65535 and turned the heartbeat off: a native int
+ * does not wrap, so tests/pil/test_heartbeat_pil.py is the one that catches that on the real binary.) */
+TEST_F(Sup, HeartbeatLargestTimeoutsWork) {
+    const struct {
+        uint16_t ms, status_ms;
+    } cases[] = {{65520, 65520}, {65527, 65530}, {65530, 65530}, {65531, 65535}, {65535, 65535}};
+    for (const auto &k : cases) {
+        r.ack(MSG_HEARTBEAT, {(uint8_t)(k.ms & 0xFF), (uint8_t)(k.ms >> 8)});
+        EXPECT_EQ(tu::get_u16(r.status(), 9), k.status_ms) << k.ms << " ms";
+    }
+    running_with_output();
+    r.ack(MSG_HEARTBEAT, {0xFF, 0xFF}); /* 65535 ms -> 6554 ticks */
+    r.tick(6550);
+    EXPECT_EQ(r.state(), STATE_RUNNING);
+    int t = 6550;
+    while (r.state() == STATE_RUNNING && t < 6600) {
+        r.tick();
+        t++;
+    }
+    EXPECT_GE(t, 6553);
+    EXPECT_LE(t, 6556) << "fault about 6554 ticks after the last frame";
+    expect_fault_now(FAULT_HEARTBEAT, "heartbeat");
+}
+
 TEST_F(Sup, HeartbeatRoundedUpToTicks) {
     running_with_output();
     r.ack(MSG_HEARTBEAT, {0x0F, 0x00}); /* 15 ms -> 2 ticks */
