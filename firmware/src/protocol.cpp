@@ -90,6 +90,19 @@ static void send_param(uint8_t seq, const uint8_t *payload, uint8_t len) {
     proto_tx_frame(MSG_PARAM_VALUE, seq, out, (uint8_t)(p - out));
 }
 
+/* The live set becomes *next (SET_PARAM, RESTORE_DEFAULTS). x = 0 was set with the old scale, sign or switch
+ * position: a new one leaves the cart unreferenced (ARM then NACKs NOT_REFERENCED until HOME or ZERO_CART). */
+static void params_replace(const params_t *next) {
+    const params_t *old = &core_ctx.params;
+    if (next->x_m_per_count != old->x_m_per_count || next->x_invert != old->x_invert ||
+        next->home_switch_x != old->home_switch_x) {
+        core_ctx.referenced = 0;
+        core_ctx.last_inputs.referenced = 0;
+    }
+    core_ctx.params = *next;
+    core_params_changed();
+}
+
 static void set_params(uint8_t seq, const uint8_t *payload, uint8_t len) {
     if (len == 0 || len % SET_PARAM_PAIR != 0 || len / SET_PARAM_PAIR > SET_PARAM_MAX_PAIRS) {
         send_nack(seq, MSG_SET_PARAM, ERR_BAD_LENGTH, 0);
@@ -123,15 +136,7 @@ static void set_params(uint8_t seq, const uint8_t *payload, uint8_t len) {
         send_nack(seq, MSG_SET_PARAM, ERR_PARAMS_INVALID, bad_id);
         return;
     }
-    /* x = 0 was set with the old scale, sign or switch position: a new one leaves the cart unreferenced */
-    const params_t *old = &core_ctx.params;
-    if (candidate.x_m_per_count != old->x_m_per_count || candidate.x_invert != old->x_invert ||
-        candidate.home_switch_x != old->home_switch_x) {
-        core_ctx.referenced = 0;
-        core_ctx.last_inputs.referenced = 0;
-    }
-    core_ctx.params = candidate;
-    core_params_changed();
+    params_replace(&candidate);
     send_ack(seq, MSG_SET_PARAM);
 }
 
@@ -217,8 +222,9 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
         if (busy()) {
             send_nack(seq, type, ERR_BUSY, 0);
         } else {
-            params_defaults(&c->params);
-            core_params_changed();
+            params_t defaults;
+            params_defaults(&defaults);
+            params_replace(&defaults);
             send_ack(seq, type);
         }
         break;

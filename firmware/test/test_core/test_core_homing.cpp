@@ -279,3 +279,18 @@ TEST_F(Homing, ANewScaleSignOrSwitchPositionUnreferences) {
     r.ack(MSG_ZERO_CART);
     r.ack(MSG_ARM);
 }
+
+/* Issue 19: RESTORE_DEFAULTS changes parameters as SET_PARAM does, so it unreferences the cart the same way
+   when it gives x_invert, x_m_per_count or home_switch_x another value; restoring what is already the default
+   does not. */
+TEST_F(Homing, RestoreDefaultsOfAReferencingParameterUnreferences) {
+    r.set_u(PID_x_invert, 1);
+    r.ack(MSG_ZERO_CART);
+    r.ack(MSG_ARM);
+    r.ack(MSG_DISARM);
+    r.ack(MSG_RESTORE_DEFAULTS); /* x_invert 1 -> 0 */
+    r.nack(MSG_ARM, {}, ERR_NOT_REFERENCED);
+    r.ack(MSG_ZERO_CART);
+    r.ack(MSG_RESTORE_DEFAULTS); /* nothing that x = 0 depends on changes */
+    r.ack(MSG_ARM);
+}
