@@ -47,12 +47,40 @@ def _found(state: str, flags: int = 0):
             _msg(P.Status, state=P.STATE[state], flags=flags))
 
 
-@pytest.mark.parametrize("state", ["ARMED", "RUNNING"])
-def test_armed_or_running_is_refused_with_the_next_step(state):
+@pytest.mark.parametrize("state", ["ARMED", "RUNNING", "HOMING", "EXCITE", "FALL"])
+def test_every_motion_state_is_refused_with_the_next_step(state):
+    """Issue 19: HOMING, EXCITE and FALL were let through (only ARMED and RUNNING were listed), and the
+    refusal did not say that opening the port can reset the board by itself."""
     with pytest.raises(BoardRefused) as e:
         check_safe_to_reset("/dev/ttyACM0", _found(state))
     text = str(e.value)
     assert state in text and "disarm" in text and "stop" in text and "\n" not in text
+    assert "reset" in text and "DTR" in text
+
+
+def test_the_refused_states_are_the_firmwares_motion_states():
+    """host.firmware.defs.motion_states() reads sup_motion_state() of supervisor.h; every other state
+    (IDLE, FAULT) goes ahead."""
+    from host.firmware import defs as fd
+
+    motion = fd.motion_states()
+    assert set(motion) == {"ARMED", "RUNNING", "HOMING", "EXCITE", "FALL"}
+    for state in P.STATE:
+        if state in motion:
+            with pytest.raises(BoardRefused):
+                check_safe_to_reset("/dev/ttyACM0", _found(state))
+        else:
+            assert state in check_safe_to_reset("/dev/ttyACM0", _found(state))
+
+
+def test_upload_help_says_opening_the_port_resets_the_board():
+    r = subprocess.run([sys.executable, "-m", "host", "upload", "--help"], capture_output=True, text=True,
+                       cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    text = " ".join(r.stdout.split())
+    assert "DTR" in text and "reset the board" in text
+    for state in ("ARMED", "RUNNING", "HOMING", "EXCITE", "FALL"):
+        assert state in text
 
 
 @pytest.mark.parametrize("state", ["IDLE", "FAULT"])

@@ -2,8 +2,10 @@
 
 The same function as ``make flash PORT=...`` (:func:`host.link.upload.upload`): builds
 build/avr/firmware.hex with tools/avr/build.py (Debian's avr-gcc) unless --hex is given, asks the
-board over the protocol and refuses while it is ARMED or RUNNING (a board that does not answer, e.g. a
-blank chip, is uploaded anyway), then avrdude writes and verifies the flash.
+board over the protocol and refuses in every state in which the firmware may move the cart (ARMED,
+RUNNING, HOMING, EXCITE, FALL: host.firmware.defs.motion_states) or while the drive is on (a board that
+does not answer, e.g. a blank chip, is uploaded anyway), then avrdude writes and verifies the flash.
+Opening the port can reset the board by itself (DTR), so asking is not free: see the help text.
 """
 from __future__ import annotations
 
@@ -13,13 +15,22 @@ import sys
 
 
 def register(sub, shared) -> None:
+    from host.firmware import defs as fd
+
+    motion = ", ".join(fd.motion_states())
     p = sub.add_parser(
         "upload", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
-        help="build the firmware and upload it to the Mega with avrdude (refused while ARMED/RUNNING)",
+        help=f"build the firmware and upload it to the Mega with avrdude (refused while {motion}); "
+             "opening the port can reset the board (DTR)",
         description="Build build/avr/firmware.hex with tools/avr/build.py (Debian's avr-gcc; skipped with "
-                    "--hex), ask the board over the protocol and refuse while it is ARMED or RUNNING (a board "
-                    "that does not answer, e.g. a blank chip, is uploaded anyway), then write and verify the "
-                    "flash with avrdude through the Mega's bootloader. make flash PORT=... does the same.",
+                    f"--hex), ask the board over the protocol and refuse while it may move the cart ({motion}) "
+                    "or its drive is on (a board that does not answer, e.g. a blank chip, is uploaded anyway), "
+                    "then write and verify the flash with avrdude through the Mega's bootloader. make flash "
+                    "PORT=... does the same.\n\nWARNING: opening the Mega's serial port can reset the board "
+                    "by itself (DTR, through the 100 nF capacitor to RESET): the first open after plugging in, "
+                    "or after a program that dropped DTR on close (serial monitors, avrdude), does - even to "
+                    "ask its state. Stop or disarm a moving board (pendulum stop / the panel's STOP) before "
+                    "running upload.",
         epilog="example:  pendulum upload --port /dev/ttyACM0\n"
                "avrdude: -c wiring -p m2560 -b 115200 -D (the Mega's stk500v2 bootloader; see docs/avr.md)")
     p.add_argument("--hex", metavar="FILE", help="upload this Intel hex file instead of building "

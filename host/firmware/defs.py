@@ -25,6 +25,7 @@ from host.firmware import FIRMWARE_SRC
 from host.errors import FirmwareDefsError
 PARAM_TABLE_PATH = FIRMWARE_SRC / "param_table.def"
 PROTOCOL_DEFS_PATH = FIRMWARE_SRC / "protocol_defs.def"
+SUPERVISOR_H_PATH = FIRMWARE_SRC / "supervisor.h"
 
 TYPE_CODES = {"U8": 0, "U16": 1, "F32": 2}
 TYPE_RANGES = {"U8": (0, 255), "U16": (0, 65535)}
@@ -238,6 +239,18 @@ def messages_by_name() -> dict[str, Message]:
 def codes(kind: str) -> dict[str, int]:
     """Name -> code for kind in ERR, STATE, FAULT; name -> bit number for FLAG, BOOT."""
     return {c.name: c.code for c in load_protocol()[1][kind]}
+
+
+@lru_cache(maxsize=None)
+def motion_states() -> tuple[str, ...]:
+    """The states in which the firmware may move the cart, as supervisor.h's sup_motion_state() lists them
+    (ARMED, RUNNING, HOMING, EXCITE, FALL today): parsed from the firmware, so a new one is not forgotten."""
+    m = re.search(r"sup_motion_state\s*\([^)]*\)\s*\{(.*?)\}", _read(SUPERVISOR_H_PATH), re.S)
+    names = tuple(re.findall(r"\bSTATE_([A-Z][A-Z0-9_]*)\b", m.group(1))) if m else ()
+    known = codes("STATE")
+    if not names or any(n not in known for n in names):
+        raise FirmwareDefsError(f"sup_motion_state() in {SUPERVISOR_H_PATH} not understood: {names}")
+    return names
 
 
 def table_hash() -> int:

@@ -9,8 +9,12 @@ One function behind ``make flash PORT=...`` and ``pendulum upload --port ...``:
 1. builds the image with ``tools/avr/build.py`` (Debian's avr-gcc; no PlatformIO registry) unless a
    hex file is given;
 2. asks the board over the protocol (HELLO, then GET_STATUS) and refuses (:class:`BoardRefused`)
-   while it is ARMED or RUNNING or its drive is enabled (a jog from the panel): uploading resets the
-   chip, which would drop the pendulum. A board that does not answer the protocol (a blank chip,
+   in every state in which the firmware may move the cart (ARMED, RUNNING, HOMING, EXCITE, FALL: the
+   firmware's ``sup_motion_state``, read by :func:`host.firmware.defs.motion_states`) or while its drive
+   is enabled (a jog from the panel): uploading resets the chip, which would drop the pendulum or stop
+   the cart wherever it is. Opening the port may itself reset the board (the Mega's DTR line): the
+   first open after plugging in, or after a program that dropped DTR, does; the host client clears
+   HUPCL so that its own later opens do not (docs/avr.md). A board that does not answer the protocol (a blank chip,
    other firmware, a board whose bootloader took the question after the port's open reset it) cannot
    be running this firmware's loop, so the upload goes ahead and says so;
 3. runs ``avrdude -c wiring -p m2560 -b 115200 -D -P PORT -U flash:w:FILE:i`` (the Mega's
@@ -39,7 +43,9 @@ DEFAULT_HEX = ROOT / "build" / "avr" / "firmware.hex"
 BOOTLOADER_BAUD = 115200
 AVRDUDE_ARGS = ("-c", "wiring", "-p", "m2560", "-b", str(BOOTLOADER_BAUD), "-D")
 PROBE_TIMEOUT = 1.0         # per HELLO; a board running this firmware answers within milliseconds
-REFUSE_STATES = ("ARMED", "RUNNING")
+# "may reset the board": on a Mega whose port was last closed with DTR dropped, the open itself resets it
+PORT_RESET_NOTE = ("opening the serial port can reset the board by itself (the Mega's DTR line): "
+                   "stop or disarm it before any program opens the port")
 
 
 class UploadError(BoardError):
@@ -90,7 +96,8 @@ def probe(port: str, baud: int = 115200, timeout: float = PROBE_TIMEOUT, attempt
 
 
 def check_safe_to_reset(port: str, found) -> str:
-    """One line describing the board; BoardRefused while it is ARMED/RUNNING or its drive is on."""
+    """One line describing the board; BoardRefused in a motion state (defs.motion_states(): ARMED, RUNNING,
+    HOMING, EXCITE, FALL) or while its drive is on."""
     from host.firmware import defs as fd
     from host.link import protocol as P
 
@@ -99,10 +106,11 @@ def check_safe_to_reset(port: str, found) -> str:
     info, status = found
     state = P.STATE_NAME.get(info.state, str(info.state))
     drive_on = bool(status and status.flags & (1 << fd.codes("FLAG")["DRIVE_ENABLED"]))
-    if state in REFUSE_STATES:
-        raise BoardRefused(f"{port}: the board is {state}; uploading resets it and drops the pendulum: "
-                           "disarm it (pendulum disarm) or stop it (pendulum stop, or the panel's STOP), "
-                           "then upload again")
+    if state in fd.motion_states():
+        raise BoardRefused(f"{port}: the board is {state} (it may be moving the cart); uploading resets it, "
+                           "which drops the pendulum and cuts the drive wherever the cart is: disarm it "
+                           "(pendulum disarm) or stop it (pendulum stop, or the panel's STOP), then upload "
+                           f"again; note: {PORT_RESET_NOTE}")
     if drive_on:
         raise BoardRefused(f"{port}: the board's drive is enabled (a jog from the panel?); release the jog "
                            "button or stop it (pendulum stop), then upload again")
