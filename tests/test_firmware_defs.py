@@ -22,7 +22,11 @@ def test_row_count_matches_param_lines():
     ("theta_rad_per_count", 53, "F32", 0.0046927, 1.0e-5, 0.1, "rad", False),
     ("x_m_per_count", 60, "F32", 5.0e-5, 1.0e-7, 1.0e-2, "m", False),
     ("capture_ticks", 73, "U16", 20.0, 1.0, 1000.0, "tick", True),
-    ("catch_wide_theta", 119, "F32", 0.035, 0.0, 1.0, "rad", True),
+    ("catch_wide_theta", 119, "F32", 1.0, 0.0, 1.0, "rad", True),
+    ("drive_kind", 90, "U8", 0.0, 0.0, 1.0, "-", False),
+    ("brake_max_ticks", 93, "U16", 150.0, 10.0, 1000.0, "tick", False),
+    ("rail_switch_x", 94, "F32", 0.45, 0.02, 1.0, "m", False),
+    ("soft_limit_margin", 95, "F32", 0.02, 0.0, 0.2, "m", False),
 ])
 def test_hand_read_rows(name, pid, typ, default, lo, hi, unit, live):
     p = fd.params_by_name()[name]
@@ -36,6 +40,23 @@ def test_new_off_flag_read_from_the_table():
     flagged = [p.name for p in fd.load_params() if p.new_off]
     assert flagged == ["catch_wide_theta"]
     assert fd.params_by_name()["catch_wide_theta"].live
+
+
+def test_stop_categories_hand_read():
+    """Read by hand from protocol_defs.def's STOP_CATEGORY lines: every fault has one; the drive is cut at
+    once only where braking is impossible or would push the wrong way."""
+    cats = fd.stop_categories()
+    assert set(cats) == set(fd.codes("FAULT")) - {"NONE"}
+    cut = {name for name, (cat, _) in cats.items() if cat == 0}
+    assert cut == {"PARAMS_INVALID", "WATCHDOG_RESET", "ENCODER", "BRAKING", "DIRECTION", "STALL"}
+
+
+def test_a_rule_sum_is_checked_in_float32_as_the_firmware_does():
+    rule = next(r for r in fd.load_rules() if r.plus)
+    assert (rule.lhs, rule.plus, rule.rhs) == ("cart_soft_limit", "soft_limit_margin", "rail_switch_x")
+    # 0.43 + 0.02 rounds above 0.45 in float32 (0.45000002 > 0.44999999): refused, as on the board
+    assert not rule.holds({"cart_soft_limit": 0.43, "soft_limit_margin": 0.02, "rail_switch_x": 0.45})
+    assert rule.holds({"cart_soft_limit": 0.4299, "soft_limit_margin": 0.02, "rail_switch_x": 0.45})
 
 
 def test_observer_params_present():
@@ -55,7 +76,9 @@ def test_protocol_tables_hand_read():
     assert msgs["STATUS"].id == 0x86
     assert fd.codes("ERR")["OUT_OF_RANGE"] == 4
     assert fd.codes("ERR")["PARAMS_INVALID"] == 11
-    assert fd.codes("STATE") == {"IDLE": 0, "ARMED": 1, "RUNNING": 2, "FAULT": 3, "HOMING": 4, "EXCITE": 5, "FALL": 6}
+    assert fd.codes("STATE") == {"IDLE": 0, "ARMED": 1, "RUNNING": 2, "FAULT": 3, "HOMING": 4, "EXCITE": 5, "FALL": 6,
+                                 "BRAKING": 7}
+    assert fd.codes("FAULT")["BRAKING"] == 13 and fd.codes("FAULT")["STALL"] == 16
     assert msgs["EXCITE"].id == 0x0F and msgs["EXCITE"].direction == "H2B"
     assert msgs["HOME"].id == 0x0E and msgs["HOME"].direction == "H2B"
     assert fd.codes("ERR")["NOT_REFERENCED"] == 12 and fd.codes("FAULT")["HOMING"] == 12
@@ -118,3 +141,4 @@ def test_firmware_defaults_are_the_recommended_design():
     table = fd.params_by_name()
     for name, v in want.items():
         assert table[name].default == pytest.approx(v, rel=2e-6, abs=1e-12), name
+    assert want["catch_wide_theta"] == 1.0, "the wide catch is off unless a sweep enabled it (issue 19)"

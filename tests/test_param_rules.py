@@ -35,9 +35,12 @@ def get(core: CoreLib, name: str):
 
 
 def violation(rule: fd.Rule, values: dict) -> tuple[str, float]:
-    """One parameter change, inside its own range, that breaks the rule: lhs >= rhs (LT), lhs > rhs (LE)."""
+    """One parameter change, inside its own range, that breaks the rule: lhs >= rhs (LT), lhs > rhs (LE)
+    (a RULE_SUM: lhs + plus against rhs, by moving lhs)."""
     lhs, rhs = PARAMS[rule.lhs], PARAMS[rule.rhs]
     a, b = values[rule.lhs], values[rule.rhs]
+    if rule.plus:
+        b = b - values[rule.plus]
     if lhs.is_integer:
         target = math.ceil(b) if rule.op == "LT" else math.floor(b) + 1
     else:
@@ -61,7 +64,7 @@ def test_the_table_has_rules_and_they_hold_for_the_defaults():
 
 @pytest.mark.parametrize("rule", fd.load_rules(), ids=str)
 def test_the_firmware_refuses_a_set_that_breaks_the_rule(core, rule):
-    values = {name: get(core, name) for name in (rule.lhs, rule.rhs)}
+    values = {name: get(core, name) for name in rule.names}
     name, bad = violation(rule, values)
     reply = ask(core, P.SetParam.from_values({name: bad}))
     assert isinstance(reply, P.Nack)
@@ -81,4 +84,4 @@ def test_tied_parameters_change_together_in_one_frame(core):
 def test_the_client_groups_every_rules_parameters_into_one_frame():
     groups = fd.related_groups()
     for rule in fd.load_rules():
-        assert any(rule.lhs in g and rule.rhs in g for g in groups), rule
+        assert any(set(rule.names) <= set(g) for g in groups), rule

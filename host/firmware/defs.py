@@ -21,6 +21,8 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Iterable
 
+import numpy as np
+
 from host.firmware import FIRMWARE_SRC
 from host.errors import FirmwareDefsError
 PARAM_TABLE_PATH = FIRMWARE_SRC / "param_table.def"
@@ -56,19 +58,30 @@ class Param:
 
 @dataclass(frozen=True)
 class Rule:
-    """A cross-parameter rule: lhs < rhs (LT) or lhs <= rhs (LE); a violation names `blame`."""
+    """A cross-parameter rule: lhs (+ plus) < rhs (LT) or <= rhs (LE); a violation names `blame`.
+
+    Evaluated in float32 as the firmware does (0.43 + 0.02 > 0.45 there)."""
     lhs: str
     op: str            # "LT" | "LE"
     rhs: str
     blame: str
     why: str = ""      # the line's trailing comment
+    plus: str = ""     # RULE_SUM: a second parameter added to lhs
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return (self.lhs, self.plus, self.rhs) if self.plus else (self.lhs, self.rhs)
 
     def holds(self, values: dict) -> bool:
-        a, b = float(values[self.lhs]), float(values[self.rhs])
-        return a < b if self.op == "LT" else a <= b
+        a = np.float32(values[self.lhs])
+        if self.plus:
+            a = np.float32(a + np.float32(values[self.plus]))
+        b = np.float32(values[self.rhs])
+        return bool(a < b) if self.op == "LT" else bool(a <= b)
 
     def __str__(self) -> str:
-        return f"{self.lhs} {'<' if self.op == 'LT' else '<='} {self.rhs}"
+        lhs = f"{self.lhs} + {self.plus}" if self.plus else self.lhs
+        return f"{lhs} {'<' if self.op == 'LT' else '<='} {self.rhs}"
 
 
 @dataclass(frozen=True)
@@ -97,6 +110,11 @@ _RULE_RE = re.compile(
     r"^\s*RULE\(\s*([A-Za-z_]\w*)\s*,\s*(LT|LE)\s*,\s*([A-Za-z_]\w*)\s*,\s*([A-Za-z_]\w*)\s*\)"
     r"\s*(?:/\*\s*(.*?)\s*\*/)?\s*$"
 )
+_RULE_SUM_RE = re.compile(
+    r"^\s*RULE_SUM\(\s*([A-Za-z_]\w*)\s*,\s*([A-Za-z_]\w*)\s*,\s*(LT|LE)\s*,\s*([A-Za-z_]\w*)\s*,\s*([A-Za-z_]\w*)\s*\)"
+    r"\s*(?:/\*\s*(.*?)\s*\*/)?\s*$"
+)
+_STOP_RE = re.compile(rf"^\s*STOP_CATEGORY\(\s*([A-Z_][A-Z0-9_]*)\s*,\s*([01])\s*,\s*{_STR}\s*\)")
 _MSG_RE = re.compile(
     r"^\s*MSG\(\s*(0x[0-9A-Fa-f]+|\d+)\s*,\s*([A-Z_][A-Z0-9_]*)\s*,\s*(H2B|B2H)\s*,\s*"
     rf"{_STR}\s*,\s*{_STR}\s*\)"
@@ -137,14 +155,21 @@ def parse_rules(text: str, params: Iterable[Param] | None = None) -> list[Rule]:
     rules = []
     for lineno, line in enumerate(text.splitlines(), 1):
         stripped = line.strip()
-        if not stripped.startswith("RULE("):
+        if stripped.startswith("RULE_SUM("):
+            m = _RULE_SUM_RE.match(line)
+            if not m:
+                raise FirmwareDefsError(f"param table line {lineno}: cannot parse {stripped!r}")
+            lhs, plus, op, rhs, blame, why = m.groups()
+            rule = Rule(lhs, op, rhs, blame, why or "", plus)
+        elif stripped.startswith("RULE("):
+            m = _RULE_RE.match(line)
+            if not m:
+                raise FirmwareDefsError(f"param table line {lineno}: cannot parse {stripped!r}")
+            lhs, op, rhs, blame, why = m.groups()
+            rule = Rule(lhs, op, rhs, blame, why or "")
+        else:
             continue
-        m = _RULE_RE.match(line)
-        if not m:
-            raise FirmwareDefsError(f"param table line {lineno}: cannot parse {stripped!r}")
-        lhs, op, rhs, blame, why = m.groups()
-        rule = Rule(lhs, op, rhs, blame, why or "")
-        unknown = [n for n in (rule.lhs, rule.rhs, rule.blame) if n not in names]
+        unknown = [n for n in (*rule.names, rule.blame) if n not in names]
         if unknown:
             raise FirmwareDefsError(f"param table line {lineno}: rule names unknown parameter(s) {unknown}")
         rules.append(rule)
@@ -211,11 +236,26 @@ def related_groups() -> tuple[tuple[str, ...], ...]:
     order = {p.name: i for i, p in enumerate(load_params())}
     groups: list[set[str]] = []
     for r in load_rules():
-        pair = {r.lhs, r.rhs}
+        pair = set(r.names)
         touching = [g for g in groups if g & pair]
         merged = set().union(pair, *touching)
         groups = [g for g in groups if not g & pair] + [merged]
     return tuple(tuple(sorted(g, key=order.__getitem__)) for g in sorted(groups, key=lambda g: min(order[n] for n in g)))
+
+
+@lru_cache(maxsize=None)
+def stop_categories() -> dict[str, tuple[int, str]]:
+    """Fault name -> (stop category, why) from the STOP_CATEGORY lines of protocol_defs.def: 1 a controlled
+    stop (BRAKING to rest, then drive off), 0 the drive cut at once."""
+    out = {}
+    for lineno, line in enumerate(_read(PROTOCOL_DEFS_PATH).splitlines(), 1):
+        if not line.strip().startswith("STOP_CATEGORY("):
+            continue
+        m = _STOP_RE.match(line)
+        if not m:
+            raise FirmwareDefsError(f"protocol defs line {lineno}: cannot parse {line.strip()!r}")
+        out[m.group(1)] = (int(m.group(2)), m.group(3))
+    return out
 
 
 @lru_cache(maxsize=None)

@@ -213,7 +213,8 @@ class Core : public ::testing::Test {
                                   Rig::pair_f(PID_u_full_scale, 30.0f), Rig::pair_f(PID_u_deadband, 0.0f),
                                   Rig::pair_u(PID_dir_invert, 0)}));
         r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_angle_limit, 0.30f), Rig::pair_f(PID_cart_soft_limit, 0.40f),
-                                  Rig::pair_f(PID_capture_window, 0.05f), Rig::pair_u(PID_capture_ticks, 1)}));
+                                  Rig::pair_f(PID_capture_reach, 0.05f), Rig::pair_f(PID_capture_window, 0.05f),
+                                  Rig::pair_u(PID_capture_ticks, 1)}));
     }
     static bytes cat(std::initializer_list<bytes> l) {
         bytes b;

@@ -22,7 +22,9 @@ TEST(Params, DefaultsByHandFromTheDefFile) {
     EXPECT_FLOAT_EQ(p.u_full_scale, 30.0f);
     EXPECT_EQ(p.estimator, 1);
     EXPECT_EQ(p.dir_invert, 0);
-    EXPECT_FLOAT_EQ(p.capture_window, 0.05f);
+    EXPECT_FLOAT_EQ(p.capture_window, 0.045f);
+    EXPECT_FLOAT_EQ(p.capture_reach, 0.046f);
+    EXPECT_FLOAT_EQ(p.catch_wide_theta, 1.0f);
     EXPECT_EQ(p.capture_ticks, 20);
     EXPECT_EQ(p.jog_dac_code, 600);
     EXPECT_FLOAT_EQ(p.x_m_per_count, 5.0e-5f);
@@ -73,11 +75,11 @@ TEST(Params, TableHashMatchesIndependentPython) {
      *      for l in open('firmware/src/param_table.def')) if m]; \
      *   print(hex(binascii.crc_hqx(b''.join(bytes([int(i),T[t]])+n.encode()+b'\0'+f(d)+f(a)+f(b) \
      *      for i,n,t,d,a,b in R),0xFFFF)))"
-     * -> 0xd3de (76 rows: issue 19's stopping parameters 90-96, the wide catch off by default; 0xa0e4 with 69,
+     * -> 0xbab3 (76 rows: issue 19's stopping parameters 90-96, the wide catch off by default; 0xa0e4 with 69,
      * the wide catch's 119-123; 0x29cb with 64, when issue 13 added obs_l40, obs_l41 and
      * the catch's 110-118; 0x693a with the 53 rows
      * of issue 11's home_* parameters, 0xee98 with 49). Re-run and update when the table changes. */
-    EXPECT_EQ(params_table_hash(), 0xD3DE);
+    EXPECT_EQ(params_table_hash(), 0xBAB3);
 }
 
 TEST(Params, HashRecomputedFromParsedDef) {
