@@ -103,9 +103,12 @@ TEST_F(Migration, Layout1GoldenImageKeepsTheCalibration) {
     store_report_t rep;
     ASSERT_EQ(store_load(&p, &rep), 1);
     EXPECT_EQ(rep.source, STORE_SOURCE_MIGRATED);
-    EXPECT_EQ(rep.kept, 49);
-    EXPECT_EQ(rep.dropped, 0);
-    EXPECT_EQ(rep.defaulted, N - 49) << "parameters added since";
+    /* its capture_window (0.05) breaks issue 19's capture_window <= capture_reach (a new parameter, at its
+     * default 0.046): the saved value gives way to the default 0.045, a release the default design recovers */
+    EXPECT_EQ(rep.kept, 48);
+    EXPECT_EQ(rep.dropped, 1);
+    EXPECT_EQ(rep.defaulted, N - 48) << "parameters added since, and capture_window";
+    EXPECT_FLOAT_EQ(p.capture_window, 0.045f);
     expect_golden_values(p);
 }
 
@@ -300,9 +303,9 @@ TEST(MigrationBoot, HelloReportsTheMigrationWithoutAFault) {
     ASSERT_EQ(h.type, MSG_HELLO_INFO);
     ASSERT_EQ(h.payload.size(), 13u);
     EXPECT_EQ(h.payload[7], 1u << 2) << "boot_flags: params_migrated only";
-    EXPECT_EQ(h.payload[10], 49) << "kept";
-    EXPECT_EQ(h.payload[11], 0) << "dropped";
-    EXPECT_EQ(h.payload[12], N - 49) << "defaulted";
+    EXPECT_EQ(h.payload[10], 48) << "kept (capture_window gave way to capture_reach's rule)";
+    EXPECT_EQ(h.payload[11], 1) << "dropped";
+    EXPECT_EQ(h.payload[12], N - 48) << "defaulted";
     EXPECT_EQ(u2f(r.get_raw(PID_k_x)), -55.5f);
     EXPECT_EQ(r.get_raw(PID_capture_ticks), 30u);
     r.ack(MSG_SAVE_PARAMS);
