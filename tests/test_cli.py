@@ -114,7 +114,8 @@ def test_gains_reports_both_catch_laws_as_docs_protocol_states_them(capsys):
     small = [float(v) for v in out.split("the catch: u = -kc (xdot, theta, thetadot), kc = [")[1].split("]")[0].split(",")]
     assert wide == pytest.approx([k * f for k, f in zip(K, (-0.67, 0.568, 4.89, 0.893))], rel=1e-4)
     assert small == pytest.approx(K[1:], rel=1e-4)
-    assert "from 0.035 rad, the wide catch" in out and "from 0.02 rad, the catch" in out
+    assert "off (catch_wide_theta 1 rad), the wide catch" in out and "from 0.02 rad, the catch" in out
+    assert "its threshold would be 0.035 rad" in out
 
 
 def test_human_output_mentions_saturation_and_poles(capsys):

@@ -26,12 +26,16 @@ def logs(tmp_path_factory):
     rig.run(where / "fall.csv", "fall", theta0=0.02)
     rig.run(where / "chirp.csv", "chirp", 15.0, 4.0, 1.0, 4.0)
     rig.park(0.03)                    # released at 0.03 rad: a recovery, beyond quantisation
+    # held 1 s in ARMED, so the release falls inside the log whatever the header costs in ticks (record reads
+    # every parameter first: 76 since issue 19, and the catch had run its course before the first row)
+    rig.client.set_params({"capture_ticks": 100})
     rig.client.arm()
     path = where / "run.csv"
     c = rig.client
     from host.link.session import record
     assert record(c, path, None, frames=800)["frames"] == 800
-    assert c.status().state_name == "RUNNING"
+    st = c.status()
+    assert st.state_name == "RUNNING", st.fault_name
     rig.client.disarm()
     rig.run(where / "big.csv", "step", 25.0, 3.0)                 # runs into cart_soft_limit
 
@@ -88,7 +92,9 @@ def test_an_experiment_cut_short_by_a_fault_is_refused(logs):
 
 
 def test_a_saturated_experiment_is_refused(logs):
-    with pytest.raises(IdentifyError, match="full scale .*saturated"):
+    # a full-scale step is refused either for its saturation or, since issue 19's predictive soft limit stops
+    # a cart accelerating at the drive's full force within 0.3 s, as cut short by that braking stop
+    with pytest.raises(IdentifyError, match="full scale .*saturated|cut short by FAULT CART_LIMIT"):
         ex.load(logs["full"])
 
 

@@ -147,15 +147,26 @@ def test_default_controller_holds_the_pendulum_for_20_seconds():
     assert abs(th) < 0.05 and abs(x) < 0.3
 
 
-def test_limit_switch_latches_a_fault_and_zeroes_the_drive_in_the_same_tick():
+def test_limit_switch_latches_a_fault_and_the_cart_is_braked_to_rest_then_the_drive_off():
     board, host = armed_board(theta0=0.0)
     host.run(100)
     assert board.snapshot().state == STATE["RUNNING"]
     board.plant.state[0] = 0.455  # past the switch at 0.45 m
-    out = board.tick()
+    board.plant.state[1] = 0.3    # moving outwards at 0.3 m/s
+    board.tick()
+    board.tick()
     snap = board.snapshot()
-    assert snap.state == STATE["FAULT"] and snap.fault in (FAULT["LIMIT_SWITCH"], FAULT["CART_LIMIT"])
+    assert snap.fault in (FAULT["LIMIT_SWITCH"], FAULT["CART_LIMIT"])
+    assert snap.state == STATE["BRAKING"], "a controlled stop: the cart is known"
+    x_fault = board.plant.state[0]
+    for _ in range(100):
+        out = board.tick()
+        if board.snapshot().state != STATE["BRAKING"]:
+            break
+    assert board.snapshot().state == STATE["FAULT"]
     assert out.dac_code == 0 and out.drive_enable == 0
+    # physics: 0.3 m/s braked at brake_decel (3.84 m/s^2) stops within 0.3^2 / 7.69 = 12 mm, plus lag
+    assert abs(board.plant.state[1]) < 0.02 and board.plant.state[0] - x_fault < 0.02
 
 
 def test_a_push_beyond_recovery_ends_in_a_latched_fault_with_the_drive_off():

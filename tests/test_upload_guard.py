@@ -64,7 +64,7 @@ def test_the_refused_states_are_the_firmwares_motion_states():
     from host.firmware import defs as fd
 
     motion = fd.motion_states()
-    assert set(motion) == {"ARMED", "RUNNING", "HOMING", "EXCITE", "FALL"}
+    assert set(motion) == {"ARMED", "RUNNING", "HOMING", "EXCITE", "FALL", "BRAKING"}
     for state in P.STATE:
         if state in motion:
             with pytest.raises(BoardRefused):

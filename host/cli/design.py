@@ -222,13 +222,17 @@ def _print_design(model, d, native, verbose):
         w("catch laws (firmware, docs/protocol.md \"Catch\"), chosen once from |theta_hat| at the RUNNING entry:")
         w(f"  from {c['catch_theta_min']:g} rad, the catch: u = -kc (xdot, theta, thetadot), "
           f"kc = {gains_of('kc_', ('xdot', 'theta', 'thetadot'))}; hand-over once the pendulum stands still")
-        w(f"  from {c['catch_wide_theta']:g} rad, the wide catch: u = -kw x, "
-          f"kw = {gains_of('kw_', ('x', 'xdot', 'theta', 'thetadot'))}; hand-over as the cart turns back")
+        from host.gains import CATCH_OFF, WIDE_CATCH_THETA
+        wide_on = c["catch_wide_theta"] < CATCH_OFF
+        w(f"  {'from %g rad' % c['catch_wide_theta'] if wide_on else 'off (catch_wide_theta 1 rad)'}, the wide "
+          f"catch: u = -kw x, kw = {gains_of('kw_', ('x', 'xdot', 'theta', 'thetadot'))}; hand-over as the cart "
+          "turns back")
+        if not wide_on:
+            w(f"    written off: its threshold would be {WIDE_CATCH_THETA:g} rad, enabled by hand only after a sweep "
+              "of every release below it passes on this rig's model (issue 19; docs/control.md)")
         w(f"  then the LQR towards a cart target returning to x = 0 at {c['return_rate']:.4g} 1/s")
-        from host.firmware.defs import params_by_name
-        soft = params_by_name()["cart_soft_limit"].default
-        w(f"  a wide catch runs the cart to about 0.45 m: with cart_soft_limit below that (the default {soft:g} m)"
-          " the supervisor faults first (docs/protocol.md \"Catch\")")
+        w("  every limit is a braking stop before the soft limit (docs/protocol.md \"Stopping\"): a catch that runs "
+          "the cart towards the rail ends in CART_LIMIT where its stopping point passes cart_soft_limit")
     if d.saturation is not None:
         s = d.saturation
         w("")

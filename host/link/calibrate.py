@@ -277,7 +277,8 @@ class Calibration:
                                "trips and the drive stops by itself), then release it.")
 
         def at_neg(t, h):
-            if t.flags & pos and t.flags & FLAG["drive_enabled"]:
+            # the firmware itself ends a jog whose far switch closes (FAULT LIMIT_SWITCH, braked to rest)
+            if t.flags & pos and (t.flags & FLAG["drive_enabled"] or t.faulted):
                 raise CalibrationError("jogging towards -x, the +x limit switch closed: the switches are swapped "
                                        "(docs/wiring.md: pin 37 at -x, pin 36 at +x)")
             return t.quad_count if t.flags & neg and self._steady(h) else None
