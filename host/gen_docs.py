@@ -38,6 +38,9 @@ def sections() -> dict[str, str]:
         "faults": _table(["code", "name", "fault_mask bit", "meaning"],
                          [[str(c.code), c.name, "—" if c.code == 0 else str(c.code - 1), c.description]
                           for c in codes["FAULT"]]),
+        "stops": _table(["fault", "stop category", "what the drive does", "why"],
+                        [[name, str(cat), "brake to rest (BRAKING), then off" if cat else "cut at once", why]
+                         for name, (cat, why) in fd.stop_categories().items()]),
         "flags": _table(["bit", "name", "meaning"], [[str(c.code), c.name.lower(), c.description] for c in codes["FLAG"]]),
         "boot": _table(["bit", "name", "meaning"], [[str(c.code), c.name.lower(), c.description] for c in codes["BOOT"]]),
         "rules": _table(["rule", "NACK detail names", "why"],

@@ -107,23 +107,23 @@ def test_closed_loop_10_s_on_the_real_binary(rig):
     assert all(t.step_us < 2000 for t in telemetry)
 
 
-def _first_output_after(rig: pil.PilRig, event_cycle: int):
-    """The first control step starting after the event, and the DAC word and enable level it wrote."""
-    step = next(s for s in rig.board.steps if s[0] >= event_cycle)
-    word_cycle, word = next((c, w) for c, w in rig.board.dac_words if c > step[1])
-    enable = [lv for name, c, lv in rig.board.pin_log if name == "enable" and c <= word_cycle + MS]
-    return step, word, (enable[-1] if enable else None)
-
-
 def _assert_fault_within_one_tick(rig: pil.PilRig, event_cycle: int, fault: str) -> None:
+    """The fault latches on the first control step after the event; the cart is then braked to rest and the
+    drive switched off (docs/protocol.md "Stopping": a category-1 stop; at once when the cart stands still)."""
     rig.run(0.03)
-    step, word, enable = _first_output_after(rig, event_cycle)
+    step = next(s for s in rig.board.steps if s[0] >= event_cycle)
     assert step[0] - event_cycle <= TICK
-    assert word & 0x0FFF == 0, f"DAC word {word:#06x} after the fault"
-    assert enable == 0
+    status = rig.request(proto.GetStatus())
+    assert status.fault == proto.FAULT[fault], status.fault_name
+    assert status.state in (proto.STATE["BRAKING"], proto.STATE["FAULT"])
+    rig.run(1.6)                                                   # brake_max_ticks 150 at the most
     status = rig.request(proto.GetStatus())
     assert status.state == proto.STATE["FAULT"]
     assert status.fault == proto.FAULT[fault], status.fault_name
+    last_word = rig.board.dac_words[-1][1]
+    enable = [lv for name, c, lv in rig.board.pin_log if name == "enable"]
+    assert last_word & 0x0FFF == 0, f"DAC word {last_word:#06x} after the stop"
+    assert enable and enable[-1] == 0
 
 
 def test_fault_sensor_out_of_window(rig):
@@ -141,15 +141,22 @@ def test_fault_limit_switch(rig):
 
 
 def test_fault_host_silence_with_heartbeat(rig):
+    """Host silence for the timeout latches HEARTBEAT (within the timeout plus a tick: the supervisor's
+    counter, tests/pil/test_heartbeat_pil.py and benchmarks/heartbeat_kill time it); the cart is braked."""
     _running(rig)
     rig.command(proto.Heartbeat(100))
-    acked = rig.board.cycle
-    rig.run(0.2)                                                   # the host says nothing more
-    zero = next(c for c, w in rig.board.dac_words if c > acked and rig.board.levels and w & 0x0FFF == 0
-                and any(n == "enable" and lv == 0 and c - MS <= pc <= c + MS for n, pc, lv in rig.board.pin_log))
-    assert 100 * MS - 2 * TICK <= zero - acked <= 100 * MS + 2 * TICK
+    rig.run(0.09)                                                  # the host says nothing more
+    assert rig.request(proto.GetStatus()).state == proto.STATE["RUNNING"]
+    event = rig.board.cycle
+    rig.run(0.2)
     status = rig.request(proto.GetStatus())
     assert status.fault == proto.FAULT["HEARTBEAT"]
+    assert rig.board.steps[-1][0] > event
+    rig.run(1.6)
+    status = rig.request(proto.GetStatus())
+    assert status.state == proto.STATE["FAULT"] and status.fault == proto.FAULT["HEARTBEAT"]
+    enable = [lv for name, c, lv in rig.board.pin_log if name == "enable"]
+    assert rig.board.dac_words[-1][1] & 0x0FFF == 0 and enable and enable[-1] == 0
 
 
 def test_hello_while_running_does_not_overrun(rig):
