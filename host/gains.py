@@ -857,10 +857,8 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
 
 
 # A braking stop decelerates at this fraction of what u_max gives the model's cart (the rest is margin for
-# the pendulum's reaction and a drive weaker than its model); the speed loop's gain puts the loop's pole at
-# z = 0.5 (half the speed error left after one tick).
+# the pendulum's reaction and a drive weaker than its model): the firmware's BRAKE_FORCE_FRACTION (core.cpp).
 BRAKE_FRACTION = 0.8
-BRAKE_POLE = 0.5
 
 
 def stopping_params(d: "Design") -> dict:
@@ -868,8 +866,9 @@ def stopping_params(d: "Design") -> dict:
 
     ``drive_kind`` 1 for a VFD (u is a speed; braking commands 0 and the drive's own ramp stops the cart:
     ``brake_decel`` is the ramp, ``accel_max``, or full scale / (2 tau) without one), else 0 with
-    ``brake_decel`` = BRAKE_FRACTION u_max b and ``brake_gain`` = (1 - BRAKE_POLE) / (b T), b the model's
-    cart acceleration per newton (B[1]). Empty when the design has no linear model.
+    ``cart_mass`` = 1 / b and ``brake_decel`` = BRAKE_FRACTION u_max b, b the model's cart acceleration per
+    newton (B[1]); the firmware caps the deceleration at BRAKE_FRACTION u_max / cart_mass whatever u_max
+    becomes, and sets its braking loop's gain from cart_mass. Empty when the design has no linear model.
     """
     if d.B is None or not d.u_max:
         return {}
@@ -881,8 +880,7 @@ def stopping_params(d: "Design") -> dict:
     b = abs(float(np.asarray(d.B, dtype=float).reshape(-1)[1]))
     if b == 0.0:
         return {}
-    return {"drive_kind": 0, "brake_decel": BRAKE_FRACTION * float(d.u_max) * b,
-            "brake_gain": (1.0 - BRAKE_POLE) / (b * d.ts)}
+    return {"drive_kind": 0, "brake_decel": BRAKE_FRACTION * float(d.u_max) * b, "cart_mass": 1.0 / b}
 
 
 def firmware_params(d: Design) -> dict:

@@ -42,6 +42,13 @@ void core_safe_outputs(core_outputs_t *out) {
     out->reserved = 0;
 }
 
+/* The braking stop's force budget and loop (docs/protocol.md "Stopping"): the ramp asks for at most this
+ * fraction of u_max's deceleration, the rest left for the pendulum's reaction and a drive weaker than its
+ * model; the speed loop takes this fraction of the speed error out per tick (its pole at 0.5). */
+#define BRAKE_FORCE_FRACTION 0.8f
+#define BRAKE_LOOP_FRACTION 0.5f
+#define BRAKE_DECEL_FLOOR 0.01f
+
 /* After every write to core_ctx.params (boot's defaults / EEPROM load / migration, SET_PARAM,
  * RESTORE_DEFAULTS): what the tick derives from them once rather than per tick. */
 void core_params_changed(void) {
@@ -52,8 +59,18 @@ void core_params_changed(void) {
     cfg.deadband = c->params.u_deadband;
     cfg.dir_invert = c->params.dir_invert;
     dac_prepare(&cfg, &c->dac);
-    c->brake_half_inv_decel = 0.5f / c->params.brake_decel;
-    c->brake_dv = c->params.brake_decel * CORE_TICK_S;
+    /* The braking deceleration: brake_decel, and for a force drive at most what BRAKE_FORCE_FRACTION of u_max
+     * gives cart_mass, so that a lower u_max (LIVE) shortens neither the predicted stop nor the ramp's promise. */
+    const params_t *p = &c->params;
+    float decel = p->brake_decel;
+    if (!p->drive_kind) {
+        const float by_force = BRAKE_FORCE_FRACTION * p->u_max / p->cart_mass;
+        if (by_force < decel) decel = by_force;
+        if (decel < BRAKE_DECEL_FLOOR) decel = BRAKE_DECEL_FLOOR; /* u_max 0: a finite prediction, no division by 0 */
+    }
+    c->brake_half_inv_decel = 0.5f / decel;
+    c->brake_dv = decel * CORE_TICK_S;
+    c->brake_gain = BRAKE_LOOP_FRACTION * p->cart_mass * (float)CORE_TICK_HZ;
     c->v_per_count = (c->params.x_invert ? -c->params.x_m_per_count : c->params.x_m_per_count) * (float)CORE_TICK_HZ;
 }
 
@@ -260,8 +277,8 @@ static void braking_start(core_ctx_t *c, float xdot) {
     c->brake_rest_ticks = 0;
 }
 
-/* One tick of BRAKING: a force drive follows a speed ramp from the start's xdot to 0 at brake_decel (u =
- * brake_gain (v_ref - xdot)); a speed drive is commanded 0 (its own ramp) with the drive left enabled. At rest,
+/* One tick of BRAKING: a force drive follows a speed ramp from the start's xdot to 0 at the braking
+ * deceleration (u = brake_gain (v_ref - xdot), brake_gain from cart_mass); a speed drive is commanded 0 (its own ramp) with the drive left enabled. At rest,
  * drive off and the state the stop ends in; a speed growing past brake_v_bound or no rest within brake_max_ticks
  * cuts the drive (FAULT BRAKING). */
 static void braking_step(core_ctx_t *c, float xdot, const dac_scale_t *dac, core_outputs_t *out) {
@@ -284,7 +301,7 @@ static void braking_step(core_ctx_t *c, float xdot, const dac_scale_t *dac, core
     } else {
         c->brake_rest_ticks = 0;
     }
-    (void)drive_u(c, dac, p->drive_kind ? 0.0f : p->brake_gain * (c->brake_v_ref - xdot), out);
+    (void)drive_u(c, dac, p->drive_kind ? 0.0f : c->brake_gain * (c->brake_v_ref - xdot), out);
 }
 
 /* FAULT DIRECTION: over ticks where the previous output pushed the cart one way (a force drive: the sign of

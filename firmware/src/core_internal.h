@@ -56,8 +56,9 @@ typedef struct {
     uint16_t home_unmoved;     /* ticks commanded without a count change (FAULT STALL) */
 
     /* Derived from the parameters (core_params_changed): the braking stop and the measured speed. */
-    float brake_half_inv_decel; /* 1 / (2 brake_decel) [s^2/m] */
-    float brake_dv;             /* brake_decel T: the braking ramp's step per tick [m/s] */
+    float brake_half_inv_decel; /* 1 / (2 a), a the braking deceleration (core_params_changed) [s^2/m] */
+    float brake_dv;             /* a T: the braking ramp's step per tick [m/s] */
+    float brake_gain;           /* a force drive's braking speed loop gain, BRAKE_LOOP_FRACTION cart_mass / T [N s/m] */
     float v_per_count;          /* x_m_per_count / T, signed by x_invert [m/s per count per tick] */
 
     int32_t v_count_prev; /* the count one tick ago: xdot measured */

@@ -315,6 +315,9 @@ TEST_F(Control, ObserverWithTheTableDefaultMatrices) {
 TEST_F(Control, ObserverSaturatedUFedBack) {
     hand_params(1);
     r.set_f(PID_u_max, 0.5f);
+    /* the sequence moves the cart at up to 0.5 m/s: with 0.5 N on 6.2 kg no braking stop could end inside the
+     * soft limit (CART_LIMIT, predictive); a 0.1 kg cart brakes at 3.84 m/s^2 again */
+    r.set_f(PID_cart_mass, 0.1f);
     Obs o{};
     o.umax = 0.5;
     const double A[4][4] = {{1, 0.01, 0, 0}, {0, 1, 0.05, 0}, {0, 0, 1, 0.01}, {0, 0, 0.2, 1}};
