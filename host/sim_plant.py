@@ -146,6 +146,7 @@ class Plant:
         self.cfg = cfg
         self.state = [float(v) for v in state]
         self.hold_theta: float | None = None
+        self.end_stop_impacts: list[float] = []  # |xdot| [m/s] each time the cart ran into an end stop
 
     def _accel(self, xd: float, th: float, thd: float, drive: float) -> tuple[float, float]:
         c = self.cfg
@@ -193,6 +194,7 @@ class Plant:
         if abs(s[0]) >= c.x_max:
             s[0] = math.copysign(c.x_max, s[0])
             if s[1] * s[0] > 0:
+                self.end_stop_impacts.append(abs(s[1]))
                 s[1] = 0.0
         if abs(s[2]) >= c.theta_max:
             s[2] = math.copysign(c.theta_max, s[2])
