@@ -148,7 +148,7 @@ TEST_F(Homing, HomeFindsTheSwitchAndStopsAtTheCentre) {
     ASSERT_EQ(r.state(), STATE_IDLE) << "fault " << (int)r.fault() << " after " << t << " ticks";
     EXPECT_LE(xmin, -0.45) << "reached the -x switch";
     EXPECT_GT(xmin, -0.46) << "and stopped before the rail end";
-    EXPECT_LT(cart.vmax, 0.1 * 1.3) << "slowly: home_speed 0.1 m/s";
+    EXPECT_LT(cart.vmax, 0.08 * 1.3) << "slowly: home_speed 0.08 m/s";
     /* the board's x now is the true x (the switch's position known), and the cart rests at the centre */
     r.tick();
     /* x is set in the first tick the switch reads open: within (home_speed / 4) T = 0.25 mm of where it
@@ -183,12 +183,12 @@ TEST_F(Homing, TheOtherSwitchIsAFault) {
     EXPECT_EQ(r.state(), STATE_FAULT);
     r.expect_drive_off("+x switch while homing");
     EXPECT_LT(fabs(cart.v), 0.011);
-    /* 0.1 m/s at 3.8 m/s^2: 1.3 mm, plus a tick's travel and the speed loop's lag */
+    /* 0.08 m/s at 3.84 m/s^2: 0.8 mm, plus a tick's travel and the speed loop's lag */
     EXPECT_LT(fabs(cart.x - x_at_fault), 0.006);
 }
 
 TEST_F(Homing, NoSwitchWithinTheTimeoutIsAFault) {
-    r.set_u(PID_home_timeout_ticks, 200); /* 2 s: at 0.1 m/s the switch is 5.7 s away */
+    r.set_u(PID_home_timeout_ticks, 200); /* 2 s: at 0.08 m/s the switch is 7 s away */
     r.ack(MSG_HOME);
     const int t = run_until_not_homing(1000);
     EXPECT_EQ(r.fault(), FAULT_HOMING);
@@ -236,6 +236,7 @@ TEST_F(Homing, StopDisarmAndMissedEdgesWhileHoming) {
  * tick") in TELEMETRY like RUNNING's. First HOMING tick, cart at rest (finite-difference xdot 0), seeking
  * the -x switch: u = home_gain (v_ref - xdot) = 60 * (-0.1 - 0) = -6 N. */
 TEST_F(Homing, ASaturatedHomingForceIsFlaggedInTelemetry) {
+    r.set_f(PID_home_speed, 0.1f); /* the hand computation's speed (the default is 0.08 m/s) */
     r.ack(MSG_TELEMETRY_CFG, {1});
     /* u_max 30 N (default): -6 N is not clipped: code round(6 / 30 * 4095) = 819, no flag */
     r.ack(MSG_HOME);

@@ -75,11 +75,11 @@ TEST(Params, TableHashMatchesIndependentPython) {
      *      for l in open('firmware/src/param_table.def')) if m]; \
      *   print(hex(binascii.crc_hqx(b''.join(bytes([int(i),T[t]])+n.encode()+b'\0'+f(d)+f(a)+f(b) \
      *      for i,n,t,d,a,b in R),0xFFFF)))"
-     * -> 0xdedc (76 rows: issue 19's stopping parameters 90-96, the wide catch off by default; 0xa0e4 with 69,
+     * -> 0x7e9c (76 rows: issue 19's stopping parameters 90-96, the wide catch off by default; 0xa0e4 with 69,
      * the wide catch's 119-123; 0x29cb with 64, when issue 13 added obs_l40, obs_l41 and
      * the catch's 110-118; 0x693a with the 53 rows
      * of issue 11's home_* parameters, 0xee98 with 49). Re-run and update when the table changes. */
-    EXPECT_EQ(params_table_hash(), 0xDEDC);
+    EXPECT_EQ(params_table_hash(), 0x7E9C);
 }
 
 TEST(Params, HashRecomputedFromParsedDef) {
