@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 from host.firmware.defs import TICK_S, params_by_name
 from host.link import protocol as pr
+from host.link.lockstep import BoardError, LockstepLink  # noqa: F401 (BoardError: the benchmarks' import)
 from host.model.catalog import load_model
 from host.sim_plant import PlantConfig, SimBoard, STATE_RUNNING
 
@@ -42,41 +43,8 @@ BENCH_SUPERVISOR = {"angle_limit": _P["angle_limit"].max,
                     "cart_soft_limit": largest_soft_limit(_P["rail_switch_x"].default, _P["soft_limit_margin"].default)}
 
 
-class BoardError(RuntimeError):
-    pass
-
-
-class Link:
-    """A host on the simulated board's UART: send a command, tick until its reply."""
-
-    def __init__(self, board: SimBoard):
-        self.board = board
-        self.dec = pr.StreamDecoder()
-        self.seq = 0
-
-    def command(self, msg: pr.Message, max_ticks: int = 20):
-        self.seq = (self.seq + 1) & 0xFF
-        self.board.write(pr.encode(msg, self.seq))
-        for _ in range(max_ticks):
-            self.board.tick()
-            for fr in self.dec.feed(self.board.read()):
-                if fr.seq == self.seq and fr.type >= 0x80 and fr.type != pr.MSG["TELEMETRY"]:
-                    return pr.parse(fr)
-        raise BoardError(f"no reply to {msg.name}")
-
-    def ok(self, msg: pr.Message):
-        r = self.command(msg)
-        if isinstance(r, pr.Nack):
-            raise BoardError(r.describe())
-        return r
-
-    def set_params(self, values: dict):
-        items = list(values.items())
-        # parameters tied by a cross rule must travel in one frame: put them first
-        tied = ("u_max", "u_full_scale", "capture_window", "capture_reach", "angle_limit")
-        items.sort(key=lambda kv: 0 if kv[0] in tied else 1)
-        for chunk in pr.chunk_pairs(items):
-            self.ok(pr.SetParam.from_values(chunk))
+# the lockstep host lives in host.link.lockstep (the reach sweep uses it too)
+Link = LockstepLink
 
 
 def plant_config(model: str = "seed002", angle_noise: float = 0.0, seed: int = 0, **overrides) -> PlantConfig:
