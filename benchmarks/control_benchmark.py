@@ -25,10 +25,12 @@ each with and without the paper's +-0.06 rad uniform angle noise, for u_max = 10
   of cart speed; 5 N x 0.1 s barely moves the default out of the settle band); settle time =
   time from the push to the last sample outside |theta| < 0.01 rad, |x| < 0.05 m, which must
   then hold for at least 1 s (watched for 15 s; "no" = never settled or fell);
-* recovery: the largest theta0 (bisection, 10 steps on [0, 0.2] rad) from which the pendulum,
-  held at theta0 and released when the controller starts, stays inside +-20.3 deg (0.354 rad) and
-  +-0.46 m (and the supervisor raises no fault: note the rail-end switches close at 0.45 m) for
-  10 s (the catch is over well within that; later falls under noise are what the "stays up"
+* recovery: the reach, the largest theta0 such that every release below it on a 0.0005 rad grid (the
+  last cell then at 0.0001 rad) recovers -- the pendulum, held at theta0 and released when the
+  controller starts, stays inside +-20.3 deg (0.354 rad) and +-0.46 m and the supervisor raises no
+  fault (the predictive soft limit at the largest cart_soft_limit the rules accept, 0.43 m, brakes
+  the cart where its stopping point passes it; the rail-end switches close at 0.45 m) for 10 s
+  (host.analysis.reach: a sweep, not a bisection, since reach is not monotone near the soft limit) (the catch is over well within that; later falls under noise are what the "stays up"
   column counts), next to the bounds of :mod:`bench.bounds` (x_max / L and the force-limited LP bound).
 
 Robustness: the default on a 3^5 grid of plants with M, m, I, b and the actuator gain
@@ -62,6 +64,8 @@ from host.model.catalog import load_model
 from host.model.plant import model_from_dict
 from host.sim_plant import PlantConfig
 
+from host.analysis import reach
+
 from . import bounds, rig
 
 MODEL = "seed002"
@@ -76,8 +80,6 @@ SS_START, SS_END = 10.0, 30.0
 RECOVERY_S = 10.0
 NOISE_SEEDS = 10
 RECOVERY_SEEDS = 5
-RECOVERY_HI = 0.2
-RECOVERY_STEPS = 10
 ROBUST_LEVELS = (0.8, 1.0, 1.2)
 ROBUST_FACTORS = ("M", "m", "I", "b", "gain")
 
@@ -265,28 +267,19 @@ def stays_up(params: dict, theta0: float, cfg, seconds: float, push_at: float | 
 
 
 def recovery(params: dict, u_max: float, noise: float, seed: int, model: str = MODEL) -> float:
-    """Largest theta0 recovered on ``model``'s rig (bisection; assumes failure is monotonic in theta0)."""
-    def ok(th0):
-        cfg = rig.plant_config(model, angle_noise=noise, seed=seed)
-        return stays_up({**params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale}, th0, cfg, RECOVERY_S)
-    lo, hi = 0.0, RECOVERY_HI
-    if not ok(0.002):
-        return 0.0
-    lo = 0.002
-    for _ in range(RECOVERY_STEPS):
-        mid = 0.5 * (lo + hi)
-        if ok(mid):
-            lo = mid
-        else:
-            hi = mid
-    return lo
+    """The reach on ``model``'s rig at the bench limits: the largest theta0 such that every release on the
+    0.0005 rad grid below it (then 0.0001 in the last cell) recovers (:func:`host.analysis.reach.sweep`;
+    not a bisection: reach is not monotone near the soft limit)."""
+    cfg = rig.plant_config(model, angle_noise=noise, seed=seed)
+    values = {**rig.BENCH_SUPERVISOR, **params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale}
+    return reach.design_reach(cfg, values, seconds=RECOVERY_S).reach
 
 
 def bench_row(params: dict, u_max: float, noise: float, seed: int) -> dict:
     """One table row.  Without noise the simulation is deterministic: one run.  With noise,
     NOISE_SEEDS runs: "stays up" counts them, the steady-state figures pool the runs still up at
     the end of the steady-state window (peaks = the largest), the settle time is the median over
-    the runs that survived the push, the recovery is the median of RECOVERY_SEEDS bisections."""
+    the runs that survived the push, the recovery is the median of RECOVERY_SEEDS sweeps."""
     seeds = [seed + 10000 * k for k in range(NOISE_SEEDS if noise else 1)]
     runs = [steady_and_push(params, u_max, noise, s) for s in seeds]
     shown = next((x for x in runs if x["fell_at"] is None), runs[0])   # plot a run that stayed up, if any

@@ -70,6 +70,9 @@ def _add_gains(sub, shared):
                                                  "refused (exit 2) for a design this report calls unstable or "
                                                  "not recovered, unless --force")
     p.add_argument("--force", action="store_true", help="--out: write the file even for such a design")
+    p.add_argument("--no-reach", action="store_true",
+                   help="skip the reach sweep on the simulated board (a few seconds; without it --out leaves "
+                        "capture_window, capture_reach and the wide catch at the firmware's defaults)")
     p.set_defaults(handler=cmd_gains)
 
 
@@ -250,10 +253,11 @@ def cmd_gains(args) -> int:
     if args.out:
         writable(args.out)
     model, d = design_from_args(args)
-    problems = design_problems(d)
+    capture = None if args.no_reach else reach_of(model, d, quiet=args.json)
+    problems = design_problems(d, capture)
     refused = bool(args.out and problems and not args.force)
     if args.out and not refused:
-        values = firmware_params(d)
+        values = with_capture(firmware_params(d), capture)
         header = [
             f"pendulum gains parameter file (host {__version__})",
             f"model: {model.name} ({model.source})",
@@ -268,13 +272,16 @@ def cmd_gains(args) -> int:
     if args.json:
         out = design_to_json(model, d, args.native_order)
         out["problems"] = problems
+        if capture is not None:
+            out["reach"] = capture_to_json(capture)
         if args.out and not refused:
             out["written"] = args.out
         print(json.dumps(out))
     else:
         _print_design(model, d, args.native_order, args.verbose)
+        _print_capture(model, d, capture, args.no_reach)
         if args.out and not refused:
-            print(f"\nwrote {args.out} ({len(firmware_params(d))} parameters)"
+            print(f"\nwrote {args.out} ({len(with_capture(firmware_params(d), capture))} parameters)"
                   + (f" despite: {'; '.join(problems)} (--force)" if problems else ""))
     if refused:
         raise UserError(f"not writing {args.out}: {'; '.join(problems)}; change the design, or add --force "
@@ -282,10 +289,74 @@ def cmd_gains(args) -> int:
     return 0
 
 
-def design_problems(d) -> list[str]:
-    """Why the design's own report says it should not be flashed: an unstable sampled loop or observer, or
-    no recovery inside the limits in the saturation check."""
+def reach_of(model, d, quiet=False):
+    """The reach sweep of the design on its model's simulated board (host.analysis.reach), or None where
+    there is nothing to simulate: a linear model without physical parameters, a one-sample-delay design."""
+    import sys
+    from host.analysis import reach
+    from host.gains import CATCH_OFF, WIDE_CATCH_THETA, firmware_params
+    from host.sim_plant import PlantConfig
+    if model.kind != "cart_pendulum" or d.delay or d.K.shape[1] != 4:
+        return None
+    cfg = PlantConfig.from_model(model)
+    count = {"n": 0}
+
+    def progress(label, r):
+        count["n"] += 1
+        if not quiet and sys.stderr.isatty() and count["n"] % 10 == 0:
+            print(f"\rreach sweep ({label}): {r.theta0:.4f} rad ...", end="", file=sys.stderr, flush=True)
+    wide = WIDE_CATCH_THETA if d.catch is not None else None
+    out = reach.capture_settings(cfg, firmware_params(d), wide, CATCH_OFF, progress)
+    if not quiet and sys.stderr.isatty():
+        print("\r" + " " * 60 + "\r", end="", file=sys.stderr, flush=True)
+    return out
+
+
+def with_capture(values: dict, capture) -> dict:
+    """The parameter file's values with the sweep's capture_window, capture_reach and wide catch."""
+    if capture is None or capture.capture_reach <= 0:
+        return values
+    from host.gains import CATCH_OFF, WIDE_CATCH_THETA
+    return {**values, **capture.values(CATCH_OFF, WIDE_CATCH_THETA)}
+
+
+def capture_to_json(c) -> dict:
+    def one(r):
+        if r is None:
+            return None
+        f = r.first_failure
+        return {"reach": r.reach, "releases": r.runs,
+                "first_failure": None if f is None else {"theta0": f.theta0, "end": f.end, "at_s": f.at_s}}
+    return {"grid_step": 0.0005, "wide_catch_off": one(c.plain), "wide_catch_on": one(c.wide),
+            "wide_catch_written": c.wide_on, "capture_reach": c.capture_reach, "capture_window": c.capture_window}
+
+
+def _print_capture(model, d, c, skipped) -> None:
+    from host.analysis.reach import CAPTURE_WINDOW_FRACTION, GRID_STEP
+    print("")
+    if c is None:
+        why = ("--no-reach" if skipped else "the model has no physical parameters to simulate"
+               if model.kind != "cart_pendulum" else "a one-sample-delay design cannot run on the firmware")
+        print(f"reach: not swept ({why}); a parameter file keeps the firmware's capture_window and capture_reach")
+        return
+    print(f"reach (releases from rest on the simulated board, the firmware's own core, this model, no added "
+          f"noise, the firmware's default limits; every release on a {GRID_STEP:g} rad grid below it recovered):")
+    print(f"  wide catch off: {c.plain.describe()}")
+    if c.wide is not None:
+        print(f"  wide catch on:  {c.wide.describe()}")
+        print(f"  the wide catch is written {'ON' if c.wide_on else 'off'}"
+              + ("" if c.wide_on else ": it reaches no further than the design without it"))
+    print(f"  capture_reach {c.capture_reach:g} rad, capture_window {c.capture_window:g} rad "
+          f"({CAPTURE_WINDOW_FRACTION:g} of the reach: a hand lets go with the pendulum moving a little)")
+
+
+def design_problems(d, capture=None) -> list[str]:
+    """Why the design's own report says it should not be flashed: an unstable sampled loop or observer,
+    no recovery inside the limits in the saturation check, or no release recovered in the reach sweep."""
     out = []
+    if capture is not None and capture.capture_reach <= 0:
+        out.append("no release recovered in the reach sweep on the simulated board (even 0.0005 rad: "
+                   + (capture.plain.first_failure.end if capture.plain.first_failure else "?") + ")")
     if d.closed_loop_z is not None and len(d.closed_loop_z) and max(abs(z) for z in d.closed_loop_z) >= 1:
         out.append(f"the sampled closed loop is unstable (max |z| = {max(abs(z) for z in d.closed_loop_z):.4f})")
     if d.observer is not None and max(abs(z) for z in d.observer["poles_z"]) >= 1:

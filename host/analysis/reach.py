@@ -1,0 +1,179 @@
+"""The reach of a design: the largest release angle from which *every* smaller release recovers.
+
+A release: the simulated board (:class:`host.sim_plant.SimBoard`, the firmware's own core) is loaded with
+the design's parameters over the wire protocol, armed with the pendulum held at theta0 and let go as the
+board enters RUNNING; it *recovers* when, for ``seconds``, the board stays RUNNING (no fault: a braking
+stop before the soft limit counts as a failure) and the plant stays inside its mechanical limits.
+
+The reach is a sweep, not a bisection (reach is not monotone near the soft limit: a release can fail
+below one that recovers): releases at every multiple of ``step`` from ``step`` up, until the first one
+that fails; then the last grid cell below that failure is swept again at ``step / refine``. The reach is
+the last release that recovered before the first failure, so every release on the swept grid below it
+recovered.
+
+Assumptions (what the figure does not cover): releases from rest (a hand that lets go with the pendulum
+moving starts it elsewhere), the cart at the centre, one sign of theta0 (plant and controller are odd:
+-theta0 mirrors +theta0), the model's nominal physics, and the angle noise of ``cfg``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+from host.firmware.defs import TICK_S
+from host.link import protocol as pr
+from host.link.lockstep import BoardError, LockstepLink
+from host.sim_plant import FAULT_NAMES, STATE_NAMES, STATE_RUNNING, PlantConfig, SimBoard
+
+GRID_STEP = 0.0005      # rad: the issue's grid (docs/control.md "Reach")
+REFINE = 5              # the last cell below the first failure swept again at GRID_STEP / REFINE
+RECOVERY_S = 10.0       # s: the catch is over well within this
+SWEEP_LIMIT = 0.2       # rad: no design here recovers beyond; the sweep stops there
+
+
+@dataclass
+class Release:
+    theta0: float
+    recovered: bool
+    end: str                  # "RUNNING", a fault name, or "limits" (the plant's mechanical limits)
+    at_s: float | None        # when it failed [s after the release]
+
+
+@dataclass
+class Reach:
+    """The sweep's answer: ``reach`` [rad], every swept release at or below it recovered."""
+
+    reach: float
+    first_failure: Release | None          # None: nothing failed up to SWEEP_LIMIT
+    releases: list[Release] = field(default_factory=list)
+
+    @property
+    def runs(self) -> int:
+        return len(self.releases)
+
+    def describe(self) -> str:
+        if self.first_failure is None:
+            return f"every release up to {self.reach:.4f} rad recovered ({self.runs} releases)"
+        f = self.first_failure
+        return (f"{self.reach:.4f} rad: every release below it recovered, {f.theta0:.4f} rad failed "
+                f"({f.end} after {f.at_s:.2f} s; {self.runs} releases)")
+
+
+def release(cfg: PlantConfig, values: dict, theta0: float, seconds: float = RECOVERY_S) -> Release:
+    """One release of the pendulum from rest at ``theta0`` on a fresh board loaded with ``values``.
+
+    ``values`` are firmware parameters (param_table.def names); the capture window is opened to theta0
+    beyond theta0 by the angle's quantisation and noise (and ``capture_reach`` with it, the rule
+    capture_window <= capture_reach) so that the board starts RUNNING at the release, the pendulum still
+    held at theta0: the reach is what is being measured.
+    """
+    board = SimBoard(cfg, theta0=theta0, hold=True)
+    link = LockstepLink(board)
+    board.tick()                  # one sample first: before it the core has no valid angle
+    link.ok(pr.ClearFault())      # the blank EEPROM's PARAMS_INVALID
+    # the held pendulum must read inside the window: theta0 plus the angle's quantisation and noise
+    window = max(values.get("capture_window", 0.0), theta0 + cfg.angle_noise + 2.0 * cfg.theta_rad_per_count)
+    link.set_params({**values, "capture_window": window, "capture_ticks": 1,
+                     "capture_reach": max(values.get("capture_reach", 0.0), window),
+                     "x_m_per_count": cfg.x_m_per_count, "theta_rad_per_count": cfg.theta_rad_per_count})
+    link.ok(pr.ZeroCart())        # the simulated cart starts at the centre: referenced there
+    board.tick()
+    link.ok(pr.Arm())
+    for _ in range(50):
+        if board.snapshot().state == STATE_RUNNING:
+            break
+        board.tick()
+    else:
+        raise BoardError(f"the board did not reach RUNNING (state {board.state_name()})")
+    t0 = board.time_s
+    for _ in range(int(round(seconds / TICK_S))):
+        board.tick()
+        s = board.plant.state
+        snap = board.snapshot()
+        if snap.state != STATE_RUNNING:
+            end = FAULT_NAMES.get(snap.fault, str(snap.fault)) if snap.fault else STATE_NAMES.get(snap.state, "?")
+            return Release(theta0, False, end, board.time_s - t0)
+        if (abs(s[2]) >= cfg.theta_max or abs(s[0]) >= cfg.x_max
+                or not all(math.isfinite(v) for v in s)):
+            return Release(theta0, False, "limits", board.time_s - t0)
+    return Release(theta0, True, "RUNNING", None)
+
+
+def sweep(recovers: Callable[[float], Release], step: float = GRID_STEP, refine: int = REFINE,
+          limit: float = SWEEP_LIMIT, progress: Callable[[Release], None] | None = None) -> Reach:
+    """The reach of ``recovers`` (theta0 -> :class:`Release`): ascending releases on the grid
+    ``step, 2 step, ...`` up to ``limit`` until the first failure, then the cell below it at
+    ``step / refine``. Deterministic for a deterministic ``recovers``."""
+    done: list[Release] = []
+
+    def run(th: float) -> Release:
+        r = recovers(th)
+        done.append(r)
+        if progress:
+            progress(r)
+        return r
+
+    last_ok = 0.0
+    n = int(math.floor(limit / step + 1e-9))
+    for k in range(1, n + 1):
+        r = run(round(k * step, 9))
+        if not r.recovered:
+            failure = r
+            break
+        last_ok = r.theta0
+    else:
+        return Reach(last_ok, None, done)
+    fine = step / refine
+    for j in range(1, refine):
+        r = run(round(last_ok + j * fine, 9))
+        if not r.recovered:
+            failure = r
+            break
+        last_ok = r.theta0
+    return Reach(last_ok, failure, done)
+
+
+def design_reach(cfg: PlantConfig, values: dict, seconds: float = RECOVERY_S, step: float = GRID_STEP,
+                 progress: Callable[[Release], None] | None = None) -> Reach:
+    """The reach of the firmware parameters ``values`` on the plant ``cfg`` (:func:`sweep` of
+    :func:`release`)."""
+    return sweep(lambda th: release(cfg, values, th, seconds), step=step, progress=progress)
+
+
+# capture_window as a fraction of the reach: the sweep releases from rest, a hand lets go with the pendulum
+# moving a little; the window leaves that much room inside the verified reach
+CAPTURE_WINDOW_FRACTION = 0.9
+CAPTURE_WINDOW_MIN = 0.001     # rad: param_table.def's minimum of capture_window
+
+
+@dataclass
+class Capture:
+    """What a design may write about its reach (``pendulum gains``)."""
+
+    plain: Reach                  # the design with the wide catch off
+    wide: Reach | None            # with the wide catch on at its threshold (None: the design has none)
+    wide_on: bool                 # the wide catch goes into the file: its sweep reaches further
+    capture_reach: float          # rad: the reach of what is written
+    capture_window: float         # rad: CAPTURE_WINDOW_FRACTION of it, on the 0.0005 rad grid
+
+    def values(self, catch_off: float, wide_theta: float) -> dict:
+        return {"capture_reach": self.capture_reach, "capture_window": self.capture_window,
+                "catch_wide_theta": wide_theta if self.wide_on else catch_off}
+
+
+def capture_settings(cfg: PlantConfig, values: dict, wide_theta: float | None, catch_off: float,
+                     progress: Callable[[str, Release], None] | None = None) -> Capture:
+    """Sweeps the design ``values`` (firmware parameters, the wide catch off) and, when ``wide_theta`` is
+    given, the same with ``catch_wide_theta`` = wide_theta; the wide catch is written on only where its
+    sweep's reach is larger. ``capture_reach`` is the chosen reach, ``capture_window`` a fraction of it."""
+    def tell(label):
+        return (lambda r: progress(label, r)) if progress else None
+    plain = design_reach(cfg, {**values, "catch_wide_theta": catch_off}, progress=tell("wide catch off"))
+    wide = None
+    if wide_theta is not None:
+        wide = design_reach(cfg, {**values, "catch_wide_theta": wide_theta}, progress=tell("wide catch on"))
+    wide_on = wide is not None and wide.reach > plain.reach
+    chosen = wide.reach if wide_on else plain.reach
+    window = math.floor(CAPTURE_WINDOW_FRACTION * chosen / GRID_STEP) * GRID_STEP
+    return Capture(plain, wide, wide_on, round(chosen, 6), round(max(window, CAPTURE_WINDOW_MIN), 6))
