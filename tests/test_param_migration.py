@@ -45,7 +45,7 @@ def test_hello_reports_the_migration(migrated_core):
     assert isinstance(info, P.HelloInfo)
     assert info.params_migrated and not info.params_defaulted
     n = len(fd.load_params())
-    # the image's capture_window 0.05 breaks capture_window <= capture_reach (new, default 0.0461): it gives way
+    # the image's capture_window 0.05 breaks capture_window <= capture_reach (new, default 0.0462): it gives way
     assert (info.kept, info.dropped, info.defaulted) == (48, 1, n - 48)
     assert info.state == P.STATE["IDLE"] and info.fault == P.FAULT["NONE"]
     assert "48 kept" in info.params_summary()

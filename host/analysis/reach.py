@@ -125,8 +125,9 @@ def sweep(recovers: Callable[[float], Release], step: float = GRID_STEP, refine:
     else:
         return Reach(last_ok, None, done)
     fine = step / refine
+    cell = last_ok
     for j in range(1, refine):
-        r = run(round(last_ok + j * fine, 9))
+        r = run(round(cell + j * fine, 9))
         if not r.recovered:
             failure = r
             break

@@ -332,7 +332,7 @@ def capture_to_json(c) -> dict:
 
 
 def _print_capture(model, d, c, skipped) -> None:
-    from host.analysis.reach import CAPTURE_WINDOW_FRACTION, GRID_STEP
+    from host.analysis.reach import CAPTURE_WINDOW_FRACTION, GRID_STEP, REFINE
     print("")
     if c is None:
         why = ("--no-reach" if skipped else "the model has no physical parameters to simulate"
@@ -340,7 +340,8 @@ def _print_capture(model, d, c, skipped) -> None:
         print(f"reach: not swept ({why}); a parameter file keeps the firmware's capture_window and capture_reach")
         return
     print(f"reach (releases from rest on the simulated board, the firmware's own core, this model, no added "
-          f"noise, the firmware's default limits; every release on a {GRID_STEP:g} rad grid below it recovered):")
+          f"noise, the firmware's default limits; every release on a {GRID_STEP:g} rad grid, {GRID_STEP / REFINE:g} rad "
+          "in the last cell, below it recovered):")
     print(f"  wide catch off: {c.plain.describe()}")
     if c.wide is not None:
         print(f"  wide catch on:  {c.wide.describe()}")

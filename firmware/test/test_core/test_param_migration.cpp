@@ -104,11 +104,11 @@ TEST_F(Migration, Layout1GoldenImageKeepsTheCalibration) {
     ASSERT_EQ(store_load(&p, &rep), 1);
     EXPECT_EQ(rep.source, STORE_SOURCE_MIGRATED);
     /* its capture_window (0.05) breaks issue 19's capture_window <= capture_reach (a new parameter, at its
-     * default 0.0461): the saved value gives way to the default 0.041, a release the default design recovers */
+     * default 0.0462): the saved value gives way to the default 0.0415, a release the default design recovers */
     EXPECT_EQ(rep.kept, 48);
     EXPECT_EQ(rep.dropped, 1);
     EXPECT_EQ(rep.defaulted, N - 48) << "parameters added since, and capture_window";
-    EXPECT_FLOAT_EQ(p.capture_window, 0.041f);
+    EXPECT_FLOAT_EQ(p.capture_window, 0.0415f);
     expect_golden_values(p);
 }
 

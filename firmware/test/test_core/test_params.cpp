@@ -22,10 +22,10 @@ TEST(Params, DefaultsByHandFromTheDefFile) {
     EXPECT_FLOAT_EQ(p.u_full_scale, 30.0f);
     EXPECT_EQ(p.estimator, 1);
     EXPECT_EQ(p.dir_invert, 0);
-    /* the default design's reach sweep at 30 N (pendulum gains; docs/control.md "Reach"): 0.0461 rad, the
+    /* the default design's reach sweep at 30 N (pendulum gains; docs/control.md "Reach"): 0.0462 rad, the
      * window 0.9 of it on the 0.0005 rad grid */
-    EXPECT_FLOAT_EQ(p.capture_window, 0.041f);
-    EXPECT_FLOAT_EQ(p.capture_reach, 0.0461f);
+    EXPECT_FLOAT_EQ(p.capture_window, 0.0415f);
+    EXPECT_FLOAT_EQ(p.capture_reach, 0.0462f);
     EXPECT_FLOAT_EQ(p.catch_wide_theta, 1.0f);
     EXPECT_EQ(p.capture_ticks, 20);
     EXPECT_EQ(p.jog_dac_code, 600);
@@ -77,12 +77,12 @@ TEST(Params, TableHashMatchesIndependentPython) {
      *      for l in open('firmware/src/param_table.def')) if m]; \
      *   print(hex(binascii.crc_hqx(b''.join(bytes([int(i),T[t]])+n.encode()+b'\0'+f(d)+f(a)+f(b) \
      *      for i,n,t,d,a,b in R),0xFFFF)))"
-     * -> 0xcaa0 (76 rows: issue 19's stopping parameters 90-96, the wide catch off, capture_window 0.041 and
-     * capture_reach 0.0461 from the reach sweep; 0x7e9c before that; 0xa0e4 with 69,
+     * -> 0x65d0 (76 rows: issue 19's stopping parameters 90-96, the wide catch off, capture_window 0.0415 and
+     * capture_reach 0.0462 from the reach sweep; 0xcaa0 with 0.041 and 0.0461 from a sweep whose refinement skipped a point; 0x7e9c before that; 0xa0e4 with 69,
      * the wide catch's 119-123; 0x29cb with 64, when issue 13 added obs_l40, obs_l41 and
      * the catch's 110-118; 0x693a with the 53 rows
      * of issue 11's home_* parameters, 0xee98 with 49). Re-run and update when the table changes. */
-    EXPECT_EQ(params_table_hash(), 0xCAA0);
+    EXPECT_EQ(params_table_hash(), 0x65D0);
 }
 
 TEST(Params, HashRecomputedFromParsedDef) {
