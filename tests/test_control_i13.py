@@ -1,6 +1,6 @@
 """Issue 13 on the simulated board (the firmware core compiled natively, host.sim_plant): the angle-zero
 error state makes the cart position offset-free, the catch recovers beyond the plain LQR and hands over
-inside the rail, the observer design follows the stated angle noise, and the VFD design holds the VFD rig.
+inside the rail, the swept reach stays below the rail bound, the observer design follows the stated angle noise, and the VFD design holds the VFD rig.
 Truth is the plant's own state and the physics (the rail bound x_max / L), not the firmware's figures."""
 import sys
 from pathlib import Path
@@ -11,6 +11,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # benchmarks/ is not an installed package
 
 from benchmarks import bounds, control_benchmark as cb  # noqa: E402
+from host.analysis import reach  # noqa: E402
 from host.gains import OFFSET_FREE_BIAS_NOISE, design, firmware_params  # noqa: E402
 from host.model.catalog import load_model  # noqa: E402
 from host.model.plant import model_from_dict  # noqa: E402
@@ -49,20 +50,25 @@ def test_the_catch_recovers_beyond_the_plain_lqr_and_stays_under_the_rail_bound(
 
 
 @pytest.mark.slow
-def test_the_wide_catch_reaches_the_targets_and_nothing_passes_the_rail_bound():
-    """Issue 13's targets: 0.053 rad recovered at 30 N and 0.040 rad at 10 N (the same design, u_max lowered);
-    beyond the force-limited LP bound (plus the bisection's step) no controller can, so neither does this one."""
+def test_the_swept_reach_lies_below_the_rail_bound_and_issue_13s_targets_end_in_a_braking_stop():
+    """Issue 13 asked for 0.053 rad at 30 N and 0.040 rad at 10 N. Under issue 19's predictive soft limit (a
+    braking stop where the cart would stop past cart_soft_limit, inside the rail switches) the design no
+    longer reaches them: its swept reach stays below the force-limited LP bound (an independent bound, with
+    no soft limit at all), a release at the old target ends in a controlled stop with the rail switch never
+    closed, and nothing beyond the bound recovers."""
     model = load_model("seed002")
     default = cb.controllers(model)["default"]
-    for u_max, theta0 in ((30.0, 0.053), (10.0, 0.040)):
+    for u_max, target in ((30.0, 0.053), (10.0, 0.040)):
         cfg = cb.rig.plant_config(cb.MODEL)
-        board, _ = cb.rig.start(cfg, {**default, "u_max": u_max}, theta0, capture_window=theta0 + 0.01)
+        bound = bounds.lp_bound(model, u_max)
+        swept = reach.design_reach(cfg, {**cb.rig.BENCH_SUPERVISOR, **default, "u_max": u_max})
+        assert 0.5 * bound < swept.reach < bound, (u_max, swept.describe())
+        assert swept.reach < target
+        board, _ = cb.rig.start(cfg, {**default, "u_max": u_max}, target, capture_window=target + 0.01)
         tr = cb.rig.run(board, 20.0)
-        assert tr.fell_at is None, (u_max, theta0, tr.fault)
-        x = np.array(tr.x)
-        assert x.max() < 0.45                                   # the rail-end switch never closed
-        assert abs(x[-1]) < 0.5 * x.max() and abs(tr.theta[-1]) < 0.01, u_max   # handed back, returning
-        beyond = bounds.lp_bound(model, u_max) + 0.002
+        assert tr.fault == "CART_LIMIT", (u_max, tr.fault)
+        assert max(abs(v) for v in tr.x) < 0.45                 # braked before the rail-end switch
+        beyond = bound + 0.002
         assert not cb.stays_up({**default, "u_max": u_max}, beyond, cb.rig.plant_config(cb.MODEL), cb.RECOVERY_S)
 
 

@@ -2,7 +2,7 @@
 
 2a: SAVE_PARAMS blocks the main loop for the EEPROM writes, which pil_harness times as the chip
 does (3.3 ms per byte written). A save is refused while the drive is enabled (here: a panel jog),
-so a limit switch still stops the cart within one tick.
+so a limit switch still ends the jog at the next tick (a braking stop, then the drive off).
 2i: replies are never dropped in favour of telemetry."""
 from __future__ import annotations
 
@@ -31,13 +31,25 @@ def test_save_refused_while_jogging_and_the_limit_switch_still_stops(rig):
     reply = rig.request(proto.SaveParams())
     assert isinstance(reply, proto.Nack) and reply.error == proto.ERR["BUSY"], reply
     assert rig.board.levels.get("enable") == 1, "the refused save left the jog alone"
+    speed = rig.plant.state[1]
+    assert speed > 0.02, "the jog moves the cart towards +x"
     event = rig.board.cycle
     rig.switches |= pil.CORE_IN["LIMIT_POS"]
-    rig.run(0.03)
+    rig.run(0.5)
     step = next(s for s in rig.board.steps if s[0] >= event)
     assert step[0] - event <= TICK
+    # the jog's own switch ends it with a controlled stop (docs/protocol.md "Jog", "Stopping"): the first tick
+    # after the switch no longer pushes towards it (direction low: a braking force, or none) ...
+    dirs = [c for name, c, lv in rig.board.pin_log if name == "direction" and lv == 0 and c >= event]
+    assert dirs and dirs[0] - event <= TICK + MS, "the push towards the switch ends in the first tick"
+    # ... and the drive goes off once the cart is at rest: v / brake_decel (3.84 m/s^2, the default) plus the
+    # rest ticks and one tick of latency, far sooner than the cart would coast to rest
     offs = [c for name, c, lv in rig.board.pin_log if name == "enable" and lv == 0 and c >= event]
-    assert offs and offs[0] - event <= TICK + MS, "enable low in the first tick after the switch"
+    assert offs, "the drive is switched off after the braking stop"
+    braking_cycles = (speed / 3.84329 + 0.05) * pil.F_CPU
+    assert offs[0] - event <= braking_cycles + 2 * TICK
+    status = rig.request(proto.GetStatus())
+    assert status.state == proto.STATE["IDLE"], status.fault_name      # the jog's end is no fault
 
 
 def test_save_in_idle_takes_chip_time_with_the_drive_off(rig):
