@@ -6,18 +6,26 @@ Used by tests/test_identify.py (fast: bad input) and tests/test_identify_targets
 from __future__ import annotations
 
 import math
+import sys
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from host.gains import design, firmware_params
-from host.link import experiment
-from host.link.client import Client
-from host.model.catalog import load_model
-from host.model.plant import Model, model_from_dict, model_to_toml
-from host.sim_plant import PlantConfig, SimBoard
-from lockstep_port import LockstepPort
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # benchmarks/ is not an installed package
 
+from benchmarks.rig import BENCH_SUPERVISOR  # noqa: E402
+from host.gains import design, firmware_params  # noqa: E402
+from host.link import experiment  # noqa: E402
+from host.link.client import Client  # noqa: E402
+from host.model.catalog import load_model  # noqa: E402
+from host.model.plant import Model, model_from_dict, model_to_toml  # noqa: E402
+from host.sim_plant import PlantConfig, SimBoard  # noqa: E402
+from lockstep_port import LockstepPort  # noqa: E402
+
+# docs/identification.md: before a VFD's excitations, u a speed at the drive's nominal 1 m/s full scale, the
+# drive a speed drive, its braking the deceleration ramp its manual gives (1 m/s^2 here: a figure no larger
+# than the drive's real one, so the predictive soft limit starts a stop early rather than late)
+VFD_BEFORE_IDENTIFICATION = {"drive_kind": 1, "brake_decel": 1.0, "u_max": 1.0, "u_full_scale": 1.0}
 ANGLE_NOISE = 0.002          # rad, uniform, on top of the encoder's quantisation (0.0047 rad per count)
 
 
@@ -103,14 +111,13 @@ def standard_experiments(rig: Rig, where: Path) -> list[str]:
         rig.run(where / f"{rig.name}_fall{i + 1}.csv", "fall", theta0=th)
     vfd = rig.truth.actuator_kind == "vfd"
     if vfd:
-        rig.client.set_params({"u_max": 1.0, "u_full_scale": 1.0})
+        rig.client.set_params(VFD_BEFORE_IDENTIFICATION)
     for i, th in enumerate((0.01, -0.01)):
         rig.run(where / f"{rig.name}_released{i + 1}.csv", "chirp", 0.4 if vfd else 15.0, 2.5, 0.7, 1.5,
                 theta0=th, release=True)
     if rig.truth.actuator_kind == "vfd":
         # a VFD: u is a speed; the drive's nominal full scale (1 m/s, say from its manual) is all the user
         # knows beforehand, and the identification does not depend on it (it fits fractions of full scale)
-        rig.client.set_params({"u_max": 1.0, "u_full_scale": 1.0})
         rig.run(where / f"{rig.name}_chirp.csv", "chirp", 0.4, 10.0, 0.3, 3.0)
         rig.run(where / f"{rig.name}_step.csv", "step", 0.25, 1.0)
     else:
@@ -129,7 +136,7 @@ def closed_loop(truth: Model, params: dict, seed: int = 2, theta0: float = 0.01,
         if c.status().state_name == "FAULT":
             c.clear_fault()
         c.zero_cart()
-        c.set_params({**params, "angle_limit": 0.354, "cart_soft_limit": 0.46})
+        c.set_params({**params, **BENCH_SUPERVISOR})
         c.arm()
     for _ in range(300):
         board.tick()

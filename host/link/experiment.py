@@ -98,6 +98,8 @@ def run(c: Client, out: str, signal: str, amplitude: float = 0.0, duration: floa
                 on_frame(t)
             if t.state_name in EXPERIMENT_STATES:
                 seen += 1
+            elif t.state_name == "BRAKING":
+                pass                    # the experiment's controlled stop: logged, the end is where it ends
             elif seen:
                 end_state, end_fault = t.state_name, t.fault_name
                 after += 1
