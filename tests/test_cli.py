@@ -56,6 +56,28 @@ def test_gains_out_writes_valid_param_file(capsys, tmp_path):
     assert rc == 0
 
 
+def test_gains_writes_the_swept_reach_and_no_reach_leaves_the_defaults(capsys, tmp_path):
+    """docs/commissioning.md: capture_reach is the sweep's reach, capture_window 0.9 of it on the 0.0005 rad
+    grid, the wide catch on only where its sweep reaches further; --no-reach writes none of the three."""
+    f = tmp_path / "rig.toml"
+    rc, out, _ = run(capsys, "gains", "--json", "--out", str(f))
+    assert rc == 0
+    reach = json.loads(out)["reach"]
+    vals = paramfile.read(f)
+    assert vals["capture_reach"] == reach["capture_reach"] == reach["wide_catch_off"]["reach"]
+    # the first failure lies just above the reach: the sweep stopped at an edge, not at its grid's end
+    assert 0 < reach["wide_catch_off"]["first_failure"]["theta0"] - vals["capture_reach"] <= 0.0005
+    assert vals["capture_window"] <= 0.9 * vals["capture_reach"] + 1e-9
+    assert vals["capture_window"] > 0.9 * vals["capture_reach"] - 0.0005
+    assert round(vals["capture_window"] / 0.0005, 6) == round(vals["capture_window"] / 0.0005)
+    assert reach["wide_catch_on"]["reach"] < reach["wide_catch_off"]["reach"]   # seed002: written off
+    assert vals["catch_wide_theta"] == 1.0
+    g = tmp_path / "noreach.toml"
+    rc, out, _ = run(capsys, "gains", "--no-reach", "--out", str(g))
+    assert rc == 0 and "not swept (--no-reach)" in out
+    assert not {"capture_reach", "capture_window"} & set(paramfile.read(g))
+
+
 @pytest.mark.parametrize("line, msg", [
     ("k_x = 1e9", "parameter k_x = 1e+09 is outside its range"),
     ("estimator = 2", "parameter estimator = 2 is outside its range [0, 1]"),
