@@ -505,25 +505,45 @@ static void rx_resume(core_ctx_t *c) {
         if (!rx_may_take(c, b)) return;
         c->rx_hold_head = (uint16_t)((c->rx_hold_head + 1u) % CORE_RX_HOLD);
         c->rx_hold_count--;
+        c->rx_hold_losing = 0; /* the host reads: a later loss is a new run */
         frame_rx_byte(&c->rx, b);
         if (b == 0) return; /* one frame per call: the sketch bounds the work between two ticks */
     }
+}
+
+/* The hold is full and byte b is lost: the frame it belongs to is lost with it. Its start, held after the
+ * hold's last delimiter, is dropped from the hold (else it would run into the next frame and take it
+ * down as a COBS or CRC error), and the rest of it on the line up to its delimiter is skipped (unless b
+ * was that delimiter). The hold then ends on a frame boundary, where the receiver resynchronises. */
+static void rx_hold_lose(core_ctx_t *c, uint8_t b) {
+    if (!c->rx_hold_losing) {
+        /* The host sends far ahead of reading the replies: counted once per run of lost bytes (a run ends
+         * when the receiver next takes a byte, from the hold or the line). */
+        c->rx_hold_losing = 1;
+        count_saturating(&c->rx.overflows);
+    }
+    while (c->rx_hold_count > 0 &&
+           c->rx_hold[(uint16_t)(c->rx_hold_head + c->rx_hold_count - 1u) % CORE_RX_HOLD] != 0) {
+        c->rx_hold_count--;
+    }
+    c->rx_hold_skip = b != 0;
 }
 
 void core_rx(const uint8_t *bytes, uint16_t n) {
     core_ctx_t *c = &core_ctx;
     for (uint16_t i = 0; i < n; i++) {
         const uint8_t b = bytes[i];
-        if (c->rx_hold_count == 0 && rx_may_take(c, b)) {
+        if (c->rx_hold_skip) {
+            /* the rest of a frame cut by a loss, up to its delimiter: lost too, in the same run */
+            if (b == 0) c->rx_hold_skip = 0;
+        } else if (c->rx_hold_count == 0 && rx_may_take(c, b)) {
             frame_rx_byte(&c->rx, b);
+            c->rx_hold_losing = 0;
         } else if (c->rx_hold_count < CORE_RX_HOLD) {
             c->rx_hold[(uint16_t)(c->rx_hold_head + c->rx_hold_count) % CORE_RX_HOLD] = b;
             c->rx_hold_count++;
-            c->rx_hold_losing = 0;
-        } else if (!c->rx_hold_losing) {
-            /* The host sends far ahead of reading the replies: bytes are lost, counted once per run. */
-            c->rx_hold_losing = 1;
-            count_saturating(&c->rx.overflows);
+        } else {
+            rx_hold_lose(c, b);
         }
     }
 }

@@ -34,7 +34,8 @@ typedef struct {
     uint16_t tx_head, tx_count;
     uint8_t rx_hold[CORE_RX_HOLD];
     uint16_t rx_hold_head, rx_hold_count;
-    uint8_t rx_hold_losing; /* the hold was full and bytes were dropped */
+    uint8_t rx_hold_losing; /* the hold was full and bytes were dropped (one rx_overflows per run) */
+    uint8_t rx_hold_skip;   /* the rest of a frame cut by such a loss is being dropped, up to its delimiter */
 
     uint32_t tick;
     float xhat[4];

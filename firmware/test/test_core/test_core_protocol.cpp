@@ -319,6 +319,70 @@ TEST_F(Core, RepliesInOrderAndNeverTruncated) {
     EXPECT_GE(r.snapshot().rx_overflows, 1);
 }
 
+/* Issue 24: a host that once sent too far ahead lost its next command. 40 GET_STATUS at once (240 bytes):
+ * the replies that fit are answered, 128 bytes are held, the rest is lost (one rx_overflows); the frame the
+ * loss cut (its start held, its end lost) must not run into the next frame. docs/protocol.md: the frames the
+ * lost bytes belonged to get no reply, and the receiver resynchronises on the next delimiter. */
+TEST_F(Core, OverflowOfTheHoldResynchronisesOnTheNextDelimiter) {
+    const core_snapshot_t before = r.snapshot();
+    bytes burst;
+    for (int i = 0; i < 40; i++) {
+        const bytes f = tu::ref_frame(MSG_GET_STATUS, (uint8_t)i, {});
+        ASSERT_EQ(f.size(), 6u);
+        burst.insert(burst.end(), f.begin(), f.end());
+    }
+    r.send_raw(burst);
+    int bad = 0;
+    const std::vector<rframe> got = tu::ref_parse(r.read_tx(), &bad);
+    EXPECT_EQ(bad, 0);
+    /* answered in order from seq 0, every one a whole STATUS; fewer than 40 */
+    ASSERT_GT(got.size(), 5u);
+    ASSERT_LT(got.size(), 40u);
+    for (size_t i = 0; i < got.size(); i++) {
+        EXPECT_EQ(got[i].type, MSG_STATUS);
+        EXPECT_EQ(got[i].seq, i);
+    }
+    const core_snapshot_t mid = r.snapshot();
+    EXPECT_EQ(mid.rx_overflows, before.rx_overflows + 1) << "one run of lost bytes, counted once";
+    EXPECT_EQ(mid.rx_cobs_errors, before.rx_cobs_errors);
+    EXPECT_EQ(mid.rx_crc_errors, before.rx_crc_errors);
+    /* every reply read: the next command is answered, with no receive error */
+    rframe hello = r.cmd(MSG_HELLO);
+    EXPECT_EQ(hello.type, MSG_HELLO_INFO);
+    const core_snapshot_t after = r.snapshot();
+    EXPECT_EQ(after.rx_cobs_errors, before.rx_cobs_errors) << "the cut frame swallowed the next one";
+    EXPECT_EQ(after.rx_crc_errors, before.rx_crc_errors);
+    EXPECT_EQ(after.rx_overflows, mid.rx_overflows);
+}
+
+/* The same with a loss inside a frame sent in two pieces: the host reads every reply in between, then
+ * sends the frame's end and a HELLO. The end is dropped up to its delimiter (the frame's start was lost),
+ * and the HELLO that follows in the same call is answered. */
+TEST_F(Core, OverflowOfTheHoldDropsTheRestOfTheCutFrame) {
+    bytes burst;
+    for (int i = 0; i < 40; i++) {
+        const bytes f = tu::ref_frame(MSG_GET_STATUS, (uint8_t)i, {});
+        burst.insert(burst.end(), f.begin(), f.end());
+    }
+    /* a long frame whose start is lost and whose end comes in a later call */
+    const bytes big = tu::ref_frame(MSG_SET_PARAM, 0x55, Rig::pair_f(PID_k_x, -40.0f));
+    burst.insert(burst.end(), big.begin(), big.begin() + 3);
+    r.send_raw(burst);
+    std::vector<rframe> got = tu::ref_parse(r.read_tx());
+    bytes rest(big.begin() + 3, big.end());
+    const bytes hello = tu::ref_frame(MSG_HELLO, 0x66, {});
+    rest.insert(rest.end(), hello.begin(), hello.end());
+    r.send_raw(rest);
+    const std::vector<rframe> more = tu::ref_parse(r.read_tx());
+    got.insert(got.end(), more.begin(), more.end());
+    ASSERT_FALSE(got.empty());
+    for (const rframe &f : got) EXPECT_NE(f.seq, 0x55) << "a frame cut by the loss was answered";
+    EXPECT_EQ(got.back().type, MSG_HELLO_INFO);
+    EXPECT_EQ(got.back().seq, 0x66);
+    EXPECT_EQ(r.snapshot().rx_cobs_errors, 0);
+    EXPECT_EQ(r.snapshot().rx_crc_errors, 0);
+}
+
 TEST_F(Core, StatusFields) {
     r.move(1234);
     r.ack(MSG_HEARTBEAT, {0xF4, 0x01}); /* 500 ms */
