@@ -14,7 +14,9 @@ void frame_rx_init(frame_rx_t *rx, frame_handler_t handler, void *ctx) {
     rx->ok = rx->crc_errors = rx->cobs_errors = rx->overflows = rx->too_short = 0;
 }
 
-static void frame_rx_complete(frame_rx_t *rx) {
+/* Not inlined: its decode buffer and registers would make every byte's call set up a stack frame and save
+ * 14 registers (~75 cycles a byte on the AVR) for the one byte in ~50 that ends a frame. */
+static __attribute__((noinline)) void frame_rx_complete(frame_rx_t *rx) {
     uint8_t raw[FRAME_MAX_RAW];
     const int n = cobs_decode(rx->buf, rx->len, raw, sizeof raw);
     if (n < 0) {

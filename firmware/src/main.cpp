@@ -25,7 +25,7 @@
 
 static const uint32_t SERIAL_BAUD = 115200;
 static const uint8_t RX_FIFO = 64;  /* received bytes waiting for core_rx (a power of two) */
-static const uint8_t RX_CHUNK = 16; /* bytes handed to core_rx per call */
+static const uint8_t RX_CHUNK = 16; /* bytes handed to core_rx per pass, one per call */
 static const uint8_t TX_CHUNK = 8;  /* bytes moved from the core to Serial per call */
 /* The longest a frame's handling may take (decoding, the command, its reply), with a margin: a frame is
  * handed to the core only while this much of the tick is left, so no command delays the control step.
@@ -47,10 +47,12 @@ static bool frame_fits_before_tick(void) { return !tick_pending() && avr_cycles_
 static bool rx_work_now(void) { return rx_count && (rx_fifo[rx_head] != 0 || frame_fits_before_tick()); }
 
 /* Bounded, cheap steps between ticks, each abandoned as soon as a tick is pending: received bytes into
- * rx_fifo; from it into core_rx up to one frame delimiter, and the delimiter only when the frame's handling
- * fits before the tick (else it waits, with the bytes behind it, until after the next step); the core's
- * output into Serial without blocking (core_tx_read may hand the core a frame it held for want of reply
- * room, so it too waits for a frame's time). */
+ * rx_fifo; from it into core_rx one byte per call (a byte costs the receiver about 100 cycles: 16 handed
+ * over in one call delayed the step by up to 2 700 cycles), the tick checked before each, up to one frame
+ * delimiter, and the delimiter only when the frame's handling fits before the tick (else it waits, with the
+ * bytes behind it, until after the next step); the core's output into Serial without blocking
+ * (core_tx_read may hand the core a frame it held for want of reply room, so it too waits for a frame's
+ * time). */
 static void service_serial(void) {
     while (rx_count < RX_FIFO && !tick_pending()) {
         const int c = Serial.read();
@@ -59,20 +61,18 @@ static void service_serial(void) {
         rx_count++;
     }
 
-    uint8_t buf[RX_CHUNK > TX_CHUNK ? RX_CHUNK : TX_CHUNK];
-    uint8_t n = 0;
-    while (rx_count && n < RX_CHUNK && !tick_pending()) {
+    for (uint8_t n = 0; rx_count && n < RX_CHUNK && !tick_pending(); n++) {
         const uint8_t b = rx_fifo[rx_head];
         if (b == 0 && !frame_fits_before_tick()) break;
-        buf[n++] = b;
         rx_head = (uint8_t)((rx_head + 1u) & (RX_FIFO - 1u));
         rx_count--;
+        core_rx(&b, 1);
         if (b == 0) break; /* at most one frame per pass */
     }
-    if (n) core_rx(buf, n);
 
     const int room = Serial.availableForWrite();
     if (room > 0 && frame_fits_before_tick()) {
+        uint8_t buf[TX_CHUNK];
         const uint16_t max = (uint16_t)(room < TX_CHUNK ? room : TX_CHUNK);
         const uint16_t got = core_tx_read(buf, max);
         if (got) Serial.write(buf, got); /* fits: never blocks */
@@ -131,14 +131,20 @@ void loop() {
     service_serial();
 
     /* Sleep until the next interrupt (timer tick, serial byte, UART space, timer0, encoder)
-     * unless there is work left: a tick that came meanwhile, received bytes, or bytes the
-     * core wants to send that Serial has room for. */
-    cli();
-    if (avr_tick_count == last_tick && !Serial.available() && !rx_work_now() &&
-        !(core_tx_pending() && Serial.availableForWrite() > 0 && frame_fits_before_tick())) {
-        avr_sleep_idle(); /* enables interrupts */
+     * unless there is work left: received bytes core_rx may take now, bytes the core wants to send
+     * that Serial has room for, a tick that came meanwhile or a byte received. Only the last two are
+     * set by an interrupt without one to follow (the UART's room grows one byte per UDRE interrupt,
+     * each of which wakes the CPU; a frame waiting for its time waits for the tick), so only they are
+     * checked with interrupts off, just before the sleep: no wake-up is lost, and interrupts are held
+     * off for a few tens of cycles (the whole test there held them off for up to 292 cycles and, after
+     * a 145-cycle UART interrupt, lost a quadrature edge at 64 k edges/s). */
+    const bool work = rx_work_now() ||
+                      (core_tx_pending() && Serial.availableForWrite() > 0 && frame_fits_before_tick());
+    if (!work) {
+        cli();
+        if (avr_tick_count == last_tick && !Serial.available()) avr_sleep_idle(); /* enables interrupts */
+        sei();
     }
-    sei();
 }
 
 #endif /* ARDUINO */

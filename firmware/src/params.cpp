@@ -28,6 +28,17 @@ static const param_desc_t rom_table[] ROM = {
 
 static_assert(sizeof(params_t) <= 0xFFFF, "param offsets are stored in 16 bits");
 
+/* params_find searches the rows by bisection: the table must list its ids in increasing order. */
+static constexpr uint8_t table_ids[] = {
+#define PARAM(id, name, type, def, min, max, unit, flags, desc) id,
+#include "param_table.def"
+#undef PARAM
+};
+static constexpr bool ids_increase(unsigned i) {
+    return i + 1u >= sizeof table_ids || (table_ids[i] < table_ids[i + 1u] && ids_increase(i + 1u));
+}
+static_assert(ids_increase(0), "param_table.def must list its PARAM rows in increasing id order");
+
 /* Descriptors are copied out of flash one at a time into this buffer (main context only). */
 static param_desc_t current;
 
@@ -39,9 +50,20 @@ const param_desc_t *params_desc_at(uint8_t index) {
     return &current;
 }
 
+/* By bisection over the ids (increasing, checked above): 7 reads of flash instead of up to 76. A linear
+ * search took 13 % of the CPU under a command storm on the AVR (a 10-pair SET_PARAM finds each pair's row
+ * and three rows per rule), enough, with the table's growth, to fall behind the line. */
 const param_desc_t *params_find(uint8_t id) {
-    for (uint8_t i = 0; i < TABLE_ROWS; i++) {
-        if (rom_read_byte(&rom_table[i].id) == id) return params_desc_at(i);
+    uint8_t lo = 0, hi = TABLE_ROWS; /* the row, if any, is in [lo, hi) */
+    while (lo < hi) {
+        const uint8_t mid = (uint8_t)((lo + hi) / 2u);
+        const uint8_t at = rom_read_byte(&rom_table[mid].id);
+        if (at == id) return params_desc_at(mid);
+        if (at < id) {
+            lo = (uint8_t)(mid + 1u);
+        } else {
+            hi = mid;
+        }
     }
     return NULL;
 }

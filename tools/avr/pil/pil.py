@@ -136,6 +136,7 @@ class RunResult:
     pins: list[tuple[str, int, int]] = field(default_factory=list)    # (name, cycle, level)
     resets: list[int] = field(default_factory=list)
     isr_entries: list[tuple[int, int]] = field(default_factory=list)  # (vector, cycle) of logged vectors
+    isr_from: list[int] = field(default_factory=list)  # per entry: pc (bytes) of the last instruction before it
     halted: str | None = None
 
 
@@ -155,6 +156,7 @@ class PilBoard:
         self.steps: list[tuple[int, int, int]] = []
         self.pin_log: list[tuple[str, int, int]] = []
         self.isr_entries: list[tuple[int, int]] = []   # vectors logged with log_isr()
+        self.isr_from: list[int] = []                   # per entry: pc of the instruction it interrupted after
         self.levels: dict[str, int] = {}
         self.cycle = 0
         self.awake = 0
@@ -242,6 +244,7 @@ class PilBoard:
                 r.resets.append(int(w[1]))
             elif kind == "ientry":
                 r.isr_entries.append((int(w[1]), int(w[2])))
+                r.isr_from.append(int(w[3]))
             elif kind == "halt":
                 r.halted = line.strip()
             elif kind == "done":
@@ -256,6 +259,7 @@ class PilBoard:
         self.steps += r.steps
         self.pin_log += r.pins
         self.isr_entries += r.isr_entries
+        self.isr_from += r.isr_from
         if r.halted:
             raise RuntimeError(f"firmware halted: {r.halted}")
         return r
@@ -279,6 +283,33 @@ class PilBoard:
         if reset:
             self._cmd("wdrreset")
         return count, max(gap, self.cycle - last)
+
+    def interrupts_off(self, reset: bool = False) -> tuple[int, int, int]:
+        """(cycles, first pc, last pc): the longest stretch the main program held interrupts off (I clear
+        outside an ISR) since the last call with reset=True; pcs are byte addresses (avr-addr2line -e ELF)."""
+        self._cmd("ioff")
+        w = self.proc.stdout.readline().split()
+        assert w[0] == "ioff", w
+        if reset:
+            self._cmd("ioffreset")
+        return int(w[1]), int(w[2]), int(w[3])
+
+    def profile(self, on: bool) -> None:
+        """Start (True) or stop adding every instruction's cycles to its address (profile_dump)."""
+        self._cmd(f"profile {1 if on else 0}")
+
+    def profile_dump(self, reset: bool = False) -> dict[int, int]:
+        """Cycles per instruction address (bytes) since the last reset, interrupts included."""
+        self._cmd("profdump")
+        out = {}
+        while True:
+            w = self.proc.stdout.readline().split()
+            if w[0] == "end":
+                break
+            out[int(w[1])] = int(w[2])
+        if reset:
+            self._cmd("profreset")
+        return out
 
     def log_isr(self, vector: int) -> None:
         """Record the cycle of every entry of an interrupt vector (in isr_entries)."""

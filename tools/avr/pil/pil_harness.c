@@ -33,12 +33,22 @@
  *   poke <addr> <hex>          write a data-space byte (e.g. before the first run: the register state a
  *                              bootloader leaves behind)
  *   sp                         the lowest stack pointer seen since start:  sp <lowest> <RAMEND>
- *   isrlog <vec>               report every entry of that interrupt vector:  ientry <vec> <cycle>
- *                              (the cycle its vector slot is reached, i.e. after the 5-cycle response)
+ *   isrlog <vec>               report every entry of that interrupt vector:  ientry <vec> <cycle> <pc>
+ *                              (the cycle its vector slot is reached, i.e. after the 5-cycle response;
+ *                              pc: byte address of the last instruction run before it, or the SLEEP)
  *   wdr                        watchdog kicks (WDR instructions executed) since the last wdrreset:
  *                              wdr <count> <longest gap between kicks, cycles> <cycle of the last kick>
  *                              (the first gap of a window counts from the last kick before it)
  *   wdrreset                   start a new window for wdr
+ *   ioff                       the longest stretch the main program held interrupts off (I clear outside
+ *                              an ISR) since the last ioffreset:  ioff <cycles> <pc of its first> <pc of its
+ *                              last instruction> (byte addresses; cycles from the instruction that cleared I
+ *                              to the one that set it again, both included)
+ *   ioffreset                  start a new window for ioff
+ *   profile <0|1>              stop / start adding the cycles of every instruction run to its address
+ *   profdump                   prof <pc> <cycles> per address run since the last profreset (byte
+ *                              addresses; interrupts included), then  end
+ *   profreset                  zero the profile
  *   quit
  *
  * Errors: "err <text>". A crash or the firmware stopping prints "halt <cycle> <state>".
@@ -286,6 +296,16 @@ static uint16_t sp_lowest = 0xFFFF;
 #define SPL_ADDR 0x5D
 #define RAMEND_2560 0x21FF
 
+/* interrupts held off outside an ISR (cli ... sei / SREG restore) */
+static int ioff_on;
+static uint64_t ioff_start, ioff_max;
+static avr_flashaddr_t ioff_pc, ioff_max_pc0, ioff_max_pc1;
+
+/* cycles per instruction address (word index), while profiling */
+#define FLASH_WORDS (256u * 1024u / 2u)
+static uint64_t *prof;
+static int profiling;
+
 static void no_sleep(avr_t *a, avr_cycle_count_t how_long) {
     (void)a;
     (void)how_long; /* simulated time only: never wait for the wall clock */
@@ -327,7 +347,24 @@ static int run_until(uint64_t target) {
             if (v > 0) {
                 in_isr = v;
                 isr_acc = AVR_INT_RESPONSE;
-                if (isr_log[v]) fprintf(out, "ientry %d %llu\n", v, (unsigned long long)avr->cycle);
+                if (isr_log[v])
+                    fprintf(out, "ientry %d %llu %lu\n", v, (unsigned long long)avr->cycle, (unsigned long)pc0);
+            }
+        }
+        if (profiling && st0 == cpu_Running) prof[(pc0 / 2u) % FLASH_WORDS] += d;
+        if (st0 == cpu_Running) {
+            const int off = in_isr < 0 && !avr->sreg[S_I];
+            if (off && !ioff_on) {
+                ioff_on = 1;
+                ioff_start = c0;
+                ioff_pc = pc0;
+            } else if (!off && ioff_on) {
+                ioff_on = 0;
+                if (avr->cycle - ioff_start > ioff_max) {
+                    ioff_max = avr->cycle - ioff_start;
+                    ioff_max_pc0 = ioff_pc;
+                    ioff_max_pc1 = pc0;
+                }
             }
         }
         if (avr->pc == 0 && pc0 != 0) fprintf(out, "reset %llu\n", (unsigned long long)avr->cycle);
@@ -447,6 +484,22 @@ static void command(char *line) {
     } else if (!strcmp(cmd, "wdrreset")) {
         wdr_count = 0;
         wdr_max_gap = 0;
+    } else if (!strcmp(cmd, "ioff")) {
+        fprintf(out, "ioff %llu %lu %lu\n", (unsigned long long)ioff_max, (unsigned long)ioff_max_pc0,
+                (unsigned long)ioff_max_pc1);
+    } else if (!strcmp(cmd, "ioffreset")) {
+        ioff_max = 0;
+    } else if (!strcmp(cmd, "profile")) {
+        if (!a1) goto bad;
+        if (!prof) prof = calloc(FLASH_WORDS, sizeof *prof);
+        if (!prof) goto bad;
+        profiling = atoi(a1) != 0;
+    } else if (!strcmp(cmd, "profdump")) {
+        for (unsigned i = 0; prof && i < FLASH_WORDS; i++)
+            if (prof[i]) fprintf(out, "prof %u %llu\n", 2u * i, (unsigned long long)prof[i]);
+        fprintf(out, "end\n");
+    } else if (!strcmp(cmd, "profreset")) {
+        if (prof) memset(prof, 0, FLASH_WORDS * sizeof *prof);
     } else if (!strcmp(cmd, "statsreset")) {
         memset(isrs, 0, sizeof isrs);
     } else if (!strcmp(cmd, "quit")) {
