@@ -1,13 +1,18 @@
 """The firmware core's fuzz target, a short fixed run (docs/fuzzing.md).
 
 Builds firmware/fuzz/fuzz_core.cpp against the core as PlatformIO's native env builds it
-(clang's libFuzzer with ASan + UBSan; g++ and the standalone random driver where clang is
-missing) and runs it with a fixed seed and a fixed number of inputs, starting from the committed
-seed corpus. Any crash, sanitizer report or violated invariant fails the test; the reproducer's
-path and bytes are printed. `make fuzz` runs the long campaign.
+(clang's libFuzzer with ASan + UBSan) and runs it with a fixed seed and a fixed number of inputs,
+starting from the committed seed corpus. Any crash, sanitizer report or violated invariant fails
+the test; the reproducer's path and bytes are printed. Where libFuzzer cannot be built (clang or
+libclang-rt-14-dev missing) the test fails: the standalone driver, without coverage feedback, is no
+substitute and runs only when chosen (FUZZ_ENGINE=standalone). `make fuzz` runs the long campaign.
+
+The fast tests here hold the model's facts to docs/protocol.md, the independent truth it is
+written from: the board-to-host payload lengths and the motion states of the BUSY rules.
 """
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -17,18 +22,57 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SCRIPT = REPO / "firmware" / "fuzz" / "fuzz.py"
+HARNESS = REPO / "firmware" / "fuzz" / "fuzz_core.cpp"
+PROTOCOL = REPO / "docs" / "protocol.md"
 WORK = REPO / "build" / "fuzz" / "ci-corpus"
 SEED = 1
-RUNS = 20000  # about a minute of CPU on the project's 2-core machine
+RUNS = 20000  # about 90 s of CPU on the project's 2-core machine
 
 
 @pytest.mark.slow
 def test_fuzz_core_fixed_run_finds_nothing():
+    env = dict(os.environ)
+    env.pop("FUZZ_ENGINE", None)  # the CI run is libFuzzer's, never the fallback
     res = subprocess.run([sys.executable, str(SCRIPT), "run", "--runs", str(RUNS), "--seed", str(SEED),
                           "--work", str(WORK), "--fresh"],
-                         capture_output=True, text=True, timeout=1800)
+                         capture_output=True, text=True, timeout=1800, env=env)
     out = res.stdout + res.stderr
     print(out[-8000:])
+    assert "libFuzzer cannot be built" not in out, out[-2000:]
     assert res.returncode == 0, "the fuzz target found something (reproducer above):\n" + out[-8000:]
+    assert re.search(r"fuzz: libfuzzer, exit 0", out), "the run was not libFuzzer's:\n" + out[-2000:]
     m = re.search(r"runs (\d+)", out)
     assert m and int(m.group(1)) >= RUNS, "the fuzz target did not run every input:\n" + out[-4000:]
+
+
+def _doc_lengths() -> dict[str, int]:
+    text = PROTOCOL.read_text()
+    out = {}
+    for name in ("HELLO_INFO", "TELEMETRY", "STATUS"):
+        m = re.search(rf"^\| {name} \|.*\((\d+) bytes\) \|$", text, re.M)
+        assert m, f"docs/protocol.md: no '(N bytes)' in the {name} row"
+        out[name] = int(m.group(1))
+    return out
+
+
+def test_fuzz_model_payload_lengths_are_the_docs():
+    harness = HARNESS.read_text()
+    for name, n in _doc_lengths().items():
+        m = re.search(rf'strcmp\(name, "{name}"\) == 0\) return (\d+);', harness)
+        assert m, f"fuzz_core.cpp: documented_length has no {name}"
+        assert int(m.group(1)) == n, f"fuzz model: {name} {m.group(1)} bytes, docs/protocol.md {n}"
+
+
+def test_fuzz_model_motion_states_are_the_docs():
+    text = PROTOCOL.read_text()
+    # "NACK BUSY while ARMED, RUNNING, HOMING, EXCITE or FALL" and "BRAKING counts as a motion state"
+    m = re.search(r"NACK BUSY while ([A-Z, ]+?) or ([A-Z]+)", text)
+    assert m, "docs/protocol.md: the BUSY rule's states"
+    docs = {s.strip() for s in m.group(1).split(",")} | {m.group(2)}
+    if "BRAKING counts as a motion state" in text:
+        docs.add("BRAKING")
+    harness = HARNESS.read_text()
+    m = re.search(r"const char \*motion\[\] = \{([^}]*)\}", harness)
+    assert m, "fuzz_core.cpp: the motion states"
+    model = set(re.findall(r'"([A-Z_]+)"', m.group(1)))
+    assert model == docs, f"fuzz model's motion states {sorted(model)}, docs/protocol.md {sorted(docs)}"

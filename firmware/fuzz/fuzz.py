@@ -10,14 +10,17 @@
 The target links the portable core exactly as PlatformIO's native env builds it: every .cpp
 under firmware/src less the native env's build_src_filter exclusions (read from
 platformio.ini), with its build_flags (sanitizers, warnings as errors) less the GoogleTest
-libraries. Without clang's libFuzzer, --engine standalone (the default fallback) builds the
-same harness with g++ as a random-input driver: corpus inputs first, then seeded mutations.
+libraries. The engine is libFuzzer (clang with libclang-rt-14-dev, which tools/provision/setup.sh
+installs); where it cannot be built the build fails and says why. --engine standalone (or
+FUZZ_ENGINE=standalone), chosen explicitly, builds the same harness with g++ as a random-input
+driver without coverage feedback: corpus inputs first, then seeded mutations.
 Standard library only: runs from a fresh clone with any Python 3.8+.
 """
 from __future__ import annotations
 
 import argparse
 import configparser
+import functools
 import os
 import re
 import shutil
@@ -67,32 +70,51 @@ def _compile_flags() -> list[str]:
     return out
 
 
+@functools.lru_cache(maxsize=None)
+def libfuzzer_problem() -> str | None:
+    """Why libFuzzer cannot be built here (None when it can): clang++ and the runtimes of
+    -fsanitize=fuzzer,address,undefined (Debian: clang and libclang-rt-14-dev)."""
+    cxx = shutil.which("clang++")
+    if not cxx:
+        return "no clang++ on PATH (Debian: apt-get install clang libclang-rt-14-dev)"
+    with tempfile.TemporaryDirectory() as tmp:
+        probe = Path(tmp) / "p.cpp"
+        probe.write_text('#include <stdint.h>\n#include <stddef.h>\nextern "C" int LLVMFuzzerTestOneInput'
+                         "(const uint8_t *, size_t) { return 0; }\n")
+        r = subprocess.run([cxx, "-fsanitize=fuzzer,address,undefined", str(probe), "-o", str(Path(tmp) / "p")],
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            return ("clang++ cannot link -fsanitize=fuzzer,address,undefined (Debian: apt-get install "
+                    "libclang-rt-14-dev, or run tools/provision/setup.sh): " + r.stderr.strip()[-400:])
+    return None
+
+
 def engine_available(engine: str) -> bool:
     if engine == "libfuzzer":
-        cxx = shutil.which("clang++")
-        if not cxx:
-            return False
-        with tempfile.TemporaryDirectory() as tmp:
-            probe = Path(tmp) / "p.cpp"
-            probe.write_text('#include <stdint.h>\n#include <stddef.h>\nextern "C" int LLVMFuzzerTestOneInput'
-                             "(const uint8_t *, size_t) { return 0; }\n")
-            r = subprocess.run([cxx, "-fsanitize=fuzzer", str(probe), "-o", str(Path(tmp) / "p")],
-                               capture_output=True)
-            return r.returncode == 0
+        return libfuzzer_problem() is None
     return bool(shutil.which("g++") or shutil.which("c++"))
 
 
-def pick_engine(engine: str) -> str:
-    if engine != "auto":
-        return engine
-    return "libfuzzer" if engine_available("libfuzzer") else "standalone"
+def pick_engine(engine: str | None) -> str:
+    """libFuzzer unless the standalone driver is asked for (--engine standalone, FUZZ_ENGINE=standalone).
+    There is no silent fallback: without libFuzzer the run would lose its coverage feedback."""
+    engine = engine or os.environ.get("FUZZ_ENGINE") or "libfuzzer"
+    if engine not in ("libfuzzer", "standalone"):
+        raise SystemExit(f"fuzz: unknown engine {engine!r} (libfuzzer or standalone)")
+    if engine == "libfuzzer":
+        problem = libfuzzer_problem()
+        if problem:
+            raise SystemExit("fuzz: libFuzzer cannot be built: " + problem +
+                             "\nfuzz: the standalone driver (no coverage feedback) runs only when chosen: "
+                             "--engine standalone or FUZZ_ENGINE=standalone")
+    return engine
 
 
 def target_path(engine: str) -> Path:
     return BUILD / ("fuzz_core" if engine == "libfuzzer" else "fuzz_core_standalone")
 
 
-def build(engine: str = "auto", quiet: bool = False) -> Path:
+def build(engine: str | None = None, quiet: bool = False) -> Path:
     engine = pick_engine(engine)
     out = target_path(engine)
     stamp = BUILD / f"flags-{engine}.txt"
@@ -296,7 +318,7 @@ def _report_artifacts(artifacts: Path, since: float) -> list[Path]:
     return found
 
 
-def run(engine: str = "auto", seconds: int | None = None, runs: int | None = None, seed: int = 1,
+def run(engine: str | None = None, seconds: int | None = None, runs: int | None = None, seed: int = 1,
         jobs: int = 1, work: Path | None = None, fresh: bool = False, extra: list[str] | None = None) -> int:
     engine = pick_engine(engine)
     exe = build(engine)
@@ -374,7 +396,9 @@ def merge() -> int:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--engine", choices=["auto", "libfuzzer", "standalone"], default="auto")
+    ap.add_argument("--engine", choices=["libfuzzer", "standalone"], default=None,
+                    help="libfuzzer (the default; fails where it cannot be built) or standalone (g++, no coverage "
+                         "feedback); default from FUZZ_ENGINE")
     sub = ap.add_subparsers(dest="cmd", required=True)
     sub.add_parser("build")
     rp = sub.add_parser("run")

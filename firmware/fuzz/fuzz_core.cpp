@@ -39,6 +39,7 @@
 
 #include "core.h"
 #include "hal.h"
+#include "supervisor.h" /* sup_motion_state: the firmware's one list of motion states, checked against the docs' */
 
 /* ------------------------------------------------------------------ definitions */
 
@@ -73,6 +74,15 @@ static const CodeDef FAULTS[] = {
 #define FAULT(code, name, desc) {code, #name},
 #include "protocol_defs.def"
 };
+/* STOP_CATEGORY lines: what a fault does to a moving cart (1 = braked to rest, 0 = cut at once). */
+struct StopDef {
+    const char *fault;
+    int category;
+};
+static const StopDef STOPS[] = {
+#define STOP_CATEGORY(fault, category, desc) {#fault, category},
+#include "protocol_defs.def"
+    {nullptr, 0}};
 
 enum { HT_U8 = 0, HT_U16 = 1, HT_F32 = 2 }; /* PARAM_VALUE's type byte: table order of the type names */
 #define LIVE 1u
@@ -87,30 +97,38 @@ struct ParamDef {
 static const ParamDef PARAMS[] = {
 #define PARAM(id, name, type, def, min, max, unit, flags, desc) {id, #name, HT_##type, (uint8_t)(flags), def, min, max},
 #define RULE(lhs, op, rhs, blame)
+#define RULE_SUM(lhs, plus, op, rhs, blame)
 #include "param_table.def"
 #undef PARAM
 #undef RULE
+#undef RULE_SUM
 };
 #define N_PARAMS (sizeof PARAMS / sizeof PARAMS[0])
 
 enum param_ids {
 #define PARAM(id, name, type, def, min, max, unit, flags, desc) HP_##name = id,
 #define RULE(lhs, op, rhs, blame)
+#define RULE_SUM(lhs, plus, op, rhs, blame)
 #include "param_table.def"
 #undef PARAM
 #undef RULE
+#undef RULE_SUM
 };
 enum { HOP_LT = 0, HOP_LE = 1 };
+/* RULE (lhs op rhs) and RULE_SUM (lhs + plus op rhs, in float32: docs/protocol.md "Stopping") lines, in
+ * the table's order, which is the order the docs check them in. plus = 0: a plain RULE. */
 struct RuleDef {
-    uint8_t lhs, op, rhs, blame;
+    uint8_t lhs, plus, op, rhs, blame;
 };
 static const RuleDef RULES[] = {
 #define PARAM(id, name, type, def, min, max, unit, flags, desc)
-#define RULE(lhs, op, rhs, blame) {HP_##lhs, HOP_##op, HP_##rhs, HP_##blame},
+#define RULE(lhs, op, rhs, blame) {HP_##lhs, 0, HOP_##op, HP_##rhs, HP_##blame},
+#define RULE_SUM(lhs, plus, op, rhs, blame) {HP_##lhs, HP_##plus, HOP_##op, HP_##rhs, HP_##blame},
 #include "param_table.def"
 #undef PARAM
 #undef RULE
-    {0, 0, 0, 0} /* sentinel: the table may have no rules */
+#undef RULE_SUM
+    {0, 0, 0, 0, 0} /* sentinel: the table may have no rules */
 };
 #define N_RULES (sizeof RULES / sizeof RULES[0] - 1)
 #undef LIVE
@@ -142,20 +160,32 @@ static int param_index(uint8_t id) {
 
 /* Codes by name, resolved once (-1 when a name is gone from the .def). */
 static struct Codes {
-    int idle, armed, running, fault;
+    int idle, armed, running, fault, homing, excite, fall, braking;
     int e_ok, e_unknown_message, e_bad_length, e_unknown_param, e_out_of_range, e_nan, e_busy, e_params_invalid;
-    int e_eeprom_failed;
-    int f_encoder;
+    int e_eeprom_failed, e_wrong_state, e_not_referenced;
+    int f_encoder, f_braking, f_direction;
     int f_none, f_stop, f_overrun, f_limit, f_sensor, f_cart, f_angle, f_heartbeat, f_estimator;
     int m_hello, m_get_param, m_set_param, m_save, m_restore, m_arm, m_disarm, m_stop, m_clear, m_zero, m_heartbeat,
-        m_telemetry_cfg, m_get_status;
+        m_telemetry_cfg, m_get_status, m_home, m_excite;
     int m_hello_info, m_ack, m_nack, m_param_value, m_telemetry, m_status;
-    uint32_t motion_states; /* bit per state code whose name says the cart may move in it */
+    uint32_t motion_states; /* bit per motion state (docs: ARMED, RUNNING, HOMING, EXCITE, FALL, BRAKING) */
+    uint32_t drive_states;  /* bit per state the drive may be on in (docs: RUNNING, HOMING, EXCITE, BRAKING) */
+    uint32_t category0;     /* bit (code - 1) per fault of stop category 0 (cut at once) */
     bool ready;
 } K;
 
 static CodeDef MODELLED_FAULTS[16];
 static size_t N_MODELLED;
+
+#define CHECK_INIT(cond, ...)                                       \
+    do {                                                            \
+        if (!(cond)) {                                              \
+            fprintf(stderr, "fuzz_core: model out of date: ");      \
+            fprintf(stderr, __VA_ARGS__);                           \
+            fprintf(stderr, "\n");                                  \
+            abort();                                                \
+        }                                                           \
+    } while (0)
 
 static void init_codes() {
     if (K.ready) return;
@@ -163,6 +193,10 @@ static void init_codes() {
     K.armed = code_of(STATES, NSTATES, "ARMED");
     K.running = code_of(STATES, NSTATES, "RUNNING");
     K.fault = code_of(STATES, NSTATES, "FAULT");
+    K.homing = code_of(STATES, NSTATES, "HOMING");
+    K.excite = code_of(STATES, NSTATES, "EXCITE");
+    K.fall = code_of(STATES, NSTATES, "FALL");
+    K.braking = code_of(STATES, NSTATES, "BRAKING");
     K.e_ok = code_of(ERRS, NERRS, "OK");
     K.e_unknown_message = code_of(ERRS, NERRS, "UNKNOWN_MESSAGE");
     K.e_bad_length = code_of(ERRS, NERRS, "BAD_LENGTH");
@@ -172,6 +206,8 @@ static void init_codes() {
     K.e_busy = code_of(ERRS, NERRS, "BUSY");
     K.e_params_invalid = code_of(ERRS, NERRS, "PARAMS_INVALID");
     K.e_eeprom_failed = code_of(ERRS, NERRS, "EEPROM_FAILED");
+    K.e_wrong_state = code_of(ERRS, NERRS, "WRONG_STATE");
+    K.e_not_referenced = code_of(ERRS, NERRS, "NOT_REFERENCED");
     K.f_none = code_of(FAULTS, NFAULTS, "NONE");
     K.f_stop = code_of(FAULTS, NFAULTS, "STOP_REQUESTED");
     K.f_overrun = code_of(FAULTS, NFAULTS, "OVERRUN");
@@ -182,6 +218,8 @@ static void init_codes() {
     K.f_heartbeat = code_of(FAULTS, NFAULTS, "HEARTBEAT");
     K.f_estimator = code_of(FAULTS, NFAULTS, "ESTIMATOR");
     K.f_encoder = code_of(FAULTS, NFAULTS, "ENCODER");
+    K.f_braking = code_of(FAULTS, NFAULTS, "BRAKING");
+    K.f_direction = code_of(FAULTS, NFAULTS, "DIRECTION");
     K.m_hello = msg_id("HELLO");
     K.m_get_param = msg_id("GET_PARAM");
     K.m_set_param = msg_id("SET_PARAM");
@@ -195,6 +233,8 @@ static void init_codes() {
     K.m_heartbeat = msg_id("HEARTBEAT");
     K.m_telemetry_cfg = msg_id("TELEMETRY_CFG");
     K.m_get_status = msg_id("GET_STATUS");
+    K.m_home = msg_id("HOME");
+    K.m_excite = msg_id("EXCITE");
     K.m_hello_info = msg_id("HELLO_INFO");
     K.m_ack = msg_id("ACK");
     K.m_nack = msg_id("NACK");
@@ -203,23 +243,50 @@ static void init_codes() {
     K.m_status = msg_id("STATUS");
     N_MODELLED = 0;
     const char *modelled[] = {"STOP_REQUESTED", "OVERRUN", "LIMIT_SWITCH", "SENSOR", "ENCODER", "CART_LIMIT",
-                              "ANGLE_LIMIT", "HEARTBEAT", "ESTIMATOR"};
+                              "ANGLE_LIMIT", "HEARTBEAT", "ESTIMATOR", "DIRECTION"};
     for (const char *n : modelled) {
         const int c = code_of(FAULTS, NFAULTS, n);
         if (c >= 0) MODELLED_FAULTS[N_MODELLED++] = CodeDef{c, n};
     }
-    K.motion_states = 0;
+    /* docs/protocol.md: "BUSY while ARMED, RUNNING, HOMING, EXCITE or FALL" and "BRAKING counts as a motion
+     * state for every BUSY rule"; the drive "is off in every state but RUNNING, HOMING and EXCITE, except for a
+     * panel jog in IDLE", and a braking stop drives the cart to rest. */
+    const char *motion[] = {"ARMED", "RUNNING", "HOMING", "EXCITE", "FALL", "BRAKING"};
+    const char *drive[] = {"RUNNING", "HOMING", "EXCITE", "BRAKING"};
+    K.motion_states = K.drive_states = 0;
+    for (const char *n : motion) {
+        const int c = code_of(STATES, NSTATES, n);
+        if (c >= 0) K.motion_states |= 1u << (c & 31);
+    }
+    for (const char *n : drive) {
+        const int c = code_of(STATES, NSTATES, n);
+        if (c >= 0) K.drive_states |= 1u << (c & 31);
+    }
+    /* The firmware's one list (supervisor.h) must be the docs' list: a new motion state there fails here,
+     * so no state can go unmodelled by the BUSY rules. */
     for (size_t i = 0; i < NSTATES; i++) {
-        const char *n = STATES[i].name;
-        if (strcmp(n, "RUNNING") == 0 || strstr(n, "HOM") || strstr(n, "EXCIT") || strstr(n, "JOG"))
-            K.motion_states |= 1u << (STATES[i].code & 31);
+        const bool docs = (K.motion_states >> (STATES[i].code & 31)) & 1u;
+        CHECK_INIT(docs == (sup_motion_state((uint8_t)STATES[i].code) != 0),
+                   "state %s: motion state in supervisor.h %d, in docs/protocol.md %d", STATES[i].name,
+                   sup_motion_state((uint8_t)STATES[i].code), docs);
+    }
+    K.category0 = 0;
+    for (const StopDef *d = STOPS; d->fault; d++) {
+        const int c = code_of(FAULTS, NFAULTS, d->fault);
+        if (c > 0 && d->category == 0) K.category0 |= 1u << (c - 1);
+    }
+    for (size_t i = 0; i < NFAULTS; i++) { /* every fault reason has its category */
+        bool found = FAULTS[i].code == 0;
+        for (const StopDef *d = STOPS; d->fault; d++)
+            if (strcmp(d->fault, FAULTS[i].name) == 0) found = true;
+        CHECK_INIT(found, "fault %s has no STOP_CATEGORY line", FAULTS[i].name);
     }
     K.ready = true;
 }
 
 /* Payload lengths of board-to-host messages whose .def payload says "see docs" (docs/protocol.md). */
 static int documented_length(const char *name) {
-    if (strcmp(name, "HELLO_INFO") == 0) return 10;
+    if (strcmp(name, "HELLO_INFO") == 0) return 13;
     if (strcmp(name, "TELEMETRY") == 0) return 42;
     if (strcmp(name, "STATUS") == 0) return 38;
     return -1;
@@ -469,7 +536,8 @@ static int check_raw(const ParamDef &d, uint32_t raw) {
 /* First failing RULE's index, or -1. */
 static int failing_rule(const ParamSet &s) {
     for (size_t r = 0; r < N_RULES; r++) {
-        const float l = value_f(s, RULES[r].lhs), rr = value_f(s, RULES[r].rhs);
+        const float l = value_f(s, RULES[r].lhs) + (RULES[r].plus ? value_f(s, RULES[r].plus) : 0.0f);
+        const float rr = value_f(s, RULES[r].rhs);
         const bool ok = RULES[r].op == HOP_LT ? l < rr : l <= rr;
         if (!ok) return (int)r;
     }
@@ -506,6 +574,7 @@ struct Model {
     bool discarding = false;
     std::deque<uint8_t> hold; /* bytes the board holds back until a reply fits */
     bool losing = false;
+    bool skip = false; /* the rest of a frame a loss cut is skipped up to its delimiter */
     uint16_t ok = 0, crc = 0, cobs = 0, ovf = 0, short_ = 0;
     /* transmit stream */
     std::vector<uint8_t> txbuf;
@@ -543,6 +612,20 @@ struct Model {
     bool heartbeat_known = true;
     int capture = 0;
     bool capture_known = true;
+    /* referenced (docs "Referenced"): ZERO_CART or the zero button; cleared by a missed edge, a scale/sign/switch
+     * change, a reboot; HOME makes it unknown to this model (kept, or set at the locate) */
+    enum { REF_NO, REF_YES, REF_UNKNOWN } ref = REF_NO;
+    int32_t count_prev = 0;    /* the count of the previous tick (the measured speed) */
+    bool moving_prev = false;  /* the previous tick ended in a motion state other than BRAKING, or jogging */
+    bool jog_prev = false;     /* the previous tick jogged (IDLE with the drive on) */
+    uint8_t jog_switches = 0;  /* the rail switches when the jog began */
+    uint16_t mask_prev = 0;    /* fault_mask at the end of the previous tick */
+    unsigned braking_ticks = 0; /* consecutive ticks ending in BRAKING */
+    float brake_v0 = 0;         /* |xdot| when the braking stop began */
+    /* FAULT DIRECTION (docs "Homing", "Jog"): the previous output's push, the speed change against it so far */
+    int push_prev = 0;
+    float push_dv = 0, v_prev = 0;
+    int hello_seen = -1;        /* seq of the latest HELLO_INFO */
     core_snapshot_t snap;
     core_inputs_t last_in;
 } M;
@@ -586,6 +669,12 @@ static void check_snapshot(const core_snapshot_t &s) {
     if (s.state == K.fault) {
         CHECK(s.fault != K.f_none, "FAULT state without a reason");
         CHECK(s.fault_mask & (1u << (s.fault - 1)), "fault %u not in fault_mask 0x%04x", s.fault, s.fault_mask);
+    } else if (s.state == K.braking) {
+        /* a fault's braking stop has its reason latched; a DISARM's or a motion's end has none */
+        if (s.fault != K.f_none)
+            CHECK(s.fault_mask & (1u << (s.fault - 1)), "fault %u not in fault_mask 0x%04x", s.fault, s.fault_mask);
+        else
+            CHECK(s.fault_mask == 0, "BRAKING without a reason but fault_mask 0x%04x", s.fault_mask);
     } else {
         CHECK(s.fault == K.f_none && s.fault_mask == 0, "state %u with fault %u mask 0x%04x", s.state, s.fault,
               s.fault_mask);
@@ -662,6 +751,7 @@ static void on_tx_frame(const std::vector<uint8_t> &raw) {
             CHECK(le32(pl + 2) == e.param_raw, "%s reads 0x%08x, it was set to 0x%08x", PARAMS[i].name, le32(pl + 2),
                   e.param_raw);
     } else if (type == K.m_hello_info && len >= 10) {
+        M.hello_seen = seq;
         CHECK(pl[0] == CORE_PROTOCOL_VERSION && pl[1] == CORE_FW_VERSION_MAJOR && pl[2] == CORE_FW_VERSION_MINOR &&
                   pl[3] == CORE_FW_VERSION_PATCH,
               "HELLO_INFO versions");
@@ -709,8 +799,18 @@ static bool g_call_exact = true; /* the call that took the current frame took no
 static int32_t g_cut_budget = -1; /* a power cut is armed for this SAVE_PARAMS */
 static uint32_t g_cut_writes0;
 
-static bool busy_state(int st) { return st == K.armed || st == K.running; }
+static bool busy_state(int st) { return st >= 0 && st < 32 && ((K.motion_states >> st) & 1u); }
+/* states whose ticks the model predicts step by step (docs "Supervisor"); HOMING, EXCITE, FALL and BRAKING are
+ * checked by their bounds and transitions */
 static bool known_state(int st) { return st == K.idle || st == K.armed || st == K.running || st == K.fault; }
+
+/* docs "Referenced": a change of x_invert, x_m_per_count or home_switch_x leaves the cart unreferenced. */
+static bool reference_changed(const ParamSet &a, const ParamSet &b) {
+    const uint8_t ids[] = {HP_x_invert, HP_x_m_per_count, HP_home_switch_x};
+    for (uint8_t id : ids)
+        if (param_index(id) >= 0 && value_f(a, id) != value_f(b, id)) return true; /* the value, not the bits */
+    return false;
+}
 
 /* Predicts SET_PARAM's answer from the model: ERR code and detail. */
 static void predict_set(const uint8_t *pl, size_t len, int state, int *err, int *detail, ParamSet *out) {
@@ -793,22 +893,50 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
     if (st1 != st0 && st1 != K.fault) {
         CHECK(command && accepted, "state %u -> %u on a refused or unknown command 0x%02x", st0, st1, type);
     }
+    CHECK(st1 != K.braking || st0 == K.braking, "BRAKING entered between ticks (%u -> %u)", st0, st1);
     if (command && length_ok) {
+        const bool entered_motion = accepted && st1 != st0 && (st1 == K.armed || st1 == K.excite || st1 == K.fall);
+        if (entered_motion)
+            CHECK(M.ref != Model::REF_NO, "state %u entered with the cart unreferenced (docs: NOT_REFERENCED)", st1);
         if (type == K.m_stop) {
-            CHECK(accepted && st1 == K.fault && (s1.fault_mask & (1u << (K.f_stop - 1))),
-                  "STOP: state %u mask 0x%04x", st1, s1.fault_mask);
-            if (st0 != K.fault) CHECK(s1.fault == K.f_stop, "STOP latched reason %u", s1.fault);
+            if (st0 == K.braking) {
+                /* a stop under way goes on; STOP is recorded and the stop ends in FAULT */
+                CHECK(accepted && st1 == K.braking && s1.fault != K.f_none && (s1.fault_mask & (1u << (K.f_stop - 1))),
+                      "STOP while BRAKING: state %u fault %u mask 0x%04x", st1, s1.fault, s1.fault_mask);
+            } else {
+                CHECK(accepted && st1 == K.fault && (s1.fault_mask & (1u << (K.f_stop - 1))),
+                      "STOP: state %u mask 0x%04x", st1, s1.fault_mask);
+                if (st0 != K.fault) CHECK(s1.fault == K.f_stop, "STOP latched reason %u", s1.fault);
+            }
         } else if (type == K.m_arm) {
             if (accepted) CHECK(st0 == K.idle && st1 == K.armed, "ARM accepted: %u -> %u", st0, st1);
             else CHECK(st1 == st0, "ARM refused but state %u -> %u", st0, st1);
-            if (st0 != K.idle && known_state(st0)) CHECK(!accepted, "ARM accepted in state %u", st0);
+            /* the transition table: WRONG_STATE first (not IDLE), then NOT_REFERENCED */
+            if (st0 != K.idle) e.want_error = K.e_wrong_state;
+            else if (M.ref == Model::REF_NO) e.want_error = K.e_not_referenced;
         } else if (type == K.m_disarm) {
-            if (accepted) CHECK(st0 != K.fault && st1 == K.idle, "DISARM accepted: %u -> %u", st0, st1);
-            if (st0 == K.fault) CHECK(!accepted && st1 == st0, "DISARM in FAULT");
+            if (accepted) CHECK(st0 != K.fault && st0 != K.braking && st1 == K.idle, "DISARM accepted: %u -> %u", st0, st1);
+            if (st0 == K.fault || st0 == K.braking) {
+                CHECK(!accepted && st1 == st0, "DISARM in FAULT or BRAKING");
+                e.want_error = K.e_wrong_state;
+            } else {
+                CHECK(saturated || accepted, "DISARM refused in state %u", st0);
+            }
         } else if (type == K.m_clear) {
             if (accepted) CHECK(st0 == K.fault && st1 == K.idle, "CLEAR_FAULT accepted: %u -> %u", st0, st1);
             else CHECK(st1 == st0, "CLEAR_FAULT refused but state %u -> %u", st0, st1);
-            if (st0 != K.fault && known_state(st0)) CHECK(!accepted, "CLEAR_FAULT accepted in state %u", st0);
+            if (st0 != K.fault) {
+                CHECK(!accepted, "CLEAR_FAULT accepted in state %u", st0);
+                e.want_error = K.e_wrong_state;
+            }
+        } else if (type == K.m_home) {
+            if (accepted) CHECK(st0 == K.idle && st1 == K.homing, "HOME accepted: %u -> %u", st0, st1);
+            else CHECK(st1 == st0, "HOME refused but state %u -> %u", st0, st1);
+            if (st0 != K.idle) e.want_error = K.e_wrong_state;
+            if (accepted) M.ref = Model::REF_UNKNOWN;
+        } else if (type == K.m_excite) {
+            if (accepted) CHECK(st0 == K.idle && (st1 == K.excite || st1 == K.fall), "EXCITE accepted: %u -> %u", st0, st1);
+            else CHECK(st1 == st0, "EXCITE refused but state %u -> %u", st0, st1);
         } else if (type == K.m_hello || type == K.m_get_param || type == K.m_set_param || type == K.m_save ||
                    type == K.m_restore || type == K.m_zero || type == K.m_heartbeat || type == K.m_telemetry_cfg ||
                    type == K.m_get_status) {
@@ -819,7 +947,7 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
             e.want_error = K.e_busy;
         }
         if ((type == K.m_save || type == K.m_restore || type == K.m_zero) && busy_state(st0)) {
-            CHECK(!accepted, "%s accepted while ARMED/RUNNING", m->name);
+            CHECK(!accepted, "%s accepted in motion state %u", m->name, st0);
             e.want_error = K.e_busy;
         }
         if (type == K.m_arm && accepted) {
@@ -831,6 +959,7 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
         if (type == K.m_zero && accepted) {
             M.zero_request = true;
             M.zero_now = M.count;
+            M.ref = Model::REF_YES; /* at once */
         }
         if (type == K.m_telemetry_cfg && accepted && len == 1) M.decimation = pl[0];
         if (type == K.m_heartbeat && accepted && len == 2) {
@@ -852,11 +981,23 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
         e.want_error = err;
         if (err != K.e_ok && err != K.e_bad_length && err != K.e_params_invalid) e.want_detail = detail;
         if (err == K.e_params_invalid) e.want_detail = detail; /* first failing RULE, table order */
-        if (err == K.e_ok) M.params = next;
+        if (err == K.e_ok) {
+            if (reference_changed(M.params, next)) M.ref = Model::REF_NO;
+            M.params = next;
+        }
     } else if (command && type == K.m_set_param) {
-        if (accepted) M.params_known = false;
+        if (accepted) {
+            M.params_known = false;
+            if (M.ref == Model::REF_YES) M.ref = Model::REF_UNKNOWN;
+        }
     } else if (command && type == K.m_restore && accepted) {
-        M.params = default_set();
+        const ParamSet d = default_set();
+        if (!M.params_known) {
+            if (M.ref == Model::REF_YES) M.ref = Model::REF_UNKNOWN;
+        } else if (reference_changed(M.params, d)) {
+            M.ref = Model::REF_NO;
+        }
+        M.params = d;
         M.params_known = true;
     } else if (command && type == K.m_save && length_ok) {
         const bool power_lasted =
@@ -878,7 +1019,8 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
     } else if (command && accepted && (int)type != K.m_get_param && (int)type != K.m_hello &&
                (int)type != K.m_get_status && (int)type != K.m_arm && (int)type != K.m_disarm &&
                (int)type != K.m_stop && (int)type != K.m_clear && (int)type != K.m_zero &&
-               (int)type != K.m_heartbeat && (int)type != K.m_telemetry_cfg) {
+               (int)type != K.m_heartbeat && (int)type != K.m_telemetry_cfg && (int)type != K.m_home &&
+               (int)type != K.m_excite) {
         M.params_known = false; /* a message this harness does not know: read the set back */
     }
     if (command && type == K.m_get_param && length_ok && len == 1) {
@@ -927,19 +1069,31 @@ static bool recv_byte(uint8_t byte, std::vector<uint8_t> *raw) {
 
 /* docs "Frames are answered in order": a frame is taken only when the transmit buffer (256 bytes) has
  * room for the largest frame; until then the bytes that follow are held, up to 128, and bytes beyond
- * are lost, counted once per run in rx_overflows. The largest frame: COBS of 68 raw bytes (69) and
- * its delimiter = 70 bytes. */
+ * are lost, counted once per run in rx_overflows (a run ends when the board next takes a received byte).
+ * The frame a loss cuts is discarded whole: its start held after the last held delimiter is dropped from
+ * the hold, its rest on the line skipped up to its delimiter. The largest frame: COBS of 68 raw bytes (69)
+ * and its delimiter = 70 bytes. */
 static const size_t TX_BUFFER = 256, LARGEST_FRAME = 70, RX_HOLD = 128;
 
 static bool hold_offer(uint8_t b, size_t tx_free, std::vector<uint8_t> *raw) {
-    if (M.hold.empty() && (b != 0 || tx_free >= LARGEST_FRAME)) return recv_byte(b, raw);
+    if (M.skip) {
+        if (b == 0) M.skip = false;
+        return false;
+    }
+    if (M.hold.empty() && (b != 0 || tx_free >= LARGEST_FRAME)) {
+        M.losing = false;
+        return recv_byte(b, raw);
+    }
     if (M.hold.size() < RX_HOLD) {
         M.hold.push_back(b);
-        M.losing = false;
-    } else if (!M.losing) {
+        return false;
+    }
+    if (!M.losing) {
         M.losing = true;
         sat_inc(&M.ovf);
     }
+    while (!M.hold.empty() && M.hold.back() != 0) M.hold.pop_back();
+    M.skip = b != 0;
     return false;
 }
 
@@ -1006,15 +1160,18 @@ static uint16_t tx_read_call(uint16_t max) {
     first.clear();
     int frames = 0;
     bool taken_after = false;
+    /* "The board takes held bytes one frame per read": up to and including one delimiter */
     while (!M.hold.empty()) {
         const uint8_t b = M.hold.front();
         if (b == 0 && tx_free < LARGEST_FRAME) break;
         M.hold.pop_front();
+        M.losing = false;
         if (frames > 0) taken_after = true;
         if (recv_byte(b, &raw)) {
             if (++frames == 1) first = raw;
             tx_free = TX_BUFFER - after; /* its reply is in the buffer now */
         }
+        if (b == 0) break;
     }
     g_call_exact = !taken_after;
     CHECK(frames <= 1, "one read let %d frames in, with room for one reply", frames);
@@ -1028,18 +1185,26 @@ static uint16_t tx_read_call(uint16_t max) {
 /* Reads up to max bytes: in steps that let at most one held frame in, so each is checked alone. */
 static void drain(uint16_t max) {
     uint16_t left = max;
-    while (left > 0 && core_tx_pending() > 0) {
+    while (left > 0 && (core_tx_pending() > 0 || !M.hold.empty())) {
         const size_t tx_free = TX_BUFFER - core_tx_pending();
         uint16_t step = left;
         if (!M.hold.empty() && tx_free < LARGEST_FRAME) step = (uint16_t)std::min<size_t>(left, LARGEST_FRAME - tx_free);
+        const size_t held = M.hold.size();
         const uint16_t n = tx_read_call(step);
-        if (n == 0) break;
+        if (n == 0 && M.hold.size() == held) break; /* nothing read, nothing taken */
         left = (uint16_t)(left - n);
     }
 }
 
 static void drain_all() {
-    while (core_tx_pending() > 0) drain(512);
+    /* like the sketch, which reads whenever the line has room: a read with nothing pending still lets a held
+     * frame in */
+    while (core_tx_pending() > 0 || !M.hold.empty()) {
+        const size_t held = M.hold.size();
+        const uint16_t pending = core_tx_pending();
+        drain(512);
+        if (core_tx_pending() == pending && M.hold.size() == held) break;
+    }
     CHECK(M.hold.empty(), "%zu received bytes still held with the transmit buffer empty", M.hold.size());
     CHECK(M.txbuf.empty(), "the transmit buffer ended inside a frame");
     CHECK(M.expect_head == M.expect.size(), "%zu commands got no reply", M.expect.size() - M.expect_head);
@@ -1092,6 +1257,315 @@ static uint8_t binary_of(uint8_t g) {
 }
 
 static float pf(int id) { return value_f(M.params, (uint8_t)id); }
+static bool in_set(uint32_t set, int st) { return st >= 0 && st < 32 && ((set >> st) & 1u); }
+
+/* docs "Stopping": the braking deceleration, brake_decel, for a force drive at most 0.8 u_max / cart_mass (and
+ * at least 0.01 m/s^2, so that u_max 0 still predicts a finite stop) */
+static float brake_decel_model() {
+    float a = pf(HP_brake_decel);
+    if (pf(HP_drive_kind) == 0.0f) {
+        const float by_force = 0.8f * pf(HP_u_max) / pf(HP_cart_mass);
+        if (by_force < a) a = by_force;
+        if (a < 0.01f) a = 0.01f;
+    }
+    return a;
+}
+static const float REST_SPEED = 0.01f; /* docs "Stopping": at rest, |xdot| <= 0.01 m/s */
+
+/* What one tick sees, from the model's own counts and the docs' formulas. */
+struct TickView {
+    uint8_t code = 0;
+    bool sensor_ok = false;
+    float theta = 0, x = 0, v = 0, x_stop = 0;
+    bool cart_out = false; /* |x| > cart_soft_limit */
+    bool predictive = false; /* the predictive soft limit: |x| or the stopping point past the limit */
+    bool silent = false;
+    bool stop, lneg, lpos, jneg, jpos;
+    uint8_t pressed, rail;
+    bool edges_missed;
+};
+
+static TickView tick_view(const core_inputs_t &in, const core_snapshot_t &s1, bool edges_missed, uint8_t pressed) {
+    TickView t;
+    t.stop = in.switches & CORE_IN_BTN_STOP;
+    t.lneg = in.switches & CORE_IN_LIMIT_NEG;
+    t.lpos = in.switches & CORE_IN_LIMIT_POS;
+    t.jneg = in.switches & CORE_IN_BTN_JOG_NEG;
+    t.jpos = in.switches & CORE_IN_BTN_JOG_POS;
+    t.rail = (uint8_t)(in.switches & (CORE_IN_LIMIT_NEG | CORE_IN_LIMIT_POS));
+    t.pressed = pressed;
+    t.edges_missed = edges_missed;
+    if (!M.params_known) return t;
+    t.code = binary_of(in.gray_port);
+    t.sensor_ok = t.code >= pf(HP_gray_min_code) && t.code <= pf(HP_gray_max_code);
+    t.theta = ((float)t.code - pf(HP_theta_zero_code)) * pf(HP_theta_rad_per_count);
+    if (pf(HP_theta_invert) != 0.0f) t.theta = -t.theta;
+    t.x = (float)(M.count - M.zero) * pf(HP_x_m_per_count);
+    if (pf(HP_x_invert) != 0.0f) t.x = -t.x;
+    /* xdot: the count's change over the tick, x_m_per_count / T with x_invert's sign */
+    const float v_per_count = (pf(HP_x_invert) != 0.0f ? -pf(HP_x_m_per_count) : pf(HP_x_m_per_count)) * 100.0f;
+    t.v = (float)(M.count - M.count_prev) * v_per_count;
+    t.x_stop = t.x + t.v * fabsf(t.v) * (0.5f / brake_decel_model()) + t.v * 0.01f;
+    const float limit = pf(HP_cart_soft_limit);
+    t.cart_out = fabsf(t.x) > limit;
+    t.predictive = t.cart_out || (t.v > REST_SPEED && t.x_stop > limit) || (t.v < -REST_SPEED && t.x_stop < -limit);
+    t.silent = M.heartbeat_known && M.heartbeat_ticks != 0 && (uint32_t)(s1.tick - M.last_frame_tick) > M.heartbeat_ticks;
+    return t;
+}
+
+struct Pred {
+    int st, reason, capture;
+    bool zero;
+    int side; /* the jog's side, 0 none */
+};
+
+/* One tick of the documented supervisor from st0 (IDLE, ARMED, RUNNING or FAULT), before the braking
+ * decision: panel press, stop, the motion faults in their order, the capture, the jog. `press` = the arm
+ * button may act. */
+static bool arm_press_arms(const TickView &t, int st0, bool press) {
+    return press && (t.pressed & CORE_IN_BTN_ARM) && st0 == K.idle && M.ref != Model::REF_NO && t.sensor_ok && !t.lneg &&
+           !t.lpos && !t.stop && !t.cart_out && failing_rule(M.params) < 0;
+}
+
+/* docs "Homing": DIRECTION when the measured speed changed against the drive's push by more than 0.05 m/s in
+ * all, over the ticks it pushed. Checked in HOMING and in a jog that ran the previous tick. Returns the fault. */
+static bool push_check(const TickView &t) {
+    if (M.push_prev == 0) {
+        M.push_dv = 0.0f;
+        return false;
+    }
+    M.push_dv += (t.v - M.v_prev) * (float)M.push_prev;
+    if (M.push_dv > 0.0f) M.push_dv = 0.0f;
+    return M.push_dv < -0.05f;
+}
+
+/* The push of this tick's output: a force drive's u of at least 5 % of u_max, a speed drive's u - xdot beyond
+ * 0.02 m/s; none with the drive off or code 0. */
+static int push_of(const core_outputs_t &out, float u, float v) {
+    if (!out.drive_enable || out.dac_code == 0) return 0;
+    if (pf(HP_drive_kind) != 0.0f) {
+        const float ask = u - v;
+        return ask > 0.02f ? 1 : (ask < -0.02f ? -1 : 0);
+    }
+    if (fabsf(u) < 0.05f * pf(HP_u_max)) return 0;
+    return u > 0.0f ? 1 : -1;
+}
+
+static Pred predict_tick(const TickView &t, int st0, bool press, bool in_overrun, bool direction) {
+    Pred p{st0, K.f_none, M.capture, false, 0};
+    int &st = p.st;
+    if (arm_press_arms(t, st0, press)) {
+        st = K.armed;
+        p.capture = 0;
+    } else if (press && (t.pressed & CORE_IN_BTN_ARM) && st == K.fault && t.sensor_ok && !t.lneg && !t.lpos && !t.stop) {
+        st = K.idle;
+    }
+    p.zero = (t.pressed & CORE_IN_BTN_ZERO) && (st == K.idle || st == K.fault);
+    if (direction && st == K.idle) {
+        st = K.fault;
+        p.reason = K.f_direction;
+    }
+    if (t.stop) {
+        if (st != K.fault) p.reason = K.f_stop;
+        st = K.fault;
+    }
+    if (st == K.armed || st == K.running) {
+        int want = K.f_none;
+        if (in_overrun) want = K.f_overrun;
+        else if (t.lneg || t.lpos) want = K.f_limit;
+        else if (!t.sensor_ok) want = K.f_sensor;
+        else if (t.edges_missed && K.f_encoder >= 0) want = K.f_encoder;
+        else if (t.predictive) want = K.f_cart;
+        else if (st == K.running && fabsf(t.theta) > pf(HP_angle_limit)) want = K.f_angle;
+        else if (t.silent) want = K.f_heartbeat;
+        if (want != K.f_none) {
+            st = K.fault;
+            p.reason = want;
+        }
+    }
+    if (st == K.armed) {
+        p.capture = fabsf(t.theta) <= pf(HP_capture_window) ? p.capture + 1 : 0;
+        if (M.capture_known && p.capture >= (int)pf(HP_capture_ticks)) {
+            st = K.running;
+            p.capture = 0;
+        }
+    }
+    /* the jog (docs "Jog"): IDLE, exactly one button; not towards a closed switch nor where x or the stopping
+     * point passes the soft limit; the switch behind the cart closing during the jog latches LIMIT_SWITCH */
+    if (st == K.idle && t.jneg != t.jpos) {
+        const uint8_t began = M.jog_prev ? M.jog_switches : t.rail;
+        const uint8_t closed_since = (uint8_t)(t.rail & ~began);
+        const uint8_t ahead = t.jpos ? CORE_IN_LIMIT_POS : CORE_IN_LIMIT_NEG;
+        const float limit = pf(HP_cart_soft_limit);
+        if (closed_since & ~ahead) {
+            st = K.fault;
+            p.reason = K.f_limit;
+        } else if (!(t.rail & ahead) && !(t.jpos ? (t.x >= limit || t.x_stop > limit) : (t.x <= -limit || t.x_stop < -limit))) {
+            p.side = t.jpos ? 1 : -1;
+        }
+    }
+    return p;
+}
+
+/* docs "Stopping": a motion or a jog that ended this tick with the cart moving brakes to rest, unless a
+ * fault latched since the previous tick is of stop category 0. */
+static bool braking_due(int st, int side, const TickView &t, const core_snapshot_t &s1) {
+    if (!M.moving_prev || side != 0 || !(st == K.fault || st == K.idle) || !(fabsf(t.v) > REST_SPEED)) return false;
+    const uint16_t fresh = (uint16_t)(s1.fault_mask & ~M.mask_prev);
+    return (fresh & K.category0) == 0;
+}
+
+/* A state change on a tick the model did not predict step by step. */
+static bool tick_transition_ok(int st0, int st1, const core_snapshot_t &s0, const TickView &t) {
+    if (st1 == st0) return true;
+    if (st1 == K.fault) return true; /* a fault with its reason (check_snapshot), or a fault's braking at rest */
+    if (st1 == K.braking) return M.moving_prev && (!M.params_known || fabsf(t.v) > REST_SPEED);
+    if (st0 == K.armed && st1 == K.running) return true;
+    if (st0 == K.idle && (st1 == K.armed || st1 == K.running) && (t.pressed & CORE_IN_BTN_ARM)) return true;
+    if (st0 == K.fault && st1 == K.idle && (t.pressed & CORE_IN_BTN_ARM)) return true;
+    if ((st0 == K.homing || st0 == K.excite || st0 == K.fall) && st1 == K.idle) return true;
+    if (st0 == K.braking && st1 == K.idle) return s0.fault == K.f_none; /* a DISARM's or a motion's end */
+    return false;
+}
+
+/* The supervisor's step for a tick the model can predict: the state, the reason, the capture, the zero. */
+static void check_predicted_tick(const core_inputs_t &in, const TickView &t, const core_snapshot_t &s0,
+                                 const core_snapshot_t &s1, Pred *out_pred) {
+    const int st0 = s0.state, st1 = s1.state;
+    /* the push check runs on the state after the panel press: a jog of the previous tick still in IDLE */
+    const bool arms = arm_press_arms(t, st0, true);
+    bool direction = false;
+    if (st0 == K.idle && M.jog_prev && !(arms && M.ref == Model::REF_UNKNOWN)) {
+        direction = push_check(t) && !arms;
+    }
+    Pred p = predict_tick(t, st0, true, in.overrun, direction);
+    if (braking_due(p.st, p.side, t, s1)) p.st = K.braking;
+    if (st1 != p.st && (t.pressed & CORE_IN_BTN_ARM) && (st0 == K.idle || st0 == K.fault)) {
+        /* The button may be refused for a precondition this model does not know (a reference HOME may have
+         * set): refusing to arm or to clear is the safe side. Moving into ARMED or IDLE against the docs is not. */
+        Pred alt = predict_tick(t, st0, false, in.overrun, direction);
+        if (braking_due(alt.st, alt.side, t, s1)) alt.st = K.braking;
+        if (st1 == alt.st) p = alt;
+    }
+    M.capture = p.capture;
+    if (p.zero) {
+        M.zero_request = true;
+        M.zero_now = M.count;
+    }
+    const bool after_running = p.st == K.running || (p.st == K.braking && st0 == K.running) ||
+                               (p.st == K.fault && st0 == K.running);
+    if (after_running && (st1 == K.fault || st1 == K.braking) && s1.fault == K.f_estimator) {
+        /* a diverged estimate latched ESTIMATOR: allowed, braked or cut like any fault */
+    } else if ((st1 == K.fault || st1 == K.braking) && p.st != st1 && s1.fault != K.f_none &&
+               !known_code(MODELLED_FAULTS, N_MODELLED, s1.fault)) {
+        /* a fault reason this model does not predict (a jog's DIRECTION, a newer .def): only its reason is checked */
+    } else if (st0 == K.armed && !M.capture_known) {
+        CHECK(st1 == p.st || (p.st == K.armed && st1 == K.running), "ARMED -> %u, expected %d", st1, p.st);
+    } else {
+        CHECK(st1 == p.st, "tick: state %u -> %u, the documented supervisor says %d (switches 0x%02x, code %u, "
+              "x %g, xdot %g, x_stop %g, theta %g)", st0, st1, p.st, in.switches, t.code, (double)t.x, (double)t.v,
+              (double)t.x_stop, (double)t.theta);
+        if (p.reason != K.f_none)
+            CHECK(s1.fault == p.reason, "tick: fault %u latched, the documented order gives %d", s1.fault, p.reason);
+        else if (st0 == K.fault && (st1 == K.fault || st1 == K.braking))
+            CHECK(s1.fault == s0.fault, "the first fault reason changed %u -> %u", s0.fault, s1.fault);
+    }
+    if (st1 == K.running && st0 == K.armed) M.capture_known = true;
+    *out_pred = p;
+}
+
+/* The outputs of every tick: the drive only in its states, |u| <= u_max, u and the DAC code agree, lamps. */
+static void check_outputs(const core_outputs_t &out, const core_snapshot_t &s1, const TickView &t, const Pred *pred) {
+    const int st1 = s1.state;
+    const bool drive_state = in_set(K.drive_states, st1);
+    if (!drive_state && st1 != K.idle) {
+        CHECK(out.drive_enable == 0 && out.dac_code == 0 && out.direction == 0, "state %u: drive %u code %u dir %u",
+              st1, out.drive_enable, out.dac_code, out.direction);
+        CHECK(s1.u == 0.0f, "u %g in state %u, where the drive is off", (double)s1.u, st1);
+    }
+    if (st1 == K.idle && !(t.jneg != t.jpos))
+        CHECK(out.drive_enable == 0 && out.dac_code == 0 && out.direction == 0, "IDLE drive on, no jog");
+    if (!out.drive_enable) CHECK(out.dac_code == 0 && s1.u == 0.0f, "drive off with code %u u %g", out.dac_code, (double)s1.u);
+    if (M.params_known && out.drive_enable) {
+        const float umax = pf(HP_u_max), ufs = pf(HP_u_full_scale);
+        /* protocol.md "Actuator output": the code is at most floor(u_max / u_full_scale * 4095 + 0.01), so
+         * |u| <= u_max + 0.01 of a step; doubled for the float rounding of u and of the bound */
+        const float tol = ufs * (0.02f / 4095.0f);
+        CHECK(isfinite(s1.u) && fabsf(s1.u) <= umax + tol, "state %u: |u| = %g > u_max %g (+ 0.01 LSB)", st1,
+              (double)s1.u, (double)umax);
+        const float applied = (float)out.dac_code * ufs / 4095.0f;
+        CHECK(fabsf(fabsf(s1.u) - applied) <= 1e-4f * ufs, "u %g but DAC code %u gives %g", (double)s1.u,
+              out.dac_code, (double)applied);
+        if (out.dac_code == 0) CHECK(out.direction == 0 && s1.u == 0.0f, "code 0 with direction/u");
+        else
+            CHECK(out.direction == (uint8_t)((s1.u > 0.0f ? 1 : 0) ^ (pf(HP_dir_invert) != 0.0f ? 1 : 0)),
+                  "direction %u for u %g", out.direction, (double)s1.u);
+    }
+    if (M.params_known && st1 == K.running) CHECK(out.drive_enable == 1, "RUNNING with the drive off");
+    if (M.params_known && st1 == K.braking) {
+        /* docs "Stopping": braked through the usual output path; a speed drive is given u = 0, the enable held */
+        CHECK(out.drive_enable == 1, "BRAKING with the drive off");
+        if (pf(HP_drive_kind) != 0.0f) CHECK(s1.u == 0.0f && out.dac_code == 0, "speed drive braking with u %g", (double)s1.u);
+    }
+    if (pred && st1 == K.idle && M.x_known) {
+        CHECK(out.drive_enable == (pred->side != 0 ? 1 : 0), "IDLE: drive %u, jog side %d (x %g, x_stop %g)",
+              out.drive_enable, pred->side, (double)t.x, (double)t.x_stop);
+        if (pred->side != 0) {
+            /* docs "Jog": jog_dac_code, at most u_max's code, towards the button's side (through the dead band) */
+            const float ufs = pf(HP_u_full_scale);
+            const float scaled_max = pf(HP_u_max) / ufs * 4095.0f + 0.01f;
+            const uint16_t code_max = scaled_max >= 4095.0f ? 4095 : scaled_max > 0.0f ? (uint16_t)scaled_max : 0;
+            const uint16_t jog = (uint16_t)pf(HP_jog_dac_code);
+            const uint16_t code = jog < code_max ? jog : code_max;
+            const float force = (float)code * ufs / 4095.0f, db = pf(HP_u_deadband);
+            if (force > db * 1.0001f) CHECK(out.dac_code == code, "jog DAC code %u, expected %u", out.dac_code, code);
+            else if (force < db * 0.9999f) CHECK(out.dac_code == 0, "jog DAC code %u inside the dead band", out.dac_code);
+            if (out.dac_code != 0) {
+                const uint8_t dir = (uint8_t)((pred->side > 0 ? 1 : 0) ^ (pf(HP_dir_invert) != 0.0f ? 1 : 0));
+                CHECK(out.direction == dir, "jog direction %u", out.direction);
+            }
+        }
+    }
+    /* lamps: FAULT's for FAULT and a fault's braking; ARMED's for ARMED, HOMING, EXCITE, FALL and a braking
+     * stop heading for IDLE; RUNNING's for RUNNING */
+    const bool fault_lamp = st1 == K.fault || (st1 == K.braking && s1.fault != K.f_none);
+    const bool armed_lamp = st1 == K.armed || st1 == K.homing || st1 == K.excite || st1 == K.fall ||
+                            (st1 == K.braking && s1.fault == K.f_none);
+    CHECK(((out.lamps & CORE_LAMP_FAULT) != 0) == fault_lamp, "FAULT lamp in state %u", st1);
+    CHECK(((out.lamps & CORE_LAMP_RUNNING) != 0) == (st1 == K.running), "RUNNING lamp in state %u", st1);
+    CHECK(((out.lamps & CORE_LAMP_ARMED) != 0) == armed_lamp, "ARMED lamp in state %u", st1);
+}
+
+/* Invariants of the braking stop (docs "Stopping"), every tick. */
+static void check_braking(const core_snapshot_t &s0, const core_snapshot_t &s1, const TickView &t) {
+    const int st0 = s0.state, st1 = s1.state;
+    if (st1 == K.braking) {
+        if (st0 != K.braking) M.brake_v0 = fabsf(t.v);
+        M.braking_ticks++;
+        if (M.params_known) {
+            CHECK(M.braking_ticks <= (unsigned)pf(HP_brake_max_ticks), "BRAKING for %u ticks, brake_max_ticks %g",
+                  M.braking_ticks, (double)pf(HP_brake_max_ticks));
+            /* faster than at the start by 0.1 m/s plus two ramp steps: the drive pushes the wrong way: cut */
+            const float bound = M.brake_v0 + 0.1f + 2.0f * (brake_decel_model() * 0.01f);
+            if (st0 == K.braking) CHECK(!(fabsf(t.v) > bound * 1.001f), "BRAKING goes on at |xdot| %g > %g",
+                                        (double)fabsf(t.v), (double)bound);
+        }
+        if (st0 == K.braking) CHECK(!t.edges_missed, "BRAKING goes on after a missed encoder edge (ENCODER cuts)");
+    } else {
+        M.braking_ticks = 0;
+    }
+    if (st0 == K.braking && st1 != K.braking) {
+        /* a fault's braking ends in FAULT (drive off: check_outputs), a DISARM's or a motion's end in IDLE */
+        if (s0.fault != K.f_none) CHECK(st1 == K.fault, "a fault's braking stop ended in state %u", st1);
+        else CHECK(st1 == K.fault || st1 == K.idle, "a braking stop ended in state %u", st1);
+        if (st1 == K.fault && t.edges_missed) CHECK(s1.fault_mask & (1u << (K.f_encoder - 1)), "ENCODER not recorded");
+    }
+    if (st1 == K.braking && st0 != K.braking) CHECK(M.moving_prev, "BRAKING entered, but the cart was not in motion");
+    /* no motion state entered unreferenced (docs "Referenced"): ARMED, EXCITE and FALL need the reference */
+    if (st1 != st0 && (st1 == K.armed || st1 == K.excite || st1 == K.fall))
+        CHECK(M.ref != Model::REF_NO, "state %u entered on a tick with the cart unreferenced", st1);
+    if (st1 == K.running && st0 != K.running) CHECK(st0 == K.armed || st0 == K.idle, "RUNNING entered from %u", st0);
+}
 
 static void do_tick(const core_inputs_t &in) {
     const core_snapshot_t s0 = snapshot();
@@ -1132,6 +1606,8 @@ static void do_tick(const core_inputs_t &in) {
           out.dac_code);
     CHECK(out.drive_enable <= 1 && out.direction <= 1, "output levels %u %u", out.drive_enable, out.direction);
 
+    /* the reference: a missed edge clears it, then the zero due from the previous tick sets it */
+    if (edges_missed) M.ref = Model::REF_NO;
     /* the model's view of this tick's inputs. ZERO_CART / the zero button: "the current position
      * becomes x = 0" -- the count when asked, or the count this tick reads (the same unless edges came
      * in between); this tick's snapshot outside RUNNING tells which. */
@@ -1141,14 +1617,17 @@ static void do_tick(const core_inputs_t &in) {
         M.zero_two = M.zero_b != M.zero;
         M.zero_request = false;
         M.x_known = true;
+        M.ref = Model::REF_YES;
     }
-    if (!known_state(s0.state) || !known_state(s1.state)) M.x_known = false;
+    const int st0 = s0.state, st1 = s1.state;
+    /* homing sets x itself (at the locate); every other state leaves the reference alone */
+    if (st0 == K.homing || st1 == K.homing) M.x_known = false;
     if (M.zero_two && M.params_known) {
         auto x_of = [&](int32_t z) {
             const float x = (float)(M.count - z) * pf(HP_x_m_per_count);
             return pf(HP_x_invert) != 0.0f ? -x : x;
         };
-        if (s1.state != K.running && known_state(s1.state)) {
+        if (st1 != K.running && M.x_known) {
             const float xa = x_of(M.zero), xb = x_of(M.zero_b);
             CHECK(s1.x == xa || s1.x == xb, "x = %g after a zero: neither %g (count when asked) nor %g (this tick's)",
                   (double)s1.x, (double)xa, (double)xb);
@@ -1160,135 +1639,17 @@ static void do_tick(const core_inputs_t &in) {
     }
     const uint8_t pressed = (uint8_t)(in.switches & ~M.switches_prev);
     M.switches_prev = in.switches;
-    const int st0 = s0.state, st1 = s1.state;
-    const bool stop = in.switches & CORE_IN_BTN_STOP;
-    const bool lneg = in.switches & CORE_IN_LIMIT_NEG, lpos = in.switches & CORE_IN_LIMIT_POS;
-    const bool jneg = in.switches & CORE_IN_BTN_JOG_NEG, jpos = in.switches & CORE_IN_BTN_JOG_POS;
+    const TickView t = tick_view(in, s1, edges_missed, pressed);
+    Pred pred;
     bool predicted = false;
 
     if (M.params_known) {
-        const uint8_t code = binary_of(in.gray_port);
-        const bool sensor_ok = code >= pf(HP_gray_min_code) && code <= pf(HP_gray_max_code);
-        float theta = ((float)code - pf(HP_theta_zero_code)) * pf(HP_theta_rad_per_count);
-        if (pf(HP_theta_invert) != 0.0f) theta = -theta;
-        float x = (float)(M.count - M.zero) * pf(HP_x_m_per_count);
-        if (pf(HP_x_invert) != 0.0f) x = -x;
-        const bool cart_out = fabsf(x) > pf(HP_cart_soft_limit);
-        if (M.x_known && st1 != K.running && known_state(st1))
-            CHECK(s1.x == x, "x = %g, the count says %g", (double)s1.x, (double)x);
-        const bool silent = M.heartbeat_known && M.heartbeat_ticks != 0 &&
-                            (uint32_t)(s1.tick - M.last_frame_tick) > M.heartbeat_ticks;
-        CHECK(s1.sensor_ok == sensor_ok, "sensor_ok %u for code %u", s1.sensor_ok, code);
-
+        if (M.x_known && st1 != K.running)
+            CHECK(s1.x == t.x, "x = %g, the count says %g (state %u)", (double)s1.x, (double)t.x, st1);
+        CHECK(s1.sensor_ok == t.sensor_ok, "sensor_ok %u for code %u", s1.sensor_ok, t.code);
         if (known_state(st0) && M.heartbeat_known && M.x_known) {
-            /* docs "Supervisor": panel press, stop, faults while ARMED/RUNNING in order, capture */
             predicted = true;
-            /* One tick of the documented supervisor from st0; `press` = the arm button may act. */
-            auto predict = [&](bool press, int *reason_out, int *capture_out, bool *zero_out) {
-                int st = st0, reason = K.f_none, capture = M.capture;
-                if (press && (pressed & CORE_IN_BTN_ARM)) {
-                    if (st == K.idle && sensor_ok && !lneg && !lpos && !stop && !cart_out && failing_rule(M.params) < 0) {
-                        st = K.armed;
-                        capture = 0;
-                    } else if (st == K.fault && sensor_ok && !lneg && !lpos && !stop) {
-                        st = K.idle;
-                    }
-                }
-                *zero_out = (pressed & CORE_IN_BTN_ZERO) && (st == K.idle || st == K.fault);
-                if (stop) {
-                    if (st != K.fault) reason = K.f_stop;
-                    st = K.fault;
-                }
-                if (st == K.armed || st == K.running) {
-                    int want = K.f_none;
-                    if (in.overrun) want = K.f_overrun;
-                    else if (lneg || lpos) want = K.f_limit;
-                    else if (!sensor_ok) want = K.f_sensor;
-                    else if (edges_missed && K.f_encoder >= 0) want = K.f_encoder;
-                    else if (cart_out) want = K.f_cart;
-                    else if (st == K.running && fabsf(theta) > pf(HP_angle_limit)) want = K.f_angle;
-                    else if (silent) want = K.f_heartbeat;
-                    if (want != K.f_none) {
-                        st = K.fault;
-                        reason = want;
-                    }
-                }
-                if (st == K.armed) {
-                    capture = fabsf(theta) <= pf(HP_capture_window) ? capture + 1 : 0;
-                    if (M.capture_known && capture >= (int)pf(HP_capture_ticks)) {
-                        st = K.running;
-                        capture = 0;
-                    }
-                }
-                *reason_out = reason;
-                *capture_out = capture;
-                return st;
-            };
-            int reason, capture;
-            bool zero;
-            int st = predict(true, &reason, &capture, &zero);
-            if (st1 != st && (pressed & CORE_IN_BTN_ARM) && (st0 == K.idle || st0 == K.fault)) {
-                /* The button may be refused for a precondition this model does not know: refusing to arm
-                 * or to clear is the safe side. Moving into ARMED or IDLE against the docs is not. */
-                int r2, c2;
-                bool z2;
-                const int alt = predict(false, &r2, &c2, &z2);
-                if (st1 == alt) {
-                    st = alt;
-                    reason = r2;
-                    capture = c2;
-                    zero = z2;
-                }
-            }
-            M.capture = capture;
-            if (zero) {
-                M.zero_request = true;
-                M.zero_now = M.count;
-            }
-            if (st == K.running && st1 == K.fault && s1.fault == K.f_estimator) {
-                /* a diverged estimate latched ESTIMATOR with the drive off: allowed */
-            } else if (st1 == K.fault && st != K.fault && !known_code(MODELLED_FAULTS, N_MODELLED, s1.fault)) {
-                /* a fault reason this model does not know (a newer .def): only its reason is checked */
-            } else if (st0 == K.armed && !M.capture_known) {
-                CHECK(st1 == st || (st == K.armed && st1 == K.running), "ARMED -> %u, expected %d", st1, st);
-            } else {
-                CHECK(st1 == st, "tick: state %u -> %u, the documented supervisor says %d (switches 0x%02x, code %u, "
-                      "x %g, theta %g)", st0, st1, st, in.switches, code, (double)x, (double)theta);
-                if (reason != K.f_none)
-                    CHECK(s1.fault == reason, "tick: fault %u latched, the documented order gives %d", s1.fault, reason);
-                else if (st0 == K.fault && st == K.fault)
-                    CHECK(s1.fault == s0.fault, "the first fault reason changed %u -> %u", s0.fault, s1.fault);
-            }
-            if (st1 == K.running && st0 == K.armed) M.capture_known = true;
-        }
-        /* drive and jog */
-        const bool jog_side_ok = st1 == K.idle && jneg != jpos &&
-                                 ((jpos && !lpos && x < pf(HP_cart_soft_limit)) ||
-                                  (jneg && !lneg && x > -pf(HP_cart_soft_limit)));
-        if (st1 == K.idle && M.x_known) {
-            CHECK(out.drive_enable == (jog_side_ok ? 1 : 0), "IDLE: drive %u, jog %d (x %g)", out.drive_enable,
-                  jog_side_ok, (double)x);
-            if (jog_side_ok) {
-                CHECK(out.dac_code == (uint16_t)pf(HP_jog_dac_code), "jog DAC code %u", out.dac_code);
-                const uint8_t dir = (uint8_t)((jpos ? 1 : 0) ^ (pf(HP_dir_invert) != 0.0f ? 1 : 0));
-                CHECK(out.direction == dir, "jog direction %u", out.direction);
-            }
-        }
-        if (st1 == K.running) {
-            const float umax = pf(HP_u_max), ufs = pf(HP_u_full_scale);
-            /* protocol.md "Actuator output": the code is at most floor(u_max / u_full_scale * 4095 + 0.01), so
-             * |u| <= u_max + 0.01 of a step; doubled for the float rounding of u and of the bound */
-            const float tol = ufs * (0.02f / 4095.0f);
-            CHECK(isfinite(s1.u) && fabsf(s1.u) <= umax + tol, "|u| = %g > u_max %g (+ 0.01 LSB)", (double)s1.u,
-                  (double)umax);
-            CHECK(out.drive_enable == 1, "RUNNING with the drive off");
-            const float applied = (float)out.dac_code * ufs / 4095.0f;
-            CHECK(fabsf(fabsf(s1.u) - applied) <= 1e-4f * ufs, "u %g but DAC code %u gives %g", (double)s1.u,
-                  out.dac_code, (double)applied);
-            if (out.dac_code == 0) CHECK(out.direction == 0 && s1.u == 0.0f, "code 0 with direction/u");
-            else
-                CHECK(out.direction == (uint8_t)((s1.u > 0.0f ? 1 : 0) ^ (pf(HP_dir_invert) != 0.0f ? 1 : 0)),
-                      "direction %u for u %g", out.direction, (double)s1.u);
+            check_predicted_tick(in, t, s0, s1, &pred);
         }
     }
     if (!predicted) {
@@ -1300,34 +1661,28 @@ static void do_tick(const core_inputs_t &in) {
             M.zero_now = M.count;
         } else if (pressed & CORE_IN_BTN_ZERO) {
             M.x_known = false;
+            if (M.ref == Model::REF_NO) M.ref = Model::REF_UNKNOWN;
         }
-        /* state changes on a tick: a fault with its reason, the capture, a panel press, a procedure ending */
-        if (st1 != st0) {
-            bool ok = st1 == K.fault;
-            if (st0 == K.armed && st1 == K.running) ok = true;
-            if (st0 == K.idle && (st1 == K.armed || st1 == K.running) && (pressed & CORE_IN_BTN_ARM)) ok = true;
-            if (st0 == K.fault && st1 == K.idle && (pressed & CORE_IN_BTN_ARM)) ok = true;
-            if (!known_state(st0) && st1 == K.idle) ok = true;
-            CHECK(ok, "state %u -> %u on a tick (switches 0x%02x, pressed 0x%02x)", st0, st1, in.switches, pressed);
-        }
+        CHECK(tick_transition_ok(st0, st1, s0, t), "state %u -> %u on a tick (switches 0x%02x, pressed 0x%02x)",
+              st0, st1, in.switches, pressed);
+        /* keep the push check in step: HOMING checks it every tick; a jog's tick from IDLE unless it armed */
+        if (M.params_known && (st0 == K.homing || (st0 == K.idle && M.jog_prev && !(pressed & CORE_IN_BTN_ARM))))
+            (void)push_check(t);
+        else if (st0 == K.idle && M.jog_prev)
+            M.push_dv = 0.0f; /* unknown: restart (a jog ends at an arm press anyway) */
     }
-    /* drive off outside the states that move the cart */
-    const bool motion_state = st1 >= 0 && st1 < 32 && (K.motion_states & (1u << st1));
-    if (!motion_state && st1 != K.idle) {
-        CHECK(out.drive_enable == 0 && out.dac_code == 0 && out.direction == 0, "state %u: drive %u code %u dir %u",
-              st1, out.drive_enable, out.dac_code, out.direction);
-        CHECK(s1.u == 0.0f, "u %g outside RUNNING", (double)s1.u);
-    }
-    if (st1 == K.idle && !(jneg != jpos))
-        CHECK(out.drive_enable == 0 && out.dac_code == 0 && out.direction == 0, "IDLE drive on, no jog");
-    if (st1 == K.idle) CHECK(s1.u == 0.0f, "u %g in IDLE (a jog writes a code, not a force)", (double)s1.u);
-    if (known_state(st1)) {
-        CHECK(((out.lamps & CORE_LAMP_FAULT) != 0) == (st1 == K.fault), "FAULT lamp");
-        CHECK(((out.lamps & CORE_LAMP_RUNNING) != 0) == (st1 == K.running), "RUNNING lamp");
-        CHECK(((out.lamps & CORE_LAMP_ARMED) != 0) == (st1 == K.armed), "ARMED lamp");
-    }
+    check_outputs(out, s1, t, predicted ? &pred : nullptr);
+    check_braking(s0, s1, t);
     if (st1 == K.fault && st0 != K.fault && s1.fault == K.f_estimator)
-        CHECK(st0 == K.running || st0 == K.armed || st0 == K.idle, "ESTIMATOR latched from state %u", st0);
+        CHECK(st0 == K.running || st0 == K.armed || st0 == K.idle || st0 == K.braking, "ESTIMATOR latched from state %u", st0);
+    /* the next tick's view of this one */
+    if (st1 == K.idle && t.jneg != t.jpos && !M.jog_prev) M.jog_switches = t.rail;
+    M.jog_prev = st1 == K.idle && out.drive_enable;
+    M.push_prev = M.params_known && (st1 == K.homing || M.jog_prev) ? push_of(out, s1.u, t.v) : 0;
+    M.v_prev = t.v;
+    M.moving_prev = (busy_state(st1) && st1 != K.braking) || M.jog_prev;
+    M.mask_prev = s1.fault_mask;
+    M.count_prev = M.count;
     M.drive_on = out.drive_enable != 0;
     M.last_in = in;
     M.snap = s1;
@@ -1367,6 +1722,7 @@ static void boot(uint8_t flags) {
     M.discarding = false;
     M.hold.clear();
     M.losing = false;
+    M.skip = false;
     M.drive_on = false;
     M.edges_missed = false;
     M.last_value_id = -1;
@@ -1378,6 +1734,13 @@ static void boot(uint8_t flags) {
     M.nacks_seen = 0;
     M.prev_ab = -1;
     M.count = 0;
+    M.count_prev = 0;
+    M.ref = Model::REF_NO;
+    M.moving_prev = M.jog_prev = false;
+    M.jog_switches = 0;
+    M.braking_ticks = 0;
+    M.push_prev = 0;
+    M.push_dv = M.v_prev = 0.0f;
     M.illegal = 0;
     M.zero = 0;
     M.zero_request = false;
@@ -1391,6 +1754,7 @@ static void boot(uint8_t flags) {
     M.capture_known = true;
     const core_snapshot_t s = snapshot();
     check_snapshot(s);
+    M.mask_prev = s.fault_mask;
     CHECK(s.tick == 0 && s.quad_count == 0, "boot: tick %u count %d", s.tick, s.quad_count);
     CHECK(s.state == K.idle || s.state == K.fault, "boot state %u", s.state);
     if (flags & CORE_BOOT_WATCHDOG_RESET)
@@ -1667,6 +2031,16 @@ static void run_input(const uint8_t *data, size_t size) {
     }
     g_op_name = "end";
     line_flush(); /* a frame left on the line without its delimiter is taken here */
+    {
+        /* issue 24: after any input, a 0x00 and a valid frame: that frame is answered (the receiver
+         * resynchronises on the delimiter, whatever came before) */
+        M.hello_seen = -1;
+        const uint8_t delimiter = 0;
+        rx_bytes(&delimiter, 1);
+        send_frame((uint8_t)K.m_hello, 0xE7, nullptr, 0);
+        drain_all();
+        CHECK(M.hello_seen == 0xE7, "a HELLO after a delimiter got no HELLO_INFO (the receiver lost sync)");
+    }
     if (!M.params_known) read_back("end, after a command this model does not know");
     const ParamSet expected = M.params;
     read_back("end");

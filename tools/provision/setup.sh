@@ -31,7 +31,9 @@ APT_PACKAGES=(
   gcc-avr avr-libc arduino-core-avr  # AVR cross build without the PlatformIO registry
   simavr libsimavr-dev libelf-dev    # simulated board
   avrdude                            # upload to the Mega's stk500v2 bootloader (make flash)
-  clang                              # libFuzzer for the core's fuzz target (make fuzz)
+  clang                              # the core's fuzz target (make fuzz, tests/test_fuzz.py) ...
+  libclang-rt-14-dev                 # ... and libFuzzer's and the sanitizers' runtimes it links
+  llvm                               # llvm-profdata, llvm-cov: make fuzz-coverage
 )
 
 # PlatformIO must not wait on its (unreachable) registry for update checks / telemetry.
