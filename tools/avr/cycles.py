@@ -12,6 +12,10 @@ simulated chip running build/avr/firmware.elf in closed loop with host.sim_plant
 * whole tick: the same with telemetry at 100 Hz (the frame is encoded inside core_tick), and the
   CPU time the main loop spends per tick (awake cycles), with simavr's fixed 100 us per SPI byte
   replaced by the board's 18 cycles per byte at F_CPU/4;
+* the controlled stop (BRAKING): a release beyond the reach, whose catch runs the cart into the
+  predictive soft limit: the tick that latches CART_LIMIT and starts the braking stop, and the braking
+  ticks; and a diverging observer (obs_a11 = 30): the tick that runs the observer and the law, latches
+  ESTIMATOR and starts the stop, the slowest path into BRAKING;
 * one quadrature ISR (INT4/INT5, acceptance to RETI), and the other interrupts for comparison;
 * the highest quadrature edge rate at which the count stays exact: bursts of edges at rising
   rates on an IDLE board with telemetry at 100 Hz (timer, UART interrupts competing).
@@ -67,6 +71,67 @@ def measure_running(rig: pil.PilRig, seconds: float, telemetry: int):
     awake = (rig.board.awake - awake0) - spi * (pil.SIMAVR_SPI_CYCLES_PER_BYTE - pil.BOARD_SPI_CYCLES_PER_BYTE)
     total, pure = running_steps(rig, start)
     return total, pure, awake / ticks
+
+
+def step_states(board: pil.PilBoard, since: int):
+    """The steps that started at or after `since`, each as (total, without ISRs, state after it): the state
+    read from the pins the sketch writes after core_tick (RUNNING lamp: RUNNING; the drive enabled without
+    it: BRAKING, or a jog or homing, which these runs do not start; else "other": IDLE, ARMED, FAULT)."""
+    changes = sorted((c, name, level) for name, c, level in board.pin_log)
+    levels: dict[str, int] = {}
+    steps = [s for s in board.steps if s[0] >= since]
+    out, k = [], 0
+    for i, (rise, fall, isr) in enumerate(steps):
+        until = steps[i + 1][0] if i + 1 < len(steps) else board.cycle
+        while k < len(changes) and changes[k][0] < until:
+            levels[changes[k][1]] = changes[k][2]
+            k += 1
+        if levels.get("lamp_running"):
+            state = "RUNNING"
+        elif levels.get("enable"):
+            state = "BRAKING"
+        else:
+            state = "other"
+        out.append((fall - rise, fall - rise - isr, state))
+    return out
+
+
+# an observer whose x-dot estimate grows 30-fold per tick: not a finite number within a few hundred ms of RUNNING
+DIVERGING_OBSERVER = {"obs_a11": 30.0}
+
+
+def braking_stop(params: dict, theta0: float = 0.05, seconds: float = 3.0):
+    """The controlled stop's steps, telemetry off: released at theta0 (beyond the shipped reach, inside the
+    capture window set for it), the catch runs the cart out until the predictive soft limit (CART_LIMIT)
+    starts a braking stop, which brakes it to rest and ends in FAULT. Returns {"running", "start",
+    "braking": [(total, without ISRs)], "fault", "state"}: "start" is the tick that latched the fault and
+    began the stop (its event frame encoded there too), "braking" the ticks after it while the drive
+    brakes, up to the one that ends the stop with the drive off."""
+    window = theta0 + 0.005
+    with pil.PilRig(theta0=theta0) as rig:
+        rig.run(0.03)
+        info = rig.request(proto.Hello())
+        rig.set_params({**params, "capture_window": window, "capture_reach": window, "capture_ticks": 1})
+        if info.state == proto.STATE["FAULT"]:
+            rig.command(proto.ClearFault())
+        rig.command(proto.TelemetryCfg(0))
+        rig.command(proto.ZeroCart())
+        start = rig.board.cycle
+        rig.command(proto.Arm())
+        rig.run(seconds)
+        status = rig.request(proto.GetStatus())
+        steps = step_states(rig.board, start)
+    res = {"running": [], "start": [], "braking": [], "fault": status.fault_name, "state": status.state_name}
+    prev = None
+    for total, pure, state in steps:
+        if state == "RUNNING":
+            res["running"].append((total, pure))
+        elif prev == "RUNNING" and state == "BRAKING":
+            res["start"].append((total, pure))
+        elif prev == "BRAKING":
+            res["braking"].append((total, pure))  # the last one ends the stop: the drive off after it
+        prev = state
+    return res
 
 
 def edge_rate_sweep(intervals, burst: int = 2000, repeats: int = 4):
@@ -244,6 +309,25 @@ def main() -> int:
         mark = f"   target <= {TARGET_ISR}" if vec in (pil.VECTOR["INT4"], pil.VECTOR["INT5"]) else ""
         print(f"  {name:14s} n={n:7d}  min {lo:4d}  mean {total / n:6.1f}  max {hi:4d}{mark}")
 
+    shipped = gains.firmware_params(d)
+    stops = [("release at 0.05 rad, CART_LIMIT", braking_stop(shipped, 0.05, seconds=args.seconds)),
+             ("diverging observer, ESTIMATOR", braking_stop({**shipped, **DIVERGING_OBSERVER}, 0.03, seconds=1.0))]
+    print("control step, controlled stop (telemetry off), cycles without interrupts (max with them):")
+    brake_max = 0
+    for name, r in stops:
+        if not r["start"]:
+            print(f"  {name}: no braking stop (state {r['state']}, fault {r['fault']})")
+            brake_max = TARGET_STEP + 1
+            continue
+        start_t, start_p = r["start"][0]
+        line = f"  {name:34s} the tick that starts the stop {start_p:6d} ({start_t:6d})"
+        if r["braking"]:
+            line += (f"   braking ticks max {max(p for _, p in r['braking']):6d} ({max(t for t, _ in r['braking']):6d})"
+                     f" over {len(r['braking'])} ticks")
+        print(f"{line}   -> {r['state']} {r['fault']}")
+        brake_max = max(brake_max, start_p, *(p for _, p in r["braking"]))
+    print(f"  slowest step of a controlled stop {brake_max}   target <= {TARGET_STEP}")
+
     intervals = [1600, 800, 400, 300, 250, 220, 200, 180, 160, 140, 120, 100]
     best, lines = edge_rate_sweep(intervals)
     print("quadrature: 4 x (2000 edges out and back) per rate, IDLE, telemetry 100 Hz:")
@@ -270,6 +354,7 @@ def main() -> int:
               f"boot, SAVE_PARAMS, telemetry, the storm, RUNNING) = {total} B of the chip's 8192 B "
               f"({100 * total / 8192:.1f} %; {8192 - total} B left)")
     ok = (obs_pure and max(obs_pure) <= TARGET_STEP and tick_pure and max(tick_pure) <= TARGET_TICK
+          and brake_max <= TARGET_STEP
           and jit is not None and jit["jitter"] / 16 <= TARGET_JITTER_US)
     return 0 if ok else 1
 
