@@ -126,11 +126,15 @@ static uint8_t slot_read(uint16_t base, params_t *out, store_report_t *rep, uint
         }
     }
     /* The rules: an image of this table must pass them as saved; a migrated one is repaired by
-     * giving a kept value a rule names its default again (defaults alone pass every rule). */
-    uint8_t lhs, rhs, blame;
-    while (hal_watchdog_kick(), params_broken_rule(out, &lhs, &rhs, &blame)) {
+     * giving a kept value a rule names its default again (defaults alone pass every rule): the blamed
+     * parameter if it was kept, else the left-hand one, else a RULE_SUM's added one, else the right-hand one. */
+    uint8_t lhs, plus, rhs, blame;
+    while (hal_watchdog_kick(), params_broken_rule(out, &lhs, &plus, &rhs, &blame)) {
         if (same_table) return 0;
-        const uint8_t revert = bit_get(kept_ids, blame) ? blame : bit_get(kept_ids, lhs) ? lhs : rhs;
+        const uint8_t revert = bit_get(kept_ids, blame)                ? blame
+                               : bit_get(kept_ids, lhs)                ? lhs
+                               : (plus != 0 && bit_get(kept_ids, plus)) ? plus
+                                                                        : rhs;
         if (!bit_get(kept_ids, revert)) return 0; /* cannot happen: the defaults pass the rules */
         const param_desc_t *d = params_find(revert);
         put_table_value(out, d, d->def);

@@ -163,18 +163,19 @@ uint8_t params_check_set(const params_t *p, uint8_t *bad_id) {
             return ERR_PARAMS_INVALID;
         }
     }
-    uint8_t lhs, rhs;
-    if (params_broken_rule(p, &lhs, &rhs, bad_id)) return ERR_PARAMS_INVALID;
+    uint8_t lhs, plus, rhs;
+    if (params_broken_rule(p, &lhs, &plus, &rhs, bad_id)) return ERR_PARAMS_INVALID;
     return ERR_OK;
 }
 
-uint8_t params_broken_rule(const params_t *p, uint8_t *lhs_id, uint8_t *rhs_id, uint8_t *blame_id) {
+uint8_t params_broken_rule(const params_t *p, uint8_t *lhs_id, uint8_t *plus_id, uint8_t *rhs_id, uint8_t *blame_id) {
     for (uint8_t i = 0; i < sizeof rom_rules / sizeof rom_rules[0]; i++) {
         param_rule_t r;
         rom_copy(&r, &rom_rules[i], sizeof r);
         const float lhs = value_of(p, r.lhs) + (r.plus ? value_of(p, r.plus) : 0.0f), rhs = value_of(p, r.rhs);
         if (r.op == RULE_LT ? !(lhs < rhs) : !(lhs <= rhs)) {
             *lhs_id = r.lhs;
+            *plus_id = r.plus;
             *rhs_id = r.rhs;
             *blame_id = r.blame;
             return 1;

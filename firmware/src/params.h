@@ -54,8 +54,9 @@ void params_put_raw(params_t *p, const param_desc_t *d, uint32_t raw); /* no che
 /* Cross-parameter rules (e.g. gray_min_code < gray_max_code). ERR_OK or ERR_PARAMS_INVALID with *bad_id. */
 uint8_t params_check_set(const params_t *p, uint8_t *bad_id);
 
-/* The first rule (table order) the set breaks: 1 and the ids it compares and blames; 0 when none. */
-uint8_t params_broken_rule(const params_t *p, uint8_t *lhs_id, uint8_t *rhs_id, uint8_t *blame_id);
+/* The first rule (table order) the set breaks: 1 and the ids it compares (plus: a RULE_SUM's added parameter,
+ * 0 for a RULE) and blames; 0 when none. */
+uint8_t params_broken_rule(const params_t *p, uint8_t *lhs_id, uint8_t *plus_id, uint8_t *rhs_id, uint8_t *blame_id);
 
 /* CRC-16 over each row's id, type, name, NUL, and default/min/max as float32 LE, in table order. */
 uint16_t params_table_hash(void);

@@ -131,8 +131,8 @@ static void set_params(uint8_t seq, const uint8_t *payload, uint8_t len) {
     }
     /* Every value is in range: the pairs were checked above, the rest is the live set (which only ever holds
      * checked values), so only the rules are left; re-checking all ranges cost ~35 000 cycles on the AVR. */
-    uint8_t bad_id = 0, lhs, rhs;
-    if (params_broken_rule(&candidate, &lhs, &rhs, &bad_id)) {
+    uint8_t bad_id = 0, lhs, plus, rhs;
+    if (params_broken_rule(&candidate, &lhs, &plus, &rhs, &bad_id)) {
         send_nack(seq, MSG_SET_PARAM, ERR_PARAMS_INVALID, bad_id);
         return;
     }

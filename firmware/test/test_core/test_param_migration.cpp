@@ -333,3 +333,24 @@ TEST_F(Migration, AnImageFromAnotherTableThatKeepsNothingIsNoImage) {
     params_t p;
     EXPECT_EQ(store_load(&p, nullptr), 0);
 }
+
+/* Issue 24 (doc gap 10): a RULE_SUM broken by a kept value that is the rule's added parameter, with the blamed,
+ * left- and right-hand parameters not kept: the added one goes back to its default (before, the repair found no
+ * kept parameter to revert and the whole image was treated as invalid: defaults and FAULT PARAMS_INVALID). */
+TEST_F(Migration, ARuleSumBrokenByItsKeptAddedParameterRevertsThatOne) {
+    std::vector<rec> recs;
+    for (const rec &r : default_records())
+        if (r.id != PID_cart_soft_limit && r.id != PID_rail_switch_x) recs.push_back(r);
+    find(recs, "soft_limit_margin")->raw = f2u(0.2f); /* 0.40 + 0.2 > the default rail_switch_x */
+    find(recs, "k_x")->raw = f2u(-90.0f);
+    put(STORE_SLOT_A, image_v2(3, 0x5555, recs));
+    params_t p;
+    store_report_t rep;
+    ASSERT_EQ(store_load(&p, &rep), 1) << "the migrated image is repairable";
+    EXPECT_EQ(rep.kept, N - 3);
+    EXPECT_EQ(rep.dropped, 1) << "soft_limit_margin";
+    EXPECT_FLOAT_EQ(p.soft_limit_margin, 0.02f) << "its default";
+    EXPECT_FLOAT_EQ(p.k_x, -90.0f);
+    uint8_t bad;
+    EXPECT_EQ(params_check_set(&p, &bad), ERR_OK);
+}
