@@ -18,6 +18,7 @@ from pathlib import Path
 
 from host.cli.common import writable
 from host.errors import BoardError, UserError
+from host.firmware import IS_CHECKOUT, REPO_ROOT
 from host.model.catalog import load_model
 
 
@@ -59,8 +60,9 @@ def _start_sim(model: str, link: Path, eeprom: Path, theta0: float, push: str,
     if push != "none":
         cmd += ["--push", push]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    repo = Path(__file__).resolve().parents[2]
-    env["PYTHONPATH"] = str(repo) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    repo = REPO_ROOT if IS_CHECKOUT else None     # an installed package needs neither cwd nor PYTHONPATH
+    if repo is not None:
+        env["PYTHONPATH"] = str(repo) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     log = tempfile.TemporaryFile(mode="w+")          # never a pipe: nothing can block on reading it
     proc = subprocess.Popen(cmd, cwd=repo, env=env, stdout=log, stderr=subprocess.STDOUT, text=True,
                             stdin=subprocess.DEVNULL)

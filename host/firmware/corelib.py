@@ -2,9 +2,11 @@
 
 The simulated board runs the firmware's own C++ (``firmware/src`` less ``main.cpp`` and the
 AVR layer: the same files PlatformIO's ``native`` env builds) plus ``host/firmware/csrc/sim_hw.cpp``,
-the simulated encoder. :func:`build` compiles them with the machine's C++ compiler into
-``build/sim/libpendulum_core.so``; it is rerun by the set-up and whenever a source is newer
-than the library. PlatformIO is not needed.
+the simulated encoder. :func:`build` compiles them with the machine's C++ compiler; PlatformIO is
+not needed. In a checkout the library is ``build/sim/libpendulum_core.so``, rebuilt by the set-up
+and whenever a source is newer than it. An installed package (no checkout) compiles its copy of the
+sources on first use into the user's cache, ``$XDG_CACHE_HOME/pendulum/core-<hash>/`` (else
+``~/.cache/pendulum/...``), keyed by a hash of the sources and flags, so a new version builds anew.
 
 Each :class:`CoreLib` loads its own copy of the library (the core keeps static state, one
 board per process image), so several simulated boards can live in one Python process.
@@ -13,22 +15,24 @@ from __future__ import annotations
 
 import configparser
 import ctypes
+import hashlib
 import os
 import shutil
 import subprocess
 import sys
 import tempfile
+from functools import lru_cache
 from pathlib import Path
 
-from host.firmware import FIRMWARE_DIR as FIRMWARE, FIRMWARE_SRC as SRC, REPO_ROOT as REPO
+from host.firmware import FIRMWARE_DIR as FIRMWARE, FIRMWARE_SRC as SRC, IS_CHECKOUT, REPO_ROOT as REPO
 from host.errors import CoreBuildError
 
 SIM_SRC = Path(__file__).resolve().parent / "csrc"
-BUILD_DIR = REPO / "build" / "sim"
-LIBRARY = BUILD_DIR / "libpendulum_core.so"
+LIBRARY_NAME = "libpendulum_core.so"
+CHECKOUT_BUILD_DIR = REPO / "build" / "sim"
 
-CXXFLAGS = ["-std=gnu++17", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror"]
-
+# -Werror in a checkout only: a user's newer compiler may warn where ours does not.
+CXXFLAGS = ["-std=gnu++17", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra"] + (["-Werror"] if IS_CHECKOUT else [])
 
 
 def _native_excludes() -> set[str]:
@@ -49,31 +53,87 @@ def _headers() -> list[Path]:
     return sorted(SRC.rglob("*.h")) + sorted(SRC.rglob("*.def")) + sorted(SIM_SRC.glob("*.h"))
 
 
+def cache_dir() -> Path:
+    """The user's cache for pendulum (shared with host.model.lagrangian's): $XDG_CACHE_HOME/pendulum."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "pendulum"
+
+
+@lru_cache(maxsize=None)
+def sources_hash() -> str:
+    """A hash of everything that goes into the library: each source's path and bytes, and the flags."""
+    h = hashlib.sha256(repr(CXXFLAGS).encode())
+    for path in core_sources() + _headers():
+        base = SRC if path.is_relative_to(SRC) else SIM_SRC.parent
+        h.update(path.relative_to(base).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def build_dir() -> Path:
+    """Where the library is built: build/sim in a checkout, else the user's cache (one dir per source hash)."""
+    return CHECKOUT_BUILD_DIR if IS_CHECKOUT else cache_dir() / f"core-{sources_hash()}"
+
+
+def library_path() -> Path:
+    return build_dir() / LIBRARY_NAME
+
+
+# In a checkout, the library's fixed path (tests and the set-up print it).
+BUILD_DIR = CHECKOUT_BUILD_DIR
+LIBRARY = CHECKOUT_BUILD_DIR / LIBRARY_NAME
+
+
 def needs_build() -> bool:
-    if not LIBRARY.exists():
+    library = library_path()
+    if not library.exists():
         return True
-    built = LIBRARY.stat().st_mtime
+    if not IS_CHECKOUT:             # the directory's name is the sources' hash: present means current
+        return False
+    built = library.stat().st_mtime
     return any(p.stat().st_mtime > built for p in core_sources() + _headers())
 
 
+def find_compiler() -> str:
+    """$CXX, else g++, else c++; a one-line CoreBuildError naming what is missing when there is none."""
+    want = os.environ.get("CXX")
+    if want:
+        found = shutil.which(want)
+        if not found:
+            raise CoreBuildError(f"the C++ compiler CXX={want} was not found; the simulated board needs it to "
+                                 "compile the firmware core once (install it, or unset CXX to use g++)")
+        return found
+    found = shutil.which("g++") or shutil.which("c++")
+    if not found:
+        raise CoreBuildError("no C++ compiler found (g++ or c++, or $CXX): the simulated board compiles the "
+                             "firmware core once and needs one -- install g++ (Debian/Ubuntu: apt-get install g++)")
+    return found
+
+
 def build(force: bool = False, quiet: bool = True) -> Path:
-    """Compiles the core into LIBRARY if it is missing or stale; returns its path."""
+    """Compiles the core into :func:`library_path` if it is missing or stale; returns its path."""
+    library = library_path()
     if not force and not needs_build():
-        return LIBRARY
-    cxx = os.environ.get("CXX") or shutil.which("g++") or shutil.which("c++")
-    if not cxx:
-        raise CoreBuildError("no C++ compiler found (install g++)")
-    BUILD_DIR.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkstemp(dir=BUILD_DIR, suffix=".so")[1])
+        return library
+    cxx = find_compiler()
+    out_dir = library.parent
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkstemp(dir=out_dir, suffix=".so")[1])
+    except OSError as e:
+        raise CoreBuildError(f"cannot write the simulated board's core library into {out_dir} ({e.strerror}); "
+                             "set XDG_CACHE_HOME to a writable directory") from None
+    if not IS_CHECKOUT:     # a few seconds, once per installed version: say why the first start waits
+        print(f"pendulum: compiling the firmware core for the simulated board (once) into {out_dir}",
+              file=sys.stderr, flush=True)
     cmd = [cxx, *CXXFLAGS, f"-I{SRC}", f"-I{SRC / 'hal'}", *map(str, core_sources()), "-o", str(tmp)]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         tmp.unlink(missing_ok=True)
         raise CoreBuildError("building the firmware core failed:\n" + res.stderr[-4000:])
-    tmp.replace(LIBRARY)  # atomic: a concurrent loader never sees half a library
+    tmp.replace(library)  # atomic: a concurrent loader never sees half a library
     if not quiet:
-        print(f"built {LIBRARY}")
-    return LIBRARY
+        print(f"built {library}")
+    return library
 
 
 class CoreInputs(ctypes.Structure):
@@ -128,7 +188,7 @@ class CoreLib:
         path = build()
         # dlopen shares a library loaded twice by the same path; a private copy gives private statics.
         self._dir = tempfile.TemporaryDirectory(prefix="pendulum-core-")
-        private = Path(self._dir.name) / LIBRARY.name
+        private = Path(self._dir.name) / LIBRARY_NAME
         shutil.copy2(path, private)
         lib = ctypes.CDLL(str(private))
         self._lib = lib

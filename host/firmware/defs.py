@@ -8,8 +8,8 @@ CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no xorout) over,
 for each row in table order: id (u8), type (u8: U8=0, U16=1, F32=2), the name's
 ASCII bytes, a NUL byte, then default, min and max as float32 little-endian.
 
-The files are located relative to this package (``host/../firmware/src``); the
-package is meant to be installed editable from the repository.
+The files are a checkout's ``firmware/src``, or the installed package's copy of it
+(``host/_firmware/src``): :data:`host.firmware.FIRMWARE_SRC` says which.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from typing import Iterable
 
 import numpy as np
 
-from host.firmware import FIRMWARE_SRC
+from host.firmware import FIRMWARE_SRC, IS_CHECKOUT
 from host.errors import FirmwareDefsError
 PARAM_TABLE_PATH = FIRMWARE_SRC / "param_table.def"
 PROTOCOL_DEFS_PATH = FIRMWARE_SRC / "protocol_defs.def"
@@ -218,7 +218,9 @@ def _read(path: Path) -> str:
     try:
         return path.read_text(encoding="ascii")
     except FileNotFoundError:
-        raise FirmwareDefsError(f"firmware definition file not found: {path}") from None
+        where = "" if IS_CHECKOUT else (" (not a checkout, and the installed package carries no copy of "
+                                        "firmware/src: rebuild the wheel from the repository)")
+        raise FirmwareDefsError(f"firmware definition file not found: {path}{where}") from None
 
 
 @lru_cache(maxsize=None)

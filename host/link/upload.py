@@ -66,6 +66,9 @@ class UploadResult:
 
 def build_image(log: Callable[[str], None] = print) -> Path:
     """tools/avr/build.py -> build/avr/firmware.hex (also holds the image to its flash/RAM budget)."""
+    if not BUILD_PY.is_file():      # an installed package: the AVR build is the repository's
+        raise UploadError("building the AVR image needs a checkout of the repository (tools/avr/build.py); "
+                          "outside one, upload a built image: pendulum upload --hex FILE")
     r = subprocess.run([sys.executable, str(BUILD_PY)], cwd=ROOT, capture_output=True, text=True)
     if r.returncode:
         tail = (r.stderr.strip() or r.stdout.strip()).splitlines()[-1:] or ["(no output)"]
