@@ -3,6 +3,8 @@
 #
 #   make demo    the main job: pendulum demo (design, simulated board, flash, arm, log, plot)
 #   make test    every test: firmware unit tests (pio test -e native), then Python tests
+#   make test-fast   the firmware unit tests and the fast Python tests (pytest -m "not slow")
+#   make test-firmware / make test-python   either half alone
 #   make setup   only the provisioning
 #   make flash PORT=/dev/ttyACM0   build the AVR image and upload it with avrdude (pendulum upload)
 #   make fuzz    a libFuzzer campaign on the firmware core (FUZZ_SECONDS=600, FUZZ_JOBS=1; docs/fuzzing.md)
@@ -21,23 +23,32 @@ export PLATFORMIO_SETTING_CHECK_PLATFORMIO_INTERVAL := 3650
 # The main job: the whole bench story on the simulated board (host/cli/demo.py).
 DEMO_CMD = $(VENV)/bin/pendulum demo
 
-.PHONY: setup test test-firmware test-python demo flash fuzz clean
+.PHONY: setup test test-fast test-firmware test-python test-python-fast demo flash fuzz clean
 
 setup:
 	@bash tools/provision/setup.sh
 
+# test-python does not depend on test-firmware: `make test-python` runs the Python tests alone
+# (a plain `make test` still runs the firmware's first, in the order listed).
 test: test-firmware test-python
+
+test-fast: test-firmware test-python-fast
 
 test-firmware: setup
 	cd firmware && $(PIO) test -e native
 
 # pytest exits 5 when it collects nothing: that is not a failure here.
-test-python: setup test-firmware
-	@if [ -n "$$(find tests -name 'test_*.py' -o -name '*_test.py' 2>/dev/null | head -1)" ]; then \
-	  echo "$(PYTHON) -m pytest -q tests"; \
-	  rc=0; $(PYTHON) -m pytest -q tests || rc=$$?; \
+PYTEST_RUN = if [ -n "$$(find tests -name 'test_*.py' -o -name '*_test.py' 2>/dev/null | head -1)" ]; then \
+	  echo "$(PYTHON) -m pytest -q tests $(1)"; \
+	  rc=0; $(PYTHON) -m pytest -q tests $(1) || rc=$$?; \
 	  if [ $$rc -eq 5 ]; then rc=0; fi; exit $$rc; \
 	fi
+
+test-python: setup
+	@$(call PYTEST_RUN,)
+
+test-python-fast: setup
+	@$(call PYTEST_RUN,-m 'not slow')
 
 demo: setup
 	$(DEMO_CMD)
