@@ -13,12 +13,12 @@ import os
 import sys
 
 from host import __version__
-from host.cli import analysis, board, calibrate, demo, design, identify, session, sim, tune, upload
+from host.cli import analysis, board, calibrate, commission, demo, design, identify, session, sim, tune, upload
 from host.cli.common import EXIT_USER, shared_parser
 from host.errors import PendulumError
 
 # Subcommand groups in the order `pendulum --help` lists them.
-GROUPS = (design, sim, board, tune, session, calibrate, identify, upload, demo, analysis)
+GROUPS = (design, sim, board, tune, session, calibrate, commission, identify, upload, demo, analysis)
 
 
 def build_parser() -> argparse.ArgumentParser:

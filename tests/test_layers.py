@@ -8,6 +8,7 @@ hides a cycle from Python, not from this test).  The layers, lowest first::
     host.model                          models, the Lagrangian derivation, the equations of motion
     host.gains, host.link, host.sim_plant       design / board I/O / the simulated board
     host.analysis, host.identify, host.gen_docs stability and reproduction / identification / doc generation
+    host.commission                     the guided commissioning procedure (uses all of the above)
     host.cli                            the subcommands
     host.bench                          the command line's parser and dispatch
     host.__main__                       ``python -m host``
@@ -27,6 +28,7 @@ LAYERS = [
     ("host.model",),
     ("host.gains", "host.link", "host.sim_plant"),
     ("host.analysis", "host.identify", "host.gen_docs"),
+    ("host.commission",),
     ("host.cli",),
     ("host.bench",),
     ("host.__main__",),

@@ -22,7 +22,8 @@ from host.model.plant import Model
 
 
 def identified_model(base: Model, pendulum: FitResult | None, actuator: FitResult | None, kind: str,
-                     name: str = "identified", sensors: dict | None = None) -> tuple[Model, dict, list[str]]:
+                     name: str = "identified", sensors: dict | None = None,
+                     moving_mass: float | None = None) -> tuple[Model, dict, list[str]]:
     """The base model with what the fits determined put in.
 
     Parameters
@@ -39,6 +40,10 @@ def identified_model(base: Model, pendulum: FitResult | None, actuator: FitResul
         The new model's name.
     sensors : dict, optional
         The calibration in effect when the logs were taken (x_m_per_count, theta_rad_per_count).
+    moving_mass : float, optional
+        The mass the drive accelerates, cart and pendulum [kg], weighed by the user (``--cart-mass``): the
+        newtons of a force drive's full scale, friction and dead band. Without it the base model's M + m is
+        used and the newtons are only as right as that (the design does not depend on them).
 
     Returns
     -------
@@ -71,6 +76,11 @@ def identified_model(base: Model, pendulum: FitResult | None, actuator: FitResul
                                     else "not determined by the fall tests: 0")
         notes.append(f"m = {p['m']:g} kg and l = {p['l']:g} m are the base model's: a fall determines only L "
                      "(and the design needs only L and m l / (M + m))")
+    if moving_mass is not None:
+        if not moving_mass > p["m"]:
+            raise ValueError(f"the moving mass {moving_mass:g} kg must exceed the pendulum's m = {p['m']:g} kg")
+        p["M"] = moving_mass - p["m"]
+        comments["parameters.M"] = f"the moving mass {moving_mass:g} kg given (--cart-mass) less m"
     mass = p["M"] + p["m"]
     if actuator is not None and actuator.what == "force":
         e = actuator.estimates
@@ -86,8 +96,12 @@ def identified_model(base: Model, pendulum: FitResult | None, actuator: FitResul
             comments[key] = ("identified, x (M + m)" if est.determined else "not determined: the base model's")
         comments["actuator.full_scale"] = f"identified {a:.5g} m/s^2 at full scale x (M + m) = {mass:.5g} kg"
         comments["actuator.deadband"] = ("identified" if e["deadband"].determined else "not determined: 0")
-        notes.append(f"newtons from accelerations with M + m = {mass:g} kg of the base model (weigh the cart); "
-                     "the controller does not depend on it")
+        if moving_mass is None:
+            notes.append(f"newtons from accelerations with M + m = {mass:g} kg of the base model, an assumption: "
+                         f"the full-scale acceleration {a:.4g} m/s^2 is what was measured; give the weighed mass "
+                         "(--cart-mass) for newtons; the controller does not depend on it")
+        else:
+            notes.append(f"newtons from accelerations with the moving mass {mass:g} kg given")
         m.limits["u_max"] = min(m.limits["u_max"], full) if base.actuator_kind == "force" else full
     elif actuator is not None and actuator.what == "vfd":
         e = actuator.estimates

@@ -436,16 +436,19 @@ class Client:
         self.command(P.Home(), context="HOME")
         if not wait:
             return self.status()
-        limit = int(self.get_param("home_timeout_ticks")) * fd.TICK_S + 5.0
-        deadline = time.monotonic() + limit
+        # the deadline on the board's own clock (its tick), so a simulated board in lockstep is timed alike
+        limit = int(self.get_param("home_timeout_ticks")) + int(round(5.0 / fd.TICK_S))
+        start = None
         while True:
             s = self.status()
+            start = s.tick if start is None else start
             if s.state not in (P.STATE["HOMING"], P.STATE["BRAKING"]):
                 break
-            if time.monotonic() > deadline:
+            if (s.tick - start) & 0xFFFFFFFF > limit:
                 self.stop()
-                raise BoardError(f"HOME: still homing after {limit:.0f} s; STOP sent")
-            time.sleep(poll)
+                raise BoardError(f"HOME: still homing after {limit * fd.TICK_S:.0f} s; STOP sent")
+            if poll > 0:
+                time.sleep(poll)
         if s.state == P.STATE["FAULT"]:
             raise BoardError(f"HOME: homing ended in FAULT {s.fault_name}")
         return s

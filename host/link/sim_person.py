@@ -62,6 +62,9 @@ class SimPerson:
         elif key == "mark":
             self.mark = self.x
             self.narrate("marks the cart's position")
+        elif key == "catch":
+            self._hold(0.0)
+            self.narrate("catches the pendulum and holds it upright")
         elif key == "move":
             self._press(corelib.IN_BTN_JOG_NEG, "holds jog -x")
             for _ in range(3000):
@@ -72,6 +75,16 @@ class SimPerson:
             self.b.plant.state[1] = 0.0          # and stops the cart by hand to measure
             self.moved = self.mark - self.x
         self.narrate("confirms")
+
+    def hold(self, key: str, theta: float, text: str, let_go: str) -> None:
+        """pendulum commission: hold the pendulum at theta; the hand lets go when the board enters FALL or
+        RUNNING (the simulated board's hand does so by itself) or, with let_go 'excite', when an EXCITE starts;
+        'never' holds it throughout."""
+        self.said.append(key)
+        self.b.switches = 0
+        self._hold(theta)
+        self.b.release_in_excite = let_go == "excite"
+        self.narrate(f"holds the pendulum at {theta:+.4f} rad" + ("" if let_go == "never" else f", to let go at {let_go}"))
 
     def show(self, key: str, text: str) -> None:
         self.said.append(key)
