@@ -44,7 +44,7 @@ import numpy as np
 import scipy.linalg
 
 from host import STATE_ORDER
-from host.firmware.defs import TICK_S
+from host.firmware.defs import TICK_S, core_defines
 from host.model.dynamics import plant_derivative, rk4_step
 from host.model.plant import MEAS_C, Model, ctrb, obsv, rank_report
 from host.errors import DesignError
@@ -857,8 +857,8 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
 
 
 # A braking stop decelerates at this fraction of what u_max gives the model's cart (the rest is margin for
-# the pendulum's reaction and a drive weaker than its model): the firmware's BRAKE_FORCE_FRACTION (core.cpp).
-BRAKE_FRACTION = 0.8
+# the pendulum's reaction and a drive weaker than its model): the firmware's own (core.h).
+BRAKE_FRACTION = core_defines()["CORE_BRAKE_FORCE_FRACTION"]
 
 
 def stopping_params(d: "Design") -> dict:

@@ -45,7 +45,7 @@ void core_safe_outputs(core_outputs_t *out) {
 /* The braking stop's force budget and loop (docs/protocol.md "Stopping"): the ramp asks for at most this
  * fraction of u_max's deceleration, the rest left for the pendulum's reaction and a drive weaker than its
  * model; the speed loop takes this fraction of the speed error out per tick (its pole at 0.5). */
-#define BRAKE_FORCE_FRACTION 0.8f
+#define BRAKE_FORCE_FRACTION CORE_BRAKE_FORCE_FRACTION
 #define BRAKE_LOOP_FRACTION 0.5f
 #define BRAKE_DECEL_FLOOR 0.01f
 

@@ -29,6 +29,9 @@ extern "C" {
 #define CORE_PROTOCOL_VERSION 3
 #define CORE_TICK_HZ 100
 #define CORE_TICK_S 0.01f
+/* A braking stop asks for at most this fraction of the deceleration u_max gives cart_mass (core.cpp's braking
+ * law); the host's design writes brake_decel with the same fraction (host/gains.py reads it from here). */
+#define CORE_BRAKE_FORCE_FRACTION 0.8f
 
 /* core_inputs_t.switches: active-high after the platform's polarity fix-up. */
 enum {
