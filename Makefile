@@ -8,6 +8,7 @@
 #   make setup   only the provisioning
 #   make flash PORT=/dev/ttyACM0   build the AVR image and upload it with avrdude (pendulum upload)
 #   make fuzz    a libFuzzer campaign on the firmware core (FUZZ_SECONDS=600, FUZZ_JOBS=1; docs/fuzzing.md)
+#   make fuzz-coverage   llvm-cov of the core over the fuzz corpora: what the fuzzer does not reach
 
 SHELL := /bin/bash
 .DEFAULT_GOAL := test
@@ -69,6 +70,11 @@ FUZZ_SECONDS ?= 600
 FUZZ_JOBS    ?= 1
 fuzz: setup
 	$(PYTHON) firmware/fuzz/fuzz.py run --seconds $(FUZZ_SECONDS) --jobs $(FUZZ_JOBS)
+
+# Source coverage of the core (llvm-cov) over the committed corpus and the campaign's and CI run's
+# corpora: build/fuzz/coverage/summary.txt, functions.txt (per function), show.txt (unreached code).
+fuzz-coverage: setup
+	$(PYTHON) firmware/fuzz/fuzz.py coverage
 
 clean:
 	rm -rf firmware/.pio

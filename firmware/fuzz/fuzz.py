@@ -6,6 +6,7 @@
     python firmware/fuzz/fuzz.py run --runs 20000 --seed 1   # what tests/test_fuzz.py runs
     python firmware/fuzz/fuzz.py seeds DIR             # write the generated seed inputs to DIR
     python firmware/fuzz/fuzz.py merge                 # regenerate firmware/fuzz/corpus (seeds, minimised)
+    python firmware/fuzz/fuzz.py coverage              # llvm-cov over the corpora: the core's unreached code
 
 The target links the portable core exactly as PlatformIO's native env builds it: every .cpp
 under firmware/src less the native env's build_src_filter exclusions (read from
@@ -272,9 +273,29 @@ def seeds() -> dict[str, bytes]:
         # a 2 N step for 0.5 s, a chirp, a PRBS, a fall (signals 0..3), each on a referenced cart
         for sig, name in enumerate(("step", "chirp", "prbs", "fall")):
             amp = 0.0 if sig == 3 else 2.0
-            payload = bytes([sig]) + struct.pack("<ffff", amp, 0.5, 0.5, 2.0)
+            f_start = 4.0 if sig == 2 else 0.5  # a PRBS fits at least one bit: f_start >= 1 / duration_s
+            payload = bytes([sig]) + struct.pack("<ffff", amp, 0.5, f_start, 2.0)
             out[f"scenario-excite-{name}"] = bytes([1]) + _tick(UPRIGHT) + _frame_op("ZERO_CART") + \
                 _tick(UPRIGHT) + _frame_op("EXCITE", payload) + _tick(UPRIGHT, repeat=60) + TX_ALL
+    # controlled stops: a moving cart when the run ends (DISARM, STOP, a fault), and commands during BRAKING
+    moving = bytes([OP_QUAD, 0, 3])  # 4 counts a tick: 0.02 m/s at 5e-5 m per count, above the rest speed
+    drift = (moving + _tick(UPRIGHT)) * 4
+    while_braking = _frame_op("DISARM") + _frame_op("CLEAR_FAULT") + _frame_op("ARM") + _frame_op("SAVE_PARAMS") + \
+        _frame_op("SET_PARAM", _value("k_x", -40.0)) + _frame_op("SET_PARAM", _value("estimator", 0)) + \
+        _frame_op("ZERO_CART") + moving + _tick(UPRIGHT) + _frame_op("STOP") + drift + TX_ALL
+    out["scenario-braking-disarm"] = bytes([1]) + run + drift + _frame_op("DISARM") + drift + while_braking + \
+        _tick(UPRIGHT, repeat=30) + TX_ALL
+    out["scenario-braking-fault"] = bytes([1]) + run + drift + moving + _tick(UPRIGHT, IN_LIMIT_POS) + while_braking + \
+        bytes([OP_QUAD, 0, 40]) + _tick(UPRIGHT) + bytes([OP_QUAD, 2, 1, 0, 3]) + _tick(UPRIGHT) + TX_ALL
+    out["scenario-braking-stop"] = bytes([1]) + run + drift + _frame_op("STOP") + drift + \
+        _tick(UPRIGHT, repeat=20) + _tick(UPRIGHT, IN_ARM) + TX_ALL
+    out["scenario-jog-release"] = bytes([1]) + (moving + _tick(UPRIGHT, IN_JOG_POS)) * 5 + drift + \
+        _frame_op("DISARM") + _tick(UPRIGHT, repeat=10) + TX_ALL
+    # the predictive soft limit: 0.39 m (inside 0.40) at speed, the stopping point past the limit; then in ARMED
+    near = bytes([OP_QUAD, 0x80, 121])  # 7808 counts in one tick: 0.39 m at 5e-5 m per count
+    out["scenario-predictive-limit"] = bytes([1]) + run + near + _tick(UPRIGHT) + TX_ALL + _frame_op("CLEAR_FAULT") + \
+        bytes([OP_QUAD, 0x81, 121]) + _tick(UPRIGHT, repeat=3) + _frame_op("ZERO_CART") + _tick(UPRIGHT) + \
+        _frame_op("ARM") + near + _tick(UPRIGHT) + _tick(UPRIGHT, repeat=3) + TX_ALL
     out["scenario-rx-garbage"] = bytes([1, OP_RX, 89]) + bytes(range(1, 90)) + bytes([OP_RX, 5, 0, 0, 1, 0, 0]) + \
         bytes([OP_FRAME, 0xF8, 0x7F, 1, 3, 0, 1, 2, 0]) + bytes([OP_FRAME, 0, 1, 3, 2, 0x55]) + TX_ALL
     return out
@@ -369,6 +390,77 @@ def run(engine: str | None = None, seconds: int | None = None, runs: int | None 
     return r.returncode
 
 
+# ----------------------------------------------------------------------------- coverage
+
+def _llvm_tool(name: str) -> str:
+    for cand in (name, f"{name}-14"):
+        path = shutil.which(cand) or (f"/usr/lib/llvm-14/bin/{name}" if Path(f"/usr/lib/llvm-14/bin/{name}").exists()
+                                      else None)
+        if path:
+            return path
+    raise SystemExit(f"fuzz: {name} not found (Debian: apt-get install llvm)")
+
+
+def coverage(corpora: list[Path] | None = None) -> int:
+    """Source coverage of the core over the corpora (the committed seeds, the campaign's and the CI run's
+    working corpus, whichever exist): the harness built with clang's -fprofile-instr-generate
+    -fcoverage-mapping and its standalone driver replaying every input once (no mutation). Writes
+    build/fuzz/coverage/{summary.txt,functions.txt,show.txt} and prints the summary."""
+    cxx = shutil.which("clang++")
+    if not cxx:
+        raise SystemExit("fuzz: clang++ not found (Debian: apt-get install clang)")
+    profdata, cov = _llvm_tool("llvm-profdata"), _llvm_tool("llvm-cov")
+    out_dir = BUILD / "coverage"
+    if out_dir.exists():
+        shutil.rmtree(out_dir)
+    objdir = out_dir / "obj"
+    objdir.mkdir(parents=True)
+    exe = out_dir / "fuzz_core_coverage"
+    flags = [*_compile_flags(), "-O0", "-DFUZZ_STANDALONE"]
+    objs = []
+    for src in core_sources() + [HARNESS]:
+        obj = objdir / (src.relative_to(FIRMWARE).as_posix().replace("/", "_") + ".o")
+        inst = ["-fprofile-instr-generate", "-fcoverage-mapping"] if src != HARNESS else []
+        r = subprocess.run([cxx, *flags, *inst, "-c", str(src), "-o", str(obj)], capture_output=True, text=True)
+        if r.returncode != 0:
+            sys.stderr.write(r.stderr[-6000:])
+            raise SystemExit("fuzz: coverage build failed")
+        objs.append(str(obj))
+    r = subprocess.run([cxx, *_compile_flags(), "-fprofile-instr-generate", *objs, "-o", str(exe)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        sys.stderr.write(r.stderr[-6000:])
+        raise SystemExit("fuzz: coverage link failed")
+    dirs = [d.resolve() for d in (corpora or [CORPUS, BUILD / "corpus", BUILD / "ci-corpus"]) if d.exists()]
+    n_inputs = sum(1 for d in dirs for p in d.rglob("*") if p.is_file())
+    env = dict(os.environ, LLVM_PROFILE_FILE=str(out_dir / "fuzz-%p.profraw"),
+               ASAN_OPTIONS="detect_leaks=0:abort_on_error=1", UBSAN_OPTIONS="halt_on_error=1")
+    started = time.time()
+    r = subprocess.run([str(exe), "-runs=0", *map(str, dirs)], capture_output=True, text=True, env=env, cwd=out_dir)
+    if r.returncode != 0:
+        print((r.stdout + r.stderr)[-4000:])
+        raise SystemExit("fuzz: an input of the corpora fails its invariants (run `fuzz.py run` to see it)")
+    raws = [str(p) for p in out_dir.glob("*.profraw")]
+    merged = out_dir / "fuzz.profdata"
+    subprocess.run([profdata, "merge", "-sparse", *raws, "-o", str(merged)], check=True)
+    srcs = [str(p) for p in core_sources()]
+    base = [cov, "report", str(exe), f"-instr-profile={merged}"]
+    summary = subprocess.run(base + srcs, capture_output=True, text=True, check=True).stdout
+    functions = subprocess.run(base + ["-show-functions"] + srcs, capture_output=True, text=True, check=True).stdout
+    show = subprocess.run([cov, "show", str(exe), f"-instr-profile={merged}", "-show-branches=count",
+                           "-show-line-counts-or-regions", "-region-coverage-lt=100", *srcs],
+                          capture_output=True, text=True, check=True).stdout
+    (out_dir / "summary.txt").write_text(summary)
+    (out_dir / "functions.txt").write_text(functions)
+    (out_dir / "show.txt").write_text(show)
+    print(f"fuzz: coverage of {len(srcs)} core sources over {n_inputs} inputs ({', '.join(str(d.relative_to(REPO)) for d in dirs)}), "
+          f"{time.time() - started:.1f} s")
+    print(summary)
+    print(f"fuzz: per function: {(out_dir / 'functions.txt').relative_to(REPO)}; unreached code, annotated: "
+          f"{(out_dir / 'show.txt').relative_to(REPO)}")
+    return 0
+
+
 def merge() -> int:
     exe = build("libfuzzer")
     with tempfile.TemporaryDirectory(dir=BUILD) as tmp:
@@ -411,12 +503,17 @@ def main(argv: list[str] | None = None) -> int:
     sp = sub.add_parser("seeds")
     sp.add_argument("dir", type=Path)
     sub.add_parser("merge")
+    cp = sub.add_parser("coverage")
+    cp.add_argument("corpora", nargs="*", type=Path, help="directories of inputs (default: the committed corpus, "
+                    "build/fuzz/corpus, build/fuzz/ci-corpus)")
     a = ap.parse_args(argv)
     if a.cmd == "build":
         print(build(a.engine))
         return 0
     if a.cmd == "run":
         return run(a.engine, a.seconds, a.runs, a.seed, a.jobs, a.work, a.fresh)
+    if a.cmd == "coverage":
+        return coverage(a.corpora or None)
     if a.cmd == "seeds":
         print(f"{write_seeds(a.dir)} seeds in {a.dir}")
         return 0

@@ -1516,7 +1516,14 @@ static void check_outputs(const core_outputs_t &out, const core_snapshot_t &s1, 
             const float scaled_max = pf(HP_u_max) / ufs * 4095.0f + 0.01f;
             const uint16_t code_max = scaled_max >= 4095.0f ? 4095 : scaled_max > 0.0f ? (uint16_t)scaled_max : 0;
             const uint16_t jog = (uint16_t)pf(HP_jog_dac_code);
-            const uint16_t code = jog < code_max ? jog : code_max;
+            uint16_t code = jog < code_max ? jog : code_max;
+            /* a jog speed governor, where the table has one (jog_max_counts: no push in a tick after the cart
+             * moved that many counts or more, either way) */
+            for (size_t i = 0; i < N_PARAMS; i++) {
+                if (strcmp(PARAMS[i].name, "jog_max_counts") != 0) continue;
+                const int32_t moved = M.count - M.count_prev;
+                if ((float)(uint32_t)(moved < 0 ? -moved : moved) >= value_f(M.params, PARAMS[i].id)) code = 0;
+            }
             const float force = (float)code * ufs / 4095.0f, db = pf(HP_u_deadband);
             if (force > db * 1.0001f) CHECK(out.dac_code == code, "jog DAC code %u, expected %u", out.dac_code, code);
             else if (force < db * 0.9999f) CHECK(out.dac_code == 0, "jog DAC code %u inside the dead band", out.dac_code);
