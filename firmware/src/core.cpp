@@ -451,7 +451,14 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
         memcpy(c->xhat, fd, sizeof fd);
         side = jog_side(c, in->switches, si);
         if (side != 0) {
-            const uint16_t code = p->jog_dac_code < dac->code_max ? p->jog_dac_code : dac->code_max;
+            /* The jog's speed governor: no push in a tick after the cart moved jog_max_counts or more (either way:
+             * before calibration the count's sign may be wrong). Counted, not in m/s: the calibration jogs to the
+             * switches with x_m_per_count at its minimum; at the governed speed a switch's braking stop ends well
+             * inside soft_limit_margin. */
+            const int32_t moved = c->quad_count - c->v_count_prev;
+            const uint32_t counts = (uint32_t)(moved < 0 ? -moved : moved);
+            const uint16_t code = counts >= p->jog_max_counts ? 0u
+                                  : (p->jog_dac_code < dac->code_max ? p->jog_dac_code : dac->code_max);
             (void)drive_u(c, dac, (float)side * (float)code * dac->u_per_code, out);
         }
     }
