@@ -626,6 +626,7 @@ class Design:
     u_max: float | None = None        # the actuator limit the design used, in u's unit
     catch: dict | None = None         # the catch law's gains and hand-over settings (None: no catch)
     actuator: dict | None = None      # the model's [actuator] (kind, full_scale, ...)
+    coulomb: float = 0.0              # the model's cart Coulomb friction [N] (force drives)
     saturation: dict | None = None
     controllability: dict | None = None
     observability: dict | None = None
@@ -725,7 +726,8 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
     if force_std is None:
         force_std = DEFAULT_SPEED_NOISE if model.actuator_kind == "vfd" else max(DEFAULT_FORCE_NOISE, coulomb)
     d = Design(model=model.name, method=method, K=np.zeros((1, 4)), discrete=method not in CONTINUOUS,
-               ts=ts, delay=delay, A=A, B=B, Ad=Ad, Bd=Bd, u_max=u_max, actuator=dict(model.actuator))
+               ts=ts, delay=delay, A=A, B=B, Ad=Ad, Bd=Bd, u_max=u_max, actuator=dict(model.actuator),
+               coulomb=coulomb)
     if model.actuator_kind == "vfd":
         d.notes.append(f"actuator vfd: u is the commanded cart speed [m/s] (full scale "
                        f"{model.actuator['full_scale']:g} m/s, lag {model.actuator['tau']:g} s)")
@@ -916,6 +918,9 @@ def firmware_params(d: Design) -> dict:
     if d.actuator is not None:
         out["u_max"] = min(float(d.u_max), float(d.actuator["full_scale"]))
         out["u_full_scale"] = float(d.actuator["full_scale"])
+        if d.actuator.get("kind", "force") == "force":
+            # the firmware adds this to |u| while RUNNING: the drive's dead band and the cart's Coulomb friction
+            out["u_comp"] = float(d.actuator.get("deadband", 0.0) or 0.0) + float(d.coulomb)
     out.update(stopping_params(d))
     if d.observer is None:
         out["estimator"] = 0

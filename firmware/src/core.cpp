@@ -187,6 +187,15 @@ static float drive_u(core_ctx_t *c, const dac_scale_t *dac, float u, core_output
     return cmd.u_sat;
 }
 
+/* The dead band and Coulomb friction compensation (u_comp): the drive is asked for u_comp more than |u|, ramped in
+ * linearly over |u| < u_comp so that a u crossing zero does not kick by 2 u_comp; the model the observer runs has
+ * neither, so it is told the net force (the command less this). */
+static float friction_compensation(float u, float comp) {
+    if (!(comp > 0.0f)) return 0.0f;
+    const float r = u / comp;
+    return comp * (r > 1.0f ? 1.0f : (r < -1.0f ? -1.0f : r));
+}
+
 /* Homing's fixed figures: the locate's speed against home_speed, the pull-off's position gain, the rest test. */
 #define HOME_LOCATE_FRACTION 0.25f /* slower off the switch: x is set within v T of where it opened */
 #define HOME_CENTRE_GAIN 2.0f      /* v_ref = -2 x on the way to x = 0 [1/s] */
@@ -433,8 +442,9 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
              * reason is latched and the cart braked on its measured speed from this tick. */
             sup_latch(&c->sup, FAULT_ESTIMATOR);
         } else {
-            const float applied = drive_u(c, dac, u, out);
-            if (p->estimator == 1) est_observer_predict(&c->est, p, c->xhat, applied);
+            const float comp = friction_compensation(u, p->u_comp);
+            const float applied = drive_u(c, dac, u + comp, out);
+            if (p->estimator == 1) est_observer_predict(&c->est, p, c->xhat, applied - comp);
         }
     }
     if (c->sup.state == STATE_ARMED && observe) {

@@ -88,6 +88,34 @@ TEST_F(Control, FiniteDifferenceHandComputed) {
     EXPECT_EQ(r.out.direction, 1);
 }
 
+/* u_comp (issue 20): |u| + u_comp asked of the drive beyond u_comp, ramped in linearly below it; the same
+ * hand-computed u as FiniteDifferenceHandComputed */
+TEST_F(Control, FrictionCompensationAddsToTheCommand) {
+    hand_params(0);
+    r.set_f(PID_u_comp, 1.0f);
+    r.set_code(153);
+    r.tick();
+    run();
+    r.tick();
+    /* u = 0.234635 N < u_comp: ramped, u + 0.234635 = 0.46927 N -> code 64.06 */
+    EXPECT_NEAR(r.snap.u, applied(0.46927), 1e-4);
+    EXPECT_EQ(r.out.dac_code, 64);
+    r.move(40);
+    r.set_code(155);
+    r.tick();
+    /* u = 6.285875 N: 7.285875 N -> code 994.56 */
+    EXPECT_NEAR(r.snap.u, applied(7.285875), 1e-3);
+    EXPECT_EQ(r.out.dac_code, 995);
+    EXPECT_EQ(r.out.direction, 1);
+    r.move(-100);
+    r.set_code(150);
+    r.tick();
+    /* u = -13.934925 N: -14.934925 N -> code 2038.6, direction 0 */
+    EXPECT_NEAR(r.snap.u, applied(-14.934925), 1e-3);
+    EXPECT_EQ(r.out.dac_code, 2039);
+    EXPECT_EQ(r.out.direction, 0);
+}
+
 TEST_F(Control, FiniteDifferenceWithAllSignsInverted) {
     hand_params(0);
     r.ack(MSG_SET_PARAM, cat({Rig::pair_u(PID_x_invert, 1), Rig::pair_u(PID_theta_invert, 1), Rig::pair_u(PID_dir_invert, 1)}));
