@@ -117,7 +117,7 @@ def test_dropped_frames_and_decimated_logs_are_refused(logs, tmp_path):
 
 def test_a_too_short_fall_is_refused(logs, tmp_path):
     n = len(ex.load(logs["fall"])[0].t)
-    short = _rewrite(logs["fall"], tmp_path / "short.csv", lambda k: k < 40 or k > n + 20)
+    short = _rewrite(logs["fall"], tmp_path / "short.csv", lambda k: k < 25 or k > n + 20)   # 0.25 s < 0.3 s
     with pytest.raises(IdentifyError, match="too short"):
         ex.load(short)
 

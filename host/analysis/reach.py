@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable
 
-from host.firmware.defs import TICK_S
+from host.firmware.defs import TICK_S, params_by_name
 from host.link import protocol as pr
 from host.link.lockstep import BoardError, LockstepLink
 from host.sim_plant import FAULT_NAMES, STATE_NAMES, STATE_RUNNING, PlantConfig, SimBoard
@@ -74,6 +74,9 @@ def release(cfg: PlantConfig, values: dict, theta0: float, seconds: float = RECO
     link.ok(pr.ClearFault())      # the blank EEPROM's PARAMS_INVALID
     # the held pendulum must read inside the window: theta0 plus the angle's quantisation and noise
     window = max(values.get("capture_window", 0.0), theta0 + cfg.angle_noise + 2.0 * cfg.theta_rad_per_count)
+    angle_limit = values.get("angle_limit", params_by_name()["angle_limit"].default)
+    if window >= angle_limit:
+        return Release(theta0, False, "ANGLE_LIMIT", 0.0)     # no window below the angle limit can hold it
     link.set_params({**values, "capture_window": window, "capture_ticks": 1,
                      "capture_reach": max(values.get("capture_reach", 0.0), window),
                      "x_m_per_count": cfg.x_m_per_count, "theta_rad_per_count": cfg.theta_rad_per_count})

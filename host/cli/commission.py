@@ -19,12 +19,12 @@ step and everything after it). The steps:
 
    1. check       HELLO, the board IDLE; a VFD is told it is a speed drive (--vfd-full-scale, --brake-decel)
    2. calibrate   the guided calibration of pendulum calibrate, saved (skipped with --calibrated)
-   3. first_fall  one fall from 0.02 rad, drive off: the pendulum's omega (no controller is needed)
+   3. first_fall  one fall from 0.01 rad, drive off: the pendulum's omega (no controller is needed)
    4. breakaway   force drive: short steps with the pendulum held until the cart moves: the breakaway
                   command and the drive's full-scale acceleration
    5. experiments falls, released chirps and the drive's chirps planned from omega and the breakaway
                   (release angles so a fall lasts 1.5 s, bands around omega, travel within 0.25 m), the
-                  cart homed to the middle before each
+                  cart brought back to the middle before each (you jog or push it; x shown live)
    6. identify    the model from the logs (DIR/rig_id.toml); newtons only with --cart-mass
    7. design      pendulum gains for that model, with its reach sweep (DIR/gains.toml)
    8. first_run   20 s of closed loop at 0.7 of u_max and 0.6 of the soft limit
@@ -43,8 +43,8 @@ examples:
   pendulum commission --port /dev/ttyACM0 --dir my-rig --calibrated --cart-mass 6.3
   pendulum commission --port /dev/ttyACM0 --dir my-rig --actuator vfd --vfd-full-scale 1 --brake-decel 1
   pendulum commission --simulate --model my-rig.toml --dir sim-rig     # unattended, no rig
-limits: the experiments assume the cart starts each one at the middle (homing needs the -x switch and
-the home_* parameters); the identification's limits are docs/identification.md's; a rig whose first run
+limits: a jog must move the cart (on a high-friction rig raise jog_dac_code: --jog-dac-code); the
+identification's limits are docs/identification.md's; a rig whose first run
 fails the targets is not saved. docs/commissioning.md has the whole path."""
 
 
@@ -65,10 +65,15 @@ def register(sub, shared) -> None:
     p.add_argument("--switch-distance", type=float, metavar="M",
                    help="calibration: distance between the limit switches' trip points [m] (default: asked)")
     p.add_argument("--calibrated", action="store_true", help="the board is calibrated already: skip step 2")
+    p.add_argument("--theta-rad-per-count", type=float, metavar="RAD",
+                   help="the angle encoder's resolution [rad per code] from its datasheet, when it is not the "
+                        "firmware's default (seed 002's 0.0046927); calibration does not measure it")
     p.add_argument("--vfd-full-scale", type=float, default=1.0, metavar="M/S",
                    help="VFD: the drive's nominal speed at DAC code 4095 [m/s] (default 1)")
     p.add_argument("--brake-decel", type=float, default=1.0, metavar="M/S2",
                    help="VFD: its deceleration ramp, no larger than its manual's [m/s^2] (default 1)")
+    p.add_argument("--jog-dac-code", type=int, metavar="CODE",
+                   help="the panel jog's DAC code, when the default (600) does not move the cart (friction)")
     p.add_argument("--redo", metavar="STEP", help="repeat STEP and every step after it")
     p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for each reply (default 1)")
     s = p.add_argument_group("no rig at hand")
@@ -123,7 +128,8 @@ def cmd_commission(args) -> int:
         c, op, poll = open_board(args), terminal, 0.2
     opts = Options(kind=args.actuator, base=args.base, cart_mass=args.cart_mass, switch_distance=args.switch_distance,
                    calibrated=args.calibrated, vfd_full_scale=args.vfd_full_scale, brake_decel=args.brake_decel,
-                   poll_s=poll)
+                   poll_s=poll, theta_rad_per_count=args.theta_rad_per_count,
+                   jog_dac_code=args.jog_dac_code)
     out = terminal.out
 
     def say(text):

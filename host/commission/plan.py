@@ -6,8 +6,9 @@ at a small amplitude; a VFD's amplitude is a speed):
 
 * a fall from rest at theta0 follows theta(t) = theta0 cosh(omega t) (no damping, small angles), so it
   reaches the angle limit after acosh(limit / theta0) / omega seconds;
-* a sinusoidal command of acceleration amplitude a at frequency f moves the cart by a / (2 pi f)^2 about
-  its mean, and a chirp starting at rest adds a drift of the same size: the planned travel is twice that;
+* a cosine command of acceleration amplitude a at frequency f (the firmware's chirp) moves the cart from rest
+  between 0 and 2 a / (2 pi f)^2; the sweep of a chirp adds a drift (a numerical check of a 1-4 Hz chirp
+  over 10 s: twice as far), so the planned travel is 4 a / (2 pi f_start)^2;
   a speed command of amplitude V moves it by V / (2 pi f), twice that with the drift;
 * a force drive moves the cart only above its breakaway command (Coulomb friction plus dead band), found
   by a staircase of short steps: every excitation stays above a multiple of it.
@@ -71,11 +72,11 @@ def falls(omega: float, theta_count: float, angle_limit: float, angle_limit_max:
 
 
 def chirp_amplitude(accel_full: float, f_start: float, breakaway: float, travel: float = TRAVEL_M) -> float:
-    """A force chirp's amplitude as a fraction of full scale: the cart's travel (twice a / (2 pi f_start)^2)
+    """A force chirp's amplitude as a fraction of full scale: the cart's travel (4 a / (2 pi f_start)^2)
     within ``travel``, at most 0.6 of full scale (below the DAC's clip, with room for the observer) and at
     least BREAKAWAY_MARGIN times the breakaway command (where the two conflict, the breakaway wins: a chirp
     that does not move the cart measures nothing)."""
-    a = travel * (2 * math.pi * f_start) ** 2 / 2.0
+    a = travel * (2 * math.pi * f_start) ** 2 / 4.0
     n = min(a / accel_full, 0.6)
     return min(max(n, BREAKAWAY_MARGIN * breakaway), 0.8)
 

@@ -7,11 +7,11 @@ the last completed step (the logs, the identified model and the design are files
    told it is a speed drive at its nominal full scale and deceleration ramp;
 2. ``calibrate``: the guided calibration (host.link.calibrate), saved to EEPROM; skipped with
    ``calibrated=True`` (the board was calibrated before);
-3. ``first_fall``: one fall test from 0.02 rad measures omega (no controller: the drive is off);
+3. ``first_fall``: one fall test from 0.01 rad (less with a narrow encoder window) measures omega (no controller: the drive is off);
 4. ``breakaway`` (force drives): a staircase of short steps with the pendulum held finds the command at
    which the cart breaks away and the drive's full-scale acceleration;
 5. ``experiments``: falls, released chirps and the drive's chirps planned from those
-   (host.commission.plan), the cart homed before each;
+   (host.commission.plan), the cart brought back to the middle before each (watched live);
 6. ``identify``: the model from the logs (host.identify), the moving mass only if given (``cart_mass``);
 7. ``design``: ``pendulum gains``' design for the identified model with its reach sweep;
 8. ``first_run``: the loop closed for 20 s of board time at reduced u_max and soft limit, the person
@@ -44,12 +44,15 @@ from host.link.session import flash, record
 STEPS = ("check", "calibrate", "first_fall", "breakaway", "experiments", "identify", "design", "first_run",
          "validate", "save")
 STATE_FILE = "commission.json"
-FIRST_FALL_THETA0 = 0.02        # rad: the documented release; the first fall only measures omega
+FIRST_FALL_THETA0 = 0.01        # rad at most: the first fall only measures omega
 FIRST_RUN_S = 20.0              # s of board time closed loop
 SETTLE_S = 5.0                  # s: the first run's peaks are taken after this
 HOLD_THETA = 0.003              # rad: "upright" in a hand, for the first run's release
 TARGET_THETA = 0.005            # rad: the designed loop's peak |theta| (issue 20)
 TARGET_X = 0.07                 # m: its peak |x|
+CENTRE_TOLERANCE_M = 0.005      # m: the cart "in the middle" before an experiment
+CENTRE_STILL_FRAMES = 20        # frames (0.2 s) at rest there
+CENTRE_TIMEOUT_S = 120.0        # s of board time for the person to bring it
 
 
 class CommissionError(PendulumError):
@@ -73,6 +76,8 @@ class Options:
     vfd_full_scale: float = 1.0            # m/s at DAC code 4095, the drive's nominal (VFD)
     brake_decel: float = 1.0               # m/s^2, the VFD's deceleration ramp (no larger than its manual's)
     name: str = "commissioned"
+    theta_rad_per_count: float | None = None   # the angle encoder's resolution, when not the default
+    jog_dac_code: int | None = None        # the panel jog's DAC code, when the default does not move the cart
     poll_s: float = 0.2                    # s between STATUS polls while homing (0 for a lockstep board)
 
 
@@ -139,13 +144,30 @@ class Commission:
                                   "pendulum clear), then run pendulum commission again: it resumes here")
 
     def _home(self) -> None:
+        """The cart back to the middle by the person (a jog or by hand), watched live: homing would need its
+        speed loop tuned for a rig not yet identified. The cart stays referenced (its encoder counts on)."""
         self._idle()
-        self.op.show("homing", "the cart drives to the -x switch and back to the middle (keep clear of the rail)")
+        self.op.show("centre_cart", f"bring the cart to the middle of the rail (jog or by hand) until x reads "
+                                    f"0 +- {CENTRE_TOLERANCE_M * 1000:.0f} mm, and leave it there")
+        still = 0
+        self.c.telemetry(0)
+        self.c.telemetry(1)
         try:
-            self.c.home(poll=self.o.poll_s)
-        except BoardError as e:
-            raise CommissionError(f"homing failed ({e}): check the -x limit switch and home_* parameters "
-                                  "(docs/commissioning.md), then run pendulum commission again") from None
+            for n, t in enumerate(self.c.telemetry_frames(idle_timeout=max(2.0, 3 * self.c.timeout))):
+                self.op.progress("centre_cart", f"x {t.x * 1000:+.1f} mm")
+                inside = abs(t.x) <= CENTRE_TOLERANCE_M and abs(t.xdot) < 0.005
+                still = still + 1 if inside else 0
+                if still >= CENTRE_STILL_FRAMES:
+                    return
+                if n * fd.TICK_S > CENTRE_TIMEOUT_S:
+                    raise CommissionError(f"the cart did not come to rest within {CENTRE_TOLERANCE_M * 1000:.0f} mm "
+                                          f"of the middle in {CENTRE_TIMEOUT_S:g} s (x {t.x * 1000:+.1f} mm): bring it "
+                                          "there and run pendulum commission again")
+        finally:
+            try:
+                self.c.telemetry(0)
+            except BoardError:
+                pass
 
     def _excite(self, ex: plan.Excitation) -> Path:
         """One experiment: home, hold the pendulum as it needs, run it, log it to DIR/NAME.csv."""
@@ -184,6 +206,12 @@ class Commission:
         info = self.c.hello()
         self._idle()
         out = {"firmware_version": info.firmware_version, "param_table_hash": f"0x{info.param_table_hash:04X}"}
+        if self.o.jog_dac_code is not None:
+            self.c.set_params({"jog_dac_code": self.o.jog_dac_code})
+            out["jog_dac_code"] = self.o.jog_dac_code
+        if self.o.theta_rad_per_count is not None:
+            self.c.set_params({"theta_rad_per_count": self.o.theta_rad_per_count})
+            out["theta_rad_per_count"] = self.o.theta_rad_per_count
         if self.o.kind == "vfd":
             values = {"drive_kind": 1, "brake_decel": self.o.brake_decel, "u_full_scale": self.o.vfd_full_scale,
                       "u_max": self.o.vfd_full_scale}
@@ -198,10 +226,28 @@ class Commission:
         self.c.save()
         return {"values": res.values, "notes": res.notes}
 
+    def _angle_window(self) -> float:
+        """The largest |theta| the angle encoder's Gray window can show [rad] (its codes either side of the
+        zero times the resolution), and angle_limit brought inside 0.9 of it: a finer encoder than seed 002's
+        sees less than the default 0.3 rad, and a fall would never reach the limit."""
+        p = self._params("gray_min_code", "gray_max_code", "theta_zero_code", "theta_rad_per_count", "angle_limit")
+        counts = min(float(p["theta_zero_code"]) - float(p["gray_min_code"]),
+                     float(p["gray_max_code"]) - float(p["theta_zero_code"]))
+        window = counts * float(p["theta_rad_per_count"])
+        if float(p["angle_limit"]) > 0.9 * window:
+            self.c.set_params({"angle_limit": 0.9 * window})
+            self.say(f"  angle_limit {float(p['angle_limit']):g} -> {0.9 * window:.4g} rad: the encoder's window shows "
+                     f"+-{window:.4g} rad")
+        return window
+
     def _first_fall(self) -> dict:
         from host.identify import experiments as ex, fit
-        path = self._excite(plan.Excitation("fall0", "fall", duration=plan.FALL_DURATION_S,
-                                                  theta0=FIRST_FALL_THETA0, released=True))
+        window = self._angle_window()
+        p = self._params("theta_rad_per_count", "angle_limit")
+        # small enough that a short pendulum's fall lasts long enough to fit, at least three counts
+        theta0 = max(3.0 * float(p["theta_rad_per_count"]), min(FIRST_FALL_THETA0, 0.1 * float(p["angle_limit"])))
+        path = self._excite(plan.Excitation("fall0", "fall", duration=plan.FALL_DURATION_S, theta0=theta0,
+                                            released=True))
         base = self._base()
         try:
             falls = ex.load(path, want="fall")
@@ -212,7 +258,7 @@ class Commission:
                                   "again") from None
         omega = r.estimates["omega"].value if "omega" in r.estimates else math.sqrt(base.params["g"] / r.raw["L"])
         self.say(f"  omega {omega:.3f} rad/s (L = {base.params['g'] / omega ** 2:.3f} m)")
-        return {"omega": omega, "L": base.params["g"] / omega ** 2, "log": str(path)}
+        return {"omega": omega, "L": base.params["g"] / omega ** 2, "log": str(path), "angle_window": window}
 
     def _base(self):
         from host.model.catalog import load_model
@@ -254,7 +300,7 @@ class Commission:
         b = self.done("breakaway") or {}
         exps = plan.experiments(self.o.kind, omega, float(p["theta_rad_per_count"]), float(p["u_full_scale"]),
                                 b.get("accel_full"), b.get("breakaway", 0.0), float(p["angle_limit"]),
-                                table["angle_limit"].max)
+                                min(table["angle_limit"].max, 0.9 * self.done("first_fall")["angle_window"]))
         logs = []
         for e in exps:
             self.say(f"  {e.name}: {e.signal}" + (f" {e.amplitude:.3g} for {e.duration:g} s" if e.signal != "fall"
@@ -299,7 +345,10 @@ class Commission:
         from host.sim_plant import PlantConfig
         model = load_model(self.done("identify")["model"])
         d = design(model)
-        values = firmware_params(d)
+        # the sweep runs at this board's limits (a narrow encoder window lowers angle_limit, calibration sets the
+        # soft limit), so the window it writes is one this board accepts
+        limits = self._params("angle_limit", "cart_soft_limit", "rail_switch_x", "soft_limit_margin")
+        values = {**firmware_params(d), **limits}
         capture = reach.capture_settings(PlantConfig.from_model(model), values,
                                          WIDE_CATCH_THETA if d.catch is not None else None, CATCH_OFF)
         if capture.capture_reach <= 0:

@@ -25,8 +25,10 @@ from host.model.limits import DEFAULT_LIMITS
 
 DAC_FULL = 4095
 # Least a log must hold to be worth fitting (below this the estimates mean nothing).
-MIN_FALL_S = 0.8          # seconds of falling
-MIN_FALL_RISE = 0.08      # rad: the fall must get this far from where it started
+# A fall of a 0.3 m pendulum (omega 5.7 rad/s) from two counts to a 0.1 rad window lasts 0.75 s; the fit needs
+# the growth, not seconds: 30 samples and a rise of 0.03 rad (six counts of seed 002's encoder) pin omega
+MIN_FALL_S = 0.3          # seconds of falling
+MIN_FALL_RISE = 0.03      # rad: the fall must get this far from where it started
 MIN_EXCITE_S = 1.0        # seconds of excitation
 MIN_EXCITE_TRAVEL = 0.01  # m: the cart must move at least this much
 RELEASED_COUNTS = 6       # an excitation whose angle moves more than this many counts had the pendulum free

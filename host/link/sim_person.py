@@ -97,6 +97,9 @@ class SimPerson:
             self._press(corelib.IN_BTN_JOG_NEG, "holds jog -x")
         elif key == "to_pos":
             self._press(corelib.IN_BTN_JOG_POS, "holds jog +x")
+        elif key == "centre_cart":
+            self._cart_to_middle()
+            self.narrate("pushes the cart by hand to the middle of the rail")
         elif key == "centre":
             self._press(0, "releases the jog button")
             self._cart_to_middle()

@@ -1,0 +1,110 @@
+"""pendulum commission (issue 20) run as a user runs it, unattended on simulated boards of rigs unlike Table I
+(tests/rigs/*.toml, each with its own truth), with the simulated person following the prompts.
+
+Truth is each rig's model file (L = (I + m l^2)/(m l), the drive's full scale per moving mass, tau) and the
+plant's own physics; the planner's formulas are checked against a numerical integration."""
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from host import bench
+from host.commission import plan
+from host.model.catalog import load_model
+
+RIGS = Path(__file__).resolve().parent / "rigs"
+
+# name -> the flags a user of that rig gives (docs/commissioning.md step 7)
+FAMILY = {
+    "vfd_quick": ["--actuator", "vfd"],
+    "vfd_slow_ramp": ["--actuator", "vfd"],
+    "short_deadband": [],
+    "friction_heavy": ["--jog-dac-code", "1200"],
+    "fine_short": ["--theta-rad-per-count", "0.0015"],
+    "long_6m": [],
+}
+
+
+def commission(capsys, name, tmp_path, *extra):
+    out = tmp_path / name
+    rc = bench.main(["commission", "--simulate", "--model", str(RIGS / f"{name}.toml"), "--dir", str(out),
+                     "--json", *FAMILY[name], *extra])
+    text, err = capsys.readouterr()
+    assert rc == 0, err[-2000:]
+    return json.loads(text), err
+
+
+def check_targets(name, rep):
+    truth = load_model(str(RIGS / f"{name}.toml"))
+    got = load_model(rep["identify"]["model"])
+    assert got.effective_length() == pytest.approx(truth.effective_length(), rel=0.03)
+    if truth.actuator_kind == "vfd":
+        assert got.actuator["full_scale"] == pytest.approx(truth.actuator["full_scale"], rel=0.05)
+        assert got.actuator["tau"] == pytest.approx(truth.actuator["tau"], rel=0.10)
+    else:
+        # an acceleration: what the experiments measure (the newtons need the mass, --cart-mass)
+        mass = lambda m: m.params["M"] + m.params["m"]                       # noqa: E731
+        assert got.actuator["full_scale"] / mass(got) == pytest.approx(
+            truth.actuator["full_scale"] / mass(truth), rel=0.05)
+    assert rep["rig_seconds"] <= 60.0
+    assert rep["validate"]["verdict"] == "PASS"
+    run = rep["first_run"]
+    assert run["peak_theta"] <= 0.005 and run["peak_x"] <= 0.07
+
+
+def test_fall_time_matches_a_numerical_fall():
+    omega, theta0, limit = 3.0, 0.004, 0.3
+    t, th, thd, h = 0.0, theta0, 0.0, 1e-4
+    while th < limit:                           # theta'' = omega^2 theta, semi-implicit Euler
+        thd += omega ** 2 * th * h
+        th += thd * h
+        t += h
+    assert plan.fall_time(omega, theta0, limit) == pytest.approx(t, rel=2e-3)
+
+
+def test_a_short_pendulums_falls_raise_the_angle_limit_and_start_nearer_upright():
+    count = 0.0046927
+    short = plan.falls(math.sqrt(9.8 / 0.3), count, 0.3, 0.354)
+    assert all(f.angle_limit == 0.354 for f in short)
+    assert abs(short[0].theta0) == pytest.approx(plan.FALL_MIN_COUNTS * count)
+    long = plan.falls(math.sqrt(9.8 / 5.5), count, 0.3, 0.354)
+    assert all(f.angle_limit is None for f in long)
+    assert plan.fall_time(math.sqrt(9.8 / 5.5), long[0].theta0, 0.3) >= plan.FALL_TARGET_S - 1e-9
+
+
+@pytest.mark.parametrize("f0, f1, dur", [(1.0, 4.0, 10.0), (1.0, 3.0, 8.0), (0.7, 1.5, 2.5)])
+def test_a_chirps_planned_travel_holds_for_a_simulated_cart(f0, f1, dur):
+    """x'' = a cos(phase(t)), the firmware's chirp (excite.cpp: cos, so a force drive's speed has no drift at a
+    fixed frequency), from rest, no friction: the largest excursion stays within the planned travel (the
+    planner's 4 a / (2 pi f_start)^2) for the planner's bands."""
+    accel_full = 4.8
+    n = plan.chirp_amplitude(accel_full, f0, breakaway=0.0)
+    a, h = n * accel_full, 1e-4
+    t = np.arange(0.0, dur, h)
+    phase = 2 * np.pi * (f0 * t + 0.5 * (f1 - f0) / dur * t ** 2)
+    v = np.cumsum(a * np.cos(phase)) * h
+    x = np.cumsum(v) * h
+    assert np.max(np.abs(x)) <= plan.TRAVEL_M
+
+
+def test_a_friction_rigs_chirp_stays_above_its_breakaway():
+    assert plan.chirp_amplitude(4.8, 1.0, breakaway=0.15) >= plan.BREAKAWAY_MARGIN * 0.15
+
+
+def test_commission_a_quick_vfd_rig_unattended_and_resume(capsys, tmp_path):
+    rep, err = commission(capsys, "vfd_quick", tmp_path)
+    check_targets("vfd_quick", rep)
+    assert "let it go as soon as the cart starts to move" in err          # the person was told, and did
+    # a second run finds every step done and changes nothing
+    again, err = commission(capsys, "vfd_quick", tmp_path)
+    assert err.count("done before") == 10
+    assert again["design"] == rep["design"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", [n for n in FAMILY if n != "vfd_quick"])
+def test_commission_every_member_of_the_rig_family(capsys, tmp_path, name):
+    rep, _ = commission(capsys, name, tmp_path)
+    check_targets(name, rep)
