@@ -188,11 +188,13 @@ static float drive_u(core_ctx_t *c, const dac_scale_t *dac, float u, core_output
 }
 
 /* The dead band and Coulomb friction compensation (u_comp): the drive is asked for u_comp more than |u|, ramped in
- * linearly over |u| < u_comp so that a u crossing zero does not kick by 2 u_comp; the model the observer runs has
- * neither, so it is told the net force (the command less this). */
+ * linearly over |u| < COMP_RAMP_FRACTION u_comp so that a u crossing zero does not kick by 2 u_comp in one step (a
+ * ramp over all of |u| < u_comp left a 0.6 m pendulum with a 3 % dead band limit-cycling at 0.0073 rad, this one
+ * 0.0026); the model the observer runs has neither, so it is told the net force (the command less this). */
+#define COMP_RAMP_FRACTION 0.125f
 static float friction_compensation(float u, float comp) {
     if (!(comp > 0.0f)) return 0.0f;
-    const float r = u / comp;
+    const float r = u / (COMP_RAMP_FRACTION * comp);
     return comp * (r > 1.0f ? 1.0f : (r < -1.0f ? -1.0f : r));
 }
 

@@ -88,7 +88,7 @@ TEST_F(Control, FiniteDifferenceHandComputed) {
     EXPECT_EQ(r.out.direction, 1);
 }
 
-/* u_comp (issue 20): |u| + u_comp asked of the drive beyond u_comp, ramped in linearly below it; the same
+/* u_comp (issue 20): |u| + u_comp asked of the drive beyond u_comp / 8, ramped in linearly below it; the same
  * hand-computed u as FiniteDifferenceHandComputed */
 TEST_F(Control, FrictionCompensationAddsToTheCommand) {
     hand_params(0);
@@ -97,9 +97,15 @@ TEST_F(Control, FrictionCompensationAddsToTheCommand) {
     r.tick();
     run();
     r.tick();
-    /* u = 0.234635 N < u_comp: ramped, u + 0.234635 = 0.46927 N -> code 64.06 */
-    EXPECT_NEAR(r.snap.u, applied(0.46927), 1e-4);
-    EXPECT_EQ(r.out.dac_code, 64);
+    /* u = 0.234635 N > u_comp / 8: 1.234635 N -> code 168.53 */
+    EXPECT_NEAR(r.snap.u, applied(1.234635), 1e-4);
+    EXPECT_EQ(r.out.dac_code, 169);
+    r.set_f(PID_u_comp, 4.0f);
+    r.tick();
+    /* u = 0.234635 N < 4 / 8: ramped, 0.234635 + 0.234635 * 8 = 2.111715 N -> code 288.25 */
+    EXPECT_NEAR(r.snap.u, applied(2.111715), 1e-4);
+    EXPECT_EQ(r.out.dac_code, 288);
+    r.set_f(PID_u_comp, 1.0f);
     r.move(40);
     r.set_code(155);
     r.tick();
