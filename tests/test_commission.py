@@ -108,3 +108,42 @@ def test_commission_a_quick_vfd_rig_unattended_and_resume(capsys, tmp_path):
 def test_commission_every_member_of_the_rig_family(capsys, tmp_path, name):
     rep, _ = commission(capsys, name, tmp_path)
     check_targets(name, rep)
+
+
+def test_sim_keeps_a_vfd_models_own_drive():
+    """Issue 20: `pendulum sim --model FILE` with a VFD model simulated a 30 N force drive (--vfd-tau 0 won)."""
+    from host.cli import sim
+    args = bench.build_parser().parse_args(["sim", "--model", str(RIGS / "vfd_quick.toml")])
+    cfg = sim.plant_config(args)
+    assert (cfg.vfd_tau, cfg.vfd_full_speed) == (0.05, 1.0)
+    forced = sim.plant_config(bench.build_parser().parse_args(["sim", "--vfd-tau", "0.2"]))
+    assert forced.vfd_tau == 0.2
+    force = sim.plant_config(bench.build_parser().parse_args(["sim", "--model", "seed002"]))
+    assert force.vfd_tau == 0.0
+
+
+def test_log_duration_is_board_time(tmp_path):
+    """Issue 20: `log --duration` counted wall-clock seconds. A lockstep board runs far faster than real time;
+    20 s asked is 20 s of the board's ticks (2000 frames at 100 Hz), whatever the host's clock did."""
+    from host.link import logfile, session
+    from host.link.client import Client
+    from host.link.sim_person import LockstepPort
+    from host.sim_plant import PlantConfig, SimBoard
+    board = SimBoard(PlantConfig.from_model("seed002"), theta0=0.0)
+    board.tick()
+    with Client(port=LockstepPort(board)) as c:
+        c.connect()
+        rep = session.record(c, str(tmp_path / "run.csv"), 20.0)
+    _, _, cols = logfile.read(str(tmp_path / "run.csv"))
+    assert rep["board_seconds"] == pytest.approx(20.0, abs=0.011)
+    assert len(cols["tick"]) == pytest.approx(2000, abs=1)
+
+
+def test_calibrate_simulate_takes_the_rigs_model(capsys, tmp_path):
+    rc = bench.main(["calibrate", "--simulate", "--model", str(RIGS / "short_deadband.toml"),
+                     "--out", str(tmp_path / "cal.toml"), "--json"])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    d = json.loads(out)
+    assert d["values"]["x_m_per_count"] == pytest.approx(5e-5, rel=0.01)
+    assert "simulated" in d

@@ -502,7 +502,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     if (out->drive_enable) c->flags |= TLM_FLAG_DRIVE_ENABLED;
     if (si->limit_neg) c->flags |= TLM_FLAG_LIMIT_NEG;
     if (si->limit_pos) c->flags |= TLM_FLAG_LIMIT_POS;
-    if (c->boot_flags & BOOT_FLAG_PARAMS_DEFAULTED) c->flags |= TLM_FLAG_PARAMS_DEFAULTED;
+    if ((c->boot_flags & BOOT_FLAG_PARAMS_DEFAULTED) && !c->params_saved) c->flags |= TLM_FLAG_PARAMS_DEFAULTED;
     if (c->referenced) c->flags |= TLM_FLAG_REFERENCED;
     out->lamps = lamps_for(c);
 
@@ -597,7 +597,7 @@ void core_get_snapshot(core_snapshot_t *s) {
     s->fault = c->sup.fault;
     s->fault_mask = c->sup.fault_mask;
     s->sensor_ok = (c->flags & TLM_FLAG_SENSOR_OK) != 0;
-    s->params_defaulted = (c->boot_flags & BOOT_FLAG_PARAMS_DEFAULTED) != 0;
+    s->params_defaulted = (c->boot_flags & BOOT_FLAG_PARAMS_DEFAULTED) != 0 && !c->params_saved;
     s->step_us = c->step_us;
     s->step_us_max = c->step_us_max;
     s->overruns = c->overruns;

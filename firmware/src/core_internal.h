@@ -47,7 +47,8 @@ typedef struct {
     uint16_t dac_code;
     uint8_t flags;     /* TLM_FLAG_* (protocol_codes.h) of the latest tick */
     uint8_t switches_prev;
-    uint8_t boot_flags; /* BOOT_FLAG_* (protocol_codes.h) */
+    uint8_t boot_flags; /* BOOT_FLAG_* (protocol_codes.h): what boot found, as HELLO_INFO reports it */
+    uint8_t params_saved; /* a SAVE_PARAMS succeeded since boot (STATUS's params_defaulted clears) */
     store_report_t params_report; /* what store_load found at boot (HELLO_INFO) */
     uint8_t zero_request;
     uint8_t referenced; /* x referenced since boot: ZERO_CART / zero button, or HOME past the switch */

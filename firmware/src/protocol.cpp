@@ -214,7 +214,9 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
             send_nack(seq, type, ERR_BUSY, 0);
         } else {
             hal_drive_safe(); /* the outputs stay safe while the loop is blocked */
-            reply(seq, type, store_save(&c->params) ? ERR_OK : ERR_EEPROM_FAILED);
+            const uint8_t saved = store_save(&c->params);
+            if (saved) c->params_saved = 1; /* the set in use is in EEPROM now: no longer "running on defaults" */
+            reply(seq, type, saved ? ERR_OK : ERR_EEPROM_FAILED);
         }
         break;
     case MSG_RESTORE_DEFAULTS:

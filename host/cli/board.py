@@ -405,7 +405,9 @@ def register(sub, shared) -> None:
                               f"exit status: 0 complete and gap-free; {EXIT_GAPS} written but frames were dropped or "
                               "corrupted;\n  2 error (no board, port busy, unwritable --out, log cut short: file "
                               "kept); 130 Ctrl-C (file kept)")
-    p.add_argument("--duration", type=float, required=True, metavar="S", help="seconds to record")
+    p.add_argument("--duration", type=float, required=True, metavar="S",
+                   help="seconds of board time to record (the board's tick: under pendulum sim --speed 2 that "
+                        "is half as many wall seconds)")
     p.add_argument("--out", required=True, metavar="CSV", help="output file")
     p.add_argument("--decimation", type=int, default=1, metavar="N",
                    help="one frame every N ticks (default 1 = 100 Hz)")

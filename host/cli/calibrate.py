@@ -66,6 +66,8 @@ def register(sub, shared) -> None:
                              "miswiring options build that rig as pendulum sim does, and afterwards the loop is "
                              "armed for 5 s to show it holds")
     s.add_argument("--simulate", action="store_true", help="a simulated rig and person instead of --port")
+    s.add_argument("--model", default="seed002", help="(--simulate) the rig's plant model: name or TOML file "
+                                                      "(default seed002)")
     s.add_argument("--zero-code-offset", type=float, default=0.0, metavar="COUNTS",
                    help="(--simulate) the angle encoder mounted COUNTS codes round")
     s.add_argument("--invert-angle", action="store_true", help="(--simulate) the angle encoder counts the other way")
@@ -175,7 +177,11 @@ def _simulated(args):
     """A simulated rig (miswired as asked), its client and the simulated person; the first boot acknowledged."""
     from host.link.sim_person import LockstepPort, SimPerson
     from host.sim_plant import PlantConfig, SimBoard
-    cfg = PlantConfig.from_model("seed002", angle_noise=params_default("theta_rad_per_count"), seed=1)
+    from host.errors import ModelError
+    try:
+        cfg = PlantConfig.from_model(args.model, angle_noise=params_default("theta_rad_per_count"), seed=1)
+    except (ModelError, ValueError) as e:
+        raise UserError(str(e)) from None
     try:
         cfg.miswire(zero_code_offset=args.zero_code_offset, theta_invert=args.invert_angle, x_invert=args.invert_cart,
                     dir_invert=args.invert_direction, x_m_per_count=args.m_per_count)

@@ -61,8 +61,9 @@ def register(sub, shared) -> None:
                    help="cart Coulomb friction [N] (default: the model's; seed 001's rig has 2.53)")
     p.add_argument("--static-friction", type=float, default=0.0, metavar="N",
                    help="cart breakaway force at rest [N] (default 0; seed 001's rig has 2.28)")
-    p.add_argument("--vfd-tau", type=float, default=0.0, metavar="S",
-                   help="model the VFD: cart speed follows the command with this lag [s] (default: force actuator)")
+    p.add_argument("--vfd-tau", type=float, default=None, metavar="S",
+                   help="a VFD whose cart speed follows the command with this lag [s] (default: the model's actuator "
+                        "- a VFD model keeps its own tau, a force model stays a force drive)")
     p.add_argument("--eeprom", type=Path, metavar="FILE", help="persist the board's EEPROM in FILE")
     p.add_argument("--panel", action="store_true",
                    help="read panel and hand commands on stdin (jog+, jog-, stop, arm, zero, release, hold RAD, "
@@ -85,11 +86,13 @@ def register(sub, shared) -> None:
     p.set_defaults(handler=cmd_sim)
 
 
-def cmd_sim(args) -> int:
-    from host.sim_plant import PlantConfig, SimBoard, serve_pty
+def plant_config(args):
+    """The simulated rig the options describe: the model's plant, its actuator kept unless --vfd-tau is given."""
+    from host.sim_plant import PlantConfig
     try:
-        cfg = PlantConfig.from_model(args.model, angle_noise=args.noise, seed=args.seed, vfd_tau=args.vfd_tau,
-                                     static_friction=args.static_friction)
+        extra = {} if args.vfd_tau is None else {"vfd_tau": args.vfd_tau}
+        cfg = PlantConfig.from_model(args.model, angle_noise=args.noise, seed=args.seed,
+                                     static_friction=args.static_friction, **extra)
         if args.coulomb is not None:
             cfg.coulomb = args.coulomb
     except (ModelError, ValueError) as e:
@@ -100,6 +103,12 @@ def cmd_sim(args) -> int:
                     x_invert=args.invert_cart, dir_invert=args.invert_direction, x_m_per_count=args.m_per_count)
     except ValueError as e:
         raise UserError(str(e)) from None
+    return cfg
+
+
+def cmd_sim(args) -> int:
+    from host.sim_plant import SimBoard, serve_pty
+    cfg = plant_config(args)
     board = SimBoard(cfg, theta0=args.theta0, x0=args.x0, hold=not args.no_hold, eeprom_path=args.eeprom,
                      release_in_excite=args.release_in_excite)
     for at, force, duration in args.push:

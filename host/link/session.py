@@ -107,8 +107,8 @@ def flash(c: Client, values: dict, save: bool = False, live: bool = False) -> di
 def record(c: Client, out: str, duration: float | None, decimation: int = 1,
            on_frame: Callable[[P.Telemetry, TelemetryStats, float], None] | None = None,
            frames: int | None = None) -> dict:
-    """Log telemetry for ``duration`` seconds (or, with ``frames``, that many frames) to the CSV ``out``;
-    return the summary.
+    """Log telemetry for ``duration`` seconds of board time (the board's tick; or, with ``frames``, that many
+    frames) to the CSV ``out``; return the summary.
 
     ``on_frame(frame, stats, elapsed_s)`` is called for every frame (progress display).  The log's footer
     records the frames received, dropped and corrupted, the board time covered (``board_seconds``, first to
@@ -138,7 +138,11 @@ def record(c: Client, out: str, duration: float | None, decimation: int = 1,
     try:
         c.telemetry(decimation)
         t0 = time.monotonic()
-        for t in c.telemetry_frames(duration=duration, count=frames, stats=stats):
+        # duration is the board's time (its tick), not the host's: a simulated board at another speed logs the
+        # same run, and a host that stalls does not shorten it
+        for t in c.telemetry_frames(count=frames, stats=stats):
+            if duration is not None and (t.tick - stats.first_tick) * tick_s >= duration:
+                break
             w.write(t, c.last_telemetry_seq)
             peak_theta = max(peak_theta, abs(t.theta))
             peak_x = max(peak_x, abs(t.x))

@@ -89,6 +89,22 @@ TEST(CoreBoot, CorruptEepromGivesFaultParamsInvalid) {
     EXPECT_EQ(r.snapshot().params_defaulted, 1);
 }
 
+/* issue 20: a SAVE of the set in use ends "running on unsaved defaults" without a reboot; HELLO_INFO's boot
+ * flags still say what boot found */
+TEST(CoreBoot, SaveClearsParamsDefaultedButNotTheBootFlag) {
+    Rig r;
+    r.boot(); /* a blank EEPROM */
+    EXPECT_EQ(r.snapshot().params_defaulted, 1);
+    r.set_code(153);
+    r.tick();
+    r.ack(MSG_SAVE_PARAMS);
+    r.tick();
+    EXPECT_EQ(r.snapshot().params_defaulted, 0);
+    rframe h = r.cmd(MSG_HELLO);
+    ASSERT_EQ(h.payload.size(), 13u);
+    EXPECT_EQ(h.payload[7] & 0x01, 0x01); /* BOOT_FLAG_PARAMS_DEFAULTED: what boot found */
+}
+
 TEST(CoreBoot, WatchdogResetLatchesFault) {
     eeprom_with_defaults();
     Rig r;
