@@ -93,10 +93,17 @@ def test_a_friction_rigs_chirp_stays_above_its_breakaway():
     assert plan.chirp_amplitude(4.8, 1.0, breakaway=0.15) >= plan.BREAKAWAY_MARGIN * 0.15
 
 
+@pytest.mark.slow      # ~37 s, most of it the identification's least-squares fits (Python RK4): over the fast set's budget
 def test_commission_a_quick_vfd_rig_unattended_and_resume(capsys, tmp_path):
     rep, err = commission(capsys, "vfd_quick", tmp_path)
     check_targets("vfd_quick", rep)
     assert "let it go as soon as the cart starts to move" in err          # the person was told, and did
+    # pendulum validate's verdict: the identified model predicts the run; seed 002's (Table I, a 5.5 m pendulum
+    # on a force drive) does not
+    log = rep["first_run"]["log"]
+    for model, want in ((rep["identify"]["model"], "GOOD"), ("seed002", "POOR")):
+        assert bench.main(["validate", log, "--model", model, "--json"]) == 0
+        assert json.loads(capsys.readouterr()[0])["verdict"] == want, model
     # a second run finds every step done and changes nothing
     again, err = commission(capsys, "vfd_quick", tmp_path)
     assert err.count("done before") == 10

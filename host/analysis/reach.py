@@ -3,7 +3,9 @@
 A release: the simulated board (:class:`host.sim_plant.SimBoard`, the firmware's own core) is loaded with
 the design's parameters over the wire protocol, armed with the pendulum held at theta0 and let go as the
 board enters RUNNING; it *recovers* when, for ``seconds``, the board stays RUNNING (no fault: a braking
-stop before the soft limit counts as a failure) and the plant stays inside its mechanical limits.
+stop before the soft limit counts as a failure) and the plant stays inside its mechanical limits, or
+earlier once the plant has stayed settled for a second (|theta| < 0.005 rad, slow, the cart within half
+the rail: the loop's linear region, from which nothing fails later).
 
 The reach is a sweep, not a bisection (reach is not monotone near the soft limit: a release can fail
 below one that recovers): releases at every multiple of ``step`` from ``step`` up, until the first one
@@ -30,6 +32,12 @@ GRID_STEP = 0.0005      # rad: the issue's grid (docs/control.md "Reach")
 REFINE = 5              # the last cell below the first failure swept again at GRID_STEP / REFINE
 RECOVERY_S = 10.0       # s: the catch is over well within this
 SWEEP_LIMIT = 0.2       # rad: no design here recovers beyond; the sweep stops there
+# A release is over early once the plant has stayed this calm for SETTLED_S (the plant's true state)
+SETTLED_THETA = 0.005        # rad
+SETTLED_THETADOT = 0.02      # rad/s
+SETTLED_XDOT = 0.02          # m/s
+SETTLED_X_FRACTION = 0.5     # of the rail's half-travel
+SETTLED_S = 1.0
 
 
 @dataclass
@@ -90,10 +98,18 @@ def release(cfg: PlantConfig, values: dict, theta0: float, seconds: float = RECO
     else:
         raise BoardError(f"the board did not reach RUNNING (state {board.state_name()})")
     t0 = board.time_s
+    settled = 0
     for _ in range(int(round(seconds / TICK_S))):
         board.tick()
         s = board.plant.state
         snap = board.snapshot()
+        # settled near upright with the cart slow and well inside the rail: inside the loop's linear region, where
+        # nothing that recovers this far fails later; the release ends early (a sweep of a long reach is long)
+        calm = (abs(s[2]) < SETTLED_THETA and abs(s[3]) < SETTLED_THETADOT and abs(s[1]) < SETTLED_XDOT
+                and abs(s[0]) < SETTLED_X_FRACTION * cfg.x_max)
+        settled = settled + 1 if calm else 0
+        if settled * TICK_S >= SETTLED_S:
+            return Release(theta0, True, "RUNNING", None)
         if snap.state != STATE_RUNNING:
             end = FAULT_NAMES.get(snap.fault, str(snap.fault)) if snap.fault else STATE_NAMES.get(snap.state, "?")
             return Release(theta0, False, end, board.time_s - t0)

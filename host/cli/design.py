@@ -364,7 +364,8 @@ def design_problems(d, capture=None) -> list[str]:
         out.append(f"the observer is unstable (max |z| = {max(abs(z) for z in d.observer['poles_z']):.4f})")
     if d.saturation is not None and not d.saturation["stayed_inside"]:
         out.append(f"the saturation check did not recover from theta0 = {d.saturation['theta0']:g} rad inside "
-                   "the limits")
+                   "the limits (a smaller --theta0, the largest release you will make, or a larger --u-max if the "
+                   "drive has it; the reach sweep above says which releases this design does recover)")
     return out
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -78,11 +79,16 @@ def _add_identify(sub, shared):
                "  pendulum identify fall1.csv fall2.csv chirp.csv --out rig_id.toml\n"
                "  pendulum identify fall*.csv chirp.csv --actuator vfd --out rig_id.toml --plot\n"
                "  pendulum gains --model rig_id.toml --out rig.toml   # then: pendulum flash rig.toml\n"
-               "limits: what the logs cannot determine (m and l separately, the mass M + m) comes from --base.")
+               "  pendulum identify fall*.csv chirp.csv --cart-mass 6.3 --out rig_id.toml   # newtons from a weighed mass\n"
+               "limits: what the logs cannot determine (m and l separately) comes from --base; a force drive's\n"
+               "full scale is measured as an acceleration, its newtons need the moving mass (--cart-mass, else\n"
+               "the base model's M + m, an assumption the report names). pendulum commission runs all of it.")
     p.add_argument("logs", nargs="+", metavar="LOG", help="telemetry logs holding FALL or EXCITE rows")
     p.add_argument("--base", default="seed002", help="model the undetermined parameters come from (default seed002)")
     p.add_argument("--actuator", choices=("force", "vfd"),
                    help="actuator kind to fit the excitations with (default: the base model's)")
+    p.add_argument("--cart-mass", type=float, metavar="KG",
+                   help="the moving mass (cart and pendulum), weighed [kg]: the force drive's newtons")
     p.add_argument("--name", default="identified", help="the written model's name (default identified)")
     p.add_argument("--out", metavar="MODEL.toml", help="write the identified model")
     p.add_argument("--plot", nargs="?", const="", metavar="PNG",
@@ -109,6 +115,12 @@ def cmd_identify(args) -> int:
     exps = []
     for path in args.logs:
         found = [e for e in ex.load(path) if e.kind in ("fall", "excite")]
+        for e in found:
+            if e.kind == "excite" and e.signal != "fall" and np.ptp(e.theta) > ex.RELEASED_COUNTS * e.theta_count \
+                    and not any(f.kind == "fall" and f.path == e.path for f in found):
+                # the pendulum moved (let go) but its fall was too short to serve: say so, not silently
+                print(f"note: {Path(path).name}: the pendulum was let go, but its fall before angle_limit lasts "
+                      f"less than {ex.MIN_FALL_S:g} s: used for the actuator only", file=sys.stderr)
         if not found:
             raise IdentifyError(f"{path}: holds only a closed-loop run (RUNNING rows), no experiment: record "
                                 "fall tests and excitations with pendulum excite (closed-loop logs are for "
@@ -118,7 +130,13 @@ def cmd_identify(args) -> int:
     excites = [e for e in exps if e.kind == "excite"]
     pend = fit.fit_fall(falls, base.params["g"], base.effective_length()) if falls else None
     act = (fit.fit_vfd(excites) if kind == "vfd" else fit.fit_force(excites)) if excites else None
-    model, comments, notes = build.identified_model(base, pend, act, kind, args.name, _log_sensors(exps))
+    if args.cart_mass is not None and not args.cart_mass > 0:
+        raise UserError("--cart-mass must be positive [kg]")
+    try:
+        model, comments, notes = build.identified_model(base, pend, act, kind, args.name, _log_sensors(exps),
+                                                        moving_mass=args.cart_mass)
+    except ValueError as e:
+        raise UserError(str(e)) from None
     rig_s = sum(e.duration for e in exps)
     header = (f"identified by pendulum identify from {len(falls)} fall test(s) and {len(excites)} excitation(s), "
               f"{rig_s:.1f} s of rig time:\n" + "\n".join(f"  {Path(e.path).name} ({e.kind}, {e.duration:.1f} s)"
@@ -153,14 +171,15 @@ def cmd_identify(args) -> int:
     else:
         print("pendulum: no fall test given: L kept from the base model")
     if act is not None:
-        mass = base.params["M"] + base.params["m"]
         print(f"actuator ({kind}, excitations):")
         for n, est in act.estimates.items():
             print(f"  {n:<18} {est.text()}")
         if kind == "force":
             a = model.actuator
+            mass = model.params["M"] + model.params["m"]
             print(f"  = full_scale {a['full_scale']:.4g} N, deadband {a['deadband']:.3g} N, b {model.params['b']:.4g} "
-                  f"kg/s, coulomb {model.params['coulomb']:.3g} N with M + m = {mass:g} kg (base model)")
+                  f"kg/s, coulomb {model.params['coulomb']:.3g} N with M + m = {mass:g} kg "
+                  + ("(--cart-mass)" if args.cart_mass else "(the base model's: an assumption; --cart-mass KG)"))
         _print_quality(act, "x", "m")
     else:
         print("actuator: no excitation given: kept from the base model")
@@ -215,10 +234,13 @@ def _add_validate(sub, shared):
                     "unstable: a replay from the start alone diverges for any model short of perfect), and "
                     "report how well it predicts the measured theta and x (fit %: 100 exact, 0 no better than "
                     "the mean; RMS errors).",
-        epilog="example:\n  pendulum validate run.csv --model rig_id.toml --plot")
+        epilog="example:\n  pendulum validate run.csv --model rig_id.toml --plot\n"
+               "verdict GOOD when theta's RMS error is at most one angle count (or 3 x the log's own sample noise) and\n"
+               "x's fit is at least 50 % (or its error under 5 mm); POOR otherwise, with the reason (exit status 0 either way; --json: verdict).")
     p.add_argument("log", metavar="LOG", help="a telemetry log with RUNNING rows (pendulum log)")
     p.add_argument("--model", required=True, help="model name or TOML file")
-    p.add_argument("--horizon", type=float, default=1.0, help="seconds predicted from each restart (default 1)")
+    p.add_argument("--horizon", type=float, help="seconds predicted from each restart (default 1.5/omega of the "
+                                                 "model, within 0.2-1 s: 1 s for seed 002)")
     p.add_argument("--plot", nargs="?", const="", metavar="PNG", help="measured vs predicted (default LOG.validate.png)")
     p.set_defaults(handler=cmd_validate)
 
@@ -227,25 +249,31 @@ def cmd_validate(args) -> int:
     from host.identify import experiments as ex
     from host.identify.validate import replay
     from host.model.catalog import load_model
-    if not args.horizon > 0:
+    from host.identify.validate import default_horizon, verdict
+    if args.horizon is not None and not args.horizon > 0:
         raise UserError("--horizon must be positive")
     model = load_model(args.model)
+    horizon = args.horizon if args.horizon is not None else default_horizon(model)
     runs = ex.load(args.log, want="closed_loop")
     e = max(runs, key=lambda r: r.duration)
-    v = replay(model, e, args.horizon)
+    v = replay(model, e, horizon)
+    good, why = verdict(v)
     png = None
     if args.plot is not None:
         png = Path(args.plot) if args.plot else Path(args.log).with_suffix(".validate.png")
         _plot_validation(v, png, model.name)
     if args.json:
-        print(json.dumps({**v.as_dict(), "model": model.name, "plot": str(png) if png else None}))
+        print(json.dumps({**v.as_dict(), "model": model.name, "plot": str(png) if png else None,
+                          "verdict": "GOOD" if good else "POOR", "why": why}))
         return 0
     print(f"{Path(args.log).name}: {e.duration:.1f} s of closed loop, model {model.name} ({model.actuator_kind}), "
-          f"{args.horizon:g}-s predictions from the firmware's estimate")
+          f"{horizon:.3g}-s predictions from the firmware's estimate")
     q = e.theta_count
     print(f"  theta: fit {v.theta.fit_percent:.1f} %, RMS error {v.theta.rms:.3g} rad (the angle's quantisation "
           f"alone is {q / 12 ** 0.5:.3g} rad RMS)")
     print(f"  x:     fit {v.x.fit_percent:.1f} %, RMS error {v.x.rms:.3g} m")
+    print("verdict: GOOD (the model predicts the run to the sensors' resolution)" if good
+          else "verdict: POOR: " + "; ".join(why))
     if png:
         print(f"plot: {png}")
     return 0

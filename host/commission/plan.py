@@ -130,6 +130,6 @@ def first_run_limits(u_max: float, soft_limit: float) -> dict:
 
 
 def validation_horizon(omega: float) -> float:
-    """The validation's prediction horizon [s]: 1.5 / omega (an unstable mode grows e^1.5 = 4.5 times over
-    it), within [0.2, 1.0] s."""
+    """The validation's prediction horizon [s]: 1.5 / omega, within [0.2, 1.0] s (as
+    host.identify.validate.default_horizon for a model)."""
     return min(max(1.5 / omega, 0.2), 1.0)

@@ -16,7 +16,8 @@ the last completed step (the logs, the identified model and the design are files
 7. ``design``: ``pendulum gains``' design for the identified model with its reach sweep;
 8. ``first_run``: the loop closed for 20 s of board time at reduced u_max and soft limit, the person
    letting go when the board goes RUNNING;
-9. ``validate``: the run's peaks against the targets and the model's short-term prediction of it;
+9. ``validate``: the run's peaks against the targets and the model's short-term prediction of it
+   (host.identify.validate.verdict);
 10. ``save``: the design at its full limits flashed and saved to EEPROM.
 
 The person is an operator (host.link.calibrate.Operator plus :meth:`CommissionOperator.hold`): the command
@@ -412,7 +413,10 @@ class Commission:
         fits = {}
         try:
             v = validate.replay(model, ex.load(run["log"], want="closed_loop")[0], horizon)
-            fits = {"horizon_s": horizon, "theta_fit_percent": v.theta.fit_percent, "x_fit_percent": v.x.fit_percent}
+            good, why = validate.verdict(v)
+            fits = {"horizon_s": horizon, "theta_fit_percent": v.theta.fit_percent, "x_fit_percent": v.x.fit_percent,
+                    "theta_rms_error": v.theta.rms, "x_rms_error": v.x.rms, "model_verdict": "GOOD" if good else "POOR"}
+            problems += [f"the model: {w}" for w in why]
         except PendulumError as e:
             problems.append(f"no prediction: {e}")
         verdict = "PASS" if not problems else "FAIL"

@@ -75,3 +75,38 @@ def replay(model: Model, e: Experiment, horizon: float = 1.0) -> Validation:
             s = [float("nan")] * 4
     pred = np.nan_to_num(pred, nan=1e3)
     return Validation(e, horizon, Series(e, "theta", e.t, e.theta, pred[:, 2]), Series(e, "x", e.t, e.x, pred[:, 0]))
+
+
+def default_horizon(model: Model) -> float:
+    """The prediction horizon [s] for ``model``: 1.5 / omega, omega = sqrt(g / L) its unstable mode's rate
+    (over that the mode grows e^1.5 = 4.5 times: long enough to tell a wrong L, short enough that the
+    restart's state error does not swamp it), within [0.2, 1.0] s. 1 s fits seed 002 (L 5.5 m); on a 0.3 m
+    pendulum 1 s is 5.7 e-foldings and any prediction diverges."""
+    omega = (model.params["g"] / model.effective_length()) ** 0.5
+    return min(max(1.5 / omega, 0.2), 1.0)
+
+
+# The verdict's thresholds: a prediction is good where its error is that of the sensors, or it explains most
+# of the signal. theta in a good loop stays within a few counts, where fit % is noise; so theta is judged by
+# its RMS error against the sensor's own: one count, or three times the sample-to-sample noise the log shows
+# (std(diff theta) / sqrt 2: a slow signal's differences are its noise), whichever is larger - the restarts
+# begin from an estimate that carries that noise, and over the horizon it grows.
+THETA_ERROR_COUNTS = 1.0      # theta's RMS error at most one count ...
+THETA_ERROR_NOISE = 3.0       # ... or three times the log's noise
+X_FIT_PERCENT = 50.0          # x's prediction explains at least half of the motion ...
+X_ERROR_M = 0.005             # ... or its RMS error is under 5 mm
+
+
+def verdict(v: Validation) -> tuple[bool, list[str]]:
+    """Whether the model predicts the run well enough to trust a design made from it, and why not."""
+    why = []
+    q = v.experiment.theta_count
+    noise = float(np.std(np.diff(v.experiment.theta)) / np.sqrt(2.0)) if len(v.experiment.theta) > 2 else 0.0
+    bound = max(THETA_ERROR_COUNTS * q, THETA_ERROR_NOISE * noise)
+    if not v.theta.rms <= bound:
+        why.append(f"theta's prediction error {v.theta.rms:.3g} rad RMS exceeds the sensor's {bound:.3g} rad (one "
+                   f"count {q:.3g}, or 3 x the log's noise {noise:.3g})")
+    if not (v.x.fit_percent >= X_FIT_PERCENT or v.x.rms <= X_ERROR_M):
+        why.append(f"x's prediction explains {v.x.fit_percent:.0f} % (< {X_FIT_PERCENT:g} %) with "
+                   f"{v.x.rms * 1000:.1f} mm RMS error (> {X_ERROR_M * 1000:g} mm)")
+    return not why, why
