@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 from host.firmware.defs import TICK_S, params_by_name
 from host.link import protocol as pr
-from host.link.lockstep import BoardError, LockstepLink  # noqa: F401 (BoardError: the benchmarks' import)
+from host.link.lockstep import LockstepLink
 from host.model.catalog import load_model
 from host.sim_plant import PlantConfig, SimBoard, STATE_RUNNING
 
@@ -65,15 +65,7 @@ def start(cfg: PlantConfig, params: dict, theta0: float, capture_window: float =
     values.update(params)
     values["capture_reach"] = max(values.get("capture_reach", 0.0), values["capture_window"])
     link.set_params(values)
-    link.ok(pr.ZeroCart())        # the simulated cart starts at the centre: referenced there
-    board.tick()
-    link.ok(pr.Arm())
-    for _ in range(50):
-        if board.snapshot().state == STATE_RUNNING:
-            break
-        board.tick()
-    else:
-        raise BoardError(f"did not reach RUNNING (state {board.state_name()})")
+    link.zero_and_run()           # the simulated cart starts at the centre: referenced there
     return board, link
 
 

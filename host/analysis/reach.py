@@ -25,7 +25,7 @@ from typing import Callable
 
 from host.firmware.defs import TICK_S, params_by_name
 from host.link import protocol as pr
-from host.link.lockstep import BoardError, LockstepLink
+from host.link.lockstep import LockstepLink
 from host.sim_plant import FAULT_NAMES, STATE_NAMES, STATE_RUNNING, PlantConfig, SimBoard
 
 GRID_STEP = 0.0005      # rad: the grid (docs/control.md "Reach")
@@ -88,15 +88,7 @@ def release(cfg: PlantConfig, values: dict, theta0: float, seconds: float = RECO
     link.set_params({**values, "capture_window": window, "capture_ticks": 1,
                      "capture_reach": max(values.get("capture_reach", 0.0), window),
                      "x_m_per_count": cfg.x_m_per_count, "theta_rad_per_count": cfg.theta_rad_per_count})
-    link.ok(pr.ZeroCart())        # the simulated cart starts at the centre: referenced there
-    board.tick()
-    link.ok(pr.Arm())
-    for _ in range(50):
-        if board.snapshot().state == STATE_RUNNING:
-            break
-        board.tick()
-    else:
-        raise BoardError(f"the board did not reach RUNNING (state {board.state_name()})")
+    link.zero_and_run()           # the simulated cart starts at the centre: referenced there
     t0 = board.time_s
     settled = 0
     for _ in range(int(round(seconds / TICK_S))):

@@ -46,3 +46,15 @@ class LockstepLink:
         items = sorted(values.items(), key=lambda kv: 0 if kv[0] in TIED_PARAMS else 1)
         for chunk in pr.chunk_pairs(items):
             self.ok(pr.SetParam.from_values(chunk))
+
+    def zero_and_run(self, max_ticks: int = 50) -> None:
+        """The bench's release: ZERO_CART where the simulated cart stands (the centre), ARM, and tick until
+        RUNNING (the simulated hand lets go at that tick); BoardError when RUNNING does not come."""
+        self.ok(pr.ZeroCart())
+        self.board.tick()
+        self.ok(pr.Arm())
+        for _ in range(max_ticks):
+            if self.board.state_name() == "RUNNING":
+                return
+            self.board.tick()
+        raise BoardError(f"the board did not reach RUNNING (state {self.board.state_name()})")
