@@ -57,6 +57,7 @@ void core_params_changed(void) {
     cfg.u_max = c->params.u_max;
     cfg.u_full_scale = c->params.u_full_scale;
     cfg.deadband = c->params.u_deadband;
+    cfg.comp = c->params.drive_kind ? 0.0f : c->params.u_comp; /* a speed drive has no friction to make up */
     cfg.dir_invert = c->params.dir_invert;
     dac_prepare(&cfg, &c->dac);
     /* The braking deceleration: brake_decel, and for a force drive at most what BRAKE_FORCE_FRACTION of u_max
@@ -177,8 +178,7 @@ void core_zero_now(void) { set_reference(&core_ctx, enc_count(), 0.0f); }
  * direction), the one way RUNNING, HOMING and EXCITE drive the cart: the drive on, c->u the force the
  * code delivers (TELEMETRY u), flags.u_saturated when |u| was clipped to u_max. Returns that force
  * (what the observer is told was applied). */
-static float drive_u(core_ctx_t *c, const dac_scale_t *dac, float u, core_outputs_t *out) {
-    const dac_cmd_t cmd = dac_from_u_prepared(dac, u);
+static float drive_cmd(core_ctx_t *c, const dac_cmd_t cmd, core_outputs_t *out) {
     c->u = cmd.u_sat;
     out->dac_code = cmd.code;
     out->direction = cmd.direction;
@@ -187,15 +187,8 @@ static float drive_u(core_ctx_t *c, const dac_scale_t *dac, float u, core_output
     return cmd.u_sat;
 }
 
-/* The dead band and Coulomb friction compensation (u_comp): the drive is asked for u_comp more than |u|, ramped in
- * linearly over |u| < COMP_RAMP_FRACTION u_comp so that a u crossing zero does not kick by 2 u_comp in one step (a
- * ramp over all of |u| < u_comp left a 0.6 m pendulum with a 3 % dead band limit-cycling at 0.0073 rad, this one
- * 0.0026); the model the observer runs has neither, so it is told the net force (the command less this). */
-#define COMP_RAMP_FRACTION 0.125f
-static float friction_compensation(float u, float comp) {
-    if (!(comp > 0.0f)) return 0.0f;
-    const float r = u / (COMP_RAMP_FRACTION * comp);
-    return comp * (r > 1.0f ? 1.0f : (r < -1.0f ? -1.0f : r));
+static float drive_u(core_ctx_t *c, const dac_scale_t *dac, float u, core_outputs_t *out) {
+    return drive_cmd(c, dac_from_u_prepared(dac, u), out);
 }
 
 /* Homing's fixed figures: the locate's speed against home_speed, the pull-off's position gain, the rest test. */
@@ -444,9 +437,9 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
              * reason is latched and the cart braked on its measured speed from this tick. */
             sup_latch(&c->sup, FAULT_ESTIMATOR);
         } else {
-            const float comp = friction_compensation(u, p->u_comp);
-            const float applied = drive_u(c, dac, u + comp, out);
-            if (p->estimator == 1) est_observer_predict(&c->est, p, c->xhat, applied - comp);
+            /* u_comp's friction compensation is added in DAC codes; applied is the net force (dac_spi.h) */
+            const float applied = drive_cmd(c, dac_from_u_compensated(dac, u), out);
+            if (p->estimator == 1) est_observer_predict(&c->est, p, c->xhat, applied);
         }
     }
     if (c->sup.state == STATE_ARMED && observe) {

@@ -18,9 +18,12 @@ void dac_prepare(const dac_cfg_t *cfg, dac_scale_t *s) {
     s->code_max = scaled_max >= (float)DAC_MAX_CODE ? (uint16_t)DAC_MAX_CODE
                   : scaled_max > 0.0f                ? (uint16_t)scaled_max
                                                      : (uint16_t)0;
+    const float comp = cfg->comp > 0.0f ? cfg->comp * s->code_per_u + 0.5f : 0.0f;
+    s->comp_code = comp >= (float)s->code_max ? s->code_max : (uint16_t)comp;
+    s->comp_ramp_code = (uint16_t)(s->comp_code >> 3);
 }
 
-dac_cmd_t dac_from_u_prepared(const dac_scale_t *s, float u) {
+static dac_cmd_t from_u(const dac_scale_t *s, float u, uint8_t compensate) {
     const dac_cfg_t *cfg = &s->cfg;
     dac_cmd_t cmd = {0.0f, 0, 0, 0};
     if (!isfinite(u)) return cmd;
@@ -39,12 +42,23 @@ dac_cmd_t dac_from_u_prepared(const dac_scale_t *s, float u) {
         cmd.code = scaled >= (float)s->code_max ? s->code_max : (uint16_t)scaled;
     }
     if (cmd.code == 0) return cmd; /* dead band, below half a DAC step, or a u_max below one step: nothing is applied */
-    /* What the DAC code delivers, so the observer is told the force actually applied. */
-    const float applied = (float)cmd.code * s->u_per_code;
+    uint16_t net = cmd.code;
+    if (compensate && s->comp_code) {
+        const uint16_t part = cmd.code >= s->comp_ramp_code ? s->comp_code : (uint16_t)(cmd.code << 3);
+        const uint16_t total = (uint16_t)(cmd.code + part);
+        cmd.code = total > s->code_max ? s->code_max : total;
+        net = (uint16_t)(cmd.code - part); /* clipped at u_max's code: the net force is what is left */
+    }
+    /* What the DAC code delivers (net of the compensation), so the observer is told the force actually applied. */
+    const float applied = (float)net * s->u_per_code;
     cmd.u_sat = u > 0.0f ? applied : -applied;
     cmd.direction = (uint8_t)((u > 0.0f ? 1u : 0u) ^ (cfg->dir_invert ? 1u : 0u));
     return cmd;
 }
+
+dac_cmd_t dac_from_u_prepared(const dac_scale_t *s, float u) { return from_u(s, u, 0); }
+
+dac_cmd_t dac_from_u_compensated(const dac_scale_t *s, float u) { return from_u(s, u, 1); }
 
 dac_cmd_t dac_from_u(const dac_cfg_t *cfg, float u) {
     dac_scale_t s;

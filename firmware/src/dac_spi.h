@@ -19,6 +19,7 @@ typedef struct {
     float u_max;        /* saturation of |u| [N] */
     float u_full_scale; /* |u| giving code 4095 [N] */
     float deadband;     /* |u| below this gives code 0 [N] */
+    float comp;         /* u_comp: added to |u| by dac_from_u_compensated [N] */
     uint8_t dir_invert;
 } dac_cfg_t;
 
@@ -41,6 +42,8 @@ typedef struct {
     float code_per_u;  /* 4095 / u_full_scale [1/N] */
     float u_per_code;  /* u_full_scale / 4095 [N]: the force of one step */
     uint16_t code_max; /* min(floor(u_max / u_full_scale * 4095 + 0.01), 4095): u_max's code */
+    uint16_t comp_code;      /* round(comp / u_full_scale * 4095), at most code_max: the compensation's code */
+    uint16_t comp_ramp_code; /* comp_code / 8: below this net code the compensation is 8 x the net code */
 } dac_scale_t;
 
 /* Fills *s from *cfg. Whoever keeps a dac_scale_t must call it again after any change of *cfg's fields. */
@@ -48,6 +51,13 @@ void dac_prepare(const dac_cfg_t *cfg, dac_scale_t *s);
 
 /* Non-finite u gives zero output. dac_from_u is dac_prepare then dac_from_u_prepared. */
 dac_cmd_t dac_from_u_prepared(const dac_scale_t *s, float u);
+
+/* The same with the friction compensation (cfg.comp, the RUNNING law's): comp_code more than u's own code, at most
+ * u_max's code, ramped in as 8 x the net code below comp_ramp_code so that a u crossing zero does not kick by
+ * twice the compensation in one step. In integer codes (a float operation is ~100 AVR cycles and the step's
+ * budget is spent). u_sat is the net force, what the code delivers less the compensation: what the observer's
+ * model (which has no friction) is told. */
+dac_cmd_t dac_from_u_compensated(const dac_scale_t *s, float u);
 dac_cmd_t dac_from_u(const dac_cfg_t *cfg, float u);
 
 #endif

@@ -88,8 +88,9 @@ TEST_F(Control, FiniteDifferenceHandComputed) {
     EXPECT_EQ(r.out.direction, 1);
 }
 
-/* u_comp (issue 20): |u| + u_comp asked of the drive beyond u_comp / 8, ramped in linearly below it; the same
- * hand-computed u as FiniteDifferenceHandComputed */
+/* u_comp (issue 20): the drive gets u_comp's code (round(1 N / 30 N * 4095) = 137) more than u's own code, ramped in
+ * as 8 x the net code below 137 / 8 = 17; telemetry's u (and the observer) get the net force, u's own code. The same
+ * hand-computed u as FiniteDifferenceHandComputed. */
 TEST_F(Control, FrictionCompensationAddsToTheCommand) {
     hand_params(0);
     r.set_f(PID_u_comp, 1.0f);
@@ -97,29 +98,36 @@ TEST_F(Control, FrictionCompensationAddsToTheCommand) {
     r.tick();
     run();
     r.tick();
-    /* u = 0.234635 N > u_comp / 8: 1.234635 N -> code 168.53 */
-    EXPECT_NEAR(r.snap.u, applied(1.234635), 1e-4);
+    /* u = 0.234635 N: code 32 >= 17, + 137 = 169 */
     EXPECT_EQ(r.out.dac_code, 169);
+    EXPECT_NEAR(r.snap.u, applied(0.234635), 1e-4);
     r.set_f(PID_u_comp, 4.0f);
     r.tick();
-    /* u = 0.234635 N < 4 / 8: ramped, 0.234635 + 0.234635 * 8 = 2.111715 N -> code 288.25 */
-    EXPECT_NEAR(r.snap.u, applied(2.111715), 1e-4);
+    /* u_comp 4 N: code 546, ramp 68; 32 < 68: + 8 x 32 = 256 -> 288 */
     EXPECT_EQ(r.out.dac_code, 288);
+    EXPECT_NEAR(r.snap.u, applied(0.234635), 1e-4);
     r.set_f(PID_u_comp, 1.0f);
     r.move(40);
     r.set_code(155);
     r.tick();
-    /* u = 6.285875 N: 7.285875 N -> code 994.56 */
-    EXPECT_NEAR(r.snap.u, applied(7.285875), 1e-3);
+    /* u = 6.285875 N: 858 + 137 = 995 */
     EXPECT_EQ(r.out.dac_code, 995);
+    EXPECT_NEAR(r.snap.u, applied(6.285875), 1e-3);
     EXPECT_EQ(r.out.direction, 1);
     r.move(-100);
     r.set_code(150);
     r.tick();
-    /* u = -13.934925 N: -14.934925 N -> code 2038.6, direction 0 */
-    EXPECT_NEAR(r.snap.u, applied(-14.934925), 1e-3);
+    /* u = -13.934925 N: 1902 + 137 = 2039, direction 0 */
     EXPECT_EQ(r.out.dac_code, 2039);
+    EXPECT_NEAR(r.snap.u, applied(-13.934925), 1e-3);
     EXPECT_EQ(r.out.direction, 0);
+    /* saturated at u_max 20 N (code 2730): the code stays u_max's, the net force is 2730 - 137 codes */
+    r.set_f(PID_u_max, 20.0f);
+    r.move(200);
+    r.set_code(160);
+    r.tick();
+    EXPECT_EQ(r.out.dac_code, 2730);
+    EXPECT_NEAR(r.snap.u, (2730 - 137) * 30.0 / 4095.0, 1e-4);
 }
 
 TEST_F(Control, FiniteDifferenceWithAllSignsInverted) {

@@ -34,6 +34,7 @@ static dac_cfg_t cfg(float u_max, float fs, float db = 0.0f, uint8_t inv = 0) {
     c.u_max = u_max;
     c.u_full_scale = fs;
     c.deadband = db;
+    c.comp = 0.0f;
     c.dir_invert = inv;
     return c;
 }
