@@ -24,14 +24,20 @@ export PLATFORMIO_SETTING_CHECK_PLATFORMIO_INTERVAL := 3650
 # The main job: the whole bench story on the simulated board (host/cli/demo.py).
 DEMO_CMD = $(VENV)/bin/pendulum demo
 
-.PHONY: setup test test-fast test-firmware test-python test-python-fast demo flash fuzz clean
+.PHONY: setup lint test test-fast test-firmware test-python test-python-fast demo flash fuzz clean
 
 setup:
 	@bash tools/provision/setup.sh
 
+# The Python's lint (ruff, pinned in the dev extra; settings in pyproject.toml's [tool.ruff]).
+LINT_PATHS = host benchmarks tests tools firmware/fuzz
+
+lint: setup
+	$(VENV)/bin/ruff check $(LINT_PATHS)
+
 # test-python does not depend on test-firmware: `make test-python` runs the Python tests alone
-# (a plain `make test` still runs the firmware's first, in the order listed).
-test: test-firmware test-python
+# (a plain `make test` still runs the lint and the firmware's first, in the order listed).
+test: lint test-firmware test-python
 
 test-fast: test-firmware test-python-fast
 

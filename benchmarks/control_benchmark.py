@@ -30,7 +30,8 @@ each with and without the paper's +-0.06 rad uniform angle noise, for u_max = 10
   controller starts, stays inside +-20.3 deg (0.354 rad) and +-0.46 m and the supervisor raises no
   fault (the predictive soft limit at the largest cart_soft_limit the rules accept, 0.43 m, brakes
   the cart where its stopping point passes it; the rail-end switches close at 0.45 m) for 10 s
-  (host.analysis.reach: a sweep, not a bisection, since reach is not monotone near the soft limit) (the catch is over well within that; later falls under noise are what the "stays up"
+  (host.analysis.reach: a sweep, not a bisection, since reach is not monotone near the soft limit)
+  (the catch is over well within that; later falls under noise are what the "stays up"
   column counts), next to the bounds of :mod:`bench.bounds` (x_max / L and the force-limited LP bound).
 
 Robustness: the default on a 3^5 grid of plants with M, m, I, b and the actuator gain
@@ -173,7 +174,8 @@ def zero_error(params: dict, u_max: float, counts: float, cfg=None) -> dict:
     encoder counts: mean and peak |x| of the true cart position over the steady-state window."""
     cfg = cfg or rig.plant_config(MODEL)
     by = fd.params_by_name()
-    board, _ = rig.start(cfg, {**params, "u_max": u_max, "u_full_scale": params.get("u_full_scale", cfg.actuator_full_scale),
+    board, _ = rig.start(cfg, {**params, "u_max": u_max,
+                               "u_full_scale": params.get("u_full_scale", cfg.actuator_full_scale),
                                "theta_zero_code": by["theta_zero_code"].default + counts}, THETA0_STEADY)
     t0 = board.time_s
     tr = rig.run(board, SS_END, t0=t0)
@@ -292,7 +294,9 @@ def bench_row(params: dict, u_max: float, noise: float, seed: int) -> dict:
     ok = [x for x in runs if not math.isnan(x["rms_theta"])]
     if ok:
         ss = [(t >= SS_START) & (t < SS_END) for t in (x["trace"]["t"] for x in ok)]
-        pool = lambda key: np.concatenate([x["trace"][key][m] for x, m in zip(ok, ss)])
+
+        def pool(key):
+            return np.concatenate([x["trace"][key][m] for x, m in zip(ok, ss)])
         th, xx, u = pool("theta"), pool("x"), pool("u")
         r.update(rms_theta=float(np.sqrt(np.mean(th ** 2))), peak_theta=float(np.max(np.abs(th))),
                  rms_x=float(np.sqrt(np.mean(xx ** 2))), peak_x=float(np.max(np.abs(xx))),
@@ -357,7 +361,8 @@ def _rec(r) -> str:
 def markdown(rows, bnd, robust, model) -> str:
     L = bounds.effective_length(model)
     lines = [
-        "| controller | u_max [N] | noise [rad] | stays up | falls: when (why) | RMS θ [rad] | peak θ [rad] | RMS x [m] | peak x [m] | "
+        "| controller | u_max [N] | noise [rad] | stays up | falls: when (why) | RMS θ [rad] | peak θ [rad] | "
+        "RMS x [m] | peak x [m] | "
         "RMS u [N] | push settle [s] | θ0 recovered [rad] | LP bound [rad] | ±1-count zero: mean / peak \\|x\\| [m] |",
         "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
@@ -368,12 +373,14 @@ def markdown(rows, bnd, robust, model) -> str:
             fell = (f"median {np.median([t for t, _ in r['falls']]):.1f} s" if len(r["falls"]) > 1
                     else f"{r['falls'][0][0]:.2f} s") + f" ({', '.join(faults)})"
         lines.append(
-            f"| {r['controller']} | {r['u_max']:g} | {r['noise']:g} | {r['up']}/{r['runs']} | {fell} | {_f(r['rms_theta'], '.4f')} | "
+            f"| {r['controller']} | {r['u_max']:g} | {r['noise']:g} | {r['up']}/{r['runs']} | {fell} | "
+            f"{_f(r['rms_theta'], '.4f')} | "
             f"{_f(r['peak_theta'], '.4f')} | {_f(r['rms_x'], '.3f')} | {_f(r['peak_x'], '.3f')} | "
             f"{_f(r['rms_u'], '.2f')} | {_f(r['settle'], '.2f')} | {_rec(r)} | "
             f"{bnd[r['u_max']]:.4f} | {_zero(r)} |")
     lines.append("")
-    lines.append(f"Linear bound with unlimited force: x_max / L = {model.limits['x_max']:g} / {L:.3f} = {bounds.xi_bound(model):.4f} rad "
+    lines.append(f"Linear bound with unlimited force: x_max / L = {model.limits['x_max']:g} / {L:.3f} = "
+                 f"{bounds.xi_bound(model):.4f} rad "
                  f"(L = (I + m l²)/(m l), the equivalent point pendulum). LP bound: the same with |u| ≤ u_max "
                  "on the sampled linear model.")
     if robust:
@@ -383,7 +390,8 @@ def markdown(rows, bnd, robust, model) -> str:
             down = [c for c in rb["cases"] if not c["up"]]
             if down:
                 lines.append("Plants that fell: " + "; ".join(
-                    ", ".join(f"{k} ×{c[k]:g}" for k in ROBUST_FACTORS if c[k] != 1.0) or "nominal" for c in down) + ".")
+                    ", ".join(f"{k} ×{c[k]:g}" for k in ROBUST_FACTORS if c[k] != 1.0) or "nominal"
+                    for c in down) + ".")
     return "\n".join(lines)
 
 
@@ -420,8 +428,9 @@ def targets_table(rows, robust, extras=None) -> str:
                          f"{_zero(b30) if b30 else '—'} m | {met(ok)} |")
     for u, r, b, target in ((30.0, d30, b30, 0.053), (10.0, d10, b10, 0.040)):
         if r is not None:
-            lines.append(f"| θ0 recovered ≥ {target} rad at {u:g} N | default | {r['recovered']:.4f} rad (LP bound {r['bound']:.4f}; "
-                         f"{sw.get(u, math.nan):.4f} with the 0.45 m switch) | {b['recovered']:.4f} rad | {met(r['recovered'] >= target)} |")
+            lines.append(f"| θ0 recovered ≥ {target} rad at {u:g} N | default | {r['recovered']:.4f} rad "
+                         f"(LP bound {r['bound']:.4f}; {sw.get(u, math.nan):.4f} with the 0.45 m switch) | "
+                         f"{b['recovered']:.4f} rad | {met(r['recovered'] >= target)} |")
     ln = extras.get("long_noise", {})
     if ln:
         best = max(ln.values(), key=lambda v: v["up"])
@@ -441,7 +450,8 @@ def targets_table(rows, robust, extras=None) -> str:
         if rb:
             rbb = robust.get("before")
             before = f"{100 * rbb['fraction']:.1f} %" if rbb else "—"
-            lines.append(f"| ≥ 99 % of the ±20 % plants stay up | {name} | {rb['up']}/{rb['n']} = {100 * rb['fraction']:.1f} % | "
+            lines.append(f"| ≥ 99 % of the ±20 % plants stay up | {name} | {rb['up']}/{rb['n']} = "
+                         f"{100 * rb['fraction']:.1f} % | "
                          f"{before} | {met(rb['fraction'] >= 0.99)} |")
     return "\n".join(lines)
 
@@ -453,19 +463,24 @@ def extras_block(extras) -> list[str]:
     if ln:
         out.append(f"±0.06 rad uniform angle noise, 30 N, released at {THETA0_STEADY} rad, {LONG_NOISE_SEEDS} seeds of "
                    f"{LONG_NOISE_S:g} s: " + "; ".join(
-                       f"{k} {v['up']}/{v['seeds']} stay up" + (f" (median fall {v['median_fall']:.0f} s)" if v["up"] < v["seeds"] else "")
+                       f"{k} {v['up']}/{v['seeds']} stay up"
+                       + (f" (median fall {v['median_fall']:.0f} s)" if v["up"] < v["seeds"] else "")
                        for k, v in ln.items()) + ".")
     lqg = extras.get("lqg")
     if lqg:
-        out.append("Linear bound under that noise (LQG on the sampled linear model, sensor noise only, cost E[x²] + ρ E[u²]; "
-                   "Rice's rate for \\|x\\| to reach the 0.45 m switch): " + "; ".join(
-                       f"ρ {v['rho']:g}: σx {v['sigma_x']:.3f} m, σu {v['sigma_u']:.0f} N, P(up {LONG_NOISE_S:g} s) {v['p_up']:.2f}"
+        out.append("Linear bound under that noise (LQG on the sampled linear model, sensor noise only, "
+                   "cost E[x²] + ρ E[u²]; Rice's rate for \\|x\\| to reach the 0.45 m switch): " + "; ".join(
+                       f"ρ {v['rho']:g}: σx {v['sigma_x']:.3f} m, σu {v['sigma_u']:.0f} N, "
+                       f"P(up {LONG_NOISE_S:g} s) {v['p_up']:.2f}"
                        for v in lqg) + ".")
     vf = extras.get("vfd")
     if vf:
-        out.append("VFD rig (seed 002 with a speed-mode drive, τ 0.1 s, 0.8 m/s at code 4095; `pendulum gains` on that model): "
-                   + "; ".join(f"{k}: peak \\|θ\\| {_f(v['peak_theta'], '.4f')} rad, peak \\|x\\| {_f(v['peak_x'], '.3f')} m, "
-                               f"±1-count zero mean / peak \\|x\\| {_f(v['zero_mean_x'], '.3f')} / {_f(v['zero_peak_x'], '.3f')} m"
+        out.append("VFD rig (seed 002 with a speed-mode drive, τ 0.1 s, 0.8 m/s at code 4095; "
+                   "`pendulum gains` on that model): "
+                   + "; ".join(f"{k}: peak \\|θ\\| {_f(v['peak_theta'], '.4f')} rad, "
+                               f"peak \\|x\\| {_f(v['peak_x'], '.3f')} m, "
+                               f"±1-count zero mean / peak \\|x\\| {_f(v['zero_mean_x'], '.3f')} / "
+                               f"{_f(v['zero_peak_x'], '.3f')} m"
                                for k, v in vf.items()) + ".")
     return out
 
@@ -591,7 +606,8 @@ def claims(model) -> list[str]:
     return [f"one angle count {qt:.7g} rad -> finite-difference rate step {qt / rig.TICK_S:.3f} rad/s",
             f"one cart count {qx:.3g} m -> finite-difference speed step {qx / rig.TICK_S:.4f} m/s "
             f"({qx * 3600:.3f} m per 3600-count revolution)",
-            f"equivalent pendulum length L = (I + m l^2)/(m l) = {L:.4f} m; sqrt(g/L) = {math.sqrt(model.params['g'] / L):.4f} rad/s; "
+            f"equivalent pendulum length L = (I + m l^2)/(m l) = {L:.4f} m; "
+            f"sqrt(g/L) = {math.sqrt(model.params['g'] / L):.4f} rad/s; "
             f"x_max / L = {bounds.xi_bound(model):.4f} rad",
             _default_matches_design(model)]
 
@@ -599,7 +615,8 @@ def claims(model) -> list[str]:
 def _default_matches_design(model) -> str:
     shipped = shipped_default()
     designed = firmware_params(design(model, simulate=False))
-    rel = max(abs(designed[k] - shipped[k]) / max(abs(designed[k]), 1e-30) for k in shipped if designed[k] != 0 or shipped[k] != 0)
+    rel = max(abs(designed[k] - shipped[k]) / max(abs(designed[k]), 1e-30)
+              for k in shipped if designed[k] != 0 or shipped[k] != 0)
     return (f"firmware defaults (param_table.def) vs `pendulum gains` (design(seed002)): largest relative "
             f"difference {rel:.1e} ({'the same design' if rel < 1e-5 else 'DIFFERENT'})")
 
@@ -611,7 +628,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="also write the figures (without traces) to this JSON file")
     ap.add_argument("--candidate", choices=sorted(CANDIDATES), help="also bench a proposed default design")
     ap.add_argument("--no-robustness", action="store_true", help="skip the 243-plant grid")
-    ap.add_argument("--no-long", action="store_true", help=f"skip the {LONG_NOISE_SEEDS} x {LONG_NOISE_S:g} s noise runs")
+    ap.add_argument("--no-long", action="store_true",
+                    help=f"skip the {LONG_NOISE_SEEDS} x {LONG_NOISE_S:g} s noise runs")
     ap.add_argument("--controllers", help="comma-separated subset of the controllers (default: all)")
     ap.add_argument("--quick", action="store_true", help="30 N, no noise, default only (smoke test)")
     ap.add_argument("--write-doc", metavar="MD", help="also replace the generated block of this Markdown file "
@@ -654,10 +672,12 @@ def main(argv=None) -> int:
             robust[name] = robustness(ctl[name])
     extras = {}
     if not args.quick:
-        extras["switch_bound"] = {u: bounds.lp_bound(model, u, x_max=rig.plant_config(MODEL).limit_switch_at) for u in u_maxes}
+        extras["switch_bound"] = {u: bounds.lp_bound(model, u, x_max=rig.plant_config(MODEL).limit_switch_at)
+                                  for u in u_maxes}
         if not args.no_long:
             for name in ("before", "default", "noise-aware"):
-                log(f"[{time.time() - t_start:6.1f} s] {name}: {LONG_NOISE_SEEDS} seeds x {LONG_NOISE_S:g} s with noise ...")
+                log(f"[{time.time() - t_start:6.1f} s] {name}: {LONG_NOISE_SEEDS} seeds x {LONG_NOISE_S:g} s "
+                    "with noise ...")
                 extras.setdefault("long_noise", {})[name] = long_noise(ctl[name])
         extras["lqg"] = lqg_noise_bound(model)
         log(f"[{time.time() - t_start:6.1f} s] VFD rig ...")

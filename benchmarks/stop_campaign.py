@@ -151,7 +151,8 @@ def wide_catch_interrupted(kind: str, delays, cfg_of) -> list[Case]:
 def homing(group: str, cfg_of, params: dict | None = None) -> list[Case]:
     """HOME on rigs with a fault each; the cart at rest at +0.2 m, unreferenced."""
     cases = (("healthy", {}, None), ("dead -x switch", {}, "dead"), ("stuck -x switch", {}, "stuck"),
-             ("inverted cart encoder", {"x_invert": True}, None), ("inverted drive direction", {"dir_invert": True}, None))
+             ("inverted cart encoder", {"x_invert": True}, None),
+             ("inverted drive direction", {"dir_invert": True}, None))
     out = []
     for name, miswire, switch in cases:
         cfg = cfg_of().miswire(**miswire) if miswire else cfg_of()
@@ -198,7 +199,10 @@ def campaign(quick: bool = False) -> list[Case]:
     from host.model.catalog import load_model
 
     grid = np.arange(0.030, 0.0701, 0.010 if quick else 0.001)
-    force = lambda: rig.plant_config(MODEL)
+
+    def force():
+        return rig.plant_config(MODEL)
+
     cases = releases("release", force, {}, (30.0, 10.0), grid)
     cases += pushes((60.0, -60.0) if quick else (40.0, -40.0, 50.0, -50.0, 60.0, -60.0), force)
     delays = (0.1, 0.3) if quick else tuple(np.arange(0.05, 0.801, 0.05))
@@ -208,9 +212,13 @@ def campaign(quick: bool = False) -> list[Case]:
     cases += experiments("excite", force, 30.0)
     vm = vfd_model(load_model(MODEL))
     vfd_params = firmware_params(design(vm, simulate=False))
-    vfd = lambda: rig.PlantConfig.from_model(vm)
+
+    def vfd():
+        return rig.PlantConfig.from_model(vm)
+
     cases += releases("vfd-release", vfd, vfd_params, (None,), grid[::2] if not quick else grid[:2])
-    cases += homing("vfd-homing", vfd, {k: vfd_params[k] for k in ("drive_kind", "brake_decel", "u_max", "u_full_scale")})
+    cases += homing("vfd-homing", vfd,
+                    {k: vfd_params[k] for k in ("drive_kind", "brake_decel", "u_max", "u_full_scale")})
     cases += experiments("vfd-excite", vfd, vfd_params["u_max"], vfd_params)
     return cases
 

@@ -15,7 +15,8 @@ def _version() -> str:
         import tomllib
         from pathlib import Path
         try:
-            return tomllib.loads((Path(__file__).resolve().parent.parent / "pyproject.toml").read_text())["project"]["version"]
+            pyproject = Path(__file__).resolve().parent.parent / "pyproject.toml"
+            return tomllib.loads(pyproject.read_text())["project"]["version"]
         except (OSError, KeyError, ValueError):
             return "unknown"
 

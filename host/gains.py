@@ -70,7 +70,8 @@ DEFAULT_FORCE_NOISE = 1.0   # [N] std of the force disturbance the Kalman filter
 DEFAULT_SPEED_NOISE = 0.03  # [m/s] the same for a VFD: std of a disturbance on the speed command
 DEFAULT_STATE_NOISE = 1e-4  # small white noise on every state (keeps the DARE well posed)
 DEFAULT_BIAS_NOISE = 0.0    # [rad per tick] random walk of the angle-zero error d the observer estimates (0: no d)
-OFFSET_FREE_BIAS_NOISE = 1e-4  # what `--bias-noise` needs for a +-1 count zero error (docs/control.md; costs robustness)
+# what `--bias-noise` needs for a +-1 count zero error (docs/control.md; costs robustness)
+OFFSET_FREE_BIAS_NOISE = 1e-4
 # The catch (firmware ctl_law): K_c = CATCH_SCALE (0, k_xdot, k_theta, k_thetadot) from RUNNING entry at
 # |theta| >= CATCH["catch_theta_min"] until the pendulum stands over the cart, then the LQR towards a cart target
 # that returns to x = 0 at return_rate.  Tuned on the simulated board for seed002 (docs/control.md, "The catch"):
@@ -742,7 +743,8 @@ def design(model: Model, method: str = "dlqr", poles=None, Q=None, R=None, ts: f
             x_max = model.limits["x_max"]
             Q, R = bryson(x_max, u_max)
             d.notes.append(f"Q, R from Bryson's rule: x {x_max:g} m, xdot {BRYSON_MAX['xdot']:g} m/s, "
-                           f"theta {BRYSON_MAX['theta']:g} rad, thetadot {BRYSON_MAX['thetadot']:g} rad/s, u {u_max:g} {unit}")
+                           f"theta {BRYSON_MAX['theta']:g} rad, thetadot {BRYSON_MAX['thetadot']:g} rad/s, "
+                           f"u {u_max:g} {unit}")
             if friction_scale != 1.0:
                 R = R * friction_scale
                 d.notes.append(f"Coulomb friction {coulomb:g} N: R x (1 N / {coulomb:g} N)^2 = x {friction_scale:.3g} "

@@ -41,8 +41,10 @@ def sections() -> dict[str, str]:
         "stops": _table(["fault", "stop category", "what the drive does", "why"],
                         [[name, str(cat), "brake to rest (BRAKING), then off" if cat else "cut at once", why]
                          for name, (cat, why) in fd.stop_categories().items()]),
-        "flags": _table(["bit", "name", "meaning"], [[str(c.code), c.name.lower(), c.description] for c in codes["FLAG"]]),
-        "boot": _table(["bit", "name", "meaning"], [[str(c.code), c.name.lower(), c.description] for c in codes["BOOT"]]),
+        "flags": _table(["bit", "name", "meaning"],
+                        [[str(c.code), c.name.lower(), c.description] for c in codes["FLAG"]]),
+        "boot": _table(["bit", "name", "meaning"],
+                       [[str(c.code), c.name.lower(), c.description] for c in codes["BOOT"]]),
         "rules": _table(["rule", "NACK detail names", "why"],
                         [[f"`{r}`", f"`{r.blame}`", r.why] for r in fd.load_rules()]),
         "params": (f"{len(params)} parameters; table hash **0x{fd.param_table_hash(params):04X}** "

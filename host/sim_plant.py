@@ -205,7 +205,8 @@ class Plant:
         """Mechanical energy [J] (kinetic + potential, pivot height reference)."""
         c = self.cfg
         _, xd, th, thd = self.state
-        kinetic = 0.5 * (c.M + c.m) * xd * xd + c.m * c.l * xd * thd * math.cos(th) + 0.5 * (c.I + c.m * c.l ** 2) * thd * thd
+        kinetic = (0.5 * (c.M + c.m) * xd * xd + c.m * c.l * xd * thd * math.cos(th)
+                   + 0.5 * (c.I + c.m * c.l ** 2) * thd * thd)
         return kinetic + c.m * c.g * c.l * math.cos(th)
 
 

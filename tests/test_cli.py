@@ -131,9 +131,11 @@ def test_gains_reports_both_catch_laws_as_docs_protocol_states_them(capsys):
     """docs/protocol.md "Catch": kc = the LQR's (k_xdot, k_theta, k_thetadot); kw = K x (-0.67, 0.568, 4.89, 0.893)."""
     rc, out, _ = run(capsys, "gains")
     assert rc == 0
-    K = [float(v) for v in out.split("K (x, xdot, theta, thetadot), u = -K x:")[1].split("[")[1].split("]")[0].split(",")]
+    K = [float(v)
+         for v in out.split("K (x, xdot, theta, thetadot), u = -K x:")[1].split("[")[1].split("]")[0].split(",")]
     wide = [float(v) for v in out.split("the wide catch: u = -kw x, kw = [")[1].split("]")[0].split(",")]
-    small = [float(v) for v in out.split("the catch: u = -kc (xdot, theta, thetadot), kc = [")[1].split("]")[0].split(",")]
+    small = [float(v)
+             for v in out.split("the catch: u = -kc (xdot, theta, thetadot), kc = [")[1].split("]")[0].split(",")]
     assert wide == pytest.approx([k * f for k, f in zip(K, (-0.67, 0.568, 4.89, 0.893))], rel=1e-4)
     assert small == pytest.approx(K[1:], rel=1e-4)
     assert "off (catch_wide_theta 1 rad), the wide catch" in out and "from 0.02 rad, the catch" in out

@@ -169,7 +169,8 @@ def test_register_on_a_plain_parser():
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
     cli_board.register(sub, shared_parser())
-    for name in ("hello", "status", "flash", "arm", "disarm", "stop", "clear", "zero", "home", "log", "plot", "monitor"):
+    for name in ("hello", "status", "flash", "arm", "disarm", "stop", "clear", "zero", "home", "log", "plot",
+                 "monitor"):
         assert name in sub.choices
     args = parser.parse_args(["log", "--port", "x", "--duration", "2", "--out", "r.csv"])
     assert args.decimation == 1 and args.handler is cli_board.cmd_log

@@ -93,7 +93,8 @@ def test_a_friction_rigs_chirp_stays_above_its_breakaway():
     assert plan.chirp_amplitude(4.8, 1.0, breakaway=0.15) >= plan.BREAKAWAY_MARGIN * 0.15
 
 
-@pytest.mark.slow      # ~37 s, most of it the identification's least-squares fits (Python RK4): over the fast set's budget
+# ~37 s, most of it the identification's least-squares fits (Python RK4): over the fast set's budget
+@pytest.mark.slow
 def test_commission_a_quick_vfd_rig_unattended_and_resume(capsys, tmp_path):
     rep, err = commission(capsys, "vfd_quick", tmp_path)
     check_targets("vfd_quick", rep)

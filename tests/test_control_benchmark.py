@@ -38,6 +38,7 @@ def test_linear_bound_is_rail_over_equivalent_length():
 @pytest.mark.slow
 def test_documented_table_matches_the_benchmark():
     # docs/control.md's deterministic rows (no added noise), recomputed: the table cannot go stale
-    r = subprocess.run([sys.executable, "-m", "benchmarks.control_benchmark", "--check", "docs/control.md", "--out", ""],
+    r = subprocess.run([sys.executable, "-m", "benchmarks.control_benchmark", "--check", "docs/control.md",
+                        "--out", ""],
                        cwd=Path(__file__).resolve().parent.parent, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stdout + r.stderr[-2000:]

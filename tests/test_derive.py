@@ -366,7 +366,8 @@ def test_cli_derive_symbolic_gain_is_the_closed_loop(capsys):
     syms = {k: sp.Symbol(k, real=True) for k in ("K_x", "K_xdot", "K_theta", "K_thetadot", "M", "m", "l", "g")}
     cl = r["closed_loop"]
     # at rest the x equation is u = 0, i.e. K_x x + K_theta theta = 0; the theta equation sin(theta) = 0
-    eqs = {(sp.sympify(p["theta"], locals=syms), sp.simplify(sp.sympify(p["x"], locals=syms))) for p in cl["equilibria"]}
+    eqs = {(sp.sympify(p["theta"], locals=syms), sp.simplify(sp.sympify(p["x"], locals=syms)))
+           for p in cl["equilibria"]}
     assert eqs == {(0, 0), (sp.pi, -sp.pi * syms["K_theta"] / syms["K_x"])}
     assert cl["valid_if_nonzero"] == ["K_x"]
     # the closed-loop characteristic polynomial at the origin, with seed 000's gains for -1 +- j sqrt(3), -5, -5
@@ -377,7 +378,8 @@ def test_cli_derive_symbolic_gain_is_the_closed_loop(capsys):
     assert [float(c) for c in sp.Poly(cp, s).all_coeffs()] == pytest.approx([1, 12, 49, 90, 100], rel=1e-5)
     # controllability: the open loop's (seed 000 eq. 20 corrected), never a zero matrix
     M, m, l, g = (syms[k] for k in ("M", "m", "l", "g"))
-    ctrb = sp.Matrix([[sp.sympify(e, locals=syms) for e in row] for row in r["open_loop"]["controllability_matrix"]["text"]])
+    ctrb = sp.Matrix([[sp.sympify(e, locals=syms) for e in row]
+                      for row in r["open_loop"]["controllability_matrix"]["text"]])
     eq20 = sp.Matrix([[0, 1 / M, 0, m * g / (M ** 2 * l)], [1 / M, 0, m * g / (M ** 2 * l), 0],
                       [0, -1 / (M * l), 0, -(M + m) * g / (M ** 2 * l ** 2)],
                       [-1 / (M * l), 0, -(M + m) * g / (M ** 2 * l ** 2), 0]])

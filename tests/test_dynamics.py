@@ -47,7 +47,8 @@ def test_imposed_cart_acceleration_is_the_pendulum_equation_alone():
     # second Euler-Lagrange equation solved for thdd with xdd given (a speed-controlled drive)
     p = RIGS[0]
     th, thd, xdd = 0.2, -0.5, 1.3
-    want = (p["m"] * p["g"] * p["l"] * math.sin(th) - p["m"] * p["l"] * math.cos(th) * xdd) / (p["I"] + p["m"] * p["l"] ** 2)
+    want = ((p["m"] * p["g"] * p["l"] * math.sin(th) - p["m"] * p["l"] * math.cos(th) * xdd)
+            / (p["I"] + p["m"] * p["l"] ** 2))
     assert pendulum_accel_given_cart(p["m"], p["l"], p["I"], p["g"], 0.0, th, thd, xdd) == pytest.approx(want)
 
 

@@ -154,7 +154,8 @@ def test_linearisation_cache_round_trip(tmp_path, monkeypatch):
     assert np.array_equal(A1, A2) and np.array_equal(B1, B2)
     d = lg.cart_pendulum_derivation()
     vals = {**params, "coulomb": 0.0}
-    assert np.allclose(A1, d.A_num(np.array(x0), 1.5, vals)) and np.allclose(B1.ravel(), d.B_num(np.array(x0), 1.5, vals).ravel())
+    assert np.allclose(A1, d.A_num(np.array(x0), 1.5, vals))
+    assert np.allclose(B1.ravel(), d.B_num(np.array(x0), 1.5, vals).ravel())
     Anum, _ = load_model("seed002").numeric_jacobian(np.array(x0), 1.5)
     assert np.allclose(A1, Anum, rtol=1e-5, atol=1e-6)
 

@@ -1,9 +1,9 @@
 """The host as a real package (issue 21, item 1): a wheel or ``pip install .`` runs every command without a checkout.
 
-* fast: pyproject.toml's firmware table (force-included by hatch_build.py) carries every firmware file the runtime reads (recorded from the
-  runtime itself, not listed by hand) to where host.firmware looks for it outside a checkout; a copy of
-  the package outside the repository reads the packaged tables and builds its core into the user's cache;
-  a missing compiler is one line naming it.
+* fast: pyproject.toml's firmware table (force-included by hatch_build.py) carries every firmware file the
+  runtime reads (recorded from the runtime itself, not listed by hand) to where host.firmware looks for it
+  outside a checkout; a copy of the package outside the repository reads the packaged tables and builds its
+  core into the user's cache; a missing compiler is one line naming it.
 * slow: the wheel built from this tree lists every host/**/*.py, every data file of host/ and every
   firmware file the runtime reads (byte-identical copies); installed into a fresh venv it runs
   ``pendulum gains --no-reach``, ``pendulum identify --help``, a lockstep ``pendulum sim`` and

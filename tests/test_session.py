@@ -237,6 +237,7 @@ def test_sigint_and_sigterm_end_the_run_disarmed(tmp_path):
         while not link.exists():
             assert sim.poll() is None and time.monotonic() < deadline, "pendulum sim did not start"
             time.sleep(0.05)
+        st = None                                        # the previous run's final status (from the 2nd run on)
         for n, sig in enumerate((signal.SIGINT, signal.SIGTERM)):
             if n:                                        # the simulated hand puts the pendulum back once the
                 hand_has_reset(str(link), st.tick)       # drive has been off for HAND_DELAY_S of board time

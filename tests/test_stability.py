@@ -314,7 +314,8 @@ def test_coulomb_friction_leaves_no_quadratic_region(capsys):
     assert full["nonsmooth"]["terms"] == ["sign(xdot)"]
     assert "sign(xdot)" in full["closed_loop"]["lyapunov_indirect"]["caveat"]
     for key in ("krasovskii", "krasovskii_generalised"):
-        assert full["closed_loop"][key]["withheld"] and "continuously differentiable" in full["closed_loop"][key]["reason"]
+        assert full["closed_loop"][key]["withheld"]
+        assert "continuously differentiable" in full["closed_loop"][key]["reason"]
     rc, out, _ = _run(capsys, "analyze", "--model", "seed001_lagrangian", "--json", "--samples", "200", "--ts", "0",
                       "--set", "coulomb=0")
     full = json.loads(out)

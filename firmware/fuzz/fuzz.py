@@ -230,8 +230,9 @@ def seeds() -> dict[str, bytes]:
     out["scenario-first-boot"] = bytes([0]) + _tick(UPRIGHT) + _frame_op("CLEAR_FAULT") + _frame_op("ZERO_CART") + \
         _tick(UPRIGHT) + _frame_op("ARM") + \
         _tick(UPRIGHT, repeat=25) + _frame_op("STOP") + _tick(UPRIGHT) + TX_ALL
-    out["scenario-panel"] = bytes([1]) + _tick(UPRIGHT, IN_ZERO) + _tick(UPRIGHT) + _tick(UPRIGHT, IN_ARM) + _tick(UPRIGHT, repeat=25) + \
-        _tick(UPRIGHT, IN_STOP) + _tick(UPRIGHT) + _tick(UPRIGHT, IN_ARM) + _tick(UPRIGHT, IN_ZERO) + TX_ALL
+    out["scenario-panel"] = bytes([1]) + _tick(UPRIGHT, IN_ZERO) + _tick(UPRIGHT) + _tick(UPRIGHT, IN_ARM) + \
+        _tick(UPRIGHT, repeat=25) + _tick(UPRIGHT, IN_STOP) + _tick(UPRIGHT) + _tick(UPRIGHT, IN_ARM) + \
+        _tick(UPRIGHT, IN_ZERO) + TX_ALL
     out["scenario-jog"] = bytes([1]) + _tick(UPRIGHT, IN_JOG_POS, repeat=5) + bytes([OP_QUAD, 0x80, 200]) + \
         _tick(UPRIGHT, IN_JOG_POS, repeat=3) + _tick(UPRIGHT, IN_JOG_NEG | IN_LIMIT_NEG) + \
         _tick(UPRIGHT, IN_JOG_NEG, repeat=3) + TX_ALL
@@ -453,7 +454,8 @@ def coverage(corpora: list[Path] | None = None) -> int:
     (out_dir / "summary.txt").write_text(summary)
     (out_dir / "functions.txt").write_text(functions)
     (out_dir / "show.txt").write_text(show)
-    print(f"fuzz: coverage of {len(srcs)} core sources over {n_inputs} inputs ({', '.join(str(d.relative_to(REPO)) for d in dirs)}), "
+    print(f"fuzz: coverage of {len(srcs)} core sources over {n_inputs} inputs "
+          f"({', '.join(str(d.relative_to(REPO)) for d in dirs)}), "
           f"{time.time() - started:.1f} s")
     print(summary)
     print(f"fuzz: per function: {(out_dir / 'functions.txt').relative_to(REPO)}; unreached code, annotated: "

@@ -67,7 +67,8 @@ def cmd_hello(args) -> int:
         d = hello_dict(c.info, c.url)
     text = [f"board on {d['port']}: firmware {d['firmware_version']}, protocol {d['protocol_version']} "
             f"(host {P.PROTOCOL_VERSION})",
-            f"parameter table {d['param_table_hash']} ({d['param_count']} parameters; host {d['host_param_table_hash']})"
+            f"parameter table {d['param_table_hash']} ({d['param_count']} parameters; "
+            f"host {d['host_param_table_hash']})"
             + ("" if d["compatible"] else "  -- MISMATCH: this host refuses to work with the board"),
             f"parameters: {d['params']}",
             f"state {d['state']}, fault {d['fault']}"

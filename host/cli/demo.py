@@ -35,7 +35,8 @@ def register(sub, shared) -> None:
                "balanced at the end with no frame dropped, 1 otherwise, 2 on an error.")
     p.add_argument("--model", default="seed002", help="plant and design model (default seed002, the rig)")
     p.add_argument("--duration", type=float, default=20.0, help="seconds of logging (default 20)")
-    p.add_argument("--theta0", type=float, default=0.03, help="angle the pendulum is held at before the loop closes [rad]")
+    p.add_argument("--theta0", type=float, default=0.03,
+                   help="angle the pendulum is held at before the loop closes [rad]")
     p.add_argument("--push", default="8:5:0.1", metavar="AT:FORCE:DURATION",
                    help="a disturbance on the cart during the log (default 8:5:0.1, i.e. 5 N for 0.1 s at t = 8 s "
                         "of simulated time; 'none' for none)")
@@ -188,7 +189,9 @@ def cmd_demo(args) -> int:
              f"ran {log['board_seconds']:.1f} s of board time")
           + (f" through a {pushed[0]:g} N push at t = {pushed[1]:.1f} s of the log" if pushed else "")
           + (" (the push fell outside the log)" if args.push != "none" and not pushed else "")
-          + f" ({'still RUNNING at the end' if stayed else 'state ' + status.state_name + ', fault ' + status.fault_name}). "
+          + " ("
+          + ('still RUNNING at the end' if stayed else 'state ' + status.state_name + ', fault ' + status.fault_name)
+          + "). "
           f"Peak |theta| {log['peak_abs_theta']:.4f} rad ({log['peak_abs_theta'] * 57.29578:.2f} deg), "
           f"peak |x| {log['peak_abs_x']:.3f} m (rail +-{model.limits['x_max']:g} m); {log['frames']} telemetry frames, "
           f"{log['dropped']} dropped, {log['corrupted']} corrupted. Log {csv}, plot {png}, design {gains_file}.")

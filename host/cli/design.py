@@ -59,7 +59,8 @@ def _add_gains(sub, shared):
                         "a/sqrt(3)); default the model file's sensors.theta_noise_std, else 0")
     p.add_argument("--bias-noise", type=float, default=None, metavar="RAD",
                    help="Kalman: random walk of the angle-zero error per tick [rad], estimated as a fifth "
-                        "state (obs_l40, obs_l41), e.g. 1e-4 for a zero off by up to a count; 0 = no such state (default)")
+                        "state (obs_l40, obs_l41), e.g. 1e-4 for a zero off by up to a count; "
+                        "0 = no such state (default)")
     p.add_argument("--theta0", type=float, default=0.04,
                    help="initial angle [rad] of the saturation-check recovery (default 0.04)")
     p.add_argument("--u-max", type=float, help="actuator limit [N, or m/s for a vfd actuator] (default: the model's)")
@@ -220,7 +221,10 @@ def _print_design(model, d, native, verbose):
         w("  estimator poles (z): " + ", ".join(fmt_complex(p) for p in ob["poles_z"]))
     if d.catch is not None:
         c = d.catch
-        gains_of = lambda prefix, names: "[" + ", ".join(f"{c[prefix + n]:.6g}" for n in names) + "]"
+
+        def gains_of(prefix, names):
+            return "[" + ", ".join(f"{c[prefix + n]:.6g}" for n in names) + "]"
+
         w("")
         w("catch laws (firmware, docs/protocol.md \"Catch\"), chosen once from |theta_hat| at the RUNNING entry:")
         w(f"  from {c['catch_theta_min']:g} rad, the catch: u = -kc (xdot, theta, thetadot), "
@@ -340,7 +344,8 @@ def _print_capture(model, d, c, skipped) -> None:
         print(f"reach: not swept ({why}); a parameter file keeps the firmware's capture_window and capture_reach")
         return
     print(f"reach (releases from rest on the simulated board, the firmware's own core, this model, no added "
-          f"noise, the firmware's default limits; every release on a {GRID_STEP:g} rad grid, {GRID_STEP / REFINE:g} rad "
+          f"noise, the firmware's default limits; every release on a {GRID_STEP:g} rad grid, "
+          f"{GRID_STEP / REFINE:g} rad "
           "in the last cell, below it recovered):")
     print(f"  wide catch off: {c.plain.describe()}")
     if c.wide is not None:

@@ -79,7 +79,8 @@ def _add_identify(sub, shared):
                "  pendulum identify fall1.csv fall2.csv chirp.csv --out rig_id.toml\n"
                "  pendulum identify fall*.csv chirp.csv --actuator vfd --out rig_id.toml --plot\n"
                "  pendulum gains --model rig_id.toml --out rig.toml   # then: pendulum flash rig.toml\n"
-               "  pendulum identify fall*.csv chirp.csv --cart-mass 6.3 --out rig_id.toml   # newtons from a weighed mass\n"
+               "  pendulum identify fall*.csv chirp.csv --cart-mass 6.3 --out rig_id.toml   "
+               "# newtons from a weighed mass\n"
                "limits: what the logs cannot determine (m and l separately) comes from --base; a force drive's\n"
                "full scale is measured as an acceleration, its newtons need the moving mass (--cart-mass, else\n"
                "the base model's M + m, an assumption the report names). pendulum commission runs all of it.")
@@ -235,13 +236,16 @@ def _add_validate(sub, shared):
                     "report how well it predicts the measured theta and x (fit %: 100 exact, 0 no better than "
                     "the mean; RMS errors).",
         epilog="example:\n  pendulum validate run.csv --model rig_id.toml --plot\n"
-               "verdict GOOD when theta's RMS error is at most one angle count (or 3 x the log's own sample noise) and\n"
-               "x's fit is at least 50 % (or its error under 5 mm); POOR otherwise, with the reason (exit status 0 either way; --json: verdict).")
+               "verdict GOOD when theta's RMS error is at most one angle count "
+               "(or 3 x the log's own sample noise) and\n"
+               "x's fit is at least 50 % (or its error under 5 mm); POOR otherwise, with the reason "
+               "(exit status 0 either way; --json: verdict).")
     p.add_argument("log", metavar="LOG", help="a telemetry log with RUNNING rows (pendulum log)")
     p.add_argument("--model", required=True, help="model name or TOML file")
     p.add_argument("--horizon", type=float, help="seconds predicted from each restart (default 1.5/omega of the "
                                                  "model, within 0.2-1 s: 1 s for seed 002)")
-    p.add_argument("--plot", nargs="?", const="", metavar="PNG", help="measured vs predicted (default LOG.validate.png)")
+    p.add_argument("--plot", nargs="?", const="", metavar="PNG",
+                   help="measured vs predicted (default LOG.validate.png)")
     p.set_defaults(handler=cmd_validate)
 
 

@@ -81,7 +81,8 @@ def register(sub, shared) -> None:
                                    "The text output is a parameter file: redirect it to keep the board's set.",
                        epilog="examples:\n  pendulum get --port /tmp/pendulum k_x k_theta\n"
                               "  pendulum get --port /tmp/pendulum > board.toml      # all of them, flashable")
-    p.add_argument("names", nargs="*", metavar="NAME", help="parameter names (default: all; pendulum params lists them)")
+    p.add_argument("names", nargs="*", metavar="NAME",
+                   help="parameter names (default: all; pendulum params lists them)")
     p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for each reply (default 1)")
     p.set_defaults(handler=cmd_get)
 
@@ -93,7 +94,8 @@ def register(sub, shared) -> None:
                                    "(pendulum params shows which: gains, limits, capture window, u_max, ...); "
                                    "the others are refused with the reason and nothing changes. Values live in "
                                    "RAM until --save (only while IDLE: saving stops the loop).",
-                       epilog="examples:\n  pendulum set --port /tmp/pendulum k_x=-70 k_xdot=-140   # while it balances\n"
+                       epilog="examples:\n"
+                              "  pendulum set --port /tmp/pendulum k_x=-70 k_xdot=-140   # while it balances\n"
                               "  pendulum set --port /tmp/pendulum u_max=25 --save       # IDLE: keep it in EEPROM")
     p.add_argument("assignments", nargs="+", metavar="NAME=VALUE")
     p.add_argument("--save", action="store_true", help="also write the parameters to EEPROM (IDLE only)")

@@ -21,7 +21,8 @@ from dataclasses import asdict, dataclass
 FALL_TARGET_S = 1.5         # s: a fall long enough to fit omega and the damping well
 FALL_MIN_COUNTS = 2.0       # the release at least this many angle counts from upright (a hand can hold that)
 FALL_MAX_THETA0 = 0.025     # rad: the documented release, never more
-FALL_DURATION_S = 5.0       # s: the board's FALL ends at the angle limit; this only bounds it (pendulum excite's default)
+# s: the board's FALL ends at the angle limit; this only bounds it (pendulum excite's default)
+FALL_DURATION_S = 5.0
 TRAVEL_M = 0.25            # m: the most an excitation may move the cart from where it starts (the soft limit is 0.40)
 BREAKAWAY_MARGIN = 2.5      # an excitation's amplitude is at least this many times the breakaway command
 BREAKAWAY_STEPS = (0.01, 0.02, 0.03, 0.045, 0.06, 0.08, 0.10, 0.13, 0.16, 0.20)   # fractions of full scale

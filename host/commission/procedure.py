@@ -7,7 +7,8 @@ the last completed step (the logs, the identified model and the design are files
    told it is a speed drive at its nominal full scale and deceleration ramp;
 2. ``calibrate``: the guided calibration (host.link.calibrate), saved to EEPROM; skipped with
    ``calibrated=True`` (the board was calibrated before);
-3. ``first_fall``: one fall test from 0.01 rad (less with a narrow encoder window) measures omega (no controller: the drive is off);
+3. ``first_fall``: one fall test from 0.01 rad (less with a narrow encoder window) measures omega
+   (no controller: the drive is off);
 4. ``breakaway`` (force drives): a staircase of short steps with the pendulum held finds the command at
    which the cart breaks away and the drive's full-scale acceleration;
 5. ``experiments``: falls, released chirps and the drive's chirps planned from those

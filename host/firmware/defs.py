@@ -242,7 +242,8 @@ def related_groups() -> tuple[tuple[str, ...], ...]:
         touching = [g for g in groups if g & pair]
         merged = set().union(pair, *touching)
         groups = [g for g in groups if not g & pair] + [merged]
-    return tuple(tuple(sorted(g, key=order.__getitem__)) for g in sorted(groups, key=lambda g: min(order[n] for n in g)))
+    return tuple(tuple(sorted(g, key=order.__getitem__))
+                 for g in sorted(groups, key=lambda g: min(order[n] for n in g)))
 
 
 @lru_cache(maxsize=None)

@@ -185,7 +185,8 @@ def _experiment(path, kind, meta, params, cols, a, b) -> Experiment:
         raise IdentifyError(f"{path}: theta_raw/x_raw are not numbers: the log lacks the calibration "
                             "parameters (theta_zero_code, theta_rad_per_count, x_m_per_count)")
     # a fault's controlled stop shows BRAKING with the fault named before FAULT itself
-    faulted_after = after == "FAULT" or (after == "BRAKING" and "fault_name" in cols and cols["fault_name"][b] != "NONE")
+    faulted_after = after == "FAULT" or (after == "BRAKING" and "fault_name" in cols
+                                         and cols["fault_name"][b] != "NONE")
     if faulted_after:
         fault = cols["fault_name"][b] if "fault_name" in cols else "?"
         raise IdentifyError(f"{path}: the {kind} experiment was cut short by FAULT {fault} at t = "

@@ -228,7 +228,8 @@ def fit_fall(experiments: list[Experiment], g: float, L_guess: float | None = No
 
         p0 = np.clip(p0, np.array(lo) + 1e-9, np.array(hi) - 1e-9)
         res = least_squares(residuals, p0, bounds=(lo, hi), x_scale="jac", method="trf")
-        sig = np.sqrt(np.abs(np.diag(_covariance(res)))) * _correlation_inflation(res.fun, [len(e.t) for e in experiments])
+        sig = (np.sqrt(np.abs(np.diag(_covariance(res))))
+               * _correlation_inflation(res.fun, [len(e.t) for e in experiments]))
         return res, unpack(res.x), sig
 
     res, (L, zeta, ic), sig = solve(True)
@@ -389,8 +390,8 @@ def fit_vfd(experiments: list[Experiment]) -> FitResult:
         amax = 1.0 / r if r > 1e-9 else 0.0
         return lambda n, v: vfd_cart_accel(V * n, v, tau, amax)
 
-    # three starts: no ramp, a ramp at the largest acceleration seen and at half of it (from 'no ramp' the cost is flat in
-    # the ramp wherever it is not reached, so a ramp that is reached would not be found from there)
+    # three starts: no ramp, a ramp at the largest acceleration seen and at half of it (from 'no ramp' the
+    # cost is flat in the ramp wherever it is not reached, so a ramp that is reached would not be found from there)
     peak_acc = max(float(np.max(np.abs(_smooth_derivative(e.x, 2)))) for e in experiments)
     fits = [_fit_cart(experiments, make, start, [1e-3, 1e-3, 0.0], [100.0, 10.0, 10.0], with_cost=True)
             for start in (p0, [V0, tau0, 1.0 / max(peak_acc, 0.1)], [V0, tau0, 2.0 / max(peak_acc, 0.1)])]

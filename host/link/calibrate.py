@@ -360,8 +360,9 @@ class Calibration:
         def offset(t) -> float:
             return (t.quad_count - mid) * mpc * sign
 
-        self.op.show("centre", f"Move the cart to the middle between the switches (jog, or push it by hand with the "
-                               f"drive off) until the offset shown is within +-{tol * 1000:.0f} mm, and leave it there.")
+        self.op.show("centre", "Move the cart to the middle between the switches (jog, or push it by hand with the "
+                               f"drive off) until the offset shown is within +-{tol * 1000:.0f} mm, "
+                               "and leave it there.")
         self._watch("centre", lambda t, h: t if self._steady(h, 50) and abs(offset(t)) <= tol else None,
                     lambda t: f"offset from the middle {offset(t) * 1000:+7.1f} mm",
                     "the cart did not come to rest in the middle: move it there and let go")

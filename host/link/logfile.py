@@ -30,9 +30,9 @@ from host.errors import LogFileError
 from host.firmware.defs import TICK_S
 from host.link import protocol as P
 
-COLUMNS = ("t_s", "tick", "seq", "state", "state_name", "fault", "fault_name", "flags", "flag_names", "gray_raw", "gray_code", "theta_raw", "quad_count",
-           "x_raw", "x", "xdot", "theta", "thetadot", "u", "dac_code", "step_us", "overruns", "quad_illegal",
-           "rx_errors")
+COLUMNS = ("t_s", "tick", "seq", "state", "state_name", "fault", "fault_name", "flags", "flag_names", "gray_raw",
+           "gray_code", "theta_raw", "quad_count", "x_raw", "x", "xdot", "theta", "thetadot", "u", "dac_code",
+           "step_us", "overruns", "quad_illegal", "rx_errors")
 TEXT_COLUMNS = ("state_name", "fault_name", "flag_names")     # words; every other column is a number
 
 

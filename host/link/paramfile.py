@@ -100,7 +100,8 @@ def broken_rules(values: dict, base: dict | None = None, base_name: str = "defau
     merged.update(values)
 
     def show(n):
-        return f"{n} = {float(merged[n]):g}" + ("" if n in values else f" ({base_name if base and n in base else 'default'})")
+        source = "" if n in values else f" ({base_name if base and n in base else 'default'})"
+        return f"{n} = {float(merged[n]):g}" + source
     out = []
     for r in load_rules():
         if not r.holds(merged):

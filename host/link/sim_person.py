@@ -84,7 +84,8 @@ class SimPerson:
         self.b.switches = 0
         self._hold(theta)
         self.b.release_in_excite = let_go == "excite"
-        self.narrate(f"holds the pendulum at {theta:+.4f} rad" + ("" if let_go == "never" else f", to let go at {let_go}"))
+        self.narrate(f"holds the pendulum at {theta:+.4f} rad"
+                     + ("" if let_go == "never" else f", to let go at {let_go}"))
 
     def show(self, key: str, text: str) -> None:
         self.said.append(key)

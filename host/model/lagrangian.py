@@ -424,7 +424,6 @@ class Derivation:
         return sub
 
     def linearise_symbolic(self, point: dict | None = None, u0=0, numeric=False):
-        sp = _sp()
         sub = self.subs_point(point, u0)
         A = self.A.subs(sub)
         B = self.B.subs(sub)

@@ -228,7 +228,8 @@ def model_from_dict(data: dict, source: str = "") -> Model:
             raise ModelError(f"{where}: unknown key sensors.{k} (known: {', '.join(sensors)})")
         sensors[k] = _number("sensors", k, v)
         if sensors[k] < 0 or (sensors[k] == 0 and k in _SENSOR_DEFAULTS):
-            raise ModelError(f"{where}: sensors.{k} must be positive{' or 0' if k in _SENSOR_OPTIONAL else ''}, got {v}")
+            raise ModelError(f"{where}: sensors.{k} must be positive"
+                             f"{' or 0' if k in _SENSOR_OPTIONAL else ''}, got {v}")
     actuator = _actuator(data.get("actuator", {}), kind, where)
     if actuator["kind"] == "vfd" and "u_max" not in data.get("limits", {}):
         limits["u_max"] = actuator["full_scale"]

@@ -265,7 +265,8 @@ def build(args) -> int:
         subprocess.run([tool("avr-gcc-ar"), "rcs", str(lib)] + [str(o) for o in core_objs], check=True)
 
     elf = out / "firmware.elf"
-    link = ([tool("avr-g++")] + apply_unflags(LINKFLAGS, proj.unflags) + [f"-Wl,-Map={out / 'firmware.map'}", "-o", str(elf)]
+    link = ([tool("avr-g++")] + apply_unflags(LINKFLAGS, proj.unflags)
+            + [f"-Wl,-Map={out / 'firmware.map'}", "-o", str(elf)]
             + [str(o) for o in proj_objs] + [str(lib), f"-L{out}", "-lm"])
     r = subprocess.run(link, capture_output=True, text=True)
     if r.returncode:
@@ -282,10 +283,12 @@ def build(args) -> int:
     s["sources"] = [p.relative_to(ROOT).as_posix() for p in proj.sources]
     (out / "size.json").write_text(json.dumps(s, indent=2) + "\n")
     print(subprocess.run([tool("avr-size"), str(elf)], capture_output=True, text=True).stdout.rstrip())
-    print(f"project sources ({len(proj.sources)}): " + " ".join(p.relative_to(proj.src_dir).as_posix() for p in proj.sources))
+    print(f"project sources ({len(proj.sources)}): "
+          + " ".join(p.relative_to(proj.src_dir).as_posix() for p in proj.sources))
     print(f"flash  {s['flash']:6d} B  (.text {s['text']} + .data {s['data']})   budget {BUDGET_FLASH} B  "
           f"{100.0 * s['flash'] / BUDGET_FLASH:5.1f} %")
-    print(f"RAM    {s['ram']:6d} B  (.data {s['data']} + .bss {s['bss']} + .noinit {s['noinit']})   budget {BUDGET_RAM} B  "
+    print(f"RAM    {s['ram']:6d} B  (.data {s['data']} + .bss {s['bss']} + .noinit {s['noinit']})   "
+          f"budget {BUDGET_RAM} B  "
           f"{100.0 * s['ram'] / BUDGET_RAM:5.1f} %   (stack not included; 8192 B on the chip)")
     print(f"ELF    {elf.relative_to(ROOT) if elf.is_relative_to(ROOT) else elf}")
     over = []

@@ -35,8 +35,9 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE / "pil"))
 sys.path.insert(0, str(HERE.parents[1]))
 
+# E402: these resolve only after the sys.path inserts above (pil from tools/avr/pil, host from the checkout)
 import pil  # noqa: E402
-from host import gains
+from host import gains  # noqa: E402
 from host.model import catalog  # noqa: E402
 from host.link import protocol as proto  # noqa: E402
 
@@ -166,7 +167,8 @@ def edge_rate_sweep(intervals, burst: int = 2000, repeats: int = 4):
                 back_err += abs(st2.quad_count - st1.quad_count + burst)
                 illegal += st2.quad_illegal - st0.quad_illegal
             exact = out_err == 0 and back_err == 0 and illegal == 0
-            lines.append(f"  {interval:5d} cycles/edge  {16e3 / interval:7.1f} k edges/s   |count error| out {out_err:5d} "
+            lines.append(f"  {interval:5d} cycles/edge  {16e3 / interval:7.1f} k edges/s   "
+                         f"|count error| out {out_err:5d} "
                          f"back {back_err:5d}   illegal transitions {illegal:4d}   {'exact' if exact else 'LOST'}")
             if exact:
                 best = interval
@@ -344,7 +346,8 @@ def main() -> int:
         print(f"  Timer1 ISR entry (Gray port, switches, count sampled there) vs the ideal tick over {jit['n']} ticks: "
               f"jitter {jit['jitter']} cycles = {jit['jitter'] / 16:.1f} us   target <= {TARGET_JITTER_US:.0f} us")
         print(f"  step start (debug pin rise, where the inputs were read before) after the tick: "
-              f"{jit['delay_min']} .. {jit['delay_max']} cycles = {jit['delay_min'] / 16:.0f} .. {jit['delay_max'] / 16:.0f} us"
+              f"{jit['delay_min']} .. {jit['delay_max']} cycles = "
+              f"{jit['delay_min'] / 16:.0f} .. {jit['delay_max'] / 16:.0f} us"
               f"   target <= {TARGET_STEP_DELAY}")
         print(f"  state after the storm: {jit['state']}, overruns during it {jit['overruns']} (target 0), "
               f"frames received {jit['rx_ok']}, receive errors {jit['rx_errors']}")
