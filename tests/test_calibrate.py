@@ -5,7 +5,6 @@ cart -- and answers from what it sees on the rig, never from the board. The proc
 and with its output the loop must hold. The board runs in lockstep (tests/lockstep_port.py): no timing."""
 from __future__ import annotations
 
-import math
 
 import pytest
 

@@ -5,7 +5,7 @@ from hypothesis import given, strategies as st
 
 from host.errors import ModelError
 from host.model.catalog import load_model
-from host.model.plant import (MEAS_C, ctrb, gain_from_native, gain_to_native, model_from_dict, native_to_ours, obsv,
+from host.model.plant import (MEAS_C, ctrb, gain_from_native, gain_to_native, model_from_dict, obsv,
                               order_transform, rank_report)
 
 

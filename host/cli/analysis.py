@@ -361,7 +361,7 @@ def _print_derive(rep, latex, verbose):
     w("")
     w(f"T = {d.T}")
     w(f"V = {d.V}")
-    w(f"L = T - V")
+    w("L = T - V")
     for q, Q in zip(spec.coordinates, d.Q):
         w(f"Q_{q} = {Q}")
     w("")
