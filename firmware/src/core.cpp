@@ -178,7 +178,7 @@ void core_zero_now(void) { set_reference(&core_ctx, enc_count(), 0.0f); }
  * direction), the one way RUNNING, HOMING and EXCITE drive the cart: the drive on, c->u the force the
  * code delivers (TELEMETRY u), flags.u_saturated when |u| was clipped to u_max. Returns that force
  * (what the observer is told was applied). */
-static float drive_cmd(core_ctx_t *c, const dac_cmd_t cmd, core_outputs_t *out) {
+static inline __attribute__((always_inline)) float drive_cmd(core_ctx_t *c, const dac_cmd_t cmd, core_outputs_t *out) {
     c->u = cmd.u_sat;
     out->dac_code = cmd.code;
     out->direction = cmd.direction;

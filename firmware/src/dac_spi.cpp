@@ -23,7 +23,8 @@ void dac_prepare(const dac_cfg_t *cfg, dac_scale_t *s) {
     s->comp_ramp_code = (uint16_t)(s->comp_code >> 3);
 }
 
-static dac_cmd_t from_u(const dac_scale_t *s, float u, uint8_t compensate) {
+/* inlined into both callers with compensate a constant: the step's budget has no cycles for the branch */
+static inline __attribute__((always_inline)) dac_cmd_t from_u(const dac_scale_t *s, float u, uint8_t compensate) {
     const dac_cfg_t *cfg = &s->cfg;
     dac_cmd_t cmd = {0.0f, 0, 0, 0};
     if (!isfinite(u)) return cmd;
