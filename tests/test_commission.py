@@ -155,3 +155,29 @@ def test_calibrate_simulate_takes_the_rigs_model(capsys, tmp_path):
     d = json.loads(out)
     assert d["values"]["x_m_per_count"] == pytest.approx(5e-5, rel=0.01)
     assert "simulated" in d
+
+
+def test_every_planned_excitation_is_one_identify_accepts():
+    """The plan's experiments meet identify's minimum lengths (host/identify/experiments.py), for both drives:
+    a planned log that identify refuses is rig time spent for nothing (the VFD's 0.6 s step was)."""
+    from host.identify import experiments as ex
+    for kind, accel in (("force", 4.8), ("vfd", None)):
+        for e in plan.experiments(kind, 1.34, 0.0046927, 30.0 if kind == "force" else 1.0, accel, 0.0, 0.3, 0.354):
+            if e.signal != "fall":
+                assert e.duration >= ex.MIN_EXCITE_S, (kind, e.name)
+
+
+def test_the_array_dynamics_of_the_fit_match_the_plants():
+    """identify's vectorised friction, dead zone and VFD law (host/identify/fit.py) against the scalar
+    functions the simulated plant integrates (host/model/dynamics.py)."""
+    from host.identify import fit
+    from host.model import dynamics as dyn
+    v = np.array([-0.3, -0.01, 0.0, 0.02, 0.4])
+    n = np.array([-0.5, -0.02, 0.0, 0.01, 0.6])
+    for b, c in ((0.0, 0.0), (0.3, 2.0)):
+        assert list(fit._cart_friction(b, c, v)) == [dyn.cart_friction(b, c, float(x)) for x in v]
+    for d in (0.0, 0.015):
+        assert list(fit._drive_force(n, d)) == pytest.approx([dyn.drive_force(float(u), d) for u in n])
+    for amax in (0.0, 1.0):
+        assert list(fit._vfd_cart_accel(n, v, 0.1, amax)) == pytest.approx(
+            [dyn.vfd_cart_accel(float(u), float(x), 0.1, amax) for u, x in zip(n, v)])

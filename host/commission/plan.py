@@ -25,6 +25,7 @@ FALL_MAX_THETA0 = 0.025     # rad: the documented release, never more
 FALL_DURATION_S = 5.0
 TRAVEL_M = 0.25            # m: the most an excitation may move the cart from where it starts (the soft limit is 0.40)
 BREAKAWAY_MARGIN = 2.5      # an excitation's amplitude is at least this many times the breakaway command
+STEP_S = 1.0                # s: a VFD's speed step (identify fits excitations of at least 1 s)
 BREAKAWAY_STEPS = (0.01, 0.02, 0.03, 0.045, 0.06, 0.08, 0.10, 0.13, 0.16, 0.20)   # fractions of full scale
 BREAKAWAY_STEP_S = 0.4      # s per step of the staircase
 BREAKAWAY_TRAVEL_M = 0.004  # m: the cart has broken away when a step moves it this far
@@ -112,7 +113,8 @@ def experiments(kind: str, omega: float, theta_count: float, u_full: float, acce
         g0 = 0.5
         ns = speed_amplitude(u_full, g0)
         out += [Excitation("drive_chirp", "chirp", ns * u_full, 10.0, g0, 3.0),
-                Excitation("drive_step", "step", min(0.25, TRAVEL_M / 0.6 / u_full) * u_full, 0.6)]
+                # a step identify can fit (MIN_EXCITE_S, 1 s) with its travel, at most V T, inside TRAVEL_M
+                Excitation("drive_step", "step", min(0.25 * u_full, TRAVEL_M / (1.2 * STEP_S)), STEP_S)]
         return out
     n = chirp_amplitude(accel_full, f0, breakaway)
     out += [Excitation("released1", "chirp", n * u_full, 2.5, f0, f1, theta0=+0.01, released=True),

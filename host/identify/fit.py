@@ -29,8 +29,7 @@ from scipy.signal import savgol_filter
 from host.errors import IdentifyError
 from host.firmware.defs import TICK_S
 from host.identify.experiments import Experiment
-from host.model.dynamics import (cart_friction, drive_force, pendulum_accel_given_cart, rk4_step,
-                                 vfd_cart_accel)
+from host.model.dynamics import pendulum_accel_given_cart, rk4_step
 
 SUBSTEPS = 4
 
@@ -259,22 +258,54 @@ def fit_fall(experiments: list[Experiment], g: float, L_guess: float | None = No
 def _simulate_cart(deriv, x, v, n, window: int):
     """x per tick predicted from the measured state every ``window`` ticks (multiple shooting): a double
     integrator simulated open loop for seconds drifts with any error in speed, which makes one long
-    simulation's cost too rough to fit; half-second predictions keep it smooth and still see the dynamics."""
-    h = TICK_S / SUBSTEPS
-    out = np.empty(len(n))
-    s = [0.0, 0.0]
-    for k, u in enumerate(n):
-        if k % window == 0:
-            s = [float(x[k]), float(v[k])]
-        out[k] = s[0]
+    simulation's cost too rough to fit; half-second predictions keep it smooth and still see the dynamics.
 
-        def f(z, u=u):
-            return [z[1], deriv(u, z[1])]
+    The windows are independent, so they are integrated side by side as arrays (``deriv(u, xdot)`` takes
+    arrays): the same RK4 steps as one window at a time, about twenty times faster in Python."""
+    h = TICK_S / SUBSTEPS
+    count = len(n)
+    starts = np.arange(0, count, window)
+    out = np.empty(count)
+    pos = np.asarray(x, dtype=float)[starts].copy()
+    vel = np.asarray(v, dtype=float)[starts].copy()
+    cmd = np.asarray(n, dtype=float)
+    for j in range(window):
+        idx = starts + j
+        live = idx < count
+        if not live.any():
+            break
+        out[idx[live]] = pos[live]
+        u = cmd[np.minimum(idx, count - 1)]
         for _ in range(SUBSTEPS):
-            s = rk4_step(f, s, h)
-        if not (abs(s[0]) < 100.0 and abs(s[1]) < 100.0):
-            s = [math.copysign(100.0, s[0]), 0.0]
+            k1p, k1v = vel, deriv(u, vel)
+            k2p, k2v = vel + 0.5 * h * k1v, deriv(u, vel + 0.5 * h * k1v)
+            k3p, k3v = vel + 0.5 * h * k2v, deriv(u, vel + 0.5 * h * k2v)
+            k4p, k4v = vel + h * k3v, deriv(u, vel + h * k3v)
+            pos = pos + h / 6.0 * (k1p + 2.0 * k2p + 2.0 * k3p + k4p)
+            vel = vel + h / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+        blown = ~((np.abs(pos) < 100.0) & (np.abs(vel) < 100.0))
+        if blown.any():
+            pos = np.where(blown, np.copysign(100.0, pos), pos)
+            vel = np.where(blown, 0.0, vel)
     return out
+
+
+def _drive_force(n, deadband: float):
+    """host.model.dynamics.drive_force for arrays: 0 inside the dead zone, n less it outside."""
+    if deadband <= 0.0:
+        return n
+    return np.where(np.abs(n) <= deadband, 0.0, n - np.copysign(deadband, n))
+
+
+def _cart_friction(b: float, coulomb: float, xdot):
+    """host.model.dynamics.cart_friction for arrays (zero at rest)."""
+    return b * xdot + coulomb * np.sign(xdot)
+
+
+def _vfd_cart_accel(u, xdot, tau: float, accel_max: float):
+    """host.model.dynamics.vfd_cart_accel for arrays."""
+    a = (u - xdot) / tau
+    return np.clip(a, -accel_max, accel_max) if accel_max > 0.0 else a
 
 
 WINDOW_S = 0.5
@@ -353,7 +384,7 @@ def fit_force(experiments: list[Experiment]) -> FitResult:
 
     def make(p):
         a, beta, gamma, delta = p
-        return lambda n, v: a * drive_force(n, delta) - cart_friction(beta, gamma, v)
+        return lambda n, v: a * _drive_force(n, delta) - _cart_friction(beta, gamma, v)
 
     p, s, series = _fit_cart(experiments, make, p0, [1e-3, 0.0, 0.0, 0.0], [1e3, 100.0, 100.0, 0.9])
     a, beta, gamma, delta = (float(v) for v in p)
@@ -388,7 +419,7 @@ def fit_vfd(experiments: list[Experiment]) -> FitResult:
     def make(p):
         V, tau, r = p
         amax = 1.0 / r if r > 1e-9 else 0.0
-        return lambda n, v: vfd_cart_accel(V * n, v, tau, amax)
+        return lambda n, v: _vfd_cart_accel(V * n, v, tau, amax)
 
     # three starts: no ramp, a ramp at the largest acceleration seen and at half of it (from 'no ramp' the
     # cost is flat in the ramp wherever it is not reached, so a ramp that is reached would not be found from there)
