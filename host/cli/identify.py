@@ -238,7 +238,7 @@ def _add_validate(sub, shared):
         epilog="example:\n  pendulum validate run.csv --model rig_id.toml --plot\n"
                "verdict GOOD when theta's RMS error is at most one angle count "
                "(or 3 x the log's own sample noise) and\n"
-               "x's fit is at least 50 % (or its error under 5 mm); POOR otherwise, with the reason "
+               "x's fit is at least 50 % (or its error within 20 cart counts); POOR otherwise, with the reason "
                "(exit status 0 either way; --json: verdict).")
     p.add_argument("log", metavar="LOG", help="a telemetry log with RUNNING rows (pendulum log)")
     p.add_argument("--model", required=True, help="model name or TOML file")

@@ -62,9 +62,11 @@ def replay(model: Model, e: Experiment, horizon: float = 1.0) -> Validation:
     h = TICK_S / SUBSTEPS
     pred = np.empty((len(drive), 4))
     s = [0.0] * 4
+    estimate = e.estimate
+    assert estimate is not None                 # a closed_loop load carries the firmware's estimates
     for k, u in enumerate(drive):
         if k % w == 0:
-            s = [float(v) for v in e.estimate[k]]
+            s = [float(v) for v in estimate[k]]
         pred[k] = s
 
         def f(z, u=u):
@@ -94,7 +96,8 @@ def default_horizon(model: Model) -> float:
 THETA_ERROR_COUNTS = 1.0      # theta's RMS error at most one count ...
 THETA_ERROR_NOISE = 3.0       # ... or three times the log's noise
 X_FIT_PERCENT = 50.0          # x's prediction explains at least half of the motion ...
-X_ERROR_M = 0.005             # ... or its RMS error is under 5 mm
+X_ERROR_COUNTS = 20.0         # ... or its RMS error is within 20 cart counts (1 mm at 5e-5 m per count): a quiet
+                              # loop's x moves little, and 5 mm let a 5.5 m force model pass a 1 m VFD's run
 
 
 def verdict(v: Validation) -> tuple[bool, list[str]]:
@@ -106,7 +109,8 @@ def verdict(v: Validation) -> tuple[bool, list[str]]:
     if not v.theta.rms <= bound:
         why.append(f"theta's prediction error {v.theta.rms:.3g} rad RMS exceeds the sensor's {bound:.3g} rad (one "
                    f"count {q:.3g}, or 3 x the log's noise {noise:.3g})")
-    if not (v.x.fit_percent >= X_FIT_PERCENT or v.x.rms <= X_ERROR_M):
+    x_bound = X_ERROR_COUNTS * v.experiment.x_count
+    if not (v.x.fit_percent >= X_FIT_PERCENT or v.x.rms <= x_bound):
         why.append(f"x's prediction explains {v.x.fit_percent:.0f} % (< {X_FIT_PERCENT:g} %) with "
-                   f"{v.x.rms * 1000:.1f} mm RMS error (> {X_ERROR_M * 1000:g} mm)")
+                   f"{v.x.rms * 1000:.2f} mm RMS error (> {x_bound * 1000:.2g} mm, {X_ERROR_COUNTS:g} counts)")
     return not why, why
