@@ -6,6 +6,7 @@
 #   make test-fast   the firmware unit tests and the fast Python tests (pytest -m "not slow")
 #   make test-firmware / make test-python   either half alone
 #   make setup   only the provisioning
+#   make lint    ruff and mypy of the Python (make test runs it first); make format-check: clang-format of the C++
 #   make flash PORT=/dev/ttyACM0   build the AVR image and upload it with avrdude (pendulum upload)
 #   make fuzz    a libFuzzer campaign on the firmware core (FUZZ_SECONDS=600, FUZZ_JOBS=1; docs/fuzzing.md)
 #   make fuzz-coverage   llvm-cov of the core over the fuzz corpora: what the fuzzer does not reach
@@ -24,16 +25,26 @@ export PLATFORMIO_SETTING_CHECK_PLATFORMIO_INTERVAL := 3650
 # The main job: the whole bench story on the simulated board (host/cli/demo.py).
 DEMO_CMD = $(VENV)/bin/pendulum demo
 
-.PHONY: setup lint test test-fast test-firmware test-python test-python-fast demo flash fuzz clean
+.PHONY: setup lint format-check test test-fast test-firmware test-python test-python-fast demo flash fuzz clean
 
 setup:
 	@bash tools/provision/setup.sh
 
-# The Python's lint (ruff, pinned in the dev extra; settings in pyproject.toml's [tool.ruff]).
+# The Python's lint: ruff, then mypy (both pinned in the dev extra; settings in pyproject.toml's [tool.ruff] and
+# [tool.mypy], whose `files` say which packages mypy checks).
 LINT_PATHS = host benchmarks tests tools firmware/fuzz
 
 lint: setup
 	$(VENV)/bin/ruff check $(LINT_PATHS)
+	$(VENV)/bin/mypy
+
+# The firmware's C++ against .clang-format (Debian's clang-format). Not part of lint yet: the hand-laid sources
+# differ from the style in ~330 lines, to be reformatted as a change of its own (.clang-format says why).
+FORMAT_FILES = $(wildcard firmware/src/*.cpp firmware/src/*.h firmware/src/hal/*.cpp firmware/src/hal/*.h \
+                          firmware/test/test_core/*.cpp firmware/test/test_core/*.h)
+
+format-check: setup
+	clang-format --dry-run -Werror $(FORMAT_FILES)
 
 # test-python does not depend on test-firmware: `make test-python` runs the Python tests alone
 # (a plain `make test` still runs the lint and the firmware's first, in the order listed).

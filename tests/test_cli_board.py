@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 
+import host
 from host.cli import board as cli_board
 from host.link import logfile
 from host.link import paramfile
@@ -133,7 +134,7 @@ def test_log_plot_and_header(capsys, tmp_path, simboard):
     rep = json.loads(out)
     assert rep["frames"] > 10 and rep["dropped"] == 0
     meta, params, cols = logfile.read(csv_path)
-    assert meta["firmware_version"] == "0.3.0" and int(meta["protocol_version"]) == P.PROTOCOL_VERSION
+    assert meta["firmware_version"] == host.__version__ and int(meta["protocol_version"]) == P.PROTOCOL_VERSION
     assert meta["param_table_hash"] == f"0x{fd.table_hash():04X}" and "start_time" in meta
     assert set(params) == {p.name for p in fd.load_params()}
     assert meta["end_frames"] == rep["frames"] and meta["end_dropped"] == 0

@@ -186,6 +186,6 @@ def capture_settings(cfg: PlantConfig, values: dict, wide_theta: float | None, c
     if wide_theta is not None:
         wide = design_reach(cfg, {**values, "catch_wide_theta": wide_theta}, progress=tell("wide catch on"))
     wide_on = wide is not None and wide.reach > plain.reach
-    chosen = wide.reach if wide_on else plain.reach
+    chosen = wide.reach if wide_on and wide is not None else plain.reach
     window = math.floor(CAPTURE_WINDOW_FRACTION * chosen / GRID_STEP) * GRID_STEP
     return Capture(plain, wide, wide_on, round(chosen, 6), round(max(window, CAPTURE_WINDOW_MIN), 6))

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -434,7 +435,7 @@ def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=20000, n_radii=80, seed=
                 "reason": "dV/dt >= 0 arbitrarily close to the operating point: the nonlinear loop is "
                           "not locally like its linearisation there (e.g. a discontinuous force such as "
                           "Coulomb friction, which the linearisation leaves out)"}
-    best = {"c": math.inf, "w": None}
+    best: dict[str, Any] = {"c": math.inf, "w": None}     # the smallest V found with dV/dt >= 0, and where
 
     def consider(w_dir, r):
         if np.isfinite(r) and r ** 2 < best["c"]:

@@ -223,7 +223,7 @@ def cmd_log(args) -> int:
         except (BoardError, KeyboardInterrupt) as e:
             bar.close()
             st = seen[0] if seen else TelemetryStats()
-            secs = (st.last_tick - st.first_tick) * fd.TICK_S if st.received else 0.0
+            secs = st.ticks * fd.TICK_S
             why = "interrupted" if isinstance(e, KeyboardInterrupt) else str(e)
             msg = (f"log cut short ({why}); kept {args.out}: {st.received} frames over {secs:.2f} s of board "
                    f"time of the {args.duration:g} s planned, marked complete=False in its last line")
@@ -324,7 +324,7 @@ class _LivePlot:
         self.plt = plt
         plt.ion()
         self.fig, self.axes = plt.subplots(3, 1, sharex=True)
-        self.data = collections.deque(maxlen=window)
+        self.data: collections.deque[tuple[float, float, float, float]] = collections.deque(maxlen=window)
         self.lines = [ax.plot([], [])[0] for ax in self.axes]
         for ax, lab in zip(self.axes, ("theta [rad]", "x [m]", "u [N]")):
             ax.set_ylabel(lab)

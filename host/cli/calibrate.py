@@ -228,11 +228,12 @@ def cmd_calibrate(args) -> int:
         raise UserError("--switch-distance must be positive [m]")
     if args.soft_margin < 0 or args.centre_tolerance <= 0 or args.step_timeout <= 0:
         raise UserError("--soft-margin must be >= 0, --centre-tolerance and --step-timeout positive")
-    op = TerminalOperator(args)
+    terminal = TerminalOperator(args)
+    op: TerminalOperator | _Narrated = terminal
     board = None
     if args.simulate:
         board, c, person = _simulated(args)
-        op = _Narrated(person, op)
+        op = _Narrated(person, terminal)
     else:
         c = _client(args)
     with c:

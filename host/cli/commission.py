@@ -122,7 +122,7 @@ def cmd_commission(args) -> int:
         if args.fresh and Path(args.dir).exists():
             shutil.rmtree(args.dir)
         c, person = _simulated(args)
-        op = _NarratedCommission(person, terminal)
+        op: _NarratedCommission | _CommissionTerminal = _NarratedCommission(person, terminal)
         poll = 0.0
     else:
         c, op, poll = open_board(args), terminal, 0.2

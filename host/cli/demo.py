@@ -73,7 +73,7 @@ def _start_sim(model: str, link: Path, eeprom: Path, theta0: float, push: str,
     except BaseException:                 # Ctrl-C while waiting included: no board left behind
         _stop_sim(proc)
         raise
-    proc.output = log
+    proc.output = log  # type: ignore[attr-defined]  # the board's log file object lives as long as its process
     return proc
 
 

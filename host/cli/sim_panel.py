@@ -30,7 +30,7 @@ PRESS_TICKS = 10
 
 
 class Panel:
-    def __init__(self, board, out=None, err=None):
+    def __init__(self, board, out=None, err=None) -> None:
         self.board = board
         self.out = out or sys.stdout
         self.err = err or sys.stderr

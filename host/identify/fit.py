@@ -225,8 +225,8 @@ def fit_fall(experiments: list[Experiment], g: float, L_guess: float | None = No
             return np.concatenate([(_simulate_fall(L, zeta, ic[2 * i], ic[2 * i + 1], xdd, g) - e.theta) / q
                                    for i, (e, xdd) in enumerate(zip(experiments, xdds))])
 
-        p0 = np.clip(p0, np.array(lo) + 1e-9, np.array(hi) - 1e-9)
-        res = least_squares(residuals, p0, bounds=(lo, hi), x_scale="jac", method="trf")
+        start = np.clip(p0, np.array(lo) + 1e-9, np.array(hi) - 1e-9)
+        res = least_squares(residuals, start, bounds=(lo, hi), x_scale="jac", method="trf")
         sig = (np.sqrt(np.abs(np.diag(_covariance(res))))
                * _correlation_inflation(res.fun, [len(e.t) for e in experiments]))
         return res, unpack(res.x), sig

@@ -80,7 +80,7 @@ class Result:
         table = fd.params_by_name()
         out = {}
         for n, v in self.values.items():
-            b = self.before.get(n)
+            b = self.before[n]                     # every found parameter was read before
             same = (int(b) == int(v)) if table[n].is_integer else math.isclose(float(b), float(v), rel_tol=1e-6)
             if not same:
                 out[n] = (b, v)
@@ -247,7 +247,7 @@ class Calibration:
                                       "away from the rail ends (move it by hand if needed: the drive is off), "
                                       "then confirm.")
         self.op.show("jog_pos", "Hold the panel's jog +x button until the host says release.")
-        start = {}
+        start: dict[str, int] = {}
 
         def moved(t, h):
             start.setdefault("count", t.quad_count)
@@ -329,8 +329,10 @@ class Calibration:
             distance = counts * mpc
             self.m.update(measured_m=d, measured_counts=abs(b - a))
         else:
-            distance = self.switch_distance
-            if distance is None:
+            given = self.switch_distance
+            if given is not None:
+                distance = given
+            else:
                 distance = self.op.ask_number("switch_distance", "Distance between the two limit switches' trip "
                                                                  "points [m] (the cart's travel from where one "
                                                                  "switch clicks to where the other does)?")

@@ -160,6 +160,13 @@ class TelemetryStats:
     started: float = field(default_factory=time.monotonic)
 
     @property
+    def ticks(self) -> int:
+        """Board ticks from the first frame received to the last (0 before any)."""
+        if self.first_tick is None or self.last_tick is None:
+            return 0
+        return self.last_tick - self.first_tick
+
+    @property
     def rate_hz(self) -> float:
         dt = time.monotonic() - self.started
         return self.received / dt if dt > 0 else 0.0
@@ -196,7 +203,7 @@ class Client:
                 self._ser.reset_input_buffer()
         self.decoder = P.StreamDecoder()
         self._seq = 0
-        self._pending: dict[int, P.Message] = {}       # seq -> the reply we are waiting for
+        self._pending: dict[int, P.Message | None] = {}       # seq -> the reply we are waiting for
         self._telemetry: collections.deque = collections.deque(maxlen=4096)
         self.stale_replies = 0                          # replies nobody was waiting for
         self.bad_payloads = 0
@@ -366,10 +373,10 @@ class Client:
         Returns the number of frames sent."""
         frames = plan_frames(values)
         known = {P.param(k).id: v for k, v in (before or {}).items()}
-        before = {}
+        prior: dict[int, float] = {}                # id -> the value to roll back to
         if rollback and len(frames) > 1:
-            before = {pid: known[pid] if pid in known else self.get_param(pid)
-                      for frame in frames[:-1] for pid, _ in frame}
+            prior = {pid: known[pid] if pid in known else self.get_param(pid)
+                     for frame in frames[:-1] for pid, _ in frame}
         applied: list[list] = []
         for i, frame in enumerate(frames):
             try:
@@ -377,7 +384,7 @@ class Client:
             except NackError as e:
                 if applied and rollback:
                     for done in reversed(applied):
-                        self.command(P.SetParam.from_values([(pid, before[pid]) for pid, _ in done]),
+                        self.command(P.SetParam.from_values([(pid, prior[pid]) for pid, _ in done]),
                                      context="rollback")
                     e.args = (e.args[0] + f" (frame {i + 1} of {len(frames)}; the {len(applied)} frame(s) "
                               "before it were rolled back, nothing changed)",)
@@ -548,7 +555,7 @@ def check_compatible(info: P.HelloInfo) -> None:
 
 def plan_frames(values: Mapping[str | int, float] | Iterable) -> list[list[tuple[int, float]]]:
     """(id, value) pairs in SET_PARAM frames of at most 12, table order, RELATED_PARAMS together."""
-    items = values.items() if hasattr(values, "items") else values
+    items: Iterable = values.items() if hasattr(values, "items") else values
     by_id: dict[int, float] = {}
     for ref, v in items:
         by_id[P.param(ref).id] = v

@@ -68,6 +68,7 @@ def run(c: Client, out: str, signal: str, amplitude: float = 0.0, duration: floa
     msg = excite_message(signal, amplitude, duration, f_start, f_end)
     params = c.get_params()
     info = c.info
+    assert info is not None, "the client has not read the board's HELLO_INFO (connect() first)"
     meta = {"start_time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"), "port": c.url,
             "firmware_version": info.firmware_version, "protocol_version": info.protocol_version,
             "param_table_hash": f"0x{info.param_table_hash:04X}", "param_count": info.param_count,

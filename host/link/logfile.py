@@ -85,7 +85,7 @@ class LogWriter:
         self._t0: int | None = None
         self.rows = 0
 
-    def write(self, t: P.Telemetry, seq: int | str = "") -> None:
+    def write(self, t: P.Telemetry, seq: int | str | None = "") -> None:
         if self._t0 is None:
             self._t0 = t.tick
         row = (round((t.tick - self._t0) * TICK_S, 4), t.tick, seq, t.state, t.state_name, t.fault, t.fault_name,

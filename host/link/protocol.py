@@ -18,7 +18,7 @@ import binascii
 import math
 import struct
 from dataclasses import dataclass, fields
-from typing import Sequence
+from typing import Any, Sequence, cast
 
 from cobs import cobs
 
@@ -244,7 +244,8 @@ class Message:
     def payload(self) -> bytes:
         if self._FMT is None:
             return b""
-        return struct.pack(self._FMT, *(getattr(self, f.name) for f in fields(self)))
+        # every concrete message is a dataclass (_msg's @dataclass); the base itself has no fields
+        return struct.pack(self._FMT, *(getattr(self, f.name) for f in fields(cast(Any, self))))
 
     @classmethod
     def from_payload(cls, payload: bytes):
@@ -264,6 +265,8 @@ class Message:
 
 class _StateFault:
     """Names for the `state` and `fault` fields of the board's status-carrying messages."""
+    state: int          # declared by each dataclass that mixes this in (not a field here: no dataclass)
+    fault: int
 
     @property
     def state_name(self) -> str:

@@ -122,6 +122,7 @@ def record(c: Client, out: str, duration: float | None, decimation: int = 1,
     if st.heartbeat_timeout_ms:
         c.heartbeat_ms = st.heartbeat_timeout_ms    # keep the board's heartbeat fed while we log
     info = c.info
+    assert info is not None, "the client has not read the board's HELLO_INFO (connect() first)"
     meta = {"start_time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "port": c.url, "firmware_version": info.firmware_version, "protocol_version": info.protocol_version,
             "param_table_hash": f"0x{info.param_table_hash:04X}", "param_count": info.param_count,
@@ -141,6 +142,7 @@ def record(c: Client, out: str, duration: float | None, decimation: int = 1,
         # duration is the board's time (its tick), not the host's: a simulated board at another speed logs the
         # same run, and a host that stalls does not shorten it
         for t in c.telemetry_frames(count=frames, stats=stats):
+            assert stats.first_tick is not None         # set by telemetry_frames before it yields a frame
             if duration is not None and (t.tick - stats.first_tick) * tick_s >= duration:
                 break
             w.write(t, c.last_telemetry_seq)
@@ -154,7 +156,7 @@ def record(c: Client, out: str, duration: float | None, decimation: int = 1,
             c.telemetry(0)
         except BoardError:
             pass
-        ticks = (stats.last_tick - stats.first_tick) if stats.received else 0
+        ticks = stats.ticks
         wall = round(time.monotonic() - t0, 3)
         w.close({"frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted,
                  "board_seconds": round(ticks * tick_s, 3), "wall_seconds": wall, "complete": complete})

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import time
-from typing import Callable
+from typing import Any, Callable
 
 from host.errors import BoardError, BoardRefused
 from host.firmware import defs as fd
@@ -81,7 +81,7 @@ def run(c: Client, out: str | None, heartbeat_ms: int = DEFAULT_HEARTBEAT_MS, du
                 "gains_K": ", ".join(f"{params[k]:.7g}" for k in ("k_x", "k_xdot", "k_theta", "k_thetadot"))}
         writer = LogWriter(out, meta, params)
     stats = TelemetryStats()
-    rep = {"port": c.url, "out": None if out is None else str(out), "heartbeat_ms": heartbeat_ms,
+    rep: dict[str, Any] = {"port": c.url, "out": None if out is None else str(out), "heartbeat_ms": heartbeat_ms,
            "ended": None, "state": None, "fault": "NONE", "frames": 0, "dropped": 0, "corrupted": 0,
            "running_s": 0.0, "peak_abs_theta": 0.0, "peak_abs_x": 0.0, "disarmed": False}
     last = None
@@ -121,7 +121,7 @@ def run(c: Client, out: str | None, heartbeat_ms: int = DEFAULT_HEARTBEAT_MS, du
         rep["ended"] = "interrupted"
     finally:
         rep["disarmed"] = _clean_up(c, previous_heartbeat)
-        ticks = (stats.last_tick - stats.first_tick) if stats.received else 0
+        ticks = stats.ticks
         if writer is not None:
             writer.close({"frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted,
                           "board_seconds": round(ticks * fd.TICK_S, 3), "ended": rep["ended"] or "error",

@@ -34,6 +34,7 @@ APT_PACKAGES=(
   clang                              # the core's fuzz target (make fuzz, tests/test_fuzz.py) ...
   libclang-rt-14-dev                 # ... and libFuzzer's and the sanitizers' runtimes it links
   llvm                               # llvm-profdata, llvm-cov: make fuzz-coverage
+  clang-format                       # make format-check (.clang-format) of firmware/src and firmware/test
 )
 
 # PlatformIO must not wait on its (unreachable) registry for update checks / telemetry.
@@ -92,10 +93,12 @@ venv_step() {
       >/dev/null 2>&1; then
     run "pip install platformio==$PIO_VERSION" "$PY" -m pip install -q "platformio==$PIO_VERSION"
   fi
-  # The repo's own Python package (host/), when it exists; re-install when pyproject changes.
+  # The repo's own Python package (host/), when it exists; re-install when pyproject changes, or the
+  # version it takes from firmware/src/core.h (CORE_FW_VERSION_*: the installed metadata must follow it).
   if [ -f "$REPO/pyproject.toml" ]; then
     local stamp="$VENV/.provision-pyproject.sha256" want have=""
-    want="$(sha256sum "$REPO/pyproject.toml" | cut -d' ' -f1)"
+    want="$({ cat "$REPO/pyproject.toml"; grep -s '^#define CORE_FW_VERSION_' "$REPO/firmware/src/core.h" || true; } \
+      | sha256sum | cut -d' ' -f1)"
     [ -f "$stamp" ] && have="$(cat "$stamp")"
     if [ "$want" != "$have" ]; then
       local extras

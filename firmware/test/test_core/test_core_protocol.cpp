@@ -143,9 +143,10 @@ TEST_F(Core, HelloInfo) {
     ASSERT_EQ(h.type, MSG_HELLO_INFO);
     ASSERT_EQ(h.payload.size(), 13u);
     EXPECT_EQ(h.payload[0], 3);  /* protocol version (3: EXCITE, the EXCITE and FALL states) */
-    EXPECT_EQ(h.payload[1], 0);  /* fw 0.3.0 (0.3: the wide catch, NEW_OFF migration) */
-    EXPECT_EQ(h.payload[2], 3);
-    EXPECT_EQ(h.payload[3], 0);
+    /* fw version: core.h's CORE_FW_VERSION_*, its one home (the host package's too: tests/test_version.py) */
+    EXPECT_EQ(h.payload[1], CORE_FW_VERSION_MAJOR);
+    EXPECT_EQ(h.payload[2], CORE_FW_VERSION_MINOR);
+    EXPECT_EQ(h.payload[3], CORE_FW_VERSION_PATCH);
     /* the image of this table: every parameter kept, none dropped or defaulted */
     EXPECT_EQ(h.payload[10], tu::load_def().size());
     EXPECT_EQ(h.payload[11], 0);
