@@ -131,7 +131,8 @@ def test_no_internal_detail_text_in_refusals(capsys, tmp_path, board):
 def test_log_cut_short_is_kept_and_marked_incomplete(capsys, tmp_path):
     b = InProcBoard().start()
     out_csv = tmp_path / "run.csv"
-    threading.Timer(0.8, b.close).start()          # the board goes away mid-log
+    # the board goes away mid-log: after the log's 78 GET_PARAMs (one reply per 10 ms tick: ~0.8 s) and some frames
+    threading.Timer(2.0, b.close).start()
     rc, out, err = run(capsys, "log", "--port", b.path, "--duration", 20, "--timeout", 0.3, "--out", out_csv)
     assert rc == 2 and one_line(err) and "cut short" in err and "kept" in err and str(out_csv) in err
     meta, _, cols = logfile.read(out_csv)

@@ -25,6 +25,12 @@ from typing import Iterable, Iterator, Mapping
 import serial
 import serial.tools.list_ports
 
+try:
+    import termios
+    _PTY_ERRORS: tuple = (termios.error,)   # tcdrain on a pty whose board is gone
+except ImportError:                          # no termios (Windows): pyserial's own errors cover it
+    _PTY_ERRORS = ()
+
 from host.firmware import defs as fd
 from host.link import protocol as P
 from host.errors import BoardError, BoardTimeout, BoardNotFound, PortBusy, ProtocolMismatch
@@ -236,7 +242,7 @@ class Client:
             self._ser.flush()
         except serial.SerialTimeoutException:
             raise BoardTimeout(f"{self.url}: write timed out") from None
-        except (serial.SerialException, OSError) as e:
+        except (serial.SerialException, OSError, *_PTY_ERRORS) as e:
             raise BoardError(f"{self.url}: write failed: {e}") from None
 
     def write_raw(self, data: bytes) -> None:

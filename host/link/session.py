@@ -143,13 +143,14 @@ def record(c: Client, out: str, duration: float | None, decimation: int = 1,
         # same run, and a host that stalls does not shorten it
         for t in c.telemetry_frames(count=frames, stats=stats):
             assert stats.first_tick is not None         # set by telemetry_frames before it yields a frame
-            if duration is not None and (t.tick - stats.first_tick) * tick_s >= duration:
-                break
             w.write(t, c.last_telemetry_seq)
             peak_theta = max(peak_theta, abs(t.theta))
             peak_x = max(peak_x, abs(t.x))
             if on_frame is not None:
                 on_frame(t, stats, time.monotonic() - t0)
+            # the frame that completes `duration` of board ticks is the last (every frame received is written)
+            if duration is not None and (t.tick - stats.first_tick + decimation) * tick_s >= duration - 1e-9:
+                break
         complete = True
     finally:
         try:
