@@ -18,7 +18,7 @@ from host.link.client import Client
 from waiting import wait_until
 
 REPO = Path(__file__).resolve().parent.parent
-SPEED = 4.0  # the simulated board runs at 4x real time; the bench does not notice
+SPEED = 4.0  # the simulated board runs at 4x real time; the bench counts board time (log --duration)
 
 
 def pendulum(*args: str, check: bool = True, timeout: float = 120) -> subprocess.CompletedProcess:
@@ -86,7 +86,7 @@ def test_design_flash_arm_log_on_the_simulated_board(sim, tmp_path):
     rep = json.loads(pendulum("log", "--port", sim.port, "--duration", "4", "--out", str(log), "--json").stdout)
     assert rep["dropped"] == 0 and rep["corrupted"] == 0
     rows = read_log(log)
-    assert len(rows) >= 0.9 * 4 * 100 * SPEED
+    assert len(rows) == 4 * 100          # --duration is board time (4 s of ticks), whatever the board's speed
     assert {int(r["state"]) for r in rows} == {fd.codes("STATE")["RUNNING"]}
     # the rig's limits: +-20.3 deg of pendulum, +-0.46 m of rail
     assert max(abs(float(r["theta"])) for r in rows) < 0.354
