@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from host.firmware import corelib
-from host.firmware.defs import TICK_S, codes, params_by_name, serial_baud
+from host.firmware.defs import DAC_MAX_CODE, TICK_S, codes, params_by_name, serial_baud
 from host.model.catalog import load_model
 from host.model.dynamics import (cart_friction, cart_pendulum_accel, drive_force, pendulum_accel_given_cart,
                                  rk4_step, vfd_cart_accel)
@@ -295,7 +295,7 @@ class SimBoard:
         if not o.drive_enable:
             return 0.0
         full = c.vfd_full_speed if c.vfd_tau > 0 else c.actuator_full_scale
-        magnitude = o.dac_code / 4095.0 * full
+        magnitude = o.dac_code / DAC_MAX_CODE * full
         if c.vfd_tau <= 0:
             magnitude = drive_force(magnitude, c.actuator_deadband)
         towards_pos = bool(o.direction) != c.dir_invert

@@ -142,3 +142,13 @@ def test_firmware_defaults_are_the_recommended_design():
     for name, v in want.items():
         assert table[name].default == pytest.approx(v, rel=2e-6, abs=1e-12), name
     assert want["catch_wide_theta"] == 1.0, "the wide catch is off unless a sweep enabled it (issue 19)"
+
+
+def test_the_dac_full_scale_code_is_read_from_the_firmware():
+    """dac_spi.h's DAC_MAX_CODE, the 12-bit MCP4921's largest code (its datasheet: 4095), is the host's one
+    home for it (identify's saturation check, the simulated actuator)."""
+    from host.firmware import defs
+    from host.identify import experiments
+    from host import sim_plant
+    assert defs.DAC_MAX_CODE == 2 ** 12 - 1
+    assert experiments.DAC_FULL == defs.DAC_MAX_CODE and sim_plant.DAC_MAX_CODE == defs.DAC_MAX_CODE

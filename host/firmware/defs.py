@@ -312,6 +312,15 @@ def core_defines() -> dict[str, float]:
     return {name: _num(value) for name, value in _DEFINE_RE.findall(_read(FIRMWARE_SRC / "core.h"))}
 
 
+@lru_cache(maxsize=None)
+def dac_max_code() -> int:
+    """The DAC's full-scale code (dac_spi.h DAC_MAX_CODE, 4095 for the 12-bit MCP4921): u_full_scale's code."""
+    m = re.search(r"^\s*#define\s+DAC_MAX_CODE\s+(\d+)u?\b", _read(FIRMWARE_SRC / "dac_spi.h"), re.M)
+    if not m:
+        raise FirmwareDefsError(f"{FIRMWARE_SRC / 'dac_spi.h'}: no DAC_MAX_CODE constant")
+    return int(m.group(1))
+
+
 def tick_s() -> float:
     """The control period [s] (core.h CORE_TICK_S): the one home of the 10 ms tick on the host."""
     return core_defines()["CORE_TICK_S"]
@@ -327,3 +336,4 @@ def serial_baud() -> int:
 
 
 TICK_S = tick_s()
+DAC_MAX_CODE = dac_max_code()

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from host.errors import IdentifyError
-from host.firmware.defs import TICK_S
+from host.firmware.defs import DAC_MAX_CODE, TICK_S
 from host.link import logfile
 from host.model.limits import DEFAULT_LIMITS
 
-DAC_FULL = 4095
+DAC_FULL = DAC_MAX_CODE          # the firmware's full-scale code (dac_spi.h)
 # Least a log must hold to be worth fitting (below this the estimates mean nothing).
 # A fall of a 0.3 m pendulum (omega 5.7 rad/s) from two counts to a 0.1 rad window lasts 0.75 s; the fit needs
 # the growth, not seconds: 30 samples and a rise of 0.03 rad (six counts of seed 002's encoder) pin omega
