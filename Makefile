@@ -56,9 +56,13 @@ test-firmware: setup
 	cd firmware && $(PIO) test -e native
 
 # pytest exits 5 when it collects nothing: that is not a failure here.
+# pytest-xdist (the test extra): one worker per core (PYTEST_JOBS=auto), work stealing so that the long
+# tests (ordered first by tests/conftest.py) do not leave one core idle at the end; PYTEST_JOBS=0 runs serially.
+PYTEST_JOBS ?= auto
+PYTEST_XDIST = $(if $(filter 0,$(PYTEST_JOBS)),,-n $(PYTEST_JOBS) --dist worksteal)
 PYTEST_RUN = if [ -n "$$(find tests -name 'test_*.py' -o -name '*_test.py' 2>/dev/null | head -1)" ]; then \
-	  echo "$(PYTHON) -m pytest -q tests $(1)"; \
-	  rc=0; $(PYTHON) -m pytest -q tests $(1) || rc=$$?; \
+	  echo "$(PYTHON) -m pytest -q $(PYTEST_XDIST) tests $(1)"; \
+	  rc=0; $(PYTHON) -m pytest -q $(PYTEST_XDIST) tests $(1) || rc=$$?; \
 	  if [ $$rc -eq 5 ]; then rc=0; fi; exit $$rc; \
 	fi
 

@@ -20,6 +20,9 @@ def pytest_collection_modifyitems(config, items):
         rel = Path(str(item.fspath)).resolve().relative_to(here).parts
         if rel and rel[0] in _SLOW_PATHS:
             item.add_marker(pytest.mark.slow)
+    # The slow tests first (a stable sort: file order otherwise): under pytest-xdist (make test, -n auto
+    # --dist worksteal) the long ones then start early and the short ones fill the cores at the end.
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
 @pytest.fixture

@@ -41,6 +41,7 @@ class Rig:
                 return float(dict(kv.split("=") for kv in line.split()[1:])["x"])
 
 
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 @pytest.mark.slow
 def test_calibrate_against_a_miswired_pendulum_sim_through_its_panel(tmp_path):
     link = tmp_path / "board.pty"

@@ -1,7 +1,7 @@
-"""Issue 13 on the simulated board (the firmware core compiled natively, host.sim_plant): the angle-zero
-error state makes the cart position offset-free, the catch recovers beyond the plain LQR and hands over
-inside the rail, the swept reach stays below the rail bound, the observer design follows the stated angle noise,
-and the VFD design holds the VFD rig.
+"""The catch, the offset-free design and the VFD design (issue 13) on the simulated board (the firmware core
+compiled natively, host.sim_plant): the angle-zero error state makes the cart position offset-free, the catch
+recovers beyond the plain LQR and hands over inside the rail, the swept reach stays below the rail bound, the
+observer design follows the stated angle noise, and the VFD design holds the VFD rig.
 Truth is the plant's own state and the physics (the rail bound x_max / L), not the firmware's figures."""
 import sys
 from pathlib import Path

@@ -31,6 +31,7 @@ def board_params(path):
         return c.get_params()
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_hello_and_status_json(capsys, board):
     rc, out, _ = run(capsys, "hello", "--port", board.path, "--json")
     d = json.loads(out)
@@ -43,6 +44,7 @@ def test_hello_and_status_json(capsys, board):
     assert rc == 0 and "state" in out and "FAULT" in out
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_actions(capsys, board):
     rc, out, _ = run(capsys, "clear", "--port", board.path, "--json")
     assert rc == 0 and json.loads(out)["state"] == "IDLE"
@@ -77,6 +79,7 @@ def design_file(tmp_path, **changes):
     return path, values
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_flash_uploads_and_verifies(capsys, tmp_path, board):
     path, values = design_file(tmp_path, k_x=-5.5, capture_ticks=40, angle_limit=0.25)
     capsys.readouterr()
@@ -92,6 +95,7 @@ def test_flash_uploads_and_verifies(capsys, tmp_path, board):
     assert rc == 0 and "saved to EEPROM" in out
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_flash_out_of_range_applies_nothing(capsys, tmp_path, board):
     path, _ = design_file(tmp_path, k_x=-5.5, capture_ticks=5000)       # capture_ticks max is 1000
     capsys.readouterr()
@@ -100,6 +104,7 @@ def test_flash_out_of_range_applies_nothing(capsys, tmp_path, board):
     assert board_params(board.path) == defaults()
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_flash_board_refusal_names_param_and_rolls_back(capsys, tmp_path, board):
     # in range for the table, but against a cross-parameter rule the board checks (u_max <= u_full_scale),
     # and in a later frame than k_x, so the board did accept the first frame(s)
@@ -110,6 +115,7 @@ def test_flash_board_refusal_names_param_and_rolls_back(capsys, tmp_path, board)
     assert board_params(board.path) == defaults()
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_flash_refused_while_running(capsys, tmp_path, simboard):
     path, _ = design_file(tmp_path)
     capsys.readouterr()
@@ -122,6 +128,7 @@ def test_flash_refused_while_running(capsys, tmp_path, simboard):
     assert rc == 2 and ("RUNNING" in err or "ARMED" in err) and "disarm" in err
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_log_plot_and_header(capsys, tmp_path, simboard):
     with Client(simboard.path, timeout=2) as c:
         c.connect()
@@ -157,6 +164,7 @@ def test_plot_rejects_a_non_log(capsys, tmp_path):
     assert rc == 2 and "x.csv" in err
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_monitor_json(capsys, board):
     rc, out, err = run(capsys, "monitor", "--port", board.path, "--duration", "0.6", "--json", "--decimation", "2")
     assert rc == 0, err
@@ -177,6 +185,7 @@ def test_register_on_a_plain_parser():
     assert args.decimation == 1 and args.handler is cli_board.cmd_log
 
 
+# Real time: the heartbeat is a wall-clock contract (the host's keep-alive against the board's timeout).
 def test_arm_says_when_an_earlier_heartbeat_is_still_active(capsys, simboard):
     with Client(simboard.path, timeout=2) as c:
         c.connect()

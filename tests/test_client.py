@@ -66,6 +66,7 @@ def test_hello_and_status(cl):
     assert cl.status().state_name == "IDLE"
 
 
+# Real time: the socket:// transport is tested; a board behind a socket ticks on its own clock.
 def test_socket_url_transport():
     with InProcBoard(transport="socket") as b:
         with C.Client(b.url, timeout=2.0) as c:
@@ -191,6 +192,7 @@ def test_replies_matched_by_seq_among_telemetry(cl):
     cl.telemetry(0)
 
 
+# Real time: the client on a real serial device (pyserial on a pty) is tested; that board ticks on its own clock.
 def test_telemetry_counts_dropped_frames(board, cl):
     cl.clear_fault()
     flt = FrameFilter(every=7, only_type=P.MSG["TELEMETRY"])
@@ -205,6 +207,7 @@ def test_telemetry_counts_dropped_frames(board, cl):
     assert stats.corrupted == 0
 
 
+# Real time: the client on a real serial device (pyserial on a pty) is tested; that board ticks on its own clock.
 def test_telemetry_counts_corruption_and_resyncs(board, cl):
     cl.clear_fault()
     board.mangle = FrameFilter(every=5, corrupt=True, only_type=P.MSG["TELEMETRY"])
@@ -231,6 +234,7 @@ def test_garbage_from_host_counted_and_telemetry_resumes(cl):
     cl.telemetry(0)
 
 
+# Real time: the heartbeat is a wall-clock contract (the host's keep-alive against the board's timeout).
 def test_heartbeat_keepalive_and_fault(board, cl):
     cl.clear_fault()
     cl.heartbeat(200)
@@ -286,6 +290,7 @@ def test_reset_delay_only_for_usb_devices():
     assert not C._resets_on_open("socket://localhost:1") and not C._resets_on_open("/dev/pts/3")
 
 
+# Real time: the client's wait for a booting board is a wall-clock delay.
 def test_waits_out_a_bootloader_only_when_the_board_is_silent():
     import threading
     b = InProcBoard()

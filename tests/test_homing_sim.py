@@ -66,6 +66,7 @@ def test_zero_references_a_centred_cart(sim):
     assert isinstance(link.ask(P.Arm()), P.Ack)
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 @pytest.mark.slow
 def test_pendulum_home_on_the_simulated_board(capsys):
     """`pendulum home` over a pty against the simulated board in real time (home_speed at its

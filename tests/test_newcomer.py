@@ -44,6 +44,7 @@ def unwritable(tmp_path, name: str) -> str:
 
 
 # ---- 3c: unwritable --out is one line, before any long work -------------------------------------------
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_unwritable_out_is_one_line_for_gains_plot_log_and_demo(capsys, tmp_path, board):
     rc, out, err = run(capsys, "gains", "--out", unwritable(tmp_path, "rig.toml"))
     assert rc == 2 and one_line(err) and "rig.toml" in err
@@ -60,6 +61,7 @@ def test_unwritable_out_is_one_line_for_gains_plot_log_and_demo(capsys, tmp_path
 
 
 # ---- 3d: one client per port; a log with gaps says so in its exit status ----------------------------
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_second_client_gets_port_busy(capsys, board):
     with Client(board.path, timeout=1) as first:
         first.hello()
@@ -72,6 +74,7 @@ def test_second_client_gets_port_busy(capsys, board):
     assert rc == 0, err
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 @pytest.mark.slow
 def test_log_with_corrupted_frames_exits_nonzero(capsys, tmp_path, board):
     from host.cli.board import EXIT_GAPS
@@ -96,12 +99,14 @@ def test_log_with_corrupted_frames_exits_nonzero(capsys, tmp_path, board):
 
 
 # ---- 3e: refusals name the state, the cause and the next command ----------------------------------------
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_arm_on_first_boot_names_the_fault_and_pendulum_clear(capsys, board):
     rc, out, err = run(capsys, "arm", "--port", board.path)
     assert rc == 2 and one_line(err)
     assert "FAULT PARAMS_INVALID" in err and "pendulum clear" in err and "detail" not in err
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_unsafe_names_the_switch_or_the_stop_button(capsys, board):
     assert run(capsys, "clear", "--port", board.path)[0] == 0
     assert run(capsys, "zero", "--port", board.path)[0] == 0      # referenced: ARM's next check is the switches
@@ -120,6 +125,7 @@ def test_unsafe_names_the_switch_or_the_stop_button(capsys, board):
     assert run(capsys, "clear", "--port", board.path)[0] == 0
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_no_internal_detail_text_in_refusals(capsys, tmp_path, board):
     path = tmp_path / "bad.toml"
     path.write_text("u_max = 45.0\n")             # in range, against the rule u_max <= u_full_scale
@@ -128,6 +134,7 @@ def test_no_internal_detail_text_in_refusals(capsys, tmp_path, board):
 
 
 # ---- 3f: a log cut short is kept and marked ---------------------------------------------------------------
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_log_cut_short_is_kept_and_marked_incomplete(capsys, tmp_path):
     b = InProcBoard().start()
     out_csv = tmp_path / "run.csv"
@@ -142,6 +149,7 @@ def test_log_cut_short_is_kept_and_marked_incomplete(capsys, tmp_path):
 
 
 # ---- 3k: monitor into a pipe, --plot without a display, --decimation 0 -------------------------------------
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_monitor_without_a_terminal_writes_a_line_per_frame(capsys, board):
     rc, out, err = run(capsys, "monitor", "--port", board.path, "--duration", 0.6, "--decimation", 2)
     assert rc == 0, err
@@ -152,6 +160,7 @@ def test_monitor_without_a_terminal_writes_a_line_per_frame(capsys, board):
     assert all("theta" in ln for ln in lines[:-1])
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_monitor_refuses_decimation_0_and_plot_without_display(capsys, monkeypatch, board):
     rc, out, err = run(capsys, "monitor", "--port", board.path, "--decimation", 0)
     assert rc == 2 and one_line(err) and "--decimation" in err
@@ -344,6 +353,7 @@ def test_plot_labels_limits_running_fault_and_marks(tmp_path, monkeypatch):
     assert "5 N push" not in " | ".join(seen["labels"]) and "INCOMPLETE" not in seen["title"]
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_unsafe_names_the_soft_limit_with_the_measured_x(capsys):
     from host.sim_plant import SimBoard
     with InProcBoard(sim=SimBoard(theta0=0.01)) as b:

@@ -79,6 +79,7 @@ def processes_mentioning(text: str) -> list[int]:
 
 
 # ---- 3a: a board that does not start is one line within the timeout, and is not left behind ------------------
+# Real time: the demo's start-up timeout (wall clock) is what is tested; no board runs.
 def test_demo_start_up_timeout_is_one_line_and_kills_the_board(tmp_path, monkeypatch):
     from host.cli import demo
     from host.errors import BoardError
@@ -97,6 +98,7 @@ def test_demo_start_up_timeout_is_one_line_and_kills_the_board(tmp_path, monkeyp
 
 
 # ---- 3a, 3g: the demo from another directory with a relative --out-dir; the push only when it happened ---------
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 @pytest.mark.slow
 @pytest.mark.parametrize("push, inside", [("4:5:0.1", True), ("60:5:0.1", False)])
 def test_demo_from_any_directory(tmp_path, push, inside):
@@ -127,6 +129,7 @@ def pipe_to_head(*args) -> tuple[int, str, str]:
     return p1.returncode, first, err
 
 
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 @pytest.mark.slow
 def test_closed_pipe_ends_quietly(tmp_path):
     rc, first, err = pipe_to_head("gains")
@@ -147,6 +150,7 @@ def test_closed_pipe_ends_quietly(tmp_path):
 
 
 # ---- 3d: a second program on the port gets "port busy", the log stays clean ---------------------------------
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 @pytest.mark.slow
 def test_status_during_a_log_is_refused_and_the_log_is_clean(tmp_path):
     link = tmp_path / "board"
@@ -184,6 +188,7 @@ def test_readme_has_the_commands_we_think():
         shlex.split(c, comments=True)                        # every line is valid shell words
 
 
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 @pytest.mark.slow
 def test_every_readme_command_runs_as_written(tmp_path):
     """The README's port /tmp/pendulum becomes this test's own link (other runs may use /tmp/pendulum); the
@@ -234,6 +239,7 @@ def test_every_readme_command_runs_as_written(tmp_path):
 
 
 # ---- 3f: Ctrl-C during a log keeps the file, marked incomplete ------------------------------------------------
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 @pytest.mark.slow
 def test_ctrl_c_during_a_log_keeps_it_marked_incomplete(tmp_path):
     link = tmp_path / "board"

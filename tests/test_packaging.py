@@ -181,6 +181,7 @@ def _fresh_venv(tmp_path: Path, wheel: Path) -> Path:
     return venv
 
 
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 @pytest.mark.slow
 def test_installed_wheel_runs_every_command_outside_the_repo(wheel, tmp_path):
     venv = _fresh_venv(tmp_path, wheel)

@@ -74,6 +74,7 @@ def simboard():
         yield b
 
 
+# Real time: the heartbeat is a wall-clock contract (the host's keep-alive against the board's timeout).
 def test_run_arms_logs_and_disarms_at_the_end(capsys, simboard, tmp_path):
     out = tmp_path / "run.csv"
     rc, text, err = run(capsys, "run", "--port", simboard.path, "--duration", "1", "--heartbeat", "400",
@@ -93,6 +94,7 @@ def test_run_arms_logs_and_disarms_at_the_end(capsys, simboard, tmp_path):
     assert st.telemetry_decimation == 0
 
 
+# Real time: the heartbeat is a wall-clock contract (the host's keep-alive against the board's timeout).
 def test_run_ends_with_a_named_fault_when_the_board_faults(capsys, simboard):
     def press_stop():                                  # the panel STOP, pressed once the loop runs
         end = time.monotonic() + 20
@@ -108,6 +110,7 @@ def test_run_ends_with_a_named_fault_when_the_board_faults(capsys, simboard):
     assert rep["ended"] == "fault" and rep["fault"] == "STOP_REQUESTED" and rep["state"] == "FAULT"
 
 
+# Real time: the heartbeat is a wall-clock contract (the host's keep-alive against the board's timeout).
 def test_ctrl_c_ends_the_session_and_disarms(simboard):
     """Ctrl-C (KeyboardInterrupt) while RUNNING: the session ends normally, disarmed, heartbeat as before."""
     from host.link import supervise
@@ -123,6 +126,7 @@ def test_ctrl_c_ends_the_session_and_disarms(simboard):
     assert st.state_name == "IDLE" and st.heartbeat_timeout_ms == 0 and st.telemetry_decimation == 0
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_run_refuses_a_board_in_fault_without_arming(capsys):
     from host.sim_plant import SimBoard
     with InProcBoard(sim=SimBoard()) as b:                 # blank EEPROM: FAULT PARAMS_INVALID
@@ -131,6 +135,7 @@ def test_run_refuses_a_board_in_fault_without_arming(capsys):
         assert b.call(lambda core: b.sim.state_name()) == "FAULT"
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_run_refuses_an_unreferenced_cart_with_the_next_step(capsys):
     from host.sim_plant import SimBoard
     with InProcBoard(sim=SimBoard()) as b:
@@ -150,6 +155,7 @@ def test_run_heartbeat_out_of_range_is_one_line(capsys):
     assert rc == 2 and "--heartbeat" in err and "50" in err
 
 
+# Real time: the heartbeat is a wall-clock contract (the host's keep-alive against the board's timeout).
 def test_arm_with_heartbeat_faults_when_nobody_feeds_it(capsys, simboard):
     rc, _, err = run(capsys, "arm", "--port", simboard.path, "--heartbeat", "200")
     assert rc == 0, err
@@ -158,6 +164,7 @@ def test_arm_with_heartbeat_faults_when_nobody_feeds_it(capsys, simboard):
     assert not st.flags & 0b10                           # drive_enabled off
 
 
+# Real time: the heartbeat is a wall-clock contract (the host's keep-alive against the board's timeout).
 @pytest.mark.slow
 def test_arm_heartbeat_then_log_keeps_it_fed_and_the_board_faults_after(capsys, simboard, tmp_path):
     """The documented pair: `arm --heartbeat MS` then `pendulum log` -- the log keeps the heartbeat fed while
@@ -173,6 +180,7 @@ def test_arm_heartbeat_then_log_keeps_it_fed_and_the_board_faults_after(capsys, 
     assert st.fault_name == "HEARTBEAT" and not st.flags & 0b10
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_plain_arm_leaves_the_heartbeat_alone(capsys, simboard):
     rc, _, err = run(capsys, "arm", "--port", simboard.path)
     assert rc == 0, err
@@ -182,6 +190,7 @@ def test_plain_arm_leaves_the_heartbeat_alone(capsys, simboard):
         c.disarm()
 
 
+# Real time: the heartbeat is a wall-clock contract (the host's keep-alive against the board's timeout).
 @pytest.mark.slow
 def test_sigkill_of_the_host_leaves_the_drive_off(tmp_path):
     """`pendulum run` in its own process, killed with SIGKILL while RUNNING: the board latches FAULT
@@ -225,6 +234,7 @@ def test_sigkill_of_the_host_leaves_the_drive_off(tmp_path):
         sim.communicate(timeout=20)
 
 
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 @pytest.mark.slow
 def test_sigint_and_sigterm_end_the_run_disarmed(tmp_path):
     """Ctrl-C (SIGINT) and SIGTERM to `pendulum run` in its own process: exit 0, the board IDLE (disarmed)."""

@@ -65,6 +65,7 @@ def idle():
         yield b
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_get_reads_the_board_not_the_table(capsys, idle):
     with Client(idle.path, timeout=2) as c:
         c.hello()
@@ -80,6 +81,7 @@ def test_get_reads_the_board_not_the_table(capsys, idle):
     assert rc == 2 and "k_x" in err and len(err.strip().splitlines()) == 1
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_set_live_while_running_reads_back(capsys, running):
     rc, out, err = run(capsys, "set", "--port", running.path, "k_x=-70", "k_xdot=-140", "--json")
     assert rc == 0, err
@@ -89,6 +91,7 @@ def test_set_live_while_running_reads_back(capsys, running):
     assert state(running.path) == "RUNNING"
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_set_not_live_while_running_is_refused_and_changes_nothing(capsys, running):
     before = board_values(running.path, *WATCHED)
     rc, out, err = run(capsys, "set", "--port", running.path, "k_x=-70", f"{NOT_LIVE}=0.5")
@@ -97,6 +100,7 @@ def test_set_not_live_while_running_is_refused_and_changes_nothing(capsys, runni
     assert board_values(running.path, *WATCHED) == before
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_set_is_all_or_none_against_the_boards_rules(capsys, idle):
     before = board_values(idle.path, *WATCHED)
     # k_x alone is fine; u_max above u_full_scale breaks a rule the board enforces
@@ -112,6 +116,7 @@ def test_set_is_all_or_none_against_the_boards_rules(capsys, idle):
     assert board_values(idle.path, NOT_LIVE)[NOT_LIVE] == 0.5
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_flash_live_new_gains_while_running(capsys, tmp_path, running):
     new = tmp_path / "new.toml"
     rc, out, err = run(capsys, "gains", "--q", "20,1,10,1", "--r", "0.02", "--out", new)
@@ -129,6 +134,7 @@ def test_flash_live_new_gains_while_running(capsys, tmp_path, running):
     assert state(running.path) == "RUNNING"
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 @pytest.mark.slow
 def test_flash_live_refuses_a_file_whose_observer_differs(capsys, tmp_path, running):
     other = tmp_path / "other.toml"
@@ -139,6 +145,7 @@ def test_flash_live_refuses_a_file_whose_observer_differs(capsys, tmp_path, runn
     assert board_values(running.path, *WATCHED) == before
 
 
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 @pytest.mark.slow
 def test_params_port_shows_table_and_board_side_by_side(capsys, idle):
     with Client(idle.path, timeout=2) as c:

@@ -142,6 +142,7 @@ def sim(tmp_path):
     proc.communicate(timeout=20)
 
 
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 @pytest.mark.slow
 def test_upload_refused_while_armed_on_the_simulated_board_then_done_once_disarmed(sim, tmp_path):
     fake = _fake_avrdude(tmp_path)
