@@ -146,11 +146,24 @@ def sweep(recovers: Callable[[float], Release], step: float = GRID_STEP, refine:
     return Reach(last_ok, failure, done)
 
 
+# design_reach's results in this process: a release is deterministic (the plant's noise is seeded, every
+# board a fresh core), so the same sweep asked again (the tests' many `pendulum gains` of one design) is
+# the same Reach; its releases are replayed to ``progress``.
+_REACH_MEMO: dict[tuple, Reach] = {}
+
+
 def design_reach(cfg: PlantConfig, values: dict, seconds: float = RECOVERY_S, step: float = GRID_STEP,
                  progress: Callable[[Release], None] | None = None) -> Reach:
     """The reach of the firmware parameters ``values`` on the plant ``cfg`` (:func:`sweep` of
-    :func:`release`)."""
-    return sweep(lambda th: release(cfg, values, th, seconds), step=step, progress=progress)
+    :func:`release`); computed once per process for the same arguments."""
+    key = (repr(cfg), repr(sorted(values.items())), seconds, step, REFINE, SWEEP_LIMIT, RECOVERY_S)
+    done = _REACH_MEMO.get(key)
+    if done is None:
+        done = _REACH_MEMO[key] = sweep(lambda th: release(cfg, values, th, seconds), step=step, progress=progress)
+    elif progress:
+        for r in done.releases:
+            progress(r)
+    return Reach(done.reach, done.first_failure, list(done.releases))
 
 
 # capture_window as a fraction of the reach: the sweep releases from rest, a hand lets go with the pendulum
