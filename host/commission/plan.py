@@ -116,6 +116,8 @@ def experiments(kind: str, omega: float, theta_count: float, u_full: float, acce
                 # a step identify can fit (MIN_EXCITE_S, 1 s) with its travel, at most V T, inside TRAVEL_M
                 Excitation("drive_step", "step", min(0.25 * u_full, TRAVEL_M / (1.2 * STEP_S)), STEP_S)]
         return out
+    if accel_full is None:
+        raise ValueError("a force drive's experiments need the full-scale acceleration the staircase measured")
     n = chirp_amplitude(accel_full, f0, breakaway)
     out += [Excitation("released1", "chirp", n * u_full, 2.5, f0, f1, theta0=+0.01, released=True),
             Excitation("released2", "chirp", n * u_full, 2.5, f0, f1, theta0=-0.01, released=True)]

@@ -117,6 +117,13 @@ class Commission:
     def done(self, step: str) -> dict | None:
         return self.state["done"].get(step)
 
+    def result(self, step: str) -> dict:
+        """The recorded result of a step a later one needs (run() does them in order)."""
+        r = self.done(step)
+        if r is None:
+            raise CommissionError(f"step {step} has not been done: run pendulum commission again (it resumes there)")
+        return r
+
     def run(self) -> dict:
         for i, step in enumerate(STEPS, 1):
             if self.done(step) is not None:
@@ -207,7 +214,7 @@ class Commission:
     def _check(self) -> dict:
         info = self.c.hello()
         self._idle()
-        out = {"firmware_version": info.firmware_version, "param_table_hash": f"0x{info.param_table_hash:04X}"}
+        out: dict = {"firmware_version": info.firmware_version, "param_table_hash": f"0x{info.param_table_hash:04X}"}
         if self.o.jog_dac_code is not None:
             self.c.set_params({"jog_dac_code": self.o.jog_dac_code})
             out["jog_dac_code"] = self.o.jog_dac_code
@@ -215,8 +222,8 @@ class Commission:
             self.c.set_params({"theta_rad_per_count": self.o.theta_rad_per_count})
             out["theta_rad_per_count"] = self.o.theta_rad_per_count
         if self.o.kind == "vfd":
-            values = {"drive_kind": 1, "brake_decel": self.o.brake_decel, "u_full_scale": self.o.vfd_full_scale,
-                      "u_max": self.o.vfd_full_scale}
+            values: dict[str | int, float] = {"drive_kind": 1, "brake_decel": self.o.brake_decel,
+                                              "u_full_scale": self.o.vfd_full_scale, "u_max": self.o.vfd_full_scale}
             self.c.set_params(values)
             out["vfd"] = values
         return out
@@ -296,13 +303,13 @@ class Commission:
         return {"breakaway": breakaway, "accel_full": accel_full}
 
     def _experiments(self) -> dict:
-        omega = self.done("first_fall")["omega"]
+        omega = self.result("first_fall")["omega"]
         p = self._params("theta_rad_per_count", "angle_limit", "u_full_scale")
         table = fd.params_by_name()
         b = self.done("breakaway") or {}
         exps = plan.experiments(self.o.kind, omega, float(p["theta_rad_per_count"]), float(p["u_full_scale"]),
                                 b.get("accel_full"), b.get("breakaway", 0.0), float(p["angle_limit"]),
-                                min(table["angle_limit"].max, 0.9 * self.done("first_fall")["angle_window"]))
+                                min(table["angle_limit"].max, 0.9 * self.result("first_fall")["angle_window"]))
         logs = []
         for e in exps:
             self.say(f"  {e.name}: {e.signal}" + (f" {e.amplitude:.3g} for {e.duration:g} s" if e.signal != "fall"
@@ -316,7 +323,7 @@ class Commission:
         from host.identify import build, experiments as ex, fit
         from host.model.plant import model_to_toml
         base = self._base()
-        logs = self.done("experiments")["logs"]
+        logs = self.result("experiments")["logs"]
         exps = []
         for path in logs:
             try:
@@ -345,7 +352,7 @@ class Commission:
         from host.link import paramfile
         from host.model.catalog import load_model
         from host.sim_plant import PlantConfig
-        model = load_model(self.done("identify")["model"])
+        model = load_model(self.result("identify")["model"])
         d = design(model)
         # the sweep runs at this board's limits (a narrow encoder window lowers angle_limit, calibration sets the
         # soft limit), so the window it writes is one this board accepts
@@ -365,7 +372,7 @@ class Commission:
 
     def _design_values(self) -> dict:
         from host.link import paramfile
-        return paramfile.read(self.done("design")["gains"])
+        return paramfile.read(self.result("design")["gains"])
 
     def _first_run(self) -> dict:
         values = self._design_values()
@@ -401,9 +408,9 @@ class Commission:
     def _validate(self) -> dict:
         from host.identify import experiments as ex, validate
         from host.model.catalog import load_model
-        run = self.done("first_run")
-        model = load_model(self.done("identify")["model"])
-        horizon = plan.validation_horizon(self.done("first_fall")["omega"])
+        run = self.result("first_run")
+        model = load_model(self.result("identify")["model"])
+        horizon = plan.validation_horizon(self.result("first_fall")["omega"])
         problems = []
         if run["running_s"] < FIRST_RUN_S - 1.0:
             problems.append(f"the loop ran {run['running_s']:.1f} s of {FIRST_RUN_S:g}")
