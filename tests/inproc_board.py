@@ -4,6 +4,10 @@ Gray code (upright by default) and the cart does not move, which is all the prot
 
 The link is paced like the real UART: at most BYTES_PER_TICK bytes (115200 baud, 8N1, 10 ms)
 leave the core per tick, so the core's own transmit-buffer accounting applies.
+
+It ticks on the wall clock: only for tests that need a board behind a real pty or socket (a command opened
+by port path, the client's serial transport, the heartbeat), each saying so in a "# Real time:" line;
+everything else drives a SimBoard on simulated time (tests/lockstep_port.py, host.link.lockstep).
 """
 from __future__ import annotations
 

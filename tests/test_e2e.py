@@ -73,6 +73,7 @@ def read_log(path: Path) -> list[dict]:
     return list(csv.DictReader(rows))
 
 
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 def test_design_flash_arm_log_on_the_simulated_board(sim, tmp_path):
     gains = tmp_path / "gains.toml"
     pendulum("gains", "--out", str(gains))
@@ -108,6 +109,7 @@ def test_design_flash_arm_log_on_the_simulated_board(sim, tmp_path):
         again.stop()
 
 
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 def test_push_beyond_recovery_latches_a_fault_with_the_drive_off(tmp_path):
     push_at = 40.0  # simulated seconds: 10 s of wall time at 4x, well after clear and arm
     sim = Sim(tmp_path, "--theta0", "0.0", "--push", f"{push_at}:300:0.3").start()
@@ -136,6 +138,7 @@ def test_push_beyond_recovery_latches_a_fault_with_the_drive_off(tmp_path):
         sim.stop()
 
 
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 def test_garbage_on_the_line_is_counted_and_control_goes_on(sim):
     with Client(sim.port) as c:
         c.hello(check=True)
@@ -161,6 +164,7 @@ def test_garbage_on_the_line_is_counted_and_control_goes_on(sim):
         assert len(frames) == 50 and all(f.state_name == "RUNNING" for f in frames)
 
 
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 def test_corrupt_eeprom_file_boots_with_defaults_and_the_fault_flag(tmp_path):
     sim = Sim(tmp_path).start()
     pendulum("clear", "--port", sim.port)
@@ -184,6 +188,7 @@ def test_corrupt_eeprom_file_boots_with_defaults_and_the_fault_flag(tmp_path):
         again.stop()
 
 
+# Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 def test_flash_with_one_value_out_of_range_applies_nothing(sim, tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text("k_x = -5.0\nk_theta = -150.0\nangle_limit = 0.9\n")  # angle_limit max is 0.354

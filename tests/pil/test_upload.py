@@ -38,6 +38,7 @@ def image_bytes(hex_file: Path, tmp: Path) -> bytes:
     return out.read_bytes()
 
 
+# Real time: avrdude's timeouts and the bootloader's wait after reset are wall-clock facts (boot_harness paces simavr).
 def test_avrdude_writes_and_verifies_through_the_stock_bootloader_then_the_app_answers(avr_build, tmp_path):
     link = tmp_path / "mega"
     image = image_bytes(DEFAULT_HEX, tmp_path)
