@@ -331,7 +331,8 @@ def capture_to_json(c) -> dict:
         f = r.first_failure
         return {"reach": r.reach, "releases": r.runs,
                 "first_failure": None if f is None else {"theta0": f.theta0, "end": f.end, "at_s": f.at_s}}
-    return {"grid_step": 0.0005, "wide_catch_off": one(c.plain), "wide_catch_on": one(c.wide),
+    from host.analysis.reach import GRID_STEP
+    return {"grid_step": GRID_STEP, "wide_catch_off": one(c.plain), "wide_catch_on": one(c.wide),
             "wide_catch_written": c.wide_on, "capture_reach": c.capture_reach, "capture_window": c.capture_window}
 
 

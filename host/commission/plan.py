@@ -132,9 +132,3 @@ def first_run_limits(u_max: float, soft_limit: float) -> dict:
     """The first closed-loop run's reduced limits: 0.7 of u_max (a design error shows as a weak loop, not a
     violent one) and the soft limit at 0.6 of its value (a runaway brakes early)."""
     return {"u_max": 0.7 * u_max, "cart_soft_limit": 0.6 * soft_limit}
-
-
-def validation_horizon(omega: float) -> float:
-    """The validation's prediction horizon [s]: 1.5 / omega, within [0.2, 1.0] s (as
-    host.identify.validate.default_horizon for a model)."""
-    return min(max(1.5 / omega, 0.2), 1.0)

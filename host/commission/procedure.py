@@ -410,7 +410,7 @@ class Commission:
         from host.model.catalog import load_model
         run = self.result("first_run")
         model = load_model(self.result("identify")["model"])
-        horizon = plan.validation_horizon(self.result("first_fall")["omega"])
+        horizon = validate.horizon_for_omega(self.result("first_fall")["omega"])
         problems = []
         if run["running_s"] < FIRST_RUN_S - 1.0:
             problems.append(f"the loop ran {run['running_s']:.1f} s of {FIRST_RUN_S:g}")

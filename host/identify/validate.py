@@ -84,7 +84,11 @@ def default_horizon(model: Model) -> float:
     (over that the mode grows e^1.5 = 4.5 times: long enough to tell a wrong L, short enough that the
     restart's state error does not swamp it), within [0.2, 1.0] s. 1 s fits seed 002 (L 5.5 m); on a 0.3 m
     pendulum 1 s is 5.7 e-foldings and any prediction diverges."""
-    omega = (model.params["g"] / model.effective_length()) ** 0.5
+    return horizon_for_omega((model.params["g"] / model.effective_length()) ** 0.5)
+
+
+def horizon_for_omega(omega: float) -> float:
+    """:func:`default_horizon` for a measured omega [rad/s]: 1.5 / omega within [0.2, 1.0] s."""
     return min(max(1.5 / omega, 0.2), 1.0)
 
 
