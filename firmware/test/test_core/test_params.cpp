@@ -177,4 +177,11 @@ TEST(Params, CheckSetCrossRules) {
     p.gray_min_code = 150; /* theta_zero_code 152.5 stays inside the window */
     p.gray_max_code = 155;
     EXPECT_EQ(params_check_set(&p, &bad), ERR_OK);
+    /* u_comp above u_max would drive every nonzero u at u_max: refused, blamed on u_comp */
+    p.u_comp = 30.5f;
+    bad = 0;
+    EXPECT_EQ(params_check_set(&p, &bad), ERR_PARAMS_INVALID);
+    EXPECT_EQ(bad, PID_u_comp);
+    p.u_comp = 30.0f;
+    EXPECT_EQ(params_check_set(&p, &bad), ERR_OK);
 }
