@@ -10,7 +10,7 @@
  * from the core's internals:
  *
  *   - the transmit stream is whole, valid frames (own COBS and CRC), of board-to-host types,
- *     with the documented payload lengths; every valid host frame gets exactly one reply with
+ *     with the payload lengths of their LAYOUT lines (fields read at the offsets those lines give); every valid host frame gets exactly one reply with
  *     its seq (ACK/NACK naming the command, or the named reply), unless tx_dropped counts it;
  *   - the receive counters are exactly what the documented receiver predicts; no counter ever
  *     goes backwards; nacks_sent counts every NACK;
@@ -39,6 +39,7 @@
 
 #include "core.h"
 #include "hal.h"
+#include "dac_word.h"   /* DAC_MAX_CODE */
 #include "supervisor.h" /* sup_motion_state: the firmware's one list of motion states, checked against the docs' */
 
 /* ------------------------------------------------------------------ definitions */
@@ -49,13 +50,28 @@ struct MsgDef {
     uint8_t id;
     const char *name;
     int dir;
-    const char *payload;
     const char *desc;
 };
 static const MsgDef MSGS[] = {
-#define MSG(id, name, dir, payload, desc) {id, #name, DIR_##dir, payload, desc},
+#define MSG(id, name, dir, desc) {id, #name, DIR_##dir, desc},
 #include "protocol_defs.def"
 };
+/* The payload layouts: the .def's FIELD lines (in wire order) and LAYOUT_REPEAT counts. */
+struct FieldDef {
+    const char *msg, *name, *type;
+};
+static const FieldDef FIELDS[] = {
+#define FIELD(msg, name, type, unit, desc) {#msg, #name, #type},
+#include "protocol_defs.def"
+    {nullptr, nullptr, nullptr}};
+struct RepeatDef {
+    const char *msg;
+    int min, max;
+};
+static const RepeatDef REPEATS[] = {
+#define LAYOUT_REPEAT(msg, min, max) {#msg, min, max},
+#include "protocol_defs.def"
+    {nullptr, 0, 0}};
 #define N_MSGS (sizeof MSGS / sizeof MSGS[0])
 
 struct CodeDef {
@@ -72,6 +88,15 @@ static const CodeDef STATES[] = {
 };
 static const CodeDef FAULTS[] = {
 #define FAULT(code, name, desc) {code, #name},
+#include "protocol_defs.def"
+};
+/* Flag bits (TELEMETRY and STATUS `flags`) and boot flags (HELLO_INFO `boot_flags`) by name. */
+enum flag_bits {
+#define FLAG(bit, name, desc) HF_##name = bit,
+#include "protocol_defs.def"
+};
+enum boot_bits {
+#define BOOT(bit, name, desc) HB_##name = bit,
 #include "protocol_defs.def"
 };
 /* STOP_CATEGORY lines: what a fault does to a moving cart (1 = braked to rest, 0 = cut at once). */
@@ -162,8 +187,9 @@ static int param_index(uint8_t id) {
 static struct Codes {
     int idle, armed, running, fault, homing, excite, fall, braking;
     int e_ok, e_unknown_message, e_bad_length, e_unknown_param, e_out_of_range, e_nan, e_busy, e_params_invalid;
-    int e_eeprom_failed, e_wrong_state, e_not_referenced;
-    int f_encoder, f_braking, f_direction;
+    int e_eeprom_failed, e_wrong_state, e_not_referenced, e_not_designed;
+    int pid_design_id; /* the id of design_id (ARM's gate), -1 when the table has none */
+    int f_encoder, f_braking, f_direction, f_overspeed, f_stall;
     int f_none, f_stop, f_overrun, f_limit, f_sensor, f_cart, f_angle, f_heartbeat, f_estimator;
     int m_hello, m_get_param, m_set_param, m_save, m_restore, m_arm, m_disarm, m_stop, m_clear, m_zero, m_heartbeat,
         m_telemetry_cfg, m_get_status, m_home, m_excite;
@@ -208,6 +234,10 @@ static void init_codes() {
     K.e_eeprom_failed = code_of(ERRS, NERRS, "EEPROM_FAILED");
     K.e_wrong_state = code_of(ERRS, NERRS, "WRONG_STATE");
     K.e_not_referenced = code_of(ERRS, NERRS, "NOT_REFERENCED");
+    K.e_not_designed = code_of(ERRS, NERRS, "NOT_DESIGNED");
+    K.pid_design_id = -1;
+    for (size_t i = 0; i < N_PARAMS; i++)
+        if (strcmp(PARAMS[i].name, "design_id") == 0) K.pid_design_id = PARAMS[i].id;
     K.f_none = code_of(FAULTS, NFAULTS, "NONE");
     K.f_stop = code_of(FAULTS, NFAULTS, "STOP_REQUESTED");
     K.f_overrun = code_of(FAULTS, NFAULTS, "OVERRUN");
@@ -220,6 +250,8 @@ static void init_codes() {
     K.f_encoder = code_of(FAULTS, NFAULTS, "ENCODER");
     K.f_braking = code_of(FAULTS, NFAULTS, "BRAKING");
     K.f_direction = code_of(FAULTS, NFAULTS, "DIRECTION");
+    K.f_overspeed = code_of(FAULTS, NFAULTS, "OVERSPEED");
+    K.f_stall = code_of(FAULTS, NFAULTS, "STALL");
     K.m_hello = msg_id("HELLO");
     K.m_get_param = msg_id("GET_PARAM");
     K.m_set_param = msg_id("SET_PARAM");
@@ -284,84 +316,144 @@ static void init_codes() {
     K.ready = true;
 }
 
-/* Payload lengths of board-to-host messages whose .def payload says "see docs" (docs/protocol.md). */
-static int documented_length(const char *name) {
-    if (strcmp(name, "HELLO_INFO") == 0) return 13;
-    if (strcmp(name, "TELEMETRY") == 0) return 42;
-    if (strcmp(name, "STATUS") == 0) return 38;
-    return -1;
-}
-
-/* A payload description of protocol_defs.def, parsed: fixed fields ("id u8, value 4B"), or
- * "N..M x (fields)" repeated, or "(empty)". Unparseable descriptions give kind UNKNOWN. */
+/* A message's payload, from its FIELD lines: fixed fields, or one element repeated rep_min..rep_max times. */
 struct Field {
     char name[32];
+    char type[8];
     uint8_t size;
     bool is_float;
 };
 struct PayloadSpec {
-    enum { UNKNOWN, FIXED, REPEAT, AT_LEAST } kind = UNKNOWN;
+    enum { UNKNOWN, FIXED, REPEAT } kind = UNKNOWN;
     int nfields = 0;
-    Field fields[8];
+    Field fields[24];
     int size = 0; /* one element's size */
     int rep_min = 0, rep_max = 0;
 };
 
 static int type_size(const char *t) {
-    if (!strcmp(t, "u8") || !strcmp(t, "i8")) return 1;
-    if (!strcmp(t, "u16") || !strcmp(t, "i16")) return 2;
-    if (!strcmp(t, "u32") || !strcmp(t, "i32") || !strcmp(t, "f32") || !strcmp(t, "4B")) return 4;
+    if (!strcmp(t, "u8")) return 1;
+    if (!strcmp(t, "u16")) return 2;
+    if (!strcmp(t, "u32") || !strcmp(t, "i32") || !strcmp(t, "f32") || !strcmp(t, "raw4")) return 4;
     return -1;
 }
 
-static bool parse_fields(const char *s, PayloadSpec *ps) {
-    /* comma-separated "name type" pairs */
-    char buf[128];
-    snprintf(buf, sizeof buf, "%s", s);
-    char *save = nullptr;
-    for (char *tok = strtok_r(buf, ",", &save); tok; tok = strtok_r(nullptr, ",", &save)) {
-        char name[32] = {0}, type[16] = {0};
-        if (sscanf(tok, " %31s %15s", name, type) != 2) return false;
-        const int sz = type_size(type);
-        if (sz < 0 || ps->nfields >= 8) return false;
-        snprintf(ps->fields[ps->nfields].name, sizeof ps->fields[0].name, "%s", name);
-        ps->fields[ps->nfields].size = (uint8_t)sz;
-        ps->fields[ps->nfields].is_float = strcmp(type, "f32") == 0;
-        ps->nfields++;
-        ps->size += sz;
+/* The spec of message `name` from the FIELD and LAYOUT_REPEAT lines; UNKNOWN for a type the model lacks. */
+static PayloadSpec layout_spec(const char *name) {
+    PayloadSpec ps;
+    ps.kind = PayloadSpec::FIXED;
+    for (const FieldDef *f = FIELDS; f->msg; f++) {
+        if (strcmp(f->msg, name) != 0) continue;
+        const int sz = type_size(f->type);
+        if (sz < 0 || ps.nfields >= (int)(sizeof ps.fields / sizeof ps.fields[0])) return PayloadSpec();
+        Field &fd = ps.fields[ps.nfields++];
+        snprintf(fd.name, sizeof fd.name, "%s", f->name);
+        snprintf(fd.type, sizeof fd.type, "%s", f->type);
+        fd.size = (uint8_t)sz;
+        fd.is_float = strcmp(f->type, "f32") == 0;
+        ps.size += sz;
     }
-    return true;
+    for (const RepeatDef *r = REPEATS; r->msg; r++) {
+        if (strcmp(r->msg, name) != 0) continue;
+        ps.kind = PayloadSpec::REPEAT;
+        ps.rep_min = r->min;
+        ps.rep_max = r->max;
+    }
+    return ps;
 }
 
-static PayloadSpec parse_spec(const char *s) {
-    PayloadSpec ps;
-    if (strcmp(s, "(empty)") == 0) {
-        ps.kind = PayloadSpec::FIXED;
-        return ps;
+/* The offset of a field in a message's payload, from the FIELD lines (abort when the model names a field the
+ * .def does not have: the model is out of date). */
+static int field_offset(const char *msg, const char *field) {
+    int off = 0;
+    for (const FieldDef *f = FIELDS; f->msg; f++) {
+        if (strcmp(f->msg, msg) != 0) continue;
+        if (strcmp(f->name, field) == 0) return off;
+        off += type_size(f->type);
     }
-    int a = 0, b = 0, consumed = 0;
-    if (sscanf(s, "%d..%d x (%n", &a, &b, &consumed) == 2 && consumed > 0) {
-        char inner[128];
-        snprintf(inner, sizeof inner, "%s", s + consumed);
-        char *close = strchr(inner, ')');
-        if (!close) return ps;
-        *close = 0;
-        if (!parse_fields(inner, &ps)) return PayloadSpec();
-        ps.kind = PayloadSpec::REPEAT;
-        ps.rep_min = a;
-        ps.rep_max = b;
-        return ps;
-    }
-    if (!parse_fields(s, &ps)) return PayloadSpec();
-    ps.kind = PayloadSpec::FIXED;
-    return ps;
+    CHECK_INIT(false, "%s has no field %s in protocol_defs.def", msg, field);
+    return -1;
+}
+
+/* The offsets the model reads the board's replies at, resolved once (field_offset). */
+static struct Offsets {
+    int t_tick, t_dac_code, t_state, t_fault, t_flags;
+    int n_cmd, n_error, n_detail, a_cmd;
+    int v_id, v_type, v_raw;
+    int h_protocol_version, h_fw_major, h_fw_minor, h_fw_patch, h_param_table_hash, h_param_count, h_boot_flags,
+        h_state, h_fault;
+    int s_state, s_fault, s_fault_mask, s_flags, s_tick, s_heartbeat_timeout_ms, s_telemetry_decimation, s_rx_ok,
+        s_rx_crc_errors, s_rx_cobs_errors, s_rx_overflows, s_rx_too_short, s_nacks_sent, s_tx_dropped,
+        s_quad_illegal, s_overruns, s_quad_count;
+    int e_amplitude; /* EXCITE's first float; the other three follow it (f32 each) */
+    int e_signal, e_len;
+    int p_id, p_raw, p_len; /* SET_PARAM's element */
+    int g_id, g_len, c_decimation, c_len, b_timeout_ms, b_len;
+} O;
+
+static void init_offsets() {
+#define OFF(var, msg, field) O.var = field_offset(#msg, #field)
+    OFF(t_tick, TELEMETRY, tick);
+    OFF(t_dac_code, TELEMETRY, dac_code);
+    OFF(t_state, TELEMETRY, state);
+    OFF(t_fault, TELEMETRY, fault);
+    OFF(t_flags, TELEMETRY, flags);
+    OFF(n_cmd, NACK, cmd);
+    OFF(n_error, NACK, error);
+    OFF(n_detail, NACK, detail);
+    OFF(a_cmd, ACK, cmd);
+    OFF(v_id, PARAM_VALUE, id);
+    OFF(v_type, PARAM_VALUE, type);
+    OFF(v_raw, PARAM_VALUE, raw);
+    OFF(h_protocol_version, HELLO_INFO, protocol_version);
+    OFF(h_fw_major, HELLO_INFO, fw_major);
+    OFF(h_fw_minor, HELLO_INFO, fw_minor);
+    OFF(h_fw_patch, HELLO_INFO, fw_patch);
+    OFF(h_param_table_hash, HELLO_INFO, param_table_hash);
+    OFF(h_param_count, HELLO_INFO, param_count);
+    OFF(h_boot_flags, HELLO_INFO, boot_flags);
+    OFF(h_state, HELLO_INFO, state);
+    OFF(h_fault, HELLO_INFO, fault);
+    OFF(s_state, STATUS, state);
+    OFF(s_fault, STATUS, fault);
+    OFF(s_fault_mask, STATUS, fault_mask);
+    OFF(s_flags, STATUS, flags);
+    OFF(s_tick, STATUS, tick);
+    OFF(s_heartbeat_timeout_ms, STATUS, heartbeat_timeout_ms);
+    OFF(s_telemetry_decimation, STATUS, telemetry_decimation);
+    OFF(s_rx_ok, STATUS, rx_ok);
+    OFF(s_rx_crc_errors, STATUS, rx_crc_errors);
+    OFF(s_rx_cobs_errors, STATUS, rx_cobs_errors);
+    OFF(s_rx_overflows, STATUS, rx_overflows);
+    OFF(s_rx_too_short, STATUS, rx_too_short);
+    OFF(s_nacks_sent, STATUS, nacks_sent);
+    OFF(s_tx_dropped, STATUS, tx_dropped);
+    OFF(s_quad_illegal, STATUS, quad_illegal);
+    OFF(s_overruns, STATUS, overruns);
+    OFF(s_quad_count, STATUS, quad_count);
+    OFF(e_amplitude, EXCITE, amplitude);
+    OFF(e_signal, EXCITE, signal);
+    OFF(p_id, SET_PARAM, id);
+    OFF(p_raw, SET_PARAM, raw);
+    OFF(g_id, GET_PARAM, id);
+    OFF(c_decimation, TELEMETRY_CFG, decimation);
+    OFF(b_timeout_ms, HEARTBEAT, timeout_ms);
+#undef OFF
+    O.e_len = layout_spec("EXCITE").size;
+    O.p_len = layout_spec("SET_PARAM").size;
+    O.g_len = layout_spec("GET_PARAM").size;
+    O.c_len = layout_spec("TELEMETRY_CFG").size;
+    O.b_len = layout_spec("HEARTBEAT").size;
+    CHECK_INIT(field_offset("EXCITE", "duration_s") == O.e_amplitude + 4 &&
+                   field_offset("EXCITE", "f_start") == O.e_amplitude + 8 &&
+                   field_offset("EXCITE", "f_end") == O.e_amplitude + 12,
+               "EXCITE's floats amplitude, duration_s, f_start, f_end are no longer consecutive");
 }
 
 /* Whether a payload length fits the spec (true also when the spec is unknown). */
 static bool length_fits(const PayloadSpec &ps, int len) {
     switch (ps.kind) {
     case PayloadSpec::FIXED: return len == ps.size;
-    case PayloadSpec::AT_LEAST: return len >= ps.size;
     case PayloadSpec::REPEAT: return ps.size > 0 && len % ps.size == 0 && len / ps.size >= ps.rep_min && len / ps.size <= ps.rep_max;
     default: return true;
     }
@@ -376,16 +468,10 @@ static void init_specs() {
     static bool done;
     if (done) return;
     init_codes();
+    init_offsets();
     N_H2B = 0;
     for (size_t i = 0; i < N_MSGS; i++) {
-        SPECS[i] = parse_spec(MSGS[i].payload);
-        if (MSGS[i].dir == DIR_B2H && SPECS[i].kind == PayloadSpec::UNKNOWN) {
-            const int n = documented_length(MSGS[i].name);
-            if (n >= 0) {
-                SPECS[i].kind = PayloadSpec::AT_LEAST; /* fields may be appended */
-                SPECS[i].size = n;
-            }
-        }
+        SPECS[i] = layout_spec(MSGS[i].name);
         ANSWERED_BY[i] = -1;
         const char *a = strstr(MSGS[i].desc, "answered by ");
         if (a) {
@@ -560,10 +646,15 @@ struct Expect {
     ReplyKind kind;  /* predicted from nacks_sent: ACK/named vs NACK */
     int named;       /* message id of the named reply, -1 = ACK */
     int want_error;  /* exact NACK error when predicted, -1 = any */
+    int forbid_error; /* a NACK error the model rules out, -1 = none */
     int want_detail; /* exact NACK detail when predicted, -1 = any */
     int param_id;    /* GET_PARAM: id asked for */
     uint32_t param_raw;
     bool param_known;
+    int flag_defaulted; /* GET_STATUS: STATUS flags.params_defaulted, -1 = not predicted */
+    int32_t heartbeat_ms; /* GET_STATUS: heartbeat_timeout_ms, -1 = not predicted */
+    int decimation;       /* GET_STATUS: telemetry_decimation */
+    int boot_defaulted; /* HELLO: boot_flags.params_defaulted, -1 = not predicted */
     core_snapshot_t snap0, snap; /* around the call that took the command: STATUS / HELLO_INFO lie between */
     bool snap_exact;             /* nothing else was taken in that call: STATUS equals snap */
 };
@@ -601,6 +692,7 @@ struct Model {
     uint16_t illegal = 0;
     int32_t zero = 0;
     bool zero_request = false; /* a zero is due: at the command's count, or the next tick's (see below) */
+    bool zero_maybe = false;   /* a zero button press the model could not decide: it may re-reference next tick */
     int32_t zero_now = 0;       /* the count when it was asked for */
     bool zero_two = false;      /* zero is one of {zero, zero_b} until a snapshot tells */
     int32_t zero_b = 0;
@@ -626,6 +718,11 @@ struct Model {
     int push_prev = 0;
     float push_dv = 0, v_prev = 0;
     int hello_seen = -1;        /* seq of the latest HELLO_INFO */
+    /* docs "Flag bits": params_defaulted = no valid image at boot and no SAVE_PARAMS since (STATUS: current,
+     * from boot; TELEMETRY: the tick's) */
+    bool boot_defaulted = false;
+    bool saved = false;
+    unsigned home_unmoved = 0; /* consecutive HOMING ticks without a count change (STALL needs 100) */
     core_snapshot_t snap;
     core_inputs_t last_in;
 } M;
@@ -699,9 +796,10 @@ static void on_tx_frame(const std::vector<uint8_t> &raw) {
     const uint8_t type = raw[0], seq = raw[1];
     const uint8_t *pl = raw.data() + 2;
     const int len = (int)body - 2;
-    TRACE("  sent 0x%02x seq %u len %d%s%s\n", type, seq, len, len >= 3 && type == 0x83 ? " NACK error " : "",
-          len >= 3 && type == 0x83 ? (pl[1] < NERRS ? ERRS[pl[1]].name : "?") : "");
     const MsgDef *m = msg_by_id(type);
+    const bool nack = m && (int)type == K.m_nack && length_fits(SPECS[m - MSGS], len);
+    TRACE("  sent 0x%02x seq %u len %d%s%s\n", type, seq, len, nack ? " NACK error " : "",
+          nack ? (pl[O.n_error] < NERRS ? ERRS[pl[O.n_error]].name : "?") : "");
     CHECK(m && m->dir == DIR_B2H, "transmitted frame of type 0x%02x, not a board-to-host message", type);
     const size_t mi = (size_t)(m - MSGS);
     CHECK(length_fits(SPECS[mi], len), "%s with a %d-byte payload", m->name, len);
@@ -709,12 +807,17 @@ static void on_tx_frame(const std::vector<uint8_t> &raw) {
     if (type == K.m_telemetry) {
         CHECK(M.telemetry_head < M.telemetry.size(), "TELEMETRY (seq %u) the decimation did not ask for", seq);
         const uint64_t want = M.telemetry[M.telemetry_head++];
-        CHECK(seq == (uint8_t)(want >> 32), "TELEMETRY seq %u, expected %u", seq, (unsigned)(want >> 32));
-        if (len >= 42) {
-            CHECK(le32(pl) == (uint32_t)want, "TELEMETRY of tick %u, expected %u", le32(pl), (uint32_t)want);
-            CHECK(known_code(STATES, NSTATES, pl[31]) && known_code(FAULTS, NFAULTS, pl[32]),
-                  "TELEMETRY with state %u fault %u", pl[31], pl[32]);
-            CHECK(le16(pl + 29) <= 4095, "TELEMETRY dac_code %u", le16(pl + 29));
+        CHECK(seq == (uint8_t)(want >> 32), "TELEMETRY seq %u, expected %u", seq, (unsigned)(uint8_t)(want >> 32));
+        {
+            const uint8_t state = pl[O.t_state], fault = pl[O.t_fault], flags = pl[O.t_flags];
+            CHECK(le32(pl + O.t_tick) == (uint32_t)want, "TELEMETRY of tick %u, expected %u", le32(pl + O.t_tick),
+                  (uint32_t)want);
+            CHECK(known_code(STATES, NSTATES, state) && known_code(FAULTS, NFAULTS, fault),
+                  "TELEMETRY with state %u fault %u", state, fault);
+            CHECK(le16(pl + O.t_dac_code) <= DAC_MAX_CODE, "TELEMETRY dac_code %u", le16(pl + O.t_dac_code));
+            CHECK(((flags >> HF_PARAMS_DEFAULTED) & 1u) == ((want >> 48) & 1u),
+                  "TELEMETRY flags.params_defaulted %u, the docs say %u (no valid image at boot and no SAVE since)",
+                  (flags >> HF_PARAMS_DEFAULTED) & 1u, (unsigned)((want >> 48) & 1u));
         }
         return;
     }
@@ -724,12 +827,14 @@ static void on_tx_frame(const std::vector<uint8_t> &raw) {
     if (type == K.m_nack) {
         M.nacks_seen++;
         CHECK(e.kind == R_NACK || e.kind == R_ANY, "NACK to 0x%02x, but nacks_sent did not count one", e.cmd);
-        CHECK(pl[0] == e.cmd, "NACK names command 0x%02x, sent 0x%02x", pl[0], e.cmd);
-        CHECK(pl[1] != K.e_ok && known_code(ERRS, NERRS, pl[1]), "NACK with error %u", pl[1]);
+        CHECK(pl[O.n_cmd] == e.cmd, "NACK names command 0x%02x, sent 0x%02x", pl[O.n_cmd], e.cmd);
+        CHECK(pl[O.n_error] != K.e_ok && known_code(ERRS, NERRS, pl[O.n_error]), "NACK with error %u", pl[O.n_error]);
         if (e.want_error >= 0)
-            CHECK(pl[1] == e.want_error, "NACK to 0x%02x with error %u, expected %d (detail %u)", e.cmd, pl[1],
-                  e.want_error, pl[2]);
-        if (e.want_detail >= 0) CHECK(pl[2] == e.want_detail, "NACK detail %u, expected %d", pl[2], e.want_detail);
+            CHECK(pl[O.n_error] == e.want_error, "NACK to 0x%02x with error %u, expected %d (detail %u)", e.cmd, pl[O.n_error],
+                  e.want_error, pl[O.n_detail]);
+        if (e.want_detail >= 0) CHECK(pl[O.n_detail] == e.want_detail, "NACK detail %u, expected %d", pl[O.n_detail], e.want_detail);
+        CHECK(e.forbid_error < 0 || pl[O.n_error] != e.forbid_error, "NACK to 0x%02x with error %u, which the model rules out",
+              e.cmd, pl[O.n_error]);
         return;
     }
     CHECK(e.kind != R_NACK, "%s to 0x%02x, but nacks_sent counted a NACK", m->name, e.cmd);
@@ -737,44 +842,56 @@ static void on_tx_frame(const std::vector<uint8_t> &raw) {
           e.want_error);
     if (type == K.m_ack) {
         CHECK(e.named < 0, "ACK to 0x%02x, which is answered by a named reply", e.cmd);
-        CHECK(pl[0] == e.cmd, "ACK names command 0x%02x, sent 0x%02x", pl[0], e.cmd);
+        CHECK(pl[O.a_cmd] == e.cmd, "ACK names command 0x%02x, sent 0x%02x", pl[O.a_cmd], e.cmd);
         return;
     }
     CHECK(type == e.named, "%s answers 0x%02x", m->name, e.cmd);
     if (type == K.m_param_value) {
-        const int i = param_index(pl[0]);
-        CHECK(i >= 0 && pl[0] == e.param_id, "PARAM_VALUE for id %u, asked %d", pl[0], e.param_id);
-        CHECK(pl[1] == PARAMS[i].type, "PARAM_VALUE type %u for %s", pl[1], PARAMS[i].name);
-        M.last_value_id = pl[0];
-        M.last_value = le32(pl + 2);
+        const int i = param_index(pl[O.v_id]);
+        CHECK(i >= 0 && pl[O.v_id] == e.param_id, "PARAM_VALUE for id %u, asked %d", pl[O.v_id], e.param_id);
+        CHECK(pl[O.v_type] == PARAMS[i].type, "PARAM_VALUE type %u for %s", pl[O.v_type], PARAMS[i].name);
+        M.last_value_id = pl[O.v_id];
+        M.last_value = le32(pl + O.v_raw);
         if (e.param_known)
-            CHECK(le32(pl + 2) == e.param_raw, "%s reads 0x%08x, it was set to 0x%08x", PARAMS[i].name, le32(pl + 2),
+            CHECK(le32(pl + O.v_raw) == e.param_raw, "%s reads 0x%08x, it was set to 0x%08x", PARAMS[i].name, le32(pl + O.v_raw),
                   e.param_raw);
-    } else if (type == K.m_hello_info && len >= 10) {
+    } else if (type == K.m_hello_info) {
         M.hello_seen = seq;
-        CHECK(pl[0] == CORE_PROTOCOL_VERSION && pl[1] == CORE_FW_VERSION_MAJOR && pl[2] == CORE_FW_VERSION_MINOR &&
-                  pl[3] == CORE_FW_VERSION_PATCH,
+        CHECK(pl[O.h_protocol_version] == CORE_PROTOCOL_VERSION && pl[O.h_fw_major] == CORE_FW_VERSION_MAJOR && pl[O.h_fw_minor] == CORE_FW_VERSION_MINOR &&
+                  pl[O.h_fw_patch] == CORE_FW_VERSION_PATCH,
               "HELLO_INFO versions");
-        CHECK(le16(pl + 4) == core_param_table_hash() && pl[6] == N_PARAMS, "HELLO_INFO hash/count");
-        CHECK(pl[8] == e.snap.state && pl[9] == e.snap.fault, "HELLO_INFO state/fault %u/%u, snapshot %u/%u", pl[8],
-              pl[9], e.snap.state, e.snap.fault);
-    } else if (type == K.m_status && len >= 38) {
+        CHECK(le16(pl + O.h_param_table_hash) == core_param_table_hash() && pl[O.h_param_count] == N_PARAMS, "HELLO_INFO hash/count");
+        CHECK(pl[O.h_state] == e.snap.state && pl[O.h_fault] == e.snap.fault, "HELLO_INFO state/fault %u/%u, snapshot %u/%u", pl[O.h_state],
+              pl[O.h_fault], e.snap.state, e.snap.fault);
+        if (e.boot_defaulted >= 0)
+            CHECK(((pl[O.h_boot_flags] >> HB_PARAMS_DEFAULTED) & 1) == e.boot_defaulted, "HELLO_INFO boot_flags 0x%02x, defaulted %d",
+                  pl[O.h_boot_flags], e.boot_defaulted);
+    } else if (type == K.m_status) {
         const core_snapshot_t &s = e.snap, &a = e.snap0;
-        CHECK(pl[0] == s.state && pl[1] == s.fault && le16(pl + 2) == s.fault_mask, "STATUS state/fault");
-        CHECK(le32(pl + 5) == s.tick, "STATUS tick");
+        CHECK(pl[O.s_state] == s.state && pl[O.s_fault] == s.fault && le16(pl + O.s_fault_mask) == s.fault_mask, "STATUS state/fault");
+        CHECK(le32(pl + O.s_tick) == s.tick, "STATUS tick");
         /* counters: between the snapshots around the call (equal to the later one when the command was
          * the last thing taken) */
 #define IN_RANGE(off, f) (le16(pl + (off)) >= a.f && le16(pl + (off)) <= s.f && (!e.snap_exact || le16(pl + (off)) == s.f))
-        CHECK(IN_RANGE(12, rx_ok) && IN_RANGE(14, rx_crc_errors) && IN_RANGE(16, rx_cobs_errors) &&
-                  IN_RANGE(18, rx_overflows) && IN_RANGE(20, rx_too_short),
-              "STATUS rx counters %u/%u/%u/%u/%u, snapshot %u/%u/%u/%u/%u", le16(pl + 12), le16(pl + 14),
-              le16(pl + 16), le16(pl + 18), le16(pl + 20), s.rx_ok, s.rx_crc_errors, s.rx_cobs_errors,
+        CHECK(IN_RANGE(O.s_rx_ok, rx_ok) && IN_RANGE(O.s_rx_crc_errors, rx_crc_errors) && IN_RANGE(O.s_rx_cobs_errors, rx_cobs_errors) &&
+                  IN_RANGE(O.s_rx_overflows, rx_overflows) && IN_RANGE(O.s_rx_too_short, rx_too_short),
+              "STATUS rx counters %u/%u/%u/%u/%u, snapshot %u/%u/%u/%u/%u", le16(pl + O.s_rx_ok), le16(pl + O.s_rx_crc_errors),
+              le16(pl + O.s_rx_cobs_errors), le16(pl + O.s_rx_overflows), le16(pl + O.s_rx_too_short), s.rx_ok, s.rx_crc_errors, s.rx_cobs_errors,
               s.rx_overflows, s.rx_too_short);
-        CHECK(IN_RANGE(22, nacks_sent) && IN_RANGE(24, tx_dropped) && IN_RANGE(26, quad_illegal) &&
-                  IN_RANGE(28, overruns),
+        CHECK(IN_RANGE(O.s_nacks_sent, nacks_sent) && IN_RANGE(O.s_tx_dropped, tx_dropped) && IN_RANGE(O.s_quad_illegal, quad_illegal) &&
+                  IN_RANGE(O.s_overruns, overruns),
               "STATUS counters");
 #undef IN_RANGE
-        CHECK((int32_t)le32(pl + 34) == s.quad_count, "STATUS quad_count");
+        CHECK((int32_t)le32(pl + O.s_quad_count) == s.quad_count, "STATUS quad_count");
+        if (e.heartbeat_ms >= 0)
+            CHECK(le16(pl + O.s_heartbeat_timeout_ms) == e.heartbeat_ms, "STATUS heartbeat_timeout_ms %u, the docs say %d", le16(pl + O.s_heartbeat_timeout_ms),
+                  (int)e.heartbeat_ms);
+        if (e.decimation >= 0)
+            CHECK(pl[O.s_telemetry_decimation] == e.decimation, "STATUS telemetry_decimation %u, TELEMETRY_CFG set %d", pl[O.s_telemetry_decimation], e.decimation);
+        if (e.flag_defaulted >= 0)
+            CHECK(((pl[O.s_flags] >> HF_PARAMS_DEFAULTED) & 1) == e.flag_defaulted,
+                  "STATUS flags.params_defaulted %d, the docs say %d (no valid image at boot and no SAVE_PARAMS since)",
+                  (pl[O.s_flags] >> HF_PARAMS_DEFAULTED) & 1, e.flag_defaulted);
     }
 }
 
@@ -822,7 +939,7 @@ static void predict_set(const uint8_t *pl, size_t len, int state, int *err, int 
         *err = K.e_bad_length;
         return;
     }
-    for (size_t off = 0; off + 5 <= len; off += 5) {
+    for (size_t off = 0; off + O.p_len <= len; off += O.p_len) {
         const uint8_t id = pl[off];
         const int i = param_index(id);
         *detail = id;
@@ -830,7 +947,7 @@ static void predict_set(const uint8_t *pl, size_t len, int state, int *err, int 
             *err = K.e_unknown_param;
             return;
         }
-        const uint32_t raw = le32(pl + off + 1);
+        const uint32_t raw = le32(pl + off + O.p_raw);
         const int c = check_raw(PARAMS[i], raw);
         if (c != K.e_ok) {
             *err = c;
@@ -849,6 +966,48 @@ static void predict_set(const uint8_t *pl, size_t len, int state, int *err, int 
         return;
     }
     *detail = 0;
+}
+
+/* protocol.md "Identification experiments": EXCITE's payload checks, the first failure answering with its
+ * field (1 signal, 2 amplitude, 3 duration_s, 4 f_start, 5 f_end): a float not finite (NOT_A_NUMBER, the
+ * first in field order); signal <= 3; 0 < duration_s <= 30; a fall's amplitude 0, else 0 < |amplitude| <=
+ * u_max; a chirp's 0 < f_start <= 10 (4), f_start <= f_end <= 10 (5); a PRBS's 0 < f_start <= 50 and
+ * f_start >= 1 / duration_s (4). Returns the error (e_ok when the payload passes) and the field. `tie`: an
+ * f_start duration_s of 1 within float rounding, which either answer may take. */
+static float pf(int id); /* a parameter of the model's set, as float (below) */
+static int predict_excite_payload(const uint8_t *pl, float u_max, int *field, bool *tie) {
+    *field = 0;
+    *tie = false;
+    float v[4];
+    for (int i = 0; i < 4; i++) {
+        v[i] = bits_float(le32(pl + O.e_amplitude + 4 * i));
+        if (!isfinite(v[i])) {
+            *field = 2 + i;
+            return K.e_nan;
+        }
+    }
+    const int sig = pl[O.e_signal];
+    const float amp = v[0], dur = v[1], f0 = v[2], f1 = v[3];
+    *field = 1;
+    if (sig > 3) return K.e_out_of_range;
+    *field = 3;
+    if (!(dur > 0.0f) || dur > 30.0f) return K.e_out_of_range;
+    *field = 2;
+    if (sig == 3 ? amp != 0.0f : (!(fabsf(amp) > 0.0f) || fabsf(amp) > u_max)) return K.e_out_of_range;
+    if (sig == 1) {
+        *field = 4;
+        if (!(f0 > 0.0f) || f0 > 10.0f) return K.e_out_of_range;
+        *field = 5;
+        if (f1 < f0 || f1 > 10.0f) return K.e_out_of_range;
+    } else if (sig == 2) {
+        *field = 4;
+        if (!(f0 > 0.0f) || f0 > 50.0f) return K.e_out_of_range;
+        const double bits = (double)f0 * (double)dur;
+        *tie = fabs(bits - 1.0) < 1e-5;
+        if (bits < 1.0) return K.e_out_of_range;
+    }
+    *field = 0;
+    return K.e_ok;
 }
 
 /* A valid frame the documented receiver delivered: check the core's handling of it. */
@@ -873,8 +1032,19 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
     e.kind = saturated ? R_ANY : (accepted ? R_ACK : R_NACK);
     e.named = command ? ANSWERED_BY[mi] : -1;
     e.want_error = -1;
+    e.forbid_error = -1;
     e.want_detail = -1;
     e.param_id = -1;
+    e.flag_defaulted = e.boot_defaulted = -1;
+    e.heartbeat_ms = -1;
+    e.decimation = -1;
+    if (command && accepted && type == K.m_get_status) {
+        e.flag_defaulted = M.boot_defaulted && !M.saved;
+        /* docs "HEARTBEAT": the timeout in whole ticks, rounded up; STATUS says ticks x 10 ms, at most 65535 */
+        if (M.heartbeat_known) e.heartbeat_ms = M.heartbeat_ticks * 10 > 65535 ? 65535 : M.heartbeat_ticks * 10;
+        e.decimation = M.decimation;
+    }
+    if (command && accepted && type == K.m_hello) e.boot_defaulted = M.boot_defaulted;
     e.snap0 = s0;
     e.snap = s1;
     e.snap_exact = g_call_exact;
@@ -911,9 +1081,12 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
         } else if (type == K.m_arm) {
             if (accepted) CHECK(st0 == K.idle && st1 == K.armed, "ARM accepted: %u -> %u", st0, st1);
             else CHECK(st1 == st0, "ARM refused but state %u -> %u", st0, st1);
-            /* the transition table: WRONG_STATE first (not IDLE), then NOT_REFERENCED */
+            /* the transition table: WRONG_STATE first (not IDLE), then NOT_REFERENCED; NOT_DESIGNED last, and only
+             * with design_id 0 */
             if (st0 != K.idle) e.want_error = K.e_wrong_state;
             else if (M.ref == Model::REF_NO) e.want_error = K.e_not_referenced;
+            else if (M.params_known && K.pid_design_id >= 0 && value_f(M.params, (uint8_t)K.pid_design_id) != 0.0f)
+                e.forbid_error = K.e_not_designed;
         } else if (type == K.m_disarm) {
             if (accepted) CHECK(st0 != K.fault && st0 != K.braking && st1 == K.idle, "DISARM accepted: %u -> %u", st0, st1);
             if (st0 == K.fault || st0 == K.braking) {
@@ -937,6 +1110,27 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
         } else if (type == K.m_excite) {
             if (accepted) CHECK(st0 == K.idle && (st1 == K.excite || st1 == K.fall), "EXCITE accepted: %u -> %u", st0, st1);
             else CHECK(st1 == st0, "EXCITE refused but state %u -> %u", st0, st1);
+            if (M.params_known && (int)len == O.e_len && !saturated) {
+                /* the payload first (error and field), then the state's: WRONG_STATE, NOT_REFERENCED (detail 0),
+                 * then SENSOR_INVALID, UNSAFE, PARAMS_INVALID, which this model does not predict */
+                int field;
+                bool tie;
+                const int err = predict_excite_payload(pl, pf(HP_u_max), &field, &tie);
+                if (!tie) {
+                    if (err != K.e_ok) {
+                        CHECK(!accepted, "EXCITE accepted, the docs refuse its payload (error %d, field %d)", err, field);
+                        e.want_error = err;
+                        e.want_detail = field;
+                    } else if (st0 != K.idle) {
+                        e.want_error = K.e_wrong_state;
+                        e.want_detail = 0;
+                    } else if (M.ref == Model::REF_NO) {
+                        e.want_error = K.e_not_referenced;
+                        e.want_detail = 0;
+                    }
+                    if (accepted) CHECK(st1 == (pl[O.e_signal] == 3 ? K.fall : K.excite), "EXCITE signal %u: state %u", pl[O.e_signal], st1);
+                }
+            }
         } else if (type == K.m_hello || type == K.m_get_param || type == K.m_set_param || type == K.m_save ||
                    type == K.m_restore || type == K.m_zero || type == K.m_heartbeat || type == K.m_telemetry_cfg ||
                    type == K.m_get_status) {
@@ -951,8 +1145,10 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
             e.want_error = K.e_busy;
         }
         if (type == K.m_arm && accepted) {
-            /* sensors of the latest tick were valid and the set passes its rules */
+            /* sensors of the latest tick were valid and the set passes its rules, and the gains are a design */
             CHECK(M.params_known ? failing_rule(M.params) < 0 : true, "ARM accepted with a set breaking a RULE");
+            CHECK(!M.params_known || K.pid_design_id < 0 || value_f(M.params, (uint8_t)K.pid_design_id) != 0.0f,
+                  "ARM accepted with design_id 0 (docs: NOT_DESIGNED)");
             M.capture = 0;
             M.capture_known = true;
         }
@@ -961,9 +1157,9 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
             M.zero_now = M.count;
             M.ref = Model::REF_YES; /* at once */
         }
-        if (type == K.m_telemetry_cfg && accepted && len == 1) M.decimation = pl[0];
-        if (type == K.m_heartbeat && accepted && len == 2) {
-            const uint16_t ms = le16(pl);
+        if (type == K.m_telemetry_cfg && accepted && (int)len == O.c_len) M.decimation = pl[O.c_decimation];
+        if (type == K.m_heartbeat && accepted && (int)len == O.b_len) {
+            const uint16_t ms = le16(pl + O.b_timeout_ms);
             M.heartbeat_ticks = (uint16_t)((ms + 9u) / 10u);
             M.heartbeat_known = true;
         }
@@ -1007,6 +1203,7 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
             else if (!accepted) e.want_error = K.e_eeprom_failed;
         }
         if (accepted) {
+            M.saved = true; /* flags.params_defaulted clears at once (STATUS) and from the next tick (TELEMETRY) */
             M.persisted.clear();
             M.persisted_none = false;
             M.persisted_known = M.params_known;
@@ -1023,13 +1220,13 @@ static void on_rx_frame(uint8_t type, uint8_t seq, const uint8_t *pl, size_t len
                (int)type != K.m_excite) {
         M.params_known = false; /* a message this harness does not know: read the set back */
     }
-    if (command && type == K.m_get_param && length_ok && len == 1) {
-        e.param_id = pl[0];
-        const int i = param_index(pl[0]);
+    if (command && type == K.m_get_param && length_ok && (int)len == O.g_len) {
+        e.param_id = pl[O.g_id];
+        const int i = param_index(pl[O.g_id]);
         if (i < 0) {
-            CHECK(saturated || !accepted, "GET_PARAM of unknown id %u accepted", pl[0]);
+            CHECK(saturated || !accepted, "GET_PARAM of unknown id %u accepted", pl[O.g_id]);
             e.want_error = K.e_unknown_param;
-            e.want_detail = pl[0];
+            e.want_detail = pl[O.g_id];
         } else if (M.params_known) {
             e.param_known = true;
             e.param_raw = M.params[i];
@@ -1467,11 +1664,50 @@ static void check_predicted_tick(const core_inputs_t &in, const TickView &t, con
               (double)t.x_stop, (double)t.theta);
         if (p.reason != K.f_none)
             CHECK(s1.fault == p.reason, "tick: fault %u latched, the documented order gives %d", s1.fault, p.reason);
-        else if (st0 == K.fault && (st1 == K.fault || st1 == K.braking))
-            CHECK(s1.fault == s0.fault, "the first fault reason changed %u -> %u", s0.fault, s1.fault);
+        else if (st0 == K.fault && (st1 == K.fault || st1 == K.braking)) {
+            /* the arm button clears a fault (as CLEAR_FAULT): a cart still moving is then braked, with no reason */
+            const bool panel_cleared = (t.pressed & CORE_IN_BTN_ARM) && t.sensor_ok && !t.lneg && !t.lpos && !t.stop;
+            if (panel_cleared)
+                CHECK(st1 == K.braking && s1.fault == K.f_none, "a fault cleared by the arm button: state %u fault %u",
+                      st1, s1.fault);
+            else
+                CHECK(s1.fault == s0.fault, "the first fault reason changed %u -> %u", s0.fault, s1.fault);
+        }
     }
     if (st1 == K.running && st0 == K.armed) M.capture_known = true;
     *out_pred = p;
+}
+
+/* protocol.md "Actuator output": u_max's code, min(floor(u_max / u_full_scale * 4095 + 0.01), 4095). */
+static uint16_t u_max_code() {
+    const float scaled_max = pf(HP_u_max) / pf(HP_u_full_scale) * 4095.0f + 0.01f;
+    return scaled_max >= 4095.0f ? 4095 : scaled_max > 0.0f ? (uint16_t)scaled_max : 0;
+}
+
+/* protocol.md "Actuator output", u_comp: RUNNING on a force drive adds c = min(round(u_comp / u_full_scale *
+ * 4095), u_max's code) to the code n of u when n >= c / 8, else 8 n; nothing when n = 0; the sum clipped at
+ * u_max's code; u (TELEMETRY) is the net force, (code - the part added) with u's sign. Given the code written
+ * and u's net code, whether some n explains them (n itself is the control law's, which this model does not
+ * compute). A rounding tie of c is taken either way (float vs the docs' real arithmetic). */
+static bool compensated_code_ok(uint16_t code, uint16_t net, uint16_t cmax, uint16_t *c_out) {
+    const double v = (double)pf(HP_u_comp) / (double)pf(HP_u_full_scale) * 4095.0;
+    bool ok = false;
+    for (int k = 0; k < 2; k++) {
+        double r = floor(v + 0.5 + (k ? 1e-4 : -1e-4));
+        uint16_t c = r >= (double)cmax ? cmax : (uint16_t)r;
+        *c_out = c;
+        if (c == 0 || code == 0) {
+            ok = ok || code == net; /* nothing added: no compensation, or n = 0 */
+            continue;
+        }
+        if (code < net || net > cmax) continue;
+        const uint16_t part = (uint16_t)(code - net), ramp = (uint16_t)(c >> 3);
+        if (code < cmax) /* not clipped: n is the net code */
+            ok = ok || (net > 0 && part == (net >= ramp ? c : 8u * net));
+        else /* clipped at u_max's code (or a sum exactly there): part(n) for some n >= net */
+            ok = ok || part == c || (part % 8u == 0 && part / 8u < ramp && part / 8u >= net);
+    }
+    return ok;
 }
 
 /* The outputs of every tick: the drive only in its states, |u| <= u_max, u and the DAC code agree, lamps. */
@@ -1493,11 +1729,22 @@ static void check_outputs(const core_outputs_t &out, const core_snapshot_t &s1, 
         const float tol = ufs * (0.02f / 4095.0f);
         CHECK(isfinite(s1.u) && fabsf(s1.u) <= umax + tol, "state %u: |u| = %g > u_max %g (+ 0.01 LSB)", st1,
               (double)s1.u, (double)umax);
-        const float applied = (float)out.dac_code * ufs / 4095.0f;
-        CHECK(fabsf(fabsf(s1.u) - applied) <= 1e-4f * ufs, "u %g but DAC code %u gives %g", (double)s1.u,
-              out.dac_code, (double)applied);
+        /* u is the force of a whole code, the net code's */
+        const uint16_t net = (uint16_t)lrintf(fabsf(s1.u) / ufs * 4095.0f);
+        CHECK(fabsf(fabsf(s1.u) - (float)net * ufs / 4095.0f) <= 1e-4f * ufs, "u %g is no DAC code's force",
+              (double)s1.u);
+        const bool compensated = st1 == K.running && pf(HP_drive_kind) == 0.0f && pf(HP_u_comp) > 0.0f;
+        if (!compensated) {
+            CHECK(out.dac_code == net, "u %g but DAC code %u gives %g", (double)s1.u, out.dac_code,
+                  (double)((float)out.dac_code * ufs / 4095.0f));
+        } else {
+            uint16_t c = 0;
+            CHECK(compensated_code_ok(out.dac_code, net, u_max_code(), &c),
+                  "u_comp %g (code %u): DAC code %u with a net force %g (code %u), u_max's code %u",
+                  (double)pf(HP_u_comp), c, out.dac_code, (double)s1.u, net, u_max_code());
+        }
         if (out.dac_code == 0) CHECK(out.direction == 0 && s1.u == 0.0f, "code 0 with direction/u");
-        else
+        else if (net != 0) /* a clipped compensation can leave net 0 (u = +-0): the direction is the law's */
             CHECK(out.direction == (uint8_t)((s1.u > 0.0f ? 1 : 0) ^ (pf(HP_dir_invert) != 0.0f ? 1 : 0)),
                   "direction %u for u %g", out.direction, (double)s1.u);
     }
@@ -1513,8 +1760,7 @@ static void check_outputs(const core_outputs_t &out, const core_snapshot_t &s1, 
         if (pred->side != 0) {
             /* docs "Jog": jog_dac_code, at most u_max's code, towards the button's side (through the dead band) */
             const float ufs = pf(HP_u_full_scale);
-            const float scaled_max = pf(HP_u_max) / ufs * 4095.0f + 0.01f;
-            const uint16_t code_max = scaled_max >= 4095.0f ? 4095 : scaled_max > 0.0f ? (uint16_t)scaled_max : 0;
+            const uint16_t code_max = u_max_code();
             const uint16_t jog = (uint16_t)pf(HP_jog_dac_code);
             uint16_t code = jog < code_max ? jog : code_max;
             /* a jog speed governor, where the table has one (jog_max_counts: no push in a tick after the cart
@@ -1574,6 +1820,22 @@ static void check_braking(const core_snapshot_t &s0, const core_snapshot_t &s1, 
     if (st1 == K.running && st0 != K.running) CHECK(st0 == K.armed || st0 == K.idle, "RUNNING entered from %u", st0);
 }
 
+/* docs "Homing", plausibility faults: the conditions this model can see from its own counts. OVERSPEED only
+ * above 1.5 home_speed + 0.05 m/s; STALL only after 100 HOMING ticks without a count change. (HOMING's travel and
+ * timeout bounds and DIRECTION need the phase and the push, which this model does not follow tick by tick.) */
+static void check_homing_faults(const core_snapshot_t &s0, const core_snapshot_t &s1, const TickView &t) {
+    if (s0.state == K.homing && M.count == M.count_prev) M.home_unmoved++;
+    else M.home_unmoved = 0;
+    if (s0.state != K.homing || s1.fault == s0.fault || !M.params_known) return;
+    if (s1.fault == K.f_overspeed) {
+        const float bound = pf(HP_home_speed) * 1.5f + 0.05f; /* the docs' formula in float: compared exactly */
+        CHECK(fabsf(t.v) > bound, "HOMING: OVERSPEED at |xdot| %g, the bound is %g", (double)fabsf(t.v),
+              (double)bound);
+    }
+    if (s1.fault == K.f_stall)
+        CHECK(M.home_unmoved >= 100, "HOMING: STALL after %u ticks without a count change (docs: 100)", M.home_unmoved);
+}
+
 static void do_tick(const core_inputs_t &in) {
     const core_snapshot_t s0 = snapshot();
     core_outputs_t out;
@@ -1604,7 +1866,9 @@ static void do_tick(const core_inputs_t &in) {
                            TX_BUFFER - pending0);
         if (!due) CHECK(pending1 == pending0, "a tick queued %u bytes with no TELEMETRY due", pending1 - pending0);
         if (due) {
-            if (!dropped) M.telemetry.push_back((uint64_t)M.telemetry_next << 32 | s1.tick);
+            if (!dropped)
+                M.telemetry.push_back((uint64_t)(M.boot_defaulted && !M.saved) << 48 |
+                                      (uint64_t)M.telemetry_next << 32 | s1.tick);
             M.telemetry_next++;
         }
     }
@@ -1614,7 +1878,8 @@ static void do_tick(const core_inputs_t &in) {
     CHECK(out.drive_enable <= 1 && out.direction <= 1, "output levels %u %u", out.drive_enable, out.direction);
 
     /* the reference: a missed edge clears it, then the zero due from the previous tick sets it */
-    if (edges_missed) M.ref = Model::REF_NO;
+    if (edges_missed) M.ref = M.zero_maybe ? Model::REF_UNKNOWN : Model::REF_NO; /* the zero comes after the edges */
+    M.zero_maybe = false;
     /* the model's view of this tick's inputs. ZERO_CART / the zero button: "the current position
      * becomes x = 0" -- the count when asked, or the count this tick reads (the same unless edges came
      * in between); this tick's snapshot outside RUNNING tells which. */
@@ -1668,6 +1933,7 @@ static void do_tick(const core_inputs_t &in) {
             M.zero_now = M.count;
         } else if (pressed & CORE_IN_BTN_ZERO) {
             M.x_known = false;
+            M.zero_maybe = true;
             if (M.ref == Model::REF_NO) M.ref = Model::REF_UNKNOWN;
         }
         CHECK(tick_transition_ok(st0, st1, s0, t), "state %u -> %u on a tick (switches 0x%02x, pressed 0x%02x)",
@@ -1678,6 +1944,7 @@ static void do_tick(const core_inputs_t &in) {
         else if (st0 == K.idle && M.jog_prev)
             M.push_dv = 0.0f; /* unknown: restart (a jog ends at an arm press anyway) */
     }
+    check_homing_faults(s0, s1, t);
     check_outputs(out, s1, t, predicted ? &pred : nullptr);
     check_braking(s0, s1, t);
     if (st1 == K.fault && st0 != K.fault && s1.fault == K.f_estimator)
@@ -1746,11 +2013,13 @@ static void boot(uint8_t flags) {
     M.moving_prev = M.jog_prev = false;
     M.jog_switches = 0;
     M.braking_ticks = 0;
+    M.home_unmoved = 0;
     M.push_prev = 0;
     M.push_dv = M.v_prev = 0.0f;
     M.illegal = 0;
     M.zero = 0;
     M.zero_request = false;
+    M.zero_maybe = false;
     M.zero_two = false;
     M.x_known = true;
     M.switches_prev = 0;
@@ -1769,6 +2038,8 @@ static void boot(uint8_t flags) {
     M.snap = s;
     const bool defaulted = s.params_defaulted;
     if (defaulted) CHECK(s.state == K.fault, "defaults at boot but no FAULT");
+    M.boot_defaulted = defaulted; /* checked against the images below, then in HELLO_INFO, STATUS, TELEMETRY */
+    M.saved = false;
     if (defaulted) {
         M.params = default_set(); /* the next read-back compares */
         M.params_known = true;
@@ -1789,6 +2060,13 @@ static void boot(uint8_t flags) {
     M.persisted_known = true;
     M.persisted_none = defaulted;
     if (!defaulted) M.persisted.push_back(M.params);
+    /* the gains accepted for this rig (design_id 1), as the simulated Table I board boots: otherwise every ARM
+     * would end in NOT_DESIGNED; the gate itself is reached through RESTORE_DEFAULTS and SET_PARAM design_id 0 */
+    if (K.pid_design_id >= 0 && M.params_known && value_f(M.params, (uint8_t)K.pid_design_id) == 0.0f) {
+        const uint8_t accept[5] = {(uint8_t)K.pid_design_id, 1, 0, 0, 0};
+        send_frame((uint8_t)K.m_set_param, 0xB0, accept, sizeof accept);
+        drain_all();
+    }
 }
 
 /* A SAVE_PARAMS whose power fails after `budget` EEPROM byte writes, then a reboot. */
@@ -1862,7 +2140,7 @@ static size_t build_payload(Reader &r, const PayloadSpec &ps, uint8_t *out) {
             const Field &fd = ps.fields[f];
             if (!strcmp(fd.name, "id") && fd.size == 1) {
                 out[len++] = choose_param_id(r, &index);
-            } else if (!strcmp(fd.name, "value") && fd.size == 4) {
+            } else if (!strcmp(fd.type, "raw4")) { /* a parameter value, for the id before it */
                 const uint32_t v = choose_value(r, index);
                 for (int b = 0; b < 4; b++) out[len++] = (uint8_t)(v >> (8 * b));
             } else if (fd.is_float) {

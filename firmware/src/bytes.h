@@ -5,7 +5,10 @@
 #include <stdint.h>
 #include <string.h>
 
-static inline uint8_t *put_u8(uint8_t *p, uint8_t v) { *p = v; return p + 1; }
+static inline uint8_t *put_u8(uint8_t *p, uint8_t v) {
+    *p = v;
+    return p + 1;
+}
 static inline uint8_t *put_u16(uint8_t *p, uint16_t v) {
     p[0] = (uint8_t)v;
     p[1] = (uint8_t)(v >> 8);

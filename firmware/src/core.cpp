@@ -5,7 +5,7 @@
 #include <string.h>
 
 #include "core_internal.h"
-#include "dac_spi.h"
+#include "dac_word.h"
 #include "encoder.h"
 #include "gray.h"
 #include "hal.h"
@@ -46,8 +46,8 @@ void core_safe_outputs(core_outputs_t *out) {
  * fraction of u_max's deceleration, the rest left for the pendulum's reaction and a drive weaker than its
  * model; the speed loop takes this fraction of the speed error out per tick (its pole at 0.5). */
 #define BRAKE_FORCE_FRACTION CORE_BRAKE_FORCE_FRACTION
-#define BRAKE_LOOP_FRACTION 0.5f
-#define BRAKE_DECEL_FLOOR 0.01f
+#define BRAKE_LOOP_FRACTION  0.5f
+#define BRAKE_DECEL_FLOOR    0.01f
 
 /* After every write to core_ctx.params (boot's defaults / EEPROM load / migration, SET_PARAM,
  * RESTORE_DEFAULTS): what the tick derives from them once rather than per tick. */
@@ -80,6 +80,7 @@ void core_init(uint8_t boot_flags) {
     memset(c, 0, sizeof *c);
     sup_init(&c->sup);
     est_init(&c->est);
+    ctl_init(&c->ctl);
     frame_rx_init(&c->rx, proto_on_frame, 0);
     (void)params_table_hash(); /* computed now, at boot, rather than on the first HELLO */
     enc_init(ENC_UNKNOWN, 0);
@@ -88,6 +89,7 @@ void core_init(uint8_t boot_flags) {
     if (!store_load(&c->params, &c->params_report)) {
         params_defaults(&c->params); /* store_load leaves p alone on failure; be explicit */
         c->boot_flags |= BOOT_FLAG_PARAMS_DEFAULTED;
+        c->flags = TLM_FLAG_PARAMS_DEFAULTED; /* from boot: a STATUS before the first tick says so too */
         sup_latch(&c->sup, FAULT_PARAMS_INVALID);
     } else if (c->params_report.source == STORE_SOURCE_MIGRATED) {
         /* a valid set carried over from another table: reported, not a fault */
@@ -192,15 +194,16 @@ static float drive_u(core_ctx_t *c, const dac_scale_t *dac, float u, core_output
 }
 
 /* Homing's fixed figures: the locate's speed against home_speed, the pull-off's position gain, the rest test. */
-#define HOME_LOCATE_FRACTION 0.25f /* slower off the switch: x is set within v T of where it opened */
-#define HOME_CENTRE_GAIN 2.0f      /* v_ref = -2 x on the way to x = 0 [1/s] */
-#define HOME_DONE_X 0.002f         /* done within 2 mm of x = 0 ... */
-#define HOME_DONE_TICKS 10u        /* ... at rest for 10 ticks */
-#define HOME_PULLOFF_MAX_M 0.05f   /* the -x switch still closed this far off it: stuck (FAULT HOMING) */
-#define HOME_TRAVEL_MARGIN_M 0.05f /* seeking farther than the rail (2 rail_switch_x) plus this: no switch (FAULT HOMING) */
+#define HOME_LOCATE_FRACTION 0.25f  /* slower off the switch: x is set within v T of where it opened */
+#define HOME_CENTRE_GAIN     2.0f   /* v_ref = -2 x on the way to x = 0 [1/s] */
+#define HOME_DONE_X          0.002f /* done within 2 mm of x = 0 ... */
+#define HOME_DONE_TICKS      10u    /* ... at rest for 10 ticks */
+#define HOME_PULLOFF_MAX_M   0.05f  /* the -x switch still closed this far off it: stuck (FAULT HOMING) */
+/* seeking farther than the rail (2 rail_switch_x) plus this: no switch (FAULT HOMING) */
+#define HOME_TRAVEL_MARGIN_M    0.05f
 #define HOME_OVERSPEED_FRACTION 0.5f /* FAULT OVERSPEED above home_speed (1 + this) + HOME_OVERSPEED_M_S */
-#define HOME_OVERSPEED_M_S 0.05f
-#define HOME_STALL_TICKS 100u      /* commanded without a count change this long: FAULT STALL */
+#define HOME_OVERSPEED_M_S      0.05f
+#define HOME_STALL_TICKS        100u /* commanded without a count change this long: FAULT STALL */
 
 /* A force drive is given home_gain (v_ref - xdot); a speed drive the speed itself. */
 static float speed_command(const params_t *p, float v_ref, float xdot, float gain) {
@@ -210,7 +213,8 @@ static float speed_command(const params_t *p, float v_ref, float xdot, float gai
 /* One tick of HOMING (supervisor faults already checked): seek the -x switch at home_speed, locate (off it at
  * HOME_LOCATE_FRACTION of that, x := home_switch_x where it opens), pull off to x = 0 (v_ref = -2 x, clipped to
  * home_speed) until the cart rests within 2 mm; the plausibility faults of docs/protocol.md "Homing". */
-static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const dac_scale_t *dac, core_outputs_t *out) {
+static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const dac_scale_t *dac,
+                        core_outputs_t *out) {
     const params_t *p = &c->params;
     const float travel = fabsf((float)(c->quad_count - c->home_phase_count) * p->x_m_per_count);
     if (++c->home_ticks > p->home_timeout_ticks ||
@@ -265,13 +269,14 @@ static void homing_step(core_ctx_t *c, const sup_inputs_t *si, float xdot, const
     c->home_unmoved = (out->dac_code != 0 && !moved) ? (uint16_t)(c->home_unmoved + 1u) : 0u;
     if (c->home_unmoved >= HOME_STALL_TICKS && c->home_phase != HOME_CENTRE) {
         core_safe_outputs(out);
+        c->u = 0.0f; /* the drive is off this tick: TELEMETRY u is 0, not the force just withdrawn */
         sup_latch(&c->sup, FAULT_STALL);
     }
 }
 
 /* The braking stop's fixed figures. */
-#define BRAKE_REST_TICKS 2u           /* at rest (|xdot| <= SUP_REST_SPEED with the ramp at 0) this long: done */
-#define BRAKE_SPEED_TOLERANCE 0.1f    /* |xdot| above the start's by this (plus two ramp steps): pushing the wrong way */
+#define BRAKE_REST_TICKS      2u   /* at rest (|xdot| <= SUP_REST_SPEED with the ramp at 0) this long: done */
+#define BRAKE_SPEED_TOLERANCE 0.1f /* |xdot| above the start's by this (plus two ramp steps): pushing the wrong way */
 
 static void braking_start(core_ctx_t *c, float xdot) {
     sup_begin_braking(&c->sup);
@@ -312,7 +317,7 @@ static void braking_step(core_ctx_t *c, float xdot, const dac_scale_t *dac, core
  * a u of at least DIR_MIN_FRACTION of u_max; a speed drive: the sign of the speed asked minus the speed), the
  * measured speed changed the other way by more than DIR_WRONG_DV in all. */
 #define DIR_MIN_FRACTION 0.05f
-#define DIR_WRONG_DV 0.05f
+#define DIR_WRONG_DV     0.05f
 static void push_check(core_ctx_t *c, float xdot_prev) {
     if (c->push_prev == 0) {
         c->push_wrong_dv = 0.0f;
@@ -373,7 +378,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     c->quad_count = tick_count();
     const uint8_t edges_missed = enc_take_illegal();
     if (edges_missed) c->referenced = 0; /* an edge was lost: x is off by an unknown amount */
-    if (c->zero_request) { /* the panel's zero button, pressed in the previous tick */
+    if (c->zero_request) {               /* the panel's zero button, pressed in the previous tick */
         c->zero_request = 0;
         set_reference(c, c->quad_count, 0.0f); /* the operator says the cart stands at the centre */
     }
@@ -405,14 +410,16 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     const uint8_t entered_running = sup_step(&c->sup, si, p);
 
     /* 5. Estimate and output. The observer runs from the first ARMED tick (started from this
-     * sample, rates zero), so RUNNING begins from a settled estimate, not from one sample. */
+     * sample, rates zero), so RUNNING begins from a settled estimate, not from one sample; with
+     * held_start it takes the pendulum as held while ARMED (est_hold) and starts from that mean. */
     float fd[4] = {x, 0.0f, theta, 0.0f};
-    if (c->sup.state == STATE_RUNNING && p->estimator == 1) {
+    if (c->sup.state == STATE_RUNNING && p->estimator == ESTIMATOR_OBSERVER) {
         est_fd_advance(&c->est, x, theta); /* the rates are not used: about 700 cycles saved */
     } else {
         est_finite_difference(&c->est, x, theta, fd);
     }
-    const uint8_t observe = p->estimator == 1 && (c->sup.state == STATE_ARMED || c->sup.state == STATE_RUNNING);
+    const uint8_t observe =
+        p->estimator == ESTIMATOR_OBSERVER && (c->sup.state == STATE_ARMED || c->sup.state == STATE_RUNNING);
     if (!observe) {
         c->est.observing = 0;
     } else if (!c->est.observing) {
@@ -426,23 +433,26 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     const uint8_t was_braking = c->sup.state == STATE_BRAKING;
     if (was_braking) braking_step(c, v, dac, out);
     if (c->sup.state == STATE_RUNNING) {
-        if (p->estimator == 1) {
+        if (p->estimator == ESTIMATOR_OBSERVER) {
             est_observer_correct(&c->est, p, x, theta, c->xhat, 1);
         } else {
             memcpy(c->xhat, fd, sizeof fd);
         }
-        const float u = ctl_law(&c->est, p, c->xhat, entered_running);
+        const float u = ctl_law(&c->ctl, p, c->xhat, entered_running);
         if (!isfinite(u)) {
             /* A diverged estimate (e.g. observer matrices that are not a stable design): the
              * reason is latched and the cart braked on its measured speed from this tick. */
             sup_latch(&c->sup, FAULT_ESTIMATOR);
         } else {
-            /* u_comp's friction compensation is added in DAC codes; applied is the net force (dac_spi.h) */
+            /* u_comp's friction compensation is added in DAC codes; applied is the net force (dac_word.h) */
             const float applied = drive_cmd(c, dac_from_u_compensated(dac, u), out);
-            if (p->estimator == 1) est_observer_predict(&c->est, p, c->xhat, applied);
+            if (p->estimator == ESTIMATOR_OBSERVER) est_observer_predict(&c->est, p, c->xhat, applied);
         }
     }
-    if (c->sup.state == STATE_ARMED && observe) {
+    if (c->sup.state == STATE_ARMED && observe && p->held_start) {
+        /* held_start: the pendulum is held still (a hand, or resting): estimated as held, the model not run */
+        est_hold(&c->est, x, theta, p->capture_ticks);
+    } else if (c->sup.state == STATE_ARMED && observe) {
         /* Drive off (u = 0 applied); a hand may hold the pendulum, which the model cannot tell
          * from an angle-zero error, so d is held here and learnt only while RUNNING. */
         float xo[4];
@@ -462,8 +472,8 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
              * inside soft_limit_margin. */
             const int32_t moved = c->quad_count - c->v_count_prev;
             const uint32_t counts = (uint32_t)(moved < 0 ? -moved : moved);
-            const uint16_t code = counts >= p->jog_max_counts ? 0u
-                                  : (p->jog_dac_code < dac->code_max ? p->jog_dac_code : dac->code_max);
+            const uint16_t code =
+                counts >= p->jog_max_counts ? 0u : (p->jog_dac_code < dac->code_max ? p->jog_dac_code : dac->code_max);
             (void)drive_u(c, dac, (float)side * (float)code * dac->u_per_code, out);
         }
     }

@@ -27,29 +27,29 @@ extern "C" {
 #define CORE_FW_VERSION_MINOR 3
 #define CORE_FW_VERSION_PATCH 0
 #define CORE_PROTOCOL_VERSION 3
-#define CORE_TICK_HZ 100
-#define CORE_TICK_S 0.01f
+#define CORE_TICK_HZ          100
+#define CORE_TICK_S           0.01f
 /* A braking stop asks for at most this fraction of the deceleration u_max gives cart_mass (core.cpp's braking
  * law); the host's design writes brake_decel with the same fraction (host/gains.py reads it from here). */
 #define CORE_BRAKE_FORCE_FRACTION 0.8f
 
 /* core_inputs_t.switches: active-high after the platform's polarity fix-up. */
 enum {
-    CORE_IN_LIMIT_NEG   = 1u << 0, /* rail-end switch at the -x end */
-    CORE_IN_LIMIT_POS   = 1u << 1, /* rail-end switch at the +x end */
+    CORE_IN_LIMIT_NEG = 1u << 0,   /* rail-end switch at the -x end */
+    CORE_IN_LIMIT_POS = 1u << 1,   /* rail-end switch at the +x end */
     CORE_IN_BTN_JOG_NEG = 1u << 2, /* panel: jog cart towards -x while held (IDLE only) */
     CORE_IN_BTN_JOG_POS = 1u << 3, /* panel: jog cart towards +x while held (IDLE only) */
-    CORE_IN_BTN_ZERO    = 1u << 4, /* panel: current cart position becomes x = 0 (referenced: the cart at the centre) */
-    CORE_IN_BTN_ARM     = 1u << 5, /* panel: arm (IDLE), clear fault (FAULT) */
-    CORE_IN_BTN_STOP    = 1u << 6  /* panel: emergency stop */
+    CORE_IN_BTN_ZERO = 1u << 4,    /* panel: current cart position becomes x = 0 (referenced: the cart at the centre) */
+    CORE_IN_BTN_ARM = 1u << 5,     /* panel: arm (IDLE), clear fault (FAULT) */
+    CORE_IN_BTN_STOP = 1u << 6     /* panel: emergency stop */
 };
 
 /* core_outputs_t.lamps */
 enum {
-    CORE_LAMP_READY   = 1u << 0, /* IDLE with valid sensors and a referenced cart: may arm */
-    CORE_LAMP_ARMED   = 1u << 1, /* ARMED: waiting for the pendulum to be upright; HOMING, EXCITE, FALL */
+    CORE_LAMP_READY = 1u << 0,   /* IDLE with valid sensors and a referenced cart: may arm */
+    CORE_LAMP_ARMED = 1u << 1,   /* ARMED: waiting for the pendulum to be upright; HOMING, EXCITE, FALL */
     CORE_LAMP_RUNNING = 1u << 2, /* RUNNING */
-    CORE_LAMP_FAULT   = 1u << 3  /* FAULT latched */
+    CORE_LAMP_FAULT = 1u << 3    /* FAULT latched */
 };
 
 /* core_init() boot_flags, reported in HELLO_INFO */
@@ -58,19 +58,19 @@ enum {
 };
 
 typedef struct {
-    uint8_t gray_port;     /* one 8-bit snapshot of the absolute encoder's port (raw Gray code) */
-    uint8_t switches;      /* CORE_IN_* bits */
-    uint8_t overrun;       /* nonzero: at least one tick was missed since the previous core_tick */
+    uint8_t gray_port; /* one 8-bit snapshot of the absolute encoder's port (raw Gray code) */
+    uint8_t switches;  /* CORE_IN_* bits */
+    uint8_t overrun;   /* nonzero: at least one tick was missed since the previous core_tick */
     uint8_t reserved;
     uint16_t last_step_us; /* how long the previous core_tick took, measured by the platform */
 } core_inputs_t;
 
 typedef struct {
-    uint16_t dac_word;     /* the 16-bit MCP4921 command word to shift out, MSB first */
-    uint16_t dac_code;     /* its 12-bit code, 0..4095 */
-    uint8_t direction;     /* level of the VFD direction input (after dir_invert) */
-    uint8_t drive_enable;  /* 1 = VFD run enabled */
-    uint8_t lamps;         /* CORE_LAMP_* bits */
+    uint16_t dac_word;    /* the 16-bit MCP4921 command word to shift out, MSB first */
+    uint16_t dac_code;    /* its 12-bit code, 0..4095 */
+    uint8_t direction;    /* level of the VFD direction input (after dir_invert) */
+    uint8_t drive_enable; /* 1 = VFD run enabled */
+    uint8_t lamps;        /* CORE_LAMP_* bits */
     uint8_t reserved;
 } core_outputs_t;
 

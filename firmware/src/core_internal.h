@@ -4,8 +4,9 @@
 
 #include <stdint.h>
 
+#include "control.h"
 #include "core.h"
-#include "dac_spi.h"
+#include "dac_word.h"
 #include "estimator.h"
 #include "excite.h"
 #include "frame.h"
@@ -21,12 +22,12 @@
 /* Received bytes held back while the transmit buffer lacks room for a reply (frames wait, in order). */
 #define CORE_RX_HOLD 128u
 
-
 typedef struct {
     params_t params; /* written only with core_params_changed() after it */
-    dac_scale_t dac;  /* the actuator's scaling from params (u_max, u_full_scale, u_deadband, dir_invert) */
+    dac_scale_t dac; /* the actuator's scaling from params (u_max, u_full_scale, u_deadband, dir_invert) */
     sup_t sup;
     est_t est;
+    ctl_t ctl; /* the control law's state: the catch, the cart's target */
     frame_rx_t rx;
     sup_inputs_t last_inputs; /* the latest tick's view, for commands between ticks */
 
@@ -45,17 +46,17 @@ typedef struct {
     uint8_t gray_raw, gray_code;
     float theta_last_valid;
     uint16_t dac_code;
-    uint8_t flags;     /* TLM_FLAG_* (protocol_codes.h) of the latest tick */
+    uint8_t flags; /* TLM_FLAG_* (protocol_codes.h) of the latest tick */
     uint8_t switches_prev;
-    uint8_t boot_flags; /* BOOT_FLAG_* (protocol_codes.h): what boot found, as HELLO_INFO reports it */
-    uint8_t params_saved; /* a SAVE_PARAMS succeeded since boot (STATUS's params_defaulted clears) */
+    uint8_t boot_flags;           /* BOOT_FLAG_* (protocol_codes.h): what boot found, as HELLO_INFO reports it */
+    uint8_t params_saved;         /* a SAVE_PARAMS succeeded since boot (STATUS's params_defaulted clears) */
     store_report_t params_report; /* what store_load found at boot (HELLO_INFO) */
     uint8_t zero_request;
     uint8_t referenced; /* x referenced since boot: ZERO_CART / zero button, or HOME past the switch */
     uint8_t home_phase; /* HOME_* while HOMING */
     uint16_t home_ticks, home_still;
-    int32_t home_phase_count;  /* the count where the phase began (travel without the switch, pull-off) */
-    uint16_t home_unmoved;     /* ticks commanded without a count change (FAULT STALL) */
+    int32_t home_phase_count; /* the count where the phase began (travel without the switch, pull-off) */
+    uint16_t home_unmoved;    /* ticks commanded without a count change (FAULT STALL) */
 
     /* Derived from the parameters (core_params_changed): the braking stop and the measured speed. */
     float brake_half_inv_decel; /* 1 / (2 a), a the braking deceleration (core_params_changed) [s^2/m] */
@@ -69,13 +70,13 @@ typedef struct {
     int8_t push_prev;     /* the way the previous tick's output pushed the cart: +1, -1, 0 */
     uint8_t moving_prev;  /* the previous tick ended in a motion state other than BRAKING, or jogging */
     uint16_t fault_mask_prev;
-    float brake_v_ref;    /* BRAKING: the speed ramp's value [m/s] */
-    float brake_v_bound;  /* BRAKING: |xdot| above this means the braking pushes the wrong way */
+    float brake_v_ref;   /* BRAKING: the speed ramp's value [m/s] */
+    float brake_v_bound; /* BRAKING: |xdot| above this means the braking pushes the wrong way */
     uint16_t brake_ticks;
     uint8_t brake_rest_ticks;
-    int8_t jog_side;       /* the jog driving last tick: +1, -1, 0 */
-    uint8_t jog_switches;  /* the rail switches closed when the jog began */
-    excite_t excite; /* the identification experiment while EXCITE or FALL */
+    int8_t jog_side;      /* the jog driving last tick: +1, -1, 0 */
+    uint8_t jog_switches; /* the rail switches closed when the jog began */
+    excite_t excite;      /* the identification experiment while EXCITE or FALL */
 
     uint16_t heartbeat_ticks; /* 0 = not required */
     uint32_t last_frame_tick;

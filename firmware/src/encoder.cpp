@@ -5,10 +5,10 @@
 /* x4 decoding: index = (prev << 2) | new, states as (A << 1) | B.
  * Forward (+x) is the sequence 00 -> 01 -> 11 -> 10 -> 00 (B leads A). */
 static const int8_t transition_table[16] = {
-    /* prev 00 */ 0, +1, -1, ENC_ILLEGAL,
-    /* prev 01 */ -1, 0, ENC_ILLEGAL, +1,
-    /* prev 10 */ +1, ENC_ILLEGAL, 0, -1,
-    /* prev 11 */ ENC_ILLEGAL, -1, +1, 0,
+    /* prev 00 */ 0,           +1,          -1,          ENC_ILLEGAL,
+    /* prev 01 */ -1,          0,           ENC_ILLEGAL, +1,
+    /* prev 10 */ +1,          ENC_ILLEGAL, 0,           -1,
+    /* prev 11 */ ENC_ILLEGAL, -1,          +1,          0,
 };
 
 static volatile int32_t count;

@@ -12,12 +12,14 @@
 #define ENC_ILLEGAL 2
 int8_t enc_transition(uint8_t prev_ab, uint8_t new_ab);
 
-#define ENC_UNKNOWN 0xFFu                 /* enc_init: pin levels not known yet; the first edge only records them */
-void enc_init(uint8_t ab, int32_t count); /* current pin levels (or ENC_UNKNOWN) and starting count; clears the illegal counter */
-void enc_edge(uint8_t ab);                /* ISR: new pin levels */
-int32_t enc_count(void);                  /* atomic 32-bit read */
-uint16_t enc_illegal_count(void);         /* transitions with both bits changed (count not moved) */
-uint8_t enc_take_illegal(void);           /* 1 when an illegal transition came since the previous call (atomic read and clear; not saturating) */
-void enc_set_count(int32_t count);        /* atomic write, e.g. zeroing */
+#define ENC_UNKNOWN 0xFFu /* enc_init: pin levels not known yet; the first edge only records them */
+void enc_init(uint8_t ab,
+              int32_t count); /* current pin levels (or ENC_UNKNOWN) and starting count; clears the illegal counter */
+void enc_edge(uint8_t ab);    /* ISR: new pin levels */
+int32_t enc_count(void);      /* atomic 32-bit read */
+uint16_t enc_illegal_count(void); /* transitions with both bits changed (count not moved) */
+uint8_t enc_take_illegal(
+    void); /* 1 when an illegal transition came since the previous call (atomic read and clear; not saturating) */
+void enc_set_count(int32_t count); /* atomic write, e.g. zeroing */
 
 #endif

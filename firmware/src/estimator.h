@@ -1,4 +1,4 @@
-/* estimator.h - state estimate (x, xdot, theta, thetadot) and the control law u = -K x_hat.
+/* estimator.h - state estimate (x, xdot, theta, thetadot); the control law on it is control.h's.
  * The observer also estimates a constant angle-zero error d (measured theta = theta + d): the
  * augmented state (x, xdot, theta, thetadot, d) with d' = d. Forms are documented in
  * docs/protocol.md ("Estimators"). */
@@ -9,25 +9,29 @@
 
 #include "params.h"
 
+/* the values of the parameter `estimator` (param_table.def: "0 finite difference, 1 discrete observer") */
+#define ESTIMATOR_FINITE_DIFFERENCE 0u
+#define ESTIMATOR_OBSERVER          1u
+
 typedef struct {
-    float xbar[4];          /* observer prediction for this tick */
-    float dbar;             /* the angle-zero error d: prediction for this tick (d' = d) */
-    float dhat;             /* ... and its corrected estimate [rad] */
-    uint8_t observing;      /* the observer has been started (ARMED or RUNNING since) */
-    uint8_t catching;       /* the catch law runs (from RUNNING entry to the hand-over) */
-    uint16_t catch_ticks;   /* ticks since the catch began */
-    uint8_t catch_wide;     /* the wide catch (kw gains, hand-over as the cart turns back) */
-    uint8_t catch_ran_out;  /* the cart has run towards the lean at catch_exit_xdot or faster */
-    float catch_side;       /* +1 or -1: the side the pendulum leaned to when the catch began */
-    float x_ref;            /* cart target of the LQR: where the catch left the cart, decaying to 0 */
+    float xbar[4];       /* observer prediction for this tick */
+    float dbar;          /* the angle-zero error d: prediction for this tick (d' = d) */
+    float dhat;          /* ... and its corrected estimate [rad] */
+    uint8_t observing;   /* the observer has been started (ARMED or RUNNING since) */
+    float held_theta;    /* held_start: the mean of theta while ARMED (the pendulum held still) */
+    uint16_t held_ticks; /* ... over this many samples (at most capture_ticks; then an exponential average) */
     float prev_x, prev_theta;
-    uint8_t primed;         /* a previous sample exists for the finite difference */
+    uint8_t primed; /* a previous sample exists for the finite difference */
 } est_t;
 
 void est_init(est_t *e);
 /* Observer restarts from (x, 0, theta - d, 0) with the angle-zero error d = 0; the finite
  * difference keeps its history. */
 void est_restart_observer(est_t *e, float x, float theta);
+/* held_start: while ARMED the pendulum is held still, so its estimate is x_bar = (x, 0, mean theta, 0), the mean a
+ * running one over the first `window` samples, then an exponential average of time constant `window` ticks (the
+ * observer starts from this at RUNNING; its model, unstable and unforced, does not run). */
+void est_hold(est_t *e, float x, float theta, uint16_t window);
 /* Finite difference of consecutive samples; also advances its history. */
 void est_finite_difference(est_t *e, float x, float theta, float xhat[4]);
 /* Only the history of the finite difference (when the observer's estimate is the one used). */
@@ -38,11 +42,5 @@ void est_fd_advance(est_t *e, float x, float theta);
 void est_observer_correct(est_t *e, const params_t *p, float x, float theta, float xhat[4], uint8_t learn_bias);
 /* Observer prediction x_bar = A x_hat + B u_applied, d_bar = d_hat. */
 void est_observer_predict(est_t *e, const params_t *p, const float xhat[4], float u_applied);
-
-/* The control law (docs/protocol.md, "Catch"): from RUNNING entry with |theta_hat| >= catch_theta_min a
- * catch u = -(kc_xdot xdot + kc_theta theta + kc_thetadot thetadot) that lets the cart run (no x term)
- * until the pendulum stands still over it (or catch_max_ticks), then the LQR u = -K (x_hat - r) with
- * r = (x_ref, -return_rate x_ref, 0, 0) and x_ref, set where the catch ended, decaying at return_rate. */
-float ctl_law(est_t *e, const params_t *p, const float xhat[4], uint8_t entered_running);
 
 #endif

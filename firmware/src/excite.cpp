@@ -8,14 +8,14 @@
 
 #define TWO_PI 6.2831853f
 
-
 uint8_t excite_parse(const uint8_t *payload, uint8_t len, float u_max, float tick_s, excite_t *e, uint8_t *field) {
     *field = 0;
     if (len != EXCITE_PAYLOAD_LEN) return ERR_BAD_LENGTH;
-    const uint8_t signal = payload[0];
-    float v[4];
+    payload_EXCITE_t q;
+    unpack_EXCITE(payload, &q);
+    const uint8_t signal = q.signal;
+    const float v[4] = {q.amplitude, q.duration_s, q.f_start, q.f_end};
     for (uint8_t i = 0; i < 4; i++) {
-        v[i] = get_f32(payload + 1 + 4 * i);
         if (!isfinite(v[i])) {
             *field = (uint8_t)(EXCITE_FIELD_AMPLITUDE + i);
             return ERR_NOT_A_NUMBER;

@@ -6,22 +6,30 @@
 
 #include <stdint.h>
 
+#include "protocol_layout.h"
+
 enum { EXCITE_STEP = 0, EXCITE_CHIRP = 1, EXCITE_PRBS = 2, EXCITE_FALL = 3 };
 
-#define EXCITE_PAYLOAD_LEN 17u     /* signal u8, amplitude f32, duration_s f32, f_start f32, f_end f32 */
-#define EXCITE_MAX_S 30.0f         /* longest experiment [s] */
-#define EXCITE_CHIRP_MAX_HZ 10.0f  /* highest chirp frequency [Hz] (the tick is 100 Hz) */
-#define EXCITE_PRBS_MAX_HZ 50.0f   /* highest PRBS bit rate [bit/s]: one bit per tick */
+#define EXCITE_PAYLOAD_LEN  PAYLOAD_EXCITE /* its LAYOUT in protocol_defs.def */
+#define EXCITE_MAX_S        30.0f          /* longest experiment [s] */
+#define EXCITE_CHIRP_MAX_HZ 10.0f          /* highest chirp frequency [Hz] (the tick is 100 Hz) */
+#define EXCITE_PRBS_MAX_HZ  50.0f          /* highest PRBS bit rate [bit/s]: one bit per tick */
 
-/* Fields of the payload, as NACK details: 1 signal, 2 amplitude, 3 duration, 4 f_start, 5 f_end. */
-enum { EXCITE_FIELD_SIGNAL = 1, EXCITE_FIELD_AMPLITUDE = 2, EXCITE_FIELD_DURATION = 3,
-       EXCITE_FIELD_F_START = 4, EXCITE_FIELD_F_END = 5 };
+/* Fields of the payload, as NACK details: 1 signal, 2 amplitude, 3 duration, 4 f_start, 5 f_end (the order of
+ * its FIELD lines). */
+enum {
+    EXCITE_FIELD_SIGNAL = 1,
+    EXCITE_FIELD_AMPLITUDE = 2,
+    EXCITE_FIELD_DURATION = 3,
+    EXCITE_FIELD_F_START = 4,
+    EXCITE_FIELD_F_END = 5
+};
 
 typedef struct {
     uint8_t signal;
-    float amplitude;    /* u's unit; a step keeps its sign, a chirp and a PRBS swing +-|amplitude| */
-    uint16_t ticks;     /* duration in ticks */
-    uint16_t k;         /* ticks generated so far */
+    float amplitude; /* u's unit; a step keeps its sign, a chirp and a PRBS swing +-|amplitude| */
+    uint16_t ticks;  /* duration in ticks */
+    uint16_t k;      /* ticks generated so far */
     float f_start, f_end;
     float inv_ticks;    /* 1 / ticks: the chirp's sweep k / ticks without a division per tick */
     float phase;        /* chirp phase [rad], kept in [0, 2 pi) */

@@ -10,9 +10,9 @@
 #include "cobs.h"
 
 #define FRAME_MAX_PAYLOAD 64u
-#define FRAME_HEADER 2u
-#define FRAME_CRC 2u
-#define FRAME_MAX_RAW (FRAME_HEADER + FRAME_MAX_PAYLOAD + FRAME_CRC)
+#define FRAME_HEADER      2u
+#define FRAME_CRC         2u
+#define FRAME_MAX_RAW     (FRAME_HEADER + FRAME_MAX_PAYLOAD + FRAME_CRC)
 #define FRAME_MAX_ENCODED (COBS_MAX_ENCODED(FRAME_MAX_RAW) + 1u) /* + delimiter */
 
 typedef void (*frame_handler_t)(void *ctx, uint8_t type, uint8_t seq, const uint8_t *payload, uint8_t len);

@@ -8,10 +8,10 @@ uint8_t gray_to_binary(uint8_t gray);
 uint8_t gray_from_binary(uint8_t binary);
 
 typedef struct {
-    uint8_t min_code;    /* lowest valid decoded code */
-    uint8_t max_code;    /* highest valid decoded code */
-    uint8_t invert;      /* 1 flips the sign */
-    float zero_code;     /* decoded code at theta = 0 */
+    uint8_t min_code; /* lowest valid decoded code */
+    uint8_t max_code; /* highest valid decoded code */
+    uint8_t invert;   /* 1 flips the sign */
+    float zero_code;  /* decoded code at theta = 0 */
     float rad_per_count;
 } gray_cal_t;
 

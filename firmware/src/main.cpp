@@ -138,8 +138,8 @@ void loop() {
      * checked with interrupts off, just before the sleep: no wake-up is lost, and interrupts are held
      * off for a few tens of cycles (the whole test there held them off for up to 292 cycles and, after
      * a 145-cycle UART interrupt, lost a quadrature edge at 64 k edges/s). */
-    const bool work = rx_work_now() ||
-                      (core_tx_pending() && Serial.availableForWrite() > 0 && frame_fits_before_tick());
+    const bool work =
+        rx_work_now() || (core_tx_pending() && Serial.availableForWrite() > 0 && frame_fits_before_tick());
     if (!work) {
         cli();
         if (avr_tick_count == last_tick && !Serial.available()) avr_sleep_idle(); /* enables interrupts */

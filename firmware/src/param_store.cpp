@@ -8,14 +8,7 @@
 #include "protocol_codes.h"
 #include "rom.h"
 
-enum {
-    OFF_COMMIT = 0,
-    OFF_VERSION = 1,
-    OFF_GENERATION = 2,
-    OFF_HASH = 4,
-    OFF_COUNT = 6,
-    OFF_DATA = 7
-};
+enum { OFF_COMMIT = 0, OFF_VERSION = 1, OFF_GENERATION = 2, OFF_HASH = 4, OFF_COUNT = 6, OFF_DATA = 7 };
 
 #define STORE_MAX_RECORDS ((STORE_SLOT_SIZE - OFF_DATA - 2u) / STORE_RECORD)
 
@@ -30,9 +23,9 @@ static_assert(TABLE_ROWS_COUNTED <= STORE_MAX_RECORDS, "the parameter table no l
 
 /* Layout 1 (protocol version 1, firmware 0.1.0): the values of that table in its order. Frozen: the
  * ids and types of table hash 0xEE98, never to be edited. */
-static const uint8_t v1_ids[STORE_V1_COUNT] ROM = {
-    1,  2,  3,  4,  5,  10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, 26, 27, 28, 29,
-    30, 31, 32, 33, 34, 35, 36, 37, 40, 41, 42, 43, 44, 50, 51, 52, 53, 54, 60, 61, 70, 71, 72, 73};
+static const uint8_t v1_ids[STORE_V1_COUNT] ROM = {1,  2,  3,  4,  5,  10, 11, 12, 13, 14, 15, 16, 17, 18, 19, 20, 21,
+                                                   22, 23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 40,
+                                                   41, 42, 43, 44, 50, 51, 52, 53, 54, 60, 61, 70, 71, 72, 73};
 static const uint8_t v1_types[STORE_V1_COUNT] ROM = {
     PT_F32, PT_F32, PT_F32, PT_F32, PT_U8,  PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32,
     PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32, PT_F32,
@@ -131,8 +124,8 @@ static uint8_t slot_read(uint16_t base, params_t *out, store_report_t *rep, uint
     uint8_t lhs, plus, rhs, blame;
     while (hal_watchdog_kick(), params_broken_rule(out, &lhs, &plus, &rhs, &blame)) {
         if (same_table) return 0;
-        const uint8_t revert = bit_get(kept_ids, blame)                ? blame
-                               : bit_get(kept_ids, lhs)                ? lhs
+        const uint8_t revert = bit_get(kept_ids, blame)                 ? blame
+                               : bit_get(kept_ids, lhs)                 ? lhs
                                : (plus != 0 && bit_get(kept_ids, plus)) ? plus
                                                                         : rhs;
         if (!bit_get(kept_ids, revert)) return 0; /* cannot happen: the defaults pass the rules */

@@ -28,14 +28,14 @@
 #include "params.h"
 
 #define STORE_LAYOUT_VERSION 2u
-#define STORE_LAYOUT_V1 1u
-#define STORE_V1_TABLE_HASH 0xEE98u
-#define STORE_V1_COUNT 49u
-#define STORE_COMMIT 0xA5u
-#define STORE_SLOT_SIZE 512u
-#define STORE_SLOT_A 0u
-#define STORE_SLOT_B STORE_SLOT_SIZE
-#define STORE_RECORD 6u
+#define STORE_LAYOUT_V1      1u
+#define STORE_V1_TABLE_HASH  0xEE98u
+#define STORE_V1_COUNT       49u
+#define STORE_COMMIT         0xA5u
+#define STORE_SLOT_SIZE      512u
+#define STORE_SLOT_A         0u
+#define STORE_SLOT_B         STORE_SLOT_SIZE
+#define STORE_RECORD         6u
 
 /* Where the parameters in RAM came from at boot (HELLO_INFO params_source). */
 enum { STORE_SOURCE_DEFAULTS = 0, STORE_SOURCE_SAME_TABLE = 1, STORE_SOURCE_MIGRATED = 2 };

@@ -9,7 +9,7 @@
 #include "protocol_codes.h"
 #include "rom.h"
 
-#define LIVE PF_LIVE
+#define LIVE    PF_LIVE
 #define NEW_OFF PF_NEW_OFF
 
 /* Names are in flash too: one string per row, declared separately so PROGMEM applies to each. */
@@ -67,7 +67,6 @@ const param_desc_t *params_find(uint8_t id) {
     }
     return NULL;
 }
-
 
 uint32_t params_get_raw(const params_t *p, const param_desc_t *d) {
     const uint8_t *field = (const uint8_t *)p + d->offset;
@@ -140,7 +139,7 @@ typedef struct {
 /* RULE and RULE_SUM lines in table order: a rule's place is its line's. */
 static const param_rule_t rom_rules[] ROM = {
 #define PARAM(id, name, type, def, min, max, unit, flags, desc)
-#define RULE(lhs, op, rhs, blame) {PID_##lhs, 0, RULE_OP_##op, PID_##rhs, PID_##blame},
+#define RULE(lhs, op, rhs, blame)           {PID_##lhs, 0, RULE_OP_##op, PID_##rhs, PID_##blame},
 #define RULE_SUM(lhs, plus, op, rhs, blame) {PID_##lhs, PID_##plus, RULE_OP_##op, PID_##rhs, PID_##blame},
 #include "param_table.def"
 #undef RULE_SUM

@@ -16,7 +16,7 @@ enum param_id {
 #undef PARAM
 };
 
-#define PT_CTYPE_U8 uint8_t
+#define PT_CTYPE_U8  uint8_t
 #define PT_CTYPE_U16 uint16_t
 #define PT_CTYPE_F32 float
 

@@ -1,4 +1,6 @@
-/* protocol.cpp - command dispatch and the board's frames (docs/protocol.md). */
+/* protocol.cpp - command dispatch and the board's frames (docs/protocol.md). Every payload's layout is
+ * protocol_defs.def's (LAYOUT/FIELD lines): the replies fill a payload_NAME_t by field name and pack_NAME writes
+ * it (protocol_layout.h); the commands' lengths are PAYLOAD_NAME. No length or offset is written here. */
 #include <math.h>
 #include <string.h>
 
@@ -8,9 +10,10 @@
 #include "hal.h"
 #include "param_store.h"
 #include "protocol_codes.h"
+#include "protocol_layout.h"
 
-#define SET_PARAM_PAIR 5u
-#define SET_PARAM_MAX_PAIRS 12u
+#define SET_PARAM_PAIR      PAYLOAD_SET_PARAM
+#define SET_PARAM_MAX_PAIRS PAYLOAD_SET_PARAM_MAX
 
 uint8_t proto_tx_frame(uint8_t type, uint8_t seq, const uint8_t *payload, uint8_t len) {
     uint8_t encoded[FRAME_MAX_ENCODED];
@@ -29,11 +32,20 @@ uint8_t proto_tx_frame(uint8_t type, uint8_t seq, const uint8_t *payload, uint8_
     return 1;
 }
 
-static void send_ack(uint8_t seq, uint8_t cmd) { proto_tx_frame(MSG_ACK, seq, &cmd, 1); }
+static void send_ack(uint8_t seq, uint8_t cmd) {
+    payload_ACK_t v;
+    v.cmd = cmd;
+    uint8_t payload[PAYLOAD_ACK];
+    proto_tx_frame(MSG_ACK, seq, payload, pack_ACK(&v, payload));
+}
 
 static void send_nack(uint8_t seq, uint8_t cmd, uint8_t error, uint8_t detail) {
-    const uint8_t payload[3] = {cmd, error, detail};
-    if (proto_tx_frame(MSG_NACK, seq, payload, sizeof payload)) count_saturating(&core_ctx.nacks_sent);
+    payload_NACK_t v;
+    v.cmd = cmd;
+    v.error = error;
+    v.detail = detail;
+    uint8_t payload[PAYLOAD_NACK];
+    if (proto_tx_frame(MSG_NACK, seq, payload, pack_NACK(&v, payload))) count_saturating(&core_ctx.nacks_sent);
 }
 
 static void reply(uint8_t seq, uint8_t cmd, uint8_t error) {
@@ -49,45 +61,45 @@ static uint8_t busy(void) { return sup_motion_state(core_ctx.sup.state); }
 /* SAVE_PARAMS blocks the main loop for the EEPROM writes (~3.4 ms per changed byte on the chip,
  * up to about a second): no tick runs, so nothing could stop a moving cart. Refused whenever the
  * drive may be on: a motion state (sup_motion_state), or the latest tick's output enabled it (a panel jog). */
-static uint8_t drive_may_move(void) {
-    return busy() || (core_ctx.flags & TLM_FLAG_DRIVE_ENABLED) != 0;
-}
+static uint8_t drive_may_move(void) { return busy() || (core_ctx.flags & TLM_FLAG_DRIVE_ENABLED) != 0; }
 
 static void send_hello(uint8_t seq) {
     const core_ctx_t *c = &core_ctx;
-    uint8_t payload[13];
-    uint8_t *p = payload;
-    p = put_u8(p, CORE_PROTOCOL_VERSION);
-    p = put_u8(p, CORE_FW_VERSION_MAJOR);
-    p = put_u8(p, CORE_FW_VERSION_MINOR);
-    p = put_u8(p, CORE_FW_VERSION_PATCH);
-    p = put_u16(p, params_table_hash());
-    p = put_u8(p, params_count());
-    p = put_u8(p, c->boot_flags);
-    p = put_u8(p, c->sup.state);
-    p = put_u8(p, c->sup.fault);
-    p = put_u8(p, c->params_report.kept);
-    p = put_u8(p, c->params_report.dropped);
-    p = put_u8(p, c->params_report.defaulted);
-    proto_tx_frame(MSG_HELLO_INFO, seq, payload, (uint8_t)(p - payload));
+    payload_HELLO_INFO_t v;
+    v.protocol_version = CORE_PROTOCOL_VERSION;
+    v.fw_major = CORE_FW_VERSION_MAJOR;
+    v.fw_minor = CORE_FW_VERSION_MINOR;
+    v.fw_patch = CORE_FW_VERSION_PATCH;
+    v.param_table_hash = params_table_hash();
+    v.param_count = params_count();
+    v.boot_flags = c->boot_flags;
+    v.state = c->sup.state;
+    v.fault = c->sup.fault;
+    v.kept = c->params_report.kept;
+    v.dropped = c->params_report.dropped;
+    v.defaulted = c->params_report.defaulted;
+    uint8_t payload[PAYLOAD_HELLO_INFO];
+    proto_tx_frame(MSG_HELLO_INFO, seq, payload, pack_HELLO_INFO(&v, payload));
 }
 
 static void send_param(uint8_t seq, const uint8_t *payload, uint8_t len) {
-    if (len != 1) {
+    if (len != PAYLOAD_GET_PARAM) {
         send_nack(seq, MSG_GET_PARAM, ERR_BAD_LENGTH, 0);
         return;
     }
-    const param_desc_t *d = params_find(payload[0]);
+    payload_GET_PARAM_t q;
+    unpack_GET_PARAM(payload, &q);
+    const param_desc_t *d = params_find(q.id);
     if (!d) {
-        send_nack(seq, MSG_GET_PARAM, ERR_UNKNOWN_PARAM, payload[0]);
+        send_nack(seq, MSG_GET_PARAM, ERR_UNKNOWN_PARAM, q.id);
         return;
     }
-    uint8_t out[6];
-    uint8_t *p = out;
-    p = put_u8(p, d->id);
-    p = put_u8(p, d->type);
-    p = put_u32(p, params_get_raw(&core_ctx.params, d));
-    proto_tx_frame(MSG_PARAM_VALUE, seq, out, (uint8_t)(p - out));
+    payload_PARAM_VALUE_t v;
+    v.id = d->id;
+    v.type = d->type;
+    v.raw = params_get_raw(&core_ctx.params, d);
+    uint8_t out[PAYLOAD_PARAM_VALUE];
+    proto_tx_frame(MSG_PARAM_VALUE, seq, out, pack_PARAM_VALUE(&v, out));
 }
 
 /* The live set becomes *next (SET_PARAM, RESTORE_DEFAULTS). x = 0 was set with the old scale, sign or switch
@@ -111,8 +123,10 @@ static void set_params(uint8_t seq, const uint8_t *payload, uint8_t len) {
     /* Check every pair against a scratch copy; the live set changes only if all pass. */
     params_t candidate = core_ctx.params;
     for (uint8_t off = 0; off < len; off = (uint8_t)(off + SET_PARAM_PAIR)) {
-        const uint8_t id = payload[off];
-        const uint32_t raw = get_u32(payload + off + 1);
+        payload_SET_PARAM_t pair;
+        unpack_SET_PARAM(payload + off, &pair);
+        const uint8_t id = pair.id;
+        const uint32_t raw = pair.raw;
         const param_desc_t *d = params_find(id);
         if (!d) {
             send_nack(seq, MSG_SET_PARAM, ERR_UNKNOWN_PARAM, id);
@@ -142,29 +156,29 @@ static void set_params(uint8_t seq, const uint8_t *payload, uint8_t len) {
 
 static void send_status(uint8_t seq) {
     const core_ctx_t *c = &core_ctx;
-    uint8_t payload[38];
-    uint8_t *p = payload;
-    p = put_u8(p, c->sup.state);
-    p = put_u8(p, c->sup.fault);
-    p = put_u16(p, c->sup.fault_mask);
-    p = put_u8(p, c->flags);
-    p = put_u32(p, c->tick);
+    payload_STATUS_t v;
+    v.state = c->sup.state;
+    v.fault = c->sup.fault;
+    v.fault_mask = c->sup.fault_mask;
+    v.flags = c->flags;
+    v.tick = c->tick;
     const uint32_t heartbeat_ms = (uint32_t)c->heartbeat_ticks * (1000u / CORE_TICK_HZ);
-    p = put_u16(p, heartbeat_ms > 0xFFFFu ? 0xFFFFu : (uint16_t)heartbeat_ms);
-    p = put_u8(p, c->telemetry_decimation);
-    p = put_u16(p, c->rx.ok);
-    p = put_u16(p, c->rx.crc_errors);
-    p = put_u16(p, c->rx.cobs_errors);
-    p = put_u16(p, c->rx.overflows);
-    p = put_u16(p, c->rx.too_short);
-    p = put_u16(p, c->nacks_sent);
-    p = put_u16(p, c->tx_dropped);
-    p = put_u16(p, enc_illegal_count());
-    p = put_u16(p, c->overruns);
-    p = put_u16(p, c->step_us);
-    p = put_u16(p, c->step_us_max);
-    p = put_u32(p, (uint32_t)c->quad_count);
-    proto_tx_frame(MSG_STATUS, seq, payload, (uint8_t)(p - payload));
+    v.heartbeat_timeout_ms = heartbeat_ms > 0xFFFFu ? 0xFFFFu : (uint16_t)heartbeat_ms;
+    v.telemetry_decimation = c->telemetry_decimation;
+    v.rx_ok = c->rx.ok;
+    v.rx_crc_errors = c->rx.crc_errors;
+    v.rx_cobs_errors = c->rx.cobs_errors;
+    v.rx_overflows = c->rx.overflows;
+    v.rx_too_short = c->rx.too_short;
+    v.nacks_sent = c->nacks_sent;
+    v.tx_dropped = c->tx_dropped;
+    v.quad_illegal = enc_illegal_count();
+    v.overruns = c->overruns;
+    v.step_us = c->step_us;
+    v.step_us_max = c->step_us_max;
+    v.quad_count = c->quad_count;
+    uint8_t payload[PAYLOAD_STATUS];
+    proto_tx_frame(MSG_STATUS, seq, payload, pack_STATUS(&v, payload));
 }
 
 static uint16_t rx_error_total(void) {
@@ -175,22 +189,25 @@ static uint16_t rx_error_total(void) {
 
 void proto_send_telemetry(void) {
     core_ctx_t *c = &core_ctx;
-    uint8_t payload[42];
-    uint8_t *p = payload;
-    p = put_u32(p, c->tick);
-    p = put_u8(p, c->gray_raw);
-    p = put_u32(p, (uint32_t)c->quad_count);
-    for (uint8_t i = 0; i < 4; i++) p = put_f32(p, c->xhat[i]);
-    p = put_f32(p, c->u);
-    p = put_u16(p, c->dac_code);
-    p = put_u8(p, c->sup.state);
-    p = put_u8(p, c->sup.fault);
-    p = put_u8(p, c->flags);
-    p = put_u16(p, c->step_us);
-    p = put_u16(p, c->overruns);
-    p = put_u16(p, enc_illegal_count());
-    p = put_u16(p, rx_error_total());
-    proto_tx_frame(MSG_TELEMETRY, c->telemetry_seq++, payload, (uint8_t)(p - payload));
+    payload_TELEMETRY_t v;
+    v.tick = c->tick;
+    v.gray_raw = c->gray_raw;
+    v.quad_count = c->quad_count;
+    v.x = c->xhat[0];
+    v.xdot = c->xhat[1];
+    v.theta = c->xhat[2];
+    v.thetadot = c->xhat[3];
+    v.u = c->u;
+    v.dac_code = c->dac_code;
+    v.state = c->sup.state;
+    v.fault = c->sup.fault;
+    v.flags = c->flags;
+    v.step_us = c->step_us;
+    v.overruns = c->overruns;
+    v.quad_illegal = enc_illegal_count();
+    v.rx_errors = rx_error_total();
+    uint8_t payload[PAYLOAD_TELEMETRY];
+    proto_tx_frame(MSG_TELEMETRY, c->telemetry_seq++, payload, pack_TELEMETRY(&v, payload));
 }
 
 static uint8_t expect_length(uint8_t seq, uint8_t type, uint8_t len, uint8_t wanted) {
@@ -204,23 +221,26 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
     c->last_frame_tick = c->tick; /* any valid frame proves the host is alive */
     switch (type) {
     case MSG_HELLO:
-        if (expect_length(seq, type, len, 0)) send_hello(seq);
+        if (expect_length(seq, type, len, PAYLOAD_HELLO)) send_hello(seq);
         break;
     case MSG_GET_PARAM: send_param(seq, payload, len); break;
     case MSG_SET_PARAM: set_params(seq, payload, len); break;
     case MSG_SAVE_PARAMS:
-        if (!expect_length(seq, type, len, 0)) break;
+        if (!expect_length(seq, type, len, PAYLOAD_SAVE_PARAMS)) break;
         if (drive_may_move()) {
             send_nack(seq, type, ERR_BUSY, 0);
         } else {
             hal_drive_safe(); /* the outputs stay safe while the loop is blocked */
             const uint8_t saved = store_save(&c->params);
-            if (saved) c->params_saved = 1; /* the set in use is in EEPROM now: no longer "running on defaults" */
+            if (saved) {
+                c->params_saved = 1; /* the set in use is in EEPROM now: no longer "running on defaults" */
+                c->flags &= (uint8_t)~TLM_FLAG_PARAMS_DEFAULTED; /* at once: a STATUS before the next tick says so */
+            }
             reply(seq, type, saved ? ERR_OK : ERR_EEPROM_FAILED);
         }
         break;
     case MSG_RESTORE_DEFAULTS:
-        if (!expect_length(seq, type, len, 0)) break;
+        if (!expect_length(seq, type, len, PAYLOAD_RESTORE_DEFAULTS)) break;
         if (busy()) {
             send_nack(seq, type, ERR_BUSY, 0);
         } else {
@@ -231,21 +251,21 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
         }
         break;
     case MSG_ARM:
-        if (expect_length(seq, type, len, 0)) reply(seq, type, sup_arm(&c->sup, &c->last_inputs, &c->params));
+        if (expect_length(seq, type, len, PAYLOAD_ARM)) reply(seq, type, sup_arm(&c->sup, &c->last_inputs, &c->params));
         break;
     case MSG_DISARM:
-        if (expect_length(seq, type, len, 0)) reply(seq, type, sup_disarm(&c->sup));
+        if (expect_length(seq, type, len, PAYLOAD_DISARM)) reply(seq, type, sup_disarm(&c->sup));
         break;
     case MSG_STOP:
-        if (!expect_length(seq, type, len, 0)) break;
+        if (!expect_length(seq, type, len, PAYLOAD_STOP)) break;
         sup_stop(&c->sup);
         send_ack(seq, type);
         break;
     case MSG_CLEAR_FAULT:
-        if (expect_length(seq, type, len, 0)) reply(seq, type, sup_clear(&c->sup, &c->last_inputs));
+        if (expect_length(seq, type, len, PAYLOAD_CLEAR_FAULT)) reply(seq, type, sup_clear(&c->sup, &c->last_inputs));
         break;
     case MSG_ZERO_CART:
-        if (!expect_length(seq, type, len, 0)) break;
+        if (!expect_length(seq, type, len, PAYLOAD_ZERO_CART)) break;
         if (busy()) {
             send_nack(seq, type, ERR_BUSY, 0);
         } else {
@@ -254,23 +274,29 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
         }
         break;
     case MSG_HEARTBEAT:
-        if (!expect_length(seq, type, len, 2)) break;
+        if (!expect_length(seq, type, len, PAYLOAD_HEARTBEAT)) break;
         {
             /* Rounded up to whole ticks in 32 bits: in the AVR's 16-bit int, ms + 9 wrapped for 65527..65535 ms
              * and turned the heartbeat off. Every u16 gives a working timeout (65535 ms: 6554 ticks). */
-            const uint32_t ms = get_u16(payload);
+            payload_HEARTBEAT_t q;
+            unpack_HEARTBEAT(payload, &q);
+            const uint32_t ms = q.timeout_ms;
             const uint32_t tick_ms = 1000u / CORE_TICK_HZ;
             c->heartbeat_ticks = (uint16_t)((ms + tick_ms - 1u) / tick_ms);
         }
         send_ack(seq, type);
         break;
     case MSG_TELEMETRY_CFG:
-        if (!expect_length(seq, type, len, 1)) break;
-        c->telemetry_decimation = payload[0];
+        if (!expect_length(seq, type, len, PAYLOAD_TELEMETRY_CFG)) break;
+        {
+            payload_TELEMETRY_CFG_t q;
+            unpack_TELEMETRY_CFG(payload, &q);
+            c->telemetry_decimation = q.decimation;
+        }
         send_ack(seq, type);
         break;
     case MSG_HOME:
-        if (!expect_length(seq, type, len, 0)) break;
+        if (!expect_length(seq, type, len, PAYLOAD_HOME)) break;
         {
             const uint8_t err = sup_home(&c->sup, &c->last_inputs, &c->params);
             if (err == ERR_OK) {
@@ -298,7 +324,7 @@ void proto_on_frame(void *, uint8_t type, uint8_t seq, const uint8_t *payload, u
         break;
     }
     case MSG_GET_STATUS:
-        if (expect_length(seq, type, len, 0)) send_status(seq);
+        if (expect_length(seq, type, len, PAYLOAD_GET_STATUS)) send_status(seq);
         break;
     default: send_nack(seq, type, ERR_UNKNOWN_MESSAGE, 0); break;
     }

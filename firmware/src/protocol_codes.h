@@ -3,7 +3,7 @@
 #define PROTOCOL_CODES_H
 
 enum msg_id {
-#define MSG(id, name, dir, payload, desc) MSG_##name = id,
+#define MSG(id, name, dir, desc) MSG_##name = id,
 #include "protocol_defs.def"
 };
 
@@ -35,9 +35,12 @@ enum boot_flag {
 /* A fault's stop category (STOP_CATEGORY lines): 1 a controlled stop (BRAKING, then drive off), 0 the drive cut at once. */
 static inline uint8_t fault_stop_category(uint8_t fault) {
     switch (fault) {
+/* clang-format 14 folds the #include into this one-line macro body (a case label): kept as laid out */
+// clang-format off
 #define STOP_CATEGORY(fault, category, desc) \
     case FAULT_##fault: return category;
 #include "protocol_defs.def"
+        // clang-format on
     default: return 0;
     }
 }

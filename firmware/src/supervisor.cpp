@@ -53,6 +53,9 @@ static uint8_t start_referenced_motion(sup_t *s, const sup_inputs_t *in, const p
     if (in->limit_neg || in->limit_pos || in->stop_held || cart_outside(in, p)) return ERR_UNSAFE;
     uint8_t bad_id;
     if (params_check_set(p, &bad_id) != ERR_OK) return ERR_PARAMS_INVALID;
+    /* the last check, ARM only (the experiments need no controller): the shipped gains are Table I's
+     * (L 5.5 m), and the loop does not close on a rig nobody designed them for */
+    if (to == STATE_ARMED && p->design_id == 0) return ERR_NOT_DESIGNED;
     s->state = to;
     s->capture_count = 0;
     return ERR_OK;

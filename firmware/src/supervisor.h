@@ -23,25 +23,25 @@ static inline uint8_t sup_motion_state(uint8_t state) {
 
 /* What the supervisor looks at, refreshed every tick. */
 typedef struct {
-    uint8_t sensor_ok;   /* Gray code inside its window */
+    uint8_t sensor_ok; /* Gray code inside its window */
     uint8_t limit_neg, limit_pos;
-    uint8_t stop_held;   /* panel stop button */
-    uint8_t overrun;     /* a tick was missed */
-    uint8_t host_silent; /* heartbeat required and expired */
-    uint8_t quad_illegal; /* the cart encoder reported an illegal transition since the previous tick */
-    uint8_t referenced;   /* x is referenced since boot (ZERO_CART, HOME) */
+    uint8_t stop_held;        /* panel stop button */
+    uint8_t overrun;          /* a tick was missed */
+    uint8_t host_silent;      /* heartbeat required and expired */
+    uint8_t quad_illegal;     /* the cart encoder reported an illegal transition since the previous tick */
+    uint8_t referenced;       /* x is referenced since boot (ZERO_CART, HOME) */
     uint8_t limit_neg_sought; /* HOMING: the -x switch is what the current phase drives to (or off) */
-    float x, theta;      /* measured */
-    float xdot;          /* measured: the count's change over the last tick */
-    float x_stop;        /* where a braking stop begun now would end (x + xdot |xdot| / (2 brake_decel) + xdot T) */
+    float x, theta;           /* measured */
+    float xdot;               /* measured: the count's change over the last tick */
+    float x_stop; /* where a braking stop begun now would end (x + xdot |xdot| / (2 brake_decel) + xdot T) */
 } sup_inputs_t;
 
 typedef struct {
-    uint8_t state;        /* STATE_* */
-    uint8_t fault;        /* first latched FAULT_* */
-    uint16_t fault_mask;  /* bit (code - 1) for every fault since the last clear */
+    uint8_t state;       /* STATE_* */
+    uint8_t fault;       /* first latched FAULT_* */
+    uint16_t fault_mask; /* bit (code - 1) for every fault since the last clear */
     uint16_t capture_count;
-    uint8_t brake_then;   /* BRAKING: the state at rest (FAULT, or IDLE for a DISARM or an experiment's or jog's end) */
+    uint8_t brake_then; /* BRAKING: the state at rest (FAULT, or IDLE for a DISARM or an experiment's or jog's end) */
 } sup_t;
 
 void sup_init(sup_t *s);
@@ -49,9 +49,10 @@ void sup_latch(sup_t *s, uint8_t fault);
 
 /* Commands: ERR_* (ERR_OK when done). */
 uint8_t sup_arm(sup_t *s, const sup_inputs_t *in, const params_t *p);
-uint8_t sup_disarm(sup_t *s); /* ARMED, RUNNING, HOMING, EXCITE, FALL (and IDLE) -> IDLE; WRONG_STATE in FAULT, BRAKING */
+uint8_t sup_disarm(
+    sup_t *s); /* ARMED, RUNNING, HOMING, EXCITE, FALL (and IDLE) -> IDLE; WRONG_STATE in FAULT, BRAKING */
 uint8_t sup_home(sup_t *s, const sup_inputs_t *in, const params_t *p); /* IDLE -> HOMING */
-void sup_home_done(sup_t *s); /* HOMING -> IDLE */
+void sup_home_done(sup_t *s);                                          /* HOMING -> IDLE */
 /* IDLE -> EXCITE (fall = 0) or FALL (fall = 1): an identification experiment; the same checks as ARM. */
 uint8_t sup_excite(sup_t *s, const sup_inputs_t *in, const params_t *p, uint8_t fall);
 void sup_excite_done(sup_t *s); /* EXCITE, FALL -> IDLE */

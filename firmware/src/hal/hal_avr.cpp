@@ -11,7 +11,7 @@
 #include <avr/sleep.h>
 #include <avr/wdt.h>
 
-#include "dac_spi.h"
+#include "dac_word.h"
 #include "hal.h"
 
 /* ---- reset cause ----------------------------------------------------------------------
@@ -57,8 +57,7 @@ uint8_t avr_boot_flags(void) {
 
 static inline void spi_byte(uint8_t b) {
     SPDR = b;
-    while (!(SPSR & _BV(SPIF))) {
-    }
+    while (!(SPSR & _BV(SPIF))) {}
 }
 
 void avr_dac_write(uint16_t word) {
@@ -113,8 +112,8 @@ void avr_watchdog_start(void) {
     const uint8_t s = SREG;
     cli();
     wdt_reset();
-    WDTCSR = _BV(WDCE) | _BV(WDE);                       /* timed sequence: 4 cycles */
-    WDTCSR = _BV(WDIE) | _BV(WDE) | _BV(WDP0);           /* 32 ms: interrupt, then reset */
+    WDTCSR = _BV(WDCE) | _BV(WDE);             /* timed sequence: 4 cycles */
+    WDTCSR = _BV(WDIE) | _BV(WDE) | _BV(WDP0); /* 32 ms: interrupt, then reset */
     SREG = s;
 }
 
@@ -123,8 +122,7 @@ void avr_watchdog_start(void) {
 ISR(WDT_vect) {
     PinEnable::low();
     wdt_marker = WDT_MARKER_MAGIC;
-    for (;;) {
-    }
+    for (;;) {}
 }
 
 /* ---- 100 Hz tick ------------------------------------------------------------------------ */

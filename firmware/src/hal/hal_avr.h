@@ -21,24 +21,43 @@
 #include "pins.h"
 
 /* Port index: A=0 ... L=10 (the ATmega2560 has no port I). */
-enum { MEGA_PORT_A, MEGA_PORT_B, MEGA_PORT_C, MEGA_PORT_D, MEGA_PORT_E, MEGA_PORT_F,
-       MEGA_PORT_G, MEGA_PORT_H, MEGA_PORT_J, MEGA_PORT_K, MEGA_PORT_L };
+enum {
+    MEGA_PORT_A,
+    MEGA_PORT_B,
+    MEGA_PORT_C,
+    MEGA_PORT_D,
+    MEGA_PORT_E,
+    MEGA_PORT_F,
+    MEGA_PORT_G,
+    MEGA_PORT_H,
+    MEGA_PORT_J,
+    MEGA_PORT_K,
+    MEGA_PORT_L
+};
 
 /* Data-space address of PINx; DDRx is +1 and PORTx is +2 on every port. */
-static constexpr uint16_t mega_port_pin_addr[11] = {
-    0x20, 0x23, 0x26, 0x29, 0x2C, 0x2F, 0x32, 0x100, 0x103, 0x106, 0x109};
+static constexpr uint16_t mega_port_pin_addr[11] = {0x20, 0x23,  0x26,  0x29,  0x2C, 0x2F,
+                                                    0x32, 0x100, 0x103, 0x106, 0x109};
 
 /* Arduino digital pin -> (port index << 3) | bit, transcribed from the Mega variant. */
 #define MEGA_PIN(port, bit) (uint8_t)((MEGA_PORT_##port << 3) | (bit))
 static constexpr uint8_t mega_pin_code[70] = {
-    MEGA_PIN(E, 0), MEGA_PIN(E, 1), MEGA_PIN(E, 4), MEGA_PIN(E, 5), MEGA_PIN(G, 5), MEGA_PIN(E, 3), MEGA_PIN(H, 3), MEGA_PIN(H, 4), /* 0..7 */
-    MEGA_PIN(H, 5), MEGA_PIN(H, 6), MEGA_PIN(B, 4), MEGA_PIN(B, 5), MEGA_PIN(B, 6), MEGA_PIN(B, 7), MEGA_PIN(J, 1), MEGA_PIN(J, 0), /* 8..15 */
-    MEGA_PIN(H, 1), MEGA_PIN(H, 0), MEGA_PIN(D, 3), MEGA_PIN(D, 2), MEGA_PIN(D, 1), MEGA_PIN(D, 0), MEGA_PIN(A, 0), MEGA_PIN(A, 1), /* 16..23 */
-    MEGA_PIN(A, 2), MEGA_PIN(A, 3), MEGA_PIN(A, 4), MEGA_PIN(A, 5), MEGA_PIN(A, 6), MEGA_PIN(A, 7), MEGA_PIN(C, 7), MEGA_PIN(C, 6), /* 24..31 */
-    MEGA_PIN(C, 5), MEGA_PIN(C, 4), MEGA_PIN(C, 3), MEGA_PIN(C, 2), MEGA_PIN(C, 1), MEGA_PIN(C, 0), MEGA_PIN(D, 7), MEGA_PIN(G, 2), /* 32..39 */
-    MEGA_PIN(G, 1), MEGA_PIN(G, 0), MEGA_PIN(L, 7), MEGA_PIN(L, 6), MEGA_PIN(L, 5), MEGA_PIN(L, 4), MEGA_PIN(L, 3), MEGA_PIN(L, 2), /* 40..47 */
-    MEGA_PIN(L, 1), MEGA_PIN(L, 0), MEGA_PIN(B, 3), MEGA_PIN(B, 2), MEGA_PIN(B, 1), MEGA_PIN(B, 0), MEGA_PIN(F, 0), MEGA_PIN(F, 1), /* 48..55 */
-    MEGA_PIN(F, 2), MEGA_PIN(F, 3), MEGA_PIN(F, 4), MEGA_PIN(F, 5), MEGA_PIN(F, 6), MEGA_PIN(F, 7), MEGA_PIN(K, 0), MEGA_PIN(K, 1), /* 56..63 */
+    MEGA_PIN(E, 0), MEGA_PIN(E, 1), MEGA_PIN(E, 4), MEGA_PIN(E, 5), MEGA_PIN(G, 5), MEGA_PIN(E, 3),
+    MEGA_PIN(H, 3), MEGA_PIN(H, 4), /* 0..7 */
+    MEGA_PIN(H, 5), MEGA_PIN(H, 6), MEGA_PIN(B, 4), MEGA_PIN(B, 5), MEGA_PIN(B, 6), MEGA_PIN(B, 7),
+    MEGA_PIN(J, 1), MEGA_PIN(J, 0), /* 8..15 */
+    MEGA_PIN(H, 1), MEGA_PIN(H, 0), MEGA_PIN(D, 3), MEGA_PIN(D, 2), MEGA_PIN(D, 1), MEGA_PIN(D, 0),
+    MEGA_PIN(A, 0), MEGA_PIN(A, 1), /* 16..23 */
+    MEGA_PIN(A, 2), MEGA_PIN(A, 3), MEGA_PIN(A, 4), MEGA_PIN(A, 5), MEGA_PIN(A, 6), MEGA_PIN(A, 7),
+    MEGA_PIN(C, 7), MEGA_PIN(C, 6), /* 24..31 */
+    MEGA_PIN(C, 5), MEGA_PIN(C, 4), MEGA_PIN(C, 3), MEGA_PIN(C, 2), MEGA_PIN(C, 1), MEGA_PIN(C, 0),
+    MEGA_PIN(D, 7), MEGA_PIN(G, 2), /* 32..39 */
+    MEGA_PIN(G, 1), MEGA_PIN(G, 0), MEGA_PIN(L, 7), MEGA_PIN(L, 6), MEGA_PIN(L, 5), MEGA_PIN(L, 4),
+    MEGA_PIN(L, 3), MEGA_PIN(L, 2), /* 40..47 */
+    MEGA_PIN(L, 1), MEGA_PIN(L, 0), MEGA_PIN(B, 3), MEGA_PIN(B, 2), MEGA_PIN(B, 1), MEGA_PIN(B, 0),
+    MEGA_PIN(F, 0), MEGA_PIN(F, 1), /* 48..55 */
+    MEGA_PIN(F, 2), MEGA_PIN(F, 3), MEGA_PIN(F, 4), MEGA_PIN(F, 5), MEGA_PIN(F, 6), MEGA_PIN(F, 7),
+    MEGA_PIN(K, 0), MEGA_PIN(K, 1),                                                                 /* 56..63 */
     MEGA_PIN(K, 2), MEGA_PIN(K, 3), MEGA_PIN(K, 4), MEGA_PIN(K, 5), MEGA_PIN(K, 6), MEGA_PIN(K, 7), /* 64..69 */
 };
 #undef MEGA_PIN
@@ -57,22 +76,39 @@ struct MegaPin {
     enum : uint8_t { mask = mega_mask_of(PIN) };
     HAL_AVR_INLINE static void high() { _SFR_MEM8(pin_addr + 2) |= mask; }
     HAL_AVR_INLINE static void low() { _SFR_MEM8(pin_addr + 2) &= (uint8_t)~mask; }
-    HAL_AVR_INLINE static void set(uint8_t on) { if (on) high(); else low(); }
-    HAL_AVR_INLINE static void output_low() { low(); _SFR_MEM8(pin_addr + 1) |= mask; }
-    HAL_AVR_INLINE static void output_high() { high(); _SFR_MEM8(pin_addr + 1) |= mask; }
-    HAL_AVR_INLINE static void input_pullup() { _SFR_MEM8(pin_addr + 1) &= (uint8_t)~mask; high(); }
-    HAL_AVR_INLINE static void input() { _SFR_MEM8(pin_addr + 1) &= (uint8_t)~mask; low(); }
+    HAL_AVR_INLINE static void set(uint8_t on) {
+        if (on)
+            high();
+        else
+            low();
+    }
+    HAL_AVR_INLINE static void output_low() {
+        low();
+        _SFR_MEM8(pin_addr + 1) |= mask;
+    }
+    HAL_AVR_INLINE static void output_high() {
+        high();
+        _SFR_MEM8(pin_addr + 1) |= mask;
+    }
+    HAL_AVR_INLINE static void input_pullup() {
+        _SFR_MEM8(pin_addr + 1) &= (uint8_t)~mask;
+        high();
+    }
+    HAL_AVR_INLINE static void input() {
+        _SFR_MEM8(pin_addr + 1) &= (uint8_t)~mask;
+        low();
+    }
     HAL_AVR_INLINE static uint8_t read() { return (uint8_t)(_SFR_MEM8(pin_addr) & mask); }
 };
 
 /* ---- pin-map assumptions the fast paths rely on -------------------------------------- */
 
 #define HAL_AVR_CAT_(a, b) a##b
-#define HAL_AVR_CAT(a, b) HAL_AVR_CAT_(a, b)
+#define HAL_AVR_CAT(a, b)  HAL_AVR_CAT_(a, b)
 
 /* Gray code: 8 consecutive Arduino pins = bits 0..7 of one port, so one PINx read is the code. */
-#define HAL_GRAY_PINREG HAL_AVR_CAT(PIN, PIN_GRAY_PORT_NAME) /* PINA */
-#define HAL_GRAY_DDRREG HAL_AVR_CAT(DDR, PIN_GRAY_PORT_NAME)
+#define HAL_GRAY_PINREG  HAL_AVR_CAT(PIN, PIN_GRAY_PORT_NAME) /* PINA */
+#define HAL_GRAY_DDRREG  HAL_AVR_CAT(DDR, PIN_GRAY_PORT_NAME)
 #define HAL_GRAY_PORTREG HAL_AVR_CAT(PORT, PIN_GRAY_PORT_NAME)
 static constexpr bool gray_pins_ok(uint8_t i) {
     return i == 8 || (mega_port_of((uint8_t)(PIN_GRAY_FIRST + i)) == HAL_AVR_CAT(MEGA_PORT_, PIN_GRAY_PORT_NAME) &&
@@ -82,17 +118,16 @@ static_assert(PIN_GRAY_FIRST + 7 < 70 && gray_pins_ok(0),
               "pins.h: Gray pins PIN_GRAY_FIRST.. must be bits 0..7 of port PIN_GRAY_PORT_NAME");
 
 /* Switches: each CORE_IN_* bit n is bit n of PORTC, so ~PINC & mask is the switches byte. */
-#define HAL_SW_ON_PORTC(pin, flag) \
-    (mega_port_of(pin) == MEGA_PORT_C && mega_mask_of(pin) == (flag))
+#define HAL_SW_ON_PORTC(pin, flag) (mega_port_of(pin) == MEGA_PORT_C && mega_mask_of(pin) == (flag))
 static_assert(HAL_SW_ON_PORTC(PIN_LIMIT_NEG, CORE_IN_LIMIT_NEG) && HAL_SW_ON_PORTC(PIN_LIMIT_POS, CORE_IN_LIMIT_POS) &&
                   HAL_SW_ON_PORTC(PIN_BTN_JOG_NEG, CORE_IN_BTN_JOG_NEG) &&
                   HAL_SW_ON_PORTC(PIN_BTN_JOG_POS, CORE_IN_BTN_JOG_POS) &&
                   HAL_SW_ON_PORTC(PIN_BTN_ZERO, CORE_IN_BTN_ZERO) && HAL_SW_ON_PORTC(PIN_BTN_ARM, CORE_IN_BTN_ARM) &&
                   HAL_SW_ON_PORTC(PIN_BTN_STOP, CORE_IN_BTN_STOP),
               "pins.h: switch n must be on PCn to match CORE_IN_* bit n");
-#define HAL_SWITCH_MASK                                                                                  \
-    (uint8_t)(CORE_IN_LIMIT_NEG | CORE_IN_LIMIT_POS | CORE_IN_BTN_JOG_NEG | CORE_IN_BTN_JOG_POS |         \
-              CORE_IN_BTN_ZERO | CORE_IN_BTN_ARM | CORE_IN_BTN_STOP)
+#define HAL_SWITCH_MASK                                                                                              \
+    (uint8_t)(CORE_IN_LIMIT_NEG | CORE_IN_LIMIT_POS | CORE_IN_BTN_JOG_NEG | CORE_IN_BTN_JOG_POS | CORE_IN_BTN_ZERO | \
+              CORE_IN_BTN_ARM | CORE_IN_BTN_STOP)
 
 /* Quadrature: A and B on PE4/PE5 = INT4/INT5, so one PINE read gives both levels. */
 static_assert(mega_port_of(PIN_QUAD_A) == MEGA_PORT_E && mega_bit_of(PIN_QUAD_A) == 4 &&

@@ -53,6 +53,5 @@ uint32_t hal_native_eeprom_writes(void) { return write_count; }
 uint32_t hal_native_drive_safe_calls(void) { return drive_safe_calls; }
 uint32_t hal_native_drive_safe_at_write(void) { return drive_safe_at_write; }
 uint32_t hal_native_watchdog_kicks(void) { return watchdog_kicks; }
-
 }
 #endif

@@ -7,7 +7,7 @@
 /* Absolute angle encoder, 8 Gray-code bits on PORTA (digital 22..29, PA0..PA7):
  * one PINA read is one consistent snapshot. Bit 0 (LSB) = pin 22. */
 #define PIN_GRAY_PORT_NAME A
-#define PIN_GRAY_FIRST 22
+#define PIN_GRAY_FIRST     22
 
 /* Quadrature cart encoder: A on digital 2 (INT4, PE4), B on digital 3 (INT5, PE5),
  * both interrupts on any edge. */

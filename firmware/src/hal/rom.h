@@ -8,12 +8,12 @@
 
 #ifdef __AVR__
 #include <avr/pgmspace.h>
-#define ROM PROGMEM
-#define rom_read_byte(p) pgm_read_byte(p)
+#define ROM                   PROGMEM
+#define rom_read_byte(p)      pgm_read_byte(p)
 #define rom_copy(dst, src, n) memcpy_P((dst), (src), (n))
 #else
 #define ROM
-#define rom_read_byte(p) (*(const uint8_t *)(p))
+#define rom_read_byte(p)      (*(const uint8_t *)(p))
 #define rom_copy(dst, src, n) memcpy((dst), (src), (n))
 #endif
 

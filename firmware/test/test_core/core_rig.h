@@ -42,7 +42,7 @@ struct Rig {
     core_inputs_t in;
     core_outputs_t out;
     core_snapshot_t snap;
-    int phase = 0;           /* index into QUAD_FWD */
+    int phase = 0; /* index into QUAD_FWD */
     uint8_t seq = 0x10;
     std::vector<rframe> telemetry; /* TELEMETRY frames seen so far */
     int bad_pieces = 0;
@@ -100,8 +100,10 @@ struct Rig {
     std::vector<rframe> drain() {
         std::vector<rframe> all = tu::ref_parse(read_tx(), &bad_pieces), replies;
         for (auto &f : all) {
-            if (f.type == MSG_TELEMETRY) telemetry.push_back(f);
-            else replies.push_back(f);
+            if (f.type == MSG_TELEMETRY)
+                telemetry.push_back(f);
+            else
+                replies.push_back(f);
         }
         return replies;
     }
@@ -186,9 +188,10 @@ struct Rig {
 
 /* Fixture: valid EEPROM with the defaults, booted, one tick with the pendulum upright
  * (code 153: theta = +0.5 count) and the cart at 0, referenced there by ZERO_CART (ARM needs a
- * referenced cart): IDLE, sensors valid. */
+ * referenced cart), design_id 1 (ARM needs gains someone designed for the rig: these tests choose theirs):
+ * IDLE, sensors valid. */
 class Core : public ::testing::Test {
-  protected:
+protected:
     Rig r;
     void SetUp() override {
         eeprom_with_defaults();
@@ -197,6 +200,7 @@ class Core : public ::testing::Test {
         r.tick();
         ASSERT_EQ(r.state(), STATE_IDLE);
         r.ack(MSG_ZERO_CART);
+        r.ack(MSG_SET_PARAM, Rig::pair_u(PID_design_id, 1));
         r.tick();
         ASSERT_TRUE(r.snapshot().quad_count == 0);
     }
@@ -204,14 +208,15 @@ class Core : public ::testing::Test {
 
     /* a calibration and a law chosen for hand computation */
     void hand_params(uint8_t estimator) {
-        r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_theta_zero_code, 152.5f), Rig::pair_f(PID_theta_rad_per_count, 0.0046927f),
-                                  Rig::pair_u(PID_theta_invert, 0), Rig::pair_f(PID_x_m_per_count, 5e-5f),
-                                  Rig::pair_u(PID_x_invert, 0), Rig::pair_u(PID_estimator, estimator),
-                                  Rig::pair_u(PID_gray_min_code, 77), Rig::pair_u(PID_gray_max_code, 228)}));
-        r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, -10.0f), Rig::pair_f(PID_k_xdot, -2.0f), Rig::pair_f(PID_k_theta, -100.0f),
-                                  Rig::pair_f(PID_k_thetadot, -5.0f), Rig::pair_f(PID_u_max, 30.0f),
-                                  Rig::pair_f(PID_u_full_scale, 30.0f), Rig::pair_f(PID_u_deadband, 0.0f),
-                                  Rig::pair_u(PID_dir_invert, 0)}));
+        r.ack(MSG_SET_PARAM,
+              cat({Rig::pair_f(PID_theta_zero_code, 152.5f), Rig::pair_f(PID_theta_rad_per_count, 0.0046927f),
+                   Rig::pair_u(PID_theta_invert, 0), Rig::pair_f(PID_x_m_per_count, 5e-5f),
+                   Rig::pair_u(PID_x_invert, 0), Rig::pair_u(PID_estimator, estimator),
+                   Rig::pair_u(PID_gray_min_code, 77), Rig::pair_u(PID_gray_max_code, 228)}));
+        r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, -10.0f), Rig::pair_f(PID_k_xdot, -2.0f),
+                                  Rig::pair_f(PID_k_theta, -100.0f), Rig::pair_f(PID_k_thetadot, -5.0f),
+                                  Rig::pair_f(PID_u_max, 30.0f), Rig::pair_f(PID_u_full_scale, 30.0f),
+                                  Rig::pair_f(PID_u_deadband, 0.0f), Rig::pair_u(PID_dir_invert, 0)}));
         r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_angle_limit, 0.30f), Rig::pair_f(PID_cart_soft_limit, 0.40f),
                                   Rig::pair_f(PID_capture_reach, 0.05f), Rig::pair_f(PID_capture_window, 0.05f),
                                   Rig::pair_u(PID_capture_ticks, 1)}));
@@ -229,6 +234,6 @@ class Core : public ::testing::Test {
     }
 };
 
-}  // namespace rig
+} // namespace rig
 
 #endif

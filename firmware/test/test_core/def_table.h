@@ -108,6 +108,6 @@ inline uint16_t def_hash() { return rows_hash(load_def()); }
 
 inline uint8_t type_code(const def_row &r) { return r.type == "U8" ? 0 : r.type == "U16" ? 1 : 2; }
 
-}  // namespace tu
+} // namespace tu
 
 #endif

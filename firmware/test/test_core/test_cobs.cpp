@@ -42,14 +42,14 @@ static std::vector<Ex> examples() {
     v.push_back({{0x11, 0x22, 0x33, 0x44}, {0x05, 0x11, 0x22, 0x33, 0x44}});
     v.push_back({{0x11, 0x00, 0x00, 0x00}, {0x02, 0x11, 0x01, 0x01, 0x01}});
     v.push_back({{}, {0x01}});
-    {   /* 01 02 ... FE (254 bytes) -> FF 01 02 ... FE */
+    { /* 01 02 ... FE (254 bytes) -> FF 01 02 ... FE */
         Ex e;
         e.raw = seq(1, 254);
         e.coded.push_back(0xFF);
         e.coded.insert(e.coded.end(), e.raw.begin(), e.raw.end());
         v.push_back(e);
     }
-    {   /* 00 01 02 ... FE (255 bytes) -> 01 FF 01 02 ... FE */
+    { /* 00 01 02 ... FE (255 bytes) -> 01 FF 01 02 ... FE */
         Ex e;
         e.raw = seq(0, 254);
         e.coded = {0x01, 0xFF};
@@ -57,7 +57,7 @@ static std::vector<Ex> examples() {
         e.coded.insert(e.coded.end(), t.begin(), t.end());
         v.push_back(e);
     }
-    {   /* 01 02 ... FE FF (255 bytes) -> FF 01 02 ... FE 02 FF */
+    { /* 01 02 ... FE FF (255 bytes) -> FF 01 02 ... FE 02 FF */
         Ex e;
         e.raw = seq(1, 255);
         e.coded.push_back(0xFF);
@@ -67,7 +67,7 @@ static std::vector<Ex> examples() {
         e.coded.push_back(0xFF);
         v.push_back(e);
     }
-    {   /* 02 03 ... FF 00 (255 bytes) -> FF 02 03 ... FF 01 01 */
+    { /* 02 03 ... FF 00 (255 bytes) -> FF 02 03 ... FF 01 01 */
         Ex e;
         e.raw = seq(2, 255);
         e.raw.push_back(0x00);
@@ -78,7 +78,7 @@ static std::vector<Ex> examples() {
         e.coded.push_back(0x01);
         v.push_back(e);
     }
-    {   /* 03 04 ... FF 00 01 (255 bytes) -> FE 03 04 ... FF 02 01 */
+    { /* 03 04 ... FF 00 01 (255 bytes) -> FE 03 04 ... FF 02 01 */
         Ex e;
         e.raw = seq(3, 255);
         e.raw.push_back(0x00);
@@ -144,13 +144,13 @@ TEST(Cobs, MaxEncodedBound) {
 
 TEST(Cobs, MalformedRejected) {
     bytes out;
-    EXPECT_EQ(dec({0x05, 0x11, 0x22}, &out), -1);             /* code points past the end */
-    EXPECT_EQ(dec({0x03, 0x11, 0x00, 0x22}, &out), -1);       /* zero inside */
-    EXPECT_EQ(dec({0x00}, &out), -1);                         /* zero code */
-    EXPECT_EQ(dec({0x02, 0x11, 0x00}, &out), -1);             /* zero as a code byte */
-    EXPECT_EQ(dec({0x01, 0x03, 0x11}, &out), -1);             /* second block too short */
+    EXPECT_EQ(dec({0x05, 0x11, 0x22}, &out), -1);       /* code points past the end */
+    EXPECT_EQ(dec({0x03, 0x11, 0x00, 0x22}, &out), -1); /* zero inside */
+    EXPECT_EQ(dec({0x00}, &out), -1);                   /* zero code */
+    EXPECT_EQ(dec({0x02, 0x11, 0x00}, &out), -1);       /* zero as a code byte */
+    EXPECT_EQ(dec({0x01, 0x03, 0x11}, &out), -1);       /* second block too short */
     bytes ff(1, 0xFF);
-    ff.insert(ff.end(), 250, 0x42);                           /* FF block with only 250 bytes */
+    ff.insert(ff.end(), 250, 0x42); /* FF block with only 250 bytes */
     EXPECT_EQ(dec(ff, &out), -1);
 }
 

@@ -14,7 +14,7 @@ static double theta_of(int code) { return (code - 152.5) * RPC; }
 /* exact DAC code before rounding */
 static double code_exact(double u, double fs = 30.0) { return fabs(u) / fs * 4095.0; }
 
-/* The force the DAC code delivers (dac_spi.h): sign(u) * round(|u| / fs * 4095) * fs / 4095.
+/* The force the DAC code delivers (dac_word.h): sign(u) * round(|u| / fs * 4095) * fs / 4095.
  * The core reports this as u and feeds it to the observer. */
 static double applied(double u, double fs = 30.0) {
     const double code = floor(code_exact(u, fs) + 0.5);
@@ -132,7 +132,8 @@ TEST_F(Control, FrictionCompensationAddsToTheCommand) {
 
 TEST_F(Control, FiniteDifferenceWithAllSignsInverted) {
     hand_params(0);
-    r.ack(MSG_SET_PARAM, cat({Rig::pair_u(PID_x_invert, 1), Rig::pair_u(PID_theta_invert, 1), Rig::pair_u(PID_dir_invert, 1)}));
+    r.ack(MSG_SET_PARAM,
+          cat({Rig::pair_u(PID_x_invert, 1), Rig::pair_u(PID_theta_invert, 1), Rig::pair_u(PID_dir_invert, 1)}));
     r.ack(MSG_ZERO_CART); /* a new cart sign unreferences the cart */
     r.set_code(153);
     r.tick();
@@ -282,7 +283,8 @@ static void run_observer_sequence(Rig &r, Obs &o) {
 TEST_F(Control, ObserverHandMatricesOneStepAtATime) {
     hand_params(1);
     Obs o;
-    const double A[4][4] = {{1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
+    const double A[4][4] = {
+        {1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
     const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
     const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
     o.load(A, B, L);
@@ -379,7 +381,8 @@ TEST_F(Control, ObserverRunsWhileArmedWithTheZeroErrorHeld) {
     hand_params(1);
     r.set_u(PID_capture_ticks, 4);
     Obs o;
-    const double A[4][4] = {{1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
+    const double A[4][4] = {
+        {1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
     const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
     const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
     o.load(A, B, L);
@@ -411,6 +414,52 @@ TEST_F(Control, ObserverRunsWhileArmedWithTheZeroErrorHeld) {
                 o.xbar[i] = 0;
                 for (int j = 0; j < 4; j++) o.xbar[i] += o.A[i][j] * xh[j];
             }
+        } else {
+            o.step(x, th);
+            ASSERT_EQ(r.state(), STATE_RUNNING) << "tick " << k;
+            const float got[4] = {r.snap.x, r.snap.xdot, r.snap.theta, r.snap.thetadot};
+            for (int i = 0; i < 4; i++)
+                EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
+            EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
+        }
+    }
+}
+
+TEST_F(Control, HeldStartTakesTheArmedPendulumAsHeldAndStartsFromItsMean) {
+    /* held_start 1, capture_ticks 4: three ARMED ticks in which the model does not run; RUNNING's first
+     * correction starts from x_bar = (x of the last ARMED tick, 0, mean of the ARMED angles, 0), d = 0. */
+    hand_params(1);
+    r.set_u(PID_capture_ticks, 4);
+    r.set_u(PID_held_start, 1);
+    Obs o;
+    const double A[4][4] = {
+        {1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
+    const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
+    const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
+    o.load(A, B, L);
+    set_observer(this, r, o);
+    r.set_code(153);
+    r.tick();
+    const int meas[][2] = {{0, 153}, {0, 154}, {0, 155}, {20, 155}, {60, 154}};
+    int count = 0;
+    double sum = 0;
+    for (size_t k = 0; k < sizeof meas / sizeof meas[0]; k++) {
+        r.move(meas[k][0] - count);
+        count = meas[k][0];
+        r.set_code((uint8_t)meas[k][1]);
+        const double x = count * MPC, th = theta_of(meas[k][1]);
+        if (k == 0) {
+            r.ack(MSG_ARM);
+            o.start(x, th);
+        }
+        r.tick();
+        if (k < 3) {
+            ASSERT_EQ(r.state(), STATE_ARMED) << "tick " << k;
+            sum += th;
+            o.xbar[0] = x;
+            o.xbar[1] = 0;
+            o.xbar[2] = sum / (double)(k + 1);
+            o.xbar[3] = 0;
         } else {
             o.step(x, th);
             ASSERT_EQ(r.state(), STATE_RUNNING) << "tick " << k;

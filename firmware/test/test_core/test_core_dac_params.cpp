@@ -18,7 +18,7 @@ bytes step_payload(float amplitude, float duration_s) {
 }
 
 class DacParams : public Core {
-  protected:
+protected:
     /* the code of an EXCITE step of amplitude u on its first tick, then back to IDLE */
     uint16_t step_code(float u) {
         r.ack(MSG_EXCITE, step_payload(u, 1.0f));
@@ -61,15 +61,15 @@ TEST_F(DacParams, UMaxBySetParamUnderARunningStepChangesTheCode) {
 
 /* u_full_scale (not LIVE) in IDLE: both the scaling and u_max's code follow it. */
 TEST_F(DacParams, UFullScaleBySetParamChangesScaleAndCap) {
-    r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_u_max, 5.0f), Rig::pair_f(PID_u_full_scale, 30.0f),
-                              Rig::pair_f(PID_u_deadband, 0.0f)}));
-    EXPECT_EQ(step_code(5.0f), 682);  /* 682.5 steps, capped at u_max's 682 */
+    r.ack(MSG_SET_PARAM,
+          cat({Rig::pair_f(PID_u_max, 5.0f), Rig::pair_f(PID_u_full_scale, 30.0f), Rig::pair_f(PID_u_deadband, 0.0f)}));
+    EXPECT_EQ(step_code(5.0f), 682); /* 682.5 steps, capped at u_max's 682 */
     r.set_f(PID_u_full_scale, 15.0f);
     EXPECT_EQ(step_code(5.0f), 1365); /* 5 / 15 * 4095 = 1365, u_max's code 1365 too (a stale cap: 682) */
     EXPECT_EQ(step_code(2.0f), 546);  /* 2 / 15 * 4095 (a stale 4095 / 30: 273) */
     r.set_f(PID_u_full_scale, 60.0f);
-    EXPECT_EQ(step_code(5.0f), 341);  /* 341.25 */
-    EXPECT_EQ(step_code(2.0f), 137);  /* 136.5 rounds up; u_max's code 341 */
+    EXPECT_EQ(step_code(5.0f), 341); /* 341.25 */
+    EXPECT_EQ(step_code(2.0f), 137); /* 136.5 rounds up; u_max's code 341 */
 }
 
 /* RESTORE_DEFAULTS (u_max 30 N of 30 N) lifts a lower u_max's cap. */
@@ -100,4 +100,4 @@ TEST_F(DacParams, EepromLoadAtBootSetsTheScaling) {
     EXPECT_EQ(step_code(4.0f), 683);  /* 682.5 rounds up, below u_max's 1365 */
 }
 
-}  // namespace
+} // namespace

@@ -47,4 +47,4 @@ TEST_F(DriveEnable, OnInTheDeadBand) {
     r.expect_drive_off("IDLE after DISARM");
 }
 
-}  // namespace
+} // namespace

@@ -30,7 +30,7 @@ struct Cart {
 };
 
 class Homing : public ::testing::Test {
-  protected:
+protected:
     Rig r;
     Cart cart;
     const double x0 = 0.12;
@@ -39,6 +39,7 @@ class Homing : public ::testing::Test {
         r.boot();
         r.set_code(153);
         r.tick();
+        r.ack(MSG_SET_PARAM, Rig::pair_u(PID_design_id, 1)); /* gains accepted for this rig: ARM may close the loop */
     }
     void TearDown() override { hal_native_eeprom_set_write_budget(-1); }
     /* one tick of the closed loop: sensors from the cart, the core's outputs drive it */
@@ -96,7 +97,7 @@ TEST_F(Homing, ArmRefusedUntilReferenced) {
 
 TEST_F(Homing, ZeroThenArmWithoutATickBetween) {
     cart.x = 0.3; /* the board's x is 0 here, but for the test it is irrelevant: ZERO says centre */
-    r.move(1000);  /* the cart was pushed 5 cm since boot */
+    r.move(1000); /* the cart was pushed 5 cm since boot */
     r.tick();
     r.ack(MSG_ZERO_CART);
     r.ack(MSG_ARM); /* the host's next frame, before any tick */
@@ -285,7 +286,7 @@ TEST_F(Homing, HomeRefusedWhenNotIdleOrUnsafe) {
     r.nack(MSG_HOME, {0}, ERR_BAD_LENGTH);
 }
 
-}  // namespace
+} // namespace
 
 /* x = 0 was set with the scale, sign and switch position of the time: a SET_PARAM that changes one of them
    leaves the cart unreferenced; one that writes the same values (a whole parameter file) does not. */
@@ -318,6 +319,25 @@ TEST_F(Homing, RestoreDefaultsOfAReferencingParameterUnreferences) {
     r.ack(MSG_RESTORE_DEFAULTS); /* x_invert 1 -> 0 */
     r.nack(MSG_ARM, {}, ERR_NOT_REFERENCED);
     r.ack(MSG_ZERO_CART);
-    r.ack(MSG_RESTORE_DEFAULTS); /* nothing that x = 0 depends on changes */
+    r.ack(MSG_RESTORE_DEFAULTS);           /* nothing that x = 0 depends on changes */
+    r.nack(MSG_ARM, {}, ERR_NOT_DESIGNED); /* but the gains are the shipped ones again */
+    r.set_u(PID_design_id, 1);
     r.ack(MSG_ARM);
+}
+
+/* issue 24 (found by the fuzz target's homing seeds): a cart that does not move while the seek commands it
+ * latches FAULT STALL after 100 ticks, the drive off in that very tick and TELEMETRY u 0 with it (before, u
+ * still carried the withdrawn seek force, -4.8 N, while the drive was off) */
+TEST_F(Homing, AStuckCartFaultsStallWithTheDriveOffAndUZero) {
+    r.ack(MSG_HOME);
+    int ticks = 0;
+    while (ticks < 150 && r.state() == STATE_HOMING) {
+        r.tick(); /* the cart never moves */
+        ticks++;
+    }
+    EXPECT_EQ(r.state(), STATE_FAULT);
+    EXPECT_EQ(r.fault(), FAULT_STALL);
+    EXPECT_EQ(ticks, 100);
+    r.expect_drive_off("stall");
+    EXPECT_EQ(r.snap.u, 0.0f);
 }

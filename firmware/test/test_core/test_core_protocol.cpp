@@ -53,8 +53,8 @@ TEST(CoreBoot, BlankEepromGivesDefaultsAndFaultParamsInvalid) {
     EXPECT_EQ(h.payload[7], 0x01); /* boot_flags: defaulted */
     EXPECT_EQ(h.payload[8], STATE_FAULT);
     EXPECT_EQ(h.payload[9], FAULT_PARAMS_INVALID);
-    EXPECT_EQ(h.payload[10], 0); /* kept */
-    EXPECT_EQ(h.payload[11], 0); /* dropped */
+    EXPECT_EQ(h.payload[10], 0);                     /* kept */
+    EXPECT_EQ(h.payload[11], 0);                     /* dropped */
     EXPECT_EQ(h.payload[12], tu::load_def().size()); /* defaulted: all */
     /* the defaults are in use */
     std::vector<tu::def_row> rows = tu::load_def();
@@ -74,6 +74,9 @@ TEST(CoreBoot, BlankEepromGivesDefaultsAndFaultParamsInvalid) {
     r.nack(MSG_ARM, {}, ERR_NOT_REFERENCED);
     r.ack(MSG_ZERO_CART);
     r.tick();
+    /* a blank board has the shipped gains (Table I's pendulum): the loop does not close on them */
+    r.nack(MSG_ARM, {}, ERR_NOT_DESIGNED);
+    r.ack(MSG_SET_PARAM, Rig::pair_u(PID_design_id, 0xBEEF)); /* what pendulum gains writes: its design's id */
     r.ack(MSG_ARM);
 }
 
@@ -103,6 +106,26 @@ TEST(CoreBoot, SaveClearsParamsDefaultedButNotTheBootFlag) {
     rframe h = r.cmd(MSG_HELLO);
     ASSERT_EQ(h.payload.size(), 13u);
     EXPECT_EQ(h.payload[7] & 0x01, 0x01); /* BOOT_FLAG_PARAMS_DEFAULTED: what boot found */
+}
+
+/* issue 24: STATUS's params_defaulted is the current value, not only the latest tick's: set from boot (before
+ * the first tick), cleared by the ACK of a SAVE_PARAMS before the next tick; a failed or refused save leaves it */
+TEST(CoreBoot, StatusParamsDefaultedFromBootAndClearedByTheSaveAtOnce) {
+    const uint8_t DEFAULTED = 1u << 6;
+    wipe_eeprom();
+    Rig r;
+    r.boot();
+    EXPECT_TRUE(r.status().at(4) & DEFAULTED) << "before the first tick";
+    r.set_code(153);
+    r.tick();
+    EXPECT_TRUE(r.status().at(4) & DEFAULTED);
+    r.ack(MSG_SAVE_PARAMS);
+    EXPECT_FALSE(r.status().at(4) & DEFAULTED) << "the save acknowledged, no tick since";
+    r.ack(MSG_RESTORE_DEFAULTS); /* RAM only: the flag says whether a save happened, not what the set is */
+    r.tick();
+    EXPECT_FALSE(r.status().at(4) & DEFAULTED);
+    r.boot(); /* the saved image loads */
+    EXPECT_FALSE(r.status().at(4) & DEFAULTED);
 }
 
 TEST(CoreBoot, WatchdogResetLatchesFault) {
@@ -142,7 +165,7 @@ TEST_F(Core, HelloInfo) {
     rframe h = r.cmd(MSG_HELLO);
     ASSERT_EQ(h.type, MSG_HELLO_INFO);
     ASSERT_EQ(h.payload.size(), 13u);
-    EXPECT_EQ(h.payload[0], 3);  /* protocol version (3: EXCITE, the EXCITE and FALL states) */
+    EXPECT_EQ(h.payload[0], 3); /* protocol version (3: EXCITE, the EXCITE and FALL states) */
     /* fw version: core.h's CORE_FW_VERSION_*, its one home (the host package's too: tests/test_version.py) */
     EXPECT_EQ(h.payload[1], CORE_FW_VERSION_MAJOR);
     EXPECT_EQ(h.payload[2], CORE_FW_VERSION_MINOR);
@@ -154,7 +177,7 @@ TEST_F(Core, HelloInfo) {
     EXPECT_EQ(tu::get_u16(h.payload, 4), tu::def_hash());
     EXPECT_EQ(core_param_table_hash(), tu::def_hash());
     EXPECT_EQ(h.payload[6], tu::load_def().size());
-    EXPECT_EQ(h.payload[7], 0);  /* boot flags */
+    EXPECT_EQ(h.payload[7], 0); /* boot flags */
     EXPECT_EQ(h.payload[8], STATE_IDLE);
     EXPECT_EQ(h.payload[9], FAULT_NONE);
 }
@@ -167,7 +190,8 @@ TEST_F(Core, GetParam) {
         ASSERT_EQ(f.payload.size(), 6u);
         EXPECT_EQ(f.payload[0], d.id);
         EXPECT_EQ(f.payload[1], d.type == "U8" ? 0 : d.type == "U16" ? 1 : 2) << d.name;
-        EXPECT_EQ(tu::get_u32(f.payload, 2), tu::def_raw(d)) << d.name;
+        /* the defaults, but design_id, which the fixture set to 1 */
+        EXPECT_EQ(tu::get_u32(f.payload, 2), d.name == "design_id" ? 1u : tu::def_raw(d)) << d.name;
     }
     r.nack(MSG_GET_PARAM, {200}, ERR_UNKNOWN_PARAM, 200);
     r.nack(MSG_GET_PARAM, {0}, ERR_UNKNOWN_PARAM, 0);
@@ -178,8 +202,8 @@ TEST_F(Core, GetParam) {
 TEST_F(Core, SetParamOneAndSeveral) {
     r.set_f(PID_k_x, -1.5f);
     EXPECT_EQ(tu::u2f(r.get_raw(PID_k_x)), -1.5f);
-    r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_xdot, 2.5f), Rig::pair_u(PID_capture_ticks, 33), Rig::pair_u(PID_dir_invert, 1),
-                              Rig::pair_f(PID_u_deadband, 0.75f)}));
+    r.ack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_xdot, 2.5f), Rig::pair_u(PID_capture_ticks, 33),
+                              Rig::pair_u(PID_dir_invert, 1), Rig::pair_f(PID_u_deadband, 0.75f)}));
     EXPECT_EQ(tu::u2f(r.get_raw(PID_k_xdot)), 2.5f);
     EXPECT_EQ(r.get_raw(PID_capture_ticks), 33u);
     EXPECT_EQ(r.get_raw(PID_dir_invert), 1u);
@@ -194,13 +218,16 @@ TEST_F(Core, SetParamOneAndSeveral) {
 TEST_F(Core, SetParamAllOrNone) {
     uint32_t kx = r.get_raw(PID_k_x), kxd = r.get_raw(PID_k_xdot);
     /* second pair NaN */
-    r.nack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, 1.0f), Rig::pair_u(PID_k_xdot, 0x7FC00000u)}), ERR_NOT_A_NUMBER, PID_k_xdot);
+    r.nack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, 1.0f), Rig::pair_u(PID_k_xdot, 0x7FC00000u)}), ERR_NOT_A_NUMBER,
+           PID_k_xdot);
     EXPECT_EQ(r.get_raw(PID_k_x), kx);
     /* infinity */
-    r.nack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, 1.0f), Rig::pair_f(PID_u_max, INFINITY)}), ERR_NOT_A_NUMBER, PID_u_max);
+    r.nack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, 1.0f), Rig::pair_f(PID_u_max, INFINITY)}), ERR_NOT_A_NUMBER,
+           PID_u_max);
     EXPECT_EQ(r.get_raw(PID_k_x), kx);
     /* out of range in the middle */
-    r.nack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, 1.0f), Rig::pair_f(PID_u_max, 600.0f), Rig::pair_f(PID_k_xdot, 2.0f)}),
+    r.nack(MSG_SET_PARAM,
+           cat({Rig::pair_f(PID_k_x, 1.0f), Rig::pair_f(PID_u_max, 600.0f), Rig::pair_f(PID_k_xdot, 2.0f)}),
            ERR_OUT_OF_RANGE, PID_u_max);
     EXPECT_EQ(r.get_raw(PID_k_x), kx);
     EXPECT_EQ(r.get_raw(PID_k_xdot), kxd);
@@ -208,7 +235,8 @@ TEST_F(Core, SetParamAllOrNone) {
     r.nack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, 1.0f), Rig::pair_f(6, 1.0f)}), ERR_UNKNOWN_PARAM, 6);
     EXPECT_EQ(r.get_raw(PID_k_x), kx);
     /* integer type given 2 (range 0..1) and given float bits */
-    r.nack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, 1.0f), Rig::pair_u(PID_estimator, 2)}), ERR_OUT_OF_RANGE, PID_estimator);
+    r.nack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, 1.0f), Rig::pair_u(PID_estimator, 2)}), ERR_OUT_OF_RANGE,
+           PID_estimator);
     r.nack(MSG_SET_PARAM, Rig::pair_f(PID_capture_ticks, 20.0f), ERR_OUT_OF_RANGE, PID_capture_ticks);
     r.nack(MSG_SET_PARAM, Rig::pair_u(PID_gray_min_code, 256 + 77), ERR_OUT_OF_RANGE, PID_gray_min_code);
     EXPECT_EQ(r.get_raw(PID_k_x), kx);
@@ -238,12 +266,13 @@ TEST_F(Core, SetParamBadLengths) {
 TEST_F(Core, LiveParamsWhileRunningOthersBusy) {
     hand_params(0);
     run();
-    r.set_f(PID_k_x, -11.0f);                 /* LIVE */
-    r.set_u(PID_capture_ticks, 5);            /* LIVE */
+    r.set_f(PID_k_x, -11.0f);      /* LIVE */
+    r.set_u(PID_capture_ticks, 5); /* LIVE */
     r.nack(MSG_SET_PARAM, Rig::pair_u(PID_estimator, 1), ERR_BUSY, PID_estimator);
     r.nack(MSG_SET_PARAM, Rig::pair_f(PID_x_m_per_count, 1e-4f), ERR_BUSY, PID_x_m_per_count);
     /* a LIVE pair with a non-LIVE one: none applied */
-    r.nack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, -12.0f), Rig::pair_u(PID_dir_invert, 1)}), ERR_BUSY, PID_dir_invert);
+    r.nack(MSG_SET_PARAM, cat({Rig::pair_f(PID_k_x, -12.0f), Rig::pair_u(PID_dir_invert, 1)}), ERR_BUSY,
+           PID_dir_invert);
     EXPECT_EQ(tu::u2f(r.get_raw(PID_k_x)), -11.0f);
     EXPECT_EQ(r.get_raw(PID_estimator), 0u);
     r.nack(MSG_SAVE_PARAMS, {}, ERR_BUSY);
@@ -295,7 +324,7 @@ TEST_F(Core, MalformedInputCountedAndAnswered) {
     EXPECT_EQ(tu::get_u16(s, 18), 1) << "rx_overflows";
     EXPECT_EQ(tu::get_u16(s, 20), 1) << "rx_too_short";
     EXPECT_EQ(tu::get_u16(s, 22), 9) << "nacks_sent";
-    EXPECT_EQ(tu::get_u16(s, 12), 11) << "rx_ok: ZERO_CART (fixture), 9 NACKed, GET_STATUS";
+    EXPECT_EQ(tu::get_u16(s, 12), 12) << "rx_ok: ZERO_CART and SET_PARAM design_id (fixture), 9 NACKed, GET_STATUS";
     core_snapshot_t sn = r.snapshot();
     EXPECT_EQ(sn.rx_crc_errors, 1);
     EXPECT_EQ(sn.rx_cobs_errors, 1);
@@ -417,7 +446,8 @@ TEST_F(Core, StatusFields) {
     EXPECT_EQ(tu::get_u32(s, 5), 4u) << "tick (two in the fixture)";
     EXPECT_EQ(tu::get_u16(s, 9), 500);
     EXPECT_EQ(s[11], 10);
-    EXPECT_EQ(tu::get_u16(s, 12), 4) << "rx_ok: ZERO_CART (fixture), HEARTBEAT, TELEMETRY_CFG, GET_STATUS";
+    EXPECT_EQ(tu::get_u16(s, 12), 5) << "rx_ok: ZERO_CART and SET_PARAM design_id (fixture), HEARTBEAT, TELEMETRY_CFG, "
+                                        "GET_STATUS";
     EXPECT_EQ(tu::get_u16(s, 30), 300) << "step_us";
     EXPECT_EQ(tu::get_u16(s, 32), 812) << "step_us_max";
     EXPECT_EQ((int32_t)tu::get_u32(s, 34), 1234);
@@ -465,8 +495,8 @@ TEST_F(Core, TelemetryOffAtBootThenDecimated) {
 
 TEST_F(Core, TelemetryFieldLayout) {
     r.move(-321);
-    core_quad_edge(QUAD_FWD[(r.phase + 2) & 3]); /* one illegal transition (both bits) */
-    core_quad_edge(QUAD_FWD[r.phase]);           /* and back: illegal again */
+    core_quad_edge(QUAD_FWD[(r.phase + 2) & 3]);      /* one illegal transition (both bits) */
+    core_quad_edge(QUAD_FWD[r.phase]);                /* and back: illegal again */
     r.send_raw({0x05, 0x01, 0x02, 0x03, 0x04, 0x00}); /* 4 bytes with a wrong CRC */
     r.drain();
     r.set_code(160);

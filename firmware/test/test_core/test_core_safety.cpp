@@ -51,14 +51,14 @@ TEST_F(Safety, SaveRefusedWhileArmedOrRunning) {
     EXPECT_EQ(hal_native_drive_safe_calls(), calls) << "a refused save does not touch the outputs";
 }
 
-}  // namespace
+} // namespace
 
 /* 2d: an illegal quadrature transition (both channels changed: at least one edge missed) while
  * ARMED or RUNNING latches FAULT ENCODER in that tick; x and the soft limits are no longer known. */
 namespace {
 
 class EncoderFault : public Core {
-  protected:
+protected:
     void illegal_edge() {
         r.phase = (r.phase + 2) & 3;
         core_quad_edge(QUAD_FWD[r.phase]);
@@ -108,7 +108,7 @@ TEST_F(EncoderFault, IllegalTransitionInIdleIsCountedOnly) {
     EXPECT_EQ(r.state(), STATE_ARMED);
 }
 
-}  // namespace
+} // namespace
 
 /* 2i: a reply is never dropped in favour of telemetry; NACKs are counted when sent. */
 namespace {
@@ -193,7 +193,7 @@ TEST_F(Replies, NacksCountedWhenSent) {
     EXPECT_EQ(r.snapshot().tx_dropped, 0);
 }
 
-}  // namespace
+} // namespace
 
 /* 2c: the cart count the step uses is the one sampled at the tick instant (core_sample_isr, from the
  * tick timer's interrupt), not the count when the (possibly delayed) step starts. */
@@ -219,4 +219,4 @@ TEST_F(Sampling, TheStepUsesTheCountSampledAtTheTickInstant) {
     EXPECT_EQ(r.snapshot().quad_count, 130);
 }
 
-}  // namespace
+} // namespace

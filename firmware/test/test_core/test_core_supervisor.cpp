@@ -8,7 +8,7 @@ using tu::bytes;
 /* Code 155 upright-ish: theta = 2.5 counts = 0.0117 rad, inside the capture window, and
  * with the hand law a nonzero u, so "drive zeroed in the fault tick" is visible. */
 class Sup : public Core {
-  protected:
+protected:
     void running_with_output() {
         hand_params(0);
         r.set_code(155);
@@ -53,7 +53,7 @@ TEST_F(Sup, ArmRefusedWithLimitSwitchOrCartOutside) {
     r.in.switches = 0;
     r.set_f(PID_x_m_per_count, 1e-3f);
     r.ack(MSG_ZERO_CART); /* a new scale unreferences the cart */
-    r.move(401); /* 0.401 m > 0.40 */
+    r.move(401);          /* 0.401 m > 0.40 */
     r.tick();
     r.nack(MSG_ARM, {}, ERR_UNSAFE);
     r.move(-2); /* 0.399 m */
@@ -506,9 +506,9 @@ TEST_F(Sup, TheMotionStatesAgreeOnFaultsRefusalsAndLamps) {
         uint8_t lamp;
     };
     const Case cases[] = {
-        {STATE_IDLE, false, CORE_LAMP_READY},   {STATE_ARMED, true, CORE_LAMP_ARMED},
+        {STATE_IDLE, false, CORE_LAMP_READY},     {STATE_ARMED, true, CORE_LAMP_ARMED},
         {STATE_RUNNING, true, CORE_LAMP_RUNNING}, {STATE_HOMING, true, CORE_LAMP_ARMED},
-        {STATE_EXCITE, true, CORE_LAMP_ARMED},  {STATE_FALL, true, CORE_LAMP_ARMED},
+        {STATE_EXCITE, true, CORE_LAMP_ARMED},    {STATE_FALL, true, CORE_LAMP_ARMED},
         {STATE_FAULT, false, CORE_LAMP_FAULT},
     };
     auto f32s = [](uint8_t signal, float a, float d) {
@@ -524,9 +524,13 @@ TEST_F(Sup, TheMotionStatesAgreeOnFaultsRefusalsAndLamps) {
         r.set_code(153);
         r.tick();
         r.ack(MSG_ZERO_CART);
+        r.set_u(PID_design_id, 1);
         r.tick();
         switch (k.state) {
-        case STATE_ARMED: r.set_u(PID_capture_ticks, 1000); r.ack(MSG_ARM); break;
+        case STATE_ARMED:
+            r.set_u(PID_capture_ticks, 1000);
+            r.ack(MSG_ARM);
+            break;
         case STATE_RUNNING: run(); break;
         case STATE_HOMING: r.ack(MSG_HOME); break;
         case STATE_EXCITE: r.ack(MSG_EXCITE, f32s(EXCITE_STEP, 3.0f, 10.0f)); break;

@@ -5,7 +5,7 @@
 
 #include <algorithm>
 
-#include "dac_spi.h"
+#include "dac_word.h"
 
 TEST(DacWord, DatasheetBitLayout) {
     /* bit15 A/B = 0, bit14 BUF = 0, bit13 GA = 1 (1x), bit12 SHDN = 1, bits 11..0 data */
@@ -51,14 +51,14 @@ TEST(DacFromU, ScalingExactValues) {
     for (int k = 0; k <= 4095; k += 13) EXPECT_EQ(dac_from_u(&d, (float)k).code, k) << k;
 }
 
-/* The rounding rule (dac_spi.cpp: round to nearest; dac_spi.h does not say): code =
+/* The rounding rule (dac_word.cpp: round to nearest; dac_word.h does not say): code =
  * floor(|u| / u_full_scale * 4095 + 0.5). Half scale 15 N -> 2047.5 -> 2048. */
 TEST(DacFromU, HalfScaleRoundsTo2048) {
     dac_cfg_t c = cfg(30.0f, 30.0f);
     EXPECT_EQ(dac_from_u(&c, 15.0f).code, 2048);
-    EXPECT_EQ(dac_from_u(&c, 7.5f).code, 1024);  /* 1023.75 */
-    EXPECT_EQ(dac_from_u(&c, 0.01f).code, 1);    /* 1.365 */
-    EXPECT_EQ(dac_from_u(&c, 0.003f).code, 0);   /* 0.4095 */
+    EXPECT_EQ(dac_from_u(&c, 7.5f).code, 1024); /* 1023.75 */
+    EXPECT_EQ(dac_from_u(&c, 0.01f).code, 1);   /* 1.365 */
+    EXPECT_EQ(dac_from_u(&c, 0.003f).code, 0);  /* 0.4095 */
     EXPECT_EQ(dac_from_u(&c, 29.999f).code, 4095);
 }
 
@@ -122,7 +122,7 @@ TEST(DacFromU, RoundingNeverPassesUMax) {
     c = cfg(10.005f, 30.0f);
     EXPECT_EQ(dac_from_u(&c, 10.004f).code, 1365);
     EXPECT_EQ(dac_from_u(&c, 11.0f).code, 1365);
-    EXPECT_EQ(dac_from_u(&c, 10.0f).code, 1365); /* 1365 exactly */
+    EXPECT_EQ(dac_from_u(&c, 10.0f).code, 1365);  /* 1365 exactly */
     EXPECT_EQ(dac_from_u(&c, 9.996f).code, 1364); /* 1364.45 */
 
     /* a u_max that is an exact code keeps it: 20 N of 30 N is 2730, 30 N of 30 N is 4095 */
@@ -156,7 +156,8 @@ TEST(DacFromU, CodeIsTheDocumentedMinimum) {
             const dac_cmd_t r = dac_from_u(&c, u);
             ASSERT_EQ(r.code, (uint16_t)expect) << "u_max " << u_max << " u " << u;
             /* at most u_max (+ the documented hundredth of a step) */
-            EXPECT_LE((double)r.code * 30.0 / 4095.0, (double)u_max + 0.01 * 30.0 / 4095.0) << "u_max " << u_max << " u " << u;
+            EXPECT_LE((double)r.code * 30.0 / 4095.0, (double)u_max + 0.01 * 30.0 / 4095.0)
+                << "u_max " << u_max << " u " << u;
         }
     }
 }

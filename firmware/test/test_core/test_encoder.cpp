@@ -60,20 +60,20 @@ TEST(Encoder, StartsFromAnyPhase) {
 
 TEST(Encoder, IllegalTransitionsCountedAndCountUnchanged) {
     enc_init(0, 0);
-    enc_edge(0b01);             /* +1 */
+    enc_edge(0b01); /* +1 */
     EXPECT_EQ(enc_count(), 1);
-    enc_edge(0b10);             /* 01 -> 10: both changed */
+    enc_edge(0b10); /* 01 -> 10: both changed */
     EXPECT_EQ(enc_count(), 1);
     EXPECT_EQ(enc_illegal_count(), 1);
-    enc_edge(0b01);             /* 10 -> 01: both changed */
+    enc_edge(0b01); /* 10 -> 01: both changed */
     EXPECT_EQ(enc_count(), 1);
     EXPECT_EQ(enc_illegal_count(), 2);
-    enc_edge(0b11);             /* 01 -> 11: +1, decoding continues from the new state */
+    enc_edge(0b11); /* 01 -> 11: +1, decoding continues from the new state */
     EXPECT_EQ(enc_count(), 2);
-    enc_edge(0b00);             /* 11 -> 00 illegal */
+    enc_edge(0b00); /* 11 -> 00 illegal */
     EXPECT_EQ(enc_illegal_count(), 3);
     EXPECT_EQ(enc_count(), 2);
-    enc_edge(0b10);             /* 00 -> 10: -1 */
+    enc_edge(0b10); /* 00 -> 10: -1 */
     EXPECT_EQ(enc_count(), 1);
 }
 

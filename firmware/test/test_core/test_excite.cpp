@@ -23,7 +23,7 @@ std::vector<uint8_t> payload(uint8_t signal, float a, float d, float f0 = 0.0f, 
 uint8_t parse(const std::vector<uint8_t> &p, excite_t *e, uint8_t *field, float u_max = 30.0f) {
     return excite_parse(p.data(), (uint8_t)p.size(), u_max, T, e, field);
 }
-}  // namespace
+} // namespace
 
 TEST(Excite, RefusesWhatIsOutsideItsLimitsNamingTheField) {
     excite_t e;
@@ -32,7 +32,7 @@ TEST(Excite, RefusesWhatIsOutsideItsLimitsNamingTheField) {
     EXPECT_EQ(excite_parse(p.data(), 16, 30.0f, T, &e, &f), ERR_BAD_LENGTH);
     EXPECT_EQ(parse(payload(4, 5.0f, 1.0f), &e, &f), ERR_OUT_OF_RANGE);
     EXPECT_EQ(f, EXCITE_FIELD_SIGNAL);
-    EXPECT_EQ(parse(payload(EXCITE_STEP, 31.0f, 1.0f), &e, &f), ERR_OUT_OF_RANGE);  /* above u_max */
+    EXPECT_EQ(parse(payload(EXCITE_STEP, 31.0f, 1.0f), &e, &f), ERR_OUT_OF_RANGE); /* above u_max */
     EXPECT_EQ(f, EXCITE_FIELD_AMPLITUDE);
     EXPECT_EQ(parse(payload(EXCITE_STEP, 0.0f, 1.0f), &e, &f), ERR_OUT_OF_RANGE);
     EXPECT_EQ(f, EXCITE_FIELD_AMPLITUDE);
@@ -56,7 +56,7 @@ TEST(Excite, RefusesWhatIsOutsideItsLimitsNamingTheField) {
     EXPECT_EQ(parse(payload(EXCITE_PRBS, 5.0f, 30.0f, 1e-30f), &e, &f), ERR_OUT_OF_RANGE);
     EXPECT_EQ(parse(payload(EXCITE_PRBS, 5.0f, 1.0f, 1.0f), &e, &f), ERR_OK);
     EXPECT_EQ(e.bit_ticks, 100u);
-    EXPECT_EQ(parse(payload(EXCITE_FALL, 1.0f, 5.0f), &e, &f), ERR_OUT_OF_RANGE);  /* a fall drives nothing */
+    EXPECT_EQ(parse(payload(EXCITE_FALL, 1.0f, 5.0f), &e, &f), ERR_OUT_OF_RANGE); /* a fall drives nothing */
     EXPECT_EQ(f, EXCITE_FIELD_AMPLITUDE);
     EXPECT_EQ(parse(payload(EXCITE_FALL, 0.0f, 5.0f), &e, &f), ERR_OK);
 }
@@ -81,7 +81,7 @@ TEST(Excite, ChirpStartsAtTheAmplitudeAndSweepsItsFrequency) {
     std::vector<float> u;
     while (!excite_done(&e)) u.push_back(excite_next(&e, T));
     ASSERT_EQ(u.size(), 1000u);
-    EXPECT_FLOAT_EQ(u[0], 3.0f);  /* |amplitude|, cos starts at +1 */
+    EXPECT_FLOAT_EQ(u[0], 3.0f); /* |amplitude|, cos starts at +1 */
     /* zero crossings: phase = 2 pi (f0 t + (f1 - f0) t^2 / (2 D)) = 2 pi (1 * 10 + 2 * 100 / 20) = 2 pi * 20 */
     int crossings = 0;
     for (size_t k = 1; k < u.size(); k++) crossings += (u[k - 1] > 0) != (u[k] > 0);

@@ -52,7 +52,7 @@ std::vector<size_t> code_positions(const bytes &enc) {
     return p;
 }
 
-}  // namespace
+} // namespace
 
 TEST(Golden, FileFoundAndCoversTheMessages) {
     ASSERT_FALSE(tu::golden_path().empty()) << "golden_frames.txt not found (set GOLDEN_FRAMES)";
@@ -182,31 +182,31 @@ TEST(Frame, TruncatedFramesRejected) {
 }
 
 TEST(Frame, SpecificErrorCounters) {
-    {   /* decodes to 2 bytes: too short */
+    { /* decodes to 2 bytes: too short */
         Rx r;
         r.feed({0x03, 0x01, 0x02, 0x00});
         EXPECT_EQ(r.rx.too_short, 1);
         EXPECT_EQ(r.errors(), 1);
     }
-    {   /* decodes to 3 bytes: too short */
+    { /* decodes to 3 bytes: too short */
         Rx r;
         r.feed({0x04, 0x01, 0x02, 0x03, 0x00});
         EXPECT_EQ(r.rx.too_short, 1);
         EXPECT_EQ(r.errors(), 1);
     }
-    {   /* code byte points past the end */
+    { /* code byte points past the end */
         Rx r;
         r.feed({0x09, 0x01, 0x02, 0x03, 0x04, 0x00});
         EXPECT_EQ(r.rx.cobs_errors, 1);
         EXPECT_EQ(r.errors(), 1);
     }
-    {   /* valid COBS, 4 bytes, wrong CRC */
+    { /* valid COBS, 4 bytes, wrong CRC */
         Rx r;
         r.feed({0x05, 0x01, 0x00 + 0x07, 0x12, 0x34, 0x00});
         EXPECT_EQ(r.rx.crc_errors, 1);
         EXPECT_EQ(r.errors(), 1);
     }
-    {   /* CRC sent big-endian instead of little-endian */
+    { /* CRC sent big-endian instead of little-endian */
         bytes raw = {0x01, 0x2A};
         uint16_t c = tu::ref_crc16(raw.data(), 2);
         ASSERT_NE(c >> 8, c & 0xFF);

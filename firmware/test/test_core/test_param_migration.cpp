@@ -56,7 +56,6 @@ rec *find(std::vector<rec> &v, const char *name) {
 
 void put(uint16_t base, const std::vector<uint8_t> &im) { memcpy(hal_native_eeprom() + base, im.data(), im.size()); }
 
-
 const size_t N = tu::load_def().size();
 
 /* What the golden image holds (golden_store_v1.h, written by firmware 0.1.0 from these values). */
@@ -77,7 +76,7 @@ void expect_golden_values(const params_t &p) {
 }
 
 class Migration : public ::testing::Test {
-  protected:
+protected:
     void SetUp() override { wipe(); }
     void TearDown() override { hal_native_eeprom_set_write_budget(-1); }
 };
@@ -192,10 +191,33 @@ TEST_F(Migration, ANewCatchThresholdMarkedNewOffStartsOff) {
     EXPECT_FLOAT_EQ(p.catch_wide_theta, 0.035f);
 }
 
+TEST_F(Migration, AnImageFromBeforeDesignIdKeepsArmingOnItsSavedGains) {
+    /* issue 20: design_id 0 (its default) makes ARM answer NOT_DESIGNED. A board commissioned and saved before
+     * the parameter existed holds a design of its own: design_id is NEW_OFF, so it loads at its maximum, 65535
+     * ("a design"), and the board arms as before; an image saved with design_id keeps its value. */
+    std::vector<rec> recs;
+    for (const rec &r : default_records())
+        if (r.id != PID_design_id) recs.push_back(r);
+    find(recs, "k_theta")->raw = f2u(-1500.0f); /* the rig's own design */
+    put(STORE_SLOT_A, image_v2(4, 0x034C, recs));
+    params_t p;
+    store_report_t rep;
+    ASSERT_EQ(store_load(&p, &rep), 1);
+    EXPECT_EQ(rep.source, STORE_SOURCE_MIGRATED);
+    EXPECT_EQ(rep.defaulted, 1) << "design_id";
+    EXPECT_EQ(p.design_id, 65535) << "NEW_OFF: its maximum, a design";
+    EXPECT_FLOAT_EQ(p.k_theta, -1500.0f);
+    wipe();
+    std::vector<rec> all = default_records();
+    put(STORE_SLOT_A, image_v2(5, params_table_hash(), all)); /* saved with design_id 0 */
+    ASSERT_EQ(store_load(&p, &rep), 1);
+    EXPECT_EQ(p.design_id, 0) << "the same table: the saved value";
+}
+
 TEST_F(Migration, TypeChangedOrOutOfRangeIsDropped) {
     std::vector<rec> recs = default_records();
     *find(recs, "jog_dac_code") = {PID_jog_dac_code, 2, f2u(700.0f)}; /* was F32 in the old table: now U16 */
-    find(recs, "angle_limit")->raw = f2u(0.5f);                     /* beyond today's max 0.354 */
+    find(recs, "angle_limit")->raw = f2u(0.5f);                       /* beyond today's max 0.354 */
     find(recs, "k_x")->raw = f2u(-80.0f);
     put(STORE_SLOT_A, image_v2(2, 0x4321, recs));
     params_t p;
@@ -231,7 +253,8 @@ TEST_F(Migration, ARuleBrokenByANewDefaultGivesTheSavedValueItsDefault) {
 }
 
 TEST_F(Migration, NewestValidSlotWinsAcrossLayouts) {
-    put(STORE_SLOT_A, std::vector<uint8_t>(GOLDEN_STORE_V1, GOLDEN_STORE_V1 + sizeof GOLDEN_STORE_V1)); /* generation 1 */
+    put(STORE_SLOT_A,
+        std::vector<uint8_t>(GOLDEN_STORE_V1, GOLDEN_STORE_V1 + sizeof GOLDEN_STORE_V1)); /* generation 1 */
     std::vector<rec> recs = default_records();
     find(recs, "k_x")->raw = f2u(-11.0f);
     put(STORE_SLOT_B, image_v2(2, tu::def_hash(), recs));
@@ -319,7 +342,7 @@ TEST(MigrationBoot, HelloReportsTheMigrationWithoutAFault) {
     EXPECT_EQ(u2f(r.get_raw(PID_k_x)), -55.5f);
 }
 
-}  // namespace
+} // namespace
 
 TEST_F(Migration, AnImageFromAnotherTableThatKeepsNothingIsNoImage) {
     /* every record of an unknown id: nothing survives, so the board must not boot IDLE as if migrated */
@@ -327,7 +350,7 @@ TEST_F(Migration, AnImageFromAnotherTableThatKeepsNothingIsNoImage) {
     old_rows[0].def += 1.0f;
     const uint16_t old_hash = tu::rows_hash(old_rows);
     std::vector<rec> recs = default_records();
-    for (auto &r : recs) r.id = 250;   /* no such parameter here */
+    for (auto &r : recs) r.id = 250; /* no such parameter here */
     recs.resize(1);
     put(STORE_SLOT_A, image_v2(4, old_hash, recs));
     params_t p;

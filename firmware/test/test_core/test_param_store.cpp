@@ -13,14 +13,17 @@ using tu::f2u;
 namespace {
 
 const size_t N_PARAMS = tu::load_def().size();
-const size_t IMAGE_LEN = 7 + 6 * N_PARAMS + 2; /* header, (id, type, value) per parameter, CRC (param_store.h layout 2) */
+const size_t IMAGE_LEN =
+    7 + 6 * N_PARAMS + 2; /* header, (id, type, value) per parameter, CRC (param_store.h layout 2) */
 
 void wipe() {
     hal_native_eeprom_set_write_budget(-1);
     memset(hal_native_eeprom(), 0xFF, HAL_EEPROM_SIZE);
 }
 
-std::vector<uint8_t> snapshot() { return std::vector<uint8_t>(hal_native_eeprom(), hal_native_eeprom() + HAL_EEPROM_SIZE); }
+std::vector<uint8_t> snapshot() {
+    return std::vector<uint8_t>(hal_native_eeprom(), hal_native_eeprom() + HAL_EEPROM_SIZE);
+}
 void restore(const std::vector<uint8_t> &s) { memcpy(hal_native_eeprom(), s.data(), HAL_EEPROM_SIZE); }
 
 /* compares by value through the descriptors (no struct padding involved) */
@@ -98,7 +101,9 @@ std::vector<uint8_t> handmade_image(uint16_t gen, const std::vector<uint32_t> &v
     return im;
 }
 
-void put_image(uint16_t base, const std::vector<uint8_t> &im) { memcpy(hal_native_eeprom() + base, im.data(), im.size()); }
+void put_image(uint16_t base, const std::vector<uint8_t> &im) {
+    memcpy(hal_native_eeprom() + base, im.data(), im.size());
+}
 
 std::vector<uint32_t> def_values() {
     std::vector<uint32_t> v;
@@ -115,10 +120,10 @@ size_t row_index(const char *name) {
     return 0;
 }
 
-}  // namespace
+} // namespace
 
 class Store : public ::testing::Test {
-  protected:
+protected:
     void SetUp() override { wipe(); }
     void TearDown() override { hal_native_eeprom_set_write_budget(-1); }
 };
@@ -186,7 +191,7 @@ TEST_F(Store, ImageLayoutAsDocumented) {
 
 TEST_F(Store, LoadsHandmadeImage) {
     std::vector<uint32_t> v = def_values();
-    v[0] = f2u(7.75f);                      /* k_x */
+    v[0] = f2u(7.75f); /* k_x */
     v[row_index("capture_ticks")] = 33;
     put_image(STORE_SLOT_B, handmade_image(5, v));
     params_t p = set_a();
@@ -324,7 +329,10 @@ TEST_F(Store, CorruptEachByteOfEitherSlotFallsBackNeverMixes) {
             ASSERT_EQ(store_load(&p, nullptr), 1) << "slot " << s << " byte " << i;
             bool in_image = i < IMAGE_LEN;
             const params_t &expect = (s == slot_b && in_image) ? a : b;
-            EXPECT_TRUE(same(p, expect)) << "slot " << s << " byte " << i << (same(p, a) ? " got old" : same(p, b) ? " got new" : " got a MIX");
+            EXPECT_TRUE(same(p, expect)) << "slot " << s << " byte " << i
+                                         << (same(p, a)   ? " got old"
+                                             : same(p, b) ? " got new"
+                                                          : " got a MIX");
         }
     }
 }
@@ -389,8 +397,8 @@ TEST_F(Store, PowerCutDuringFirstSaveLeavesNothingOrNew) {
         uint8_t r = store_load(&p, nullptr);
         if (r) {
             EXPECT_TRUE(same(p, b)) << n;
-        }
-        else EXPECT_TRUE(same(p, set_c())) << n;
+        } else
+            EXPECT_TRUE(same(p, set_c())) << n;
         if (n + 1 < W) {
             EXPECT_EQ(r, 0) << "image valid before its last write, n=" << n;
         }

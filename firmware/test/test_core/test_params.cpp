@@ -28,7 +28,8 @@ TEST(Params, DefaultsByHandFromTheDefFile) {
     EXPECT_FLOAT_EQ(p.capture_reach, 0.0462f);
     EXPECT_FLOAT_EQ(p.catch_wide_theta, 1.0f);
     EXPECT_EQ(p.capture_ticks, 20);
-    EXPECT_EQ(p.jog_max_counts, 15); /* 0.075 m/s at 5e-5 m per count: a coasting jog meets the end stop below 0.10 m/s */
+    EXPECT_EQ(p.jog_max_counts,
+              15); /* 0.075 m/s at 5e-5 m per count: a coasting jog meets the end stop below 0.10 m/s */
     EXPECT_EQ(p.jog_dac_code, 600);
     EXPECT_FLOAT_EQ(p.x_m_per_count, 5.0e-5f);
     EXPECT_FLOAT_EQ(p.angle_limit, 0.30f);
@@ -38,7 +39,7 @@ TEST(Params, DefaultsByHandFromTheDefFile) {
 
 TEST(Params, TableMatchesDefFileRowByRow) {
     std::vector<tu::def_row> rows = tu::load_def();
-    ASSERT_EQ(rows.size(), 78u) << "param_table.def not found or not parsed: " << tu::def_path();
+    ASSERT_EQ(rows.size(), 80u) << "param_table.def not found or not parsed: " << tu::def_path();
     ASSERT_EQ(params_count(), rows.size());
     params_t p;
     params_defaults(&p);
@@ -78,13 +79,13 @@ TEST(Params, TableHashMatchesIndependentPython) {
      *      for l in open('firmware/src/param_table.def')) if m]; \
      *   print(hex(binascii.crc_hqx(b''.join(bytes([int(i),T[t]])+n.encode()+b'\0'+f(d)+f(a)+f(b) \
      *      for i,n,t,d,a,b in R),0xFFFF)))"
-     * -> 0x034c (78 rows: issue 19's stopping parameters 90-96 and the jog's speed governor 97, issue 20's
+     * -> 0x35d4 (80 rows: issue 23's held_start 7; 0x3858 with 79 rows: issue 20's design_id 99, ARM's gate on the shipped gains; 0x034c with 78 rows: issue 19's stopping parameters 90-96 and the jog's speed governor 97, issue 20's
      * friction compensation 98, the wide catch off, capture_window 0.0415 and
      * capture_reach 0.0462 from the reach sweep; 0xeae3 without 98; 0x65d0 without 97; 0xcaa0 with 0.041 and 0.0461 from a sweep whose refinement skipped a point; 0x7e9c before that; 0xa0e4 with 69,
      * the wide catch's 119-123; 0x29cb with 64, when issue 13 added obs_l40, obs_l41 and
      * the catch's 110-118; 0x693a with the 53 rows
      * of issue 11's home_* parameters, 0xee98 with 49). Re-run and update when the table changes. */
-    EXPECT_EQ(params_table_hash(), 0x034C);
+    EXPECT_EQ(params_table_hash(), 0x35d4);
 }
 
 TEST(Params, HashRecomputedFromParsedDef) {
@@ -131,7 +132,7 @@ TEST(Params, CheckRawIntegers) {
     EXPECT_EQ(params_check_raw(e, 2), ERR_OUT_OF_RANGE);
     EXPECT_EQ(params_check_raw(e, 0xFFFFFFFFu), ERR_OUT_OF_RANGE);
     EXPECT_EQ(params_check_raw(e, f2u(1.0f)), ERR_OUT_OF_RANGE); /* float bits are not the integer */
-    const param_desc_t *g = params_find(PID_gray_min_code); /* U8 0..255 */
+    const param_desc_t *g = params_find(PID_gray_min_code);      /* U8 0..255 */
     EXPECT_EQ(params_check_raw(g, 255), ERR_OK);
     EXPECT_EQ(params_check_raw(g, 256), ERR_OUT_OF_RANGE); /* must not wrap to 0 */
     EXPECT_EQ(params_check_raw(g, 0x100 + 77), ERR_OUT_OF_RANGE);

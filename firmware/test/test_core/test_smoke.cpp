@@ -6,7 +6,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "crc16.h"  // include path src/ works
+#include "crc16.h" // include path src/ works
 
 namespace {
 // Bitwise reference of CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection).
@@ -15,13 +15,12 @@ uint16_t crc16_reference(const uint8_t *data, size_t len) {
     for (size_t i = 0; i < len; ++i) {
         crc = static_cast<uint16_t>(crc ^ (static_cast<uint16_t>(data[i]) << 8));
         for (int bit = 0; bit < 8; ++bit) {
-            crc = (crc & 0x8000u) ? static_cast<uint16_t>((crc << 1) ^ 0x1021u)
-                                  : static_cast<uint16_t>(crc << 1);
+            crc = (crc & 0x8000u) ? static_cast<uint16_t>((crc << 1) ^ 0x1021u) : static_cast<uint16_t>(crc << 1);
         }
     }
     return crc;
 }
-}  // namespace
+} // namespace
 
 TEST(Smoke, Crc16ReferenceCheckValue) {
     EXPECT_EQ(crc16_reference(reinterpret_cast<const uint8_t *>("123456789"), 9), 0x29B1);

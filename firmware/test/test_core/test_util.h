@@ -160,7 +160,8 @@ inline void put_u32(bytes &b, uint32_t v) {
 }
 inline uint16_t get_u16(const bytes &b, size_t o) { return (uint16_t)(b.at(o) | (b.at(o + 1) << 8)); }
 inline uint32_t get_u32(const bytes &b, size_t o) {
-    return (uint32_t)b.at(o) | ((uint32_t)b.at(o + 1) << 8) | ((uint32_t)b.at(o + 2) << 16) | ((uint32_t)b.at(o + 3) << 24);
+    return (uint32_t)b.at(o) | ((uint32_t)b.at(o + 1) << 8) | ((uint32_t)b.at(o + 2) << 16) |
+           ((uint32_t)b.at(o + 3) << 24);
 }
 inline float get_f32(const bytes &b, size_t o) { return u2f(get_u32(b, o)); }
 
@@ -234,6 +235,6 @@ inline std::vector<golden> load_golden() {
     return v;
 }
 
-}  // namespace tu
+} // namespace tu
 
 #endif

@@ -1,12 +1,13 @@
-/* dac_spi.h - u [N] to the MCP4921 12-bit DAC word and the VFD direction level.
+/* dac_word.h - u [N] to the MCP4921 12-bit DAC word and the VFD direction level (the word only: the SPI transfer
+ * that sends it is the HAL's, hal_avr.cpp).
  * MCP4921 (DS21897) write command, 16 bits MSB first:
  *   bit 15 A/B = 0 (DAC A; the 4921 has one channel)
  *   bit 14 BUF = 0 (VREF unbuffered: VREF is the 5 V rail)
  *   bit 13 GA  = 1 (gain 1x: Vout = VREF * code / 4096)
  *   bit 12 SHDN= 1 (output active)
  *   bits 11..0 data */
-#ifndef DAC_SPI_H
-#define DAC_SPI_H
+#ifndef DAC_WORD_H
+#define DAC_WORD_H
 
 #include <stdint.h>
 
@@ -39,9 +40,9 @@ typedef struct {
  * the parameters change instead of every tick: a float division is ~500 AVR cycles. */
 typedef struct {
     dac_cfg_t cfg;
-    float code_per_u;  /* 4095 / u_full_scale [1/N] */
-    float u_per_code;  /* u_full_scale / 4095 [N]: the force of one step */
-    uint16_t code_max; /* min(floor(u_max / u_full_scale * 4095 + 0.01), 4095): u_max's code */
+    float code_per_u;        /* 4095 / u_full_scale [1/N] */
+    float u_per_code;        /* u_full_scale / 4095 [N]: the force of one step */
+    uint16_t code_max;       /* min(floor(u_max / u_full_scale * 4095 + 0.01), 4095): u_max's code */
     uint16_t comp_code;      /* round(comp / u_full_scale * 4095), at most code_max: the compensation's code */
     uint16_t comp_ramp_code; /* comp_code / 8: below this net code the compensation is 8 x the net code */
 } dac_scale_t;

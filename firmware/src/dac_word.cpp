@@ -1,4 +1,4 @@
-#include "dac_spi.h"
+#include "dac_word.h"
 
 #include <math.h>
 
@@ -16,8 +16,8 @@ void dac_prepare(const dac_cfg_t *cfg, dac_scale_t *s) {
      * the comparison in float first, so a u_max far above full scale cannot overflow the integer. */
     const float scaled_max = cfg->u_max / cfg->u_full_scale * (float)DAC_MAX_CODE + 0.01f;
     s->code_max = scaled_max >= (float)DAC_MAX_CODE ? (uint16_t)DAC_MAX_CODE
-                  : scaled_max > 0.0f                ? (uint16_t)scaled_max
-                                                     : (uint16_t)0;
+                  : scaled_max > 0.0f               ? (uint16_t)scaled_max
+                                                    : (uint16_t)0;
     const float comp = cfg->comp > 0.0f ? cfg->comp * s->code_per_u + 0.5f : 0.0f;
     s->comp_code = comp >= (float)s->code_max ? s->code_max : (uint16_t)comp;
     s->comp_ramp_code = (uint16_t)(s->comp_code >> 3);
