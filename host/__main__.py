@@ -1,4 +1,5 @@
 """``python -m host`` is the ``pendulum`` command."""
+
 import sys
 
 from host.bench import main

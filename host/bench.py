@@ -6,6 +6,7 @@ sim, analysis, demo), each with a ``register(subparsers, shared)`` that adds its
 every subcommand.  Any :class:`host.errors.PendulumError` becomes one line on stderr with exit code 2 --
 never a traceback; output into a closed pipe (``pendulum gains | head -1``) ends quietly.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -13,23 +14,25 @@ import os
 import sys
 
 from host import __version__
-from host.cli import analysis, board, calibrate, commission, demo, design, identify, session, sim, tune, upload
+from host.cli import analysis, board, calibrate, commission, demo, design, identify, serve, session, sim, tune, upload
 from host.cli.common import EXIT_USER, shared_parser
 from host.errors import PendulumError
 
 # Subcommand groups in the order `pendulum --help` lists them.
-GROUPS = (design, sim, board, tune, session, calibrate, commission, identify, upload, demo, analysis)
+GROUPS = (design, sim, board, tune, session, serve, calibrate, commission, identify, upload, demo, analysis)
 
 
 def build_parser() -> argparse.ArgumentParser:
     shared = shared_parser()
     parser = argparse.ArgumentParser(
-        prog="pendulum", formatter_class=argparse.RawDescriptionHelpFormatter,
+        prog="pendulum",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Host bench for the Arduino Mega 2560 inverted pendulum: design gains, "
-                    "talk to the board (or the simulated board).\nState order everywhere: "
-                    "(x, xdot, theta, thetadot), SI units, u = -K x, theta = 0 upright.",
+        "talk to the board (or the simulated board).\nState order everywhere: "
+        "(x, xdot, theta, thetadot), SI units, u = -K x, theta = 0 upright.",
         epilog="start with:  pendulum gains   (then: pendulum gains --help)\n"
-               "no rig at hand:  pendulum demo   (the whole story on a simulated board)")
+        "no rig at hand:  pendulum demo   (the whole story on a simulated board)",
+    )
     parser.add_argument("--version", action="version", version=f"pendulum {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for group in GROUPS:
@@ -60,7 +63,7 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print(f"pendulum {args.command}: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:            # e.g. `pendulum gains --json | head`
+    except BrokenPipeError:  # e.g. `pendulum gains --json | head`
         _quiet_stdout()
         return 0
 

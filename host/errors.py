@@ -26,6 +26,7 @@ traceback.  The library layers raise the specific classes below; none of them me
 
 The value-like errors also derive from :class:`ValueError`, so library callers that catch ValueError keep working.
 """
+
 from __future__ import annotations
 
 

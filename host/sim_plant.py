@@ -26,9 +26,11 @@ it this module simulates what the board is wired to:
 simulated time). :func:`serve_pty` puts a board on a pseudo-terminal, in real time or as fast as
 the machine allows, through the same code path. ``pendulum sim`` is the command line.
 """
+
 from __future__ import annotations
 
 import errno
+import functools
 import math
 import os
 import random
@@ -41,9 +43,16 @@ from pathlib import Path
 from host.firmware import corelib
 from host.firmware.defs import DAC_MAX_CODE, TICK_S, codes, params_by_name, serial_baud
 from host.model.catalog import load_model
-from host.model.dynamics import (cart_friction, cart_pendulum_accel, drive_force, pendulum_accel_given_cart,
-                                 rk4_step, vfd_cart_accel)
+from host.model.dynamics import (
+    cart_friction,
+    cart_pendulum_accel,
+    drive_force,
+    pendulum_accel_given_cart,
+    rk4_step,
+    vfd_cart_accel,
+)
 from host.model.plant import DEFAULT_LIMITS, Model
+from host.model import plant_kernel
 
 UART_BYTES_PER_TICK = serial_baud() / 10 * TICK_S  # 8N1: 10 bit times per byte
 
@@ -58,22 +67,22 @@ class PlantConfig:
     """Everything about the simulated rig that is not the firmware. The physics comes from a model
     file (:meth:`from_model`); the sensors default to what the firmware is calibrated for."""
 
-    M: float                       # cart mass [kg]
-    m: float                       # pendulum mass [kg]
-    l: float                       # pivot to centre of mass [m]
-    I: float                       # pendulum inertia about its centre of mass [kg m^2]
-    b: float                       # cart viscous friction [kg/s]
-    g: float                       # [m/s^2]
-    c: float = 0.0                 # pivot viscous friction [N m s/rad]
-    coulomb: float = 0.0           # cart Coulomb friction [N]
-    static_friction: float = 0.0   # cart breakaway force at rest [N] (0 = none)
-    x_max: float = DEFAULT_LIMITS["x_max"]          # rail end stops [m]
+    M: float  # cart mass [kg]
+    m: float  # pendulum mass [kg]
+    l: float  # pivot to centre of mass [m]
+    I: float  # pendulum inertia about its centre of mass [kg m^2]
+    b: float  # cart viscous friction [kg/s]
+    g: float  # [m/s^2]
+    c: float = 0.0  # pivot viscous friction [N m s/rad]
+    coulomb: float = 0.0  # cart Coulomb friction [N]
+    static_friction: float = 0.0  # cart breakaway force at rest [N] (0 = none)
+    x_max: float = DEFAULT_LIMITS["x_max"]  # rail end stops [m]
     theta_max: float = DEFAULT_LIMITS["theta_max"]  # pendulum mechanical stops [rad]
     limit_switch_at: float = 0.45  # |x| where the rail-end switches close [m]
     actuator_full_scale: float = _firmware_default("u_full_scale")  # force at DAC code 4095 [N]
-    vfd_tau: float = 0.0           # > 0: VFD speed mode with this lag [s]
-    vfd_full_speed: float = 1.0    # cart speed at DAC code 4095 in VFD mode [m/s]
-    vfd_accel_max: float = 0.0     # VFD mode: the drive's ramp, largest |cart acceleration| [m/s^2] (0 = none)
+    vfd_tau: float = 0.0  # > 0: VFD speed mode with this lag [s]
+    vfd_full_speed: float = 1.0  # cart speed at DAC code 4095 in VFD mode [m/s]
+    vfd_accel_max: float = 0.0  # VFD mode: the drive's ramp, largest |cart acceleration| [m/s^2] (0 = none)
     actuator_deadband: float = 0.0  # force mode: the drive's dead zone [N] (delivers sign(u)(|u| - deadband))
     x_m_per_count: float = _firmware_default("x_m_per_count")
     theta_rad_per_count: float = _firmware_default("theta_rad_per_count")
@@ -86,7 +95,7 @@ class PlantConfig:
     theta_invert: bool = False
     x_invert: bool = False
     dir_invert: bool = False
-    angle_noise: float = 0.0       # uniform noise amplitude on the sensed angle [rad]
+    angle_noise: float = 0.0  # uniform noise amplitude on the sensed angle [rad]
     substeps: int = 4
     seed: int = 0
 
@@ -98,15 +107,25 @@ class PlantConfig:
             raise ValueError(f"model {model.name!r} is {model.kind}: the simulator needs physical parameters")
         p, a = model.params, model.actuator
         vfd = a["kind"] == "vfd"
-        cfg = cls(M=p["M"], m=p["m"], l=p["l"], I=p["I"], b=p["b"], g=p["g"], c=p.get("c", 0.0),
-                  coulomb=p.get("coulomb", 0.0),
-                  actuator_full_scale=a["full_scale"] if not vfd else params_by_name()["u_full_scale"].default,
-                  actuator_deadband=a.get("deadband", 0.0),
-                  vfd_tau=a["tau"] if vfd else 0.0, vfd_full_speed=a["full_scale"] if vfd else 1.0,
-                  vfd_accel_max=a.get("accel_max", 0.0),
-                  x_max=model.limits["x_max"], theta_max=model.limits["theta_max"],
-                  x_m_per_count=model.sensors["x_m_per_count"],
-                  theta_rad_per_count=model.sensors["theta_rad_per_count"])
+        cfg = cls(
+            M=p["M"],
+            m=p["m"],
+            l=p["l"],
+            I=p["I"],
+            b=p["b"],
+            g=p["g"],
+            c=p.get("c", 0.0),
+            coulomb=p.get("coulomb", 0.0),
+            actuator_full_scale=a["full_scale"] if not vfd else params_by_name()["u_full_scale"].default,
+            actuator_deadband=a.get("deadband", 0.0),
+            vfd_tau=a["tau"] if vfd else 0.0,
+            vfd_full_speed=a["full_scale"] if vfd else 1.0,
+            vfd_accel_max=a.get("accel_max", 0.0),
+            x_max=model.limits["x_max"],
+            theta_max=model.limits["theta_max"],
+            x_m_per_count=model.sensors["x_m_per_count"],
+            theta_rad_per_count=model.sensors["theta_rad_per_count"],
+        )
         cfg.limit_switch_at = cfg.x_max - 0.01
         for k, v in overrides.items():
             if not hasattr(cfg, k):
@@ -114,9 +133,20 @@ class PlantConfig:
             setattr(cfg, k, v)
         return cfg
 
+    def is_table_one(self) -> bool:
+        """The physics of seed 002's Table I (the rig the shipped gains were designed for): masses, lengths,
+        inertia, frictions, gravity and the drive as its model file has them."""
+        ref = _table_one()
+        return all(getattr(self, k) == getattr(ref, k) for k in _TABLE_ONE_FIELDS)
 
-    def miswire(self, zero_code_offset: float = 0.0, theta_invert: bool = False, x_invert: bool = False,
-                dir_invert: bool = False, x_m_per_count: float | None = None) -> "PlantConfig":
+    def miswire(
+        self,
+        zero_code_offset: float = 0.0,
+        theta_invert: bool = False,
+        x_invert: bool = False,
+        dir_invert: bool = False,
+        x_m_per_count: float | None = None,
+    ) -> "PlantConfig":
         """Builds the rig differently from what the firmware's defaults assume (``pendulum sim`` options):
         the angle encoder mounted ``zero_code_offset`` counts round (its whole window moves with it),
         the angle or cart encoder counting the other way, the direction output driving towards -x when
@@ -127,8 +157,10 @@ class PlantConfig:
             self.gray_min_code = max(0, min(255, self.gray_min_code + shift))
             self.gray_max_code = max(0, min(255, self.gray_max_code + shift))
             if not self.gray_min_code <= self.theta_zero_code <= self.gray_max_code:
-                raise ValueError(f"zero-code offset {zero_code_offset:g}: upright would be code "
-                                 f"{self.theta_zero_code:g}, outside the 8-bit encoder's 0..255")
+                raise ValueError(
+                    f"zero-code offset {zero_code_offset:g}: upright would be code "
+                    f"{self.theta_zero_code:g}, outside the 8-bit encoder's 0..255"
+                )
         self.theta_invert = bool(theta_invert)
         self.x_invert = bool(x_invert)
         self.dir_invert = bool(dir_invert)
@@ -139,6 +171,28 @@ class PlantConfig:
         return self
 
 
+_TABLE_ONE_FIELDS = (
+    "M",
+    "m",
+    "l",
+    "I",
+    "b",
+    "g",
+    "c",
+    "coulomb",
+    "static_friction",
+    "actuator_full_scale",
+    "actuator_deadband",
+    "vfd_tau",
+    "vfd_accel_max",
+)
+
+
+@functools.lru_cache(maxsize=1)
+def _table_one() -> PlantConfig:
+    return PlantConfig.from_model("seed002")
+
+
 class Plant:
     """The cart-pendulum's nonlinear dynamics; state (x, xdot, theta, thetadot)."""
 
@@ -147,6 +201,8 @@ class Plant:
         self.state = [float(v) for v in state]
         self.hold_theta: float | None = None
         self.end_stop_impacts: list[float] = []  # |xdot| [m/s] each time the cart ran into an end stop
+        self._stepper: plant_kernel.ForceStepper | None = None
+        self._stepper_key: tuple | None = None
 
     def _accel(self, xd: float, th: float, thd: float, drive: float) -> tuple[float, float]:
         c = self.cfg
@@ -175,19 +231,81 @@ class Plant:
         c = self.cfg
         if self.hold_theta is not None:
             self.state[2], self.state[3] = self.hold_theta, 0.0
-        if (c.static_friction > 0.0 and c.vfd_tau <= 0.0 and abs(self.state[1]) < 1e-4
-                and abs(drive) <= c.static_friction):
+        if (
+            c.static_friction > 0.0
+            and c.vfd_tau <= 0.0
+            and abs(self.state[1]) < 1e-4
+            and abs(drive) <= c.static_friction
+        ):
             self.state[1] = 0.0  # stuck: the cart does not break away, the pendulum still moves
             stuck = True
         else:
             stuck = False
         h = dt / c.substeps
+        fast = c.vfd_tau <= 0.0 and self.hold_theta is None
+        if fast and not stuck:
+            stepper = self._compiled_stepper()
+            if stepper is not None:  # the same steps and end stops as the loop below, compiled
+                self.state, impacts = stepper.step(self.state, h, drive)
+                self.end_stop_impacts.extend(impacts)
+                return
         for _ in range(c.substeps):
             s = self.state
-            self.state = rk4_step(lambda z: self._deriv(z, drive), s, h)
+            self.state = self._rk4_force(s, h, drive) if fast else rk4_step(lambda z: self._deriv(z, drive), s, h)
             if stuck:
                 self.state[0], self.state[1] = s[0], 0.0
             self._end_stops()
+
+    def _compiled_stepper(self) -> plant_kernel.ForceStepper | None:
+        """host.model.plant_kernel for this plant's present parameters (a config may be changed in place)."""
+        c = self.cfg
+        key = (c.M, c.m, c.l, c.I, c.g, c.c, c.b, c.coulomb, c.x_max, c.theta_max, c.substeps)
+        if key != self._stepper_key:
+            stepper = plant_kernel.ForceStepper(*key)
+            self._stepper = stepper if stepper.available else None
+            self._stepper_key = key
+        return self._stepper
+
+    def _rk4_force(self, s: list[float], h: float, force: float) -> list[float]:
+        """rk4_step of _deriv for a force drive with the pendulum free, unrolled: the same operations in the
+        same order (so bit for bit the same state; tests/test_sim_plant.py checks it), at a third of the
+        calls, for the simulated board's hot loop (8 of these per 10 ms tick)."""
+        c = self.cfg
+        M, m, l, I, g, cv, b, coulomb = c.M, c.m, c.l, c.I, c.g, c.c, c.b, c.coulomb
+        a11 = M + m
+        ml = m * l
+        a22 = I + ml * l
+        mg = m * g
+        sin, cos = math.sin, math.cos
+
+        def acc(xd: float, th: float, thd: float) -> tuple[float, float]:
+            if xd == 0.0:
+                fr = 0.0
+            else:
+                fr = b * xd + (coulomb if xd > 0.0 else -coulomb)
+            sn, co = sin(th), cos(th)
+            a12 = ml * co
+            r1 = (force - fr) + ml * sn * thd * thd
+            r2 = mg * l * sn - cv * thd
+            det = a11 * a22 - a12 * a12
+            return (r1 * a22 - a12 * r2) / det, (a11 * r2 - a12 * r1) / det
+
+        x0, v0, t0, w0 = s
+        hh = 0.5 * h
+        a1, b1 = acc(v0, t0, w0)  # k1 = (v0, a1, w0, b1)
+        v1, t1, w1 = v0 + hh * a1, t0 + hh * w0, w0 + hh * b1  # x's stages are not needed: dx/dt = v
+        a2, b2 = acc(v1, t1, w1)  # k2 = (v1, a2, w1, b2)
+        v2, t2, w2 = v0 + hh * a2, t0 + hh * w1, w0 + hh * b2
+        a3, b3 = acc(v2, t2, w2)  # k3 = (v2, a3, w2, b3)
+        v3, t3, w3 = v0 + h * a3, t0 + h * w2, w0 + h * b3
+        a4, b4 = acc(v3, t3, w3)  # k4 = (v3, a4, w3, b4)
+        h6 = h / 6.0
+        return [
+            x0 + h6 * (v0 + 2.0 * v1 + 2.0 * v2 + v3),
+            v0 + h6 * (a1 + 2.0 * a2 + 2.0 * a3 + a4),
+            t0 + h6 * (w0 + 2.0 * w1 + 2.0 * w2 + w3),
+            w0 + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4),
+        ]
 
     def _end_stops(self) -> None:
         c, s = self.cfg, self.state
@@ -205,9 +323,24 @@ class Plant:
         """Mechanical energy [J] (kinetic + potential, pivot height reference)."""
         c = self.cfg
         _, xd, th, thd = self.state
-        kinetic = (0.5 * (c.M + c.m) * xd * xd + c.m * c.l * xd * thd * math.cos(th)
-                   + 0.5 * (c.I + c.m * c.l ** 2) * thd * thd)
+        kinetic = (
+            0.5 * (c.M + c.m) * xd * xd + c.m * c.l * xd * thd * math.cos(th) + 0.5 * (c.I + c.m * c.l**2) * thd * thd
+        )
         return kinetic + c.m * c.g * c.l * math.cos(th)
+
+
+def accept_shipped_design(core) -> None:
+    """design_id := 1 on a freshly booted core whose gains are still the shipped ones (design_id 0): a SET_PARAM
+    frame on its serial line, its ACK taken off the line at once (the core answers within core_rx), so no
+    client sees it; STATUS's rx_ok counts it."""
+    from host.link import protocol as P
+
+    pid = P.param("design_id").id
+    core.rx(P.encode(P.GetParam(pid), 0))
+    seq, reply = P.decode(core.tx())
+    if isinstance(reply, P.ParamValue) and reply.value == 0:
+        core.rx(P.encode(P.SetParam.from_values([(pid, 1)]), 0))
+        core.tx()
 
 
 def gray_from_code(code: int) -> int:
@@ -228,10 +361,15 @@ class SimBoard:
     plant_cfg: PlantConfig = field(default_factory=lambda: PlantConfig.from_model("seed002"))
     theta0: float = 0.02
     x0: float = 0.0
-    hold: bool = True            # hold the pendulum at theta0 until RUNNING
+    hold: bool = True  # hold the pendulum at theta0 until RUNNING
     release_in_excite: bool = False  # the hand also lets go when an EXCITE starts (a "released" excitation)
     eeprom_path: Path | None = None
     boot_flags: int = 0
+    # The shipped gains are the design for seed 002's Table I rig; the firmware refuses ARM on them
+    # (design_id 0) until a design is flashed. A simulated Table I rig is the rig they were designed for, so by
+    # default its board boots with them accepted (design_id 1, as if its operator had said so); any other plant
+    # boots as a real new rig does, refusing ARM until a design for it is flashed. True/False forces either.
+    design_accepted: bool | None = None
 
     def __post_init__(self) -> None:
         self.core = corelib.CoreLib()
@@ -246,8 +384,9 @@ class SimBoard:
         self._outbox = bytearray()
         self._eeprom_seen: bytes | None = None
         self.released = not self.hold
-        self._idle_ticks = 0          # ticks the drive has been off since a run (the hand's timer)
-        self.hand_resets = 0          # times the hand put the pendulum and the cart back
+        self._idle_ticks = 0  # ticks the drive has been off since a run (the hand's timer)
+        self.hand_resets = 0  # times the hand put the pendulum and the cart back
+        self.last_snapshot: corelib.CoreSnapshot | None = None  # the core's, taken in the last tick after its step
         self.boot()
 
     # -- power
@@ -259,9 +398,16 @@ class SimBoard:
                 self.core.load_eeprom(image)
         self.outputs = self.core.safe_outputs()
         self.core.init(self.boot_flags)
+        if self._accepts_shipped_design():
+            accept_shipped_design(self.core)
         self._count_origin = self._cart_count()
         self.core.quad_reset(self._count_origin)
         self._eeprom_seen = self.core.eeprom()
+
+    def _accepts_shipped_design(self) -> bool:
+        if self.design_accepted is not None:
+            return self.design_accepted
+        return self.plant_cfg.is_table_one()
 
     # -- wiring
     def _cart_count(self) -> int:
@@ -331,7 +477,8 @@ class SimBoard:
         target = self._cart_count()
         self.core.quad_move(target)
         self.outputs = self.core.tick(self.gray_port(), self.switches | self.limit_switches())
-        state = self.core.snapshot().state
+        self.last_snapshot = self.core.snapshot()
+        state = self.last_snapshot.state
         if self.plant.hold_theta is not None:
             if state in RELEASE_STATES or (self.release_in_excite and state == STATE_EXCITE):
                 # the loop closed, or a fall test (or a released excitation) began: the hand lets go
@@ -414,13 +561,20 @@ RELEASE_STATES = {code for name, code in codes("STATE").items() if name in ("RUN
 STATE_EXCITE = codes("STATE").get("EXCITE", -1)
 # states in which the firmware may drive the cart (the hand keeps off): ARMED, RUNNING, HOMING, and the
 # identification experiments (EXCITE, FALL)
-DRIVE_STATES = {code for name, code in codes("STATE").items()
-                if name in ("ARMED", "RUNNING", "HOMING", "EXCITE", "FALL")}
-HAND_DELAY_S = 1.0       # the hand puts the pendulum back this long after the drive went off
+DRIVE_STATES = {
+    code for name, code in codes("STATE").items() if name in ("ARMED", "RUNNING", "HOMING", "EXCITE", "FALL")
+}
+HAND_DELAY_S = 1.0  # the hand puts the pendulum back this long after the drive went off
 
 
-def serve_pty(board: SimBoard, realtime: bool = True, link: str | None = None, duration_s: float | None = None,
-              on_ready=None, speed: float = 1.0) -> None:
+def serve_pty(
+    board: SimBoard,
+    realtime: bool = True,
+    link: str | None = None,
+    duration_s: float | None = None,
+    on_ready=None,
+    speed: float = 1.0,
+) -> None:
     """Serves `board` on a new pseudo-terminal until interrupted (or for duration_s simulated seconds).
 
     The slave side is put in raw mode and kept open here, so clients may come and go. Writes to a
@@ -466,7 +620,7 @@ def serve_pty(board: SimBoard, realtime: bool = True, link: str | None = None, d
     finally:
         os.close(master)
         os.close(slave)
-        if link and os.path.islink(link) and os.readlink(link) == path:    # ours still: remove it
+        if link and os.path.islink(link) and os.readlink(link) == path:  # ours still: remove it
             os.unlink(link)
 
 
@@ -474,10 +628,13 @@ def claim_link(link: str) -> None:
     """Makes ``link`` free for a new board's symlink: a dangling link (its board gone) is removed; a link to
     a live pty (another board is serving it) or anything that is not a symlink is refused (OSError)."""
     if os.path.islink(link):
-        if os.path.exists(link):          # the pty it names exists: its board is running
-            raise OSError(errno.EEXIST, f"it points at a live board ({os.readlink(link)}); stop that one "
-                                        "(Ctrl-C in its terminal) or choose another --link")
-        os.unlink(link)                   # dangling: left by a board that was killed
+        if os.path.exists(link):  # the pty it names exists: its board is running
+            raise OSError(
+                errno.EEXIST,
+                f"it points at a live board ({os.readlink(link)}); stop that one "
+                "(Ctrl-C in its terminal) or choose another --link",
+            )
+        os.unlink(link)  # dangling: left by a board that was killed
     elif os.path.exists(link):
         raise OSError(errno.EEXIST, "it exists and is not a link; choose another --link")
 

@@ -17,26 +17,32 @@ Assumptions (what the figure does not cover): releases from rest (a hand that le
 moving starts it elsewhere), the cart at the centre, one sign of theta0 (plant and controller are odd:
 -theta0 mirrors +theta0), the model's nominal physics, and the angle noise of ``cfg``.
 """
+
 from __future__ import annotations
 
+import functools
+import hashlib
+import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 from typing import Callable
 
+from host.cache import cache_dir, write_atomically
 from host.firmware.defs import TICK_S, params_by_name
 from host.link import protocol as pr
 from host.link.lockstep import LockstepLink
 from host.sim_plant import FAULT_NAMES, STATE_NAMES, STATE_RUNNING, PlantConfig, SimBoard
 
-GRID_STEP = 0.0005      # rad: the issue's grid (docs/control.md "Reach")
-REFINE = 5              # the last cell below the first failure swept again at GRID_STEP / REFINE
-RECOVERY_S = 10.0       # s: the catch is over well within this
-SWEEP_LIMIT = 0.2       # rad: no design here recovers beyond; the sweep stops there
+GRID_STEP = 0.0005  # rad: the issue's grid (docs/control.md "Reach")
+REFINE = 5  # the last cell below the first failure swept again at GRID_STEP / REFINE
+RECOVERY_S = 10.0  # s: the catch is over well within this
+SWEEP_LIMIT = 0.2  # rad: no design here recovers beyond; the sweep stops there
 # A release is over early once the plant has stayed this calm for SETTLED_S (the plant's true state)
-SETTLED_THETA = 0.005        # rad
-SETTLED_THETADOT = 0.02      # rad/s
-SETTLED_XDOT = 0.02          # m/s
-SETTLED_X_FRACTION = 0.5     # of the rail's half-travel
+SETTLED_THETA = 0.005  # rad
+SETTLED_THETADOT = 0.02  # rad/s
+SETTLED_XDOT = 0.02  # m/s
+SETTLED_X_FRACTION = 0.5  # of the rail's half-travel
 SETTLED_S = 1.0
 
 
@@ -44,8 +50,8 @@ SETTLED_S = 1.0
 class Release:
     theta0: float
     recovered: bool
-    end: str                  # "RUNNING", a fault name, or "limits" (the plant's mechanical limits)
-    at_s: float | None        # when it failed [s after the release]
+    end: str  # "RUNNING", a fault name, or "limits" (the plant's mechanical limits)
+    at_s: float | None  # when it failed [s after the release]
 
 
 @dataclass
@@ -53,7 +59,7 @@ class Reach:
     """The sweep's answer: ``reach`` [rad], every swept release at or below it recovered."""
 
     reach: float
-    first_failure: Release | None          # None: nothing failed up to SWEEP_LIMIT
+    first_failure: Release | None  # None: nothing failed up to SWEEP_LIMIT
     releases: list[Release] = field(default_factory=list)
 
     @property
@@ -64,8 +70,10 @@ class Reach:
         if self.first_failure is None:
             return f"every release up to {self.reach:.4f} rad recovered ({self.runs} releases)"
         f = self.first_failure
-        return (f"{self.reach:.4f} rad: every release below it recovered, {f.theta0:.4f} rad failed "
-                f"({f.end} after {f.at_s:.2f} s; {self.runs} releases)")
+        return (
+            f"{self.reach:.4f} rad: every release below it recovered, {f.theta0:.4f} rad failed "
+            f"({f.end} after {f.at_s:.2f} s; {self.runs} releases)"
+        )
 
 
 def release(cfg: PlantConfig, values: dict, theta0: float, seconds: float = RECOVERY_S) -> Release:
@@ -78,41 +86,57 @@ def release(cfg: PlantConfig, values: dict, theta0: float, seconds: float = RECO
     """
     board = SimBoard(cfg, theta0=theta0, hold=True)
     link = LockstepLink(board)
-    board.tick()                  # one sample first: before it the core has no valid angle
-    link.ok(pr.ClearFault())      # the blank EEPROM's PARAMS_INVALID
+    board.tick()  # one sample first: before it the core has no valid angle
+    link.ok(pr.ClearFault())  # the blank EEPROM's PARAMS_INVALID
     # the held pendulum must read inside the window: theta0 plus the angle's quantisation and noise
     window = max(values.get("capture_window", 0.0), theta0 + cfg.angle_noise + 2.0 * cfg.theta_rad_per_count)
     angle_limit = values.get("angle_limit", params_by_name()["angle_limit"].default)
     if window >= angle_limit:
-        return Release(theta0, False, "ANGLE_LIMIT", 0.0)     # no window below the angle limit can hold it
-    link.set_params({**values, "capture_window": window, "capture_ticks": 1,
-                     "capture_reach": max(values.get("capture_reach", 0.0), window),
-                     "x_m_per_count": cfg.x_m_per_count, "theta_rad_per_count": cfg.theta_rad_per_count})
-    link.zero_and_run()           # the simulated cart starts at the centre: referenced there
+        return Release(theta0, False, "ANGLE_LIMIT", 0.0)  # no window below the angle limit can hold it
+    link.set_params(
+        {
+            **values,
+            "capture_window": window,
+            "capture_ticks": 1,
+            "capture_reach": max(values.get("capture_reach", 0.0), window),
+            "x_m_per_count": cfg.x_m_per_count,
+            "theta_rad_per_count": cfg.theta_rad_per_count,
+        }
+    )
+    link.zero_and_run()  # the simulated cart starts at the centre: referenced there
     t0 = board.time_s
     settled = 0
     for _ in range(int(round(seconds / TICK_S))):
         board.tick()
         s = board.plant.state
-        snap = board.snapshot()
+        snap = board.last_snapshot  # the core's state after this tick's step (what board.snapshot() reads)
+        assert snap is not None
         # settled near upright with the cart slow and well inside the rail: inside the loop's linear region, where
         # nothing that recovers this far fails later; the release ends early (a sweep of a long reach is long)
-        calm = (abs(s[2]) < SETTLED_THETA and abs(s[3]) < SETTLED_THETADOT and abs(s[1]) < SETTLED_XDOT
-                and abs(s[0]) < SETTLED_X_FRACTION * cfg.x_max)
+        calm = (
+            abs(s[2]) < SETTLED_THETA
+            and abs(s[3]) < SETTLED_THETADOT
+            and abs(s[1]) < SETTLED_XDOT
+            and abs(s[0]) < SETTLED_X_FRACTION * cfg.x_max
+        )
         settled = settled + 1 if calm else 0
         if settled * TICK_S >= SETTLED_S:
             return Release(theta0, True, "RUNNING", None)
         if snap.state != STATE_RUNNING:
             end = FAULT_NAMES.get(snap.fault, str(snap.fault)) if snap.fault else STATE_NAMES.get(snap.state, "?")
             return Release(theta0, False, end, board.time_s - t0)
-        if (abs(s[2]) >= cfg.theta_max or abs(s[0]) >= cfg.x_max
-                or not all(math.isfinite(v) for v in s)):
+        if abs(s[2]) >= cfg.theta_max or abs(s[0]) >= cfg.x_max or not all(math.isfinite(v) for v in s):
             return Release(theta0, False, "limits", board.time_s - t0)
     return Release(theta0, True, "RUNNING", None)
 
 
-def sweep(recovers: Callable[[float], Release], step: float = GRID_STEP, refine: int = REFINE,
-          limit: float = SWEEP_LIMIT, progress: Callable[[Release], None] | None = None) -> Reach:
+def sweep(
+    recovers: Callable[[float], Release],
+    step: float = GRID_STEP,
+    refine: int = REFINE,
+    limit: float = SWEEP_LIMIT,
+    progress: Callable[[Release], None] | None = None,
+) -> Reach:
     """The reach of ``recovers`` (theta0 -> :class:`Release`): ascending releases on the grid
     ``step, 2 step, ...`` up to ``limit`` until the first failure, then the cell below it at
     ``step / refine``. Deterministic for a deterministic ``recovers``."""
@@ -146,20 +170,71 @@ def sweep(recovers: Callable[[float], Release], step: float = GRID_STEP, refine:
     return Reach(last_ok, failure, done)
 
 
-# design_reach's results in this process: a release is deterministic (the plant's noise is seeded, every
-# board a fresh core), so the same sweep asked again (the tests' many `pendulum gains` of one design) is
-# the same Reach; its releases are replayed to ``progress``.
+# design_reach's results: a release is deterministic (the plant's noise is seeded, every board a fresh core), so
+# the same sweep asked again is the same Reach; its releases are replayed to ``progress``. Kept in this process
+# and on disk (the user's cache, beside the simulated board's library), keyed by the sweep's arguments and a
+# hash of everything that decides a release: the core's sources (host.firmware.corelib.sources_hash) and every
+# host module (the plant, the lockstep link, the protocol, this sweep). A second `pendulum gains` of one design,
+# or a commission resumed at its design, then takes no sweep; any change to the firmware or the host sweeps anew.
 _REACH_MEMO: dict[tuple, Reach] = {}
 
 
-def design_reach(cfg: PlantConfig, values: dict, seconds: float = RECOVERY_S, step: float = GRID_STEP,
-                 progress: Callable[[Release], None] | None = None) -> Reach:
+@functools.lru_cache(maxsize=None)
+def _code_hash() -> str:
+    from host.firmware import corelib
+
+    h = hashlib.sha256(corelib.sources_hash().encode())
+    host = Path(__file__).resolve().parents[1]
+    for path in sorted(host.rglob("*.py")):
+        h.update(path.relative_to(host).as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def _disk_path(key: tuple) -> Path:
+    digest = hashlib.sha256(repr((key, _code_hash())).encode()).hexdigest()[:24]
+    return cache_dir() / "reach" / f"{digest}.json"
+
+
+def _disk_load(key: tuple) -> Reach | None:
+    try:
+        d = json.loads(_disk_path(key).read_text())
+        releases = [Release(**r) for r in d["releases"]]
+        first = Release(**d["first_failure"]) if d["first_failure"] is not None else None
+        return Reach(float(d["reach"]), first, releases)
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _disk_store(key: tuple, r: Reach) -> None:
+    doc = {
+        "reach": r.reach,
+        "first_failure": asdict(r.first_failure) if r.first_failure else None,
+        "releases": [asdict(x) for x in r.releases],
+    }
+    write_atomically(_disk_path(key), json.dumps(doc))  # not writable: the next run sweeps again
+
+
+def design_reach(
+    cfg: PlantConfig,
+    values: dict,
+    seconds: float = RECOVERY_S,
+    step: float = GRID_STEP,
+    progress: Callable[[Release], None] | None = None,
+) -> Reach:
     """The reach of the firmware parameters ``values`` on the plant ``cfg`` (:func:`sweep` of
-    :func:`release`); computed once per process for the same arguments."""
+    :func:`release`); computed once for the same arguments and code (kept in this process and in the user's
+    cache, ``$XDG_CACHE_HOME/pendulum/reach``)."""
     key = (repr(cfg), repr(sorted(values.items())), seconds, step, REFINE, SWEEP_LIMIT, RECOVERY_S)
     done = _REACH_MEMO.get(key)
     if done is None:
-        done = _REACH_MEMO[key] = sweep(lambda th: release(cfg, values, th, seconds), step=step, progress=progress)
+        done = _disk_load(key)
+        if done is None:
+            done = sweep(lambda th: release(cfg, values, th, seconds), step=step, progress=progress)
+            _disk_store(key, done)
+        elif progress:
+            for r in done.releases:
+                progress(r)
+        _REACH_MEMO[key] = done
     elif progress:
         for r in done.releases:
             progress(r)
@@ -169,36 +244,50 @@ def design_reach(cfg: PlantConfig, values: dict, seconds: float = RECOVERY_S, st
 # capture_window as a fraction of the reach: the sweep releases from rest, a hand lets go with the pendulum
 # moving a little; the window leaves that much room inside the verified reach
 CAPTURE_WINDOW_FRACTION = 0.9
-CAPTURE_WINDOW_MIN = 0.001     # rad: param_table.def's minimum of capture_window
+CAPTURE_WINDOW_MIN = 0.001  # rad: param_table.def's minimum of capture_window
 
 
 @dataclass
 class Capture:
     """What a design may write about its reach (``pendulum gains``)."""
 
-    plain: Reach                  # the design with the wide catch off
-    wide: Reach | None            # with the wide catch on at its threshold (None: the design has none)
-    wide_on: bool                 # the wide catch goes into the file: its sweep reaches further
-    capture_reach: float          # rad: the reach of what is written
-    capture_window: float         # rad: CAPTURE_WINDOW_FRACTION of it, on the 0.0005 rad grid
+    plain: Reach  # the design with the wide catch off
+    wide: Reach | None  # with the wide catch on at its threshold (None: the design has none, or see below)
+    wide_on: bool  # the wide catch goes into the file: its sweep reaches further
+    capture_reach: float  # rad: the reach of what is written
+    capture_window: float  # rad: CAPTURE_WINDOW_FRACTION of it, on the 0.0005 rad grid
+    wide_unneeded: bool = False  # not swept: the plain design recovers every release up to SWEEP_LIMIT
 
     def values(self, catch_off: float, wide_theta: float) -> dict:
-        return {"capture_reach": self.capture_reach, "capture_window": self.capture_window,
-                "catch_wide_theta": wide_theta if self.wide_on else catch_off}
+        return {
+            "capture_reach": self.capture_reach,
+            "capture_window": self.capture_window,
+            "catch_wide_theta": wide_theta if self.wide_on else catch_off,
+        }
 
 
-def capture_settings(cfg: PlantConfig, values: dict, wide_theta: float | None, catch_off: float,
-                     progress: Callable[[str, Release], None] | None = None) -> Capture:
+def capture_settings(
+    cfg: PlantConfig,
+    values: dict,
+    wide_theta: float | None,
+    catch_off: float,
+    progress: Callable[[str, Release], None] | None = None,
+) -> Capture:
     """Sweeps the design ``values`` (firmware parameters, the wide catch off) and, when ``wide_theta`` is
     given, the same with ``catch_wide_theta`` = wide_theta; the wide catch is written on only where its
     sweep's reach is larger. ``capture_reach`` is the chosen reach, ``capture_window`` a fraction of it."""
+
     def tell(label):
         return (lambda r: progress(label, r)) if progress else None
+
     plain = design_reach(cfg, {**values, "catch_wide_theta": catch_off}, progress=tell("wide catch off"))
     wide = None
-    if wide_theta is not None:
+    # a plain design that recovers every release up to SWEEP_LIMIT leaves the wide catch nothing to reach: the
+    # sweep stops there for both, so the wide one could only tie, and a tie writes it off
+    unneeded = wide_theta is not None and plain.first_failure is None
+    if wide_theta is not None and not unneeded:
         wide = design_reach(cfg, {**values, "catch_wide_theta": wide_theta}, progress=tell("wide catch on"))
     wide_on = wide is not None and wide.reach > plain.reach
     chosen = wide.reach if wide_on and wide is not None else plain.reach
     window = math.floor(CAPTURE_WINDOW_FRACTION * chosen / GRID_STEP) * GRID_STEP
-    return Capture(plain, wide, wide_on, round(chosen, 6), round(max(window, CAPTURE_WINDOW_MIN), 6))
+    return Capture(plain, wide, wide_on, round(chosen, 6), round(max(window, CAPTURE_WINDOW_MIN), 6), unneeded)

@@ -4,6 +4,7 @@ Each row: what the paper prints, what we compute, the difference.  The
 commands that produce our values are listed with the rows; tests/test_reproduction.py
 pins the same numbers.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -16,8 +17,8 @@ from host.model.plant import gain_to_native
 
 SEED000_POLES_PRINTED = [-1 + 1.732j, -1 - 1.732j, -5, -5]
 # -1 +- j1.732 is -1 +- j sqrt(3) (wn = 2, zeta = 0.5) rounded; with sqrt(3) every printed digit matches.
-SEED000_POLES = [-1 + 3 ** 0.5 * 1j, -1 - 3 ** 0.5 * 1j, -5, -5]
-SEED000_PAPER_K = [-10.194, -9.1743, -74.698, -16.587]   # F = 74.698 th + 16.587 thd + 10.194 x + 9.1743 xd
+SEED000_POLES = [-1 + 3**0.5 * 1j, -1 - 3**0.5 * 1j, -5, -5]
+SEED000_PAPER_K = [-10.194, -9.1743, -74.698, -16.587]  # F = 74.698 th + 16.587 thd + 10.194 x + 9.1743 xd
 SEED001_PAPER_K_NATIVE = [-0.9999, 37.3140, -2.4279, 9.26838]
 SEED001_PAPER_EIG = [-4.7196, -3.5017, -0.7078 + 0.4821j, -0.7078 - 0.4821j]
 SEED002_PAPER_OPEN_LOOP = [0.0, 2.8385, -2.8387, -0.0470]
@@ -31,10 +32,16 @@ def seed000():
     K = ackermann(A, B, SEED000_POLES)
     Kbg = bass_gura(A, B, SEED000_POLES)
     Kpr = ackermann(A, B, SEED000_POLES_PRINTED)
-    return {"model": m, "A": A, "B": B, "K": K.ravel(), "K_bass_gura": Kbg.ravel(),
-            "K_printed_poles": Kpr.ravel(),
-            "open_loop": sort_poles(np.linalg.eigvals(A)),
-            "closed_loop": sort_poles(np.linalg.eigvals(A - B @ K))}
+    return {
+        "model": m,
+        "A": A,
+        "B": B,
+        "K": K.ravel(),
+        "K_bass_gura": Kbg.ravel(),
+        "K_printed_poles": Kpr.ravel(),
+        "open_loop": sort_poles(np.linalg.eigvals(A)),
+        "closed_loop": sort_poles(np.linalg.eigvals(A - B @ K)),
+    }
 
 
 def seed001():
@@ -73,15 +80,26 @@ def seed002():
     ol = sort_poles(np.linalg.eigvals(A))
     K_place = place(A, B, SEED002_PAPER_DESIRED)
     cl_reported = sort_poles(np.linalg.eigvals(A - B @ np.array(SEED002_PAPER_K).reshape(1, 4)))
-    return {"model": m, "A": A, "B": B, "open_loop": ol, "K_place": K_place.ravel(),
-            "cl_with_place": sort_poles(np.linalg.eigvals(A - B @ K_place)),
-            "cl_with_reported_K": cl_reported, "search": seed002_reported_K_search(),
-            "effective_length": m.effective_length()}
+    return {
+        "model": m,
+        "A": A,
+        "B": B,
+        "open_loop": ol,
+        "K_place": K_place.ravel(),
+        "cl_with_place": sort_poles(np.linalg.eigvals(A - B @ K_place)),
+        "cl_with_reported_K": cl_reported,
+        "search": seed002_reported_K_search(),
+        "effective_length": m.effective_length(),
+    }
 
 
 def _row(what, paper, ours):
-    return {"what": what, "paper": paper, "ours": ours,
-            "diff": (None if paper is None or ours is None else ours - paper)}
+    return {
+        "what": what,
+        "paper": paper,
+        "ours": ours,
+        "diff": (None if paper is None or ours is None else ours - paper),
+    }
 
 
 def table() -> list[dict]:
@@ -96,19 +114,33 @@ def table() -> list[dict]:
         rows.append({"seed": "001", **_row(f"K {name} (LQR, own order)", p, float(o))})
     paper_eig = sort_poles(SEED001_PAPER_EIG)
     for i, (p, o) in enumerate(zip(paper_eig, s1["closed_loop"])):
-        rows.append({"seed": "001", "what": f"closed-loop eigenvalue {i + 1}", "paper": p, "ours": o,
-                     "diff": abs(o - p)})
+        rows.append(
+            {"seed": "001", "what": f"closed-loop eigenvalue {i + 1}", "paper": p, "ours": o, "diff": abs(o - p)}
+        )
     s2 = seed002()
     for i, (p, o) in enumerate(zip(sort_poles(SEED002_PAPER_OPEN_LOOP), s2["open_loop"])):
-        rows.append({"seed": "002", "what": f"open-loop pole {i + 1}", "paper": p, "ours": o,
-                     "diff": abs(o - p)})
+        rows.append({"seed": "002", "what": f"open-loop pole {i + 1}", "paper": p, "ours": o, "diff": abs(o - p)})
     for name, p, o in zip(("k_x", "k_xdot", "k_theta", "k_thetadot"), SEED002_PAPER_K, s2["K_place"]):
         rows.append({"seed": "002", **_row(f"K {name} (place, paper's desired poles)", p, float(o))})
     for i, p in enumerate(sort_poles(SEED002_PAPER_DESIRED)):
-        rows.append({"seed": "002", "what": f"desired pole {i + 1}: eig(A - B K_place)",
-                     "paper": p, "ours": s2["cl_with_place"][i], "diff": abs(s2["cl_with_place"][i] - p)})
-    rows.append({"seed": "002", "what": "max Re eig(A - B K_reported), best of 384 orders/signs",
-                 "paper": "< 0 (implied)", "ours": s2["search"]["best_max_real"], "diff": None})
+        rows.append(
+            {
+                "seed": "002",
+                "what": f"desired pole {i + 1}: eig(A - B K_place)",
+                "paper": p,
+                "ours": s2["cl_with_place"][i],
+                "diff": abs(s2["cl_with_place"][i] - p),
+            }
+        )
+    rows.append(
+        {
+            "seed": "002",
+            "what": "max Re eig(A - B K_reported), best of 384 orders/signs",
+            "paper": "< 0 (implied)",
+            "ours": s2["search"]["best_max_real"],
+            "diff": None,
+        }
+    )
     return rows
 
 

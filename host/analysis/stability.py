@@ -25,6 +25,7 @@ not prove there is none.
 * :func:`bass_gura_report`: controllability matrix, characteristic
   polynomial, W and T = ctrb W (seed 000 eqs. 20-25) and K = (alpha - a) T^-1.
 """
+
 from __future__ import annotations
 
 import math
@@ -42,9 +43,9 @@ from host.model.plant import ctrb, rank_report
 class System:
     name: str
     state_names: list
-    f_batch: object          # (X (N,n), U (N,)) -> (N, n)
-    A_batch: object          # -> (N, n, n)
-    B_batch: object          # -> (N, n, 1)
+    f_batch: object  # (X (N,n), U (N,)) -> (N, n)
+    A_batch: object  # -> (N, n, n)
+    B_batch: object  # -> (N, n, 1)
     u_max: float = math.inf
 
     @property
@@ -62,9 +63,14 @@ class System:
 
 def system_from_derivation(d, u_max=math.inf) -> System:
     n = d.n
-    return System(name=d.spec.name, state_names=[str(s) for s in d.state],
-                  f_batch=d.f_batch, A_batch=d.A_batch,
-                  B_batch=lambda X, U: d.B_batch(X, U).reshape(-1, n, 1), u_max=u_max)
+    return System(
+        name=d.spec.name,
+        state_names=[str(s) for s in d.state],
+        f_batch=d.f_batch,
+        A_batch=d.A_batch,
+        B_batch=lambda X, U: d.B_batch(X, U).reshape(-1, n, 1),
+        u_max=u_max,
+    )
 
 
 def system_from_linear(name, A, B, state_names, u_max=math.inf) -> System:
@@ -74,17 +80,22 @@ def system_from_linear(name, A, B, state_names, u_max=math.inf) -> System:
     def f(X, U):
         return X @ A.T + np.outer(U, B[:, 0])
 
-    return System(name=name, state_names=list(state_names), f_batch=f,
-                  A_batch=lambda X, U: np.broadcast_to(A, (len(X),) + A.shape).copy(),
-                  B_batch=lambda X, U: np.broadcast_to(B, (len(X),) + B.shape).copy(), u_max=u_max)
+    return System(
+        name=name,
+        state_names=list(state_names),
+        f_batch=f,
+        A_batch=lambda X, U: np.broadcast_to(A, (len(X),) + A.shape).copy(),
+        B_batch=lambda X, U: np.broadcast_to(B, (len(X),) + B.shape).copy(),
+        u_max=u_max,
+    )
 
 
 # ---- closed loop ----------------------------------------------------------------------
 @dataclass
 class ClosedLoop:
     system: System
-    K: np.ndarray            # (n,)
-    x_eq: np.ndarray         # operating point x*
+    K: np.ndarray  # (n,)
+    x_eq: np.ndarray  # operating point x*
     u_eq: float = 0.0
     u_max: float = math.inf
 
@@ -122,6 +133,7 @@ def closed_loop(system: System, K, x_eq=None, u_eq=0.0, u_max=None) -> ClosedLoo
 # ---- Lyapunov's indirect method ---------------------------------------------------------
 def lyapunov_indirect(A_cl, tol=1e-9) -> dict:
     from host.model.lagrangian import classify
+
     out = classify(np.linalg.eigvals(A_cl), tol)
     out["method"] = "Lyapunov's indirect method (eigenvalues of the linearised closed loop)"
     return out
@@ -148,19 +160,21 @@ def _box_samples(n, n_grid, n_random, rng):
 
 def _lam_max_fn(jac, P):
     """Z (N, n) -> largest eigenvalue of F(z) = A(z)^T P + P A(z); +inf where A is not finite."""
+
     def lam(Z):
         Z = np.atleast_2d(np.asarray(Z, float))
         out = np.empty(len(Z))
         for i in range(0, len(Z), 20000):
             with np.errstate(all="ignore"):
-                A = np.asarray(jac(Z[i:i + 20000]), float)
+                A = np.asarray(jac(Z[i : i + 20000]), float)
                 F = np.transpose(A, (0, 2, 1)) @ P + P @ A
             ok = np.all(np.isfinite(F), axis=(1, 2))
             F[~ok] = 0.0
             lm = np.linalg.eigvalsh(F)[:, -1]
             lm[~ok] = np.inf
-            out[i:i + 20000] = lm
+            out[i : i + 20000] = lm
         return out
+
     return lam
 
 
@@ -203,8 +217,7 @@ def _box_check_points(n, n_grid, n_face, n_inner, rng):
     """Points of the unit box [-1, 1]^n: every corner, a grid and random points on every face, interior."""
     corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * n, indexing="ij")).reshape(n, -1).T
     g = np.linspace(-1, 1, n_grid)
-    grid = np.array(np.meshgrid(*[g] * (n - 1), indexing="ij")).reshape(n - 1, -1).T if n > 1 \
-        else np.zeros((1, 0))
+    grid = np.array(np.meshgrid(*[g] * (n - 1), indexing="ij")).reshape(n - 1, -1).T if n > 1 else np.zeros((1, 0))
     faces = []
     per = max(1, n_face // (2 * n))
     for i in range(n):
@@ -215,8 +228,20 @@ def _box_check_points(n, n_grid, n_face, n_inner, rng):
     return corners, np.vstack(faces), inner
 
 
-def krasovskii(jac, box, P=None, n_grid=7, n_random=3000, seed=0, tol=1e-10, margin=1e-3,
-               n_face=8000, n_inner=4000, n_local=8, max_rounds=8) -> dict:
+def krasovskii(
+    jac,
+    box,
+    P=None,
+    n_grid=7,
+    n_random=3000,
+    seed=0,
+    tol=1e-10,
+    margin=1e-3,
+    n_face=8000,
+    n_inner=4000,
+    n_local=8,
+    max_rounds=8,
+) -> dict:
     """Krasovskii's test F(z) = A(z)^T P + P A(z) < 0 over the box |z_i| <= r box_i.
 
     Parameters
@@ -243,13 +268,14 @@ def krasovskii(jac, box, P=None, n_grid=7, n_random=3000, seed=0, tol=1e-10, mar
         r shrunk, until the check passes.  Sample-based: not a proof.
     """
     from scipy.optimize import minimize
+
     box = np.asarray(box, float)
     n = box.size
     P = np.eye(n) if P is None else np.asarray(P, float)
     rng = np.random.default_rng(seed)
     lam = _lam_max_fn(jac, P)
 
-    def fails_unit(W):                       # W in box units
+    def fails_unit(W):  # W in box units
         return ~(lam(W * box) < -tol)
 
     U = _box_samples(n, n_grid, n_random, rng)
@@ -257,13 +283,25 @@ def krasovskii(jac, box, P=None, n_grid=7, n_random=3000, seed=0, tol=1e-10, mar
     lam0 = float(lam(np.zeros((1, n)))[0])
     lams = lam(Z)
     bad = ~(lams < -tol)
-    out = {"P": "identity (F = A + A^T)" if np.allclose(P, np.eye(n)) else "Lyapunov P",
-           "box": box.tolist(), "samples": int(len(Z)), "max_eig_F_at_origin": lam0, "margin": margin}
+    out = {
+        "P": "identity (F = A + A^T)" if np.allclose(P, np.eye(n)) else "Lyapunov P",
+        "box": box.tolist(),
+        "samples": int(len(Z)),
+        "max_eig_F_at_origin": lam0,
+        "margin": margin,
+    }
     j = int(np.argmax(lams))
     out.update({"worst_point": Z[j].tolist(), "worst_max_eig": float(lams[j])})
     if lam0 >= -tol:
-        out.update({"negative_definite_at_origin": False, "r": 0.0, "largest_box": None,
-                    "whole_box": False, "method": "F at the operating point"})
+        out.update(
+            {
+                "negative_definite_at_origin": False,
+                "r": 0.0,
+                "largest_box": None,
+                "whole_box": False,
+                "method": "F at the operating point",
+            }
+        )
         return out
     t_grid = np.geomspace(1e-3, 1.0, 40)
     nearest = {"scale": math.inf, "point": None, "max_eig": None}
@@ -291,8 +329,13 @@ def krasovskii(jac, box, P=None, n_grid=7, n_random=3000, seed=0, tol=1e-10, mar
         # local maxima of the largest eigenvalue within the box, from the worst samples
         loc = []
         for i in np.argsort(lc)[::-1][:n_local]:
-            res = minimize(lambda z: -float(lam(z[None])[0]), Zc[i], method="L-BFGS-B",
-                           bounds=list(zip(r * lo_b, r * hi_b)), options={"maxiter": 60})
+            res = minimize(
+                lambda z: -float(lam(z[None])[0]),
+                Zc[i],
+                method="L-BFGS-B",
+                bounds=list(zip(r * lo_b, r * hi_b)),
+                options={"maxiter": 60},
+            )
             loc.append(np.clip(res.x, r * lo_b, r * hi_b))
         Zl = np.array(loc).reshape(-1, n)
         Zall = np.vstack([Zc, Zl])
@@ -308,22 +351,42 @@ def krasovskii(jac, box, P=None, n_grid=7, n_random=3000, seed=0, tol=1e-10, mar
             r = 0.0
             break
     if r == 0.0:
-        out.update({"negative_definite_at_origin": True, "r": 0.0, "largest_box": None, "whole_box": False,
-                    "method": f"no box passed the check after {rounds} rounds"})
+        out.update(
+            {
+                "negative_definite_at_origin": True,
+                "r": 0.0,
+                "largest_box": None,
+                "whole_box": False,
+                "method": f"no box passed the check after {rounds} rounds",
+            }
+        )
         return out
     i = int(np.argmax(lall))
-    out.update({
-        "negative_definite_at_origin": True, "r": float(r), "largest_box": (r * box).tolist(),
-        "whole_box": bool(n_rays == 0),
-        "worst_point_inside": Zall[i].tolist(), "worst_max_eig_inside": float(lall[i]),
-        "nearest_failure": nearest if nearest["point"] is not None else None,
-        "failing_rays_bisected": n_rays, "recheck_rounds": rounds,
-        "check": {"corners": int(len(corners)), "face_points": int(len(faces)), "interior_points": int(len(inner)),
-                  "local_maximisations": int(len(Zl)), "max_eig_F": float(lall[i])},
-        "method": (f"every failing sample ray bisected ({n_rays} rays), r = (1 - {margin:g}) x the smallest "
-                   f"failing scale; the box r*box re-checked at its {len(corners)} corners, {len(faces)} face "
-                   f"points, {len(inner)} interior points and {len(Zl)} local maxima of max eig F"),
-    })
+    out.update(
+        {
+            "negative_definite_at_origin": True,
+            "r": float(r),
+            "largest_box": (r * box).tolist(),
+            "whole_box": bool(n_rays == 0),
+            "worst_point_inside": Zall[i].tolist(),
+            "worst_max_eig_inside": float(lall[i]),
+            "nearest_failure": nearest if nearest["point"] is not None else None,
+            "failing_rays_bisected": n_rays,
+            "recheck_rounds": rounds,
+            "check": {
+                "corners": int(len(corners)),
+                "face_points": int(len(faces)),
+                "interior_points": int(len(inner)),
+                "local_maximisations": int(len(Zl)),
+                "max_eig_F": float(lall[i]),
+            },
+            "method": (
+                f"every failing sample ray bisected ({n_rays} rays), r = (1 - {margin:g}) x the smallest "
+                f"failing scale; the box r*box re-checked at its {len(corners)} corners, {len(faces)} face "
+                f"points, {len(inner)} interior points and {len(Zl)} local maxima of max eig F"
+            ),
+        }
+    )
     return out
 
 
@@ -360,9 +423,21 @@ def simulate(cl: ClosedLoop, Z0, t_end=10.0, h=0.005, ts=None):
     return np.array(out)
 
 
-def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=20000, n_radii=80, seed=0, n_check=48,
-                         t_end=15.0, ts=None, rho_max=None, n_starts=24, margin=2e-3,
-                         n_verify=100000, max_rounds=6) -> dict:
+def region_of_attraction(
+    cl: ClosedLoop,
+    Q=None,
+    n_dirs=20000,
+    n_radii=80,
+    seed=0,
+    n_check=48,
+    t_end=15.0,
+    ts=None,
+    rho_max=None,
+    n_starts=24,
+    margin=2e-3,
+    n_verify=100000,
+    max_rounds=6,
+) -> dict:
     """Quadratic estimate {z^T P z <= c} of the region of attraction, checked densely.
 
     V = z^T P z with A_cl^T P + P A_cl = -Q (the linearisation).  The level c is (1 - margin)
@@ -382,16 +457,19 @@ def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=20000, n_radii=80, seed=
     Sample-based: the check makes a missed crossing unlikely, it does not prove there is none.
     """
     from scipy.optimize import minimize
+
     n = cl.system.n
     A_cl = cl.linear()
     ind = lyapunov_indirect(A_cl)
     if ind["verdict"] != "asymptotically stable":
-        return {"available": False, "reason": f"the linearised closed loop is {ind['verdict']}: "
-                "no quadratic Lyapunov function"}
+        return {
+            "available": False,
+            "reason": f"the linearised closed loop is {ind['verdict']}: no quadratic Lyapunov function",
+        }
     Q = np.eye(n) if Q is None else np.asarray(Q, float)
     P = lyapunov_matrix(A_cl, Q)
-    Lc = np.linalg.cholesky(P)              # P = Lc Lc^T, V = |Lc^T z|^2
-    Linv_T = np.linalg.inv(Lc.T)            # z = Linv_T w, V = |w|^2
+    Lc = np.linalg.cholesky(P)  # P = Lc Lc^T, V = |Lc^T z|^2
+    Linv_T = np.linalg.inv(Lc.T)  # z = Linv_T w, V = |w|^2
     Pinv_diag = np.diag(np.linalg.inv(P))
     rng = np.random.default_rng(seed)
     D = rng.standard_normal((n_dirs, n))
@@ -425,21 +503,32 @@ def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=20000, n_radii=80, seed=
     radii = np.geomspace(1e-4, 1.0, n_radii) * rho_max
     rho = first_failure(fails, D, radii)
     finite = np.isfinite(rho)
-    base = {"available": True, "Q": Q.tolist(), "P": P.tolist(), "margin": margin,
-            "directions": int(len(D)), "u_max": cl.u_max}
+    base = {
+        "available": True,
+        "Q": Q.tolist(),
+        "P": P.tolist(),
+        "margin": margin,
+        "directions": int(len(D)),
+        "u_max": cl.u_max,
+    }
     if finite.any() and float(np.min(rho)) <= radii[0]:
         i = int(np.argmin(rho))
-        return {**base, "empty": True, "c": 0.0,
-                "witness_point": (rho[i] * D[i] @ Linv_T.T).tolist(), "c_min_found": float(rho[i] ** 2),
-                "method": "ray scan: dV/dt >= 0 at the smallest radius scanned",
-                "reason": "dV/dt >= 0 arbitrarily close to the operating point: the nonlinear loop is "
-                          "not locally like its linearisation there (e.g. a discontinuous force such as "
-                          "Coulomb friction, which the linearisation leaves out)"}
-    best: dict[str, Any] = {"c": math.inf, "w": None}     # the smallest V found with dV/dt >= 0, and where
+        return {
+            **base,
+            "empty": True,
+            "c": 0.0,
+            "witness_point": (rho[i] * D[i] @ Linv_T.T).tolist(),
+            "c_min_found": float(rho[i] ** 2),
+            "method": "ray scan: dV/dt >= 0 at the smallest radius scanned",
+            "reason": "dV/dt >= 0 arbitrarily close to the operating point: the nonlinear loop is "
+            "not locally like its linearisation there (e.g. a discontinuous force such as "
+            "Coulomb friction, which the linearisation leaves out)",
+        }
+    best: dict[str, Any] = {"c": math.inf, "w": None}  # the smallest V found with dV/dt >= 0, and where
 
     def consider(w_dir, r):
-        if np.isfinite(r) and r ** 2 < best["c"]:
-            best.update({"c": float(r ** 2), "w": r * w_dir})
+        if np.isfinite(r) and r**2 < best["c"]:
+            best.update({"c": float(r**2), "w": r * w_dir})
 
     if finite.any():
         i = int(np.argmin(np.where(finite, rho, np.inf)))
@@ -463,11 +552,16 @@ def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=20000, n_radii=80, seed=
         nonlocal n_opt
         n_opt += 1
         try:
-            res = minimize(lambda w: (float(w @ w), 2 * w), w0, jac=True, method="SLSQP",
-                           constraints=[{"type": "ineq", "fun": h, "jac": h_jac}],
-                           options={"maxiter": 200, "ftol": 1e-14})
+            res = minimize(
+                lambda w: (float(w @ w), 2 * w),
+                w0,
+                jac=True,
+                method="SLSQP",
+                constraints=[{"type": "ineq", "fun": h, "jac": h_jac}],
+                options={"maxiter": 200, "ftol": 1e-14},
+            )
             w = res.x
-        except (ValueError, np.linalg.LinAlgError):   # pragma: no cover - non-finite dynamics
+        except (ValueError, np.linalg.LinAlgError):  # pragma: no cover - non-finite dynamics
             return
         nw = float(np.linalg.norm(w))
         if not (np.isfinite(nw) and nw > 0):
@@ -485,9 +579,9 @@ def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=20000, n_radii=80, seed=
         for i in starts:
             optimise(rho[i] * D[i])
         if best["w"] is not None:
-            optimise(best["w"])            # polish the best
+            optimise(best["w"])  # polish the best
     limited = best["w"] is None
-    c = rho_max ** 2 if limited else (1 - margin) * best["c"]
+    c = rho_max**2 if limited else (1 - margin) * best["c"]
 
     # 3. dense check on and inside {V <= c}
     fracs = np.linspace(0.05, 1.0, 20)
@@ -521,18 +615,34 @@ def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=20000, n_radii=80, seed=
     Kv = cl.K.reshape(1, -1)
     u_peak = float(np.sqrt(c * (Kv @ np.linalg.inv(P) @ Kv.T)[0, 0]))
     witness = None if best["w"] is None else best["w"] @ Linv_T.T
-    out = {**base, "empty": False, "c": c, "limited_by_search": bool(limited), "rho_max": float(rho_max),
-           "c_min_found": None if limited else best["c"],
-           "witness_point": None if witness is None else witness.tolist(),
-           "witness_vdot": None if witness is None else float(vdot(best["w"][None])[0]),
-           "method": (f"min V subject to dV/dt >= 0: ray scan of {len(D)} directions, SLSQP from {n_opt} "
-                      f"starts; c = (1 - {margin:g}) x the smallest V found with dV/dt >= 0"
-                      if not limited else f"no dV/dt >= 0 found up to V = {rho_max ** 2:.4g} (search limit)"),
-           "verification": {"samples": int(len(Wv)), "on_level_set": int(k_on),
-                            "inside": int(len(Wv) - k_on), "passed": bool(not np.any(badv)),
-                            "rounds_that_lowered_c": rounds, "max_vdot_over_V": worst},
-           "extent": extent.tolist(), "single_state_extent": solo.tolist(),
-           "u_peak_in_estimate": u_peak, "saturates_inside": bool(u_peak > cl.u_max)}
+    out = {
+        **base,
+        "empty": False,
+        "c": c,
+        "limited_by_search": bool(limited),
+        "rho_max": float(rho_max),
+        "c_min_found": None if limited else best["c"],
+        "witness_point": None if witness is None else witness.tolist(),
+        "witness_vdot": None if witness is None else float(vdot(best["w"][None])[0]),
+        "method": (
+            f"min V subject to dV/dt >= 0: ray scan of {len(D)} directions, SLSQP from {n_opt} "
+            f"starts; c = (1 - {margin:g}) x the smallest V found with dV/dt >= 0"
+            if not limited
+            else f"no dV/dt >= 0 found up to V = {rho_max**2:.4g} (search limit)"
+        ),
+        "verification": {
+            "samples": int(len(Wv)),
+            "on_level_set": int(k_on),
+            "inside": int(len(Wv) - k_on),
+            "passed": bool(not np.any(badv)),
+            "rounds_that_lowered_c": rounds,
+            "max_vdot_over_V": worst,
+        },
+        "extent": extent.tolist(),
+        "single_state_extent": solo.tolist(),
+        "u_peak_in_estimate": u_peak,
+        "saturates_inside": bool(u_peak > cl.u_max),
+    }
     if np.any(badv):
         out.update({"empty": True, "c": 0.0, "reason": f"the dense check still failed after {rounds} rounds"})
         return out
@@ -550,8 +660,13 @@ def region_of_attraction(cl: ClosedLoop, Q=None, n_dirs=20000, n_radii=80, seed=
         conv = fin & (V[-1] < 1e-3 * c)
         inv = fin & (np.max(V, axis=0) <= c * (1 + 1e-6))
         fails_ = [Z0[i].tolist() for i in np.where(~conv)[0][:3]]
-        return {"converged": int(conv.sum()), "stayed_in_level_set": int(inv.sum()),
-                "of": int(len(Z0)), "t_end": t_end, "failures": fails_}
+        return {
+            "converged": int(conv.sum()),
+            "stayed_in_level_set": int(inv.sum()),
+            "of": int(len(Z0)),
+            "t_end": t_end,
+            "failures": fails_,
+        }
 
     out["check"] = {"continuous": run(None)}
     if ts:
@@ -582,16 +697,29 @@ def bass_gura_report(A, B, K=None, poles=None) -> dict:
     a = np.where(np.abs(a) < 1e-12 * max(1.0, float(np.max(np.abs(a)))), 0.0, a)  # rounding noise
     W = bass_gura_W(a)
     T = Mc @ W
-    out = {"ctrb": Mc.tolist(), "rank": r["rank"], "n": n, "condition": r["condition"],
-           "a": a.tolist(), "W": W.tolist(), "T": T.tolist()}
+    out = {
+        "ctrb": Mc.tolist(),
+        "rank": r["rank"],
+        "n": n,
+        "condition": r["condition"],
+        "a": a.tolist(),
+        "W": W.tolist(),
+        "T": T.tolist(),
+    }
     if poles is None and K is not None:
         poles = np.linalg.eigvals(A - B @ np.asarray(K, float).reshape(1, -1))
     if poles is not None and r["rank"] == n:
         alpha = np.real(np.poly(poles))[1:]
         diff = (alpha - a)[::-1]
         Kbg = diff @ np.linalg.inv(T)
-        out.update({"poles": [complex(p) for p in poles], "alpha": alpha.tolist(),
-                    "alpha_minus_a": diff.tolist(), "K_bass_gura": Kbg.tolist()})
+        out.update(
+            {
+                "poles": [complex(p) for p in poles],
+                "alpha": alpha.tolist(),
+                "alpha_minus_a": diff.tolist(),
+                "K_bass_gura": Kbg.tolist(),
+            }
+        )
         if K is not None:
             Kr = np.asarray(K, float).reshape(-1)
             out["K_matches"] = bool(np.allclose(Kbg, Kr, rtol=1e-6, atol=1e-8 * max(1, np.abs(Kr).max())))

@@ -1,4 +1,5 @@
-"""``pendulum calibrate``: the guided calibration's prompts and report (the procedure: host.link.calibrate)."""
+"""``pendulum calibrate``: the guided calibration's prompts and report (the procedure: host.procedures.calibrate)."""
+
 from __future__ import annotations
 
 import argparse
@@ -8,8 +9,8 @@ import time
 
 from host.cli.common import open_board, writable
 from host.errors import BoardRefused, UserError
-from host.link import calibrate as cal
-from host.link import paramfile
+from host.procedures import calibrate as cal
+from host.files import paramfile
 from host.link.client import Client, NackError
 
 DESCRIPTION = """\
@@ -43,33 +44,69 @@ resolution) and the gains are not calibrated here. docs/commissioning.md has the
 
 
 def register(sub, shared) -> None:
-    p = sub.add_parser("calibrate", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
-                       help="guided calibration: angle zero and sign, drive direction, cart sign, metres per count, "
-                            "soft limit", description=DESCRIPTION, epilog=EPILOG)
-    p.add_argument("--out", default="calibration.toml", metavar="FILE",
-                   help="parameter file to write (default calibration.toml)")
+    p = sub.add_parser(
+        "calibrate",
+        parents=[shared],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        help="guided calibration: angle zero and sign, drive direction, cart sign, metres per count, soft limit",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+    )
+    p.add_argument(
+        "--out", default="calibration.toml", metavar="FILE", help="parameter file to write (default calibration.toml)"
+    )
     p.add_argument("--save", action="store_true", help="also save the parameters in the board's EEPROM")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--switch-distance", type=float, metavar="M",
-                   help="distance between the two limit switches' trip points [m] (default: asked)")
-    g.add_argument("--measure-distance", action="store_true",
-                   help="instead, jog at least 30 cm and enter the distance you measured on the rail")
-    p.add_argument("--soft-margin", type=float, default=0.05, metavar="M",
-                   help="cart_soft_limit = half the switch distance less this [m] (default 0.05)")
-    p.add_argument("--centre-tolerance", type=float, default=5.0, metavar="MM",
-                   help="how close to the middle the cart must be when it is zeroed [mm] (default 5)")
-    p.add_argument("--step-timeout", type=float, default=60.0, metavar="S",
-                   help="give up a watched step after S seconds of board time (default 60)")
+    g.add_argument(
+        "--switch-distance",
+        type=float,
+        metavar="M",
+        help="distance between the two limit switches' trip points [m] (default: asked)",
+    )
+    g.add_argument(
+        "--measure-distance",
+        action="store_true",
+        help="instead, jog at least 30 cm and enter the distance you measured on the rail",
+    )
+    p.add_argument(
+        "--soft-margin",
+        type=float,
+        default=0.05,
+        metavar="M",
+        help="cart_soft_limit = half the switch distance less this [m] (default 0.05)",
+    )
+    p.add_argument(
+        "--centre-tolerance",
+        type=float,
+        default=5.0,
+        metavar="MM",
+        help="how close to the middle the cart must be when it is zeroed [mm] (default 5)",
+    )
+    p.add_argument(
+        "--step-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="give up a watched step after S seconds of board time (default 60)",
+    )
     p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for each reply (default 1)")
-    s = p.add_argument_group("no rig at hand: --simulate runs the procedure on a simulated rig (the firmware's own "
-                             "core, lockstep) with a simulated person who does what each prompt asks; the "
-                             "miswiring options build that rig as pendulum sim does, and afterwards the loop is "
-                             "armed for 5 s to show it holds")
+    s = p.add_argument_group(
+        "no rig at hand: --simulate runs the procedure on a simulated rig (the firmware's own "
+        "core, lockstep) with a simulated person who does what each prompt asks; the "
+        "miswiring options build that rig as pendulum sim does, and afterwards the loop is "
+        "armed for 5 s to show it holds"
+    )
     s.add_argument("--simulate", action="store_true", help="a simulated rig and person instead of --port")
-    s.add_argument("--model", default="seed002", help="(--simulate) the rig's plant model: name or TOML file "
-                                                      "(default seed002)")
-    s.add_argument("--zero-code-offset", type=float, default=0.0, metavar="COUNTS",
-                   help="(--simulate) the angle encoder mounted COUNTS codes round")
+    s.add_argument(
+        "--model", default="seed002", help="(--simulate) the rig's plant model: name or TOML file (default seed002)"
+    )
+    s.add_argument(
+        "--zero-code-offset",
+        type=float,
+        default=0.0,
+        metavar="COUNTS",
+        help="(--simulate) the angle encoder mounted COUNTS codes round",
+    )
     s.add_argument("--invert-angle", action="store_true", help="(--simulate) the angle encoder counts the other way")
     s.add_argument("--invert-cart", action="store_true", help="(--simulate) the cart encoder counts the other way")
     s.add_argument("--invert-direction", action="store_true", help="(--simulate) the direction output reversed")
@@ -175,34 +212,39 @@ class _Narrated:
 
 def _simulated(args):
     """A simulated rig (miswired as asked), its client and the simulated person; the first boot acknowledged."""
-    from host.link.sim_person import LockstepPort, SimPerson
-    from host.sim_plant import PlantConfig, SimBoard
+    from host.cli.sim import miswired
     from host.errors import ModelError
+    from host.sim_plant import PlantConfig, SimBoard
+    from host.simulation.person import LockstepPort, SimPerson
+
     try:
         cfg = PlantConfig.from_model(args.model, angle_noise=params_default("theta_rad_per_count"), seed=1)
     except (ModelError, ValueError) as e:
         raise UserError(str(e)) from None
-    try:
-        cfg.miswire(zero_code_offset=args.zero_code_offset, theta_invert=args.invert_angle, x_invert=args.invert_cart,
-                    dir_invert=args.invert_direction, x_m_per_count=args.m_per_count)
-    except ValueError as e:
-        raise UserError(str(e)) from None
+    cfg = miswired(cfg, args)
     board = SimBoard(cfg, theta0=0.0, hold=True)
     board.tick()
     c = Client(port=LockstepPort(board), timeout=args.timeout)
     c.connect()
     if c.status().state_name == "FAULT":
-        c.clear_fault()                           # a blank EEPROM's PARAMS_INVALID, as a person acknowledges it
+        c.clear_fault()  # a blank EEPROM's PARAMS_INVALID, as a person acknowledges it
     return board, c, SimPerson(board)
 
 
 def params_default(name: str) -> float:
     from host.firmware.defs import params_by_name
+
     return params_by_name()[name].default
 
 
 def _loop_holds(board, c, seconds: float = 5.0) -> str:
-    """--simulate: arm with the pendulum held at 0.02 rad and watch; one line on how it went."""
+    """--simulate: arm with the pendulum held at 0.02 rad and watch; one line on how it went. Not on a rig whose
+    board has no design for it (design_id 0: the shipped gains are Table I's; the firmware refuses ARM)."""
+    if int(c.get_param("design_id")) == 0:
+        return (
+            "the loop was not tried: the board's gains are the shipped design (Table I's pendulum), not one for "
+            "this rig (pendulum commission, or pendulum identify and pendulum gains, makes one)"
+        )
     board.plant.hold_theta = board.plant.state[2] = 0.02
     c.arm()
     c.telemetry(1)
@@ -237,21 +279,36 @@ def cmd_calibrate(args) -> int:
     else:
         c = _client(args)
     with c:
-        res = cal.Calibration(c, op, switch_distance=args.switch_distance, measure_distance=args.measure_distance,
-                              soft_margin=args.soft_margin, centre_tolerance=args.centre_tolerance / 1000.0,
-                              step_timeout=args.step_timeout).run()
+        res = cal.Calibration(
+            c,
+            op,
+            switch_distance=args.switch_distance,
+            measure_distance=args.measure_distance,
+            soft_margin=args.soft_margin,
+            centre_tolerance=args.centre_tolerance / 1000.0,
+            step_timeout=args.step_timeout,
+        ).run()
         paramfile.write(args.out, res.values, cal.parameter_file_header(res, c.url))
         if args.save:
             try:
                 c.save()
             except NackError as e:
-                raise BoardRefused(f"the calibration is in {args.out} and on the board (RAM), but the board refused "
-                                   f"to save it: {e}; release the jog buttons and run pendulum flash {args.out} "
-                                   "--save") from None
+                raise BoardRefused(
+                    f"the calibration is in {args.out} and on the board (RAM), but the board refused "
+                    f"to save it: {e}; release the jog buttons and run pendulum flash {args.out} "
+                    "--save"
+                ) from None
         held = _loop_holds(board, c) if board is not None else None
     changed = res.changed()
-    d = {"out": args.out, "saved": bool(args.save), "values": res.values, "before": res.before,
-         "changed": {n: list(v) for n, v in changed.items()}, "measurements": res.measurements, "notes": res.notes}
+    d = {
+        "out": args.out,
+        "saved": bool(args.save),
+        "values": res.values,
+        "before": res.before,
+        "changed": {n: list(v) for n, v in changed.items()},
+        "measurements": res.measurements,
+        "notes": res.notes,
+    }
     if held is not None:
         d["simulated"] = {"loop": held}
     if args.json:
@@ -262,12 +319,16 @@ def cmd_calibrate(args) -> int:
         mark = f"   (was {res.before[n]:g})" if n in changed else "   (unchanged)"
         print(f"  {n:<16} {v:g}{mark}")
     m = res.measurements
-    print(f"  angle zero measured over {m['zero_frames']} frames: sd {m['zero_code_sd']:.2f} counts, "
-          f"+-{m['zero_code_resolution']:.2f} count; switches {m['switch_counts']:.0f} counts apart")
+    print(
+        f"  angle zero measured over {m['zero_frames']} frames: sd {m['zero_code_sd']:.2f} counts, "
+        f"+-{m['zero_code_resolution']:.2f} count; switches {m['switch_counts']:.0f} counts apart"
+    )
     for note in res.notes:
         print(f"  note: {note}")
-    print(f"wrote {args.out}; on the board (RAM) and the cart zeroed in the middle; "
-          + ("saved to EEPROM" if args.save else "not saved: add --save, or pendulum flash " + args.out + " --save"))
+    print(
+        f"wrote {args.out}; on the board (RAM) and the cart zeroed in the middle; "
+        + ("saved to EEPROM" if args.save else "not saved: add --save, or pendulum flash " + args.out + " --save")
+    )
     if held is not None:
         print(f"simulated rig: {held}")
     return 0

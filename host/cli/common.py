@@ -3,6 +3,7 @@
 One home for the CLI's formatting (complex numbers, matrices, JSON or text output) and for turning library
 errors into the one-line messages of :mod:`host.bench`.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -12,6 +13,7 @@ import sys
 import numpy as np
 
 from host.errors import UserError
+from host.formatting import complex_pair, fmt_complex  # noqa: F401  (the CLI's formatting, one home)
 from host.firmware import defs as fd
 
 EXIT_USER = 2
@@ -21,10 +23,14 @@ def shared_parser() -> argparse.ArgumentParser:
     """The options on every subcommand: --port, --baud, --json, --verbose."""
     p = argparse.ArgumentParser(add_help=False)
     g = p.add_argument_group("shared options")
-    g.add_argument("--port", help="serial port or pyserial URL (/dev/ttyACM0, a pty, socket://, loop://); "
-                                  "auto-detected when omitted (board commands)")
-    g.add_argument("--baud", type=int, default=fd.serial_baud(),
-                   help=f"baud rate (default {fd.serial_baud()}, the firmware's)")
+    g.add_argument(
+        "--port",
+        help="serial port or pyserial URL (/dev/ttyACM0, a pty, socket://, loop://); "
+        "auto-detected when omitted (board commands)",
+    )
+    g.add_argument(
+        "--baud", type=int, default=fd.serial_baud(), help=f"baud rate (default {fd.serial_baud()}, the firmware's)"
+    )
     g.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     g.add_argument("--verbose", "-v", action="count", default=0, help="more detail (repeatable)")
     return p
@@ -39,21 +45,6 @@ def floats(text: str, n: int | None, what: str) -> list[float]:
     if n is not None and len(vals) != n:
         raise UserError(f"{what}: expected {n} numbers, got {len(vals)}")
     return vals
-
-
-def complex_pair(p) -> list[float]:
-    """A complex number as [re, im] for JSON."""
-    p = complex(p)
-    return [float(p.real), float(p.imag)]
-
-
-def fmt_complex(p, digits: int = 5) -> str:
-    """'-1.5+j2' style; real numbers without the imaginary part; never '-0'."""
-    p = complex(p)
-    p = complex(p.real + 0.0, p.imag + 0.0)
-    if abs(p.imag) < 1e-12:
-        return f"{p.real:.{digits}g}"
-    return f"{p.real:.{digits}g}{'+' if p.imag >= 0 else '-'}j{abs(p.imag):.{digits}g}"
 
 
 def fmt_matrix(M, digits: int = 7, clean: bool = False) -> str:
@@ -77,6 +68,7 @@ def writable(path, what: str = "--out"):
     """Checks that ``path`` can be written before long work starts; returns it."""
     import os
     from pathlib import Path
+
     p = Path(path)
     parent = p.parent if str(p.parent) else Path(".")
     if p.is_dir():
@@ -86,7 +78,7 @@ def writable(path, what: str = "--out"):
     if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
         raise UserError(f"{what} {path}: not writable; choose another path")
     existed = p.exists()
-    try:                      # the real test (root passes os.access, /proc refuses anyway)
+    try:  # the real test (root passes os.access, /proc refuses anyway)
         with open(p, "a"):
             pass
     except OSError as e:
@@ -104,6 +96,7 @@ def open_board(args, check: bool = True):
     """A client on ``args.port`` (``args.baud``, ``args.timeout``) that has said HELLO; with ``check`` the board
     must speak this host's protocol and parameter table (a :class:`host.errors.ProtocolMismatch` otherwise)."""
     from host.link.client import Client
+
     c = Client(args.port, baud=args.baud, timeout=getattr(args, "timeout", 1.0))
     try:
         c.hello(check=check, attempts=3)
@@ -111,4 +104,3 @@ def open_board(args, check: bool = True):
         c.close()
         raise
     return c
-

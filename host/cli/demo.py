@@ -5,6 +5,7 @@ Design the recommended gains for the rig model, start the simulated board (a sep
 and read it back, arm, log telemetry, stop, plot, and summarise — the same steps, through the same
 serial protocol, that a lab session runs on the real rig.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,22 +25,30 @@ from host.model.catalog import load_model
 
 def register(sub, shared) -> None:
     p = sub.add_parser(
-        "demo", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
+        "demo",
+        parents=[shared],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
         help="the whole story on the simulated board: design, flash, arm, log, stop, plot",
         description=__doc__.split("\n\n")[1].replace("\n", " "),
         epilog="writes into --out-dir (relative to the current directory; any directory works): gains.toml (the\n"
-               "design), run.csv (the log), run.png (the plot, the push marked), board.eeprom (the simulated\n"
-               "board's EEPROM). Takes about --duration seconds plus a few. The summary names the push only when\n"
-               "it fell inside the log. A simulated board that does not come up within 30 s is a one-line error\n"
-               "(and is stopped); the board is always stopped at the end. Exit 0 when the pendulum was still\n"
-               "balanced at the end with no frame dropped, 1 otherwise, 2 on an error.")
+        "design), run.csv (the log), run.png (the plot, the push marked), board.eeprom (the simulated\n"
+        "board's EEPROM). Takes about --duration seconds plus a few. The summary names the push only when\n"
+        "it fell inside the log. A simulated board that does not come up within 30 s is a one-line error\n"
+        "(and is stopped); the board is always stopped at the end. Exit 0 when the pendulum was still\n"
+        "balanced at the end with no frame dropped, 1 otherwise, 2 on an error.",
+    )
     p.add_argument("--model", default="seed002", help="plant and design model (default seed002, the rig)")
     p.add_argument("--duration", type=float, default=20.0, help="seconds of logging (default 20)")
-    p.add_argument("--theta0", type=float, default=0.03,
-                   help="angle the pendulum is held at before the loop closes [rad]")
-    p.add_argument("--push", default="8:5:0.1", metavar="AT:FORCE:DURATION",
-                   help="a disturbance on the cart during the log (default 8:5:0.1, i.e. 5 N for 0.1 s at t = 8 s "
-                        "of simulated time; 'none' for none)")
+    p.add_argument(
+        "--theta0", type=float, default=0.03, help="angle the pendulum is held at before the loop closes [rad]"
+    )
+    p.add_argument(
+        "--push",
+        default="8:5:0.1",
+        metavar="AT:FORCE:DURATION",
+        help="a disturbance on the cart during the log (default 8:5:0.1, i.e. 5 N for 0.1 s at t = 8 s "
+        "of simulated time; 'none' for none)",
+    )
     p.add_argument("--out-dir", type=Path, default=Path("build/demo"), help="where to write (default build/demo)")
     p.set_defaults(handler=cmd_demo)
 
@@ -48,29 +57,43 @@ def _step(text: str) -> None:
     print(f"==> {text}", flush=True)
 
 
-START_TIMEOUT = 30.0     # seconds for the simulated board to come up (it may compile the core first)
+START_TIMEOUT = 30.0  # seconds for the simulated board to come up (it may compile the core first)
 
 
-def _start_sim(model: str, link: Path, eeprom: Path, theta0: float, push: str,
-               timeout: float = START_TIMEOUT) -> subprocess.Popen:
+def _start_sim(
+    model: str, link: Path, eeprom: Path, theta0: float, push: str, timeout: float = START_TIMEOUT
+) -> subprocess.Popen:
     """Starts ``pendulum sim`` and waits (at most ``timeout``) for its link; a board that does not come up
     is killed and reported in one line. Paths are made absolute, so any working directory works."""
     link, eeprom = Path(link).absolute(), Path(eeprom).absolute()
-    cmd = [sys.executable, "-m", "host", "sim", "--model", model, "--link", str(link),
-           "--eeprom", str(eeprom), "--theta0", str(theta0)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "host",
+        "sim",
+        "--model",
+        model,
+        "--link",
+        str(link),
+        "--eeprom",
+        str(eeprom),
+        "--theta0",
+        str(theta0),
+    ]
     if push != "none":
         cmd += ["--push", push]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    repo = REPO_ROOT if IS_CHECKOUT else None     # an installed package needs neither cwd nor PYTHONPATH
+    repo = REPO_ROOT if IS_CHECKOUT else None  # an installed package needs neither cwd nor PYTHONPATH
     if repo is not None:
         env["PYTHONPATH"] = str(repo) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    log = tempfile.TemporaryFile(mode="w+")          # never a pipe: nothing can block on reading it
-    proc = subprocess.Popen(cmd, cwd=repo, env=env, stdout=log, stderr=subprocess.STDOUT, text=True,
-                            stdin=subprocess.DEVNULL)
+    log = tempfile.TemporaryFile(mode="w+")  # never a pipe: nothing can block on reading it
+    proc = subprocess.Popen(
+        cmd, cwd=repo, env=env, stdout=log, stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL
+    )
     deadline = time.monotonic() + timeout
     try:
         _wait_for_link(proc, link, log, cmd, deadline, timeout)
-    except BaseException:                 # Ctrl-C while waiting included: no board left behind
+    except BaseException:  # Ctrl-C while waiting included: no board left behind
         _stop_sim(proc)
         raise
     proc.output = log  # type: ignore[attr-defined]  # the board's log file object lives as long as its process
@@ -85,8 +108,11 @@ def _wait_for_link(proc, link: Path, log, cmd: list, deadline: float, timeout: f
             log.seek(0)
             lines = [ln.strip() for ln in log.read().splitlines() if ln.strip()]
             log.close()
-            raise BoardError(f"the simulated board did not start ({why})"
-                             + (f": {lines[-1]}" if lines else "") + f"; try it alone: pendulum {' '.join(cmd[3:])}")
+            raise BoardError(
+                f"the simulated board did not start ({why})"
+                + (f": {lines[-1]}" if lines else "")
+                + f"; try it alone: pendulum {' '.join(cmd[3:])}"
+            )
         time.sleep(0.05)
 
 
@@ -111,7 +137,8 @@ def _push_inside(push: str, log_path: Path) -> tuple[float, float] | None:
     if push == "none":
         return None
     from host.firmware.defs import TICK_S
-    from host.link import logfile
+    from host.files import logfile
+
     at, force, dur = (float(v) for v in push.split(":"))
     _, _, cols = logfile.read(log_path)
     ticks = cols["tick"]
@@ -125,10 +152,10 @@ def _push_inside(push: str, log_path: Path) -> tuple[float, float] | None:
 
 def cmd_demo(args) -> int:
     from host.gains import design, firmware_params
-    from host.link import paramfile
+    from host.files import paramfile
     from host.link.client import Client
-    from host.link.plot import plot
-    from host.link.session import flash, record
+    from host.files.plot import plot
+    from host.procedures.session import flash, record
 
     out = args.out_dir.absolute()
     try:
@@ -154,8 +181,10 @@ def cmd_demo(args) -> int:
     try:
         with Client(str(link)) as c:
             info = c.hello(attempts=3)
-            print(f"    firmware {info.firmware_version}, protocol {info.protocol_version}, "
-                  f"parameter table 0x{info.param_table_hash:04X}; state {info.state_name}, fault {info.fault_name}")
+            print(
+                f"    firmware {info.firmware_version}, protocol {info.protocol_version}, "
+                f"parameter table 0x{info.param_table_hash:04X}; state {info.state_name}, fault {info.fault_name}"
+            )
             if info.state_name == "FAULT":
                 _step(f"acknowledging the boot fault {info.fault_name} (blank EEPROM: defaults loaded)")
                 c.clear_fault()
@@ -184,15 +213,20 @@ def cmd_demo(args) -> int:
     png = plot(csv, out / "run.png", marks=[(pushed[1], f"{pushed[0]:g} N push")] if pushed else None)
     stayed = status.state_name == "RUNNING"
     print()
-    print(f"Summary: the default design for {args.model} "
-          + (f"held the pendulum for {log['board_seconds']:.1f} s of board time" if stayed else
-             f"ran {log['board_seconds']:.1f} s of board time")
-          + (f" through a {pushed[0]:g} N push at t = {pushed[1]:.1f} s of the log" if pushed else "")
-          + (" (the push fell outside the log)" if args.push != "none" and not pushed else "")
-          + " ("
-          + ('still RUNNING at the end' if stayed else 'state ' + status.state_name + ', fault ' + status.fault_name)
-          + "). "
-          f"Peak |theta| {log['peak_abs_theta']:.4f} rad ({log['peak_abs_theta'] * 57.29578:.2f} deg), "
-          f"peak |x| {log['peak_abs_x']:.3f} m (rail +-{model.limits['x_max']:g} m); {log['frames']} telemetry frames, "
-          f"{log['dropped']} dropped, {log['corrupted']} corrupted. Log {csv}, plot {png}, design {gains_file}.")
+    print(
+        f"Summary: the default design for {args.model} "
+        + (
+            f"held the pendulum for {log['board_seconds']:.1f} s of board time"
+            if stayed
+            else f"ran {log['board_seconds']:.1f} s of board time"
+        )
+        + (f" through a {pushed[0]:g} N push at t = {pushed[1]:.1f} s of the log" if pushed else "")
+        + (" (the push fell outside the log)" if args.push != "none" and not pushed else "")
+        + " ("
+        + ("still RUNNING at the end" if stayed else "state " + status.state_name + ", fault " + status.fault_name)
+        + "). "
+        f"Peak |theta| {log['peak_abs_theta']:.4f} rad ({log['peak_abs_theta'] * 57.29578:.2f} deg), "
+        f"peak |x| {log['peak_abs_x']:.3f} m (rail +-{model.limits['x_max']:g} m); {log['frames']} telemetry frames, "
+        f"{log['dropped']} dropped, {log['corrupted']} corrupted. Log {csv}, plot {png}, design {gains_file}."
+    )
     return 0 if stayed and log["dropped"] == 0 else 1

@@ -1,8 +1,9 @@
 """``pendulum run``: one supervised session -- arm under a heartbeat, live view and log, disarm at the end.
 
-The library side is :mod:`host.link.supervise`; this module is the command line (options, the live line,
+The library side is :mod:`host.procedures.supervise`; this module is the command line (options, the live line,
 the summary).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -12,7 +13,7 @@ import sys
 import time
 
 from host.errors import BoardRefused, UserError
-from host.link import supervise
+from host.procedures import supervise
 from host.link.client import Client
 
 DESCRIPTION = """\
@@ -37,16 +38,27 @@ latched a fault during the run (named, with the next step) or refused to arm."""
 
 
 def register(sub, shared) -> None:
-    p = sub.add_parser("run", parents=[shared], formatter_class=argparse.RawDescriptionHelpFormatter,
-                       help="arm under a heartbeat, live view and log; disarm on exit, Ctrl-C or error",
-                       description=DESCRIPTION, epilog=EPILOG)
-    p.add_argument("--heartbeat", type=int, default=supervise.DEFAULT_HEARTBEAT_MS, metavar="MS",
-                   help=f"board's heartbeat timeout [ms] (default {supervise.DEFAULT_HEARTBEAT_MS}; "
-                        f"{supervise.MIN_HEARTBEAT_MS}..65535): host silence this long latches FAULT HEARTBEAT")
+    p = sub.add_parser(
+        "run",
+        parents=[shared],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        help="arm under a heartbeat, live view and log; disarm on exit, Ctrl-C or error",
+        description=DESCRIPTION,
+        epilog=EPILOG,
+    )
+    p.add_argument(
+        "--heartbeat",
+        type=int,
+        default=supervise.DEFAULT_HEARTBEAT_MS,
+        metavar="MS",
+        help=f"board's heartbeat timeout [ms] (default {supervise.DEFAULT_HEARTBEAT_MS}; "
+        f"{supervise.MIN_HEARTBEAT_MS}..65535): host silence this long latches FAULT HEARTBEAT",
+    )
     p.add_argument("--duration", type=float, metavar="S", help="end after S seconds (default: until Ctrl-C)")
     p.add_argument("--out", metavar="CSV", help="log every telemetry frame to this CSV (as pendulum log writes)")
-    p.add_argument("--decimation", type=int, default=1, metavar="N",
-                   help="one telemetry frame every N ticks (default 1 = 100 Hz)")
+    p.add_argument(
+        "--decimation", type=int, default=1, metavar="N", help="one telemetry frame every N ticks (default 1 = 100 Hz)"
+    )
     p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for each reply (default 1)")
     p.set_defaults(handler=cmd_run)
 
@@ -69,12 +81,26 @@ class _Live:
             return
         self.state, self.last = t.state_name, now
         if self.json:
-            print(json.dumps({"t_s": round(elapsed, 2), "tick": t.tick, "state": t.state_name,
-                              "fault": t.fault_name, "theta": t.theta, "x": t.x, "u": t.u,
-                              "dropped": stats.dropped}), flush=True)
+            print(
+                json.dumps(
+                    {
+                        "t_s": round(elapsed, 2),
+                        "tick": t.tick,
+                        "state": t.state_name,
+                        "fault": t.fault_name,
+                        "theta": t.theta,
+                        "x": t.x,
+                        "u": t.u,
+                        "dropped": stats.dropped,
+                    }
+                ),
+                flush=True,
+            )
             return
-        line = (f"{elapsed:7.1f} s  {t.state_name:<7} theta {t.theta:+8.4f} rad  x {t.x:+7.3f} m  "
-                f"u {t.u:+7.2f} N  fault {t.fault_name:<14} dropped {stats.dropped}")
+        line = (
+            f"{elapsed:7.1f} s  {t.state_name:<7} theta {t.theta:+8.4f} rad  x {t.x:+7.3f} m  "
+            f"u {t.u:+7.2f} N  fault {t.fault_name:<14} dropped {stats.dropped}"
+        )
         if self.tty:
             sys.stdout.write("\r" + line.ljust(self.width))
             self.width = len(line)
@@ -98,36 +124,51 @@ def cmd_run(args) -> int:
         raise UserError("--decimation must be 1..255")
     if args.out:
         from host.cli.common import writable
+
         writable(args.out)
 
-    def terminate(signum, frame):     # SIGTERM (a supervisor, `kill`) ends the session like Ctrl-C
+    def terminate(signum, frame):  # SIGTERM (a supervisor, `kill`) ends the session like Ctrl-C
         raise KeyboardInterrupt
+
     previous = signal.signal(signal.SIGTERM, terminate)
     live = _Live(args.json)
     try:
         c = Client(args.port, baud=args.baud, timeout=args.timeout)
         with c:
             c.hello(check=True, attempts=3)
-            rep = supervise.run(c, args.out, heartbeat_ms=args.heartbeat, duration=args.duration,
-                                decimation=args.decimation, on_frame=live)
+            rep = supervise.run(
+                c,
+                args.out,
+                heartbeat_ms=args.heartbeat,
+                duration=args.duration,
+                decimation=args.decimation,
+                on_frame=live,
+            )
     finally:
         live.close()
         signal.signal(signal.SIGTERM, previous)
-    summary = (f"run ended ({rep['ended']}): {rep['running_s']} s RUNNING, {rep['frames']} frames, dropped "
-               f"{rep['dropped']}; peak |theta| {rep['peak_abs_theta']:.4f} rad, peak |x| {rep['peak_abs_x']:.3f} m; "
-               f"board {rep['state']}" + (f", fault {rep['fault']}" if rep["fault"] != "NONE" else "")
-               + ("; disarmed" if rep["disarmed"] and rep["state"] == "IDLE" else "")
-               + (f"; log {rep['out']}" if rep["out"] else ""))
+    summary = (
+        f"run ended ({rep['ended']}): {rep['running_s']} s RUNNING, {rep['frames']} frames, dropped "
+        f"{rep['dropped']}; peak |theta| {rep['peak_abs_theta']:.4f} rad, peak |x| {rep['peak_abs_x']:.3f} m; "
+        f"board {rep['state']}"
+        + (f", fault {rep['fault']}" if rep["fault"] != "NONE" else "")
+        + ("; disarmed" if rep["disarmed"] and rep["state"] == "IDLE" else "")
+        + (f"; log {rep['out']}" if rep["out"] else "")
+    )
     if args.json:
         print(json.dumps(dict(rep, summary=True)))
     else:
         print(summary)
     if rep["ended"] in ("fault", "left_running"):
         if rep["fault"] == "HEARTBEAT":
-            raise BoardRefused(f"the board latched FAULT HEARTBEAT during the run (drive off): this host was silent "
-                               f"for more than {args.heartbeat} ms (a busy or suspended machine?); pendulum clear, "
-                               "then give a longer --heartbeat")
-        raise BoardRefused(f"the board latched FAULT {rep['fault']} during the run (drive off): remove the "
-                           "cause, then pendulum clear" if rep["fault"] != "NONE" else
-                           f"the board left the run by itself (state {rep['state']})")
+            raise BoardRefused(
+                f"the board latched FAULT HEARTBEAT during the run (drive off): this host was silent "
+                f"for more than {args.heartbeat} ms (a busy or suspended machine?); pendulum clear, "
+                "then give a longer --heartbeat"
+            )
+        raise BoardRefused(
+            f"the board latched FAULT {rep['fault']} during the run (drive off): remove the cause, then pendulum clear"
+            if rep["fault"] != "NONE"
+            else f"the board left the run by itself (state {rep['state']})"
+        )
     return 0

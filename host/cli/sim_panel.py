@@ -15,6 +15,7 @@ commissioning steps ask for, from outside the simulator process:
 Commands act at the next tick of the simulated board (they are applied in its own loop). Unknown
 commands are answered with one line on stderr and ignored.
 """
+
 from __future__ import annotations
 
 import queue
@@ -23,8 +24,13 @@ import threading
 
 from host.firmware import corelib
 
-BUTTONS = {"jog+": corelib.IN_BTN_JOG_POS, "jog-": corelib.IN_BTN_JOG_NEG, "stop": corelib.IN_BTN_STOP,
-           "arm": corelib.IN_BTN_ARM, "zero": corelib.IN_BTN_ZERO}
+BUTTONS = {
+    "jog+": corelib.IN_BTN_JOG_POS,
+    "jog-": corelib.IN_BTN_JOG_NEG,
+    "stop": corelib.IN_BTN_STOP,
+    "arm": corelib.IN_BTN_ARM,
+    "zero": corelib.IN_BTN_ZERO,
+}
 MOMENTARY = {"arm", "zero"}
 PRESS_TICKS = 10
 
@@ -35,16 +41,18 @@ class Panel:
         self.out = out or sys.stdout
         self.err = err or sys.stderr
         self.commands: queue.Queue[str] = queue.Queue()
-        self._momentary: dict[int, int] = {}          # button bit -> ticks left
+        self._momentary: dict[int, int] = {}  # button bit -> ticks left
         self._tick = board.tick
-        board.tick = self.tick                        # serve_pty calls board.tick(): act inside its loop
+        board.tick = self.tick  # serve_pty calls board.tick(): act inside its loop
 
     def feed(self, stream) -> threading.Thread:
         """Reads commands from stream (a thread) until it ends."""
+
         def reader():
             for line in stream:
                 if line.strip():
                     self.commands.put(line.strip())
+
         t = threading.Thread(target=reader, name="sim-panel", daemon=True)
         t.start()
         return t
@@ -84,10 +92,13 @@ class Panel:
                 b.plant.state[0], b.plant.state[1] = float(arg[0]), 0.0
             elif cmd == "where" and not arg:
                 x, xd, th, _ = b.plant.state
-                print(f"where x={x:.5f} xdot={xd:.4f} theta={th:.5f} state={b.state_name()}", file=self.out,
-                      flush=True)
+                print(f"where x={x:.5f} xdot={xd:.4f} theta={th:.5f} state={b.state_name()}", file=self.out, flush=True)
             else:
                 raise ValueError
         except ValueError:
-            print(f"panel: unknown command {line!r} (jog+, jog-, stop, arm, zero, release, hold RAD, let-go, "
-                  "cart X, where)", file=self.err, flush=True)
+            print(
+                f"panel: unknown command {line!r} (jog+, jog-, stop, arm, zero, release, hold RAD, let-go, "
+                "cart X, where)",
+                file=self.err,
+                flush=True,
+            )

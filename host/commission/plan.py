@@ -13,21 +13,22 @@ at a small amplitude; a VFD's amplitude is a speed):
 * a force drive moves the cart only above its breakaway command (Coulomb friction plus dead band), found
   by a staircase of short steps: every excitation stays above a multiple of it.
 """
+
 from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
 
-FALL_TARGET_S = 1.5         # s: a fall long enough to fit omega and the damping well
-FALL_MIN_COUNTS = 2.0       # the release at least this many angle counts from upright (a hand can hold that)
-FALL_MAX_THETA0 = 0.025     # rad: the documented release, never more
+FALL_TARGET_S = 1.5  # s: a fall long enough to fit omega and the damping well
+FALL_MIN_COUNTS = 2.0  # the release at least this many angle counts from upright (a hand can hold that)
+FALL_MAX_THETA0 = 0.025  # rad: the documented release, never more
 # s: the board's FALL ends at the angle limit; this only bounds it (pendulum excite's default)
 FALL_DURATION_S = 5.0
-TRAVEL_M = 0.25            # m: the most an excitation may move the cart from where it starts (the soft limit is 0.40)
-BREAKAWAY_MARGIN = 2.5      # an excitation's amplitude is at least this many times the breakaway command
-STEP_S = 1.0                # s: a VFD's speed step (identify fits excitations of at least 1 s)
-BREAKAWAY_STEPS = (0.01, 0.02, 0.03, 0.045, 0.06, 0.08, 0.10, 0.13, 0.16, 0.20)   # fractions of full scale
-BREAKAWAY_STEP_S = 0.4      # s per step of the staircase
+TRAVEL_M = 0.25  # m: the most an excitation may move the cart from where it starts (the soft limit is 0.40)
+BREAKAWAY_MARGIN = 2.5  # an excitation's amplitude is at least this many times the breakaway command
+STEP_S = 1.0  # s: a VFD's speed step (identify fits excitations of at least 1 s)
+BREAKAWAY_STEPS = (0.01, 0.02, 0.03, 0.045, 0.06, 0.08, 0.10, 0.13, 0.16, 0.20)  # fractions of full scale
+BREAKAWAY_STEP_S = 0.4  # s per step of the staircase
 BREAKAWAY_TRAVEL_M = 0.004  # m: the cart has broken away when a step moves it this far
 
 
@@ -44,7 +45,7 @@ class Excitation:
     f_end: float = 0.0
     theta0: float = 0.0
     released: bool = False
-    angle_limit: float | None = None     # the board's angle_limit for this experiment (None: unchanged)
+    angle_limit: float | None = None  # the board's angle_limit for this experiment (None: unchanged)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -68,9 +69,12 @@ def falls(omega: float, theta_count: float, angle_limit: float, angle_limit_max:
     theta0 = limit / math.cosh(omega * FALL_TARGET_S)
     theta0 = min(max(theta0, smallest), FALL_MAX_THETA0)
     raised = limit if limit != angle_limit else None
-    return [Excitation(f"fall{i + 1}", "fall", duration=FALL_DURATION_S, theta0=s * theta0 * k, released=True,
-                       angle_limit=raised)
-            for i, (s, k) in enumerate(((1, 1.0), (-1, 1.0), (1, 1.25)))]
+    return [
+        Excitation(
+            f"fall{i + 1}", "fall", duration=FALL_DURATION_S, theta0=s * theta0 * k, released=True, angle_limit=raised
+        )
+        for i, (s, k) in enumerate(((1, 1.0), (-1, 1.0), (1, 1.25)))
+    ]
 
 
 def chirp_amplitude(accel_full: float, f_start: float, breakaway: float, travel: float = TRAVEL_M) -> float:
@@ -97,8 +101,16 @@ def released_band(omega: float) -> tuple[float, float]:
     return max(0.7, 0.6 * f), min(max(1.5, 1.8 * f), 5.0)
 
 
-def experiments(kind: str, omega: float, theta_count: float, u_full: float, accel_full: float | None,
-                breakaway: float, angle_limit: float, angle_limit_max: float) -> list[Excitation]:
+def experiments(
+    kind: str,
+    omega: float,
+    theta_count: float,
+    u_full: float,
+    accel_full: float | None,
+    breakaway: float,
+    angle_limit: float,
+    angle_limit_max: float,
+) -> list[Excitation]:
     """Every experiment after the first fall and the breakaway staircase, in the order they run.
 
     ``u_full`` is the drive's full scale in its unit (N for a force drive, m/s for a VFD), ``accel_full``
@@ -108,23 +120,31 @@ def experiments(kind: str, omega: float, theta_count: float, u_full: float, acce
     f0, f1 = released_band(omega)
     if kind == "vfd":
         n = speed_amplitude(u_full, f0)
-        out += [Excitation("released1", "chirp", n * u_full, 2.5, f0, f1, theta0=+0.01, released=True),
-                Excitation("released2", "chirp", n * u_full, 2.5, f0, f1, theta0=-0.01, released=True)]
+        out += [
+            Excitation("released1", "chirp", n * u_full, 2.5, f0, f1, theta0=+0.01, released=True),
+            Excitation("released2", "chirp", n * u_full, 2.5, f0, f1, theta0=-0.01, released=True),
+        ]
         g0 = 0.5
         ns = speed_amplitude(u_full, g0)
-        out += [Excitation("drive_chirp", "chirp", ns * u_full, 10.0, g0, 3.0),
-                # a step identify can fit (MIN_EXCITE_S, 1 s) with its travel, at most V T, inside TRAVEL_M
-                Excitation("drive_step", "step", min(0.25 * u_full, TRAVEL_M / (1.2 * STEP_S)), STEP_S)]
+        out += [
+            Excitation("drive_chirp", "chirp", ns * u_full, 10.0, g0, 3.0),
+            # a step identify can fit (MIN_EXCITE_S, 1 s) with its travel, at most V T, inside TRAVEL_M
+            Excitation("drive_step", "step", min(0.25 * u_full, TRAVEL_M / (1.2 * STEP_S)), STEP_S),
+        ]
         return out
     if accel_full is None:
         raise ValueError("a force drive's experiments need the full-scale acceleration the staircase measured")
     n = chirp_amplitude(accel_full, f0, breakaway)
-    out += [Excitation("released1", "chirp", n * u_full, 2.5, f0, f1, theta0=+0.01, released=True),
-            Excitation("released2", "chirp", n * u_full, 2.5, f0, f1, theta0=-0.01, released=True)]
+    out += [
+        Excitation("released1", "chirp", n * u_full, 2.5, f0, f1, theta0=+0.01, released=True),
+        Excitation("released2", "chirp", n * u_full, 2.5, f0, f1, theta0=-0.01, released=True),
+    ]
     n1 = chirp_amplitude(accel_full, 1.0, breakaway)
     n2 = max(n1 / 3.0, BREAKAWAY_MARGIN * breakaway)
-    out += [Excitation("drive_chirp", "chirp", n1 * u_full, 10.0, 1.0, 4.0),
-            Excitation("drive_chirp_slow", "chirp", n2 * u_full, 8.0, 1.0, 3.0)]
+    out += [
+        Excitation("drive_chirp", "chirp", n1 * u_full, 10.0, 1.0, 4.0),
+        Excitation("drive_chirp_slow", "chirp", n2 * u_full, 8.0, 1.0, 3.0),
+    ]
     return out
 
 

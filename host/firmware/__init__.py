@@ -8,11 +8,12 @@ rate -- is read from ``firmware/src`` here and nowhere else.
 install .``, a wheel) carries copies made at build time under ``host/_firmware/`` (pyproject.toml's
 force-include), read when there is no checkout around the package.
 """
+
 from pathlib import Path
 
-PACKAGE_ROOT = Path(__file__).resolve().parents[1]          # host/
-REPO_ROOT = PACKAGE_ROOT.parent                             # the checkout, when this is one
-PACKAGED_FIRMWARE_DIR = PACKAGE_ROOT / "_firmware"          # the wheel's copy of firmware/
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]  # host/
+REPO_ROOT = PACKAGE_ROOT.parent  # the checkout, when this is one
+PACKAGED_FIRMWARE_DIR = PACKAGE_ROOT / "_firmware"  # the wheel's copy of firmware/
 
 
 def _is_checkout(root: Path) -> bool:

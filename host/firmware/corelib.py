@@ -11,6 +11,7 @@ sources on first use into the user's cache, ``$XDG_CACHE_HOME/pendulum/core-<has
 Each :class:`CoreLib` loads its own copy of the library (the core keeps static state, one
 board per process image), so several simulated boards can live in one Python process.
 """
+
 from __future__ import annotations
 
 import configparser
@@ -25,6 +26,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from host.firmware import FIRMWARE_DIR as FIRMWARE, FIRMWARE_SRC as SRC, IS_CHECKOUT, REPO_ROOT as REPO
+from host.cache import cache_dir
 from host.errors import CoreBuildError
 
 SIM_SRC = Path(__file__).resolve().parent / "csrc"
@@ -51,12 +53,6 @@ def core_sources() -> list[Path]:
 
 def _headers() -> list[Path]:
     return sorted(SRC.rglob("*.h")) + sorted(SRC.rglob("*.def")) + sorted(SIM_SRC.glob("*.h"))
-
-
-def cache_dir() -> Path:
-    """The user's cache for pendulum (shared with host.model.lagrangian's): $XDG_CACHE_HOME/pendulum."""
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "pendulum"
 
 
 @lru_cache(maxsize=None)
@@ -87,7 +83,7 @@ def needs_build() -> bool:
     library = library_path()
     if not library.exists():
         return True
-    if not IS_CHECKOUT:             # the directory's name is the sources' hash: present means current
+    if not IS_CHECKOUT:  # the directory's name is the sources' hash: present means current
         return False
     built = library.stat().st_mtime
     return any(p.stat().st_mtime > built for p in core_sources() + _headers())
@@ -99,20 +95,32 @@ def find_compiler() -> str:
     if want:
         found = shutil.which(want)
         if not found:
-            raise CoreBuildError(f"the C++ compiler CXX={want} was not found; the simulated board needs it to "
-                                 "compile the firmware core once (install it, or unset CXX to use g++)")
+            raise CoreBuildError(
+                f"the C++ compiler CXX={want} was not found; the simulated board needs it to "
+                "compile the firmware core once (install it, or unset CXX to use g++)"
+            )
         return found
     found = shutil.which("g++") or shutil.which("c++")
     if not found:
-        raise CoreBuildError("no C++ compiler found (g++ or c++, or $CXX): the simulated board compiles the "
-                             "firmware core once and needs one -- install g++ (Debian/Ubuntu: apt-get install g++)")
+        raise CoreBuildError(
+            "no C++ compiler found (g++ or c++, or $CXX): the simulated board compiles the "
+            "firmware core once and needs one -- install g++ (Debian/Ubuntu: apt-get install g++)"
+        )
     return found
+
+
+# The library found current once in this process: a reach sweep creates hundreds of boards, and checking every
+# source's mtime for each took longer than the rest of the board's creation. A process that outlives an edit of
+# the core's sources (none of the bench's commands do) needs build(force=True).
+_checked_current: Path | None = None
 
 
 def build(force: bool = False, quiet: bool = True) -> Path:
     """Compiles the core into :func:`library_path` if it is missing or stale; returns its path."""
+    global _checked_current
     library = library_path()
-    if not force and not needs_build():
+    if not force and (library == _checked_current or not needs_build()):
+        _checked_current = library
         return library
     cxx = find_compiler()
     out_dir = library.parent
@@ -120,49 +128,84 @@ def build(force: bool = False, quiet: bool = True) -> Path:
         out_dir.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkstemp(dir=out_dir, suffix=".so")[1])
     except OSError as e:
-        raise CoreBuildError(f"cannot write the simulated board's core library into {out_dir} ({e.strerror}); "
-                             "set XDG_CACHE_HOME to a writable directory") from None
-    if not IS_CHECKOUT:     # a few seconds, once per installed version: say why the first start waits
-        print(f"pendulum: compiling the firmware core for the simulated board (once) into {out_dir}",
-              file=sys.stderr, flush=True)
+        raise CoreBuildError(
+            f"cannot write the simulated board's core library into {out_dir} ({e.strerror}); "
+            "set XDG_CACHE_HOME to a writable directory"
+        ) from None
+    if not IS_CHECKOUT:  # a few seconds, once per installed version: say why the first start waits
+        print(
+            f"pendulum: compiling the firmware core for the simulated board (once) into {out_dir}",
+            file=sys.stderr,
+            flush=True,
+        )
     cmd = [cxx, *CXXFLAGS, f"-I{SRC}", f"-I{SRC / 'hal'}", *map(str, core_sources()), "-o", str(tmp)]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         tmp.unlink(missing_ok=True)
         raise CoreBuildError("building the firmware core failed:\n" + res.stderr[-4000:])
     tmp.replace(library)  # atomic: a concurrent loader never sees half a library
+    _checked_current = library
     if not quiet:
         print(f"built {library}")
     return library
 
 
 class CoreInputs(ctypes.Structure):
-    _fields_ = [("gray_port", ctypes.c_uint8), ("switches", ctypes.c_uint8), ("overrun", ctypes.c_uint8),
-                ("reserved", ctypes.c_uint8), ("last_step_us", ctypes.c_uint16)]
+    _fields_ = [
+        ("gray_port", ctypes.c_uint8),
+        ("switches", ctypes.c_uint8),
+        ("overrun", ctypes.c_uint8),
+        ("reserved", ctypes.c_uint8),
+        ("last_step_us", ctypes.c_uint16),
+    ]
 
 
 class CoreOutputs(ctypes.Structure):
-    _fields_ = [("dac_word", ctypes.c_uint16), ("dac_code", ctypes.c_uint16), ("direction", ctypes.c_uint8),
-                ("drive_enable", ctypes.c_uint8), ("lamps", ctypes.c_uint8), ("reserved", ctypes.c_uint8)]
+    _fields_ = [
+        ("dac_word", ctypes.c_uint16),
+        ("dac_code", ctypes.c_uint16),
+        ("direction", ctypes.c_uint8),
+        ("drive_enable", ctypes.c_uint8),
+        ("lamps", ctypes.c_uint8),
+        ("reserved", ctypes.c_uint8),
+    ]
 
 
 class CoreSnapshot(ctypes.Structure):
-    _fields_ = [("tick", ctypes.c_uint32),
-                ("x", ctypes.c_float), ("xdot", ctypes.c_float), ("theta", ctypes.c_float),
-                ("thetadot", ctypes.c_float), ("u", ctypes.c_float),
-                ("quad_count", ctypes.c_int32), ("gray_raw", ctypes.c_uint8), ("gray_code", ctypes.c_uint8),
-                ("state", ctypes.c_uint8), ("fault", ctypes.c_uint8), ("fault_mask", ctypes.c_uint16),
-                ("sensor_ok", ctypes.c_uint8), ("params_defaulted", ctypes.c_uint8),
-                ("step_us", ctypes.c_uint16), ("step_us_max", ctypes.c_uint16), ("overruns", ctypes.c_uint16),
-                ("quad_illegal", ctypes.c_uint16), ("rx_ok", ctypes.c_uint16), ("rx_crc_errors", ctypes.c_uint16),
-                ("rx_cobs_errors", ctypes.c_uint16), ("rx_overflows", ctypes.c_uint16),
-                ("rx_too_short", ctypes.c_uint16), ("nacks_sent", ctypes.c_uint16), ("tx_dropped", ctypes.c_uint16)]
+    _fields_ = [
+        ("tick", ctypes.c_uint32),
+        ("x", ctypes.c_float),
+        ("xdot", ctypes.c_float),
+        ("theta", ctypes.c_float),
+        ("thetadot", ctypes.c_float),
+        ("u", ctypes.c_float),
+        ("quad_count", ctypes.c_int32),
+        ("gray_raw", ctypes.c_uint8),
+        ("gray_code", ctypes.c_uint8),
+        ("state", ctypes.c_uint8),
+        ("fault", ctypes.c_uint8),
+        ("fault_mask", ctypes.c_uint16),
+        ("sensor_ok", ctypes.c_uint8),
+        ("params_defaulted", ctypes.c_uint8),
+        ("step_us", ctypes.c_uint16),
+        ("step_us_max", ctypes.c_uint16),
+        ("overruns", ctypes.c_uint16),
+        ("quad_illegal", ctypes.c_uint16),
+        ("rx_ok", ctypes.c_uint16),
+        ("rx_crc_errors", ctypes.c_uint16),
+        ("rx_cobs_errors", ctypes.c_uint16),
+        ("rx_overflows", ctypes.c_uint16),
+        ("rx_too_short", ctypes.c_uint16),
+        ("nacks_sent", ctypes.c_uint16),
+        ("tx_dropped", ctypes.c_uint16),
+    ]
 
 
 def _header_constants() -> dict[str, int]:
     """core.h's CORE_IN_* / CORE_LAMP_* / CORE_BOOT_* bits and hal.h's HAL_EEPROM_SIZE, read from the
     headers themselves (their only home)."""
     import re
+
     text = (SRC / "core.h").read_text() + (SRC / "hal" / "hal.h").read_text()
     out = {name: 1 << int(bit) for name, bit in re.findall(r"\b(CORE_\w+)\s*=\s*1u\s*<<\s*(\d+)", text)}
     out.update({name: int(v) for name, v in re.findall(r"#define\s+(HAL_EEPROM_SIZE)\s+(\d+)u?", text)})
@@ -213,8 +256,11 @@ class CoreLib:
             fn = getattr(lib, name)
             fn.restype = res
             fn.argtypes = args
-        for struct, fn in [(CoreInputs, lib.sim_core_sizeof_inputs), (CoreOutputs, lib.sim_core_sizeof_outputs),
-                           (CoreSnapshot, lib.sim_core_sizeof_snapshot)]:
+        for struct, fn in [
+            (CoreInputs, lib.sim_core_sizeof_inputs),
+            (CoreOutputs, lib.sim_core_sizeof_outputs),
+            (CoreSnapshot, lib.sim_core_sizeof_snapshot),
+        ]:
             if ctypes.sizeof(struct) != fn():
                 raise CoreBuildError(f"{struct.__name__} does not match core.h ({ctypes.sizeof(struct)} != {fn()})")
         self._in = CoreInputs()
@@ -252,7 +298,7 @@ class CoreLib:
 
     def rx(self, data: bytes) -> None:
         for i in range(0, len(data), 0xFFFF):
-            chunk = data[i:i + 0xFFFF]
+            chunk = data[i : i + 0xFFFF]
             self._lib.core_rx(chunk, len(chunk))
 
     def tx(self, max_bytes: int = 4096) -> bytes:
@@ -280,6 +326,7 @@ class CoreLib:
 
 def main(argv=None) -> int:
     import argparse
+
     ap = argparse.ArgumentParser(prog="python -m host.firmware.corelib", description=__doc__.splitlines()[0])
     ap.add_argument("--force", action="store_true", help="rebuild even if up to date")
     args = ap.parse_args(argv)

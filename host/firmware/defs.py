@@ -1,7 +1,8 @@
 """Parse the firmware's X-macro tables (the single source of truth).
 
 * ``firmware/src/param_table.def``  -> :data:`PARAMS` (list of :class:`Param`)
-* ``firmware/src/protocol_defs.def`` -> message / error / state / fault tables
+* ``firmware/src/protocol_defs.def`` -> message / error / state / fault tables, and every message's
+  payload layout (its LAYOUT/FIELD lines: :func:`load_layouts`, :class:`Layout`)
 
 and compute the parameter-table hash exactly as the firmware does:
 CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF, no reflection, no xorout) over,
@@ -11,12 +12,13 @@ ASCII bytes, a NUL byte, then default, min and max as float32 little-endian.
 The files are a checkout's ``firmware/src``, or the installed package's copy of it
 (``host/_firmware/src``): :data:`host.firmware.FIRMWARE_SRC` says which.
 """
+
 from __future__ import annotations
 
 import binascii
 import re
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 from pathlib import Path
 from typing import Iterable
@@ -25,6 +27,7 @@ import numpy as np
 
 from host.firmware import FIRMWARE_SRC, IS_CHECKOUT
 from host.errors import FirmwareDefsError
+
 PARAM_TABLE_PATH = FIRMWARE_SRC / "param_table.def"
 PROTOCOL_DEFS_PATH = FIRMWARE_SRC / "protocol_defs.def"
 SUPERVISOR_H_PATH = FIRMWARE_SRC / "supervisor.h"
@@ -33,17 +36,16 @@ TYPE_CODES = {"U8": 0, "U16": 1, "F32": 2}
 TYPE_RANGES = {"U8": (0, 255), "U16": (0, 65535)}
 
 
-
 @dataclass(frozen=True)
 class Param:
     id: int
     name: str
-    type: str          # "U8" | "U16" | "F32"
+    type: str  # "U8" | "U16" | "F32"
     default: float
     min: float
     max: float
     unit: str
-    live: bool         # may be changed while RUNNING
+    live: bool  # may be changed while RUNNING
     description: str
     new_off: bool = False  # an EEPROM image saved without it loads its max (the feature off), not its default
 
@@ -61,12 +63,13 @@ class Rule:
     """A cross-parameter rule: lhs (+ plus) < rhs (LT) or <= rhs (LE); a violation names `blame`.
 
     Evaluated in float32 as the firmware does (0.43 + 0.02 > 0.45 there)."""
+
     lhs: str
-    op: str            # "LT" | "LE"
+    op: str  # "LT" | "LE"
     rhs: str
     blame: str
-    why: str = ""      # the line's trailing comment
-    plus: str = ""     # RULE_SUM: a second parameter added to lhs
+    why: str = ""  # the line's trailing comment
+    plus: str = ""  # RULE_SUM: a second parameter added to lhs
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -88,9 +91,74 @@ class Rule:
 class Message:
     id: int
     name: str
-    direction: str     # "H2B" | "B2H"
-    payload: str
+    direction: str  # "H2B" | "B2H"
+    payload: str  # its layout in one line (Layout.describe), "(empty)" without one
     description: str
+
+
+# The FIELD types of protocol_defs.def: size in bytes and the struct format character(s) of each
+FIELD_TYPES: dict[str, tuple[int, str]] = {
+    "u8": (1, "B"),
+    "u16": (2, "H"),
+    "u32": (4, "I"),
+    "i32": (4, "i"),
+    "f32": (4, "f"),
+    "raw4": (4, "4s"),
+}
+
+
+@dataclass(frozen=True)
+class Field:
+    """One FIELD line: a payload field, in wire order."""
+
+    name: str
+    type: str  # a key of FIELD_TYPES
+    unit: str
+    description: str
+
+    @property
+    def size(self) -> int:
+        return FIELD_TYPES[self.type][0]
+
+
+@dataclass(frozen=True)
+class Layout:
+    """A message's payload: its FIELD lines, once (LAYOUT) or as one element repeated (LAYOUT_REPEAT)."""
+
+    message: str
+    fields: tuple[Field, ...]
+    repeat: tuple[int, int] | None = None  # (min, max) elements of a LAYOUT_REPEAT, None for a fixed payload
+
+    @property
+    def size(self) -> int:
+        """Bytes of the payload (of one element for a LAYOUT_REPEAT)."""
+        return sum(f.size for f in self.fields)
+
+    @property
+    def fmt(self) -> str:
+        """The struct format of the payload (of one element), little-endian, unpadded."""
+        return "<" + "".join(FIELD_TYPES[f.type][1] for f in self.fields)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in self.fields)
+
+    @property
+    def count_range(self) -> tuple[int, int]:
+        """(min, max) elements: the LAYOUT_REPEAT's, (1, 1) for a fixed payload."""
+        return self.repeat or (1, 1)
+
+    def offsets(self) -> dict[str, int]:
+        out, at = {}, 0
+        for f in self.fields:
+            out[f.name] = at
+            at += f.size
+        return out
+
+    def describe(self) -> str:
+        """The payload in one line: "id u8, raw raw4"; "1..12 x (...)" repeated."""
+        text = ", ".join(f"{f.name} {f.type}" for f in self.fields)
+        return f"{self.repeat[0]}..{self.repeat[1]} x ({text})" if self.repeat else text
 
 
 @dataclass(frozen=True)
@@ -102,6 +170,13 @@ class Code:
 
 _NUM = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?[fF]?"
 _STR = r'"((?:[^"\\]|\\.)*)"'
+
+
+def _c_string(body: str) -> str:
+    """A C string literal's text as the firmware's compiler reads it: the escapes \\" and \\\\ undone."""
+    return re.sub(r"\\(.)", r"\1", body)
+
+
 _PARAM_RE = re.compile(
     r"^\s*PARAM\(\s*(\d+)\s*,\s*([A-Za-z_][A-Za-z0-9_]*)\s*,\s*(U8|U16|F32)\s*,\s*"
     rf"({_NUM})\s*,\s*({_NUM})\s*,\s*({_NUM})\s*,\s*{_STR}\s*,\s*(LIVE\s*\|\s*NEW_OFF|NEW_OFF|LIVE|0)\s*,\s*{_STR}\s*\)"
@@ -117,8 +192,15 @@ _RULE_SUM_RE = re.compile(
 _STOP_RE = re.compile(rf"^\s*STOP_CATEGORY\(\s*([A-Z_][A-Z0-9_]*)\s*,\s*([01])\s*,\s*{_STR}\s*\)")
 _MSG_RE = re.compile(
     r"^\s*MSG\(\s*(0x[0-9A-Fa-f]+|\d+)\s*,\s*([A-Z_][A-Z0-9_]*)\s*,\s*(H2B|B2H)\s*,\s*"
-    rf"{_STR}\s*,\s*{_STR}\s*\)"
+    rf"{_STR}\s*\)"
 )
+_LAYOUT_RE = re.compile(r"^\s*LAYOUT\(\s*([A-Z_][A-Z0-9_]*)\s*\)\s*$")
+_LAYOUT_REPEAT_RE = re.compile(r"^\s*LAYOUT_REPEAT\(\s*([A-Z_][A-Z0-9_]*)\s*,\s*(\d+)\s*,\s*(\d+)\s*\)\s*$")
+_FIELD_RE = re.compile(
+    rf"^\s*FIELD\(\s*([A-Z_][A-Z0-9_]*)\s*,\s*([a-z_][a-z0-9_]*)\s*,\s*({'|'.join(FIELD_TYPES)})\s*,\s*"
+    rf"{_STR}\s*,\s*{_STR}\s*\)\s*$"
+)
+_END_LAYOUT_RE = re.compile(r"^\s*END_LAYOUT\(\s*([A-Z_][A-Z0-9_]*)\s*\)\s*$")
 _CODE_RE = re.compile(
     r"^\s*(ERR|STATE|FAULT|FLAG|BOOT)\(\s*(0x[0-9A-Fa-f]+|\d+)\s*,\s*([A-Z_][A-Z0-9_]*)\s*,\s*"
     rf"{_STR}\s*\)"
@@ -140,8 +222,20 @@ def parse_param_table(text: str) -> list[Param]:
         if not m:
             raise FirmwareDefsError(f"param table line {lineno}: cannot parse {stripped!r}")
         pid, name, typ, d, lo, hi, unit, flags, desc = m.groups()
-        params.append(Param(int(pid), name, typ, _num(d), _num(lo), _num(hi), unit,
-                            "LIVE" in flags, desc, "NEW_OFF" in flags))
+        params.append(
+            Param(
+                int(pid),
+                name,
+                typ,
+                _num(d),
+                _num(lo),
+                _num(hi),
+                _c_string(unit),
+                "LIVE" in flags,
+                _c_string(desc),
+                "NEW_OFF" in flags,
+            )
+        )
     ids = [p.id for p in params]
     names = [p.name for p in params]
     if len(set(ids)) != len(ids) or len(set(names)) != len(names):
@@ -185,15 +279,65 @@ def parse_protocol_defs(text: str) -> tuple[list[Message], dict[str, list[Code]]
             m = _MSG_RE.match(line)
             if not m:
                 raise FirmwareDefsError(f"protocol defs line {lineno}: cannot parse {stripped!r}")
-            mid, name, direction, payload, desc = m.groups()
-            messages.append(Message(int(mid, 0), name, direction, payload, desc))
+            mid, name, direction, desc = m.groups()
+            messages.append(Message(int(mid, 0), name, direction, "(empty)", desc))
         elif re.match(r"^(ERR|STATE|FAULT|FLAG|BOOT)\(", stripped):
             m = _CODE_RE.match(line)
             if not m:
                 raise FirmwareDefsError(f"protocol defs line {lineno}: cannot parse {stripped!r}")
             kind, code, name, desc = m.groups()
             codes[kind].append(Code(int(code, 0), name, desc))
+    layouts = parse_layouts(text, messages)
+    messages = [replace(m, payload=layouts[m.name].describe()) if m.name in layouts else m for m in messages]
     return messages, codes
+
+
+def parse_layouts(text: str, messages: Iterable[Message] | None = None) -> dict[str, Layout]:
+    """The LAYOUT/LAYOUT_REPEAT ... FIELD ... END_LAYOUT blocks of a protocol_defs.def, by message name, in file
+    order. Messages without a block have an empty payload (not in the dict). Names are checked against the MSG
+    lines (of ``messages``, else of ``text``)."""
+    known = {m.name for m in (messages if messages is not None else parse_protocol_defs(text)[0])}
+    layouts: dict[str, Layout] = {}
+    current: tuple[str, tuple[int, int] | None] | None = None
+    fields: list[Field] = []
+    for lineno, line in enumerate(text.splitlines(), 1):
+        stripped = line.strip()
+        where = f"protocol defs line {lineno}"
+        if stripped.startswith(("LAYOUT(", "LAYOUT_REPEAT(")):
+            m = _LAYOUT_RE.match(line) or _LAYOUT_REPEAT_RE.match(line)
+            if not m:
+                raise FirmwareDefsError(f"{where}: cannot parse {stripped!r}")
+            if current is not None:
+                raise FirmwareDefsError(f"{where}: LAYOUT({m.group(1)}) inside {current[0]}'s (no END_LAYOUT)")
+            name = m.group(1)
+            if name not in known or name in layouts:
+                raise FirmwareDefsError(
+                    f"{where}: a layout of {'no message' if name not in known else 'a second'} {name}"
+                )
+            repeat = (int(m.group(2)), int(m.group(3))) if m.re is _LAYOUT_REPEAT_RE else None
+            if repeat and not 1 <= repeat[0] <= repeat[1]:
+                raise FirmwareDefsError(f"{where}: {name} repeats {repeat[0]}..{repeat[1]} times")
+            current, fields = (name, repeat), []
+        elif stripped.startswith("FIELD("):
+            m = _FIELD_RE.match(line)
+            if not m:
+                raise FirmwareDefsError(f"{where}: cannot parse {stripped!r}")
+            if current is None or m.group(1) != current[0]:
+                raise FirmwareDefsError(f"{where}: FIELD of {m.group(1)} outside its LAYOUT")
+            if m.group(2) in {f.name for f in fields}:
+                raise FirmwareDefsError(f"{where}: {m.group(1)} has two fields {m.group(2)}")
+            fields.append(Field(m.group(2), m.group(3), m.group(4), m.group(5)))
+        elif stripped.startswith("END_LAYOUT("):
+            m = _END_LAYOUT_RE.match(line)
+            if not m or current is None or m.group(1) != current[0]:
+                raise FirmwareDefsError(f"{where}: {stripped!r} ends no open LAYOUT")
+            if not fields:
+                raise FirmwareDefsError(f"{where}: {current[0]}'s LAYOUT has no FIELD (leave it out instead)")
+            layouts[current[0]] = Layout(current[0], tuple(fields), current[1])
+            current = None
+    if current is not None:
+        raise FirmwareDefsError(f"protocol defs: {current[0]}'s LAYOUT has no END_LAYOUT")
+    return layouts
 
 
 def param_table_bytes(params: Iterable[Param]) -> bytes:
@@ -218,8 +362,14 @@ def _read(path: Path) -> str:
     try:
         return path.read_text(encoding="ascii")
     except FileNotFoundError:
-        where = "" if IS_CHECKOUT else (" (not a checkout, and the installed package carries no copy of "
-                                        "firmware/src: rebuild the wheel from the repository)")
+        where = (
+            ""
+            if IS_CHECKOUT
+            else (
+                " (not a checkout, and the installed package carries no copy of "
+                "firmware/src: rebuild the wheel from the repository)"
+            )
+        )
         raise FirmwareDefsError(f"firmware definition file not found: {path}{where}") from None
 
 
@@ -242,8 +392,9 @@ def related_groups() -> tuple[tuple[str, ...], ...]:
         touching = [g for g in groups if g & pair]
         merged = set().union(pair, *touching)
         groups = [g for g in groups if not g & pair] + [merged]
-    return tuple(tuple(sorted(g, key=order.__getitem__))
-                 for g in sorted(groups, key=lambda g: min(order[n] for n in g)))
+    return tuple(
+        tuple(sorted(g, key=order.__getitem__)) for g in sorted(groups, key=lambda g: min(order[n] for n in g))
+    )
 
 
 @lru_cache(maxsize=None)
@@ -265,6 +416,20 @@ def stop_categories() -> dict[str, tuple[int, str]]:
 def load_protocol() -> tuple[tuple[Message, ...], dict[str, tuple[Code, ...]]]:
     msgs, codes = parse_protocol_defs(_read(PROTOCOL_DEFS_PATH))
     return tuple(msgs), {k: tuple(v) for k, v in codes.items()}
+
+
+@lru_cache(maxsize=None)
+def load_layouts() -> dict[str, Layout]:
+    """Message name -> its payload layout (protocol_defs.def's LAYOUT blocks); a message not in it has no payload.
+    Do not mutate: cached."""
+    return parse_layouts(_read(PROTOCOL_DEFS_PATH), load_protocol()[0])
+
+
+def layout(name: str) -> Layout:
+    """The layout of message ``name``: an empty one (no fields) for a message without a LAYOUT block."""
+    if name not in messages_by_name():
+        raise FirmwareDefsError(f"no message {name} in {PROTOCOL_DEFS_PATH}")
+    return load_layouts().get(name) or Layout(name, ())
 
 
 def params_by_name() -> dict[str, Param]:
@@ -314,10 +479,10 @@ def core_defines() -> dict[str, float]:
 
 @lru_cache(maxsize=None)
 def dac_max_code() -> int:
-    """The DAC's full-scale code (dac_spi.h DAC_MAX_CODE, 4095 for the 12-bit MCP4921): u_full_scale's code."""
-    m = re.search(r"^\s*#define\s+DAC_MAX_CODE\s+(\d+)u?\b", _read(FIRMWARE_SRC / "dac_spi.h"), re.M)
+    """The DAC's full-scale code (dac_word.h DAC_MAX_CODE, 4095 for the 12-bit MCP4921): u_full_scale's code."""
+    m = re.search(r"^\s*#define\s+DAC_MAX_CODE\s+(\d+)u?\b", _read(FIRMWARE_SRC / "dac_word.h"), re.M)
     if not m:
-        raise FirmwareDefsError(f"{FIRMWARE_SRC / 'dac_spi.h'}: no DAC_MAX_CODE constant")
+        raise FirmwareDefsError(f"{FIRMWARE_SRC / 'dac_word.h'}: no DAC_MAX_CODE constant")
     return int(m.group(1))
 
 

@@ -13,6 +13,7 @@ What the experiments determine, and what they cannot:
   mass scales the full-scale force, the friction and u alike, and the firmware's u_full_scale with them;
 * an excitation of a VFD gives the full-scale speed, the lag and the ramp directly (no mass enters).
 """
+
 from __future__ import annotations
 
 import copy
@@ -21,9 +22,15 @@ from host.identify.fit import FitResult
 from host.model.plant import Model
 
 
-def identified_model(base: Model, pendulum: FitResult | None, actuator: FitResult | None, kind: str,
-                     name: str = "identified", sensors: dict | None = None,
-                     moving_mass: float | None = None) -> tuple[Model, dict, list[str]]:
+def identified_model(
+    base: Model,
+    pendulum: FitResult | None,
+    actuator: FitResult | None,
+    kind: str,
+    name: str = "identified",
+    sensors: dict | None = None,
+    moving_mass: float | None = None,
+) -> tuple[Model, dict, list[str]]:
     """The base model with what the fits determined put in.
 
     Parameters
@@ -72,10 +79,13 @@ def identified_model(base: Model, pendulum: FitResult | None, actuator: FitResul
         z = pendulum.estimates["zeta"]
         J = p["I"] + p["m"] * p["l"] ** 2
         p["c"] = max(0.0, (z.value or 0.0) * J)
-        comments["parameters.c"] = (f"pivot damping {z.value:.3g} 1/s x (I + m l^2)" if z.determined
-                                    else "not determined by the fall tests: 0")
-        notes.append(f"m = {p['m']:g} kg and l = {p['l']:g} m are the base model's: a fall determines only L "
-                     "(and the design needs only L and m l / (M + m))")
+        comments["parameters.c"] = (
+            f"pivot damping {z.value:.3g} 1/s x (I + m l^2)" if z.determined else "not determined by the fall tests: 0"
+        )
+        notes.append(
+            f"m = {p['m']:g} kg and l = {p['l']:g} m are the base model's: a fall determines only L "
+            "(and the design needs only L and m l / (M + m))"
+        )
     if moving_mass is not None:
         if not moving_mass > p["m"]:
             raise ValueError(f"the moving mass {moving_mass:g} kg must exceed the pendulum's m = {p['m']:g} kg")
@@ -86,31 +96,37 @@ def identified_model(base: Model, pendulum: FitResult | None, actuator: FitResul
         e = actuator.estimates
         a = e["accel_full_scale"].value
         full = a * mass
-        m.actuator = {"kind": "force", "full_scale": full,
-                      "deadband": (e["deadband"].value or 0.0) * full}
+        m.actuator = {"kind": "force", "full_scale": full, "deadband": (e["deadband"].value or 0.0) * full}
         if e["viscous"].determined:
             p["b"] = e["viscous"].value * mass
         if e["coulomb"].determined:
             p["coulomb"] = e["coulomb"].value * mass
         for key, est, scale in (("parameters.b", e["viscous"], mass), ("parameters.coulomb", e["coulomb"], mass)):
-            comments[key] = ("identified, x (M + m)" if est.determined else "not determined: the base model's")
+            comments[key] = "identified, x (M + m)" if est.determined else "not determined: the base model's"
         comments["actuator.full_scale"] = f"identified {a:.5g} m/s^2 at full scale x (M + m) = {mass:.5g} kg"
-        comments["actuator.deadband"] = ("identified" if e["deadband"].determined else "not determined: 0")
+        comments["actuator.deadband"] = "identified" if e["deadband"].determined else "not determined: 0"
         if moving_mass is None:
-            notes.append(f"newtons from accelerations with M + m = {mass:g} kg of the base model, an assumption: "
-                         f"the full-scale acceleration {a:.4g} m/s^2 is what was measured; give the weighed mass "
-                         "(--cart-mass) for newtons; the controller does not depend on it")
+            notes.append(
+                f"newtons from accelerations with M + m = {mass:g} kg of the base model, an assumption: "
+                f"the full-scale acceleration {a:.4g} m/s^2 is what was measured; give the weighed mass "
+                "(--cart-mass) for newtons; the controller does not depend on it"
+            )
         else:
             notes.append(f"newtons from accelerations with the moving mass {mass:g} kg given")
         m.limits["u_max"] = min(m.limits["u_max"], full) if base.actuator_kind == "force" else full
     elif actuator is not None and actuator.what == "vfd":
         e = actuator.estimates
-        m.actuator = {"kind": "vfd", "full_scale": e["full_scale"].value, "tau": e["tau"].value,
-                      "accel_max": e["accel_max"].value if e["accel_max"].determined else 0.0}
+        m.actuator = {
+            "kind": "vfd",
+            "full_scale": e["full_scale"].value,
+            "tau": e["tau"].value,
+            "accel_max": e["accel_max"].value if e["accel_max"].determined else 0.0,
+        }
         comments["actuator.full_scale"] = "identified: cart speed at DAC code 4095"
         comments["actuator.tau"] = "identified: the speed's first-order lag"
-        comments["actuator.accel_max"] = ("identified: the drive's ramp" if e["accel_max"].determined
-                                          else "not determined (never reached): none")
+        comments["actuator.accel_max"] = (
+            "identified: the drive's ramp" if e["accel_max"].determined else "not determined (never reached): none"
+        )
         m.limits["u_max"] = e["full_scale"].value
         comments["limits.u_max"] = "m/s: the full-scale speed"
         notes.append("vfd: M, b and coulomb do not enter the model (the drive imposes the cart's speed)")

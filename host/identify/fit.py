@@ -17,6 +17,7 @@ residuals taken as white: quantisation is nearly so, so they are optimistic wher
 A parameter the data do not pin down (its sigma larger than half its value and than a resolution floor, or a
 singular direction) is marked not determined, with the reason.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,6 +30,7 @@ from scipy.signal import savgol_filter
 from host.errors import IdentifyError
 from host.firmware.defs import TICK_S
 from host.identify.experiments import Experiment
+from host.identify import kernels
 from host.model.dynamics import pendulum_accel_given_cart, rk4_step
 
 SUBSTEPS = 4
@@ -37,6 +39,7 @@ SUBSTEPS = 4
 @dataclass
 class Estimate:
     """One identified quantity: value and one-sigma uncertainty, or not determined (value None) and why."""
+
     name: str
     value: float | None
     sigma: float | None
@@ -56,15 +59,21 @@ class Estimate:
         return s + (f" {self.unit}" if self.unit else "") + (f"  ({self.note})" if self.note else "")
 
     def as_dict(self) -> dict:
-        return {"value": self.value, "sigma": self.sigma, "unit": self.unit, "determined": self.determined,
-                "note": self.note}
+        return {
+            "value": self.value,
+            "sigma": self.sigma,
+            "unit": self.unit,
+            "determined": self.determined,
+            "note": self.note,
+        }
 
 
 @dataclass
 class Series:
     """Measured and modelled signal of one experiment, for the report's fit quality and the plot."""
+
     experiment: Experiment
-    signal: str              # 'theta' or 'x'
+    signal: str  # 'theta' or 'x'
     t: np.ndarray
     measured: np.ndarray
     model: np.ndarray
@@ -83,11 +92,11 @@ class Series:
 
 @dataclass
 class FitResult:
-    what: str                                 # 'pendulum', 'force' or 'vfd'
+    what: str  # 'pendulum', 'force' or 'vfd'
     estimates: dict = field(default_factory=dict)
     series: list = field(default_factory=list)
     notes: list = field(default_factory=list)
-    raw: dict = field(default_factory=dict)   # the fitted parameter vector by name (model units)
+    raw: dict = field(default_factory=dict)  # the fitted parameter vector by name (model units)
 
 
 def _covariance(res) -> np.ndarray:
@@ -99,7 +108,7 @@ def _covariance(res) -> np.ndarray:
     norms = np.linalg.norm(J, axis=0)
     active = norms > 1e-9 * (norms.max() if norms.size else 1.0)
     cov = np.full((J.shape[1], J.shape[1]), np.inf)
-    Ja = J[:, active] / norms[active]          # column-scaled: the conditioning is the model's, not the units'
+    Ja = J[:, active] / norms[active]  # column-scaled: the conditioning is the model's, not the units'
     sv = np.linalg.svd(Ja, compute_uv=False)
     if sv.size and sv[-1] > 1e-10 * sv[0]:
         inv = np.linalg.inv(Ja.T @ Ja) / np.outer(norms[active], norms[active])
@@ -129,7 +138,7 @@ def _second_difference(x: np.ndarray) -> np.ndarray:
     fall then reads the rounding as pivot damping (2-5 % of L on the ramp-limited VFD rig)."""
     a = np.zeros(len(x))
     if len(x) >= 3:
-        a[1:-1] = (x[2:] - 2.0 * x[1:-1] + x[:-2]) / TICK_S ** 2
+        a[1:-1] = (x[2:] - 2.0 * x[1:-1] + x[:-2]) / TICK_S**2
     return a
 
 
@@ -142,7 +151,7 @@ def _correlation_inflation(r: np.ndarray, lengths: list[int]) -> float:
     num = den = 0.0
     start = 0
     for n in lengths:
-        seg = r[start:start + n] - np.mean(r[start:start + n])
+        seg = r[start : start + n] - np.mean(r[start : start + n])
         start += n
         num += float(np.dot(seg[1:], seg[:-1]))
         den += float(np.dot(seg, seg))
@@ -159,9 +168,10 @@ def _interval_mean(a: np.ndarray) -> np.ndarray:
     return np.append(0.5 * (a[:-1] + a[1:]), a[-1])
 
 
-def _simulate_fall(L, zeta, th0, thd0, xdd, g):
-    """theta per tick of a point pendulum of length L with pivot damping zeta, cart acceleration xdd."""
-    c_point = zeta * L * L          # the point pendulum's (m = 1, l = L, I = 0) pivot friction
+def _simulate_fall_generic(L, zeta, th0, thd0, xdd, g):
+    """theta per tick of a point pendulum of length L with pivot damping zeta, cart acceleration xdd: rk4_step
+    of pendulum_accel_given_cart, the reference :func:`_simulate_fall` is checked against."""
+    c_point = zeta * L * L  # the point pendulum's (m = 1, l = L, I = 0) pivot friction
     h = TICK_S / SUBSTEPS
     s = [th0, thd0]
     out = np.empty(len(xdd))
@@ -170,11 +180,18 @@ def _simulate_fall(L, zeta, th0, thd0, xdd, g):
 
         def f(z, a=a):
             return [z[1], pendulum_accel_given_cart(1.0, L, 0.0, g, c_point, z[0], z[1], a)]
+
         for _ in range(SUBSTEPS):
             s = rk4_step(f, s, h)
-        if not (abs(s[0]) < 10.0):   # diverged (a bad trial parameter): hold it, the cost says the rest
+        if not (abs(s[0]) < 10.0):  # diverged (a bad trial parameter): hold it, the cost says the rest
             s = [math.copysign(10.0, s[0]), 0.0]
     return out
+
+
+def _simulate_fall(L, zeta, th0, thd0, xdd, g):
+    """:func:`_simulate_fall_generic` compiled (the fit calls it thousands of times): host.identify.kernels, the
+    same operations in the same order, so bit for bit the same series (tests/test_identify.py checks it)."""
+    return kernels.simulate_fall(L, zeta, th0, thd0, xdd, g, TICK_S, SUBSTEPS, _simulate_fall_generic)
 
 
 def fit_fall(experiments: list[Experiment], g: float, L_guess: float | None = None) -> FitResult:
@@ -222,25 +239,30 @@ def fit_fall(experiments: list[Experiment], g: float, L_guess: float | None = No
 
         def residuals(p):
             L, zeta, ic = unpack(p)
-            return np.concatenate([(_simulate_fall(L, zeta, ic[2 * i], ic[2 * i + 1], xdd, g) - e.theta) / q
-                                   for i, (e, xdd) in enumerate(zip(experiments, xdds))])
+            return np.concatenate(
+                [
+                    (_simulate_fall(L, zeta, ic[2 * i], ic[2 * i + 1], xdd, g) - e.theta) / q
+                    for i, (e, xdd) in enumerate(zip(experiments, xdds))
+                ]
+            )
 
         start = np.clip(p0, np.array(lo) + 1e-9, np.array(hi) - 1e-9)
         res = least_squares(residuals, start, bounds=(lo, hi), x_scale="jac", method="trf")
-        sig = (np.sqrt(np.abs(np.diag(_covariance(res))))
-               * _correlation_inflation(res.fun, [len(e.t) for e in experiments]))
+        sig = np.sqrt(np.abs(np.diag(_covariance(res)))) * _correlation_inflation(
+            res.fun, [len(e.t) for e in experiments]
+        )
         return res, unpack(res.x), sig
 
     res, (L, zeta, ic), sig = solve(True)
     r = FitResult("pendulum")
-    zeta_est = _estimate("zeta", zeta, sig[1], "1/s", floor=0.02,
-                         why="no pivot damping seen above the angle resolution; 0 used")
+    zeta_est = _estimate(
+        "zeta", zeta, sig[1], "1/s", floor=0.02, why="no pivot damping seen above the angle resolution; 0 used"
+    )
     if not zeta_est.determined or abs(zeta) < 2 * sig[1]:
         # not distinguishable from none: fit without it, which pins L far better (the two trade off in a fall)
         res, (L, zeta, ic), sig = solve(False)
         if zeta_est.determined:
-            zeta_est = Estimate("zeta", 0.0, zeta_est.sigma, "1/s",
-                                "not distinguishable from 0; fitted as 0")
+            zeta_est = Estimate("zeta", 0.0, zeta_est.sigma, "1/s", "not distinguishable from 0; fitted as 0")
     r.raw = {"L": float(L), "zeta": float(zeta)}
     sL = float(sig[0])
     r.estimates["L"] = _estimate("L", float(L), sL, "m", floor=0.0, relative=0.2)
@@ -322,10 +344,10 @@ def _predict(deriv, e, v, w):
     r = x0 - e.x
     out = x0.copy()
     for a in range(0, len(r), w):
-        s, rr = sens[a:a + w], r[a:a + w]
+        s, rr = sens[a : a + w], r[a : a + w]
         den = float(s @ s)
         if den > 0:
-            out[a:a + w] -= (float(s @ rr) / den) * s
+            out[a : a + w] -= (float(s @ rr) / den) * s
     return out
 
 
@@ -391,12 +413,15 @@ def fit_force(experiments: list[Experiment]) -> FitResult:
     sa, sb, sc, sd = (float(v) for v in s)
     r = FitResult("force", series=series, raw={"a": a, "beta": beta, "gamma": gamma, "delta": delta})
     r.estimates["accel_full_scale"] = _estimate("accel_full_scale", a, sa, "m/s^2", 0.0, 0.2)
-    r.estimates["viscous"] = _estimate("viscous", beta, sb, "1/s", 0.01,
-                                       why="the speeds reached do not separate it from the rest")
-    r.estimates["coulomb"] = _estimate("coulomb", gamma, sc, "m/s^2", 0.005 * a,
-                                       why="no speed reversals to separate it")
-    r.estimates["deadband"] = _estimate("deadband", delta, sd, "of full scale", 0.002,
-                                        why="the command never dwelt near zero")
+    r.estimates["viscous"] = _estimate(
+        "viscous", beta, sb, "1/s", 0.01, why="the speeds reached do not separate it from the rest"
+    )
+    r.estimates["coulomb"] = _estimate(
+        "coulomb", gamma, sc, "m/s^2", 0.005 * a, why="no speed reversals to separate it"
+    )
+    r.estimates["deadband"] = _estimate(
+        "deadband", delta, sd, "of full scale", 0.002, why="the command never dwelt near zero"
+    )
     return r
 
 
@@ -424,8 +449,10 @@ def fit_vfd(experiments: list[Experiment]) -> FitResult:
     # three starts: no ramp, a ramp at the largest acceleration seen and at half of it (from 'no ramp' the
     # cost is flat in the ramp wherever it is not reached, so a ramp that is reached would not be found from there)
     peak_acc = max(float(np.max(np.abs(_smooth_derivative(e.x, 2)))) for e in experiments)
-    fits = [_fit_cart(experiments, make, start, [1e-3, 1e-3, 0.0], [100.0, 10.0, 10.0], with_cost=True)
-            for start in (p0, [V0, tau0, 1.0 / max(peak_acc, 0.1)], [V0, tau0, 2.0 / max(peak_acc, 0.1)])]
+    fits = [
+        _fit_cart(experiments, make, start, [1e-3, 1e-3, 0.0], [100.0, 10.0, 10.0], with_cost=True)
+        for start in (p0, [V0, tau0, 1.0 / max(peak_acc, 0.1)], [V0, tau0, 2.0 / max(peak_acc, 0.1)])
+    ]
     p, s, series, _ = min(fits, key=lambda f: f[3])
     V, tau, r_inv = (float(v) for v in p)
     sV, st, sr = (float(v) for v in s)
@@ -436,7 +463,11 @@ def fit_vfd(experiments: list[Experiment]) -> FitResult:
         amax = 1.0 / r_inv
         res.estimates["accel_max"] = Estimate("accel_max", amax, amax * sr / r_inv, "m/s^2")
     else:
-        res.estimates["accel_max"] = Estimate("accel_max", None, None, "m/s^2",
-                                              f"the drive never reached a ramp; accelerations up to "
-                                              f"{peak_acc:.2g} m/s^2 followed the lag")
+        res.estimates["accel_max"] = Estimate(
+            "accel_max",
+            None,
+            None,
+            "m/s^2",
+            f"the drive never reached a ramp; accelerations up to {peak_acc:.2g} m/s^2 followed the lag",
+        )
     return res

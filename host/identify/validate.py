@@ -6,6 +6,7 @@ firmware's estimate (x_hat, the state its control law used) every ``horizon`` se
 measured x and theta over that horizon with the command the board actually sent (the DAC code's fraction of
 full scale times the model's full scale, held over each tick).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -30,9 +31,15 @@ class Validation:
     x: Series
 
     def as_dict(self) -> dict:
-        return {"log": self.experiment.path, "horizon_s": self.horizon, "seconds": self.experiment.duration,
-                "theta_rms_error": self.theta.rms, "theta_fit_percent": self.theta.fit_percent,
-                "x_rms_error": self.x.rms, "x_fit_percent": self.x.fit_percent}
+        return {
+            "log": self.experiment.path,
+            "horizon_s": self.horizon,
+            "seconds": self.experiment.duration,
+            "theta_rms_error": self.theta.rms,
+            "theta_fit_percent": self.theta.fit_percent,
+            "x_rms_error": self.x.rms,
+            "x_fit_percent": self.x.fit_percent,
+        }
 
 
 def replay(model: Model, e: Experiment, horizon: float = 1.0) -> Validation:
@@ -55,15 +62,17 @@ def replay(model: Model, e: Experiment, horizon: float = 1.0) -> Validation:
     if model.kind != "cart_pendulum":
         raise IdentifyError(f"model {model.name!r} is {model.kind}: validate needs a physical model")
     if e.duration < 2 * horizon:
-        raise IdentifyError(f"{e.path}: {e.duration:.1f} s of closed loop is too short to validate "
-                            f"{horizon:g}-s predictions (need {2 * horizon:g} s)")
+        raise IdentifyError(
+            f"{e.path}: {e.duration:.1f} s of closed loop is too short to validate "
+            f"{horizon:g}-s predictions (need {2 * horizon:g} s)"
+        )
     w = max(1, int(round(horizon / TICK_S)))
     drive = e.n * float(model.actuator["full_scale"])
     h = TICK_S / SUBSTEPS
     pred = np.empty((len(drive), 4))
     s = [0.0] * 4
     estimate = e.estimate
-    assert estimate is not None                 # a closed_loop load carries the firmware's estimates
+    assert estimate is not None  # a closed_loop load carries the firmware's estimates
     for k, u in enumerate(drive):
         if k % w == 0:
             s = [float(v) for v in estimate[k]]
@@ -71,6 +80,7 @@ def replay(model: Model, e: Experiment, horizon: float = 1.0) -> Validation:
 
         def f(z, u=u):
             return plant_derivative(model.params, model.actuator, z, u)
+
         for _ in range(SUBSTEPS):
             s = rk4_step(f, s, h)
         if not all(abs(v) < 1e3 for v in s):
@@ -97,11 +107,11 @@ def horizon_for_omega(omega: float) -> float:
 # its RMS error against the sensor's own: one count, or three times the sample-to-sample noise the log shows
 # (std(diff theta) / sqrt 2: a slow signal's differences are its noise), whichever is larger - the restarts
 # begin from an estimate that carries that noise, and over the horizon it grows.
-THETA_ERROR_COUNTS = 1.0      # theta's RMS error at most one count ...
-THETA_ERROR_NOISE = 3.0       # ... or three times the log's noise
-X_FIT_PERCENT = 50.0          # x's prediction explains at least half of the motion ...
-X_ERROR_COUNTS = 20.0         # ... or its RMS error is within 20 cart counts (1 mm at 5e-5 m per count): a quiet
-                              # loop's x moves little, and 5 mm let a 5.5 m force model pass a 1 m VFD's run
+THETA_ERROR_COUNTS = 1.0  # theta's RMS error at most one count ...
+THETA_ERROR_NOISE = 3.0  # ... or three times the log's noise
+X_FIT_PERCENT = 50.0  # x's prediction explains at least half of the motion ...
+X_ERROR_COUNTS = 20.0  # ... or its RMS error is within 20 cart counts (1 mm at 5e-5 m per count): a quiet
+# loop's x moves little, and 5 mm let a 5.5 m force model pass a 1 m VFD's run
 
 
 def verdict(v: Validation) -> tuple[bool, list[str]]:
@@ -111,10 +121,14 @@ def verdict(v: Validation) -> tuple[bool, list[str]]:
     noise = float(np.std(np.diff(v.experiment.theta)) / np.sqrt(2.0)) if len(v.experiment.theta) > 2 else 0.0
     bound = max(THETA_ERROR_COUNTS * q, THETA_ERROR_NOISE * noise)
     if not v.theta.rms <= bound:
-        why.append(f"theta's prediction error {v.theta.rms:.3g} rad RMS exceeds the sensor's {bound:.3g} rad (one "
-                   f"count {q:.3g}, or 3 x the log's noise {noise:.3g})")
+        why.append(
+            f"theta's prediction error {v.theta.rms:.3g} rad RMS exceeds the sensor's {bound:.3g} rad (one "
+            f"count {q:.3g}, or 3 x the log's noise {noise:.3g})"
+        )
     x_bound = X_ERROR_COUNTS * v.experiment.x_count
     if not (v.x.fit_percent >= X_FIT_PERCENT or v.x.rms <= x_bound):
-        why.append(f"x's prediction explains {v.x.fit_percent:.0f} % (< {X_FIT_PERCENT:g} %) with "
-                   f"{v.x.rms * 1000:.2f} mm RMS error (> {x_bound * 1000:.2g} mm, {X_ERROR_COUNTS:g} counts)")
+        why.append(
+            f"x's prediction explains {v.x.fit_percent:.0f} % (< {X_FIT_PERCENT:g} %) with "
+            f"{v.x.rms * 1000:.2f} mm RMS error (> {x_bound * 1000:.2g} mm, {X_ERROR_COUNTS:g} counts)"
+        )
     return not why, why

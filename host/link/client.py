@@ -12,6 +12,7 @@ Replies are matched to commands by seq while TELEMETRY frames interleave; every 
 deadline (:class:`BoardTimeout`), every refusal becomes a :class:`NackError` naming the error
 (and the parameter for parameter errors). Nothing here blocks without a timeout.
 """
+
 from __future__ import annotations
 
 import collections
@@ -27,24 +28,29 @@ import serial.tools.list_ports
 
 try:
     import termios
-    _PTY_ERRORS: tuple = (termios.error,)   # tcdrain on a pty whose board is gone
-except ImportError:                          # no termios (Windows): pyserial's own errors cover it
+
+    _PTY_ERRORS: tuple = (termios.error,)  # tcdrain on a pty whose board is gone
+except ImportError:  # no termios (Windows): pyserial's own errors cover it
     _PTY_ERRORS = ()
 
 from host.firmware import defs as fd
 from host.link import protocol as P
 from host.errors import BoardError, BoardTimeout, BoardNotFound, PortBusy, ProtocolMismatch
+from host.link.server_port import ServerPort, find_server
 
-DEFAULT_BAUD = fd.serial_baud()   # the firmware's (main.cpp SERIAL_BAUD)
+DEFAULT_BAUD = fd.serial_baud()  # the firmware's (main.cpp SERIAL_BAUD)
 DEFAULT_TIMEOUT = 1.0
 # a braking stop lasts at most brake_max_ticks (its largest value), then the drive is cut: plus a margin
 BRAKE_WAIT_S = fd.params_by_name()["brake_max_ticks"].max * fd.TICK_S + 2.0
-SAVE_TIMEOUT = 5.0           # an EEPROM write of the whole set takes ~1 s on the AVR
-RESET_DELAY = 2.0            # opening a Mega's USB port resets it (DTR); its bootloader then waits
+SAVE_TIMEOUT = 5.0  # an EEPROM write of the whole set takes ~1 s on the AVR
+RESET_DELAY = 2.0  # opening a Mega's USB port resets it (DTR); its bootloader then waits
 
 # USB ids of an Arduino Mega 2560 (and the common CH340 clones).
-MEGA_USB_IDS = {(0x2341, 0x0042): "Arduino Mega 2560 R3", (0x2341, 0x0010): "Arduino Mega 2560",
-                (0x1A86, 0x7523): "CH340 USB serial (Mega clone)"}
+MEGA_USB_IDS = {
+    (0x2341, 0x0042): "Arduino Mega 2560 R3",
+    (0x2341, 0x0010): "Arduino Mega 2560",
+    (0x1A86, 0x7523): "CH340 USB serial (Mega clone)",
+}
 
 # Cross-parameter rules of firmware/src/params.cpp (params_check_set): members of one group
 # are checked against each other, so they travel in the same SET_PARAM frame.
@@ -54,8 +60,6 @@ RELATED_PARAMS = fd.related_groups()
 
 
 # ---- errors ------------------------------------------------------------------------------------
-
-
 
 
 class NackError(BoardError):
@@ -87,11 +91,12 @@ def resolve_port(port: str | None) -> str:
     found = find_boards()
     if not found:
         ids = ", ".join(f"{v:04x}:{p:04x}" for v, p in MEGA_USB_IDS)
-        raise BoardNotFound(f"no Arduino Mega found (USB ids {ids}); give --port (a device, a pty "
-                            "path such as the one `pendulum sim` prints, or a pyserial URL)")
+        raise BoardNotFound(
+            f"no Arduino Mega found (USB ids {ids}); give --port (a device, a pty "
+            "path such as the one `pendulum sim` prints, or a pyserial URL)"
+        )
     if len(found) > 1:
-        raise BoardNotFound("several boards found (" + ", ".join(p.device for p in found)
-                            + "); choose one with --port")
+        raise BoardNotFound("several boards found (" + ", ".join(p.device for p in found) + "); choose one with --port")
     return found[0].device
 
 
@@ -101,22 +106,28 @@ def open_port(url: str, baud: int = DEFAULT_BAUD, write_timeout: float = DEFAULT
     replies and telemetry of the first. URLs (socket://, loop://) are opened as they are."""
     kwargs = {} if "://" in url else {"exclusive": True}
     try:
-        ser = serial.serial_for_url(url, baudrate=baud, timeout=0.05, write_timeout=write_timeout, do_not_open=True,
-                                    **kwargs)
+        ser = serial.serial_for_url(
+            url, baudrate=baud, timeout=0.05, write_timeout=write_timeout, do_not_open=True, **kwargs
+        )
         if _resets_on_open(url):
             _quiet_modem_lines(ser)
         ser.open()
         return ser
     except (serial.SerialException, OSError, ValueError) as e:
         if "exclusively lock" in str(e) or getattr(e, "errno", None) in (errno.EAGAIN, errno.EWOULDBLOCK):
-            raise PortBusy(f"port busy: {url} is open in another program (another pendulum command, a "
-                           "serial monitor); close that one first") from None
+            raise PortBusy(
+                f"port busy: {url} is open in another program (another pendulum command, a "
+                "serial monitor); close that one first"
+            ) from None
         if "://" not in url and not os.path.exists(url):
-            raise BoardError(f"cannot open {url}: no such port; check --port (a plugged-in Mega, or the link of a "
-                             "running pendulum sim), or omit it to find a Mega by its USB id") from None
+            raise BoardError(
+                f"cannot open {url}: no such port; check --port (a plugged-in Mega, or the link of a "
+                "running pendulum sim), or omit it to find a Mega by its USB id"
+            ) from None
         why = getattr(e, "strerror", None) or str(e)
-        raise BoardError(f"cannot open {url}: {why}; check --port and that you may use it "
-                         "(the dialout group on Linux)") from None
+        raise BoardError(
+            f"cannot open {url}: {why}; check --port and that you may use it (the dialout group on Linux)"
+        ) from None
 
 
 def _resets_on_open(url: str) -> bool:
@@ -146,21 +157,22 @@ def _keep_dtr_on_close(ser) -> None:
     """POSIX: clear HUPCL so closing the port leaves DTR asserted (no reset at the next open)."""
     try:
         import termios
+
         fd = ser.fileno()
         attrs = termios.tcgetattr(fd)
         attrs[2] &= ~termios.HUPCL
         termios.tcsetattr(fd, termios.TCSANOW, attrs)
     except Exception:
-        pass                                      # Windows, or not a tty: nothing to do
+        pass  # Windows, or not a tty: nothing to do
 
 
 # ---- telemetry accounting ---------------------------------------------------------------------------
 @dataclass
 class TelemetryStats:
     received: int = 0
-    dropped: int = 0            # telemetry frames the seq (or tick) sequence says never arrived
-    corrupted: int = 0          # link-layer errors seen while receiving (CRC, COBS, short, overflow)
-    bad_payload: int = 0        # frames with a valid CRC but an unparsable payload
+    dropped: int = 0  # telemetry frames the seq (or tick) sequence says never arrived
+    corrupted: int = 0  # link-layer errors seen while receiving (CRC, COBS, short, overflow)
+    bad_payload: int = 0  # frames with a valid CRC but an unparsable payload
     first_tick: int | None = None
     last_tick: int | None = None
     started: float = field(default_factory=time.monotonic)
@@ -174,14 +186,23 @@ class TelemetryStats:
 
     @property
     def rate_hz(self) -> float:
-        dt = time.monotonic() - self.started
-        return self.received / dt if dt > 0 else 0.0
+        """Frames received per second of the board's time (its tick) from the first frame to the last: a
+        burst that waited in a buffer does not inflate it; nan before two frames."""
+        if self.ticks <= 0:
+            return float("nan")
+        return (self.received - 1) / (self.ticks * fd.TICK_S)
 
 
 # ---- the client ---------------------------------------------------------------------------------------
 class Client:
-    def __init__(self, url: str | None = None, baud: int = DEFAULT_BAUD, timeout: float = DEFAULT_TIMEOUT,
-                 reset_delay: float | None = None, port=None):
+    def __init__(
+        self,
+        url: str | None = None,
+        baud: int = DEFAULT_BAUD,
+        timeout: float = DEFAULT_TIMEOUT,
+        reset_delay: float | None = None,
+        port=None,
+    ):
         """Opens url (a device, pty path or pyserial URL; auto-detected when None).
 
         Opening a Mega's USB port pulses DTR, which resets the board into its bootloader for
@@ -193,9 +214,18 @@ class Client:
         open pyserial-like object to use instead of url (tests)."""
         self.timeout = timeout
         self._boot_wait = 0.0
+        self.server: dict | None = None  # the record of the port owner we talk through, if any
+        owner = None if port is not None else find_server(url)
         if port is not None:
             self.url = url or getattr(port, "name", "port")
             self._ser = port
+        elif owner is not None:  # `pendulum serve` holds the port: go through it
+            self.server = owner
+            self.url = url or owner.get("port", "server")
+            try:
+                self._ser = ServerPort(owner)
+            except serial.SerialException as e:
+                raise BoardError(str(e) + "; stop that server, or start it again") from None
         else:
             self.url = resolve_port(url)
             self._ser = open_port(self.url, baud, timeout)
@@ -209,9 +239,9 @@ class Client:
                 self._ser.reset_input_buffer()
         self.decoder = P.StreamDecoder()
         self._seq = 0
-        self._pending: dict[int, P.Message | None] = {}       # seq -> the reply we are waiting for
+        self._pending: dict[int, P.Message | None] = {}  # seq -> the reply we are waiting for
         self._telemetry: collections.deque = collections.deque(maxlen=4096)
-        self.stale_replies = 0                          # replies nobody was waiting for
+        self.stale_replies = 0  # replies nobody was waiting for
         self.bad_payloads = 0
         self.info: P.HelloInfo | None = None
         self.heartbeat_ms = 0
@@ -270,7 +300,7 @@ class Client:
             return
         for frame in self.decoder.feed(data):
             if frame.type < 0x80:
-                continue                  # a command (e.g. our own bytes on loop://): not for us
+                continue  # a command (e.g. our own bytes on loop://): not for us
             try:
                 msg = P.parse(frame)
             except P.ProtocolError:
@@ -293,15 +323,16 @@ class Client:
             reply = self._pending.get(seq)
             if reply is not None:
                 if isinstance(reply, (P.Ack, P.Nack)) and reply.cmd != msg.TYPE:
-                    self._pending[seq] = None       # an old reply that happens to share the seq
+                    self._pending[seq] = None  # an old reply that happens to share the seq
                     self.stale_replies += 1
                 else:
                     self._pending = {}
                     return reply
             if time.monotonic() >= deadline:
                 self._pending = {}
-                raise BoardTimeout(f"{self.url}: no reply to {msg.name} within "
-                                   f"{self.timeout if timeout is None else timeout:g} s")
+                raise BoardTimeout(
+                    f"{self.url}: no reply to {msg.name} within {self.timeout if timeout is None else timeout:g} s"
+                )
             self._pump(deadline)
 
     def command(self, msg: P.Message, context: str = "", timeout: float | None = None) -> P.Ack:
@@ -327,12 +358,12 @@ class Client:
         and has our parameter table (same hash as firmware/src/param_table.def here)."""
         last: Exception | None = None
         info = None
-        if self._boot_wait:                        # a USB board: maybe just reset by our open
+        if self._boot_wait:  # a USB board: maybe just reset by our open
             wait, self._boot_wait = self._boot_wait, 0.0
             try:
                 info = self._expect(P.Hello(), P.HelloInfo, timeout=min(self.timeout, 0.3))
             except BoardTimeout:
-                time.sleep(wait)                   # the bootloader's window
+                time.sleep(wait)  # the bootloader's window
                 self._ser.reset_input_buffer()
                 self.decoder.reset()
         for _ in range(0 if info is not None else max(1, attempts)):
@@ -368,8 +399,9 @@ class Client:
         refs = [p.id for p in fd.load_params()] if refs is None else list(refs)
         return {P.param(r).name: self.get_param(r) for r in refs}
 
-    def set_params(self, values: Mapping[str | int, float], rollback: bool = True,
-                   before: Mapping[str, float] | None = None) -> int:
+    def set_params(
+        self, values: Mapping[str | int, float], rollback: bool = True, before: Mapping[str, float] | None = None
+    ) -> int:
         """Sets values in as few SET_PARAM frames as possible (related parameters together).
 
         Each frame is applied all-or-none by the board. With rollback, when a later frame is
@@ -379,10 +411,11 @@ class Client:
         Returns the number of frames sent."""
         frames = plan_frames(values)
         known = {P.param(k).id: v for k, v in (before or {}).items()}
-        prior: dict[int, float] = {}                # id -> the value to roll back to
+        prior: dict[int, float] = {}  # id -> the value to roll back to
         if rollback and len(frames) > 1:
-            prior = {pid: known[pid] if pid in known else self.get_param(pid)
-                     for frame in frames[:-1] for pid, _ in frame}
+            prior = {
+                pid: known[pid] if pid in known else self.get_param(pid) for frame in frames[:-1] for pid, _ in frame
+            }
         applied: list[list] = []
         for i, frame in enumerate(frames):
             try:
@@ -390,10 +423,11 @@ class Client:
             except NackError as e:
                 if applied and rollback:
                     for done in reversed(applied):
-                        self.command(P.SetParam.from_values([(pid, prior[pid]) for pid, _ in done]),
-                                     context="rollback")
-                    e.args = (e.args[0] + f" (frame {i + 1} of {len(frames)}; the {len(applied)} frame(s) "
-                              "before it were rolled back, nothing changed)",)
+                        self.command(P.SetParam.from_values([(pid, prior[pid]) for pid, _ in done]), context="rollback")
+                    e.args = (
+                        e.args[0] + f" (frame {i + 1} of {len(frames)}; the {len(applied)} frame(s) "
+                        "before it were rolled back, nothing changed)",
+                    )
                 raise
             applied.append(frame)
         return len(frames)
@@ -485,9 +519,14 @@ class Client:
         if decimation == 0:
             self._telemetry.clear()
 
-    def telemetry_frames(self, duration: float | None = None, count: int | None = None,
-                         idle_timeout: float | None = None, stats: TelemetryStats | None = None,
-                         keepalive: bool = True) -> Iterator[P.Telemetry]:
+    def telemetry_frames(
+        self,
+        duration: float | None = None,
+        count: int | None = None,
+        idle_timeout: float | None = None,
+        stats: TelemetryStats | None = None,
+        keepalive: bool = True,
+    ) -> Iterator[P.Telemetry]:
         """TELEMETRY frames as they arrive, until duration seconds passed or count frames came.
 
         ``stats`` (or the attribute ``last_stats``) counts received, dropped (gaps in the
@@ -535,8 +574,9 @@ class Client:
                     return
             now = time.monotonic()
             if now - last_rx > idle:
-                raise BoardTimeout(f"{self.url}: no telemetry for {idle:g} s (is it enabled? "
-                                   f"decimation {self.decimation})")
+                raise BoardTimeout(
+                    f"{self.url}: no telemetry for {idle:g} s (is it enabled? decimation {self.decimation})"
+                )
             limit = now + 0.05
             if end is not None:
                 limit = min(limit, end)
@@ -550,13 +590,15 @@ def check_compatible(info: P.HelloInfo) -> None:
     if info.protocol_version != P.PROTOCOL_VERSION:
         raise ProtocolMismatch(
             f"board speaks protocol version {info.protocol_version}, this host speaks {P.PROTOCOL_VERSION} "
-            f"(firmware {info.firmware_version}); update the firmware or the host so they match")
+            f"(firmware {info.firmware_version}); update the firmware or the host so they match"
+        )
     ours = fd.table_hash()
     if info.param_table_hash != ours or info.param_count != len(fd.load_params()):
         raise ProtocolMismatch(
             f"board's parameter table (hash 0x{info.param_table_hash:04X}, {info.param_count} parameters) "
             f"differs from firmware/src/param_table.def here (hash 0x{ours:04X}, {len(fd.load_params())} "
-            f"parameters); flash the firmware built from this tree, or use the host matching the board")
+            f"parameters); flash the firmware built from this tree, or use the host matching the board"
+        )
 
 
 def plan_frames(values: Mapping[str | int, float] | Iterable) -> list[list[tuple[int, float]]]:
@@ -581,7 +623,7 @@ def plan_frames(values: Mapping[str | int, float] | Iterable) -> list[list[tuple
             seen_groups[g] = [pid]
             units.append(seen_groups[g])
     frames: list[list[int]] = []
-    for unit in units:                        # first fit, keeping each unit whole
+    for unit in units:  # first fit, keeping each unit whole
         for f in frames:
             if len(f) + len(unit) <= P.MAX_PAIRS:
                 f.extend(unit)

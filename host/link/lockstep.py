@@ -4,6 +4,7 @@ The benchmarks and the reach sweep (:mod:`host.analysis.reach`) drive a :class:`
 through this, over the wire protocol exactly as a host on a serial port would, but on the board's
 simulated time (no threads, no pty): ``board.tick()`` advances 10 ms.
 """
+
 from __future__ import annotations
 
 from host.link import protocol as pr
@@ -14,8 +15,16 @@ class BoardError(RuntimeError):
 
 
 # parameters tied by a cross rule (docs/protocol.md "Rules") must travel in one frame: they go first
-TIED_PARAMS = ("u_max", "u_full_scale", "capture_window", "capture_reach", "angle_limit",
-               "cart_soft_limit", "soft_limit_margin", "rail_switch_x")
+TIED_PARAMS = (
+    "u_max",
+    "u_full_scale",
+    "capture_window",
+    "capture_reach",
+    "angle_limit",
+    "cart_soft_limit",
+    "soft_limit_margin",
+    "rail_switch_x",
+)
 
 
 class LockstepLink:

@@ -3,15 +3,17 @@
     raw     = type u8 | seq u8 | payload (0..64 bytes) | crc16 LE (CRC-16/CCITT-FALSE over type..payload)
     on wire = COBS(raw) | 0x00
 
-Message ids, error codes, states and fault reasons come from ``firmware/src/protocol_defs.def``
-and the parameter table from ``firmware/src/param_table.def`` (both through
-:mod:`host.firmware.defs`); nothing here repeats them.
+Message ids, error codes, states, fault reasons and every payload's fields (its LAYOUT/FIELD lines:
+names, types, order, hence the struct formats) come from ``firmware/src/protocol_defs.def``, and the
+parameter table from ``firmware/src/param_table.def`` (both through :mod:`host.firmware.defs`); nothing
+here repeats them. A message class's dataclass fields are checked against its layout at import.
 
 * :func:`encode_frame` / :func:`decode_frame` - the link layer (one frame, bytes on the wire).
 * :func:`encode` / :func:`decode` - typed messages (both directions) to and from frames.
 * :class:`StreamDecoder` - feed it bytes as they arrive, it yields whole, CRC-checked frames,
   counts every kind of bad input the way the board does and resynchronises on 0x00.
 """
+
 from __future__ import annotations
 
 import binascii
@@ -36,14 +38,14 @@ FAULT: dict[str, int] = fd.codes("FAULT")
 FAULT_NAME: dict[int, str] = {v: k for k, v in FAULT.items()}
 ERR_DESCRIPTION: dict[int, str] = {c.code: c.description for c in fd.load_protocol()[1]["ERR"]}
 
-PROTOCOL_VERSION = 3          # the version of docs/protocol.md this module implements
+PROTOCOL_VERSION = 3  # the version of docs/protocol.md this module implements
 MAX_PAYLOAD = 64
 HEADER = 2
 CRC_LEN = 2
-MAX_RAW = HEADER + MAX_PAYLOAD + CRC_LEN            # 68
-MAX_ENCODED = MAX_RAW + (MAX_RAW + 253) // 254      # 69: COBS worst case, without the delimiter
-MAX_PAIRS = 12                                      # SET_PARAM pairs per frame
-TYPE_NAMES = {v: k for k, v in fd.TYPE_CODES.items()}   # 0 U8, 1 U16, 2 F32
+MAX_RAW = HEADER + MAX_PAYLOAD + CRC_LEN  # 68
+MAX_ENCODED = MAX_RAW + (MAX_RAW + 253) // 254  # 69: COBS worst case, without the delimiter
+MAX_PAIRS = fd.layout("SET_PARAM").count_range[1]  # SET_PARAM pairs per frame (12)
+TYPE_NAMES = {v: k for k, v in fd.TYPE_CODES.items()}  # 0 U8, 1 U16, 2 F32
 
 # HELLO_INFO boot_flags, and the TELEMETRY / STATUS flags byte (names lower-cased), by bit
 BOOT_DEFAULTED = 1 << fd.codes("BOOT")["PARAMS_DEFAULTED"]
@@ -75,7 +77,6 @@ def flag_names(flags: int) -> list[str]:
 
 def fault_mask_names(mask: int) -> list[str]:
     return [fault_name(code) for code in sorted(FAULT_NAME) if code and mask & (1 << (code - 1))]
-
 
 
 def crc16(data: bytes) -> int:
@@ -126,7 +127,7 @@ def _decode_body(body: bytes) -> tuple[str, Frame | None]:
         return "cobs", None
     if len(raw) < HEADER + CRC_LEN:
         return "too_short", None
-    if len(raw) > MAX_RAW:                 # cannot happen within MAX_ENCODED, kept for clarity
+    if len(raw) > MAX_RAW:  # cannot happen within MAX_ENCODED, kept for clarity
         return "overflow", None
     if crc16(raw[:-CRC_LEN]) != struct.unpack_from("<H", raw, len(raw) - CRC_LEN)[0]:
         return "crc", None
@@ -180,9 +181,9 @@ class StreamDecoder:
                     self._buf += chunk
             if end < 0:
                 return out
-            if self._discarding:          # the oversized frame ends here: resynchronised
+            if self._discarding:  # the oversized frame ends here: resynchronised
                 self._discarding = False
-            elif self._buf:               # empty frames between delimiters are idle line
+            elif self._buf:  # empty frames between delimiters are idle line
                 kind, frame = _decode_body(bytes(self._buf))
                 if frame is None:
                     attr = _STAT_OF[kind]
@@ -238,8 +239,10 @@ def f32(value: float) -> float:
 # ---- messages -----------------------------------------------------------------------------------
 class Message:
     """Base of the typed messages. TYPE is the message id; payload() / from_payload() the body."""
+
     TYPE: int = -1
-    _FMT: str | None = None        # struct format of fixed-layout payloads (fields in order)
+    LAYOUT: fd.Layout = fd.Layout("", ())  # the message's payload fields (protocol_defs.def), set by _msg
+    _FMT: str | None = None  # struct format of fixed-layout payloads (fields in order): LAYOUT.fmt
 
     def payload(self) -> bytes:
         if self._FMT is None:
@@ -265,7 +268,8 @@ class Message:
 
 class _StateFault:
     """Names for the `state` and `fault` fields of the board's status-carrying messages."""
-    state: int          # declared by each dataclass that mixes this in (not a field here: no dataclass)
+
+    state: int  # declared by each dataclass that mixes this in (not a field here: no dataclass)
     fault: int
 
     @property
@@ -282,12 +286,29 @@ class _StateFault:
         return self.state == STATE["FAULT"] or (self.state == STATE["BRAKING"] and self.fault != FAULT["NONE"])
 
 
-def _msg(name: str, fmt: str | None = None):
+def _msg(name: str):
+    """Register a message class: its id from the MSG line, its payload from the message's LAYOUT.
+
+    A fixed layout is coded generically (struct format LAYOUT.fmt), so the dataclass's fields must be the
+    layout's, in order; a LAYOUT_REPEAT message (SET_PARAM) codes its own payload()/from_payload()."""
+
     def deco(cls):
+        lay = fd.layout(name)
         cls.TYPE = MSG[name]
-        cls._FMT = fmt
+        cls.LAYOUT = lay
+        cls._FMT = lay.fmt if lay.fields and lay.repeat is None else None
+        if lay.repeat is None:
+            got = tuple(f.name for f in fields(cls))
+            if got != lay.names:
+                raise fd.FirmwareDefsError(
+                    f"host/link/protocol.py: {cls.__name__}'s fields {got} are not {name}'s "
+                    f"FIELD lines {lay.names} (firmware/src/protocol_defs.def)"
+                )
+        elif cls.payload is Message.payload or cls.from_payload.__func__ is Message.from_payload.__func__:
+            raise fd.FirmwareDefsError(f"host/link/protocol.py: {cls.__name__} codes no repeated payload")
         _REGISTRY[cls.TYPE] = cls
         return cls
+
     return deco
 
 
@@ -301,7 +322,7 @@ class Hello(Message):
     pass
 
 
-@_msg("GET_PARAM", "<B")
+@_msg("GET_PARAM")
 @dataclass(frozen=True)
 class GetParam(Message):
     id: int
@@ -311,6 +332,7 @@ class GetParam(Message):
 @dataclass(frozen=True)
 class SetParam(Message):
     """1..12 (id, raw 4 bytes) pairs; :meth:`from_values` builds them from names/ids and numbers."""
+
     pairs: tuple[tuple[int, bytes], ...]
 
     @classmethod
@@ -323,21 +345,22 @@ class SetParam(Message):
         return cls(tuple(pairs))
 
     def payload(self) -> bytes:
-        if not 1 <= len(self.pairs) <= MAX_PAIRS:
-            raise ValueError(f"SET_PARAM carries 1..{MAX_PAIRS} pairs, got {len(self.pairs)}")
+        lo, hi = self.LAYOUT.count_range
+        if not lo <= len(self.pairs) <= hi:
+            raise ValueError(f"SET_PARAM carries {lo}..{hi} pairs, got {len(self.pairs)}")
         out = bytearray()
         for pid, raw in self.pairs:
             if len(raw) != 4:
                 raise ValueError("a parameter value is 4 bytes")
-            out.append(pid)
-            out += raw
+            out += struct.pack(self.LAYOUT.fmt, pid, raw)
         return bytes(out)
 
     @classmethod
     def from_payload(cls, payload: bytes):
-        if not payload or len(payload) % 5 or len(payload) // 5 > MAX_PAIRS:
-            raise ProtocolError(f"SET_PARAM: payload of {len(payload)} bytes is not 1..12 pairs of 5")
-        return cls(tuple((payload[i], bytes(payload[i + 1:i + 5])) for i in range(0, len(payload), 5)))
+        (lo, hi), size = cls.LAYOUT.count_range, cls.LAYOUT.size
+        if len(payload) % size or not lo <= len(payload) // size <= hi:
+            raise ProtocolError(f"SET_PARAM: payload of {len(payload)} bytes is not {lo}..{hi} pairs of {size}")
+        return cls(tuple((pid, bytes(raw)) for pid, raw in struct.iter_unpack(cls.LAYOUT.fmt, payload)))
 
     def values(self) -> dict[int, float | int]:
         """id -> value, decoded with the table's types (unknown ids as raw u32)."""
@@ -353,6 +376,7 @@ def _empty(name):
     @dataclass(frozen=True)
     class _E(Message):
         pass
+
     _E.__name__ = _E.__qualname__ = "".join(w.capitalize() for w in name.split("_"))
     return _E
 
@@ -368,22 +392,23 @@ Home = _empty("HOME")
 GetStatus = _empty("GET_STATUS")
 
 
-@_msg("HEARTBEAT", "<H")
+@_msg("HEARTBEAT")
 @dataclass(frozen=True)
 class Heartbeat(Message):
     timeout_ms: int
 
 
-@_msg("TELEMETRY_CFG", "<B")
+@_msg("TELEMETRY_CFG")
 @dataclass(frozen=True)
 class TelemetryCfg(Message):
     decimation: int
 
 
-@_msg("EXCITE", "<Bffff")
+@_msg("EXCITE")
 @dataclass(frozen=True)
 class Excite(Message):
-    """An identification experiment: signal 0 step, 1 chirp, 2 prbs, 3 fall (host.link.experiment.SIGNALS)."""
+    """An identification experiment: signal 0 step, 1 chirp, 2 prbs, 3 fall (host.procedures.excite.SIGNALS)."""
+
     signal: int
     amplitude: float
     duration_s: float
@@ -392,7 +417,7 @@ class Excite(Message):
 
 
 # board to host
-@_msg("HELLO_INFO", "<BBBBHBBBBBBB")
+@_msg("HELLO_INFO")
 @dataclass(frozen=True)
 class HelloInfo(_StateFault, Message):
     protocol_version: int
@@ -405,9 +430,9 @@ class HelloInfo(_StateFault, Message):
     state: int
     fault: int
     # what the boot did with the EEPROM image (docs/protocol.md, "Parameters in EEPROM")
-    kept: int = 0        # saved values loaded
-    dropped: int = 0     # saved records not loaded (parameter gone, type changed, out of range, broke a rule)
-    defaulted: int = 0   # parameters of this table that took their default
+    kept: int = 0  # saved values loaded
+    dropped: int = 0  # saved records not loaded (parameter gone, type changed, out of range, broke a rule)
+    defaulted: int = 0  # parameters of this table that took their default
 
     @property
     def firmware_version(self) -> str:
@@ -431,19 +456,20 @@ class HelloInfo(_StateFault, Message):
         if self.params_defaulted:
             return f"no valid saved parameters: all {self.defaulted} defaulted"
         if self.params_migrated:
-            return (f"saved parameters migrated from another firmware: {self.kept} kept, {self.dropped} dropped, "
-                    f"{self.defaulted} defaulted")
+            return (
+                f"saved parameters migrated from another firmware: {self.kept} kept, {self.dropped} dropped, "
+                f"{self.defaulted} defaulted"
+            )
         return f"saved parameters loaded ({self.kept})"
 
 
-
-@_msg("ACK", "<B")
+@_msg("ACK")
 @dataclass(frozen=True)
 class Ack(Message):
     cmd: int
 
 
-@_msg("NACK", "<BBB")
+@_msg("NACK")
 @dataclass(frozen=True)
 class Nack(Message):
     cmd: int
@@ -490,16 +516,10 @@ class ParamValue(Message):
     def payload(self) -> bytes:
         if len(self.raw) != 4:
             raise ValueError("a parameter value is 4 bytes")
-        return bytes((self.id, self.type)) + self.raw
-
-    @classmethod
-    def from_payload(cls, payload: bytes):
-        if len(payload) != 6:
-            raise ProtocolError(f"PARAM_VALUE: payload of {len(payload)} bytes, expected 6")
-        return cls(payload[0], payload[1], bytes(payload[2:6]))
+        return super().payload()
 
 
-@_msg("TELEMETRY", "<IBi5fHBBBHHHH")
+@_msg("TELEMETRY")
 @dataclass(frozen=True)
 class Telemetry(_StateFault, Message):
     tick: int
@@ -520,8 +540,7 @@ class Telemetry(_StateFault, Message):
     rx_errors: int
 
 
-
-@_msg("STATUS", "<BBHBIHB11Hi")
+@_msg("STATUS")
 @dataclass(frozen=True)
 class Status(_StateFault, Message):
     state: int
@@ -543,7 +562,6 @@ class Status(_StateFault, Message):
     step_us: int
     step_us_max: int
     quad_count: int
-
 
     @property
     def rx_errors(self) -> int:
@@ -583,4 +601,4 @@ def decode(wire: bytes) -> tuple[int, Message]:
 
 
 def chunk_pairs(pairs: Sequence, size: int = MAX_PAIRS) -> list[list]:
-    return [list(pairs[i:i + size]) for i in range(0, len(pairs), size)]
+    return [list(pairs[i : i + size]) for i in range(0, len(pairs), size)]

@@ -7,13 +7,14 @@
 Built-in names: ``seed000``, ``seed001`` (the paper's printed linear model), ``seed002`` (the rig; alias
 ``rig``), and the Lagrangians ``seed001_lagrangian`` and ``damped_pendulum``.
 """
+
 from __future__ import annotations
 
 import tomllib
 from pathlib import Path
 
 from host.errors import DeriveError, ModelError
-from host.model.lagrangian import LagrangianSpec, cart_pendulum_spec, spec_from_dict
+from host.model.model_file import LagrangianSpec, cart_pendulum_spec, spec_from_dict
 from host.model.plant import Model, model_from_dict
 
 MODELS_DIR = Path(__file__).resolve().parent / "data"
@@ -47,8 +48,9 @@ def load_model(name_or_path: str) -> Model:
     if not path.exists():
         path = Path(name_or_path)
         if not path.exists():
-            raise ModelError(f"no model {name_or_path!r}: not a built-in "
-                             f"({', '.join(builtin_names())}, rig) and no such file")
+            raise ModelError(
+                f"no model {name_or_path!r}: not a built-in ({', '.join(builtin_names())}, rig) and no such file"
+            )
     return model_from_dict(_read_toml(path, ModelError), str(path))
 
 
@@ -64,10 +66,12 @@ def load_spec(name_or_path: str) -> LagrangianSpec:
             return spec_from_dict(data, str(p))
     model = load_model(name_or_path)
     if model.kind == "cart_pendulum":
-        return cart_pendulum_spec(model.params, model.name, model.description, model.source,
-                                  model.limits)
-    hint = (f"; its Lagrangian is the built-in {model.name}_lagrangian"
-            if (LAGRANGIAN_DIR / f"{model.name}_lagrangian.toml").exists() else
-            "; write one with kind = 'lagrangian' (see docs/modelling.md)")
-    raise DeriveError(f"model {model.name!r} is a numeric linear model (kind = 'linear'): it has no "
-                      f"Lagrangian to derive from{hint}")
+        return cart_pendulum_spec(model.params, model.name, model.description, model.source, model.limits)
+    hint = (
+        f"; its Lagrangian is the built-in {model.name}_lagrangian"
+        if (LAGRANGIAN_DIR / f"{model.name}_lagrangian.toml").exists()
+        else "; write one with kind = 'lagrangian' (see docs/modelling.md)"
+    )
+    raise DeriveError(
+        f"model {model.name!r} is a numeric linear model (kind = 'linear'): it has no Lagrangian to derive from{hint}"
+    )

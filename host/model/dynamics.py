@@ -27,6 +27,7 @@ Two actuator kinds (the model file's ``[actuator] kind``, :data:`ACTUATOR_KINDS`
 Plain floats and lists throughout: with four states, Python arithmetic is several times faster than
 NumPy's per-call overhead, and the simulated board runs this 400 times per simulated second.
 """
+
 from __future__ import annotations
 
 import math
@@ -42,8 +43,9 @@ def cart_friction(b: float, coulomb: float, xdot: float) -> float:
     return b * xdot + (coulomb if xdot > 0.0 else -coulomb)
 
 
-def cart_pendulum_accel(M: float, m: float, l: float, I: float, g: float, c: float,
-                        theta: float, thetadot: float, cart_force: float) -> tuple[float, float]:
+def cart_pendulum_accel(
+    M: float, m: float, l: float, I: float, g: float, c: float, theta: float, thetadot: float, cart_force: float
+) -> tuple[float, float]:
     """(xdd, thdd) for a net horizontal force ``cart_force`` on the cart (friction already subtracted)."""
     s, co = math.sin(theta), math.cos(theta)
     a11, a12, a22 = M + m, m * l * co, I + m * l * l
@@ -53,8 +55,9 @@ def cart_pendulum_accel(M: float, m: float, l: float, I: float, g: float, c: flo
     return (r1 * a22 - a12 * r2) / det, (a11 * r2 - a12 * r1) / det
 
 
-def pendulum_accel_given_cart(m: float, l: float, I: float, g: float, c: float,
-                              theta: float, thetadot: float, xdd: float) -> float:
+def pendulum_accel_given_cart(
+    m: float, l: float, I: float, g: float, c: float, theta: float, thetadot: float, xdd: float
+) -> float:
     """thdd when the cart's acceleration is imposed (a speed-controlled drive): the second equation alone."""
     return (m * g * l * math.sin(theta) - c * thetadot - m * l * math.cos(theta) * xdd) / (I + m * l * l)
 

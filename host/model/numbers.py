@@ -1,4 +1,5 @@
 """The one check for numbers read from model files."""
+
 from __future__ import annotations
 
 import math

@@ -15,7 +15,7 @@ Two kinds of model:
         m l cos(th) xdd + (I + m l^2) thdd = m g l sin(th) - c thd
 
     are linearised through the symbolic derivation from the Lagrangian
-    (host/model/lagrangian.py: A(x), B(x) evaluated at the point), not typed in by hand;
+    (host/model/derivation.py: A(x), B(x) evaluated at the point), not typed in by hand;
     :meth:`Model.numeric_jacobian` is the independent numeric check.
 
 Either kind has an ``[actuator]`` table (optional; default a force actuator with the firmware's 30 N full
@@ -34,6 +34,7 @@ scale), see :data:`ACTUATOR_KEYS`:
     (x, phi, xdot, phidot) with phi = -theta.  It is converted at the edge to
     (x, xdot, theta, thetadot): see :func:`native_to_ours`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -45,14 +46,20 @@ from host import STATE_ORDER
 from host.firmware.defs import params_by_name
 from host.errors import ModelError
 from host.model.dynamics import ACTUATOR_KINDS, plant_derivative
-from host.model.lagrangian import cart_pendulum_linearisation
+from host.model.cache import cart_pendulum_linearisation
 from host.model.limits import DEFAULT_LIMITS
 from host.model.numbers import finite_number
 
 ANGLE_NAMES = {"theta", "phi"}
 RATE_NAMES = {"thetadot", "phidot"}
-_ORDER_ALIASES = {"x": "x", "xdot": "xdot", "theta": "theta", "phi": "theta",
-                  "thetadot": "thetadot", "phidot": "thetadot"}
+_ORDER_ALIASES = {
+    "x": "x",
+    "xdot": "xdot",
+    "theta": "theta",
+    "phi": "theta",
+    "thetadot": "thetadot",
+    "phidot": "thetadot",
+}
 
 _PHYS_REQUIRED = ("M", "m", "l", "I", "b", "g")
 _PHYS_OPTIONAL = {"c": 0.0, "coulomb": 0.0}
@@ -71,7 +78,6 @@ ACTUATOR_UNITS = {"force": "N", "vfd": "m/s"}
 
 def default_actuator() -> dict:
     return {"kind": "force", **ACTUATOR_KEYS["force"]}
-
 
 
 @dataclass
@@ -117,8 +123,13 @@ class Model:
     def numeric_jacobian(self, x0=None, u0=0.0, eps=1e-6):
         """Central-difference Jacobian of :meth:`f` (Coulomb friction left out)."""
         x0 = np.zeros(4) if x0 is None else np.asarray(x0, dtype=float)
-        smooth = Model(**{**self.__dict__, "params": {**self.params, "coulomb": 0.0},
-                          "actuator": {**self.actuator, "deadband": 0.0, "accel_max": 0.0}})
+        smooth = Model(
+            **{
+                **self.__dict__,
+                "params": {**self.params, "coulomb": 0.0},
+                "actuator": {**self.actuator, "deadband": 0.0, "accel_max": 0.0},
+            }
+        )
         A = np.zeros((4, 4))
         for j in range(4):
             d = np.zeros(4)
@@ -158,10 +169,14 @@ def vfd_linearisation(params: dict, actuator: dict):
     """
     p, tau = params, float(actuator["tau"])
     J, ml = p["I"] + p["m"] * p["l"] ** 2, p["m"] * p["l"]
-    A = np.array([[0.0, 1.0, 0.0, 0.0],
-                  [0.0, -1.0 / tau, 0.0, 0.0],
-                  [0.0, 0.0, 0.0, 1.0],
-                  [0.0, ml / (J * tau), ml * p["g"] / J, -p.get("c", 0.0) / J]])
+    A = np.array(
+        [
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, -1.0 / tau, 0.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+            [0.0, ml / (J * tau), ml * p["g"] / J, -p.get("c", 0.0) / J],
+        ]
+    )
     B = np.array([[0.0], [1.0 / tau], [0.0], [-ml / (J * tau)]])
     return A, B
 
@@ -171,8 +186,9 @@ def order_transform(native_order, angle_sign=1.0) -> np.ndarray:
     """T such that x_ours = T @ x_native."""
     names = [_ORDER_ALIASES.get(n) for n in native_order]
     if None in names or sorted(names) != sorted(STATE_ORDER):
-        raise ModelError(f"state_order {list(native_order)} must be a permutation of "
-                         "x, xdot, theta (or phi), thetadot (or phidot)")
+        raise ModelError(
+            f"state_order {list(native_order)} must be a permutation of x, xdot, theta (or phi), thetadot (or phidot)"
+        )
     T = np.zeros((4, 4))
     for j, n in enumerate(names):
         i = STATE_ORDER.index(n)
@@ -201,7 +217,6 @@ def gain_from_native(K_native, native_order, angle_sign=1.0):
 # ---- loading and validation ------------------------------------------------
 
 
-
 def _number(section: str, key: str, value) -> float:
     return finite_number(value, f"model {section}.{key}", ModelError)
 
@@ -228,17 +243,27 @@ def model_from_dict(data: dict, source: str = "") -> Model:
             raise ModelError(f"{where}: unknown key sensors.{k} (known: {', '.join(sensors)})")
         sensors[k] = _number("sensors", k, v)
         if sensors[k] < 0 or (sensors[k] == 0 and k in _SENSOR_DEFAULTS):
-            raise ModelError(f"{where}: sensors.{k} must be positive"
-                             f"{' or 0' if k in _SENSOR_OPTIONAL else ''}, got {v}")
+            raise ModelError(
+                f"{where}: sensors.{k} must be positive{' or 0' if k in _SENSOR_OPTIONAL else ''}, got {v}"
+            )
     actuator = _actuator(data.get("actuator", {}), kind, where)
     if actuator["kind"] == "vfd" and "u_max" not in data.get("limits", {}):
         limits["u_max"] = actuator["full_scale"]
     if limits["u_max"] > actuator["full_scale"] * (1 + 1e-9):
-        raise ModelError(f"{where}: limits.u_max ({limits['u_max']:g}) exceeds actuator.full_scale "
-                         f"({actuator['full_scale']:g} {ACTUATOR_UNITS[actuator['kind']]}, DAC code 4095): "
-                         "lower u_max or state the actuator's full scale")
-    model = Model(name=name, kind=kind, description=str(meta.get("description", "")),
-                  limits=limits, sensors=sensors, actuator=actuator, source=source)
+        raise ModelError(
+            f"{where}: limits.u_max ({limits['u_max']:g}) exceeds actuator.full_scale "
+            f"({actuator['full_scale']:g} {ACTUATOR_UNITS[actuator['kind']]}, DAC code 4095): "
+            "lower u_max or state the actuator's full scale"
+        )
+    model = Model(
+        name=name,
+        kind=kind,
+        description=str(meta.get("description", "")),
+        limits=limits,
+        sensors=sensors,
+        actuator=actuator,
+        source=source,
+    )
     if kind == "cart_pendulum":
         raw = data.get("parameters")
         if not isinstance(raw, dict):
@@ -246,8 +271,9 @@ def model_from_dict(data: dict, source: str = "") -> Model:
         params = {}
         for k, v in raw.items():
             if k not in _PHYS_REQUIRED and k not in _PHYS_OPTIONAL:
-                raise ModelError(f"{where}: unknown parameter {k!r} "
-                                 f"(known: {', '.join(_PHYS_REQUIRED + tuple(_PHYS_OPTIONAL))})")
+                raise ModelError(
+                    f"{where}: unknown parameter {k!r} (known: {', '.join(_PHYS_REQUIRED + tuple(_PHYS_OPTIONAL))})"
+                )
             params[k] = _number("parameters", k, v)
         missing = [k for k in _PHYS_REQUIRED if k not in params]
         if missing:
@@ -271,8 +297,7 @@ def model_from_dict(data: dict, source: str = "") -> Model:
         except (TypeError, ValueError):
             raise ModelError(f"{where}: linear.A and linear.B must be numeric arrays") from None
         if A.shape != (4, 4) or B.shape != (4,):
-            raise ModelError(f"{where}: linear.A must be 4x4 and linear.B 4 long, "
-                             f"got {A.shape} and {B.shape}")
+            raise ModelError(f"{where}: linear.A must be 4x4 and linear.B 4 long, got {A.shape} and {B.shape}")
         if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
             raise ModelError(f"{where}: linear.A and linear.B must be finite")
         model.native_order = tuple(meta.get("state_order", STATE_ORDER))
@@ -283,7 +308,6 @@ def model_from_dict(data: dict, source: str = "") -> Model:
         model.A_native, model.B_native = A, B.reshape(4, 1)
         model.params = dict(data.get("table", {}))
     return model
-
 
 
 def _actuator(raw, kind: str, where: str) -> dict:
@@ -337,9 +361,12 @@ def obsv(A, C) -> np.ndarray:
 def rank_report(M, tol_rel=1e-9) -> dict:
     s = np.linalg.svd(M, compute_uv=False)
     tol = tol_rel * (s[0] if s.size and s[0] > 0 else 1.0)
-    return {"rank": int(np.sum(s > tol)), "n": int(M.shape[0] if M.shape[0] <= M.shape[1] else M.shape[1]),
-            "condition": float(s[0] / s[-1]) if s[-1] > 0 else float("inf"),
-            "singular_values": [float(v) for v in s]}
+    return {
+        "rank": int(np.sum(s > tol)),
+        "n": int(M.shape[0] if M.shape[0] <= M.shape[1] else M.shape[1]),
+        "condition": float(s[0] / s[-1]) if s[-1] > 0 else float("inf"),
+        "singular_values": [float(v) for v in s],
+    }
 
 
 MEAS_C = np.array([[1.0, 0, 0, 0], [0, 0, 1.0, 0]])

@@ -1,6 +1,6 @@
 """Upload the firmware image to the Mega with avrdude, through its stock stk500v2 bootloader.
 
-    from host.link.upload import upload
+    from host.procedures.upload import upload
     result = upload("/dev/ttyACM0")                 # build/avr/firmware.hex, built first
     result = upload("/dev/ttyACM0", hex_file="my.hex")
 
@@ -24,7 +24,10 @@ One function behind ``make flash PORT=...`` and ``pendulum upload --port ...``:
 avrdude's own DTR pulse resets the board into its bootloader. Every error is one line
 (:class:`UploadError` or the client's :class:`BoardError` family) saying what to do next.
 """
+
 from __future__ import annotations
+
+import contextlib
 
 import re
 import shutil
@@ -42,10 +45,12 @@ BUILD_PY = ROOT / "tools" / "avr" / "build.py"
 DEFAULT_HEX = ROOT / "build" / "avr" / "firmware.hex"
 BOOTLOADER_BAUD = 115200
 AVRDUDE_ARGS = ("-c", "wiring", "-p", "m2560", "-b", str(BOOTLOADER_BAUD), "-D")
-PROBE_TIMEOUT = 1.0         # per HELLO; a board running this firmware answers within milliseconds
+PROBE_TIMEOUT = 1.0  # per HELLO; a board running this firmware answers within milliseconds
 # "may reset the board": on a Mega whose port was last closed with DTR dropped, the open itself resets it
-PORT_RESET_NOTE = ("opening the serial port can reset the board by itself (the Mega's DTR line): "
-                   "stop or disarm it before any program opens the port")
+PORT_RESET_NOTE = (
+    "opening the serial port can reset the board by itself (the Mega's DTR line): "
+    "stop or disarm it before any program opens the port"
+)
 
 
 class UploadError(BoardError):
@@ -56,19 +61,21 @@ class UploadError(BoardError):
 class UploadResult:
     port: str
     hex_file: Path
-    board: str                    # what the probe found, one line
-    bytes_written: int | None     # from avrdude's report
+    board: str  # what the probe found, one line
+    bytes_written: int | None  # from avrdude's report
     bytes_verified: int | None
-    seconds: float                # avrdude's run
+    seconds: float  # avrdude's run
     command: list[str] = field(default_factory=list)
-    output: str = ""              # avrdude's messages
+    output: str = ""  # avrdude's messages
 
 
 def build_image(log: Callable[[str], None] = print) -> Path:
     """tools/avr/build.py -> build/avr/firmware.hex (also holds the image to its flash/RAM budget)."""
-    if not BUILD_PY.is_file():      # an installed package: the AVR build is the repository's
-        raise UploadError("building the AVR image needs a checkout of the repository (tools/avr/build.py); "
-                          "outside one, upload a built image: pendulum upload --hex FILE")
+    if not BUILD_PY.is_file():  # an installed package: the AVR build is the repository's
+        raise UploadError(
+            "building the AVR image needs a checkout of the repository (tools/avr/build.py); "
+            "outside one, upload a built image: pendulum upload --hex FILE"
+        )
     r = subprocess.run([sys.executable, str(BUILD_PY)], cwd=ROOT, capture_output=True, text=True)
     if r.returncode:
         tail = (r.stderr.strip() or r.stdout.strip()).splitlines()[-1:] or ["(no output)"]
@@ -93,7 +100,7 @@ def probe(port: str, baud: int = 115200, timeout: float = PROBE_TIMEOUT, attempt
             return None
         try:
             status = c.status()
-        except BoardError:                 # no answer, or a NACK from firmware that lacks it
+        except BoardError:  # no answer, or a NACK from firmware that lacks it
             status = None
         return info, status if isinstance(status, P.Status) else None
 
@@ -105,20 +112,23 @@ def check_safe_to_reset(port: str, found) -> str:
     from host.link import protocol as P
 
     if found is None:
-        return (f"{port}: no answer to HELLO (a blank chip or other firmware?): uploading anyway")
+        return f"{port}: no answer to HELLO (a blank chip or other firmware?): uploading anyway"
     info, status = found
     state = P.STATE_NAME.get(info.state, str(info.state))
     drive_on = bool(status and status.flags & (1 << fd.codes("FLAG")["DRIVE_ENABLED"]))
     if state in fd.motion_states():
-        raise BoardRefused(f"{port}: the board is {state} (it may be moving the cart); uploading resets it, "
-                           "which drops the pendulum and cuts the drive wherever the cart is: disarm it "
-                           "(pendulum disarm) or stop it (pendulum stop, or the panel's STOP), then upload "
-                           f"again; note: {PORT_RESET_NOTE}")
+        raise BoardRefused(
+            f"{port}: the board is {state} (it may be moving the cart); uploading resets it, "
+            "which drops the pendulum and cuts the drive wherever the cart is: disarm it "
+            "(pendulum disarm) or stop it (pendulum stop, or the panel's STOP), then upload "
+            f"again; note: {PORT_RESET_NOTE}"
+        )
     if drive_on:
-        raise BoardRefused(f"{port}: the board's drive is enabled (a jog from the panel?); release the jog "
-                           "button or stop it (pendulum stop), then upload again")
-    return (f"{port}: firmware {info.firmware_version}, protocol {info.protocol_version}, "
-            f"state {state}: uploading")
+        raise BoardRefused(
+            f"{port}: the board's drive is enabled (a jog from the panel?); release the jog "
+            "button or stop it (pendulum stop), then upload again"
+        )
+    return f"{port}: firmware {info.firmware_version}, protocol {info.protocol_version}, state {state}: uploading"
 
 
 _WRITTEN = re.compile(r"(\d+) bytes of flash written")
@@ -136,8 +146,10 @@ def _avrdude_failure(text: str, port: str, rc: int) -> str:
     lines = [ln.strip() for ln in text.splitlines() if "error" in ln.lower() and "TIOCM" not in ln]
     why = lines[-1] if lines else f"exit status {rc}"
     if "not in sync" in text or "timeout" in text.lower():
-        hint = ("the bootloader did not answer: check the port, close other programs using it (serial "
-                "monitor, pendulum monitor), press RESET just before uploading if auto-reset is disabled")
+        hint = (
+            "the bootloader did not answer: check the port, close other programs using it (serial "
+            "monitor, pendulum monitor), press RESET just before uploading if auto-reset is disabled"
+        )
     elif "mismatch" in text.lower():
         hint = "flash verification failed: upload again; if it persists the chip or its bootloader is damaged"
     else:
@@ -145,8 +157,41 @@ def _avrdude_failure(text: str, port: str, rc: int) -> str:
     return f"avrdude failed on {port} ({why}); {hint}"
 
 
-def upload(port: str | None, hex_file: str | Path | None = None, baud: int = 115200, check: bool = True,
-           avrdude: str = "avrdude", log: Callable[[str], None] = print, echo: bool = True) -> UploadResult:
+@contextlib.contextmanager
+def _borrowed_from_server(port: str, log: Callable[[str], None]):
+    """While avrdude runs: a `pendulum serve` that owns ``port`` lets go of it, and takes it back after."""
+    from host.link.server_port import ControlConnection, find_server
+
+    rec = find_server(port)
+    if rec is None:
+        yield
+        return
+    ctl = ControlConnection(rec, timeout=15.0)
+    r = ctl.request("release")
+    if not r.get("ok"):
+        raise UploadError(
+            f"the pendulum serve (pid {rec['pid']}) that owns {port} did not let go of it: "
+            f"{r.get('error')}; stop it, then upload"
+        )
+    log(f"{port}: borrowed from pendulum serve (pid {rec['pid']}) for the upload")
+    try:
+        yield
+    finally:
+        r = ctl.request("acquire")
+        note = "" if r.get("ok") else f" (it could not reopen it: {r.get('error')}; it retries)"
+        log(f"{port}: given back to pendulum serve{note}")
+        ctl.close()
+
+
+def upload(
+    port: str | None,
+    hex_file: str | Path | None = None,
+    baud: int = 115200,
+    check: bool = True,
+    avrdude: str = "avrdude",
+    log: Callable[[str], None] = print,
+    echo: bool = True,
+) -> UploadResult:
     """Build (unless hex_file), probe the board (unless check is False), upload and verify with avrdude.
 
     port None: the single Mega plugged in (by USB id). log gets the one-line progress messages; with
@@ -172,15 +217,16 @@ def upload(port: str | None, hex_file: str | Path | None = None, baud: int = 115
 
     cmd = [exe, *AVRDUDE_ARGS, "-P", port, "-U", f"flash:w:{hex_file}:i"]
     t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
-    chunks = []
-    assert proc.stdout is not None
-    for line in proc.stdout:
-        chunks.append(line)
-        if echo:
-            sys.stderr.write(line)
-            sys.stderr.flush()
-    rc = proc.wait()
+    with _borrowed_from_server(port, log):
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
+        chunks = []
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            chunks.append(line)
+            if echo:
+                sys.stderr.write(line)
+                sys.stderr.flush()
+        rc = proc.wait()
     seconds = time.monotonic() - t0
     text = "".join(chunks)
     written, verified = parse_avrdude(text)

@@ -4,6 +4,7 @@
 Both take an open :class:`host.link.client.Client` and raise :class:`host.errors.BoardError` subclasses
 whose messages are one line that says what to do next.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -39,7 +40,8 @@ def refusal_reason(e: NackError, values: dict, before: dict, client: Client) -> 
                 if missing:
                     vals.update(client.get_params(missing))
                 why += "; it must agree with " + ", ".join(
-                    f"{n} = {vals[n]:g}" + ("" if n in values else " (board's value)") for n in others)
+                    f"{n} = {vals[n]:g}" + ("" if n in values else " (board's value)") for n in others
+                )
     return f"the board refused parameter {name} = {value}: {e.error} ({why}); nothing was applied"
 
 
@@ -70,22 +72,28 @@ def flash(c: Client, values: dict, save: bool = False, live: bool = False) -> di
     st = c.status()
     if st.state_name in ("ARMED", "RUNNING"):
         if not live:
-            raise BoardRefused(f"the board is {st.state_name}: disarm it first (pendulum disarm), or upload "
-                               "LIVE parameters only with --live")
+            raise BoardRefused(
+                f"the board is {st.state_name}: disarm it first (pendulum disarm), or upload "
+                "LIVE parameters only with --live"
+            )
         not_live = [n for n in values if n in table and not table[n].live]
-        if not_live:                   # a file from `pendulum gains --out`: its observer is most often the board's
+        if not_live:  # a file from `pendulum gains --out`: its observer is most often the board's
             current = c.get_params(not_live)
             not_live = [n for n in not_live if not same_value(table[n], values[n], current[n])]
             values = {n: v for n, v in values.items() if table[n].live or n in not_live}
         if not_live:
             shown = ", ".join(not_live[:6]) + (f" and {len(not_live) - 6} more" if len(not_live) > 6 else "")
-            raise BoardRefused(f"the board is {st.state_name} and {shown} "
-                               f"{'is' if len(not_live) == 1 else 'are'} not LIVE (changeable only while IDLE) "
-                               f"and {'differs' if len(not_live) == 1 else 'differ'} from the board's: disarm "
-                               "first (pendulum disarm); nothing was applied")
+            raise BoardRefused(
+                f"the board is {st.state_name} and {shown} "
+                f"{'is' if len(not_live) == 1 else 'are'} not LIVE (changeable only while IDLE) "
+                f"and {'differs' if len(not_live) == 1 else 'differ'} from the board's: disarm "
+                "first (pendulum disarm); nothing was applied"
+            )
         if save:
-            raise BoardRefused(f"the board is {st.state_name}: saving to EEPROM stops the loop; disarm first, "
-                               "then pendulum flash --save")
+            raise BoardRefused(
+                f"the board is {st.state_name}: saving to EEPROM stops the loop; disarm first, "
+                "then pendulum flash --save"
+            )
     before = c.get_params(values)
     try:
         frames = c.set_params(values, rollback=True, before=before)
@@ -94,19 +102,46 @@ def flash(c: Client, values: dict, save: bool = False, live: bool = False) -> di
     after = c.get_params(values)
     bad = [n for n in values if not same_value(table[n], values[n], after[n])]
     if bad:
-        raise BoardError("read-back differs for " + ", ".join(f"{n} (sent {values[n]!r}, board has {after[n]!r})"
-                                                               for n in bad))
+        raise BoardError(
+            "read-back differs for " + ", ".join(f"{n} (sent {values[n]!r}, board has {after[n]!r})" for n in bad)
+        )
     if save:
         c.save()
     changed = {n: [before[n], after[n]] for n in values if not same_value(table[n], before[n], after[n])}
-    return {"port": c.url, "written": len(values), "frames": frames, "verified": True, "saved": save,
-            "skipped_same": [n for n in asked if n not in values], "state": st.state_name,
-            "changed": changed}
+    return {
+        "port": c.url,
+        "written": len(values),
+        "frames": frames,
+        "verified": True,
+        "saved": save,
+        "skipped_same": [n for n in asked if n not in values],
+        "state": st.state_name,
+        "changed": changed,
+    }
 
 
-def record(c: Client, out: str, duration: float | None, decimation: int = 1,
-           on_frame: Callable[[P.Telemetry, TelemetryStats, float], None] | None = None,
-           frames: int | None = None) -> dict:
+def board_header(c: Client) -> dict:
+    """A log's first metadata (logs.md): when, where, and which firmware and parameter table wrote it."""
+    info = c.info
+    assert info is not None, "the client has not read the board's HELLO_INFO (connect() first)"
+    return {
+        "start_time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "port": c.url,
+        "firmware_version": info.firmware_version,
+        "protocol_version": info.protocol_version,
+        "param_table_hash": f"0x{info.param_table_hash:04X}",
+        "param_count": info.param_count,
+    }
+
+
+def record(
+    c: Client,
+    out: str,
+    duration: float | None,
+    decimation: int = 1,
+    on_frame: Callable[[P.Telemetry, TelemetryStats, float], None] | None = None,
+    frames: int | None = None,
+) -> dict:
     """Log telemetry for ``duration`` seconds of board time (the board's tick; or, with ``frames``, that many
     frames) to the CSV ``out``; return the summary.
 
@@ -115,35 +150,51 @@ def record(c: Client, out: str, duration: float | None, decimation: int = 1,
     last frame) and the host time spent (``wall_seconds``); a log cut short (the board gone, Ctrl-C) is kept,
     closed with ``complete=False``, and the exception propagates.
     """
-    from host.link.logfile import LogWriter
+    from host.files.logfile import LogWriter
+
     tick_s = fd.TICK_S
     params = c.get_params()
     st = c.status()
     if st.heartbeat_timeout_ms:
-        c.heartbeat_ms = st.heartbeat_timeout_ms    # keep the board's heartbeat fed while we log
-    info = c.info
-    assert info is not None, "the client has not read the board's HELLO_INFO (connect() first)"
-    meta = {"start_time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "port": c.url, "firmware_version": info.firmware_version, "protocol_version": info.protocol_version,
-            "param_table_hash": f"0x{info.param_table_hash:04X}", "param_count": info.param_count,
-            "boot_flags": info.boot_flags, "state_at_start": st.state_name, "fault_at_start": st.fault_name,
-            "telemetry_decimation": decimation, "tick_s": tick_s,
-            **({"planned_duration_s": duration} if duration is not None else {"planned_frames": frames}),
-            "state_order": "x, xdot, theta, thetadot (SI); u = -K x",
-            "gains_K": ", ".join(f"{params[k]:.7g}" for k in ("k_x", "k_xdot", "k_theta", "k_thetadot"))}
+        c.heartbeat_ms = st.heartbeat_timeout_ms  # keep the board's heartbeat fed while we log
+    meta = {
+        **board_header(c),
+        "boot_flags": c.info.boot_flags if c.info else None,
+        "state_at_start": st.state_name,
+        "fault_at_start": st.fault_name,
+        "telemetry_decimation": decimation,
+        "tick_s": tick_s,
+        **({"planned_duration_s": duration} if duration is not None else {"planned_frames": frames}),
+        "state_order": "x, xdot, theta, thetadot (SI); u = -K x",
+        "gains_K": ", ".join(f"{params[k]:.7g}" for k in ("k_x", "k_xdot", "k_theta", "k_thetadot")),
+    }
     stats = TelemetryStats()
     peak_theta = peak_x = 0.0
     w = LogWriter(out, meta, params)
     complete = False
     t0 = time.monotonic()
+    faults: list[dict] = []  # faults the board latched while we logged
+    prev: P.Telemetry | None = None
+    events = _server_events(c)  # through `pendulum serve`: every client's commands, and the board's
     try:
         c.telemetry(decimation)
         t0 = time.monotonic()
         # duration is the board's time (its tick), not the host's: a simulated board at another speed logs the
         # same run, and a host that stalls does not shorten it
         for t in c.telemetry_frames(count=frames, stats=stats):
-            assert stats.first_tick is not None         # set by telemetry_frames before it yields a frame
+            assert stats.first_tick is not None  # set by telemetry_frames before it yields a frame
             w.write(t, c.last_telemetry_seq)
+            if events is not None:
+                for ev in events.events(0):
+                    if ev.get("tick") is None or ev["tick"] >= stats.first_tick:
+                        w.event(ev)
+            elif prev is not None and (prev.state != t.state or prev.fault != t.fault):
+                w.event(state_event(prev, t))
+            if t.state == P.STATE["FAULT"] and prev is not None and prev.state != P.STATE["FAULT"]:
+                faults.append(
+                    {"fault": t.fault_name, "tick": t.tick, "t_s": round((t.tick - stats.first_tick) * tick_s, 2)}
+                )
+            prev = t
             peak_theta = max(peak_theta, abs(t.theta))
             peak_x = max(peak_x, abs(t.x))
             if on_frame is not None:
@@ -159,12 +210,71 @@ def record(c: Client, out: str, duration: float | None, decimation: int = 1,
             pass
         ticks = stats.ticks
         wall = round(time.monotonic() - t0, 3)
-        w.close({"frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted,
-                 "board_seconds": round(ticks * tick_s, 3), "wall_seconds": wall, "complete": complete})
-    return {"out": str(out), "frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted,
-            "duration_s": duration, "board_seconds": round(ticks * tick_s, 3), "wall_seconds": wall,
-            "peak_abs_theta": peak_theta,
-            "peak_abs_x": peak_x, "firmware_version": info.firmware_version, "complete": complete}
+        if events is not None:
+            for ev in events.events(0):
+                if stats.last_tick is None or ev.get("tick") is None or ev["tick"] <= stats.last_tick:
+                    w.event(ev)
+            events.close()
+        w.close(
+            {
+                "frames": stats.received,
+                "dropped": stats.dropped,
+                "corrupted": stats.corrupted,
+                "board_seconds": round(ticks * tick_s, 3),
+                "wall_seconds": wall,
+                "events": w.events,
+                "complete": complete,
+            }
+        )
+    return {
+        "out": str(out),
+        "frames": stats.received,
+        "dropped": stats.dropped,
+        "corrupted": stats.corrupted,
+        "duration_s": duration,
+        "board_seconds": round(ticks * tick_s, 3),
+        "wall_seconds": wall,
+        "peak_abs_theta": peak_theta,
+        "peak_abs_x": peak_x,
+        "firmware_version": meta["firmware_version"],
+        "complete": complete,
+        "events": w.events,
+        "faults": faults,
+        "state_at_end": prev.state_name if prev is not None else st.state_name,
+        "through_server": c.server is not None,
+    }
+
+
+def state_event(prev: P.Telemetry, t: P.Telemetry) -> dict:
+    """The event a change of state or fault between two frames makes (the form pendulum serve uses)."""
+
+    def words(f: P.Telemetry) -> str:
+        return f.state_name + (f" {f.fault_name}" if f.fault else "")
+
+    return {
+        "tick": t.tick,
+        "kind": "state",
+        "source": "board",
+        "text": f"{words(prev)} -> {words(t)}",
+        "state": t.state_name,
+        "fault": t.fault_name,
+    }
+
+
+def _server_events(c: Client):
+    """The event stream of the server ``c`` talks through (None without one)."""
+    if c.server is None:
+        return None
+    from host.link.server_port import ControlConnection
+
+    try:
+        ctl = ControlConnection(c.server)
+        ctl.request("events")
+    except (OSError, ValueError) as e:
+        raise BoardError(
+            f"the server that owns {c.url} does not give its events ({e}); restart pendulum serve"
+        ) from None
+    return ctl
 
 
 # ---- refusals in words -------------------------------------------------------------------------------
@@ -195,14 +305,19 @@ def unsafe_causes(c: Client, st: P.Status, arming: bool) -> list[str]:
     cart_soft_limit (ARM only) and, by elimination, the panel stop button."""
     flags = set(P.flag_names(st.flags))
     words = _descriptions("FLAG")
-    causes = [f"the {words[n.upper()].replace(' closed', '')} is closed: move the cart off it (panel jog)"
-              for n in ("limit_neg", "limit_pos") if n in flags]
+    causes = [
+        f"the {words[n.upper()].replace(' closed', '')} is closed: move the cart off it (panel jog)"
+        for n in ("limit_neg", "limit_pos")
+        if n in flags
+    ]
     if arming and not causes:
         t = _measured(c)
         limit = c.get_param("cart_soft_limit")
         if t is not None and abs(t.x) > limit:
-            causes.append(f"the cart is at x = {t.x:+.3f} m, outside cart_soft_limit = {limit:g} m: move it back "
-                          "(panel jog) or make where it stands x = 0 (pendulum zero)")
+            causes.append(
+                f"the cart is at x = {t.x:+.3f} m, outside cart_soft_limit = {limit:g} m: move it back "
+                "(panel jog) or make where it stands x = 0 (pendulum zero)"
+            )
     if not causes:
         causes.append("the panel stop button is held: release it")
     return causes
@@ -222,8 +337,10 @@ def explain_refusal(c: Client, e: NackError) -> str:
     nxt = ""
     if e.error == "WRONG_STATE":
         if state == "BRAKING":
-            nxt = ("; the board is braking the cart to rest (a controlled stop, at most brake_max_ticks): "
-                   "wait a moment and try again")
+            nxt = (
+                "; the board is braking the cart to rest (a controlled stop, at most brake_max_ticks): "
+                "wait a moment and try again"
+            )
         elif state == "FAULT":
             nxt = f" ({why}); acknowledge it first: pendulum clear"
             if fault == "PARAMS_INVALID":
@@ -235,15 +352,25 @@ def explain_refusal(c: Client, e: NackError) -> str:
     elif e.error == "UNSAFE":
         nxt = "; " + "; ".join(unsafe_causes(c, st, arming=e.cmd == "ARM"))
     elif e.error == "SENSOR_INVALID":
-        nxt = ("; the angle encoder reads a code outside [gray_min_code, gray_max_code]: bring the pendulum "
-               "into the encoder's range (or check its cable)")
+        nxt = (
+            "; the angle encoder reads a code outside [gray_min_code, gray_max_code]: bring the pendulum "
+            "into the encoder's range (or check its cable)"
+        )
     elif e.error == "PARAMS_INVALID":
         nxt = "; the parameters break a cross-parameter rule: pendulum params --port PORT shows them"
     elif e.error == "BUSY":
         nxt = "; disarm first (pendulum disarm)"
+    elif e.error == "NOT_DESIGNED":
+        nxt = (
+            "; the gains are the shipped design, made for seed 002's Table I pendulum (L 5.5 m), which falls on "
+            "pendulums shorter than about 2 m: design for this rig first (pendulum commission; or pendulum "
+            "gains --model YOUR_RIG.toml --out rig.toml, then pendulum flash rig.toml --save), or, to arm on the "
+            "shipped gains on purpose, pendulum set design_id=1"
+        )
     elif "REFERENC" in e.error:
-        nxt = ("; the cart position is not referenced since boot: put the cart at the centre and run "
-               "pendulum zero" + (", or let the board find it with pendulum home" if "HOME" in P.MSG else ""))
+        nxt = "; the cart position is not referenced since boot: put the cart at the centre and run pendulum zero" + (
+            ", or let the board find it with pendulum home" if "HOME" in P.MSG else ""
+        )
     else:
         nxt = f"; {plain(P.ERR_DESCRIPTION.get(e.nack.error, '?'))}"
     return head + nxt

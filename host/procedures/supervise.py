@@ -8,6 +8,7 @@ turns telemetry off and puts the heartbeat back to what it was. When the host ca
 process killed with SIGKILL, the machine hanging, the USB cable pulled) the board's heartbeat fires
 instead: no valid frame for the timeout latches FAULT HEARTBEAT with the drive off.
 """
+
 from __future__ import annotations
 
 import datetime as _dt
@@ -22,7 +23,7 @@ from host.link.client import Client, NackError, TelemetryStats
 # The shortest heartbeat a host process can keep fed reliably: the client sends one every third of the
 # timeout, and a loaded machine may stall a Python process for tens of milliseconds.
 MIN_HEARTBEAT_MS = 50
-MAX_HEARTBEAT_MS = 0xFFFF   # the firmware takes every u16 (rounded up to whole 10 ms ticks; docs/protocol.md)
+MAX_HEARTBEAT_MS = 0xFFFF  # the firmware takes every u16 (rounded up to whole 10 ms ticks; docs/protocol.md)
 DEFAULT_HEARTBEAT_MS = 500
 
 
@@ -43,14 +44,22 @@ def _refuse_unless_idle(st: P.Status) -> None:
     if st.state_name == "FAULT":
         raise BoardRefused(f"the board is in FAULT {st.fault_name}: remove the cause, then pendulum clear")
     if st.state_name in ("ARMED", "RUNNING"):
-        raise BoardRefused(f"the board is already {st.state_name} (armed by another command, unsupervised "
-                           "by this one): pendulum disarm first")
+        raise BoardRefused(
+            f"the board is already {st.state_name} (armed by another command, unsupervised "
+            "by this one): pendulum disarm first"
+        )
     if st.state_name != "IDLE":
         raise BoardRefused(f"the board is {st.state_name}: wait until it is IDLE (pendulum status), then try again")
 
 
-def run(c: Client, out: str | None, heartbeat_ms: int = DEFAULT_HEARTBEAT_MS, duration: float | None = None,
-        decimation: int = 1, on_frame: Callable[[P.Telemetry, TelemetryStats, float], None] | None = None) -> dict:
+def run(
+    c: Client,
+    out: str | None,
+    heartbeat_ms: int = DEFAULT_HEARTBEAT_MS,
+    duration: float | None = None,
+    decimation: int = 1,
+    on_frame: Callable[[P.Telemetry, TelemetryStats, float], None] | None = None,
+) -> dict:
     """Arm ``c``'s board under a heartbeat, log telemetry to ``out`` (CSV, or None), return a summary.
 
     Ends after ``duration`` seconds (None: until Ctrl-C), on Ctrl-C (KeyboardInterrupt is caught: it is the
@@ -67,23 +76,43 @@ def run(c: Client, out: str | None, heartbeat_ms: int = DEFAULT_HEARTBEAT_MS, du
     previous_heartbeat = st.heartbeat_timeout_ms
     writer = None
     if out is not None:
-        from host.link.logfile import LogWriter
+        from host.files.logfile import LogWriter
+
         params = c.get_params()
         info = c.info
-        meta = {"start_time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-                "port": c.url, "session": "pendulum run", "heartbeat_ms": heartbeat_ms,
-                "firmware_version": getattr(info, "firmware_version", "?"),
-                "protocol_version": getattr(info, "protocol_version", "?"),
-                "param_table_hash": f"0x{info.param_table_hash:04X}" if info else "?",
-                "state_at_start": st.state_name, "fault_at_start": st.fault_name,
-                "telemetry_decimation": decimation, "tick_s": fd.TICK_S, "planned_duration_s": duration,
-                "state_order": "x, xdot, theta, thetadot (SI); u = -K x",
-                "gains_K": ", ".join(f"{params[k]:.7g}" for k in ("k_x", "k_xdot", "k_theta", "k_thetadot"))}
+        meta = {
+            "start_time": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "port": c.url,
+            "session": "pendulum run",
+            "heartbeat_ms": heartbeat_ms,
+            "firmware_version": getattr(info, "firmware_version", "?"),
+            "protocol_version": getattr(info, "protocol_version", "?"),
+            "param_table_hash": f"0x{info.param_table_hash:04X}" if info else "?",
+            "state_at_start": st.state_name,
+            "fault_at_start": st.fault_name,
+            "telemetry_decimation": decimation,
+            "tick_s": fd.TICK_S,
+            "planned_duration_s": duration,
+            "state_order": "x, xdot, theta, thetadot (SI); u = -K x",
+            "gains_K": ", ".join(f"{params[k]:.7g}" for k in ("k_x", "k_xdot", "k_theta", "k_thetadot")),
+        }
         writer = LogWriter(out, meta, params)
     stats = TelemetryStats()
-    rep: dict[str, Any] = {"port": c.url, "out": None if out is None else str(out), "heartbeat_ms": heartbeat_ms,
-           "ended": None, "state": None, "fault": "NONE", "frames": 0, "dropped": 0, "corrupted": 0,
-           "running_s": 0.0, "peak_abs_theta": 0.0, "peak_abs_x": 0.0, "disarmed": False}
+    rep: dict[str, Any] = {
+        "port": c.url,
+        "out": None if out is None else str(out),
+        "heartbeat_ms": heartbeat_ms,
+        "ended": None,
+        "state": None,
+        "fault": "NONE",
+        "frames": 0,
+        "dropped": 0,
+        "corrupted": 0,
+        "running_s": 0.0,
+        "peak_abs_theta": 0.0,
+        "peak_abs_x": 0.0,
+        "disarmed": False,
+    }
     last = None
     running_ticks = 0
     prev_tick = None
@@ -93,7 +122,8 @@ def run(c: Client, out: str | None, heartbeat_ms: int = DEFAULT_HEARTBEAT_MS, du
         try:
             arm_with_heartbeat(c, heartbeat_ms)
         except NackError as e:
-            from host.link.session import explain_refusal
+            from host.procedures.session import explain_refusal
+
             raise BoardRefused(explain_refusal(c, e)) from None
         armed_seen = False
         for t in c.telemetry_frames(duration=duration, stats=stats):
@@ -123,17 +153,29 @@ def run(c: Client, out: str | None, heartbeat_ms: int = DEFAULT_HEARTBEAT_MS, du
         rep["disarmed"] = _clean_up(c, previous_heartbeat)
         ticks = stats.ticks
         if writer is not None:
-            writer.close({"frames": stats.received, "dropped": stats.dropped, "corrupted": stats.corrupted,
-                          "board_seconds": round(ticks * fd.TICK_S, 3), "ended": rep["ended"] or "error",
-                          "complete": rep["ended"] is not None})
+            writer.close(
+                {
+                    "frames": stats.received,
+                    "dropped": stats.dropped,
+                    "corrupted": stats.corrupted,
+                    "board_seconds": round(ticks * fd.TICK_S, 3),
+                    "ended": rep["ended"] or "error",
+                    "complete": rep["ended"] is not None,
+                }
+            )
     try:
         final = c.status()
         rep["state"], rep["fault"] = final.state_name, final.fault_name
     except BoardError:
         if last is not None:
             rep["state"], rep["fault"] = last.state_name, last.fault_name
-    rep.update(frames=stats.received, dropped=stats.dropped, corrupted=stats.corrupted,
-               running_s=round(running_ticks * fd.TICK_S, 2), board_seconds=round(ticks * fd.TICK_S, 3))
+    rep.update(
+        frames=stats.received,
+        dropped=stats.dropped,
+        corrupted=stats.corrupted,
+        running_s=round(running_ticks * fd.TICK_S, 2),
+        board_seconds=round(ticks * fd.TICK_S, 3),
+    )
     return rep
 
 
@@ -143,7 +185,7 @@ def _clean_up(c: Client, previous_heartbeat: int) -> bool:
     for step in ("disarm", "telemetry", "heartbeat"):
         try:
             if step == "disarm":
-                c.disarm()          # ACK in ARMED/RUNNING/IDLE; NACK WRONG_STATE in FAULT (drive off anyway)
+                c.disarm()  # ACK in ARMED/RUNNING/IDLE; NACK WRONG_STATE in FAULT (drive off anyway)
                 disarmed = True
             elif step == "telemetry":
                 c.telemetry(0)
@@ -152,5 +194,5 @@ def _clean_up(c: Client, previous_heartbeat: int) -> bool:
         except NackError:
             continue
         except BoardError:
-            break                   # the board is gone: its heartbeat takes over
+            break  # the board is gone: its heartbeat takes over
     return disarmed

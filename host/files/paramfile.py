@@ -5,6 +5,7 @@ name must be in the firmware's parameter table (host.firmware.defs) and every
 value inside that row's [min, max] (and an integer for U8/U16 rows); anything
 else is rejected with a message naming the parameter.
 """
+
 from __future__ import annotations
 
 import math
@@ -13,7 +14,6 @@ from pathlib import Path
 
 from host.firmware.defs import Param, params_by_name
 from host.errors import ParamFileError
-
 
 
 def fmt_value(p: Param, v) -> str:
@@ -32,8 +32,7 @@ def check_value(p: Param, v) -> float:
     if p.is_integer and v != int(v):
         raise ParamFileError(f"parameter {p.name}: {p.type} needs an integer, got {v}")
     if not (p.min <= v <= p.max):
-        raise ParamFileError(f"parameter {p.name} = {v:g} is outside its range "
-                             f"[{p.min:g}, {p.max:g}] {p.unit}")
+        raise ParamFileError(f"parameter {p.name} = {v:g} is outside its range [{p.min:g}, {p.max:g}] {p.unit}")
     return v
 
 
@@ -76,8 +75,7 @@ def loads(text: str, source: str = "parameter file") -> dict:
         raise ParamFileError(f"{source}: not valid TOML: {e}") from None
     for k, v in data.items():
         if isinstance(v, dict):
-            raise ParamFileError(f"{source}: tables are not allowed ([{k}]); "
-                                 "write name = value lines only")
+            raise ParamFileError(f"{source}: tables are not allowed ([{k}]); write name = value lines only")
     return validate(data)
 
 
@@ -94,6 +92,7 @@ def broken_rules(values: dict, base: dict | None = None, base_name: str = "defau
     a sentence naming the parameter the board would blame. A parameter not in ``values`` takes its value
     from ``base`` (the board's, say) or else the table default, and is marked so."""
     from host.firmware.defs import load_rules
+
     table = params_by_name()
     merged = {n: p.default for n, p in table.items()}
     merged.update(base or {})
@@ -102,9 +101,11 @@ def broken_rules(values: dict, base: dict | None = None, base_name: str = "defau
     def show(n):
         source = "" if n in values else f" ({base_name if base and n in base else 'default'})"
         return f"{n} = {float(merged[n]):g}" + source
+
     out = []
     for r in load_rules():
         if not r.holds(merged):
-            out.append(f"{r.blame}: the rule {r} is broken ({show(r.lhs)}, {show(r.rhs)})"
-                       + (f": {r.why}" if r.why else ""))
+            out.append(
+                f"{r.blame}: the rule {r} is broken ({show(r.lhs)}, {show(r.rhs)})" + (f": {r.why}" if r.why else "")
+            )
     return out

@@ -1,7 +1,7 @@
 """A simulated person at a simulated rig, and a lockstep serial port onto a simulated board: what the
 calibration's tests and ``pendulum calibrate --simulate`` use instead of a person and a USB cable.
 
-:class:`SimPerson` is an :class:`host.link.calibrate.Operator` that does what each prompt asks with the
+:class:`SimPerson` is an :class:`host.procedures.calibrate.Operator` that does what each prompt asks with the
 simulated plant itself -- holds and tilts the pendulum (the simulated hand), presses the panel's jog
 buttons, pushes the cart by hand -- and answers from what it sees on the rig (the plant's true state),
 never from the board. :class:`LockstepPort` is a pyserial-like port onto a simulated board that advances
@@ -10,14 +10,15 @@ the board only while the host reads, so a session of many simulated seconds take
 Both take the board duck-typed (``plant``, ``plant_cfg``, ``switches``, ``tick()``, ``write()``,
 ``read()``: a :class:`host.sim_plant.SimBoard`); this module does not import the simulator.
 """
+
 from __future__ import annotations
 
 from typing import Callable
 
 from host.firmware import corelib
 
-TILT_RAD = 0.06          # how far the person tilts the pendulum towards +x (3.4 deg)
-MEASURE_MOVE_M = 0.35    # how far the person jogs for a measured distance
+TILT_RAD = 0.06  # how far the person tilts the pendulum towards +x (3.4 deg)
+MEASURE_MOVE_M = 0.35  # how far the person jogs for a measured distance
 
 
 class SimPerson:
@@ -53,7 +54,7 @@ class SimPerson:
             self._hold(0.0)
             self.narrate("holds the pendulum upright (a hand's slight wobble)")
         elif key == "tilt_pos":
-            self._hold(+TILT_RAD)              # towards +x: theta > 0 in the plant's own convention
+            self._hold(+TILT_RAD)  # towards +x: theta > 0 in the plant's own convention
             self.narrate(f"tilts it {TILT_RAD:g} rad towards the +x end and holds it")
         elif key == "jog_ready":
             self._hold(0.0)
@@ -72,7 +73,7 @@ class SimPerson:
                     break
                 self.b.tick()
             self._press(0, "releases it")
-            self.b.plant.state[1] = 0.0          # and stops the cart by hand to measure
+            self.b.plant.state[1] = 0.0  # and stops the cart by hand to measure
             self.moved = self.mark - self.x
         self.narrate("confirms")
 
@@ -84,8 +85,9 @@ class SimPerson:
         self.b.switches = 0
         self._hold(theta)
         self.b.release_in_excite = let_go == "excite"
-        self.narrate(f"holds the pendulum at {theta:+.4f} rad"
-                     + ("" if let_go == "never" else f", to let go at {let_go}"))
+        self.narrate(
+            f"holds the pendulum at {theta:+.4f} rad" + ("" if let_go == "never" else f", to let go at {let_go}")
+        )
 
     def show(self, key: str, text: str) -> None:
         self.said.append(key)
@@ -122,7 +124,7 @@ class SimPerson:
         if key == "switch_distance":
             v = 2 * self.b.plant_cfg.limit_switch_at
         elif key == "measured":
-            v = round(self.moved, 3)             # a tape measure: to the millimetre
+            v = round(self.moved, 3)  # a tape measure: to the millimetre
         else:
             raise ValueError(f"the simulated person has no answer to {key!r}")
         self.narrate(f"answers {v:g} m")
