@@ -5,6 +5,7 @@ processor-in-the-loop test (tests/pil/: simavr runs the real AVR image) and ever
 processes (test_e2e.py) is slow by definition, so they are marked here once instead of file by file; other
 heavy tests carry ``@pytest.mark.slow`` themselves.
 """
+
 from pathlib import Path
 
 import pytest
@@ -36,5 +37,13 @@ def board():
 def simboard():
     """The simulated board (the core and the nonlinear plant, with the hand) behind a pty."""
     from host.sim_plant import SimBoard
+
     with InProcBoard(sim=SimBoard()) as b:
         yield b
+
+
+@pytest.fixture(autouse=True)
+def _own_run_dir(tmp_path_factory, monkeypatch):
+    """Each test its own run directory for `pendulum serve` records (host/link/server_port.py), so a server one
+    test starts is never found by a command of another test running at the same time (pytest-xdist)."""
+    monkeypatch.setenv("PENDULUM_RUN_DIR", str(tmp_path_factory.mktemp("run")))

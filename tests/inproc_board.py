@@ -9,6 +9,7 @@ It ticks on the wall clock: only for tests that need a board behind a real pty o
 by port path, the client's serial transport, the heartbeat), each saying so in a "# Real time:" line;
 everything else drives a SimBoard on simulated time (tests/lockstep_port.py, host.link.lockstep).
 """
+
 from __future__ import annotations
 
 import os
@@ -19,28 +20,37 @@ import time
 import tty
 
 from host.firmware.corelib import CoreLib
-from host.sim_plant import gray_from_code as gray
+from host.sim_plant import accept_shipped_design, gray_from_code as gray
 
 BYTES_PER_TICK = 115200 // 10 // 100
 
 
-
-
 class InProcBoard:
-    def __init__(self, tick_s: float = 0.01, code: int = 152, eeprom: bytes | None = None,
-                 transport: str = "pty", sim=None):
+    def __init__(
+        self,
+        tick_s: float = 0.01,
+        code: int = 152,
+        eeprom: bytes | None = None,
+        transport: str = "pty",
+        sim=None,
+        accept_design: bool = True,
+    ):
         """transport "pty" (self.path is the slave's path) or "socket" (self.url is socket://...).
-        sim: a host.sim_plant.SimBoard to run instead of the bare core (the plant moves)."""
+        sim: a host.sim_plant.SimBoard to run instead of the bare core (the plant moves).
+        accept_design: the bare core boots with design_id 1, so ARM is not refused NOT_DESIGNED (a SimBoard
+        decides that itself: host.sim_plant.SimBoard.design_accepted)."""
         self.sim = sim
         self.core = sim.core if sim is not None else CoreLib()
         if sim is None:
             if eeprom is not None:
                 self.core.load_eeprom(eeprom)
             self.core.init()
+            if accept_design:  # the client tests arm the bare core; its gains are not the point
+                accept_shipped_design(self.core)
         self.tick_s = tick_s
         self.gray_port = gray(code)
         self.switches = 0
-        self.mangle = None            # callable(bytes) -> bytes applied to what the board sends
+        self.mangle = None  # callable(bytes) -> bytes applied to what the board sends
         self._lock = threading.Lock()
         self.transport = transport
         self.slave = None
@@ -128,7 +138,7 @@ class InProcBoard:
                 if self._pending:
                     n = self._write(self._pending)
                     self._pending = self._pending[n:]
-                if time.monotonic() - next_tick > 0.5:    # fell far behind (debugger, load)
+                if time.monotonic() - next_tick > 0.5:  # fell far behind (debugger, load)
                     next_tick = time.monotonic()
 
     def close(self) -> None:

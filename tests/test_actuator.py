@@ -1,4 +1,5 @@
 """Actuator kinds (force, vfd) in the model files, the equations of motion, the gain design and the simulator."""
+
 import math
 import tomllib
 
@@ -44,14 +45,17 @@ def test_vfd_u_max_is_a_speed_defaulting_to_the_full_scale():
     assert m.u_unit == "m/s" and m.u_max == pytest.approx(0.8)
 
 
-@pytest.mark.parametrize("actuator, words", [
-    ({"kind": "vfd", "full_scale": 0.8}, "needs actuator.tau"),
-    ({"kind": "vfd", "tau": 0.1}, "needs actuator.full_scale"),
-    ({"kind": "vfd", "full_scale": 0.8, "tau": -0.1}, "tau must be positive"),
-    ({"kind": "force", "tau": 0.1}, "unknown key actuator.tau"),
-    ({"kind": "hydraulic"}, "actuator.kind must be one of force, vfd"),
-    ({"kind": "force", "full_scale": 10.0}, "limits.u_max (30) exceeds actuator.full_scale"),
-])
+@pytest.mark.parametrize(
+    "actuator, words",
+    [
+        ({"kind": "vfd", "full_scale": 0.8}, "needs actuator.tau"),
+        ({"kind": "vfd", "tau": 0.1}, "needs actuator.full_scale"),
+        ({"kind": "vfd", "full_scale": 0.8, "tau": -0.1}, "tau must be positive"),
+        ({"kind": "force", "tau": 0.1}, "unknown key actuator.tau"),
+        ({"kind": "hydraulic"}, "actuator.kind must be one of force, vfd"),
+        ({"kind": "force", "full_scale": 10.0}, "limits.u_max (30) exceeds actuator.full_scale"),
+    ],
+)
 def test_bad_actuator_tables_are_refused_in_one_line(actuator, words):
     with pytest.raises(ModelError, match=words.replace("(", r"\(").replace(")", r"\)")):
         model_from_dict(_seed002(**actuator), "bad")
@@ -85,8 +89,8 @@ def test_vfd_linearisation_is_the_numeric_jacobian():
 def test_vfd_speed_follows_the_command_with_its_lag_and_ramp():
     m = vfd_model(tau=0.1, accel_max=2.0)
     s = [0.0, 0.0, 0.0, 0.0]
-    assert vfd_derivative(m.params, m.actuator, s, 0.05)[1] == pytest.approx(0.5)     # (0.05 - 0) / 0.1
-    assert vfd_derivative(m.params, m.actuator, s, 0.8)[1] == pytest.approx(2.0)      # the ramp
+    assert vfd_derivative(m.params, m.actuator, s, 0.05)[1] == pytest.approx(0.5)  # (0.05 - 0) / 0.1
+    assert vfd_derivative(m.params, m.actuator, s, 0.8)[1] == pytest.approx(2.0)  # the ramp
     assert drive_force(10.0, 2.0) == 8.0 and drive_force(-1.5, 2.0) == 0.0 and drive_force(-3.0, 2.0) == -1.0
 
 
@@ -108,7 +112,7 @@ def test_gains_design_for_a_vfd_in_speed_units():
     fw = firmware_params(d)
     assert fw["u_full_scale"] == pytest.approx(0.8) and fw["u_max"] == pytest.approx(0.8)
     # Bryson's R is on the speed: 1/0.8^2
-    assert d.R == pytest.approx(1 / 0.8 ** 2)
+    assert d.R == pytest.approx(1 / 0.8**2)
 
 
 def test_force_design_parameter_file_keeps_the_firmware_scale():
@@ -118,6 +122,7 @@ def test_force_design_parameter_file_keeps_the_firmware_scale():
 
 def test_pendulum_sim_runs_a_vfd_model_file(tmp_path, capsys):
     from host import bench
+
     path = tmp_path / "vfd.toml"
     path.write_text(model_to_toml(vfd_model()))
     code = bench.main(["sim", "--model", str(path), "--lockstep", "--duration", "0.2"])

@@ -2,6 +2,7 @@
 its stdin), `pendulum calibrate` in another process on its pty, and a driver (this test) that reads the
 prompts and does at the simulated rig what each one asks, answering from the rig's true state (`where`),
 never from the board. Then `pendulum run` shows the loop holding with the calibration. Slow: real time."""
+
 from __future__ import annotations
 
 import json
@@ -15,7 +16,7 @@ from pathlib import Path
 import pytest
 
 from host.firmware import defs as fd
-from host.link import paramfile
+from host.files import paramfile
 from host.link.client import Client
 
 REPO = Path(__file__).resolve().parent.parent
@@ -46,11 +47,33 @@ class Rig:
 def test_calibrate_against_a_miswired_pendulum_sim_through_its_panel(tmp_path):
     link = tmp_path / "board.pty"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    sim = subprocess.Popen([sys.executable, "-m", "host", "sim", "--link", str(link), "--panel", "--speed", "2",
-                            "--theta0", "0", "--noise", str(RPC), "--invert-direction", "--invert-cart",
-                            "--zero-code-offset", "5"],
-                           cwd=REPO, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True)
+    sim = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "host",
+            "sim",
+            "--link",
+            str(link),
+            "--panel",
+            "--speed",
+            "2",
+            "--theta0",
+            "0",
+            "--noise",
+            str(RPC),
+            "--invert-direction",
+            "--invert-cart",
+            "--zero-code-offset",
+            "5",
+        ],
+        cwd=REPO,
+        env=env,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     cal = None
     try:
         deadline = time.monotonic() + 30
@@ -60,15 +83,33 @@ def test_calibrate_against_a_miswired_pendulum_sim_through_its_panel(tmp_path):
         rig = Rig(sim)
         with Client(str(link), timeout=2) as c:
             c.connect()
-            c.clear_fault()                           # first boot: blank EEPROM
+            c.clear_fault()  # first boot: blank EEPROM
         out = tmp_path / "cal.toml"
-        cal = subprocess.Popen([sys.executable, "-m", "host", "calibrate", "--port", str(link), "--switch-distance",
-                                "0.9", "--out", str(out)], cwd=REPO, env=env, stdin=subprocess.PIPE,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        cal = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "host",
+                "calibrate",
+                "--port",
+                str(link),
+                "--switch-distance",
+                "0.9",
+                "--out",
+                str(out),
+            ],
+            cwd=REPO,
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
 
         def enter(text: str = "") -> None:
             cal.stdin.write(text + "\n")
             cal.stdin.flush()
+
         x0 = 0.0
         steps = []
         for line in cal.stdout:
@@ -94,7 +135,7 @@ def test_calibrate_against_a_miswired_pendulum_sim_through_its_panel(tmp_path):
             elif "jog -x button until the cart stops" in line:
                 rig.do("jog-")
             elif "Now hold the panel's jog +x button" in line:
-                rig.do("release", "jog+")                 # let go of jog -x first (both held is no jog)
+                rig.do("release", "jog+")  # let go of jog -x first (both held is no jog)
             elif "Move the cart to the middle" in line:
                 rig.do("release", "cart 0")
             else:
@@ -106,9 +147,15 @@ def test_calibrate_against_a_miswired_pendulum_sim_through_its_panel(tmp_path):
         assert abs(v["theta_zero_code"] - (ZERO + 5)) < 0.3
         assert v["x_m_per_count"] == pytest.approx(fd.params_by_name()["x_m_per_count"].default, rel=0.02)
 
-        rig.do("hold 0.02")                           # and with it the loop holds
-        r = subprocess.run([sys.executable, "-m", "host", "run", "--port", str(link), "--duration", "4", "--json"],
-                           cwd=REPO, env=env, capture_output=True, text=True, timeout=60)
+        rig.do("hold 0.02")  # and with it the loop holds
+        r = subprocess.run(
+            [sys.executable, "-m", "host", "run", "--port", str(link), "--duration", "4", "--json"],
+            cwd=REPO,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         assert r.returncode == 0, r.stderr
         rep = json.loads(r.stdout.strip().splitlines()[-1])
         assert rep["ended"] == "duration" and rep["fault"] == "NONE" and rep["running_s"] > 0

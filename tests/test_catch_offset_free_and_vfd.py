@@ -3,13 +3,14 @@ compiled natively, host.sim_plant): the angle-zero error state makes the cart po
 recovers beyond the plain LQR and hands over inside the rail, the swept reach stays below the rail bound, the
 observer design follows the stated angle noise, and the VFD design holds the VFD rig.
 Truth is the plant's own state and the physics (the rail bound x_max / L), not the firmware's figures."""
+
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # benchmarks/ is not an installed package
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # benchmarks/ is not an installed package
 
 from benchmarks import bounds, control_benchmark as cb  # noqa: E402
 from host.analysis import reach  # noqa: E402
@@ -38,7 +39,7 @@ def test_the_catch_recovers_beyond_the_plain_lqr_and_stays_under_the_rail_bound(
     model = load_model("seed002")
     ctl = cb.controllers(model)
     cfg = cb.rig.plant_config(cb.MODEL)
-    theta0 = 0.048   # plain LQR: 0.044 rad at most; the LP bound with 30 N: 0.056
+    theta0 = 0.048  # plain LQR: 0.044 rad at most; the LP bound with 30 N: 0.056
     assert theta0 < bounds.lp_bound(model, 30.0)
     assert not cb.stays_up({**ctl["before"], "u_max": 30.0}, theta0, cfg, cb.RECOVERY_S)
     board, _ = cb.rig.start(cfg, {**ctl["default"], "u_max": 30.0}, theta0, capture_window=theta0 + 0.01)
@@ -68,7 +69,7 @@ def test_the_swept_reach_lies_below_the_rail_bound_and_issue_13s_targets_end_in_
         board, _ = cb.rig.start(cfg, {**default, "u_max": u_max}, target, capture_window=target + 0.01)
         tr = cb.rig.run(board, 20.0)
         assert tr.fault == "CART_LIMIT", (u_max, tr.fault)
-        assert max(abs(v) for v in tr.x) < 0.45                 # braked before the rail-end switch
+        assert max(abs(v) for v in tr.x) < 0.45  # braked before the rail-end switch
         beyond = bound + 0.002
         assert not cb.stays_up({**default, "u_max": u_max}, beyond, cb.rig.plant_config(cb.MODEL), cb.RECOVERY_S)
 
@@ -80,10 +81,10 @@ def test_angle_noise_option_and_model_field_give_the_same_slower_observer():
     data = __import__("tomllib").loads(Path(model.source).read_text())
     data["sensors"]["theta_noise_std"] = 0.0346
     from_file = design(model_from_dict(data, "noisy"), simulate=False)
-    assert np.allclose(noisy.observer["L"], from_file.observer["L"])
+    assert np.allclose(noisy.observer.L, from_file.observer.L)
     # told of more angle noise, the filter trusts the angle less
-    assert abs(noisy.observer["L"][2, 1]) < abs(quiet.observer["L"][2, 1])
-    assert noisy.observer["Rv"][1] > 0.0346 ** 2
+    assert abs(noisy.observer.L[2, 1]) < abs(quiet.observer.L[2, 1])
+    assert noisy.observer.Rv[1] > 0.0346**2
 
 
 def test_vfd_design_holds_the_vfd_rig_within_the_targets():
@@ -96,6 +97,7 @@ def test_vfd_design_holds_the_vfd_rig_within_the_targets():
 def test_catch_tuner_finds_the_shipped_factors_under_the_rail_switch(capsys):
     """The tuner's objective at the shipped factors: both releases peak under the 0.45 m rail-end switch."""
     from benchmarks import catch_tune
+
     assert catch_tune.main(["--evals", "0"]) == 0
     out = capsys.readouterr().out
     peak = float(out.split("worse peak |x| of the two releases: ")[1].split(" m")[0])

@@ -1,14 +1,16 @@
 """The board subcommands (host/cli/board.py) against the firmware core on a pty, driven
 through the command line's main (host/bench.py). No timing assertions."""
+
 from __future__ import annotations
 
 import json
 
+import pytest
 
 import host
 from host.cli import board as cli_board
-from host.link import logfile
-from host.link import paramfile
+from host.files import logfile
+from host.files import paramfile
 from host.firmware import defs as fd
 from host.link import protocol as P
 from host.link.client import Client
@@ -16,13 +18,18 @@ from host.link.client import Client
 
 def run(capsys, *argv):
     from host import bench
+
     rc = bench.main(list(argv))
     out, err = capsys.readouterr()
     return rc, out, err
 
 
 def defaults():
-    return {p.name: (int(p.default) if p.is_integer else P.f32(p.default)) for p in fd.load_params()}
+    """The board's values after boot: the table's defaults, design_id 1 (the test board accepts the shipped
+    design, tests/inproc_board.py)."""
+    d = {p.name: (int(p.default) if p.is_integer else P.f32(p.default)) for p in fd.load_params()}
+    d["design_id"] = 1
+    return d
 
 
 def board_params(path):
@@ -49,8 +56,8 @@ def test_actions(capsys, board):
     rc, out, _ = run(capsys, "clear", "--port", board.path, "--json")
     assert rc == 0 and json.loads(out)["state"] == "IDLE"
     rc, out, err = run(capsys, "arm", "--port", board.path)
-    assert rc == 2 and "NOT_REFERENCED" in err and "home" in err     # not referenced since boot
-    rc, out, _ = run(capsys, "zero", "--port", board.path, "--json")   # the simulated cart starts centred
+    assert rc == 2 and "NOT_REFERENCED" in err and "home" in err  # not referenced since boot
+    rc, out, _ = run(capsys, "zero", "--port", board.path, "--json")  # the simulated cart starts centred
     assert rc == 0
     rc, out, _ = run(capsys, "arm", "--port", board.path, "--json")
     assert rc == 0 and json.loads(out)["state"] in ("ARMED", "RUNNING")
@@ -71,8 +78,9 @@ def test_no_board_is_one_line(capsys, tmp_path):
 
 def design_file(tmp_path, **changes):
     from host import bench
+
     path = tmp_path / "rig.toml"
-    assert bench.main(["gains", "--out", str(path)]) == 0
+    assert bench.main(["gains", "--out", str(path), "--no-reach"]) == 0  # a design to flash: its reach is not checked
     values = paramfile.read(path)
     values.update(changes)
     path.write_text("\n".join(f"{k} = {v!r}" if isinstance(v, float) else f"{k} = {v}" for k, v in values.items()))
@@ -97,7 +105,7 @@ def test_flash_uploads_and_verifies(capsys, tmp_path, board):
 
 # Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_flash_out_of_range_applies_nothing(capsys, tmp_path, board):
-    path, _ = design_file(tmp_path, k_x=-5.5, capture_ticks=5000)       # capture_ticks max is 1000
+    path, _ = design_file(tmp_path, k_x=-5.5, capture_ticks=5000)  # capture_ticks max is 1000
     capsys.readouterr()
     rc, out, err = run(capsys, "flash", "--port", board.path, str(path))
     assert rc == 2 and "capture_ticks" in err and len(err.strip().splitlines()) == 1
@@ -170,16 +178,54 @@ def test_monitor_json(capsys, board):
     assert rc == 0, err
     lines = [json.loads(l) for l in out.splitlines() if l.strip()]
     assert lines and all("theta" in l and "state" in l for l in lines)
+    assert all({"xdot", "thetadot", "flags", "capture_window_distance"} <= set(l) for l in lines)
+    # the rate is frames per second of board time: none before two frames, then the board's 100 Hz / 2,
+    # however the first frames bunched up in the pipe (it once read 20290.6 Hz)
+    assert lines[0]["rate_hz"] is None
+    assert all(l["rate_hz"] == pytest.approx(50.0, rel=0.05) for l in lines[1:] if l["rate_hz"] is not None)
+    assert "sensor_ok" in lines[-1]["flags"]
+
+
+# Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
+def test_monitor_shows_the_capture_window_distance_while_armed(capsys, board):
+    from host.link.client import Client
+
+    with Client(board.path) as c:
+        c.hello()
+        if c.status().state_name == "FAULT":
+            c.clear_fault()
+        c.zero_cart()
+        window = c.get_param("capture_window")
+        c.arm()
+    rc, out, err = run(capsys, "monitor", "--port", board.path, "--duration", "0.3", "--json", "--decimation", "5")
+    lines = [json.loads(l) for l in out.splitlines() if l.strip()]
+    armed = [l for l in lines if l["state"] == "ARMED"]
+    assert armed, lines
+    for l in armed:  # the bare core's angle port holds a fixed code: the distance is |theta| - window
+        assert l["capture_window_distance"] == pytest.approx(abs(l["theta"]) - window, abs=1e-4)
 
 
 def test_register_on_a_plain_parser():
     import argparse
     from host.cli.common import shared_parser
+
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
     cli_board.register(sub, shared_parser())
-    for name in ("hello", "status", "flash", "arm", "disarm", "stop", "clear", "zero", "home", "log", "plot",
-                 "monitor"):
+    for name in (
+        "hello",
+        "status",
+        "flash",
+        "arm",
+        "disarm",
+        "stop",
+        "clear",
+        "zero",
+        "home",
+        "log",
+        "plot",
+        "monitor",
+    ):
         assert name in sub.choices
     args = parser.parse_args(["log", "--port", "x", "--duration", "2", "--out", "r.csv"])
     assert args.decimation == 1 and args.handler is cli_board.cmd_log
@@ -191,6 +237,6 @@ def test_arm_says_when_an_earlier_heartbeat_is_still_active(capsys, simboard):
         c.connect()
         c.clear_fault()
         c.zero_cart()
-        c.heartbeat(5000)              # set by an earlier `arm --heartbeat 5000`, say
+        c.heartbeat(5000)  # set by an earlier `arm --heartbeat 5000`, say
     rc, out, err = run(capsys, "arm", "--port", simboard.path)
     assert rc == 0 and "heartbeat 5000 ms is active" in out, out + err

@@ -1,6 +1,7 @@
 """host/link/client.py against the firmware core (CoreLib) ticking in a thread behind a real pty
 (and a socket:// link): replies matched by seq among telemetry, NACKs and timeouts as
 exceptions, parameter upload all-or-nothing, telemetry loss and corruption counted."""
+
 from __future__ import annotations
 
 import os
@@ -24,7 +25,11 @@ def cl(board):
 
 
 def defaults():
-    return {p.name: (int(p.default) if p.is_integer else P.f32(p.default)) for p in fd.load_params()}
+    """The board's values after boot: the table's defaults, design_id 1 (the test board accepts the shipped
+    design, tests/inproc_board.py)."""
+    d = {p.name: (int(p.default) if p.is_integer else P.f32(p.default)) for p in fd.load_params()}
+    d["design_id"] = 1
+    return d
 
 
 class FrameFilter:
@@ -59,7 +64,7 @@ class FrameFilter:
 def test_hello_and_status(cl):
     info = cl.info
     assert info.protocol_version == P.PROTOCOL_VERSION and info.param_table_hash == fd.table_hash()
-    assert info.params_defaulted            # blank EEPROM: defaults and FAULT PARAMS_INVALID at boot
+    assert info.params_defaulted  # blank EEPROM: defaults and FAULT PARAMS_INVALID at boot
     st = cl.status()
     assert st.state_name == "FAULT" and st.fault_name == "PARAMS_INVALID"
     cl.clear_fault()
@@ -85,12 +90,12 @@ def test_mismatch_refused_with_clear_message():
 
 
 def test_timeouts_never_hang():
-    with C.Client("loop://", timeout=0.2) as c:          # our own bytes come back: no board
+    with C.Client("loop://", timeout=0.2) as c:  # our own bytes come back: no board
         with pytest.raises(C.BoardTimeout):
             c.hello()
-        with pytest.raises(TimeoutError):                # BoardTimeout is a TimeoutError
+        with pytest.raises(TimeoutError):  # BoardTimeout is a TimeoutError
             c.status()
-    master, slave = os.openpty()                         # a pty nobody serves
+    master, slave = os.openpty()  # a pty nobody serves
     try:
         tty.setraw(slave)
         with C.Client(os.ttyname(slave), timeout=0.2) as c:
@@ -113,8 +118,8 @@ def test_get_set_params_roundtrip(cl):
     got = cl.get_params(new)
     assert got == {k: P.f32(v) if fd.params_by_name()[k].type == "F32" else v for k, v in new.items()}
     assert isinstance(got["capture_ticks"], int)
-    cl.restore_defaults()
-    assert cl.get_params() == defaults()
+    cl.restore_defaults()  # the table's defaults, design_id 0 included: not a design
+    assert cl.get_params() == {**defaults(), "design_id": 0}
 
 
 def test_nack_maps_to_named_exceptions(cl):
@@ -128,7 +133,7 @@ def test_nack_maps_to_named_exceptions(cl):
     with pytest.raises(C.NackError) as e:
         cl._expect(P.GetParam(250), P.ParamValue)
     assert e.value.error == "UNKNOWN_PARAM" and e.value.detail == 250
-    with pytest.raises(C.NackError) as e:                # cross-parameter rule
+    with pytest.raises(C.NackError) as e:  # cross-parameter rule
         cl.set_params({"u_max": 40.0})
     assert e.value.error == "PARAMS_INVALID" and e.value.param == "u_max"
     cl.set_params({"u_max": 40.0, "u_full_scale": 40.0})  # together in one frame: accepted
@@ -136,18 +141,18 @@ def test_nack_maps_to_named_exceptions(cl):
     with pytest.raises(C.NackError) as e:
         cl.clear_fault()
     assert e.value.error == "WRONG_STATE" and e.value.param is None
-    with pytest.raises(C.NackError) as e:                # not referenced since boot
+    with pytest.raises(C.NackError) as e:  # not referenced since boot
         cl.arm()
     assert e.value.error == "NOT_REFERENCED" and "ZERO_CART" in str(e.value) and "HOME" in str(e.value)
-    cl.zero_cart()                                       # the simulated cart starts at the centre
+    cl.zero_cart()  # the simulated cart starts at the centre
     cl.arm()
     with pytest.raises(C.NackError) as e:
         cl.save()
     assert e.value.error == "BUSY"
     with pytest.raises(C.NackError) as e:
-        cl.set_params({"estimator": 0})                  # not LIVE
+        cl.set_params({"estimator": 0})  # not LIVE
     assert e.value.error == "BUSY" and e.value.param == "estimator"
-    cl.set_params({"k_x": -3.0})                         # LIVE: fine while ARMED/RUNNING
+    cl.set_params({"k_x": -3.0})  # LIVE: fine while ARMED/RUNNING
     cl.disarm()
     cl.save()
 
@@ -166,20 +171,29 @@ def test_plan_frames_keeps_related_together():
 def test_multi_frame_upload_is_all_or_nothing(cl):
     cl.clear_fault()
     values = {p.name: (p.max if p.is_integer else P.f32((p.min + p.max) / 2)) for p in fd.load_params()}
-    values.update({"gray_min_code": 77, "gray_max_code": 228, "theta_zero_code": 152.5,
-                   "u_max": 30.0, "u_full_scale": 30.0, "capture_window": 0.05, "angle_limit": 0.3})
-    values["capture_ticks"] = 5000                       # out of range, in the last frame
+    values.update(
+        {
+            "gray_min_code": 77,
+            "gray_max_code": 228,
+            "theta_zero_code": 152.5,
+            "u_max": 30.0,
+            "u_full_scale": 30.0,
+            "capture_window": 0.05,
+            "angle_limit": 0.3,
+        }
+    )
+    values["capture_ticks"] = 5000  # out of range, in the last frame
     assert len(C.plan_frames(values)) > 1
     with pytest.raises(C.NackError) as e:
         cl.set_params(values)
     assert e.value.param == "capture_ticks" and "rolled back" in str(e.value)
-    assert cl.get_params() == defaults()                 # nothing applied
+    assert cl.get_params() == defaults()  # nothing applied
 
 
 def test_replies_matched_by_seq_among_telemetry(cl):
     cl.clear_fault()
     cl.telemetry(1)
-    cl.send(P.GetStatus())                               # a reply nobody waits for
+    cl.send(P.GetStatus())  # a reply nobody waits for
     for _ in range(20):
         assert cl.get_param("capture_ticks") == 20
         assert isinstance(cl.status(), P.Status)
@@ -217,7 +231,7 @@ def test_telemetry_counts_corruption_and_resyncs(board, cl):
     assert len(frames) == 40
     assert stats.corrupted > 0 and stats.dropped >= stats.corrupted - 1
     board.mangle = None
-    assert cl.status().state_name == "IDLE"              # the link still works
+    assert cl.status().state_name == "IDLE"  # the link still works
     cl.telemetry(0)
 
 
@@ -293,14 +307,15 @@ def test_reset_delay_only_for_usb_devices():
 # Real time: the client's wait for a booting board is a wall-clock delay.
 def test_waits_out_a_bootloader_only_when_the_board_is_silent():
     import threading
+
     b = InProcBoard()
-    timer = threading.Timer(0.4, b.start)          # the board "boots" 0.4 s after the port opened
+    timer = threading.Timer(0.4, b.start)  # the board "boots" 0.4 s after the port opened
     try:
         with C.Client(b.path, timeout=0.5) as c:
-            c._boot_wait = 1.0                      # what a USB device gets (C.RESET_DELAY)
+            c._boot_wait = 1.0  # what a USB device gets (C.RESET_DELAY)
             timer.start()
             assert c.connect().param_table_hash == fd.table_hash()
-            c._boot_wait = 1.0                      # a board that answers at once: no wait
+            c._boot_wait = 1.0  # a board that answers at once: no wait
             c.hello()
             assert c._boot_wait == 0
     finally:

@@ -1,5 +1,6 @@
 """2f: opening a Mega's USB port toggles DTR as little as pyserial allows (host/link/client.py open_port).
 pyserial is replaced by a recorder, so the order of the modem-line settings and the open is the evidence."""
+
 from __future__ import annotations
 
 import pytest
@@ -28,6 +29,7 @@ def opened(monkeypatch):
         assert kwargs.get("do_not_open"), "the port must be configured before it opens"
         made.append(Recorder(url, **kwargs))
         return made[-1]
+
     monkeypatch.setattr(client.serial, "serial_for_url", fake)
     return made
 
@@ -58,6 +60,7 @@ def test_closing_clears_hupcl_so_the_next_open_does_not_reset(monkeypatch):
     import os
     import termios
     import tty
+
     master, slave = os.openpty()
     try:
         tty.setraw(slave)
@@ -68,6 +71,7 @@ def test_closing_clears_hupcl_so_the_next_open_does_not_reset(monkeypatch):
         class Port:
             def fileno(self):
                 return slave
+
         client._keep_dtr_on_close(Port())
         assert not termios.tcgetattr(slave)[2] & termios.HUPCL
     finally:

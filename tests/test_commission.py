@@ -3,8 +3,10 @@
 
 Truth is each rig's model file (L = (I + m l^2)/(m l), the drive's full scale per moving mass, tau) and the
 plant's own physics; the planner's formulas are checked against a numerical integration."""
+
 import json
 import math
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -17,20 +19,24 @@ from host.model.catalog import load_model
 RIGS = Path(__file__).resolve().parent / "rigs"
 
 # name -> the flags a user of that rig gives (docs/commissioning.md step 7)
-FAMILY = {
-    "vfd_quick": ["--actuator", "vfd"],
-    "vfd_slow_ramp": ["--actuator", "vfd"],
-    "short_deadband": [],
-    "friction_heavy": ["--jog-dac-code", "1200"],
-    "fine_short": ["--theta-rad-per-count", "0.0015"],
-    "long_6m": [],
-}
+FAMILY = tomllib.loads((RIGS / "family.toml").read_text())
 
 
 def commission(capsys, name, tmp_path, *extra):
     out = tmp_path / name
-    rc = bench.main(["commission", "--simulate", "--model", str(RIGS / f"{name}.toml"), "--dir", str(out),
-                     "--json", *FAMILY[name], *extra])
+    rc = bench.main(
+        [
+            "commission",
+            "--simulate",
+            "--model",
+            str(RIGS / f"{name}.toml"),
+            "--dir",
+            str(out),
+            "--json",
+            *FAMILY[name],
+            *extra,
+        ]
+    )
     text, err = capsys.readouterr()
     assert rc == 0, err[-2000:]
     return json.loads(text), err
@@ -45,9 +51,10 @@ def check_targets(name, rep):
         assert got.actuator["tau"] == pytest.approx(truth.actuator["tau"], rel=0.10)
     else:
         # an acceleration: what the experiments measure (the newtons need the mass, --cart-mass)
-        mass = lambda m: m.params["M"] + m.params["m"]                       # noqa: E731
+        mass = lambda m: m.params["M"] + m.params["m"]  # noqa: E731
         assert got.actuator["full_scale"] / mass(got) == pytest.approx(
-            truth.actuator["full_scale"] / mass(truth), rel=0.05)
+            truth.actuator["full_scale"] / mass(truth), rel=0.05
+        )
     assert rep["rig_seconds"] <= 60.0
     assert rep["validate"]["verdict"] == "PASS"
     run = rep["first_run"]
@@ -57,8 +64,8 @@ def check_targets(name, rep):
 def test_fall_time_matches_a_numerical_fall():
     omega, theta0, limit = 3.0, 0.004, 0.3
     t, th, thd, h = 0.0, theta0, 0.0, 1e-4
-    while th < limit:                           # theta'' = omega^2 theta, semi-implicit Euler
-        thd += omega ** 2 * th * h
+    while th < limit:  # theta'' = omega^2 theta, semi-implicit Euler
+        thd += omega**2 * th * h
         th += thd * h
         t += h
     assert plan.fall_time(omega, theta0, limit) == pytest.approx(t, rel=2e-3)
@@ -83,7 +90,7 @@ def test_a_chirps_planned_travel_holds_for_a_simulated_cart(f0, f1, dur):
     n = plan.chirp_amplitude(accel_full, f0, breakaway=0.0)
     a, h = n * accel_full, 1e-4
     t = np.arange(0.0, dur, h)
-    phase = 2 * np.pi * (f0 * t + 0.5 * (f1 - f0) / dur * t ** 2)
+    phase = 2 * np.pi * (f0 * t + 0.5 * (f1 - f0) / dur * t**2)
     v = np.cumsum(a * np.cos(phase)) * h
     x = np.cumsum(v) * h
     assert np.max(np.abs(x)) <= plan.TRAVEL_M
@@ -98,7 +105,7 @@ def test_a_friction_rigs_chirp_stays_above_its_breakaway():
 def test_commission_a_quick_vfd_rig_unattended_and_resume(capsys, tmp_path):
     rep, err = commission(capsys, "vfd_quick", tmp_path)
     check_targets("vfd_quick", rep)
-    assert "let it go as soon as the cart starts to move" in err          # the person was told, and did
+    assert "let it go as soon as the cart starts to move" in err  # the person was told, and did
     # pendulum validate's verdict: the identified model predicts the run; seed 002's (Table I, a 5.5 m pendulum
     # on a force drive) does not
     log = rep["first_run"]["log"]
@@ -111,16 +118,28 @@ def test_commission_a_quick_vfd_rig_unattended_and_resume(capsys, tmp_path):
     assert again["design"] == rep["design"]
 
 
+FAST_MEMBER = "long_6m"  # ~14 s on this machine (the fall fit's RK4 unrolled): the fast set's member
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", [n for n in FAMILY if n != "vfd_quick"])
+@pytest.mark.parametrize("name", [n for n in FAMILY if n not in ("vfd_quick", FAST_MEMBER)])
 def test_commission_every_member_of_the_rig_family(capsys, tmp_path, name):
     rep, _ = commission(capsys, name, tmp_path)
     check_targets(name, rep)
 
 
+def test_commission_a_6_m_pendulum_unattended(capsys, tmp_path):
+    """One member of the family in the fast set: the procedure a user runs, end to end, and the issue's targets
+    against the rig file's own truth."""
+    rep, err = commission(capsys, FAST_MEMBER, tmp_path)
+    check_targets(FAST_MEMBER, rep)
+    assert "NOT_DESIGNED" not in err  # the first closed loop ran on the rig's own design
+
+
 def test_sim_keeps_a_vfd_models_own_drive():
     """Issue 20: `pendulum sim --model FILE` with a VFD model simulated a 30 N force drive (--vfd-tau 0 won)."""
     from host.cli import sim
+
     args = bench.build_parser().parse_args(["sim", "--model", str(RIGS / "vfd_quick.toml")])
     cfg = sim.plant_config(args)
     assert (cfg.vfd_tau, cfg.vfd_full_speed) == (0.05, 1.0)
@@ -133,10 +152,12 @@ def test_sim_keeps_a_vfd_models_own_drive():
 def test_log_duration_is_board_time(tmp_path):
     """Issue 20: `log --duration` counted wall-clock seconds. A lockstep board runs far faster than real time;
     20 s asked is 20 s of the board's ticks (2000 frames at 100 Hz), whatever the host's clock did."""
-    from host.link import logfile, session
+    from host.files import logfile
+    from host.procedures import session
     from host.link.client import Client
-    from host.link.sim_person import LockstepPort
+    from host.simulation.person import LockstepPort
     from host.sim_plant import PlantConfig, SimBoard
+
     board = SimBoard(PlantConfig.from_model("seed002"), theta0=0.0)
     board.tick()
     with Client(port=LockstepPort(board)) as c:
@@ -148,8 +169,17 @@ def test_log_duration_is_board_time(tmp_path):
 
 
 def test_calibrate_simulate_takes_the_rigs_model(capsys, tmp_path):
-    rc = bench.main(["calibrate", "--simulate", "--model", str(RIGS / "short_deadband.toml"),
-                     "--out", str(tmp_path / "cal.toml"), "--json"])
+    rc = bench.main(
+        [
+            "calibrate",
+            "--simulate",
+            "--model",
+            str(RIGS / "short_deadband.toml"),
+            "--out",
+            str(tmp_path / "cal.toml"),
+            "--json",
+        ]
+    )
     out, err = capsys.readouterr()
     assert rc == 0, err
     d = json.loads(out)
@@ -161,6 +191,7 @@ def test_every_planned_excitation_is_one_identify_accepts():
     """The plan's experiments meet identify's minimum lengths (host/identify/experiments.py), for both drives:
     a planned log that identify refuses is rig time spent for nothing (the VFD's 0.6 s step was)."""
     from host.identify import experiments as ex
+
     for kind, accel in (("force", 4.8), ("vfd", None)):
         for e in plan.experiments(kind, 1.34, 0.0046927, 30.0 if kind == "force" else 1.0, accel, 0.0, 0.3, 0.354):
             if e.signal != "fall":
@@ -172,6 +203,7 @@ def test_the_array_dynamics_of_the_fit_match_the_plants():
     functions the simulated plant integrates (host/model/dynamics.py)."""
     from host.identify import fit
     from host.model import dynamics as dyn
+
     v = np.array([-0.3, -0.01, 0.0, 0.02, 0.4])
     n = np.array([-0.5, -0.02, 0.0, 0.01, 0.6])
     for b, c in ((0.0, 0.0), (0.3, 2.0)):
@@ -180,4 +212,5 @@ def test_the_array_dynamics_of_the_fit_match_the_plants():
         assert list(fit._drive_force(n, d)) == pytest.approx([dyn.drive_force(float(u), d) for u in n])
     for amax in (0.0, 1.0):
         assert list(fit._vfd_cart_accel(n, v, 0.1, amax)) == pytest.approx(
-            [dyn.vfd_cart_accel(float(u), float(x), 0.1, amax) for u, x in zip(n, v)])
+            [dyn.vfd_cart_accel(float(u), float(x), 0.1, amax) for u, x in zip(n, v)]
+        )

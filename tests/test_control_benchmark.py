@@ -1,6 +1,7 @@
 """Smoke test of the control benchmark (benchmarks/control_benchmark.py): one short row runs on the
 simulated board and gives finite figures, and the shipped default holds the pendulum.
 The slow test recomputes the deterministic rows of docs/control.md (`--check`); no timing assertions."""
+
 import math
 import subprocess
 import sys
@@ -8,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))   # benchmarks/ is not an installed package
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # benchmarks/ is not an installed package
 
 from benchmarks import bounds, control_benchmark as cb  # noqa: E402
 from host.model.catalog import load_model  # noqa: E402
@@ -38,7 +39,11 @@ def test_linear_bound_is_rail_over_equivalent_length():
 @pytest.mark.slow
 def test_documented_table_matches_the_benchmark():
     # docs/control.md's deterministic rows (no added noise), recomputed: the table cannot go stale
-    r = subprocess.run([sys.executable, "-m", "benchmarks.control_benchmark", "--check", "docs/control.md",
-                        "--out", ""],
-                       cwd=Path(__file__).resolve().parent.parent, capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [sys.executable, "-m", "benchmarks.control_benchmark", "--check", "docs/control.md", "--out", ""],
+        cwd=Path(__file__).resolve().parent.parent,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stdout + r.stderr[-2000:]

@@ -1,6 +1,7 @@
 """Symbolic derivation from the Lagrangian (host.model.lagrangian) against independent truth:
 the papers' printed (corrected) matrices, the hand-written equations of host.model.plant and
 their numeric Jacobian, energy conservation, the known equilibria."""
+
 import json
 import math
 
@@ -11,8 +12,15 @@ from scipy.integrate import solve_ivp
 
 from host import bench
 from host.errors import DeriveError
-from host.model.lagrangian import (cart_pendulum_spec, classify_equilibrium, derive, parse_expression, spec_from_dict,
-                                   with_symbolic_feedback)
+from host.model.lagrangian import (
+    cart_pendulum_spec,
+    classify_equilibrium,
+    derive,
+    find_equilibria,
+    parse_expression,
+    spec_from_dict,
+    with_symbolic_feedback,
+)
 from host.model.catalog import load_model, load_spec
 from host.model.plant import model_from_dict, order_transform
 
@@ -29,7 +37,7 @@ def _s(d, name):
 def test_seed000_mass_matrix(seed000):
     d = seed000
     M, m, l, th = (_s(d, k) for k in ("M", "m", "l", "theta"))
-    expected = sp.Matrix([[M + m, m * l * sp.cos(th)], [m * l * sp.cos(th), m * l ** 2]])
+    expected = sp.Matrix([[M + m, m * l * sp.cos(th)], [m * l * sp.cos(th), m * l**2]])
     assert sp.simplify(d.mass - expected) == sp.zeros(2, 2)
 
 
@@ -37,8 +45,12 @@ def test_seed000_lagrange_terms_eqs_5_6(seed000):
     d = seed000
     M, m, l, g = (_s(d, k) for k in ("M", "m", "l", "g"))
     th, thd, thdd, xd, xdd = (_s(d, k) for k in ("theta", "thetadot", "thetaddot", "xdot", "xddot"))
-    eq5 = sp.Matrix([m * l * sp.cos(th) * thdd - m * l * sp.sin(th) * thd ** 2 + (M + m) * xdd,
-                     m * l * xdd * sp.cos(th) - m * l * sp.sin(th) * thd * xd + m * l ** 2 * thdd])
+    eq5 = sp.Matrix(
+        [
+            m * l * sp.cos(th) * thdd - m * l * sp.sin(th) * thd**2 + (M + m) * xdd,
+            m * l * xdd * sp.cos(th) - m * l * sp.sin(th) * thd * xd + m * l**2 * thdd,
+        ]
+    )
     eq6 = sp.Matrix([0, m * l * sp.sin(th) * xd * thd - m * g * l * sp.sin(th)])
     assert sp.simplify(d.ddt_dL_dqd - eq5) == sp.zeros(2, 1)
     assert sp.simplify(d.minus_dL_dq - eq6) == sp.zeros(2, 1)
@@ -50,8 +62,12 @@ def test_seed000_stiffness_damping_with_feedback_eqs_7_8():
     m, l, g = (_s(d, k) for k in ("m", "l", "g"))
     th, thd, thdd, xdd = (_s(d, k) for k in ("theta", "thetadot", "thetaddot", "xddot"))
     k1, k2, k3, k4 = (-_s(d, k) for k in ("K_theta", "K_thetadot", "K_x", "K_xdot"))
-    K7 = sp.Matrix([[-k3, -m * l * sp.cos(th) * thd ** 2 - m * l * sp.sin(th) * thdd - k1],
-                    [0, -m * l * sp.sin(th) * xdd - m * g * l * sp.cos(th)]])
+    K7 = sp.Matrix(
+        [
+            [-k3, -m * l * sp.cos(th) * thd**2 - m * l * sp.sin(th) * thdd - k1],
+            [0, -m * l * sp.sin(th) * xdd - m * g * l * sp.cos(th)],
+        ]
+    )
     C8 = sp.Matrix([[-k4, -2 * m * l * sp.sin(th) * thd - k2], [0, 0]])
     assert sp.simplify(d.stiffness - K7) == sp.zeros(2, 2)
     assert sp.simplify(d.damping - C8) == sp.zeros(2, 2)
@@ -78,8 +94,8 @@ def test_seed000_f_eq_13_recomputed(seed000):
     M, m, th = (_s(d, k) for k in ("M", "m", "theta"))
     l, g, u, thd = (_s(d, k) for k in ("l", "g", "u", "thetadot"))
     D = M + m * sp.sin(th) ** 2
-    xdd = (u + m * l * sp.sin(th) * thd ** 2 - m * g * sp.sin(th) * sp.cos(th)) / D
-    thdd = ((M + m) * g * sp.sin(th) - sp.cos(th) * (u + m * l * sp.sin(th) * thd ** 2)) / (l * D)
+    xdd = (u + m * l * sp.sin(th) * thd**2 - m * g * sp.sin(th) * sp.cos(th)) / D
+    thdd = ((M + m) * g * sp.sin(th) - sp.cos(th) * (u + m * l * sp.sin(th) * thd**2)) / (l * D)
     assert sp.simplify(d.f[1] - xdd) == 0
     assert sp.simplify(d.f[3] - thdd) == 0
 
@@ -89,9 +105,8 @@ def test_seed001_eq_44_structure():
     mu, l, J, fp, g = (_s(d, k) for k in ("mu", "l", "J", "f_p", "g"))
     A, B = d.linearise_symbolic()
     Mtot = mu / l
-    a = l ** 2 + J / Mtot
-    A44 = sp.Matrix([[0, 0, 1, 0], [0, 0, 0, 1], [0, mu * l * g / J, 0, -l * fp / J],
-                     [0, mu * g / J, 0, -fp / J]])
+    a = l**2 + J / Mtot
+    A44 = sp.Matrix([[0, 0, 1, 0], [0, 0, 0, 1], [0, mu * l * g / J, 0, -l * fp / J], [0, mu * g / J, 0, -fp / J]])
     B44 = sp.Matrix([0, 0, a / J, l / J])
     # ours (x, xdot, theta, thetadot), theta = -phi  ->  the paper's (x, phi, xdot, phidot)
     T = sp.Matrix(order_transform(["x", "phi", "xdot", "phidot"], -1.0).astype(int))
@@ -137,9 +152,10 @@ def test_linearisation_equals_numeric_jacobian(name):
 
 
 def test_derived_f_equals_hand_written_equations():
-    data = {"model": {"name": "t", "kind": "cart_pendulum"},
-            "parameters": {"M": 1.3, "m": 0.2, "l": 0.3, "I": 0.004, "b": 0.4, "g": 9.81, "c": 0.01,
-                           "coulomb": 0.7}}
+    data = {
+        "model": {"name": "t", "kind": "cart_pendulum"},
+        "parameters": {"M": 1.3, "m": 0.2, "l": 0.3, "I": 0.004, "b": 0.4, "g": 9.81, "c": 0.01, "coulomb": 0.7},
+    }
     m = model_from_dict(data)
     d = derive(cart_pendulum_spec(m.params))
     rng = np.random.default_rng(2)
@@ -147,7 +163,7 @@ def test_derived_f_equals_hand_written_equations():
         u = float(rng.uniform(-10, 10))
         assert np.allclose(d.f_num(x, u), m.f(x, u), atol=1e-10)
     x0, u0 = np.array([0.1, 0.2, 0.3, -0.4]), 1.0
-    A, B = m.linearise(x0, u0)          # Coulomb friction left out, as before
+    A, B = m.linearise(x0, u0)  # Coulomb friction left out, as before
     An, Bn = m.numeric_jacobian(x0, u0)
     assert np.allclose(A, An, atol=1e-6) and np.allclose(B, Bn, atol=1e-8)
     # the derivation's own A(x) keeps the Coulomb force (away from xdot = 0 it is smooth)
@@ -162,21 +178,28 @@ def test_energy_conserved_without_force_and_friction(name):
     d = derive(spec)
     frictionless = {k: 0.0 for k in ("b", "c", "coulomb", "f_p") if k in spec.params}
     x0 = np.zeros(d.n)
-    x0[1::2] = 0.3                  # every velocity
-    x0[len(x0) - 2] = 1.0           # the last coordinate (the angle) at 1 rad
-    sol = solve_ivp(lambda t, x: d.f_num(x, 0.0, frictionless), (0, 5.0), x0, rtol=1e-11, atol=1e-12,
-                    dense_output=False, t_eval=np.linspace(0, 5, 51))
+    x0[1::2] = 0.3  # every velocity
+    x0[len(x0) - 2] = 1.0  # the last coordinate (the angle) at 1 rad
+    sol = solve_ivp(
+        lambda t, x: d.f_num(x, 0.0, frictionless),
+        (0, 5.0),
+        x0,
+        rtol=1e-11,
+        atol=1e-12,
+        dense_output=False,
+        t_eval=np.linspace(0, 5, 51),
+    )
     assert sol.success
     E = [d.energy(x, frictionless) for x in sol.y.T]
     assert max(E) - min(E) < 1e-7 * max(1.0, abs(E[0]))
-    if name == "seed002":   # with the cart friction the energy goes down
+    if name == "seed002":  # with the cart friction the energy goes down
         sol = solve_ivp(lambda t, x: d.f_num(x, 0.0, {"b": 0.3}), (0, 5.0), x0, rtol=1e-10, atol=1e-12)
         assert d.energy(sol.y[:, -1], {"b": 0.3}) < E[0] - 1e-3
 
 
 def test_equilibria_upright_and_hanging(seed000):
     d = seed000
-    eqs = d.equilibria()
+    eqs = find_equilibria(d)
     thetas = sorted(e["state"]["theta"] for e in eqs)
     assert thetas == pytest.approx([0.0, math.pi])
     assert all(e["free"] == ["x"] for e in eqs)
@@ -192,7 +215,7 @@ def test_equilibria_upright_and_hanging(seed000):
 
 def test_equilibria_damped_pendulum():
     d = derive(load_spec("damped_pendulum"))
-    eqs = d.equilibria()
+    eqs = find_equilibria(d)
     assert [e["state"]["phi"] for e in eqs] == pytest.approx([0.0, math.pi])
     assert classify_equilibrium(d, eqs[0])["verdict"] == "asymptotically stable"
     assert classify_equilibrium(d, eqs[1])["verdict"] == "unstable"
@@ -231,24 +254,26 @@ def test_user_file_reproduces_builtin(tmp_path):
 def _user(**lag):
     base = {"coordinates": ["x", "theta"], "T": "m*xdot^2/2 + m*thetadot^2/2", "V": "m*g*cos(theta)"}
     base.update(lag)
-    return {"model": {"name": "u", "kind": "lagrangian"}, "lagrangian": base,
-            "parameters": {"m": 1.0, "g": 9.8}}
+    return {"model": {"name": "u", "kind": "lagrangian"}, "lagrangian": base, "parameters": {"m": 1.0, "g": 9.8}}
 
 
-@pytest.mark.parametrize("lag, msg", [
-    ({"V": "m*g*h*cos(theta)"}, "unknown symbol 'h'"),
-    ({"V": "__import__('os').system('true')"}, "not allowed"),
-    ({"V": "m.__class__"}, "unknown symbol '__class__'"),
-    ({"V": "(lambda: 1)()"}, "not allowed"),
-    ({"V": "lambda*m"}, "unknown symbol 'lambda'"),
-    ({"V": "m*g*(cos(theta)"}, "cannot"),
-    ({"V": "m*thetadot^2"}, "depends on the velocity"),
-    ({"T": ""}, "empty expression"),
-    ({"T": "m*xddot"}, "unknown symbol 'xddot'"),
-    ({"forces": {"y": "u"}}, "not a coordinate"),
-    ({"coordinates": ["x", "sin"]}, "not a usable symbol name"),
-    ({"weight": 1}, "unknown key lagrangian.weight"),
-])
+@pytest.mark.parametrize(
+    "lag, msg",
+    [
+        ({"V": "m*g*h*cos(theta)"}, "unknown symbol 'h'"),
+        ({"V": "__import__('os').system('true')"}, "not allowed"),
+        ({"V": "m.__class__"}, "unknown symbol '__class__'"),
+        ({"V": "(lambda: 1)()"}, "not allowed"),
+        ({"V": "lambda*m"}, "unknown symbol 'lambda'"),
+        ({"V": "m*g*(cos(theta)"}, "cannot"),
+        ({"V": "m*thetadot^2"}, "depends on the velocity"),
+        ({"T": ""}, "empty expression"),
+        ({"T": "m*xddot"}, "unknown symbol 'xddot'"),
+        ({"forces": {"y": "u"}}, "not a coordinate"),
+        ({"coordinates": ["x", "sin"]}, "not a usable symbol name"),
+        ({"weight": 1}, "unknown key lagrangian.weight"),
+    ],
+)
 def test_user_file_errors(lag, msg):
     with pytest.raises(DeriveError, match=msg):
         spec_from_dict(_user(**lag), "u.toml")
@@ -276,8 +301,7 @@ def test_singular_mass_matrix_reported():
 
 def test_linear_model_has_nothing_to_derive(tmp_path):
     p = tmp_path / "lin.toml"
-    p.write_text('[model]\nkind = "linear"\n[linear]\nA = [[0,1,0,0],[0,0,0,0],[0,0,0,1],[0,0,1,0]]\n'
-                 'B = [0,1,0,-1]\n')
+    p.write_text('[model]\nkind = "linear"\n[linear]\nA = [[0,1,0,0],[0,0,0,0],[0,0,0,1],[0,0,1,0]]\nB = [0,1,0,-1]\n')
     with pytest.raises(DeriveError, match="no Lagrangian"):
         load_spec(str(p))
 
@@ -289,7 +313,7 @@ def _run(capsys, *argv):
     return rc, out, err
 
 
-@pytest.mark.slow   # a sympy derivation with LaTeX output: several seconds
+@pytest.mark.slow  # a sympy derivation with LaTeX output: several seconds
 def test_cli_derive_json(capsys):
     rc, out, _ = _run(capsys, "derive", "--model", "seed000", "--json", "--latex")
     assert rc == 0
@@ -302,7 +326,7 @@ def test_cli_derive_json(capsys):
     assert np.allclose(r["linearisations"][0]["A_numeric"], load_model("seed000").linearise()[0])
 
 
-@pytest.mark.slow   # sympy derivations at several points: over 10 s
+@pytest.mark.slow  # sympy derivations at several points: over 10 s
 def test_cli_derive_text_and_at(capsys, tmp_path):
     rc, out, _ = _run(capsys, "derive", "--model", "seed000", "--at", "theta=pi")
     assert rc == 0 and "mass matrix" in out and "linearisation at x = 0, xdot = 0, theta = 3.14159" in out
@@ -334,7 +358,7 @@ def test_seed001_eq_23_is_a_row_operation_on_the_mass_matrix():
     E = sp.Matrix([[1, 0], [-l * sp.cos(th), 1]])
     Mprime = (E * d.mass).applyfunc(sp.simplify)
     assert Mprime[1, 0] == 0
-    assert sp.simplify(Mprime[1, 1] - (J + Mt * l ** 2 * sp.sin(th) ** 2)) == 0
+    assert sp.simplify(Mprime[1, 1] - (J + Mt * l**2 * sp.sin(th) ** 2)) == 0
 
 
 def test_seed000_printed_eq_13_does_not_conserve_energy(seed000):
@@ -346,8 +370,12 @@ def test_seed000_printed_eq_13_does_not_conserve_energy(seed000):
         _, xd, th, thd = x
         s, c = math.sin(th), math.cos(th)
         D = -m - M + m * c * c
-        return [xd, -(m * l * s * thd ** 2 - c * m * g * s) / D, thd,
-                (-c * m * l * s * thd ** 2 - g * s * (m + M)) / (D * l)]
+        return [
+            xd,
+            -(m * l * s * thd**2 - c * m * g * s) / D,
+            thd,
+            (-c * m * l * s * thd**2 - g * s * (m + M)) / (D * l),
+        ]
 
     x0 = [0.0, 0.0, 0.5, 3.0]
     drift = {}
@@ -366,8 +394,9 @@ def test_cli_derive_symbolic_gain_is_the_closed_loop(capsys):
     syms = {k: sp.Symbol(k, real=True) for k in ("K_x", "K_xdot", "K_theta", "K_thetadot", "M", "m", "l", "g")}
     cl = r["closed_loop"]
     # at rest the x equation is u = 0, i.e. K_x x + K_theta theta = 0; the theta equation sin(theta) = 0
-    eqs = {(sp.sympify(p["theta"], locals=syms), sp.simplify(sp.sympify(p["x"], locals=syms)))
-           for p in cl["equilibria"]}
+    eqs = {
+        (sp.sympify(p["theta"], locals=syms), sp.simplify(sp.sympify(p["x"], locals=syms))) for p in cl["equilibria"]
+    }
     assert eqs == {(0, 0), (sp.pi, -sp.pi * syms["K_theta"] / syms["K_x"])}
     assert cl["valid_if_nonzero"] == ["K_x"]
     # the closed-loop characteristic polynomial at the origin, with seed 000's gains for -1 +- j sqrt(3), -5, -5
@@ -378,10 +407,16 @@ def test_cli_derive_symbolic_gain_is_the_closed_loop(capsys):
     assert [float(c) for c in sp.Poly(cp, s).all_coeffs()] == pytest.approx([1, 12, 49, 90, 100], rel=1e-5)
     # controllability: the open loop's (seed 000 eq. 20 corrected), never a zero matrix
     M, m, l, g = (syms[k] for k in ("M", "m", "l", "g"))
-    ctrb = sp.Matrix([[sp.sympify(e, locals=syms) for e in row]
-                      for row in r["open_loop"]["controllability_matrix"]["text"]])
-    eq20 = sp.Matrix([[0, 1 / M, 0, m * g / (M ** 2 * l)], [1 / M, 0, m * g / (M ** 2 * l), 0],
-                      [0, -1 / (M * l), 0, -(M + m) * g / (M ** 2 * l ** 2)],
-                      [-1 / (M * l), 0, -(M + m) * g / (M ** 2 * l ** 2), 0]])
+    ctrb = sp.Matrix(
+        [[sp.sympify(e, locals=syms) for e in row] for row in r["open_loop"]["controllability_matrix"]["text"]]
+    )
+    eq20 = sp.Matrix(
+        [
+            [0, 1 / M, 0, m * g / (M**2 * l)],
+            [1 / M, 0, m * g / (M**2 * l), 0],
+            [0, -1 / (M * l), 0, -(M + m) * g / (M**2 * l**2)],
+            [-1 / (M * l), 0, -(M + m) * g / (M**2 * l**2), 0],
+        ]
+    )
     assert sp.simplify(ctrb - eq20) == sp.zeros(4, 4)
-    assert sp.simplify(sp.sympify(r["open_loop"]["controllability_det"], locals=syms) - g ** 2 / (M ** 4 * l ** 4)) == 0
+    assert sp.simplify(sp.sympify(r["open_loop"]["controllability_det"], locals=syms) - g**2 / (M**4 * l**4)) == 0

@@ -1,5 +1,6 @@
 """End to end with real processes and a real pty: `pendulum sim` in one process (the firmware's own
 core inside), the `pendulum` CLI in others, talking over the pseudo-terminal as they would over USB."""
+
 from __future__ import annotations
 
 import csv
@@ -22,8 +23,7 @@ SPEED = 4.0  # the simulated board runs at 4x real time; the bench counts board 
 
 
 def pendulum(*args: str, check: bool = True, timeout: float = 120) -> subprocess.CompletedProcess:
-    r = subprocess.run([sys.executable, "-m", "host", *args], cwd=REPO, capture_output=True, text=True,
-                       timeout=timeout)
+    r = subprocess.run([sys.executable, "-m", "host", *args], cwd=REPO, capture_output=True, text=True, timeout=timeout)
     if check:
         assert r.returncode == 0, f"pendulum {' '.join(args)} failed ({r.returncode}):\n{r.stdout}\n{r.stderr}"
     return r
@@ -38,10 +38,25 @@ class Sim:
 
     def start(self) -> "Sim":
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "host", "sim", "--link", str(self.link), "--eeprom", str(self.eeprom),
-             "--speed", str(SPEED), *self.extra],
-            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+            [
+                sys.executable,
+                "-m",
+                "host",
+                "sim",
+                "--link",
+                str(self.link),
+                "--eeprom",
+                str(self.eeprom),
+                "--speed",
+                str(SPEED),
+                *self.extra,
+            ],
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        )
         deadline = time.monotonic() + 30
         while not self.link.exists():
             assert self.proc.poll() is None, self.proc.stderr.read()
@@ -81,13 +96,13 @@ def test_design_flash_arm_log_on_the_simulated_board(sim, tmp_path):
     assert info["fault"] == "PARAMS_INVALID"  # a blank EEPROM: defaults loaded and reported
     pendulum("clear", "--port", sim.port)
     pendulum("flash", "--port", sim.port, str(gains), "--save")
-    pendulum("zero", "--port", sim.port)     # the simulated cart starts at the centre
+    pendulum("zero", "--port", sim.port)  # the simulated cart starts at the centre
     pendulum("arm", "--port", sim.port)
     log = tmp_path / "run.csv"
     rep = json.loads(pendulum("log", "--port", sim.port, "--duration", "4", "--out", str(log), "--json").stdout)
     assert rep["dropped"] == 0 and rep["corrupted"] == 0
     rows = read_log(log)
-    assert len(rows) == 4 * 100          # --duration is board time (4 s of ticks), whatever the board's speed
+    assert len(rows) == 4 * 100  # --duration is board time (4 s of ticks), whatever the board's speed
     assert {int(r["state"]) for r in rows} == {fd.codes("STATE")["RUNNING"]}
     # the rig's limits: +-20.3 deg of pendulum, +-0.46 m of rail
     assert max(abs(float(r["theta"])) for r in rows) < 0.354

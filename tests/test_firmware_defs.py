@@ -1,4 +1,5 @@
 """host.firmware.defs against hand-read rows of the firmware tables and a hand-built hash."""
+
 import re
 import struct
 
@@ -13,21 +14,24 @@ def test_row_count_matches_param_lines():
     assert len(fd.load_params()) == n > 0
 
 
-@pytest.mark.parametrize("name, pid, typ, default, lo, hi, unit, live", [
-    # read by hand from firmware/src/param_table.def (default None: a designed value that may change)
-    ("k_x", 1, "F32", None, -100000.0, 100000.0, "N/m", True),
-    ("estimator", 5, "U8", 1.0, 0.0, 1.0, "-", False),
-    ("obs_l31", 37, "F32", None, -1000.0, 1000.0, "-", False),
-    ("jog_dac_code", 44, "U16", 600.0, 0.0, 4095.0, "code", False),
-    ("theta_rad_per_count", 53, "F32", 0.0046927, 1.0e-5, 0.1, "rad", False),
-    ("x_m_per_count", 60, "F32", 5.0e-5, 1.0e-7, 1.0e-2, "m", False),
-    ("capture_ticks", 73, "U16", 20.0, 1.0, 1000.0, "tick", True),
-    ("catch_wide_theta", 119, "F32", 1.0, 0.0, 1.0, "rad", True),
-    ("drive_kind", 90, "U8", 0.0, 0.0, 1.0, "-", False),
-    ("brake_max_ticks", 93, "U16", 150.0, 10.0, 1000.0, "tick", False),
-    ("rail_switch_x", 94, "F32", 0.45, 0.02, 1.0, "m", False),
-    ("soft_limit_margin", 95, "F32", 0.02, 0.0, 0.2, "m", False),
-])
+@pytest.mark.parametrize(
+    "name, pid, typ, default, lo, hi, unit, live",
+    [
+        # read by hand from firmware/src/param_table.def (default None: a designed value that may change)
+        ("k_x", 1, "F32", None, -100000.0, 100000.0, "N/m", True),
+        ("estimator", 5, "U8", 1.0, 0.0, 1.0, "-", False),
+        ("obs_l31", 37, "F32", None, -1000.0, 1000.0, "-", False),
+        ("jog_dac_code", 44, "U16", 600.0, 0.0, 4095.0, "code", False),
+        ("theta_rad_per_count", 53, "F32", 0.0046927, 1.0e-5, 0.1, "rad", False),
+        ("x_m_per_count", 60, "F32", 5.0e-5, 1.0e-7, 1.0e-2, "m", False),
+        ("capture_ticks", 73, "U16", 20.0, 1.0, 1000.0, "tick", True),
+        ("catch_wide_theta", 119, "F32", 1.0, 0.0, 1.0, "rad", True),
+        ("drive_kind", 90, "U8", 0.0, 0.0, 1.0, "-", False),
+        ("brake_max_ticks", 93, "U16", 150.0, 10.0, 1000.0, "tick", False),
+        ("rail_switch_x", 94, "F32", 0.45, 0.02, 1.0, "m", False),
+        ("soft_limit_margin", 95, "F32", 0.02, 0.0, 0.2, "m", False),
+    ],
+)
 def test_hand_read_rows(name, pid, typ, default, lo, hi, unit, live):
     p = fd.params_by_name()[name]
     assert (p.id, p.type, p.unit, p.live) == (pid, typ, unit, live)
@@ -36,10 +40,11 @@ def test_hand_read_rows(name, pid, typ, default, lo, hi, unit, live):
 
 
 def test_new_off_flag_read_from_the_table():
-    """Hand-read: only catch_wide_theta is marked NEW_OFF (``LIVE | NEW_OFF``); every other row is not."""
-    flagged = [p.name for p in fd.load_params() if p.new_off]
-    assert flagged == ["catch_wide_theta"]
-    assert fd.params_by_name()["catch_wide_theta"].live
+    """Hand-read: catch_wide_theta and design_id are marked NEW_OFF (``LIVE | NEW_OFF``: a board whose saved
+    image predates them keeps the wide catch off and arms on its saved gains); every other row is not."""
+    flagged = sorted(p.name for p in fd.load_params() if p.new_off)
+    assert flagged == ["catch_wide_theta", "design_id"]
+    assert fd.params_by_name()["catch_wide_theta"].live and fd.params_by_name()["design_id"].live
 
 
 def test_stop_categories_hand_read():
@@ -76,8 +81,16 @@ def test_protocol_tables_hand_read():
     assert msgs["STATUS"].id == 0x86
     assert fd.codes("ERR")["OUT_OF_RANGE"] == 4
     assert fd.codes("ERR")["PARAMS_INVALID"] == 11
-    assert fd.codes("STATE") == {"IDLE": 0, "ARMED": 1, "RUNNING": 2, "FAULT": 3, "HOMING": 4, "EXCITE": 5, "FALL": 6,
-                                 "BRAKING": 7}
+    assert fd.codes("STATE") == {
+        "IDLE": 0,
+        "ARMED": 1,
+        "RUNNING": 2,
+        "FAULT": 3,
+        "HOMING": 4,
+        "EXCITE": 5,
+        "FALL": 6,
+        "BRAKING": 7,
+    }
     assert fd.codes("FAULT")["BRAKING"] == 13 and fd.codes("FAULT")["STALL"] == 16
     assert msgs["EXCITE"].id == 0x0F and msgs["EXCITE"].direction == "H2B"
     assert msgs["HOME"].id == 0x0E and msgs["HOME"].direction == "H2B"
@@ -100,13 +113,13 @@ def test_crc_variant_check_value():
     assert fd.crc16_ccitt_false(b"123456789") == 0x29B1 == _crc_bitwise(b"123456789")
 
 
-SYNTH = '''
+SYNTH = """
 /* a comment PARAM( not a row */
 PARAM(  1, k_x,   F32,  -3.1623f, -100000.0f, 100000.0f, "N/m", LIVE, "gain")
 PARAM(  5, mode,  U8,       1.0f,       0.0f,      1.0f, "-",   0,    "a flag, with comma")
 PARAM( 60, q,     F32,   5.0e-5f,    1.0e-7f,    1.0e-2f, "m",  0,    "tiny")
 PARAM( 73, ticks, U16,     20.0f,       1.0f,   1000.0f, "tick", LIVE, "count")
-'''
+"""
 
 
 def test_synthetic_table_parse_and_hash():
@@ -115,11 +128,18 @@ def test_synthetic_table_parse_and_hash():
     assert rows[1].description == "a flag, with comma"
     assert rows[2].default == 5.0e-5
     # hand-built byte string: id, type, name, NUL, default/min/max as <f
-    expect = (b"\x01\x02k_x\x00" + struct.pack("<f", -3.1623) + struct.pack("<f", -100000.0)
-              + struct.pack("<f", 100000.0)
-              + b"\x05\x00mode\x00" + struct.pack("<fff", 1.0, 0.0, 1.0)
-              + b"\x3c\x02q\x00" + struct.pack("<fff", 5.0e-5, 1.0e-7, 1.0e-2)
-              + b"\x49\x01ticks\x00" + struct.pack("<fff", 20.0, 1.0, 1000.0))
+    expect = (
+        b"\x01\x02k_x\x00"
+        + struct.pack("<f", -3.1623)
+        + struct.pack("<f", -100000.0)
+        + struct.pack("<f", 100000.0)
+        + b"\x05\x00mode\x00"
+        + struct.pack("<fff", 1.0, 0.0, 1.0)
+        + b"\x3c\x02q\x00"
+        + struct.pack("<fff", 5.0e-5, 1.0e-7, 1.0e-2)
+        + b"\x49\x01ticks\x00"
+        + struct.pack("<fff", 20.0, 1.0, 1000.0)
+    )
     assert fd.param_table_bytes(rows) == expect
     assert fd.param_table_hash(rows) == _crc_bitwise(expect)
 
@@ -137,18 +157,33 @@ def test_firmware_defaults_are_the_recommended_design():
     """The firmware's default gains and observer are `pendulum gains` for seed002."""
     from host.gains import design, firmware_params
     from host.model.catalog import load_model
+
     want = firmware_params(design(load_model("seed002"), simulate=False))
     table = fd.params_by_name()
     for name, v in want.items():
+        if name == "design_id":
+            continue
         assert table[name].default == pytest.approx(v, rel=2e-6, abs=1e-12), name
     assert want["catch_wide_theta"] == 1.0, "the wide catch is off unless a sweep enabled it (issue 19)"
+    # but the shipped set is not a design for the rig at hand: its id is 0, and the firmware refuses ARM on it
+    # until a design (whose id is never 0) is flashed (issue 20: it falls on pendulums shorter than ~2 m)
+    assert table["design_id"].default == 0 and want["design_id"] != 0
 
 
 def test_the_dac_full_scale_code_is_read_from_the_firmware():
-    """dac_spi.h's DAC_MAX_CODE, the 12-bit MCP4921's largest code (its datasheet: 4095), is the host's one
+    """dac_word.h's DAC_MAX_CODE, the 12-bit MCP4921's largest code (its datasheet: 4095), is the host's one
     home for it (identify's saturation check, the simulated actuator)."""
     from host.firmware import defs
     from host.identify import experiments
     from host import sim_plant
-    assert defs.DAC_MAX_CODE == 2 ** 12 - 1
+
+    assert defs.DAC_MAX_CODE == 2**12 - 1
     assert experiments.DAC_FULL == defs.DAC_MAX_CODE and sim_plant.DAC_MAX_CODE == defs.DAC_MAX_CODE
+
+
+def test_a_description_reads_as_the_compiler_reads_its_string():
+    """A C string's escapes are the compiler's, not text: `\\"Stopping\\"` in param_table.def is "Stopping" on
+    the board's side, so `pendulum params` and docs/protocol.md must not print the backslashes."""
+    row = 'PARAM(1, k_x, F32, 0.0f, 0.0f, 1.0f, "m", 0, "see \\"Stopping\\" and a \\\\ back-slash")'
+    assert fd.parse_param_table(row)[0].description == 'see "Stopping" and a \\ back-slash'
+    assert '\\"' not in fd.params_by_name()["cart_soft_limit"].description

@@ -8,8 +8,11 @@ libclang-rt-14-dev missing) the test fails: the standalone driver, without cover
 substitute and runs only when chosen (FUZZ_ENGINE=standalone). `make fuzz` runs the long campaign.
 
 The fast tests here hold the model's facts to docs/protocol.md, the independent truth it is
-written from: the board-to-host payload lengths and the motion states of the BUSY rules.
+written from: the motion states of the BUSY rules and the drive's states. Its payload lengths and
+the offsets it reads replies at come from protocol_defs.def's FIELD lines, checked by
+tests/test_frame_layouts.py.
 """
+
 from __future__ import annotations
 
 import os
@@ -26,16 +29,33 @@ HARNESS = REPO / "firmware" / "fuzz" / "fuzz_core.cpp"
 PROTOCOL = REPO / "docs" / "protocol.md"
 WORK = REPO / "build" / "fuzz" / "ci-corpus"
 SEED = 1
-RUNS = 20000  # about 90 s of CPU on the project's 2-core machine
+# 72 s wall on the project's 2-core machine at load 0.4-3.5; 827 of the 837 edges 20 000 reach (docs/fuzzing.md)
+RUNS = 8000
 
 
 @pytest.mark.slow
 def test_fuzz_core_fixed_run_finds_nothing():
     env = dict(os.environ)
     env.pop("FUZZ_ENGINE", None)  # the CI run is libFuzzer's, never the fallback
-    res = subprocess.run([sys.executable, str(SCRIPT), "run", "--runs", str(RUNS), "--seed", str(SEED),
-                          "--work", str(WORK), "--fresh"],
-                         capture_output=True, text=True, timeout=1800, env=env)
+    res = subprocess.run(
+        [
+            sys.executable,
+            str(SCRIPT),
+            "run",
+            "--runs",
+            str(RUNS),
+            "--seed",
+            str(SEED),
+            "--work",
+            str(WORK),
+            "--fresh",
+            "--reproducible",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+        env=env,
+    )
     out = res.stdout + res.stderr
     print(out[-8000:])
     assert "libFuzzer cannot be built" not in out, out[-2000:]
@@ -43,24 +63,6 @@ def test_fuzz_core_fixed_run_finds_nothing():
     assert re.search(r"fuzz: libfuzzer, exit 0", out), "the run was not libFuzzer's:\n" + out[-2000:]
     m = re.search(r"runs (\d+)", out)
     assert m and int(m.group(1)) >= RUNS, "the fuzz target did not run every input:\n" + out[-4000:]
-
-
-def _doc_lengths() -> dict[str, int]:
-    text = PROTOCOL.read_text()
-    out = {}
-    for name in ("HELLO_INFO", "TELEMETRY", "STATUS"):
-        m = re.search(rf"^\| {name} \|.*\((\d+) bytes\) \|$", text, re.M)
-        assert m, f"docs/protocol.md: no '(N bytes)' in the {name} row"
-        out[name] = int(m.group(1))
-    return out
-
-
-def test_fuzz_model_payload_lengths_are_the_docs():
-    harness = HARNESS.read_text()
-    for name, n in _doc_lengths().items():
-        m = re.search(rf'strcmp\(name, "{name}"\) == 0\) return (\d+);', harness)
-        assert m, f"fuzz_core.cpp: documented_length has no {name}"
-        assert int(m.group(1)) == n, f"fuzz model: {name} {m.group(1)} bytes, docs/protocol.md {n}"
 
 
 def test_fuzz_model_motion_states_are_the_docs():
@@ -76,3 +78,16 @@ def test_fuzz_model_motion_states_are_the_docs():
     assert m, "fuzz_core.cpp: the motion states"
     model = set(re.findall(r'"([A-Z_]+)"', m.group(1)))
     assert model == docs, f"fuzz model's motion states {sorted(model)}, docs/protocol.md {sorted(docs)}"
+
+
+def test_fuzz_model_drive_states_are_the_docs():
+    # "`u` is the force of the DAC code written (0 with the drive off): nonzero only in RUNNING, HOMING, ..."
+    text = " ".join(PROTOCOL.read_text().split())
+    m = re.search(r"nonzero only in ([A-Z, ]+?) and a panel jog", text)
+    assert m, "docs/protocol.md: the states TELEMETRY u may be nonzero in"
+    docs = {s.strip() for s in m.group(1).split(",")}
+    harness = HARNESS.read_text()
+    m = re.search(r"const char \*drive\[\] = \{([^}]*)\}", harness)
+    assert m, "fuzz_core.cpp: the drive states"
+    model = set(re.findall(r'"([A-Z_]+)"', m.group(1)))
+    assert model == docs, f"fuzz model's drive states {sorted(model)}, docs/protocol.md {sorted(docs)}"

@@ -1,4 +1,5 @@
 """Gain design against independent truth: control.place, first-principles Riccati, eigenvalues."""
+
 import cmath
 
 import control
@@ -72,7 +73,7 @@ def test_kalman_filter_gain_is_the_current_estimator_form():
     A, B = m.linearise()
     Ad, Bd = gains.c2d(A, B, 0.01)
     Rv = gains.quantisation_noise(m)
-    assert np.diag(Rv) == pytest.approx([5e-5 ** 2 / 12, 0.0046927 ** 2 / 12])
+    assert np.diag(Rv) == pytest.approx([5e-5**2 / 12, 0.0046927**2 / 12])
     Qw = gains.default_process_noise(Bd)
     L, P = gains.kalman_filter_gain(Ad, Bd, MEAS_C, Qw, Rv)
     # python-control's dlqe gives the predictor gain A L and the same a-priori P
@@ -134,7 +135,7 @@ def test_augment_delay_structure():
 def test_default_design_is_stable_and_recovers():
     m = load_model("seed002")
     d = gains.design(m)
-    assert d.method == "dlqr" and d.discrete and d.observer["kind"] == "kalman"
+    assert d.method == "dlqr" and d.discrete and d.observer.kind == "kalman"
     assert max(abs(z) for z in d.closed_loop) < 1
     assert np.all(d.K < 0)
     assert d.saturation["theta0"] == 0.04 and d.saturation["stayed_inside"]
@@ -151,11 +152,14 @@ def test_saturation_check_reports_demand_vs_limit():
     assert big["peak_u_demand"] > 30.0 == big["u_max"]
 
 
-@pytest.mark.parametrize("poles, msg", [
-    ([-1, -2, -3], "need 4 poles"),
-    ([-1 + 1j, -1 + 1j, -2, -3], "no conjugate partner"),
-    ("a,b,c,d", "cannot read poles"),
-])
+@pytest.mark.parametrize(
+    "poles, msg",
+    [
+        ([-1, -2, -3], "need 4 poles"),
+        ([-1 + 1j, -1 + 1j, -2, -3], "no conjugate partner"),
+        ("a,b,c,d", "cannot read poles"),
+    ],
+)
 def test_unplaceable_pole_sets(poles, msg):
     A, B = load_model("seed000").linearise()
     with pytest.raises(DesignError, match=msg):
@@ -170,7 +174,7 @@ def test_repeated_poles_with_place_explain_themselves():
 
 def test_uncontrollable_pair_rejected():
     A = np.diag([1.0, 2.0, 3.0, 4.0])
-    B = np.array([[1.0], [1.0], [1.0], [0.0]])   # the mode at 4 is not reached
+    B = np.array([[1.0], [1.0], [1.0], [0.0]])  # the mode at 4 is not reached
     for f in (gains.ackermann, gains.bass_gura, gains.place):
         with pytest.raises(DesignError, match="not controllable"):
             f(A, B, POLES)
@@ -187,8 +191,8 @@ def test_bad_weights_rejected():
 
 
 def test_pole_info_damping_and_frequency():
-    i = gains.pole_info(-1 + 3 ** 0.5 * 1j, discrete=False)
+    i = gains.pole_info(-1 + 3**0.5 * 1j, discrete=False)
     assert i["wn"] == pytest.approx(2.0) and i["zeta"] == pytest.approx(0.5)
-    z = cmath.exp((-1 + 3 ** 0.5 * 1j) * 0.01)
+    z = cmath.exp((-1 + 3**0.5 * 1j) * 0.01)
     j = gains.pole_info(z, discrete=True)
-    assert j["s"] == pytest.approx([-1, 3 ** 0.5]) and j["zeta"] == pytest.approx(0.5)
+    assert j["s"] == pytest.approx([-1, 3**0.5]) and j["zeta"] == pytest.approx(0.5)

@@ -1,5 +1,6 @@
 """Generated documentation is never stale: the tables of docs/protocol.md that host.gen_docs writes from
 the firmware's definition files must equal what it would write now (run as a user would, as a process)."""
+
 import subprocess
 import sys
 from pathlib import Path

@@ -2,6 +2,7 @@
 homing against host.sim_plant's cart and its rail-end switches at |x| = 0.45 m. ARM is refused with
 NOT_REFERENCED until the cart is referenced; HOME finds the -x switch, sets x from its position
 (home_switch_x = -0.45 m, where the simulated switch is) and brings the cart to the centre."""
+
 from __future__ import annotations
 
 import pytest
@@ -31,7 +32,7 @@ def sim():
     board = SimBoard(PlantConfig.from_model("seed002"), x0=0.12, theta0=0.02, hold=True)
     link = Lockstep(board)
     board.tick()
-    assert isinstance(link.ask(P.ClearFault()), P.Ack)   # blank EEPROM: defaults, FAULT PARAMS_INVALID
+    assert isinstance(link.ask(P.ClearFault()), P.Ack)  # blank EEPROM: defaults, FAULT PARAMS_INVALID
     return board, link
 
 
@@ -51,10 +52,10 @@ def test_arm_refused_until_referenced_then_home_references(sim):
             break
     snap = board.snapshot()
     assert snap.state == P.STATE["IDLE"], P.FAULT_NAME.get(snap.fault, snap.fault)
-    assert min(xs) <= -0.45 and min(xs) > -0.46       # on the -x switch, short of the end stop
-    assert max(vs) < 0.13                               # slowly: home_speed 0.1 m/s
-    assert abs(board.plant.state[0]) < 0.003             # at the centre
-    assert abs(snap.x - board.plant.state[0]) < 0.0005   # the board's x is the cart's
+    assert min(xs) <= -0.45 and min(xs) > -0.46  # on the -x switch, short of the end stop
+    assert max(vs) < 0.13  # slowly: home_speed 0.1 m/s
+    assert abs(board.plant.state[0]) < 0.003  # at the centre
+    assert abs(snap.x - board.plant.state[0]) < 0.0005  # the board's x is the cart's
     status = link.ask(P.GetStatus())
     assert "referenced" in P.flag_names(status.flags)
     assert isinstance(link.ask(P.Arm()), P.Ack)
@@ -84,6 +85,7 @@ def test_pendulum_home_on_the_simulated_board(capsys):
         out, err = capsys.readouterr()
         assert rc == 0, err
         import json
+
         assert json.loads(out)["state"] == "IDLE"
         assert abs(b.sim.plant.state[0]) < 0.005
         rc = bench.main(["arm", "--port", b.path])

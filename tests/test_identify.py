@@ -1,5 +1,6 @@
 """Identification: the experiments over the wire (EXCITE, FALL), what a log must hold, one-line errors for bad
 input, parameters the data cannot determine, the written model, and validate against the rig's hidden truth."""
+
 import tomllib
 
 import numpy as np
@@ -10,7 +11,7 @@ from host import bench
 from host.errors import BoardRefused, IdentifyError
 from host.identify import experiments as ex, fit
 from host.identify.validate import replay
-from host.link import experiment
+from host.procedures import excite
 from host.link.client import Client
 from host.model.catalog import load_model
 from host.model.plant import model_from_dict
@@ -25,25 +26,33 @@ def logs(tmp_path_factory):
     rig = R.open_rig("table1")
     rig.run(where / "fall.csv", "fall", theta0=0.02)
     rig.run(where / "chirp.csv", "chirp", 15.0, 4.0, 1.0, 4.0)
-    rig.park(0.03)                    # released at 0.03 rad: a recovery, beyond quantisation
+    rig.park(0.03)  # released at 0.03 rad: a recovery, beyond quantisation
     # held 1 s in ARMED, so the release falls inside the log whatever the header costs in ticks (record reads
     # every parameter first: 76 since issue 19, and the catch had run its course before the first row)
     rig.client.set_params({"capture_ticks": 100})
     rig.client.arm()
     path = where / "run.csv"
     c = rig.client
-    from host.link.session import record
+    from host.procedures.session import record
+
     assert record(c, path, None, frames=800)["frames"] == 800
     st = c.status()
     assert st.state_name == "RUNNING", st.fault_name
     rig.client.disarm()
-    rig.run(where / "big.csv", "step", 25.0, 3.0)                 # runs into cart_soft_limit
+    rig.run(where / "big.csv", "step", 25.0, 3.0)  # runs into cart_soft_limit
 
     rig.park()
-    rig.run(where / "full.csv", "step", 30.0, 0.3)                # the DAC at 4095
+    rig.run(where / "full.csv", "step", 30.0, 0.3)  # the DAC at 4095
     rig.park()
-    return {"where": where, "fall": where / "fall.csv", "chirp": where / "chirp.csv", "big": where / "big.csv",
-            "full": where / "full.csv", "run": path, "rig": rig}
+    return {
+        "where": where,
+        "fall": where / "fall.csv",
+        "chirp": where / "chirp.csv",
+        "big": where / "big.csv",
+        "full": where / "full.csv",
+        "run": path,
+        "rig": rig,
+    }
 
 
 def _cli(capsys, *argv):
@@ -53,8 +62,8 @@ def _cli(capsys, *argv):
 
 
 def test_a_fall_test_is_logged_from_release_to_angle_limit(logs):
-    e, = ex.load(logs["fall"])
-    assert e.kind == "fall" and np.all(e.n == 0)            # the drive stays off
+    (e,) = ex.load(logs["fall"])
+    assert e.kind == "fall" and np.all(e.n == 0)  # the drive stays off
     assert abs(e.theta[0]) < 0.03 and abs(e.theta[-1]) <= 0.3 + 0.005 and abs(e.theta[-1]) > 0.25
 
 
@@ -68,7 +77,7 @@ def test_identify_from_a_fall_and_a_chirp_writes_a_model_gains_and_sim_accept(lo
     assert R.rel_error(model.effective_length(), truth.effective_length()) < 0.03
     assert R.rel_error(model.actuator["full_scale"], 30.0) < 0.05
     assert (tmp_path / "id.png").stat().st_size > 10000
-    code, text, err = _cli(capsys, "gains", "--model", out)
+    code, text, err = _cli(capsys, "gains", "--model", out, "--no-reach")  # the model designs (its reach: test_reach)
     assert code == 0, err
     PlantConfig.from_model(load_model(str(out)))
 
@@ -117,7 +126,7 @@ def test_dropped_frames_and_decimated_logs_are_refused(logs, tmp_path):
 
 def test_a_too_short_fall_is_refused(logs, tmp_path):
     n = len(ex.load(logs["fall"])[0].t)
-    short = _rewrite(logs["fall"], tmp_path / "short.csv", lambda k: k < 25 or k > n + 20)   # 0.25 s < 0.3 s
+    short = _rewrite(logs["fall"], tmp_path / "short.csv", lambda k: k < 25 or k > n + 20)  # 0.25 s < 0.3 s
     with pytest.raises(IdentifyError, match="too short"):
         ex.load(short)
 
@@ -138,13 +147,13 @@ def test_excite_refuses_what_is_outside_its_limits_with_the_reason(logs, tmp_pat
     c = logs["rig"].client
     logs["rig"].board.run(1.2)
     with pytest.raises(BoardRefused, match="amplitude 40 .*u_max = 30"):
-        experiment.run(c, str(tmp_path / "a.csv"), "step", 40.0, 1.0)
+        excite.run(c, str(tmp_path / "a.csv"), "step", 40.0, 1.0)
     with pytest.raises(BoardRefused, match=r"duration 40 s must be in \(0, 30\]"):
-        experiment.run(c, str(tmp_path / "b.csv"), "chirp", 5.0, 40.0, 1.0, 2.0)
+        excite.run(c, str(tmp_path / "b.csv"), "chirp", 5.0, 40.0, 1.0, 2.0)
     with pytest.raises(BoardRefused, match="f_end 20 must be"):
-        experiment.run(c, str(tmp_path / "c.csv"), "chirp", 5.0, 4.0, 1.0, 20.0)
+        excite.run(c, str(tmp_path / "c.csv"), "chirp", 5.0, 4.0, 1.0, 20.0)
     with pytest.raises(BoardRefused, match="must be 0 for a fall test"):
-        experiment.run(c, str(tmp_path / "d.csv"), "fall", 1.0, 4.0)
+        excite.run(c, str(tmp_path / "d.csv"), "fall", 1.0, 4.0)
 
 
 def test_excite_is_refused_while_the_cart_is_unreferenced(tmp_path):
@@ -153,14 +162,14 @@ def test_excite_is_refused_while_the_cart_is_unreferenced(tmp_path):
         c.hello()
         c.clear_fault()
         with pytest.raises(BoardRefused, match="not referenced"):
-            experiment.run(c, str(tmp_path / "e.csv"), "chirp", 5.0, 4.0, 1.0, 2.0)
+            excite.run(c, str(tmp_path / "e.csv"), "chirp", 5.0, 4.0, 1.0, 2.0)
 
 
 def test_validate_predicts_the_true_rig_better_than_a_wrong_model(logs, capsys, tmp_path):
-    run, = ex.load(logs["run"], want="closed_loop")
+    (run,) = ex.load(logs["run"], want="closed_loop")
     right = replay(R.rig_model("table1"), run, horizon=1.0)
     wrong = R.rig_model("table1")
-    wrong.params["I"] *= 3            # L about 3 times too long
+    wrong.params["I"] *= 3  # L about 3 times too long
     bad = replay(wrong, run, horizon=1.0)
     # the true model's 1-s predictions of theta: about the angle's measurement noise (quantisation and the
     # rig's noise, 0.0018 rad RMS) plus the estimate's error grown over the horizon; the wrong L's twice that
@@ -173,4 +182,24 @@ def test_validate_predicts_the_true_rig_better_than_a_wrong_model(logs, capsys, 
 
 def test_a_prbs_without_one_whole_bit_is_refused(logs, tmp_path):
     with pytest.raises(BoardRefused, match=r"bit rate 0.1 must be in \[1/duration, 50\]"):
-        experiment.run(logs["rig"].client, str(tmp_path / "p.csv"), "prbs", 5.0, 4.0, 0.1)
+        excite.run(logs["rig"].client, str(tmp_path / "p.csv"), "prbs", 5.0, 4.0, 0.1)
+
+
+def test_the_compiled_fall_simulation_is_the_generic_rk4_bit_for_bit():
+    """fit._simulate_fall (the fall fit's inner loop, compiled C) against rk4_step of pendulum_accel_given_cart
+    in Python: the same series to the last bit, damped and undamped, short and long pendulums, a moving cart, a
+    diverging trial. The test machine has a C compiler: the kernel must be the compiled one, not the fallback."""
+    import numpy as np
+    from host.identify import kernels
+    from host.identify.fit import _simulate_fall, _simulate_fall_generic
+
+    assert kernels.compiled(), "the compiled fall kernel did not build (stderr says why)"
+
+    rng = np.random.default_rng(11)
+    for L in (0.3, 1.0, 5.5, 0.01):
+        for zeta in (0.0, 0.07):
+            xdd = rng.normal(0.0, 2.0, 120)
+            th0, thd0 = rng.uniform(-0.05, 0.05), rng.uniform(-0.1, 0.1)
+            assert np.array_equal(
+                _simulate_fall(L, zeta, th0, thd0, xdd, 9.8), _simulate_fall_generic(L, zeta, th0, thd0, xdd, 9.8)
+            )

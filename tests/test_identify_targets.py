@@ -6,6 +6,7 @@ of the issue, and a VFD with a ramp and a pivot with damping.
   L within 3 %; full-scale force or speed within 5 %; tau within 10 %; the identified design's steady
   peak |theta| <= 0.005 rad and peak |x| <= 0.07 m (docs/control.md's measurement).
 """
+
 import pytest
 
 import identify_rigs as R
@@ -21,7 +22,7 @@ def identify(name, tmp_path):
     assert rig.rig_seconds <= 60.0
     exps = [e for path in logs for e in ex.load(path)]
     base = load_model("seed002")
-    kind = rig.truth.actuator_kind        # the user knows what drive the rig has, not its numbers
+    kind = rig.truth.actuator_kind  # the user knows what drive the rig has, not its numbers
     falls = [e for e in exps if e.kind == "fall"]
     excites = [e for e in exps if e.kind == "excite"]
     pend = fit.fit_fall(falls, base.params["g"], base.effective_length())
@@ -54,4 +55,3 @@ def test_identified_model_meets_the_targets_on_a_hidden_rig(name, tmp_path):
     assert loop["state"] == "RUNNING"
     assert loop["peak_theta"] <= 0.005
     assert loop["peak_x"] <= 0.07
-

@@ -1,6 +1,7 @@
 """The jog's speed governor (issue 19: plausibility checks on the jog). Before it, a calibration's jog to
 the far switch (x_m_per_count at its minimum, so the board cannot brake: it thinks the cart is at rest)
 met the seed 002 end stop at 0.79 m/s. Truth is the plant's own speed and end-stop impacts."""
+
 from host.firmware import corelib
 from host.firmware.defs import TICK_S, params_by_name
 from host.link import protocol as pr
@@ -8,7 +9,7 @@ from host.link.lockstep import LockstepLink
 from host.model.catalog import load_model
 from host.sim_plant import PlantConfig, SimBoard
 
-GOVERNED = params_by_name()["jog_max_counts"].default        # counts per tick
+GOVERNED = params_by_name()["jog_max_counts"].default  # counts per tick
 
 
 def _jog_to_the_end(values: dict, seconds: float = 20.0):
@@ -29,8 +30,8 @@ def _jog_to_the_end(values: dict, seconds: float = 20.0):
 
 def test_a_calibration_jog_coasts_into_the_end_stop_below_the_governed_speed():
     cfg, board, top = _jog_to_the_end({"x_m_per_count": params_by_name()["x_m_per_count"].min})
-    governed = GOVERNED * cfg.x_m_per_count / TICK_S                    # 0.075 m/s on this rig
-    assert top <= governed + 0.01                                      # a tick's push past the governor at most
+    governed = GOVERNED * cfg.x_m_per_count / TICK_S  # 0.075 m/s on this rig
+    assert top <= governed + 0.01  # a tick's push past the governor at most
     assert board.plant.end_stop_impacts and max(board.plant.end_stop_impacts) <= 0.10
 
 

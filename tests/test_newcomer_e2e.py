@@ -1,6 +1,8 @@
 """Issue #10, item 3, with real processes: the demo from any directory (3a, 3g), output into a closed pipe
-(3c), two programs on one port (3d), and every `pendulum ...` command of README.md run as written (3b).
+(3c), two programs on one port (3d), and every `pendulum ...` command of docs/usage.md (which holds the
+README's) run as written (3b).
 Slow (real-time simulated boards, subprocesses), except the demo's start-up timeout."""
+
 from __future__ import annotations
 
 import os
@@ -14,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from host.link import logfile
-from waiting import Output
+from host.files import logfile
+from waiting import Output, ctrl_c_works
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = Path(sys.executable).parent
@@ -24,13 +26,19 @@ ENV = dict(os.environ, PATH=f"{BIN}{os.pathsep}{os.environ.get('PATH', '')}", PY
 
 
 def pendulum(*args, cwd=None, timeout=120, **kw) -> subprocess.CompletedProcess:
-    return subprocess.run([PENDULUM, *map(str, args)], cwd=cwd, env=ENV, capture_output=True, text=True,
-                          timeout=timeout, **kw)
+    return subprocess.run(
+        [PENDULUM, *map(str, args)], cwd=cwd, env=ENV, capture_output=True, text=True, timeout=timeout, **kw
+    )
 
 
 def start_sim(link: Path, *extra) -> subprocess.Popen:
-    proc = subprocess.Popen([PENDULUM, "sim", "--link", str(link), *map(str, extra)], env=ENV,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [PENDULUM, "sim", "--link", str(link), *map(str, extra)],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 60
     while not link.exists():
         assert proc.poll() is None, proc.stderr.read()
@@ -39,15 +47,9 @@ def start_sim(link: Path, *extra) -> subprocess.Popen:
     return proc
 
 
-def ctrl_c_works() -> None:
-    """In the child: SIGINT back to its default, so Python turns it into Ctrl-C even when the tests run in a
-    background job (which starts with SIGINT ignored)."""
-    signal.signal(signal.SIGINT, signal.SIG_DFL)
-
-
 def stop(proc: subprocess.Popen) -> None:
     if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)          # the board's Ctrl-C (SIGINT may be ignored in a background job)
+        proc.send_signal(signal.SIGTERM)  # the board's Ctrl-C (SIGINT may be ignored in a background job)
         try:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
@@ -57,8 +59,14 @@ def stop(proc: subprocess.Popen) -> None:
 
 def start_log(link: Path, csv_path: Path, duration: int, rows: int, **popen) -> subprocess.Popen:
     """`pendulum log` in the background, returned once its CSV holds `rows` lines (it has the port and records)."""
-    log = subprocess.Popen([PENDULUM, "log", "--port", str(link), "--duration", str(duration), "--out", str(csv_path)],
-                           env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
+    log = subprocess.Popen(
+        [PENDULUM, "log", "--port", str(link), "--duration", str(duration), "--out", str(csv_path)],
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **popen,
+    )
     deadline = time.monotonic() + 30
     while not (csv_path.exists() and csv_path.read_text().count("\n") >= rows):
         assert log.poll() is None and time.monotonic() < deadline, log.stderr.read()
@@ -83,6 +91,7 @@ def processes_mentioning(text: str) -> list[int]:
 def test_demo_start_up_timeout_is_one_line_and_kills_the_board(tmp_path, monkeypatch):
     from host.cli import demo
     from host.errors import BoardError
+
     fake = tmp_path / "fakepython"
     pidfile = tmp_path / "pid"
     fake.write_text(f"#!/bin/sh\necho $$ > {pidfile}\necho 'compiling the core...'\nexec sleep 60\n")
@@ -108,12 +117,12 @@ def test_demo_from_any_directory(tmp_path, push, inside):
     out = tmp_path / "out"
     for name in ("gains.toml", "run.csv", "run.png"):
         assert (out / name).is_file(), name
-    assert not os.path.lexists(out / "board.pty")                  # the board removed its link on exit
-    assert processes_mentioning(str(out / "board.pty")) == []     # and is gone
+    assert not os.path.lexists(out / "board.pty")  # the board removed its link on exit
+    assert processes_mentioning(str(out / "board.pty")) == []  # and is gone
     summary = r.stdout.split("Summary:")[1]
     _, _, cols = logfile.read(out / "run.csv")
     at_tick = float(push.split(":")[0]) / 0.01
-    assert (cols["tick"][0] <= at_tick <= cols["tick"][-1]) == inside        # the truth, from the log
+    assert (cols["tick"][0] <= at_tick <= cols["tick"][-1]) == inside  # the truth, from the log
     assert ("through a 5 N push" in summary) == inside
     assert ("outside the log" in summary) == (not inside)
 
@@ -171,27 +180,45 @@ def test_status_during_a_log_is_refused_and_the_log_is_clean(tmp_path):
     assert meta["end_dropped"] == 0 and meta["end_corrupted"] == 0 and meta["end_complete"] == "True"
 
 
-# ---- 3b: every command in README.md runs as written --------------------------------------------------------------
-def readme_commands() -> list[str]:
-    text = (ROOT / "README.md").read_text()
+# ---- 3b: every command of the walk-through (docs/usage.md) runs as written; the README's are among them ------
+def doc_commands(doc: str) -> list[str]:
+    text = (ROOT / doc).read_text()
     lines = []
     for block in re.findall(r"```(?:sh|bash|console)\n(.*?)```", text, re.S):
         lines += [ln.strip() for ln in block.splitlines() if ln.strip().startswith("pendulum ")]
     return lines
 
 
-def test_readme_has_the_commands_we_think():
-    cmds = readme_commands()
+def walkthrough_commands() -> list[str]:
+    return doc_commands("docs/usage.md")
+
+
+def _words(line: str) -> list[str]:
+    return shlex.split(line, comments=True)
+
+
+def test_walkthrough_has_the_commands_we_think():
+    cmds = walkthrough_commands()
     assert any(c.startswith("pendulum sim --link") and c.split("#")[0].strip().endswith("&") for c in cmds)
     assert any("--poles=" in c for c in cmds)
     for c in cmds:
-        shlex.split(c, comments=True)                        # every line is valid shell words
+        _words(c)  # every line is valid shell words
+
+
+def test_every_readme_command_is_in_the_walkthrough():
+    """The README's quick start is run by the walk-through's test: each of its commands, words as written, is a
+    command of docs/usage.md."""
+    walk = [_words(c) for c in walkthrough_commands()]
+    readme = doc_commands("README.md")
+    assert len(readme) >= 8
+    missing = [c for c in readme if _words(c) not in walk]
+    assert not missing, f"README commands not in docs/usage.md (so not run by the walk-through test): {missing}"
 
 
 # Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 @pytest.mark.slow
-def test_every_readme_command_runs_as_written(tmp_path):
-    """The README's port /tmp/pendulum becomes this test's own link (other runs may use /tmp/pendulum); the
+def test_every_walkthrough_command_runs_as_written(tmp_path):
+    """docs/usage.md's port /tmp/pendulum becomes this test's own link (other runs may use /tmp/pendulum); the
     files (rig.toml, run.csv, ...) are written in a scratch directory. `&` starts a background board as the
     shell would; `monitor` and `run` without --duration run until Ctrl-C, which the test sends once the
     command's live view has printed its first line.
@@ -199,25 +226,47 @@ def test_every_readme_command_runs_as_written(tmp_path):
     link = str(tmp_path / "pendulum")
     work = tmp_path / "work"
     work.mkdir()
+    env = dict(ENV, PENDULUM_RUN_DIR=os.environ["PENDULUM_RUN_DIR"])  # this test's own servers only
     background: list[subprocess.Popen] = []
     ran = []
     try:
-        for line in readme_commands():
+        for line in walkthrough_commands():
             words = [w.replace("/tmp/pendulum", link) for w in shlex.split(line, comments=True)]
+            if words[-1] == "&" and words[1] == "serve":  # the port owner: later commands go through it
+                srv = subprocess.Popen(
+                    [PENDULUM, *words[1:-1]],
+                    cwd=work,
+                    env=env,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                )
+                first = srv.stdout.readline() if srv.stdout else ""
+                assert "owning" in first, (line, first, srv.stderr.read() if srv.poll() is not None else "")
+                background.append(srv)
+                ran.append(line)
+                continue
             if words[-1] == "&":
                 assert words[1] == "sim"
                 background.append(start_sim(Path(words[3]), *words[4:-1]) if words[2] == "--link" else None)
                 ran.append(line)
                 continue
-            if any(w.startswith("/dev/tty") for w in words):     # needs the rig itself (e.g. upload)
+            if any(w.startswith("/dev/tty") for w in words):  # needs the rig itself (e.g. upload)
                 ran.append(line)
                 continue
             argv = [PENDULUM, *words[1:]]
-            if words[1] in ("monitor", "run") and "--duration" not in words:      # until Ctrl-C
-                p = subprocess.Popen(argv, cwd=work, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                     text=True, preexec_fn=ctrl_c_works)
+            if words[1] in ("monitor", "run") and "--duration" not in words:  # until Ctrl-C
+                p = subprocess.Popen(
+                    argv,
+                    cwd=work,
+                    env=env,
+                    stdout=subprocess.PIPE,
+                    stderr=subprocess.PIPE,
+                    text=True,
+                    preexec_fn=ctrl_c_works,
+                )
                 output = Output(p)
-                try:                              # its live view has begun: it has the port and frames come
+                try:  # its live view has begun: it has the port and frames come
                     output.wait_for_line(str.strip, f"the first live-view line of `{line}`")
                 except AssertionError:
                     p.kill()
@@ -226,15 +275,15 @@ def test_every_readme_command_runs_as_written(tmp_path):
                 out, err = output.communicate(timeout=30)
                 assert p.returncode == 0 and "frames" in out and "Traceback" not in err, (line, err)
             else:
-                r = subprocess.run(argv, cwd=work, env=ENV, capture_output=True, text=True, timeout=180)
-                ok = (0, 1) if words[1] == "log" else (0,)          # log: 1 = written, with gaps
+                r = subprocess.run(argv, cwd=work, env=env, capture_output=True, text=True, timeout=180)
+                ok = (0, 1) if words[1] == "log" else (0,)  # log: 1 = written, with gaps
                 assert r.returncode in ok, (line, r.stdout[-500:], r.stderr)
             ran.append(line)
     finally:
         for p in background:
             if p is not None:
                 stop(p)
-    assert len(ran) == len(readme_commands()) >= 15
+    assert len(ran) == len(walkthrough_commands()) >= 15
     assert (work / "rig.toml").exists() and (work / "run.csv").exists() and (work / "run.png").exists()
 
 
@@ -246,7 +295,7 @@ def test_ctrl_c_during_a_log_keeps_it_marked_incomplete(tmp_path):
     sim = start_sim(link)
     try:
         csv_path = tmp_path / "run.csv"
-        log = start_log(link, csv_path, 30, rows=121, preexec_fn=ctrl_c_works)   # header + some rows
+        log = start_log(link, csv_path, 30, rows=121, preexec_fn=ctrl_c_works)  # header + some rows
         log.send_signal(signal.SIGINT)
         out, err = log.communicate(timeout=30)
     finally:

@@ -9,6 +9,7 @@
   ``pendulum gains --no-reach``, ``pendulum identify --help``, a lockstep ``pendulum sim`` and
   ``pendulum status`` against a simulated board, from a directory outside the repository.
 """
+
 from __future__ import annotations
 
 import importlib.metadata
@@ -32,14 +33,19 @@ from host.firmware import defs as fd
 ROOT = Path(__file__).resolve().parents[1]
 HOST = ROOT / "host"
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
-PACKAGED = PACKAGED_FIRMWARE_DIR.relative_to(HOST.parent).as_posix()      # host/_firmware
+PACKAGED = PACKAGED_FIRMWARE_DIR.relative_to(HOST.parent).as_posix()  # host/_firmware
 
 
 def _host_files() -> set[str]:
     """Every file of the host/ tree a wheel must carry: the .py modules and their data (no caches)."""
-    return {p.relative_to(ROOT).as_posix() for p in HOST.rglob("*")
-            if p.is_file() and "__pycache__" not in p.parts and p.suffix not in (".pyc", ".pyo")
-            and not p.is_relative_to(PACKAGED_FIRMWARE_DIR)}
+    return {
+        p.relative_to(ROOT).as_posix()
+        for p in HOST.rglob("*")
+        if p.is_file()
+        and "__pycache__" not in p.parts
+        and p.suffix not in (".pyc", ".pyo")
+        and not p.is_relative_to(PACKAGED_FIRMWARE_DIR)
+    }
 
 
 def runtime_firmware_files() -> set[Path]:
@@ -53,8 +59,15 @@ def runtime_firmware_files() -> set[Path]:
         read.add(Path(path))
         return real(path)
 
-    loaders = [fd.load_params, fd.load_rules, fd.stop_categories, fd.load_protocol, fd.motion_states,
-               fd.core_defines, fd.serial_baud]
+    loaders = [
+        fd.load_params,
+        fd.load_rules,
+        fd.stop_categories,
+        fd.load_protocol,
+        fd.motion_states,
+        fd.core_defines,
+        fd.serial_baud,
+    ]
     for f in loaders:
         f.cache_clear()
     fd._read = recording
@@ -80,16 +93,16 @@ def _packaged_name(path: Path) -> str:
 
 def test_wheel_config_ships_host_tree_and_every_firmware_file_the_runtime_reads():
     wheel = PYPROJECT["tool"]["hatch"]["build"]["targets"]["wheel"]
-    assert wheel["packages"] == ["host"]            # the whole tree: every subpackage, found, not listed
-    forced = wheel["hooks"]["custom"]["firmware"]    # hatch_build.py force-includes it into a regular wheel
+    assert wheel["packages"] == ["host"]  # the whole tree: every subpackage, found, not listed
+    forced = wheel["hooks"]["custom"]["firmware"]  # hatch_build.py force-includes it into a regular wheel
     for path in sorted(runtime_firmware_files()):
         rel = path.relative_to(ROOT).as_posix()
         sources = [s for s in forced if rel == s or rel.startswith(s.rstrip("/") + "/")]
         assert sources, f"{rel} is read at run time but not force-included into the wheel"
         src = max(sources, key=len)
-        assert forced[src] + rel[len(src):] == _packaged_name(path), (rel, forced[src])
+        assert forced[src] + rel[len(src) :] == _packaged_name(path), (rel, forced[src])
     sdist = PYPROJECT["tool"]["hatch"]["build"]["targets"]["sdist"]["include"]
-    for src in [*forced, "hatch_build.py"]:          # a wheel built from the sdist finds them, too
+    for src in [*forced, "hatch_build.py"]:  # a wheel built from the sdist finds them, too
         assert "/" + src in sdist, src
 
 
@@ -102,23 +115,26 @@ def test_a_copy_outside_a_checkout_reads_the_packaged_tables(tmp_path):
         dest = site / _packaged_name(path)
         dest.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(path, dest)
-    code = ("import host.firmware as f, host.firmware.defs as fd, host.firmware.corelib as c\n"
-            "print(f.IS_CHECKOUT, f.FIRMWARE_SRC, fd.table_hash(), fd.serial_baud(), fd.TICK_S, c.library_path())\n")
+    code = (
+        "import host.firmware as f, host.firmware.defs as fd, host.firmware.corelib as c\n"
+        "print(f.IS_CHECKOUT, f.FIRMWARE_SRC, fd.table_hash(), fd.serial_baud(), fd.TICK_S, c.library_path())\n"
+    )
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     env.update(PYTHONPATH=str(site), XDG_CACHE_HOME=str(tmp_path / "cache"))
-    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True,
-                         timeout=60)
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60
+    )
     assert out.returncode == 0, out.stderr
     checkout, src, table_hash, baud, tick, lib = out.stdout.split()
     assert checkout == "False"
     assert Path(src) == site / PACKAGED / "src"
     assert (int(table_hash), int(baud), float(tick)) == (fd.table_hash(), fd.serial_baud(), fd.TICK_S)
     assert Path(lib).parent.parent == tmp_path / "cache" / "pendulum"
-    assert re.fullmatch(r"core-[0-9a-f]{16}", Path(lib).parent.name), lib     # keyed by the sources' hash
+    assert re.fullmatch(r"core-[0-9a-f]{16}", Path(lib).parent.name), lib  # keyed by the sources' hash
 
 
 def test_no_compiler_is_one_line_naming_it(monkeypatch, tmp_path):
-    monkeypatch.setenv("PATH", str(tmp_path))       # no g++, no c++
+    monkeypatch.setenv("PATH", str(tmp_path))  # no g++, no c++
     monkeypatch.delenv("CXX", raising=False)
     with pytest.raises(CoreBuildError) as e:
         corelib.find_compiler()
@@ -138,7 +154,7 @@ def wheel(tmp_path_factory) -> Path:
     is installed, else ``pip wheel``."""
     out = tmp_path_factory.mktemp("dist")
     try:
-        importlib.metadata.distribution("build")     # not find_spec: the repository's build/ would answer
+        importlib.metadata.distribution("build")  # not find_spec: the repository's build/ would answer
         cmd = [sys.executable, "-m", "build", "--outdir", str(out), str(ROOT)]
     except importlib.metadata.PackageNotFoundError:
         cmd = [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out), str(ROOT)]
@@ -171,14 +187,30 @@ def _fresh_venv(tmp_path: Path, wheel: Path) -> Path:
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
     py = venv / "bin" / "python"
-    r = subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "-q", "--no-deps",
-                        "--no-index", str(wheel)], capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(py), "install", "-q", "--no-deps", "--no-index", str(wheel)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
-    site = Path(subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                               capture_output=True, text=True, check=True).stdout.strip())
+    site = Path(
+        subprocess.run(
+            [str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
     deps = {sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]}
     (site / "zz_dev_venv_deps.pth").write_text("".join(f"{d}\n" for d in sorted(deps)))
     return venv
+
+
+KERNELS_COMPILED = (
+    "from host.model import plant_kernel; from host.identify import kernels; "
+    "print(plant_kernel.compiled(), kernels.compiled())"
+)
 
 
 # Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
@@ -192,12 +224,18 @@ def test_installed_wheel_runs_every_command_outside_the_repo(wheel, tmp_path):
     env["XDG_CACHE_HOME"] = str(tmp_path / "cache")
 
     def run(*args, timeout=180, **kw):
-        return subprocess.run([pendulum, *args], cwd=work, env=kw.pop("env", env), capture_output=True,
-                              text=True, timeout=timeout, **kw)
+        return subprocess.run(
+            [pendulum, *args], cwd=work, env=kw.pop("env", env), capture_output=True, text=True, timeout=timeout, **kw
+        )
 
-    where = subprocess.run([str(venv / "bin" / "python"), "-c",
-                            "import host, host.firmware as f; print(host.__file__, f.IS_CHECKOUT)"],
-                           cwd=work, env=env, capture_output=True, text=True, check=True).stdout.split()
+    where = subprocess.run(
+        [str(venv / "bin" / "python"), "-c", "import host, host.firmware as f; print(host.__file__, f.IS_CHECKOUT)"],
+        cwd=work,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
     assert Path(where[0]).is_relative_to(venv) and where[1] == "False", where
 
     r = run("gains", "--no-reach")
@@ -218,13 +256,25 @@ def test_installed_wheel_runs_every_command_outside_the_repo(wheel, tmp_path):
     assert "stopped after 2.00 simulated s" in r.stdout + r.stderr
     built = list((tmp_path / "cache" / "pendulum").glob("core-*/libpendulum_core.so"))
     assert len(built) == 1, built
+    # the hot loops' C kernels (their sources travel in the wheel) compile into the cache too
+    kernels = subprocess.run(
+        [str(venv / "bin" / "python"), "-c", KERNELS_COMPILED], cwd=work, env=env, capture_output=True, text=True
+    )
+    assert kernels.stdout.split() == ["True", "True"] and "pure Python" not in kernels.stderr, kernels
+    assert len(list((tmp_path / "cache" / "pendulum").glob("native-*/lib*_kernel.so"))) == 2
     r = run("sim", "--lockstep", "--duration", "0.5")
     assert r.returncode == 0 and "compiling" not in r.stderr, r.stderr
 
     # a real-time board and a board command against it
     link = work / "board"
-    sim = subprocess.Popen([pendulum, "sim", "--link", str(link), "--duration", "60"], cwd=work, env=env,
-                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    sim = subprocess.Popen(
+        [pendulum, "sim", "--link", str(link), "--duration", "60"],
+        cwd=work,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        stdin=subprocess.DEVNULL,
+    )
     try:
         deadline = time.monotonic() + 30
         while not link.exists():

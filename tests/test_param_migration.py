@@ -2,6 +2,7 @@
 protocol version 1 (golden bytes from firmware 0.1.0, firmware/test/test_core/golden_store_v1.h)
 in the simulated board's EEPROM; the firmware core migrates it at boot, and the host decodes what
 HELLO_INFO reports about it."""
+
 from __future__ import annotations
 
 import re
@@ -53,10 +54,20 @@ def test_hello_reports_the_migration(migrated_core):
 
 def test_the_calibration_is_kept(migrated_core):
     # the values firmware 0.1.0 saved into the golden image (listed in golden_store_v1.h's writer)
-    expect = {"k_x": -55.5, "k_theta": -1200.25, "u_max": 25.0, "dir_invert": 1, "jog_dac_code": 750,
-              "gray_min_code": 70, "gray_max_code": 230, "theta_zero_code": 149.5, "theta_invert": 1,
-              "cart_soft_limit": pytest.approx(0.38), "capture_ticks": 30,
-              "x_m_per_count": pytest.approx(4.5e-5)}
+    expect = {
+        "k_x": -55.5,
+        "k_theta": -1200.25,
+        "u_max": 25.0,
+        "dir_invert": 1,
+        "jog_dac_code": 750,
+        "gray_min_code": 70,
+        "gray_max_code": 230,
+        "theta_zero_code": 149.5,
+        "theta_invert": 1,
+        "cart_soft_limit": pytest.approx(0.38),
+        "capture_ticks": 30,
+        "x_m_per_count": pytest.approx(4.5e-5),
+    }
     by_name = fd.params_by_name()
     for name, value in expect.items():
         assert ask(migrated_core, P.GetParam(by_name[name].id)).value == value, name

@@ -1,6 +1,7 @@
 """The cross-parameter rules: written once (RULE lines of firmware/src/param_table.def), enforced
 by the firmware, known to the host. Each rule is broken on purpose through the firmware core and
 must be refused with PARAMS_INVALID naming the rule's parameter, leaving the set unchanged."""
+
 from __future__ import annotations
 
 import math

@@ -1,5 +1,6 @@
 """host/link/protocol.py: the golden vectors both ways, the stream decoder, and round trips
 through the firmware core itself (CoreLib: the board's C++ compiled natively)."""
+
 from __future__ import annotations
 
 import math
@@ -123,12 +124,12 @@ def test_stream_decoder_counts_and_resyncs():
     good = P.encode(P.Hello(), 7)
     d = P.StreamDecoder()
     corrupt = bytearray(good)
-    corrupt[2] ^= 0x01                                   # CRC error
-    truncated = good[:3] + b"\x00"                        # too short / cobs
-    oversize = bytes([0x55]) * 200 + b"\x00"              # overflow, then resync
-    idle = b"\x00\x00\x00"                                # idle line: not errors
+    corrupt[2] ^= 0x01  # CRC error
+    truncated = good[:3] + b"\x00"  # too short / cobs
+    oversize = bytes([0x55]) * 200 + b"\x00"  # overflow, then resync
+    idle = b"\x00\x00\x00"  # idle line: not errors
     frames = d.feed(idle + bytes(corrupt) + truncated + oversize + good + good[:-1])
-    assert frames == [P.Frame(1, 7, b"")]                 # the last, unterminated frame waits
+    assert frames == [P.Frame(1, 7, b"")]  # the last, unterminated frame waits
     assert d.stats.crc_errors == 1 and d.stats.overflows == 1
     assert d.stats.cobs_errors + d.stats.too_short == 1
     assert d.feed(b"\x00") == [P.Frame(1, 7, b"")]
@@ -154,6 +155,7 @@ def test_stream_decoder_garbage_never_crashes(data):
 @pytest.fixture(scope="module")
 def core():
     from host.firmware.corelib import CoreLib
+
     c = CoreLib()
     c.init()
     return c
@@ -187,8 +189,13 @@ def test_core_hello_matches_this_tree(core):
 @pytest.mark.parametrize("cls", [c for c in P.COMMANDS.values()], ids=lambda c: c.__name__)
 def test_core_answers_every_command(core, cls):
     core.init()
-    args = {P.GetParam: (1,), P.SetParam: (((1, P.value_to_raw(2, -1.0)),),), P.Heartbeat: (0,),
-            P.TelemetryCfg: (0,), P.Excite: (3, 0.0, 1.0, 0.0, 0.0)}.get(cls, ())
+    args = {
+        P.GetParam: (1,),
+        P.SetParam: (((1, P.value_to_raw(2, -1.0)),),),
+        P.Heartbeat: (0,),
+        P.TelemetryCfg: (0,),
+        P.Excite: (3, 0.0, 1.0, 0.0, 0.0),
+    }.get(cls, ())
     reply = one(core, cls(*args), 77)
     expected = {P.Hello: P.HelloInfo, P.GetParam: P.ParamValue, P.GetStatus: P.Status}.get(cls, (P.Ack, P.Nack))
     assert isinstance(reply, expected)
@@ -214,13 +221,13 @@ def valid_pair(draw):
     return p, v
 
 
-settings.register_profile("core", max_examples=150, deadline=None,
-                          suppress_health_check=[HealthCheck.function_scoped_fixture])
+settings.register_profile(
+    "core", max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 
 
 @settings(settings.get_profile("core"))
-@given(pairs=st.lists(valid_pair(), min_size=1, max_size=12, unique_by=lambda pv: pv[0].id),
-       seq=st.integers(0, 255))
+@given(pairs=st.lists(valid_pair(), min_size=1, max_size=12, unique_by=lambda pv: pv[0].id), seq=st.integers(0, 255))
 def test_core_set_then_get_same_bits(core, pairs, seq):
     core.init()
     before = {p.id: one(core, P.GetParam(p.id)).raw for p, _ in pairs}
@@ -249,10 +256,17 @@ def test_core_rejects_out_of_range(core, p, data):
     core.init()
     if p.type == "F32":
         lo, hi = np.float32(p.min), np.float32(p.max)
-        edge = st.sampled_from([float(np.nextafter(hi, np.float32(np.inf))),
-                                float(np.nextafter(lo, np.float32(-np.inf)))])
-        v = data.draw(st.one_of(edge, st.floats(width=32, allow_nan=False, allow_infinity=False)
-                                .filter(lambda f: not (lo <= np.float32(f) <= hi))))
+        edge = st.sampled_from(
+            [float(np.nextafter(hi, np.float32(np.inf))), float(np.nextafter(lo, np.float32(-np.inf)))]
+        )
+        v = data.draw(
+            st.one_of(
+                edge,
+                st.floats(width=32, allow_nan=False, allow_infinity=False).filter(
+                    lambda f: not (lo <= np.float32(f) <= hi)
+                ),
+            )
+        )
         raw = P.value_to_raw(2, v)
     else:
         v = data.draw(st.integers(int(p.max) + 1, 0xFFFFFFFF))
@@ -308,8 +322,11 @@ def test_core_any_frame_gets_a_sane_answer(core, mtype, payload, seq):
 
 
 @settings(settings.get_profile("core"))
-@given(chunks=st.lists(st.binary(min_size=1, max_size=120).map(lambda b: b.replace(b"\x00", b"")).filter(bool),
-                       min_size=1, max_size=8))
+@given(
+    chunks=st.lists(
+        st.binary(min_size=1, max_size=120).map(lambda b: b.replace(b"\x00", b"")).filter(bool), min_size=1, max_size=8
+    )
+)
 def test_core_garbage_counted_like_the_host_counts_it(core, chunks):
     """Random garbage never crashes the core; its STATUS counters agree with StreamDecoder's."""
     core.init()
@@ -323,7 +340,7 @@ def test_core_garbage_counted_like_the_host_counts_it(core, chunks):
     assert status.rx_cobs_errors == host.stats.cobs_errors
     assert status.rx_too_short == host.stats.too_short
     assert status.rx_overflows == host.stats.overflows
-    assert status.rx_ok == host.stats.ok + 1                 # + the GET_STATUS itself
+    assert status.rx_ok == host.stats.ok + 1  # + the GET_STATUS itself
     # and the board still works
     assert isinstance(one(core, P.Hello(), 6), P.HelloInfo)
 
@@ -341,8 +358,13 @@ def test_core_telemetry_matches_snapshot(core):
         seqs.append(frames[0].seq)
         s = core.snapshot()
         assert isinstance(t, P.Telemetry)
-        assert (t.tick, t.gray_raw, t.quad_count, t.state, t.fault) == (s.tick, s.gray_raw, s.quad_count,
-                                                                       s.state, s.fault)
+        assert (t.tick, t.gray_raw, t.quad_count, t.state, t.fault) == (
+            s.tick,
+            s.gray_raw,
+            s.quad_count,
+            s.state,
+            s.fault,
+        )
         assert t.theta == pytest.approx(s.theta, abs=0) and t.u == s.u
     assert all((b - a) & 0xFF == 1 for a, b in zip(seqs, seqs[1:]))
 

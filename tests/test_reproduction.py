@@ -1,4 +1,5 @@
 """Pin the papers' published figures (docs/reproduction.md)."""
+
 import numpy as np
 import pytest
 
@@ -38,8 +39,7 @@ def test_seed002_what_reproduces_and_what_does_not():
     # the paper's {0, 2.8385, -2.8387, -0.0470} do not follow from Table I
     assert abs(ol[-1] - 2.8385) > 1.0
     # the paper's desired poles are placeable on the Table I model, but not with its K
-    assert np.allclose(s["cl_with_place"], sorted(rp.SEED002_PAPER_DESIRED, key=lambda c: (c.real, c.imag)),
-                       atol=1e-8)
+    assert np.allclose(s["cl_with_place"], sorted(rp.SEED002_PAPER_DESIRED, key=lambda c: (c.real, c.imag)), atol=1e-8)
     assert not np.allclose(s["K_place"], rp.SEED002_PAPER_K, rtol=0.5)
     # the reported K stabilises the model in no state order and sign
     search = s["search"]

@@ -1,4 +1,5 @@
 """`pendulum sim --panel`: lines on the simulator's stdin act on the simulated rig at its next tick."""
+
 from __future__ import annotations
 
 import io
@@ -18,7 +19,7 @@ def test_panel_commands_act_at_the_next_tick():
     assert board.plant.hold_theta == 0.05 and abs(board.plant.state[0] - 0.1) < 0.01
     assert out.getvalue().startswith("where x=0.1") and "unknown command 'bogus 3'" in err.getvalue()
     panel.commands.put("release")
-    panel.commands.put("arm")                        # momentary: pressed, then released by itself
+    panel.commands.put("arm")  # momentary: pressed, then released by itself
     board.tick()
     assert board.switches == corelib.IN_BTN_ARM
     for _ in range(12):

@@ -1,10 +1,12 @@
 """The simulated board: physics against closed-form truth, wiring against the firmware's own
 view of it, and the board's behaviour through its protocol. The firmware is the real core
 (host.firmware.corelib), never a Python stand-in."""
+
 from __future__ import annotations
 
 import math
 import struct
+from pathlib import Path
 
 import pytest
 
@@ -133,7 +135,7 @@ def armed_board(**kw) -> tuple[SimBoard, Host]:
     host.run(1)
     assert board.snapshot().fault == FAULT["PARAMS_INVALID"]  # blank EEPROM at first boot
     assert host.command("CLEAR_FAULT") == MSG["ACK"]
-    assert host.command("ZERO_CART") == MSG["ACK"]   # the simulated cart starts at the centre
+    assert host.command("ZERO_CART") == MSG["ACK"]  # the simulated cart starts at the centre
     assert host.command("ARM") == MSG["ACK"]
     return board, host
 
@@ -152,7 +154,7 @@ def test_limit_switch_latches_a_fault_and_the_cart_is_braked_to_rest_then_the_dr
     host.run(100)
     assert board.snapshot().state == STATE["RUNNING"]
     board.plant.state[0] = 0.455  # past the switch at 0.45 m
-    board.plant.state[1] = 0.3    # moving outwards at 0.3 m/s
+    board.plant.state[1] = 0.3  # moving outwards at 0.3 m/s
     board.tick()
     board.tick()
     snap = board.snapshot()
@@ -222,3 +224,97 @@ def test_two_boards_in_one_process_are_independent():
     a.tick()
     b.tick()
     assert a.snapshot().theta > 0 > b.snapshot().theta
+
+
+def test_the_unrolled_force_step_is_the_generic_rk4_bit_for_bit():
+    """Plant._rk4_force (the simulated board's hot loop) against host.model.dynamics.rk4_step of the same
+    derivative: equal to the last bit on random states, forces and frictions, the cart at rest included."""
+    import random
+    from host.model.dynamics import rk4_step
+    from host.sim_plant import Plant, PlantConfig
+
+    rng = random.Random(7)
+    for model in ("seed002", "seed000"):
+        cfg = PlantConfig.from_model(model)
+        for trial in range(3000):
+            cfg.coulomb = rng.choice([0.0, 0.5, 3.0])
+            cfg.c = rng.choice([0.0, 0.002])
+            s = [
+                rng.uniform(-0.4, 0.4),
+                rng.choice([0.0, rng.uniform(-1.0, 1.0)]),
+                rng.uniform(-0.3, 0.3),
+                rng.uniform(-2.0, 2.0),
+            ]
+            u, h = rng.uniform(-40.0, 40.0), rng.choice([0.00125, 0.0025])
+            p = Plant(cfg, s)
+            assert p._rk4_force(list(s), h, u) == rk4_step(lambda z: p._deriv(z, u), list(s), h)
+
+
+def test_the_compiled_plant_step_is_the_python_step_bit_for_bit():
+    """Plant.step's compiled kernel (host/model/csrc/plant_kernel.c) against the same Plant stepping in Python
+    (_rk4_force, checked above against the generic RK4, and _end_stops): the same state to the last bit and the
+    same end-stop impacts, on random states and forces, frictions, a cart at rest and carts driven into the end
+    stops. The test machine has a C compiler: the kernel must be the compiled one, not the fallback."""
+    import random
+    from host.model import plant_kernel
+    from host.sim_plant import Plant, PlantConfig
+
+    assert plant_kernel.compiled(), "the compiled plant kernel did not build (stderr says why)"
+    rng = random.Random(8)
+    impacts = 0
+    for model in ("seed002", "seed000"):
+        cfg = PlantConfig.from_model(model)
+        for trial in range(2000):
+            cfg.coulomb = rng.choice([0.0, 0.5, 3.0])
+            cfg.c = rng.choice([0.0, 0.002])
+            s = [
+                rng.choice([rng.uniform(-0.4, 0.4), rng.choice([-1, 1]) * (cfg.x_max - rng.uniform(0.0, 0.01))]),
+                rng.choice([0.0, rng.uniform(-1.5, 1.5)]),
+                rng.choice([rng.uniform(-0.3, 0.3), rng.choice([-1, 1]) * (cfg.theta_max - 0.001)]),
+                rng.uniform(-2.0, 2.0),
+            ]
+            u = rng.uniform(-40.0, 40.0)
+            fast, slow = Plant(cfg, s), Plant(cfg, s)
+            slow._stepper_key = (cfg.M, cfg.m, cfg.l, cfg.I, cfg.g, cfg.c, cfg.b, cfg.coulomb)
+            slow._stepper_key += (cfg.x_max, cfg.theta_max, cfg.substeps)  # the present key, no kernel: Python
+            fast.step(0.01, u)
+            slow.step(0.01, u)
+            assert fast._stepper is not None and slow._stepper is None
+            assert fast.state == slow.state and fast.end_stop_impacts == slow.end_stop_impacts
+            impacts += len(fast.end_stop_impacts)
+    assert impacts > 100  # the end stops were exercised
+
+
+def test_arm_is_refused_on_the_shipped_gains_of_a_rig_they_were_not_made_for():
+    """issue 20: the firmware refuses ARM while design_id is 0 (the shipped gains, Table I's pendulum); the
+    simulated Table I rig boots with them accepted, any other rig as a real new one, refusing; a design written
+    by `pendulum gains` (its design_id nonzero) lifts the refusal; the host says what to do."""
+    from host.gains import design, firmware_params
+    from host.link.client import Client, NackError
+    from host.procedures.session import explain_refusal
+    from host.simulation.person import LockstepPort
+    from host.model.catalog import load_model
+    from host.sim_plant import PlantConfig, SimBoard
+
+    rig = Path(__file__).resolve().parent / "rigs" / "short_deadband.toml"
+    for model, refused in (("seed002", False), (str(rig), True)):
+        board = SimBoard(PlantConfig.from_model(model), theta0=0.0)
+        board.tick()
+        c = Client(port=LockstepPort(board))
+        c.connect()
+        c.clear_fault()
+        c.zero_cart()
+        if not refused:
+            c.arm()
+            assert c.status().state_name == "ARMED"
+            continue
+        with pytest.raises(NackError) as e:
+            c.arm()
+        assert e.value.error == "NOT_DESIGNED"
+        words = explain_refusal(c, e.value)
+        assert "pendulum commission" in words and "design_id=1" in words
+        values = firmware_params(design(load_model(str(rig)), simulate=False))
+        assert values["design_id"] != 0
+        c.set_params(values)
+        c.arm()
+        assert c.status().state_name == "ARMED"

@@ -1,4 +1,5 @@
 """Stability tools (host.analysis.stability) on textbook systems with known answers, and on the papers' models."""
+
 import functools
 import json
 import math
@@ -28,6 +29,7 @@ def _tb1():
         A = np.zeros((len(X), 2, 2))
         A[:, 0, 0], A[:, 0, 1], A[:, 1, 1] = -1.0, 2 * X[:, 1], -1.0
         return A
+
     return S.closed_loop(_system(f, jac, 2), [0.0, 0.0])
 
 
@@ -37,7 +39,7 @@ def test_krasovskii_textbook_box():
     k = S.krasovskii(cl.jac, [3.0, 3.0])
     assert k["negative_definite_at_origin"] and k["max_eig_F_at_origin"] == pytest.approx(-2.0)
     assert k["largest_box"][1] == pytest.approx(1.0, abs=0.01) and k["largest_box"][1] <= 1.0
-    assert k["worst_max_eig"] == pytest.approx(4.0)     # at |y| = 3: -2 + 2*3
+    assert k["worst_max_eig"] == pytest.approx(4.0)  # at |y| = 3: -2 + 2*3
 
 
 def test_lyapunov_and_roa_textbook():
@@ -61,6 +63,7 @@ def test_krasovskii_globally_negative_definite():
         A = np.zeros((len(X), 2, 2))
         A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1] = -6, 2, 2, -6 - 6 * X[:, 1] ** 2
         return A
+
     k = S.krasovskii(S.closed_loop(_system(f, jac, 2), [0, 0]).jac, [10.0, 10.0])
     assert k["whole_box"] and k["r"] == 1.0 and k["worst_max_eig_inside"] < 0
 
@@ -86,7 +89,7 @@ def seed000_loop():
     d = derive(load_spec("seed000"))
     sysm = S.system_from_derivation(d, 30.0)
     A, B = d.linearise()
-    K = ackermann(A, B, [-1 + 3 ** 0.5 * 1j, -1 - 3 ** 0.5 * 1j, -5, -5]).ravel()
+    K = ackermann(A, B, [-1 + 3**0.5 * 1j, -1 - 3**0.5 * 1j, -5, -5]).ravel()
     return d, S.closed_loop(sysm, K)
 
 
@@ -104,7 +107,7 @@ def test_cart_pendulum_plain_krasovskii_fails_at_origin(seed000_loop):
 def test_seed000_region_of_attraction_checked_independently(seed000_loop):
     d, cl = seed000_loop
     box = np.array([0.46, 1.0, 0.354, 1.0])
-    r = S.region_of_attraction(cl, Q=np.diag(1 / box ** 2), ts=0.01, n_dirs=1500)
+    r = S.region_of_attraction(cl, Q=np.diag(1 / box**2), ts=0.01, n_dirs=1500)
     assert r["available"] and r["c"] > 0 and not r["limited_by_search"]
     for v in r["check"].values():
         assert v["converged"] == v["of"]
@@ -119,6 +122,7 @@ def test_seed000_region_of_attraction_checked_independently(seed000_loop):
         def rhs(t, x):
             u = float(np.clip(-cl.K @ x, -30, 30))
             return d.f_num(x, u)
+
         sol = solve_ivp(rhs, (0, 20), x0, rtol=1e-8, atol=1e-10)
         assert np.linalg.norm(sol.y[:, -1]) < 1e-3
     # dV/dt < 0 at random points strictly inside
@@ -166,44 +170,55 @@ def test_linear_system_adapter():
 # ---- regression: reported sets that hold (issue #14) -------------------------------------------
 def _fd_closed_loop_jacobian(d, K, u_max, z, eps=1e-6):
     """Central differences of f(z, sat(-K z)), independent of the code's A(x)."""
+
     def g(v):
         return d.f_num(v, float(np.clip(-K @ v, -u_max, u_max)))
+
     return np.column_stack([(g(z + e) - g(z - e)) / (2 * eps) for e in np.eye(len(z)) * eps])
 
 
 def _loop(name, sets=(), poles=None):
-    from host.cli.analysis import _default_K, _with_overrides
-    spec = _with_overrides(load_spec(name), list(sets))
+    from host.analysis.overrides import with_overrides
+    from host.analysis.stability_report import default_K
+
+    spec = with_overrides(load_spec(name), list(sets))
     d = derive(spec)
     A0, B0 = d.linearise()
-    K = ackermann(A0, B0, poles).ravel() if poles else _default_K(spec, A0, B0, spec.u_max)[0]
+    K = ackermann(A0, B0, poles).ravel() if poles else default_K(spec, A0, B0, spec.u_max)[0]
     box = np.array([dict(spec.box)[s] for s in spec.state_names])
     # independent P: finite-difference linearisation, scipy's Lyapunov solver
     A_cl = _fd_closed_loop_jacobian(d, K, spec.u_max, np.zeros(4))
-    P = scipy.linalg.solve_continuous_lyapunov(A_cl.T, -np.diag(1 / box ** 2))
+    P = scipy.linalg.solve_continuous_lyapunov(A_cl.T, -np.diag(1 / box**2))
     cl = S.closed_loop(S.system_from_derivation(d, spec.u_max), K, u_max=spec.u_max)
     return d, K, box, P, cl
 
 
 PAPER_POLES = [-1 + 1.732j, -1 - 1.732j, -5, -5]
 # the true levels, from an independent reviewer's minimisation of V subject to dV/dt >= 0
-ROA_CASES = [("seed000", (), PAPER_POLES, 0.5629), ("seed000", (), None, 0.07741),
-             ("seed002", (), None, 0.08663), ("seed001_lagrangian", ("coulomb=0",), None, 0.08807)]
+ROA_CASES = [
+    ("seed000", (), PAPER_POLES, 0.5629),
+    ("seed000", (), None, 0.07741),
+    ("seed002", (), None, 0.08663),
+    ("seed001_lagrangian", ("coulomb=0",), None, 0.08807),
+]
 
 
 @functools.lru_cache(maxsize=None)
 def _roa(name, sets, poles):
     d, K, box, P, cl = _loop(name, sets, list(poles) if poles else None)
-    return d, K, P, S.region_of_attraction(cl, Q=np.diag(1 / box ** 2), n_dirs=500, n_verify=20000, n_check=0)
+    return d, K, P, S.region_of_attraction(cl, Q=np.diag(1 / box**2), n_dirs=500, n_verify=20000, n_check=0)
 
 
-@pytest.mark.parametrize("name, sets, poles, c_true", ROA_CASES,
-                         ids=["seed000-paper-poles", "seed000-default", "seed002-default", "seed001-no-coulomb"])
+@pytest.mark.parametrize(
+    "name, sets, poles, c_true",
+    ROA_CASES,
+    ids=["seed000-paper-poles", "seed000-default", "seed002-default", "seed001-no-coulomb"],
+)
 def test_region_of_attraction_level_holds(name, sets, poles, c_true):
     d, K, P, r = _roa(name, sets, tuple(poles) if poles else None)
     assert np.allclose(r["P"], P, rtol=1e-6)
     c = r["c"]
-    assert 0.99 * c_true <= c <= c_true           # at or below the truth, and within 1 % of it
+    assert 0.99 * c_true <= c <= c_true  # at or below the truth, and within 1 % of it
     # the witness is a real point with dV/dt >= 0 at the level found
     w = np.array(r["witness_point"])
     assert w @ P @ w == pytest.approx(r["c_min_found"], rel=1e-9) and r["c_min_found"] > c
@@ -228,20 +243,27 @@ def test_seed000_counterexample_outside_the_reported_set():
     assert x @ P @ x > r["c"] and x @ P @ x < 0.5915
 
 
-@pytest.mark.parametrize("name, bad_corner, r_true", [
-    ("seed000", [-0.0770, -0.167, -0.0592, -0.167], 0.1556),
-    ("seed002", [-0.01398 * 0.46, -0.01398, -0.01398 * 0.354, -0.01398], 0.0135)])
+@pytest.mark.parametrize(
+    "name, bad_corner, r_true",
+    [
+        ("seed000", [-0.0770, -0.167, -0.0592, -0.167], 0.1556),
+        ("seed002", [-0.01398 * 0.46, -0.01398, -0.01398 * 0.354, -0.01398], 0.0135),
+    ],
+)
 def test_generalised_krasovskii_box_holds(name, bad_corner, r_true):
     d, K, box, P, cl = _loop(name, (), PAPER_POLES if name == "seed000" else None)
-    lam = lambda z: np.max(np.linalg.eigvalsh(  # noqa: E731
-        (lambda A: A.T @ P + P @ A)(_fd_closed_loop_jacobian(d, K, 30.0, np.asarray(z, float)))))
-    assert lam(bad_corner) > 0                    # the old box's corner fails (independent Jacobian)
+
+    def lam(z):
+        A = _fd_closed_loop_jacobian(d, K, 30.0, np.asarray(z, float))
+        return np.max(np.linalg.eigvalsh(A.T @ P + P @ A))
+
+    assert lam(bad_corner) > 0  # the old box's corner fails (independent Jacobian)
     k = S.krasovskii(cl.jac, box, P=P)
     assert k["negative_definite_at_origin"] and 0.97 * r_true <= k["r"] <= r_true
     half = np.array(k["largest_box"])
-    assert np.any(np.abs(bad_corner) > half)      # the counterexample corner is outside
+    assert np.any(np.abs(bad_corner) > half)  # the counterexample corner is outside
     for s in np.array(np.meshgrid(*[[-1, 1]] * 4)).reshape(4, -1).T:
-        assert lam(s * half) < 0                  # every corner of the reported box passes
+        assert lam(s * half) < 0  # every corner of the reported box passes
     assert k["check"]["max_eig_F"] < 0 and k["nearest_failure"]["scale"] > k["r"]
 
 
@@ -252,6 +274,7 @@ def test_krasovskii_bisects_a_failure_only_a_corner_ray_sees():
         A = np.zeros((len(Z), 2, 2))
         A[:, 0, 0] = A[:, 1, 1] = (-1 + np.abs(Z[:, 0] * Z[:, 1])) / 2
         return A
+
     k = S.krasovskii(jac, [3.0, 3.0], n_grid=3, n_random=50)
     assert k["largest_box"][0] == pytest.approx(1.0, rel=2e-3) and k["largest_box"][0] < 1.0
 
@@ -264,8 +287,9 @@ def _run(capsys, *argv):
 
 
 def test_cli_analyze_seed000_poles_json(capsys):
-    rc, out, _ = _run(capsys, "analyze", "--model", "seed000", "--poles=-1+1.732j,-1-1.732j,-5,-5",
-                      "--json", "--samples", "500")
+    rc, out, _ = _run(
+        capsys, "analyze", "--model", "seed000", "--poles=-1+1.732j,-1-1.732j,-5,-5", "--json", "--samples", "500"
+    )
     assert rc == 0
     r = json.loads(out)
     assert r["K"] == pytest.approx([-10.193, -9.174, -74.697, -16.587], abs=2e-3)
@@ -284,15 +308,24 @@ def test_cli_analyze_seed000_poles_json(capsys):
 def test_cli_analyze_text_default_design(capsys):
     rc, out, _ = _run(capsys, "analyze", "--samples", "300", "--ts", "0")
     assert rc == 0
-    for s in ("controllability matrix", "T = ctrb W", "default design", "Krasovskii", "region of attraction",
-              "re-checked on the box", "method: min V subject to dV/dt >= 0", "not a proof",
-              "the model's x_max and theta_max"):
+    for s in (
+        "controllability matrix",
+        "T = ctrb W",
+        "default design",
+        "Krasovskii",
+        "region of attraction",
+        "re-checked on the box",
+        "method: min V subject to dV/dt >= 0",
+        "not a proof",
+        "the model's x_max and theta_max",
+    ):
         assert s in out
 
 
 def test_cli_analyze_user_model_and_errors(capsys):
-    rc, out, _ = _run(capsys, "analyze", "--model", "damped_pendulum", "--K", "0,0", "--json", "--ts", "0",
-                      "--samples", "300")
+    rc, out, _ = _run(
+        capsys, "analyze", "--model", "damped_pendulum", "--K", "0,0", "--json", "--ts", "0", "--samples", "300"
+    )
     assert rc == 0
     r = json.loads(out)
     assert r["closed_loop"]["lyapunov_indirect"]["verdict"] == "asymptotically stable"
@@ -316,8 +349,19 @@ def test_coulomb_friction_leaves_no_quadratic_region(capsys):
     for key in ("krasovskii", "krasovskii_generalised"):
         assert full["closed_loop"][key]["withheld"]
         assert "continuously differentiable" in full["closed_loop"][key]["reason"]
-    rc, out, _ = _run(capsys, "analyze", "--model", "seed001_lagrangian", "--json", "--samples", "200", "--ts", "0",
-                      "--set", "coulomb=0")
+    rc, out, _ = _run(
+        capsys,
+        "analyze",
+        "--model",
+        "seed001_lagrangian",
+        "--json",
+        "--samples",
+        "200",
+        "--ts",
+        "0",
+        "--set",
+        "coulomb=0",
+    )
     full = json.loads(out)
     r = full["closed_loop"]["region_of_attraction"]
     assert rc == 0 and not r["empty"] and r["c"] > 0
@@ -328,14 +372,23 @@ def test_coulomb_friction_leaves_no_quadratic_region(capsys):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name, extra", [("seed000", {"poles": "-1+1.732j,-1-1.732j,-5,-5"}), ("seed000", {}),
-                                         ("seed002", {}), ("seed001_lagrangian", {}),
-                                         ("seed001_lagrangian", {"sets": ["coulomb=0"]}),
-                                         ("damped_pendulum", {"K": [0.0, 0.0]})])
+@pytest.mark.parametrize(
+    "name, extra",
+    [
+        ("seed000", {"poles": "-1+1.732j,-1-1.732j,-5,-5"}),
+        ("seed000", {}),
+        ("seed002", {}),
+        ("seed001_lagrangian", {}),
+        ("seed001_lagrangian", {"sets": ["coulomb=0"]}),
+        ("damped_pendulum", {"K": [0.0, 0.0]}),
+    ],
+)
 def test_every_builtin_region_passes_an_independent_dense_check(name, extra):
     """`analyze` on each built-in: its Krasovskii box and level set pass a dense check of our own."""
-    from host.cli.analysis import _with_overrides, analyze
-    spec = _with_overrides(load_spec(name), extra.get("sets", []))
+    from host.analysis.overrides import with_overrides
+    from host.analysis.stability_report import analyze
+
+    spec = with_overrides(load_spec(name), extra.get("sets", []))
     r = analyze(spec, K=extra.get("K"), poles=extra.get("poles"), ts=0, samples=4000, seed=3)
     d, cl = derive(spec), r["closed_loop"]
     K, n, u_max = np.array(r["K"]), len(r["K"]), r["u_max"]
@@ -343,6 +396,7 @@ def test_every_builtin_region_passes_an_independent_dense_check(name, extra):
 
     def g(Z):
         return d.f_batch(Z, np.clip(-Z @ K, -u_max, u_max))
+
     roa = cl["region_of_attraction"]
     if not roa["empty"]:
         P, c = np.array(roa["P"]), roa["c"]
@@ -361,8 +415,8 @@ def test_every_builtin_region_passes_an_independent_dense_check(name, extra):
     half = np.array(kg["largest_box"])
     P = np.array(roa["P"])
     Z = rng.uniform(-1, 1, (3000, n)) * half
-    Z[:1000, :] = np.sign(Z[:1000, :]) * half          # corners
-    face = rng.integers(0, n, 1000)                     # points on the faces
+    Z[:1000, :] = np.sign(Z[:1000, :]) * half  # corners
+    face = rng.integers(0, n, 1000)  # points on the faces
     Z[1000 + np.arange(1000), face] = np.sign(Z[1000 + np.arange(1000), face]) * half[face]
     for z in Z[::3]:
         eps = 1e-6

@@ -1,6 +1,7 @@
 """Issue 19's fault-injection campaign (benchmarks/stop_campaign.py): in every case the cart reaches the rail's
 end stop (|x| = 0.46 m, the plant's own) at <= 0.10 m/s or not at all. The truth is the simulated plant's
 physics; the board runs the firmware's core and is driven over the wire protocol only."""
+
 import pytest
 
 from benchmarks import stop_campaign as sc
@@ -14,8 +15,17 @@ def _check(cases):
 def test_quick_campaign_every_case_stays_off_the_end_stop():
     cases = sc.campaign(quick=True)
     groups = {c.group for c in cases}
-    assert groups == {"release", "push", "wide-stop", "wide-heartbeat", "homing", "excite", "vfd-release",
-                      "vfd-homing", "vfd-excite"}
+    assert groups == {
+        "release",
+        "push",
+        "wide-stop",
+        "wide-heartbeat",
+        "homing",
+        "excite",
+        "vfd-release",
+        "vfd-homing",
+        "vfd-excite",
+    }
     _check(cases)
 
 

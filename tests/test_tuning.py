@@ -1,6 +1,7 @@
 """Issue #10, item 4: tuning while it balances -- pendulum get / set / flash --live / params --port against
 the simulated board (the firmware core with the plant, behind a pty). The truth is the board's own read-back
 through a separate client and the firmware table's LIVE flags."""
+
 from __future__ import annotations
 
 import json
@@ -10,7 +11,7 @@ import pytest
 
 from host import bench
 from host.firmware import defs as fd
-from host.link import paramfile
+from host.files import paramfile
 from host.link import protocol as P
 from host.link.client import Client
 from inproc_board import InProcBoard
@@ -43,6 +44,7 @@ def state(path):
 def running():
     """A simulated board balancing: cleared, referenced where it stands, armed, RUNNING."""
     from host.sim_plant import SimBoard
+
     with InProcBoard(sim=SimBoard(theta0=0.01)) as b:
         with Client(b.path, timeout=2) as c:
             c.hello()
@@ -74,7 +76,7 @@ def test_get_reads_the_board_not_the_table(capsys, idle):
     assert rc == 0, err
     d = json.loads(out)
     assert d["values"] == {"k_x": P.f32(-71.5), "u_max": P.f32(TABLE["u_max"].default)}
-    rc, out, err = run(capsys, "get", "--port", idle.path)           # all, as a flashable parameter file
+    rc, out, err = run(capsys, "get", "--port", idle.path)  # all, as a flashable parameter file
     assert rc == 0
     assert paramfile.loads(out) == pytest.approx(board_values(idle.path))
     rc, out, err = run(capsys, "get", "--port", idle.path, "k_xx")
@@ -107,11 +109,11 @@ def test_set_is_all_or_none_against_the_boards_rules(capsys, idle):
     rc, out, err = run(capsys, "set", "--port", idle.path, "k_x=-80", f"u_max={TABLE['u_full_scale'].default + 5}")
     assert rc == 2 and "u_max" in err and "nothing" in err
     assert board_values(idle.path, *WATCHED) == before
-    rc, out, err = run(capsys, "set", "--port", idle.path, "k_x=1e9")            # outside the table's range
+    rc, out, err = run(capsys, "set", "--port", idle.path, "k_x=1e9")  # outside the table's range
     assert rc == 2 and "k_x" in err and "range" in err
     rc, out, err = run(capsys, "set", "--port", idle.path, "k_x")
     assert rc == 2 and "NAME=VALUE" in err
-    rc, out, err = run(capsys, "set", "--port", idle.path, f"{NOT_LIVE}=0.5")    # IDLE: any parameter
+    rc, out, err = run(capsys, "set", "--port", idle.path, f"{NOT_LIVE}=0.5")  # IDLE: any parameter
     assert rc == 0, err
     assert board_values(idle.path, NOT_LIVE)[NOT_LIVE] == 0.5
 
@@ -119,10 +121,10 @@ def test_set_is_all_or_none_against_the_boards_rules(capsys, idle):
 # Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.
 def test_flash_live_new_gains_while_running(capsys, tmp_path, running):
     new = tmp_path / "new.toml"
-    rc, out, err = run(capsys, "gains", "--q", "20,1,10,1", "--r", "0.02", "--out", new)
+    rc, out, err = run(capsys, "gains", "--q", "20,1,10,1", "--r", "0.02", "--out", new, "--no-reach")
     assert rc == 0, err
     values = paramfile.read(new)
-    rc, out, err = run(capsys, "flash", "--port", running.path, new)              # without --live: refused
+    rc, out, err = run(capsys, "flash", "--port", running.path, new)  # without --live: refused
     assert rc == 2 and "--live" in err
     rc, out, err = run(capsys, "flash", "--port", running.path, "--live", new, "--json")
     assert rc == 0, err
@@ -157,5 +159,5 @@ def test_params_port_shows_table_and_board_side_by_side(capsys, idle):
     assert rows["k_x"]["board"] == P.f32(-71.5) and rows["k_x"]["default"] == TABLE["k_x"].default
     assert all(rows[n]["board"] == P.f32(TABLE[n].default) or TABLE[n].is_integer for n in rows if n != "k_x")
     rc, out, err = run(capsys, "params", "--port", idle.path)
-    rows = {ln.split()[1]: ln.split() for ln in out.splitlines()[1:]}    # id name type default board[*] ...
+    rows = {ln.split()[1]: ln.split() for ln in out.splitlines()[1:]}  # id name type default board[*] ...
     assert rows["k_x"][4] == "-71.5*" and not rows["k_xdot"][4].endswith("*")

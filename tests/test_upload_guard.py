@@ -1,6 +1,7 @@
-"""pendulum upload / make flash (host.link.upload): the safety check before avrdude resets the board, the
+"""pendulum upload / make flash (host.procedures.upload): the safety check before avrdude resets the board, the
 avrdude command line for the Mega's stk500v2 bootloader, avrdude's report. The upload itself, through
 the real bootloader on simavr, is tests/pil/test_upload.py."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -16,7 +17,7 @@ import pytest
 from host.errors import BoardRefused
 from host.link import protocol as P
 from host.link.client import Client
-from host.link.upload import UploadError, check_safe_to_reset, parse_avrdude, upload
+from host.procedures.upload import UploadError, check_safe_to_reset, parse_avrdude, upload
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -43,8 +44,10 @@ def _msg(cls, **values):
 
 
 def _found(state: str, flags: int = 0):
-    return (_msg(P.HelloInfo, protocol_version=P.PROTOCOL_VERSION, state=P.STATE[state]),
-            _msg(P.Status, state=P.STATE[state], flags=flags))
+    return (
+        _msg(P.HelloInfo, protocol_version=P.PROTOCOL_VERSION, state=P.STATE[state]),
+        _msg(P.Status, state=P.STATE[state], flags=flags),
+    )
 
 
 @pytest.mark.parametrize("state", ["ARMED", "RUNNING", "HOMING", "EXCITE", "FALL"])
@@ -74,8 +77,7 @@ def test_the_refused_states_are_the_firmwares_motion_states():
 
 
 def test_upload_help_says_opening_the_port_resets_the_board():
-    r = subprocess.run([sys.executable, "-m", "host", "upload", "--help"], capture_output=True, text=True,
-                       cwd=REPO)
+    r = subprocess.run([sys.executable, "-m", "host", "upload", "--help"], capture_output=True, text=True, cwd=REPO)
     assert r.returncode == 0, r.stderr
     text = " ".join(r.stdout.split())
     assert "DTR" in text and "reset the board" in text
@@ -120,8 +122,10 @@ def test_make_flash_without_port_is_one_line():
 def _fake_avrdude(tmp: Path) -> Path:
     """An avrdude that records its arguments and reports a successful upload."""
     fake = tmp / "avrdude"
-    fake.write_text(f"#!/bin/sh\necho \"$@\" > {tmp / 'avrdude.args'}\n"
-                    "echo 'avrdude: 1234 bytes of flash written'\necho 'avrdude: 1234 bytes of flash verified'\n")
+    fake.write_text(
+        f'#!/bin/sh\necho "$@" > {tmp / "avrdude.args"}\n'
+        "echo 'avrdude: 1234 bytes of flash written'\necho 'avrdude: 1234 bytes of flash verified'\n"
+    )
     fake.chmod(0o755)
     return fake
 
@@ -129,9 +133,24 @@ def _fake_avrdude(tmp: Path) -> Path:
 @pytest.fixture
 def sim(tmp_path):
     link = tmp_path / "board.pty"
-    proc = subprocess.Popen([sys.executable, "-m", "host", "sim", "--link", str(link), "--eeprom",
-                             str(tmp_path / "board.eeprom"), "--theta0", "0.02"],
-                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "host",
+            "sim",
+            "--link",
+            str(link),
+            "--eeprom",
+            str(tmp_path / "board.eeprom"),
+            "--theta0",
+            "0.02",
+        ],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 30
     while not link.exists():
         assert proc.poll() is None, proc.stderr.read()
@@ -150,13 +169,18 @@ def test_upload_refused_while_armed_on_the_simulated_board_then_done_once_disarm
     hex_file.write_text(":00000001FF\n")
     with Client(sim) as c:
         if c.hello(check=False).state == P.STATE["FAULT"]:
-            c.clear_fault()                     # a first boot: PARAMS_INVALID
-        c.zero_cart()                           # the simulated cart starts centred: referenced there
+            c.clear_fault()  # a first boot: PARAMS_INVALID
+        c.zero_cart()  # the simulated cart starts centred: referenced there
         c.arm()
     with pytest.raises(BoardRefused, match="ARMED|RUNNING"):
         upload(sim, hex_file=hex_file, avrdude=str(fake), echo=False, log=lambda s: None)
-    cli = subprocess.run([sys.executable, "-m", "host", "upload", "--port", sim, "--hex", str(hex_file),
-                          "--avrdude", str(fake)], cwd=REPO, capture_output=True, text=True, timeout=60)
+    cli = subprocess.run(
+        [sys.executable, "-m", "host", "upload", "--port", sim, "--hex", str(hex_file), "--avrdude", str(fake)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert cli.returncode == 2
     assert len(cli.stderr.strip().splitlines()) == 1 and "disarm" in cli.stderr
     assert not (tmp_path / "avrdude.args").exists(), "avrdude ran although the board was armed"
@@ -165,5 +189,16 @@ def test_upload_refused_while_armed_on_the_simulated_board_then_done_once_disarm
     r = upload(sim, hex_file=hex_file, avrdude=str(fake), echo=False, log=lambda s: None)
     assert "state IDLE" in r.board
     assert (tmp_path / "avrdude.args").read_text().split() == [
-        "-c", "wiring", "-p", "m2560", "-b", "115200", "-D", "-P", sim, "-U", f"flash:w:{hex_file}:i"]
+        "-c",
+        "wiring",
+        "-p",
+        "m2560",
+        "-b",
+        "115200",
+        "-D",
+        "-P",
+        sim,
+        "-U",
+        f"flash:w:{hex_file}:i",
+    ]
     assert (r.bytes_written, r.bytes_verified) == (1234, 1234)

@@ -4,6 +4,7 @@ The package's version is built from it (pyproject.toml's [tool.hatch.version] ru
 core_version()), so the installed metadata, host.__version__ and what `pendulum --version` prints must all
 be core.h's. A failure here after a version bump in core.h means the installed package is older than the
 tree: re-run `make setup` (it re-installs when the CORE_FW_VERSION_* lines change)."""
+
 from __future__ import annotations
 
 import importlib.metadata
@@ -46,6 +47,7 @@ def test_build_reads_the_same_version_as_the_host():
 
 def test_pyproject_has_no_version_of_its_own():
     import tomllib
+
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert "version" not in project and "version" in project.get("dynamic", [])
 

@@ -2,14 +2,22 @@
 generous deadline, and a child process's output read line by line while it runs. A slow or loaded machine
 only makes these waits longer; when the deadline passes they fail naming what never happened. No timing
 assertions: the deadlines are there so a broken build fails instead of hanging."""
+
 from __future__ import annotations
 
+import signal
 import subprocess
 import threading
 import time
 from typing import Callable
 
 DEADLINE_S = 60.0
+
+
+def ctrl_c_works() -> None:
+    """A child's preexec_fn: SIGINT back to its default, so Python turns it into Ctrl-C (KeyboardInterrupt) even
+    when the tests run in a background job, which starts every process with SIGINT ignored."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def wait_until(cond: Callable[[], object], what: str, timeout: float = DEADLINE_S, poll_s: float = 0.02):
@@ -40,8 +48,11 @@ class Output:
         self.out: list[str] = []
         self.err: list[str] = []
         self._cv = threading.Condition()
-        self._threads = [threading.Thread(target=self._pump, args=(s, lines), daemon=True)
-                         for s, lines in ((proc.stdout, self.out), (proc.stderr, self.err)) if s is not None]
+        self._threads = [
+            threading.Thread(target=self._pump, args=(s, lines), daemon=True)
+            for s, lines in ((proc.stdout, self.out), (proc.stderr, self.err))
+            if s is not None
+        ]
         for t in self._threads:
             t.start()
 
@@ -63,12 +74,14 @@ class Output:
                     if pred(line):
                         return line
                 if self.proc.poll() is not None and not any(t.is_alive() for t in self._threads):
-                    raise AssertionError(f"the child ended (exit {self.proc.returncode}) before {what}:\n"
-                                         + "".join(self.err)[-2000:])
+                    raise AssertionError(
+                        f"the child ended (exit {self.proc.returncode}) before {what}:\n" + "".join(self.err)[-2000:]
+                    )
                 left = end - time.monotonic()
                 if left <= 0:
-                    raise AssertionError(f"waited {timeout:g} s for {what}, in vain; stderr so far:\n"
-                                         + "".join(self.err)[-2000:])
+                    raise AssertionError(
+                        f"waited {timeout:g} s for {what}, in vain; stderr so far:\n" + "".join(self.err)[-2000:]
+                    )
                 self._cv.wait(min(left, 0.2))
 
     def communicate(self, timeout: float = DEADLINE_S) -> tuple[str, str]:

@@ -5,6 +5,7 @@ Under pytest-xdist every worker asks for the image; build/avr is one directory a
 firmware.elf each time, so the build is done once per run (``testrunuid``, shared by the workers) under
 an exclusive lock on build/avr.lock, and a worker that comes later finds the stamp and only reads the
 size report: no worker rewrites the ELF while another's simavr is loading it."""
+
 from __future__ import annotations
 
 import fcntl
@@ -23,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 import pil  # noqa: E402
 
 
-_RUN_ID = uuid.uuid4().hex       # without xdist: this process is the whole run
+_RUN_ID = uuid.uuid4().hex  # without xdist: this process is the whole run
 
 
 @pytest.fixture(scope="session")
@@ -36,8 +37,9 @@ def avr_build(request) -> dict:
         stamp = out / ".built-by-run"
         if not (stamp.exists() and stamp.read_text() == run_id):
             stamp.unlink(missing_ok=True)
-            r = subprocess.run([sys.executable, str(ROOT / "tools" / "avr" / "build.py")],
-                               capture_output=True, text=True)
+            r = subprocess.run(
+                [sys.executable, str(ROOT / "tools" / "avr" / "build.py")], capture_output=True, text=True
+            )
             assert r.returncode == 0, f"AVR cross-build failed or over budget:\n{r.stdout}\n{r.stderr}"
             pil.build_harness()
             stamp.write_text(run_id)

@@ -2,6 +2,7 @@
 UART, closed loop against host.sim_plant's model, faults within one tick, quadrature at speed.
 
 Simulated time only (simavr's cycle counter), so every run is deterministic."""
+
 from __future__ import annotations
 
 import pil
@@ -43,7 +44,7 @@ def test_boot_is_safe_and_hello_answers(board):
     assert info.protocol_version == proto.PROTOCOL_VERSION
     assert info.param_table_hash == fd.table_hash()
     assert info.param_count == len(fd.load_params())
-    assert info.params_defaulted            # simavr's EEPROM starts erased
+    assert info.params_defaulted  # simavr's EEPROM starts erased
     assert not info.watchdog_reset
 
 
@@ -62,7 +63,8 @@ def _running(rig: pil.PilRig) -> None:
     info = rig.request(proto.Hello())
     if info.state == proto.STATE["FAULT"]:
         rig.command(proto.ClearFault())
-    rig.command(proto.ZeroCart())           # the rig's cart starts at the centre: referenced there
+    rig.command(proto.ZeroCart())  # the rig's cart starts at the centre: referenced there
+    rig.set_params({"design_id": 1})  # Table I's rig: the shipped gains were designed for it
     rig.command(proto.Arm())
     for _ in range(100):
         rig.run(0.01)
@@ -77,7 +79,7 @@ def test_closed_loop_10_s_on_the_real_binary(rig):
     rig.run(0.03)
     info = rig.request(proto.Hello())
     design = gains.design(catalog.load_model("seed002"))
-    rig.set_params(gains.firmware_params(design))                 # gains over the simulated UART
+    rig.set_params(gains.firmware_params(design))  # gains over the simulated UART
     if info.state == proto.STATE["FAULT"]:
         rig.command(proto.ClearFault())
     rig.command(proto.TelemetryCfg(1))
@@ -99,7 +101,7 @@ def test_closed_loop_10_s_on_the_real_binary(rig):
     assert status.state == proto.STATE["RUNNING"], status.fault_name
     assert worst["theta"] < 0.1 and worst["x"] < 0.40
     assert len(telemetry) >= 995
-    assert pil.telemetry_gaps(frames) == 0                         # zero frames dropped
+    assert pil.telemetry_gaps(frames) == 0  # zero frames dropped
     assert rig.board.decoder.stats.errors == 0
     assert status.tx_dropped == 0 and status.overruns == before.overruns
     running = [t for t in telemetry if t.state == proto.STATE["RUNNING"]]
@@ -116,7 +118,7 @@ def _assert_fault_within_one_tick(rig: pil.PilRig, event_cycle: int, fault: str)
     status = rig.request(proto.GetStatus())
     assert status.fault == proto.FAULT[fault], status.fault_name
     assert status.state in (proto.STATE["BRAKING"], proto.STATE["FAULT"])
-    rig.run(1.6)                                                   # brake_max_ticks 150 at the most
+    rig.run(1.6)  # brake_max_ticks 150 at the most
     status = rig.request(proto.GetStatus())
     assert status.state == proto.STATE["FAULT"]
     assert status.fault == proto.FAULT[fault], status.fault_name
@@ -129,7 +131,7 @@ def _assert_fault_within_one_tick(rig: pil.PilRig, event_cycle: int, fault: str)
 def test_fault_sensor_out_of_window(rig):
     _running(rig)
     event = rig.board.cycle
-    rig.sensor_override = pil.gray_from_code(50)                  # below gray_min_code 77
+    rig.sensor_override = pil.gray_from_code(50)  # below gray_min_code 77
     _assert_fault_within_one_tick(rig, event, "SENSOR")
 
 
@@ -145,7 +147,7 @@ def test_fault_host_silence_with_heartbeat(rig):
     counter, tests/pil/test_heartbeat_pil.py and benchmarks/heartbeat_kill time it); the cart is braked."""
     _running(rig)
     rig.command(proto.Heartbeat(100))
-    rig.run(0.09)                                                  # the host says nothing more
+    rig.run(0.09)  # the host says nothing more
     assert rig.request(proto.GetStatus()).state == proto.STATE["RUNNING"]
     event = rig.board.cycle
     rig.run(0.2)
@@ -173,7 +175,7 @@ def _idle_board(board):
     info = board.request(proto.Hello())
     if info.state == proto.STATE["FAULT"]:
         board.request(proto.ClearFault())
-    board.request(proto.TelemetryCfg(1))                           # UART interrupts competing
+    board.request(proto.TelemetryCfg(1))  # UART interrupts competing
 
 
 def _burst(board, edges: int, interval: int):
@@ -189,7 +191,7 @@ def test_quadrature_exact_up_to_64k_edges_per_second(board):
     """tools/avr/cycles.py measured exact counts up to 72.7k edges/s (220 cycles per edge) and a
     lost edge at 80k: one INT4/INT5 ISR (150 cycles) plus the longest competing interrupt."""
     _idle_board(board)
-    for interval in (1600, 400, 250):                              # 10k, 40k, 64k edges/s
+    for interval in (1600, 400, 250):  # 10k, 40k, 64k edges/s
         for edges in (2000, -2000):
             moved, illegal = _burst(board, edges, interval)
             assert (moved, illegal) == (edges, 0), f"{interval} cycles/edge"
@@ -197,13 +199,13 @@ def test_quadrature_exact_up_to_64k_edges_per_second(board):
 
 def test_quadrature_too_fast_and_illegal_are_counted(board):
     _idle_board(board)
-    moved, illegal = _burst(board, 2000, 60)                       # 267k edges/s: beyond the ISR
+    moved, illegal = _burst(board, 2000, 60)  # 267k edges/s: beyond the ISR
     assert illegal > 0 and moved != 2000
     st0 = board.request(proto.GetStatus())
     here = board.run(1).quad_count
-    board.quad_to(here, 1)                                          # on the sequence: state 00 for count 0 mod 4
+    board.quad_to(here, 1)  # on the sequence: state 00 for count 0 mod 4
     board.run(MS)
-    board.quad(pil_state_for(here) ^ 3)                             # both channels at once
+    board.quad(pil_state_for(here) ^ 3)  # both channels at once
     board.run(MS)
     st1 = board.request(proto.GetStatus())
     assert st1.quad_illegal == st0.quad_illegal + 1

@@ -3,6 +3,7 @@ parameters recover a release at the reach `pendulum gains` swept on the native c
 "Reach under the controlled stop"), with the control step inside its budget; a release beyond it ends in
 the controlled stop, the cart braked short of the rail-end switch; the wide catch recovers at its own
 swept reach and its step stays inside the budget too."""
+
 from __future__ import annotations
 
 import sys
@@ -28,7 +29,7 @@ pytestmark = pytest.mark.slow
 # capture_window is 0.9 of the swept reach.
 SHIPPED_REACH = 0.0461
 WIDE_REACH = 0.043
-BEYOND = 0.050        # past every swept reach, below the 0.0561 LP bound
+BEYOND = 0.050  # past every swept reach, below the 0.0561 LP bound
 
 
 def _release(params: dict, seconds: float, theta0: float):
@@ -63,16 +64,16 @@ def _shipped():
 
 def test_the_shipped_catch_recovers_at_its_reach_and_a_release_beyond_it_brakes_short_of_the_switch(avr_build):
     shipped = _shipped()
-    assert shipped["catch_wide_theta"] == gains.CATCH_OFF           # a design writes the wide catch off
+    assert shipped["catch_wide_theta"] == gains.CATCH_OFF  # a design writes the wide catch off
     status, xs, state, steps = _release(shipped, 8.0, SHIPPED_REACH)
     assert status.state == proto.STATE["RUNNING"], status.fault_name
-    assert max(abs(x) for x in xs) < 0.45                        # the rail-end switch never closed
-    assert max(abs(x) for x in xs) > 5.0 * SHIPPED_REACH         # the cart ran out under the pendulum (L theta0)
-    assert abs(state[2]) < 0.01                                  # caught
-    assert max(steps) <= 16_000                                  # the step budget, the catch included
+    assert max(abs(x) for x in xs) < 0.45  # the rail-end switch never closed
+    assert max(abs(x) for x in xs) > 5.0 * SHIPPED_REACH  # the cart ran out under the pendulum (L theta0)
+    assert abs(state[2]) < 0.01  # caught
+    assert max(steps) <= 16_000  # the step budget, the catch included
     status, xs, state, _ = _release(shipped, 8.0, BEYOND)
     assert status.state == proto.STATE["FAULT"] and status.fault_name == "CART_LIMIT"
-    assert max(abs(x) for x in xs) < 0.45                        # braked to rest before the switch
+    assert max(abs(x) for x in xs) < 0.45  # braked to rest before the switch
 
 
 def test_the_wide_catch_recovers_at_its_swept_reach_within_the_step_budget(avr_build):

@@ -1,5 +1,6 @@
 """Issue 19, item 6: HEARTBEAT's rounding to whole ticks on the real binary. In the AVR's 16-bit int,
 ms + 9 wrapped for 65527..65535 ms: acknowledged, but the heartbeat was off (STATUS showed 0)."""
+
 from __future__ import annotations
 
 import pil

@@ -4,12 +4,13 @@
 does (3.3 ms per byte written). A save is refused while the drive is enabled (here: a panel jog),
 so a limit switch still ends the jog at the next tick (a braking stop, then the drive off).
 2i: replies are never dropped in favour of telemetry."""
+
 from __future__ import annotations
 
 import pil
 import pytest
 
-proto = pil.proto          # the same codec pil.py decodes with
+proto = pil.proto  # the same codec pil.py decodes with
 TICK = pil.TICK_CYCLES
 MS = pil.F_CPU // 1000
 
@@ -49,7 +50,7 @@ def test_save_refused_while_jogging_and_the_limit_switch_still_stops(rig):
     braking_cycles = (speed / 3.84329 + 0.05) * pil.F_CPU
     assert offs[0] - event <= braking_cycles + 2 * TICK
     status = rig.request(proto.GetStatus())
-    assert status.state == proto.STATE["IDLE"], status.fault_name      # the jog's end is no fault
+    assert status.state == proto.STATE["IDLE"], status.fault_name  # the jog's end is no fault
 
 
 def test_save_in_idle_takes_chip_time_with_the_drive_off(rig):
@@ -91,11 +92,11 @@ def test_arm_refused_until_homed_then_home_references_the_cart(avr_build):
         _idle(rig)
         reply = rig.request(proto.Arm())
         assert isinstance(reply, proto.Nack) and reply.error == proto.ERR["NOT_REFERENCED"]
-        rig.set_params({"home_speed": 0.3})
+        rig.set_params({"home_speed": 0.3, "design_id": 1})  # design_id: the shipped gains are Table I's
         rig.command(proto.TelemetryCfg(10))
         rig.command(proto.Home())
         lowest = rig.plant.state[0]
-        for _ in range(1500):                       # 15 s of simulated time at most
+        for _ in range(1500):  # 15 s of simulated time at most
             rig.run(0.01)
             lowest = min(lowest, rig.plant.state[0])
             tlm = [proto.parse(f) for f in rig.board.frames if f.type == proto.MSG["TELEMETRY"]]
@@ -112,7 +113,7 @@ def test_arm_refused_until_homed_then_home_references_the_cart(avr_build):
         assert isinstance(rig.request(proto.Arm()), proto.Ack)
 
 
-MCUSR, UCSR0B = 0x54, 0xC1          # data-space addresses (ATmega2560 datasheet, register summary)
+MCUSR, UCSR0B = 0x54, 0xC1  # data-space addresses (ATmega2560 datasheet, register summary)
 
 
 def _boot_after(registers: dict) -> "proto.HelloInfo":
@@ -132,7 +133,7 @@ def test_a_watchdog_reset_through_the_stock_bootloader_is_reported(avr_build):
     assert after_watchdog.watchdog_reset and after_watchdog.state == proto.STATE["FAULT"]
     after_dtr = _boot_after({MCUSR: 0x00, UCSR0B: 0x18})
     assert not after_dtr.watchdog_reset
-    power_on = _boot_after({})                     # no bootloader: simavr's power-on MCUSR
+    power_on = _boot_after({})  # no bootloader: simavr's power-on MCUSR
     assert not power_on.watchdog_reset
 
 

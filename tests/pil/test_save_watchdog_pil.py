@@ -5,6 +5,7 @@ kicked the watchdog, so a SAVE completing 9.8-10.0 ms after a tick (its last kic
 Here SAVE is sent at 100 phases of the 10 ms tick (0.1 ms apart) with both slots valid (the most
 reading a save could do), and every one must be answered with ACK, without a reset, with the longest
 gap between two watchdog kicks (WDR instructions, counted by pil_harness) well inside the 32 ms."""
+
 from __future__ import annotations
 
 import pil
@@ -13,8 +14,8 @@ import pytest
 proto = pil.proto
 TICK = pil.TICK_CYCLES
 MS = pil.F_CPU // 1000
-WATCHDOG_CYCLES = 32 * MS          # the first time-out (WDTCSR WDP0: 32 ms nominal)
-GAP_LIMIT = 20 * MS                # what this test holds the firmware to: margin for the watchdog's +-10 % oscillator
+WATCHDOG_CYCLES = 32 * MS  # the first time-out (WDTCSR WDP0: 32 ms nominal)
+GAP_LIMIT = 20 * MS  # what this test holds the firmware to: margin for the watchdog's +-10 % oscillator
 
 pytestmark = pytest.mark.slow
 
@@ -40,7 +41,7 @@ def test_save_at_every_phase_of_the_tick_keeps_the_watchdog_fed(board):
         board.isr_entries.clear()
         board.run_ms(11)
         last_tick = max(c for v, c in board.isr_entries if v == pil.VECTOR["TIMER1_COMPA"])
-        target = last_tick + TICK + phase          # a time in the next tick period
+        target = last_tick + TICK + phase  # a time in the next tick period
         board.run(target - board.cycle)
         board.watchdog_kicks(reset=True)
         seq = board.send(proto.SaveParams())
@@ -59,7 +60,9 @@ def test_save_at_every_phase_of_the_tick_keeps_the_watchdog_fed(board):
         assert replies and isinstance(proto.parse(replies[0]), proto.Ack), f"SAVE at {phase / MS:.1f} ms: {replies}"
         board.frames.clear()
         assert gap < GAP_LIMIT, f"SAVE at {phase / MS:.1f} ms: {gap} cycles ({gap / MS:.1f} ms) without a kick"
-    print(f"longest watchdog gap around SAVE: {worst[0]} cycles = {worst[0] / MS:.2f} ms "
-          f"(sent {worst[1] / MS:.1f} ms after a tick); the watchdog fires after {WATCHDOG_CYCLES / MS:.0f} ms")
+    print(
+        f"longest watchdog gap around SAVE: {worst[0]} cycles = {worst[0] / MS:.2f} ms "
+        f"(sent {worst[1] / MS:.1f} ms after a tick); the watchdog fires after {WATCHDOG_CYCLES / MS:.0f} ms"
+    )
     status = board.request(proto.GetStatus())
     assert status.fault_name != "WATCHDOG_RESET"

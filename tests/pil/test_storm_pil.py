@@ -5,6 +5,7 @@ interrupt and no tick overruns; every frame is still received and answered in or
 Before the fix the main loop handed received bytes to the core whenever they came, so a frame's command
 (up to ~72 000 cycles for the SET_PARAM) ran across the tick: the step started 91 ... 72,642 cycles late.
 The measurement is tools/avr/cycles.py's (the benchmark prints the same figures)."""
+
 from __future__ import annotations
 
 import sys
@@ -25,8 +26,10 @@ def test_command_storm_does_not_delay_the_step(avr_build):
     params = gains.firmware_params(gains.design(catalog.load_model("seed002")))
     r = cycles.sampling_jitter(params, seconds=3.0)
     assert r is not None, "the firmware did not reach RUNNING"
-    print(f"step start after the tick: {r['delay_min']} .. {r['delay_max']} cycles over {len(r['delays'])} ticks; "
-          f"overruns {r['overruns']}; sampling jitter {r['jitter']} cycles; frames received {r['rx_ok']}")
+    print(
+        f"step start after the tick: {r['delay_min']} .. {r['delay_max']} cycles over {len(r['delays'])} ticks; "
+        f"overruns {r['overruns']}; sampling jitter {r['jitter']} cycles; frames received {r['rx_ok']}"
+    )
     assert r["state"] == "RUNNING"
     assert len(r["delays"]) >= 295, "a step every tick of the 3 s"
     assert r["delay_max"] <= cycles.TARGET_STEP_DELAY, sorted(r["delays"])[-5:]

@@ -5,6 +5,7 @@ the parameter-table hash the host computes from param_table.def.
 
 tools/avr/pil/boot_harness.c paces the simulation to the wall clock (avrdude's timeouts and the
 bootloader's ~0.8 s wait after reset are wall-clock facts), so this takes real time: ~15 s here."""
+
 from __future__ import annotations
 
 import shutil
@@ -22,13 +23,19 @@ import boot  # noqa: E402
 from host.firmware import defs as fd  # noqa: E402
 from host.link import protocol as P  # noqa: E402
 from host.link.client import Client  # noqa: E402
-from host.link.upload import DEFAULT_HEX, upload  # noqa: E402
+from host.procedures.upload import DEFAULT_HEX, upload  # noqa: E402
 
-pytestmark = [
-    pytest.mark.slow,
-    pytest.mark.skipif(not shutil.which("avrdude"), reason="avrdude missing: apt-get install -y avrdude"),
-    pytest.mark.skipif(not boot.BOOTLOADER.exists(), reason="arduino-core-avr's stk500v2 bootloader missing"),
-]
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(autouse=True)
+def _upload_tools():
+    """`make setup` installs both (Debian's avrdude and arduino-core-avr): missing is a broken set-up, which fails
+    here rather than skipping the one test of the real upload path."""
+    assert shutil.which("avrdude"), "avrdude missing: run make setup (apt-get install -y avrdude)"
+    assert boot.BOOTLOADER.exists(), (
+        f"arduino-core-avr's stk500v2 bootloader missing ({boot.BOOTLOADER}): run make setup"
+    )
 
 
 def image_bytes(hex_file: Path, tmp: Path) -> bytes:
@@ -47,14 +54,14 @@ def test_avrdude_writes_and_verifies_through_the_stock_bootloader_then_the_app_a
         # a blank Mega: the bootloader times out into erased flash and runs through it into itself
         mega.wait_for("blank", timeout=5)
         r = upload(str(link), hex_file=DEFAULT_HEX, log=messages.append, echo=False)
-        assert "no answer to HELLO" in r.board               # a blank chip is flashable
+        assert "no answer to HELLO" in r.board  # a blank chip is flashable
         assert r.bytes_written == r.bytes_verified == len(image)
         assert "-D" in r.command and "wiring" in r.command and "m2560" in r.command
 
         # independent truth: the simulated chip's flash holds the image, the rest erased
         flash = mega.dump(tmp_path / "flash.bin")
-        assert flash[:len(image)] == image
-        assert flash[len(image):].count(0xFF) == len(flash) - len(image)
+        assert flash[: len(image)] == image
+        assert flash[len(image) :].count(0xFF) == len(flash) - len(image)
 
         # avrdude opened the port (reset, as the Mega's DTR does), and after its last command the
         # bootloader jumped into the uploaded application
@@ -69,7 +76,7 @@ def test_avrdude_writes_and_verifies_through_the_stock_bootloader_then_the_app_a
         mega.drain()
         after = [(kind, rest) for kind, _, rest in mega.events[before:]]
         assert ("reset", "open") in after
-        assert ("app", "") in after[after.index(("reset", "open")):]
+        assert ("app", "") in after[after.index(("reset", "open")) :]
     assert info.protocol_version == P.PROTOCOL_VERSION
     assert info.param_table_hash == fd.table_hash()
     assert info.param_count == len(fd.load_params())
