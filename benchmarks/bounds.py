@@ -19,6 +19,7 @@ is lower; :func:`lp_bound` computes it exactly for the sampled linear model (a l
 largest th0 for which some |u| <= u_max sequence keeps |x| <= x_max, |th| <= th_max and ends at
 rest upright anywhere on the rail).
 """
+
 from __future__ import annotations
 
 import math
@@ -41,8 +42,14 @@ def xi_bound(model: Model, x_max: float | None = None) -> float:
     return x_max / effective_length(model)
 
 
-def lp_bound(model: Model, u_max: float, x_max: float | None = None, theta_max: float | None = None,
-             horizon_s: float = 8.0, ts: float = 0.02) -> float:
+def lp_bound(
+    model: Model,
+    u_max: float,
+    x_max: float | None = None,
+    theta_max: float | None = None,
+    horizon_s: float = 8.0,
+    ts: float = 0.02,
+) -> float:
     """Largest th0 (from rest, x = 0) that an input |u| <= u_max can bring to rest upright
     (xdot = th = thdot = 0 at the horizon) on the linear ZOH model without leaving the limits."""
     x_max = model.limits["x_max"] if x_max is None else x_max
@@ -65,14 +72,13 @@ def lp_bound(model: Model, u_max: float, x_max: float | None = None, theta_max: 
         rows_x.append(M[0])
         rows_th.append(M[2])
         if k == N:
-            terminal = M[1:]            # xdot, th, thdot at the horizon
+            terminal = M[1:]  # xdot, th, thdot at the horizon
     G = np.vstack([np.array(rows_x), -np.array(rows_x), np.array(rows_th), -np.array(rows_th)])
     h = np.concatenate([np.full(N, x_max)] * 2 + [np.full(N, theta_max)] * 2)
     c = np.zeros(N + 1)
     c[N] = -1.0
     bounds = [(-u_max, u_max)] * N + [(0.0, None)]
-    res = scipy.optimize.linprog(c, A_ub=G, b_ub=h, A_eq=terminal, b_eq=np.zeros(3), bounds=bounds,
-                                 method="highs")
+    res = scipy.optimize.linprog(c, A_ub=G, b_ub=h, A_eq=terminal, b_eq=np.zeros(3), bounds=bounds, method="highs")
     if res.status != 0:
         return math.nan
     return float(res.x[N])

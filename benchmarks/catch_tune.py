@@ -19,6 +19,7 @@ The objective is the peak of a simulation with quantised sensors, so it is rough
 result, or from another start, and keep the best.  Check a new set against the whole benchmark
 (robustness and noise rows) before shipping it: the factors tuned here only look at two releases.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,8 +47,9 @@ def wide_gains(params: dict, factors) -> dict:
 def peak_x(params: dict, model: str, theta0: float, u_max: float, seconds: float = 10.0) -> float:
     """Peak |x| of a release from rest at theta0 with the switches out of the way (+ a fall penalty)."""
     cfg = rig.plant_config(model, **SWITCHES_AWAY)
-    board, _ = rig.start(cfg, {**params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale}, theta0,
-                         capture_window=theta0 + 0.01)
+    board, _ = rig.start(
+        cfg, {**params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale}, theta0, capture_window=theta0 + 0.01
+    )
     tr = rig.run(board, seconds, stop_on_fall=False)
     fell = max(abs(t) for t in tr.theta) >= 0.3 or not all(math.isfinite(v) for v in tr.x)
     return float(np.max(np.abs(tr.x))) + (FALL_PENALTY if fell else 0.0)
@@ -58,13 +60,22 @@ def _factors(z):
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m benchmarks.catch_tune", description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        prog="python -m benchmarks.catch_tune",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--model", default=cb.MODEL, help="model name or .toml file (default %(default)s)")
     ap.add_argument("--theta30", type=float, default=0.0536, help="release angle at 30 N [rad] (default %(default)s)")
     ap.add_argument("--theta10", type=float, default=0.0405, help="release angle at 10 N [rad] (default %(default)s)")
-    ap.add_argument("--start", type=float, nargs=4, metavar=("FX", "FXDOT", "FTHETA", "FTHETADOT"),
-                    default=list(WIDE_CATCH_FACTORS), help="starting factors (default: the shipped ones)")
+    ap.add_argument(
+        "--start",
+        type=float,
+        nargs=4,
+        metavar=("FX", "FXDOT", "FTHETA", "FTHETADOT"),
+        default=list(WIDE_CATCH_FACTORS),
+        help="starting factors (default: the shipped ones)",
+    )
     ap.add_argument("--evals", type=int, default=300, help="Nelder-Mead evaluations (default %(default)s)")
     args = ap.parse_args(argv)
     if min(args.start[1:]) <= 0:
@@ -89,9 +100,12 @@ def main(argv=None) -> int:
     z0 = np.array([args.start[0]] + [math.log(f) for f in args.start[1:]])
     cb.log(f"start {tuple(round(f, 4) for f in args.start)}: peak |x| {objective(z0):.4f} m")
     if args.evals > 0:
-        res = scipy.optimize.minimize(objective, z0, method="Nelder-Mead",
-                                      options={"maxfev": args.evals,
-                                               "initial_simplex": z0 + np.vstack([np.zeros(4), 0.3 * np.eye(4)])})
+        res = scipy.optimize.minimize(
+            objective,
+            z0,
+            method="Nelder-Mead",
+            options={"maxfev": args.evals, "initial_simplex": z0 + np.vstack([np.zeros(4), 0.3 * np.eye(4)])},
+        )
         z, best = res.x, float(res.fun)
     else:
         z, best = z0, objective(z0)

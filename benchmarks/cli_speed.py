@@ -7,6 +7,7 @@ in ~/.cache/pendulum); the figure is the median wall time and its ratio to `--he
 run.  Targets (issue: quick commands feel instant): gains <= 2.5x, models <= 1.5x.  Prints figures, asserts
 nothing: a loaded machine shifts all three alike, so the ratios are the figure to quote.
 """
+
 from __future__ import annotations
 
 import argparse

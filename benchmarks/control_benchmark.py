@@ -48,6 +48,7 @@ Fixed seeds throughout: the noise generator of a run is seeded by u_max and the 
 every controller, so the rows compare on the same noise.  Progress on
 stderr, the table (Markdown) on stdout, the plot to --out.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -73,7 +74,7 @@ MODEL = "seed002"
 PAPER_POLES = [-2.857, complex(-0.1777, 4.3068), complex(-0.1777, -4.3068), -0.5347]
 NOISE = 0.06
 U_MAXES = (10.0, 30.0)
-PUSH = (20.0, 0.2)         # N, s: an impulse of 4 N s, about 0.64 m/s on the cart
+PUSH = (20.0, 0.2)  # N, s: an impulse of 4 N s, about 0.64 m/s on the cart
 PUSH_AT = 30.0
 SETTLE_THETA, SETTLE_X, SETTLE_HOLD = 0.01, 0.05, 1.0
 THETA0_STEADY = 0.01
@@ -84,22 +85,37 @@ RECOVERY_SEEDS = 5
 ROBUST_LEVELS = (0.8, 1.0, 1.2)
 ROBUST_FACTORS = ("M", "m", "I", "b", "gain")
 
-CONTROLLER_PARAMS = (["k_x", "k_xdot", "k_theta", "k_thetadot", "estimator"]
-                     + [f"obs_a{i}{j}" for i in range(4) for j in range(4)]
-                     + [f"obs_b{i}" for i in range(4)]
-                     + [f"obs_l{i}{j}" for i in range(5) for j in range(2)]
-                     + ["kc_xdot", "kc_theta", "kc_thetadot", "catch_theta_min", "catch_exit_theta",
-                        "catch_exit_thetadot", "catch_exit_xdot", "catch_max_ticks", "return_rate",
-                        "catch_wide_theta", "kw_x", "kw_xdot", "kw_theta", "kw_thetadot"])
+CONTROLLER_PARAMS = (
+    ["k_x", "k_xdot", "k_theta", "k_thetadot", "estimator"]
+    + [f"obs_a{i}{j}" for i in range(4) for j in range(4)]
+    + [f"obs_b{i}" for i in range(4)]
+    + [f"obs_l{i}{j}" for i in range(5) for j in range(2)]
+    + [
+        "kc_xdot",
+        "kc_theta",
+        "kc_thetadot",
+        "catch_theta_min",
+        "catch_exit_theta",
+        "catch_exit_thetadot",
+        "catch_exit_xdot",
+        "catch_max_ticks",
+        "return_rate",
+        "catch_wide_theta",
+        "kw_x",
+        "kw_xdot",
+        "kw_theta",
+        "kw_thetadot",
+    ]
+)
 # Issue 13's extra figures.
-ZERO_ERROR_COUNTS = (1.0, -1.0)   # theta_zero_code off by one count either way (the plant's zero stays)
+ZERO_ERROR_COUNTS = (1.0, -1.0)  # theta_zero_code off by one count either way (the plant's zero stays)
 LONG_NOISE_S, LONG_NOISE_SEEDS = 300.0, 20
-NOISE_STD = NOISE / math.sqrt(3.0)   # the paper's +-0.06 rad uniform noise as a standard deviation
-VFD = {"kind": "vfd", "full_scale": 0.8, "tau": 0.1}   # the VFD rig of issue 13 (speed mode, 0.8 m/s at 4095)
+NOISE_STD = NOISE / math.sqrt(3.0)  # the paper's +-0.06 rad uniform noise as a standard deviation
+VFD = {"kind": "vfd", "full_scale": 0.8, "tau": 0.1}  # the VFD rig of issue 13 (speed mode, 0.8 m/s at 4095)
 
 # Proposed replacements for the default, by name: keyword arguments of host.gains.design().
 CANDIDATES: dict[str, dict] = {
-    "bryson": {},   # what `pendulum gains` designs today
+    "bryson": {},  # what `pendulum gains` designs today
 }
 
 
@@ -120,13 +136,16 @@ def controllers(model, candidate: str | None = None) -> dict[str, dict]:
     with the angle-zero error state) and ``noise-aware`` (the Kalman filter told of the paper's noise)."""
     paper = design(model, method="place", poles=PAPER_POLES, observer="none", simulate=False, catch_scale=0.0)
     lqr_fd = design(model, method="dlqr", observer="none", simulate=False, catch_scale=0.0)
-    out = {"paper": firmware_params(paper), "lqr-fd": firmware_params(lqr_fd),
-           # the shipped digits without the catch (the table's 7 digits, not the design's doubles: the
-           # quantisation limit cycle follows the last digit)
-           "before": {**shipped_default(), "catch_theta_min": CATCH_OFF, "catch_wide_theta": CATCH_OFF},
-           "default": shipped_default(),
-           "offset-free": firmware_params(design(model, simulate=False, bias_std=OFFSET_FREE_BIAS_NOISE)),
-           "noise-aware": firmware_params(design(model, simulate=False, angle_noise=NOISE_STD))}
+    out = {
+        "paper": firmware_params(paper),
+        "lqr-fd": firmware_params(lqr_fd),
+        # the shipped digits without the catch (the table's 7 digits, not the design's doubles: the
+        # quantisation limit cycle follows the last digit)
+        "before": {**shipped_default(), "catch_theta_min": CATCH_OFF, "catch_wide_theta": CATCH_OFF},
+        "default": shipped_default(),
+        "offset-free": firmware_params(design(model, simulate=False, bias_std=OFFSET_FREE_BIAS_NOISE)),
+        "noise-aware": firmware_params(design(model, simulate=False, angle_noise=NOISE_STD)),
+    }
     if candidate:
         out["candidate"] = firmware_params(design(model, simulate=False, **CANDIDATES[candidate]))
     return out
@@ -135,8 +154,7 @@ def controllers(model, candidate: str | None = None) -> dict[str, dict]:
 # ---- one row --------------------------------------------------------------------------------------
 def steady_and_push(params: dict, u_max: float, noise: float, seed: int) -> dict:
     cfg = rig.plant_config(MODEL, angle_noise=noise, seed=seed)
-    board, _ = rig.start(cfg, {**params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale},
-                         THETA0_STEADY)
+    board, _ = rig.start(cfg, {**params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale}, THETA0_STEADY)
     t0 = board.time_s
     board.push(PUSH[0], PUSH[1], at_s=t0 + PUSH_AT)
     tr = rig.run(board, PUSH_AT + 15.0, t0=t0)
@@ -144,12 +162,17 @@ def steady_and_push(params: dict, u_max: float, noise: float, seed: int) -> dict
     out = {"trace": {"t": t, "x": x, "theta": th, "u": u}, "fell_at": tr.fell_at, "fault": tr.fault}
     ss = (t >= SS_START) & (t < SS_END)
     if tr.fell_at is not None and tr.fell_at < SS_END:
-        out.update(rms_theta=math.nan, peak_theta=math.nan, rms_x=math.nan, peak_x=math.nan, rms_u=math.nan,
-                   settle=math.nan)
+        out.update(
+            rms_theta=math.nan, peak_theta=math.nan, rms_x=math.nan, peak_x=math.nan, rms_u=math.nan, settle=math.nan
+        )
         return out
-    out.update(rms_theta=float(np.sqrt(np.mean(th[ss] ** 2))), peak_theta=float(np.max(np.abs(th[ss]))),
-               rms_x=float(np.sqrt(np.mean(x[ss] ** 2))), peak_x=float(np.max(np.abs(x[ss]))),
-               rms_u=float(np.sqrt(np.mean(u[ss] ** 2))))
+    out.update(
+        rms_theta=float(np.sqrt(np.mean(th[ss] ** 2))),
+        peak_theta=float(np.max(np.abs(th[ss]))),
+        rms_x=float(np.sqrt(np.mean(x[ss] ** 2))),
+        peak_x=float(np.max(np.abs(x[ss]))),
+        rms_u=float(np.sqrt(np.mean(u[ss] ** 2))),
+    )
     out["settle"] = settle_time(t, x, th, PUSH_AT, tr.fell_at)
     return out
 
@@ -174,17 +197,28 @@ def zero_error(params: dict, u_max: float, counts: float, cfg=None) -> dict:
     encoder counts: mean and peak |x| of the true cart position over the steady-state window."""
     cfg = cfg or rig.plant_config(MODEL)
     by = fd.params_by_name()
-    board, _ = rig.start(cfg, {**params, "u_max": u_max,
-                               "u_full_scale": params.get("u_full_scale", cfg.actuator_full_scale),
-                               "theta_zero_code": by["theta_zero_code"].default + counts}, THETA0_STEADY)
+    board, _ = rig.start(
+        cfg,
+        {
+            **params,
+            "u_max": u_max,
+            "u_full_scale": params.get("u_full_scale", cfg.actuator_full_scale),
+            "theta_zero_code": by["theta_zero_code"].default + counts,
+        },
+        THETA0_STEADY,
+    )
     t0 = board.time_s
     tr = rig.run(board, SS_END, t0=t0)
     t, x, th = (np.array(v) for v in (tr.t, tr.x, tr.theta))
     if tr.fell_at is not None:
         return {"fell_at": tr.fell_at, "mean_x": math.nan, "peak_x": math.nan, "peak_theta": math.nan}
     ss = (t >= SS_START) & (t < SS_END)
-    return {"fell_at": None, "mean_x": float(np.mean(np.abs(x[ss]))), "peak_x": float(np.max(np.abs(x[ss]))),
-            "peak_theta": float(np.max(np.abs(th[ss])))}
+    return {
+        "fell_at": None,
+        "mean_x": float(np.mean(np.abs(x[ss]))),
+        "peak_x": float(np.max(np.abs(x[ss]))),
+        "peak_theta": float(np.max(np.abs(th[ss]))),
+    }
 
 
 def zero_error_worst(params: dict, u_max: float, cfg=None) -> dict:
@@ -203,14 +237,19 @@ def long_noise(params: dict, u_max: float = 30.0, seeds: int = LONG_NOISE_SEEDS,
         tr = rig.run(board, seconds)
         if tr.fell_at is not None:
             falls.append(tr.fell_at)
-    return {"seeds": seeds, "up": seeds - len(falls), "median_fall": float(np.median(falls)) if falls else math.nan,
-            "seconds": seconds}
+    return {
+        "seeds": seeds,
+        "up": seeds - len(falls),
+        "median_fall": float(np.median(falls)) if falls else math.nan,
+        "seconds": seconds,
+    }
 
 
 def vfd_model(model):
     """Seed 002 with issue 13's VFD actuator (speed mode, tau 0.1 s, 0.8 m/s full scale)."""
     import tomllib
     from pathlib import Path
+
     data = tomllib.loads(Path(model.source).read_text())
     data["model"]["name"] = "seed002-vfd"
     data["actuator"] = dict(VFD)
@@ -228,8 +267,13 @@ def vfd_figures(model) -> dict:
         cfg = PlantConfig.from_model(vm)
         clean = zero_error(fp, fp["u_max"], 0.0, cfg)
         worst = zero_error_worst(fp, fp["u_max"], cfg)
-        out[name] = {"peak_theta": clean["peak_theta"], "peak_x": clean["peak_x"], "fell_at": clean["fell_at"],
-                     "zero_mean_x": worst["mean_x"], "zero_peak_x": worst["peak_x"]}
+        out[name] = {
+            "peak_theta": clean["peak_theta"],
+            "peak_x": clean["peak_x"],
+            "fell_at": clean["fell_at"],
+            "zero_mean_x": worst["mean_x"],
+            "zero_peak_x": worst["peak_x"],
+        }
     return out
 
 
@@ -241,9 +285,10 @@ def lqg_noise_bound(model, x_limit: float = 0.45, seconds: float = LONG_NOISE_S)
     import scipy.linalg as sl
     from host.gains import c2d, dlqr, kalman_filter_gain, quantisation_noise
     from host.model.plant import MEAS_C as C
+
     A, B = model.linearise()
     Ad, Bd = c2d(A, B, rig.TICK_S)
-    Rv = quantisation_noise(model) + np.diag([0.0, NOISE_STD ** 2])
+    Rv = quantisation_noise(model) + np.diag([0.0, NOISE_STD**2])
     W = 1e-12 * np.eye(4)
     L, _ = kalman_filter_gain(Ad, Bd, C, W + 1e-8 * Bd @ Bd.T, Rv)
     I4 = np.eye(4)
@@ -256,7 +301,7 @@ def lqg_noise_bound(model, x_limit: float = 0.45, seconds: float = LONG_NOISE_S)
         H = np.hstack([I4, -(I4 - L @ C)])
         su = math.sqrt(float((K @ (H @ P @ H.T + L @ Rv @ L.T) @ K.T)[0, 0]))
         sx, sv = math.sqrt(P[0, 0]), math.sqrt(P[1, 1])
-        rate = (sv / (math.pi * sx)) * math.exp(-x_limit ** 2 / (2 * sx ** 2))
+        rate = (sv / (math.pi * sx)) * math.exp(-(x_limit**2) / (2 * sx**2))
         out.append({"rho": rho, "sigma_x": sx, "sigma_xdot": sv, "sigma_u": su, "p_up": math.exp(-rate * seconds)})
     return out
 
@@ -284,9 +329,13 @@ def bench_row(params: dict, u_max: float, noise: float, seed: int) -> dict:
     the runs that survived the push, the recovery is the median of RECOVERY_SEEDS sweeps."""
     seeds = [seed + 10000 * k for k in range(NOISE_SEEDS if noise else 1)]
     runs = [steady_and_push(params, u_max, noise, s) for s in seeds]
-    shown = next((x for x in runs if x["fell_at"] is None), runs[0])   # plot a run that stayed up, if any
-    r = {"trace": shown["trace"], "trace_fell_at": shown["fell_at"], "runs": len(runs),
-         "up": sum(x["fell_at"] is None for x in runs)}
+    shown = next((x for x in runs if x["fell_at"] is None), runs[0])  # plot a run that stayed up, if any
+    r = {
+        "trace": shown["trace"],
+        "trace_fell_at": shown["fell_at"],
+        "runs": len(runs),
+        "up": sum(x["fell_at"] is None for x in runs),
+    }
     falls = [x for x in runs if x["fell_at"] is not None]
     r["falls"] = [(x["fell_at"], x["fault"]) for x in falls]
     r["fell_at"] = runs[0]["fell_at"]
@@ -297,17 +346,31 @@ def bench_row(params: dict, u_max: float, noise: float, seed: int) -> dict:
 
         def pool(key):
             return np.concatenate([x["trace"][key][m] for x, m in zip(ok, ss)])
+
         th, xx, u = pool("theta"), pool("x"), pool("u")
-        r.update(rms_theta=float(np.sqrt(np.mean(th ** 2))), peak_theta=float(np.max(np.abs(th))),
-                 rms_x=float(np.sqrt(np.mean(xx ** 2))), peak_x=float(np.max(np.abs(xx))),
-                 rms_u=float(np.sqrt(np.mean(u ** 2))), n_steady=len(ok))
+        r.update(
+            rms_theta=float(np.sqrt(np.mean(th**2))),
+            peak_theta=float(np.max(np.abs(th))),
+            rms_x=float(np.sqrt(np.mean(xx**2))),
+            peak_x=float(np.max(np.abs(xx))),
+            rms_u=float(np.sqrt(np.mean(u**2))),
+            n_steady=len(ok),
+        )
         st = [x["settle"] for x in ok if math.isfinite(x["settle"])]
         r["settle"] = float(np.median(st)) if st else math.inf
         r["n_settled"] = len(st)
     else:
-        r.update(rms_theta=math.nan, peak_theta=math.nan, rms_x=math.nan, peak_x=math.nan, rms_u=math.nan,
-                 settle=math.nan, n_steady=0, n_settled=0)
-    recs = [recovery(params, u_max, noise, s) for s in seeds[:RECOVERY_SEEDS if noise else 1]]
+        r.update(
+            rms_theta=math.nan,
+            peak_theta=math.nan,
+            rms_x=math.nan,
+            peak_x=math.nan,
+            rms_u=math.nan,
+            settle=math.nan,
+            n_steady=0,
+            n_settled=0,
+        )
+    recs = [recovery(params, u_max, noise, s) for s in seeds[: RECOVERY_SEEDS if noise else 1]]
     r["recovered"] = float(np.median(recs))
     r["recovered_all"] = recs
     if not noise and params.get("estimator", 1) == 1:
@@ -323,11 +386,18 @@ def robustness(params: dict, u_max: float = 30.0) -> dict:
     cases = []
     for levels in itertools.product(ROBUST_LEVELS, repeat=len(ROBUST_FACTORS)):
         f = dict(zip(ROBUST_FACTORS, levels))
-        cfg = rig.plant_config(MODEL, M=nominal.M * f["M"], m=nominal.m * f["m"], I=nominal.I * f["I"],
-                               b=nominal.b * f["b"], actuator_full_scale=nominal.actuator_full_scale * f["gain"])
+        cfg = rig.plant_config(
+            MODEL,
+            M=nominal.M * f["M"],
+            m=nominal.m * f["m"],
+            I=nominal.I * f["I"],
+            b=nominal.b * f["b"],
+            actuator_full_scale=nominal.actuator_full_scale * f["gain"],
+        )
         # the firmware still believes in the nominal 30 N full scale: a gain error
-        up = stays_up({**params, "u_max": u_max, "u_full_scale": nominal.actuator_full_scale}, 0.02, cfg,
-                      20.0, push_at=10.0)
+        up = stays_up(
+            {**params, "u_max": u_max, "u_full_scale": nominal.actuator_full_scale}, 0.02, cfg, 20.0, push_at=10.0
+        )
         cases.append({**f, "up": up})
     n_up = sum(c["up"] for c in cases)
     return {"cases": cases, "n": len(cases), "up": n_up, "fraction": n_up / len(cases)}
@@ -364,34 +434,47 @@ def markdown(rows, bnd, robust, model) -> str:
         "| controller | u_max [N] | noise [rad] | stays up | falls: when (why) | RMS θ [rad] | peak θ [rad] | "
         "RMS x [m] | peak x [m] | "
         "RMS u [N] | push settle [s] | θ0 recovered [rad] | LP bound [rad] | ±1-count zero: mean / peak \\|x\\| [m] |",
-        "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
     for r in rows:
         if not r["falls"]:
             fell = "—"
         else:
             faults = sorted({f for _, f in r["falls"]})
-            fell = (f"median {np.median([t for t, _ in r['falls']]):.1f} s" if len(r["falls"]) > 1
-                    else f"{r['falls'][0][0]:.2f} s") + f" ({', '.join(faults)})"
+            fell = (
+                f"median {np.median([t for t, _ in r['falls']]):.1f} s"
+                if len(r["falls"]) > 1
+                else f"{r['falls'][0][0]:.2f} s"
+            ) + f" ({', '.join(faults)})"
         lines.append(
             f"| {r['controller']} | {r['u_max']:g} | {r['noise']:g} | {r['up']}/{r['runs']} | {fell} | "
             f"{_f(r['rms_theta'], '.4f')} | "
             f"{_f(r['peak_theta'], '.4f')} | {_f(r['rms_x'], '.3f')} | {_f(r['peak_x'], '.3f')} | "
             f"{_f(r['rms_u'], '.2f')} | {_f(r['settle'], '.2f')} | {_rec(r)} | "
-            f"{bnd[r['u_max']]:.4f} | {_zero(r)} |")
+            f"{bnd[r['u_max']]:.4f} | {_zero(r)} |"
+        )
     lines.append("")
-    lines.append(f"Linear bound with unlimited force: x_max / L = {model.limits['x_max']:g} / {L:.3f} = "
-                 f"{bounds.xi_bound(model):.4f} rad "
-                 f"(L = (I + m l²)/(m l), the equivalent point pendulum). LP bound: the same with |u| ≤ u_max "
-                 "on the sampled linear model.")
+    lines.append(
+        f"Linear bound with unlimited force: x_max / L = {model.limits['x_max']:g} / {L:.3f} = "
+        f"{bounds.xi_bound(model):.4f} rad "
+        f"(L = (I + m l²)/(m l), the equivalent point pendulum). LP bound: the same with |u| ≤ u_max "
+        "on the sampled linear model."
+    )
     if robust:
         for name, rb in robust.items():
-            lines.append(f"Robustness ({name}, 30 N, M, m, I, b, actuator gain each ×0.8/1.0/1.2, {rb['n']} plants): "
-                         f"{rb['up']}/{rb['n']} = {100 * rb['fraction']:.1f} % stay up.")
+            lines.append(
+                f"Robustness ({name}, 30 N, M, m, I, b, actuator gain each ×0.8/1.0/1.2, {rb['n']} plants): "
+                f"{rb['up']}/{rb['n']} = {100 * rb['fraction']:.1f} % stay up."
+            )
             down = [c for c in rb["cases"] if not c["up"]]
             if down:
-                lines.append("Plants that fell: " + "; ".join(
-                    ", ".join(f"{k} ×{c[k]:g}" for k in ROBUST_FACTORS if c[k] != 1.0) or "nominal"
-                    for c in down) + ".")
+                lines.append(
+                    "Plants that fell: "
+                    + "; ".join(
+                        ", ".join(f"{k} ×{c[k]:g}" for k in ROBUST_FACTORS if c[k] != 1.0) or "nominal" for c in down
+                    )
+                    + "."
+                )
     return "\n".join(lines)
 
 
@@ -409,50 +492,67 @@ def _row(rows, name, u_max=30.0, noise=0.0):
 def targets_table(rows, robust, extras=None) -> str:
     """Issue 13's targets against the measured figures (30 N and no added noise unless stated)."""
     extras = extras or {}
+
     def met(ok):
         return "met" if ok else "NOT met"
+
     d30, d10, off = _row(rows, "default"), _row(rows, "default", 10.0), _row(rows, "offset-free")
     b30, b10 = _row(rows, "before"), _row(rows, "before", 10.0)
     if d30 is None:
         return ""
     sw = extras.get("switch_bound", {})
-    lines = ["| target | controller | measured | before (issue 13) | |", "| --- | --- | --- | --- | --- |",
-             f"| steady-state peak \\|θ\\| ≤ 0.005 rad | default | {_f(d30['peak_theta'], '.4f')} rad | "
-             f"{_f(b30['peak_theta'], '.4f') if b30 else '—'} rad | {met(d30['peak_theta'] <= 0.005)} |",
-             f"| steady-state peak \\|x\\| ≤ 0.07 m | default | {_f(d30['peak_x'], '.3f')} m | "
-             f"{_f(b30['peak_x'], '.3f') if b30 else '—'} m | {met(d30['peak_x'] <= 0.07)} |"]
+    lines = [
+        "| target | controller | measured | before (issue 13) | |",
+        "| --- | --- | --- | --- | --- |",
+        f"| steady-state peak \\|θ\\| ≤ 0.005 rad | default | {_f(d30['peak_theta'], '.4f')} rad | "
+        f"{_f(b30['peak_theta'], '.4f') if b30 else '—'} rad | {met(d30['peak_theta'] <= 0.005)} |",
+        f"| steady-state peak \\|x\\| ≤ 0.07 m | default | {_f(d30['peak_x'], '.3f')} m | "
+        f"{_f(b30['peak_x'], '.3f') if b30 else '—'} m | {met(d30['peak_x'] <= 0.07)} |",
+    ]
     for r, name in ((d30, "default"), (off, "offset-free")):
         if r is not None:
             ok = r["zero_mean_x"] <= 0.01 and r["zero_peak_x"] <= 0.07
-            lines.append(f"| ±1-count angle-zero error: mean \\|x\\| ≤ 0.01 m, peak ≤ 0.07 m | {name} | {_zero(r)} m | "
-                         f"{_zero(b30) if b30 else '—'} m | {met(ok)} |")
+            lines.append(
+                f"| ±1-count angle-zero error: mean \\|x\\| ≤ 0.01 m, peak ≤ 0.07 m | {name} | {_zero(r)} m | "
+                f"{_zero(b30) if b30 else '—'} m | {met(ok)} |"
+            )
     for u, r, b, target in ((30.0, d30, b30, 0.053), (10.0, d10, b10, 0.040)):
         if r is not None:
-            lines.append(f"| θ0 recovered ≥ {target} rad at {u:g} N | default | {r['recovered']:.4f} rad "
-                         f"(LP bound {r['bound']:.4f}; {sw.get(u, math.nan):.4f} with the 0.45 m switch) | "
-                         f"{b['recovered']:.4f} rad | {met(r['recovered'] >= target)} |")
+            lines.append(
+                f"| θ0 recovered ≥ {target} rad at {u:g} N | default | {r['recovered']:.4f} rad "
+                f"(LP bound {r['bound']:.4f}; {sw.get(u, math.nan):.4f} with the 0.45 m switch) | "
+                f"{b['recovered']:.4f} rad | {met(r['recovered'] >= target)} |"
+            )
     ln = extras.get("long_noise", {})
     if ln:
         best = max(ln.values(), key=lambda v: v["up"])
         lqg = extras.get("lqg", [])
         pmax = max((v["p_up"] for v in lqg), default=math.nan)
-        lines.append(f"| ±0.06 rad noise: ≥ 19/20 seeds up for {LONG_NOISE_S:g} s | "
-                     + ", ".join(f"{k} {v['up']}/{v['seeds']}" for k, v in ln.items())
-                     + f" | best {best['up']}/{best['seeds']} | — | NOT met; bound: no linear controller above "
-                       f"P = {pmax:.2f} (below) |")
+        lines.append(
+            f"| ±0.06 rad noise: ≥ 19/20 seeds up for {LONG_NOISE_S:g} s | "
+            + ", ".join(f"{k} {v['up']}/{v['seeds']}" for k, v in ln.items())
+            + f" | best {best['up']}/{best['seeds']} | — | NOT met (the LQG figure "
+            f"P = {pmax:.2f} below assumed "
+            "1e-12 state noise in the filter; without it P ≈ 1: not a bound, see "
+            "benchmarks/noise_campaign.py) |"
+        )
     vf = extras.get("vfd", {}).get("vfd")
     if vf:
-        lines.append(f"| VFD rig (τ 0.1 s, 0.8 m/s): peak \\|θ\\| ≤ 0.005 rad, peak \\|x\\| ≤ 0.07 m | vfd design | "
-                     f"{_f(vf['peak_theta'], '.4f')} rad, {_f(vf['peak_x'], '.3f')} m | — | "
-                     f"{met(vf['peak_theta'] <= 0.005 and vf['peak_x'] <= 0.07)} |")
+        lines.append(
+            f"| VFD rig (τ 0.1 s, 0.8 m/s): peak \\|θ\\| ≤ 0.005 rad, peak \\|x\\| ≤ 0.07 m | vfd design | "
+            f"{_f(vf['peak_theta'], '.4f')} rad, {_f(vf['peak_x'], '.3f')} m | — | "
+            f"{met(vf['peak_theta'] <= 0.005 and vf['peak_x'] <= 0.07)} |"
+        )
     for name in ("default", "offset-free"):
         rb = robust.get(name)
         if rb:
             rbb = robust.get("before")
             before = f"{100 * rbb['fraction']:.1f} %" if rbb else "—"
-            lines.append(f"| ≥ 99 % of the ±20 % plants stay up | {name} | {rb['up']}/{rb['n']} = "
-                         f"{100 * rb['fraction']:.1f} % | "
-                         f"{before} | {met(rb['fraction'] >= 0.99)} |")
+            lines.append(
+                f"| ≥ 99 % of the ±20 % plants stay up | {name} | {rb['up']}/{rb['n']} = "
+                f"{100 * rb['fraction']:.1f} % | "
+                f"{before} | {met(rb['fraction'] >= 0.99)} |"
+            )
     return "\n".join(lines)
 
 
@@ -461,27 +561,43 @@ def extras_block(extras) -> list[str]:
     out = []
     ln = extras.get("long_noise")
     if ln:
-        out.append(f"±0.06 rad uniform angle noise, 30 N, released at {THETA0_STEADY} rad, {LONG_NOISE_SEEDS} seeds of "
-                   f"{LONG_NOISE_S:g} s: " + "; ".join(
-                       f"{k} {v['up']}/{v['seeds']} stay up"
-                       + (f" (median fall {v['median_fall']:.0f} s)" if v["up"] < v["seeds"] else "")
-                       for k, v in ln.items()) + ".")
+        out.append(
+            f"±0.06 rad uniform angle noise, 30 N, released at {THETA0_STEADY} rad, {LONG_NOISE_SEEDS} seeds of "
+            f"{LONG_NOISE_S:g} s: "
+            + "; ".join(
+                f"{k} {v['up']}/{v['seeds']} stay up"
+                + (f" (median fall {v['median_fall']:.0f} s)" if v["up"] < v["seeds"] else "")
+                for k, v in ln.items()
+            )
+            + "."
+        )
     lqg = extras.get("lqg")
     if lqg:
-        out.append("Linear bound under that noise (LQG on the sampled linear model, sensor noise only, "
-                   "cost E[x²] + ρ E[u²]; Rice's rate for \\|x\\| to reach the 0.45 m switch): " + "; ".join(
-                       f"ρ {v['rho']:g}: σx {v['sigma_x']:.3f} m, σu {v['sigma_u']:.0f} N, "
-                       f"P(up {LONG_NOISE_S:g} s) {v['p_up']:.2f}"
-                       for v in lqg) + ".")
+        out.append(
+            "LQG under that noise, with 1e-12 white state noise per tick in the Kalman filter (not a bound: "
+            "with the sensor noise alone σx is 0.05-0.08 m, benchmarks/noise_campaign.py; sampled linear model, "
+            "cost E[x²] + ρ E[u²]; Rice's rate for \\|x\\| to reach the 0.45 m switch): "
+            + "; ".join(
+                f"ρ {v['rho']:g}: σx {v['sigma_x']:.3f} m, σu {v['sigma_u']:.0f} N, "
+                f"P(up {LONG_NOISE_S:g} s) {v['p_up']:.2f}"
+                for v in lqg
+            )
+            + "."
+        )
     vf = extras.get("vfd")
     if vf:
-        out.append("VFD rig (seed 002 with a speed-mode drive, τ 0.1 s, 0.8 m/s at code 4095; "
-                   "`pendulum gains` on that model): "
-                   + "; ".join(f"{k}: peak \\|θ\\| {_f(v['peak_theta'], '.4f')} rad, "
-                               f"peak \\|x\\| {_f(v['peak_x'], '.3f')} m, "
-                               f"±1-count zero mean / peak \\|x\\| {_f(v['zero_mean_x'], '.3f')} / "
-                               f"{_f(v['zero_peak_x'], '.3f')} m"
-                               for k, v in vf.items()) + ".")
+        out.append(
+            "VFD rig (seed 002 with a speed-mode drive, τ 0.1 s, 0.8 m/s at code 4095; "
+            "`pendulum gains` on that model): "
+            + "; ".join(
+                f"{k}: peak \\|θ\\| {_f(v['peak_theta'], '.4f')} rad, "
+                f"peak \\|x\\| {_f(v['peak_x'], '.3f')} m, "
+                f"±1-count zero mean / peak \\|x\\| {_f(v['zero_mean_x'], '.3f')} / "
+                f"{_f(v['zero_peak_x'], '.3f')} m"
+                for k, v in vf.items()
+            )
+            + "."
+        )
     return out
 
 
@@ -490,13 +606,22 @@ def doc_block(rows, bnd, robust, model, extras=None) -> str:
     parts = [DOC_BEGIN, "", "### The table", "", markdown(rows, bnd, robust, model), ""]
     parts += extras_block(extras)
     parts += ["", *("- " + c for c in claims(model))]
-    parts += ["", "### The targets (issue 13)", "", "Seed 002, quantisation, no added noise unless stated:", "",
-              targets_table(rows, robust, extras), "", DOC_END]
+    parts += [
+        "",
+        "### The targets (issue 13)",
+        "",
+        "Seed 002, quantisation, no added noise unless stated:",
+        "",
+        targets_table(rows, robust, extras),
+        "",
+        DOC_END,
+    ]
     return "\n".join(parts)
 
 
 def write_doc(path, block: str) -> None:
     from pathlib import Path
+
     text = Path(path).read_text()
     if DOC_BEGIN not in text or DOC_END not in text:
         raise SystemExit(f"{path}: no generated block (the lines {DOC_BEGIN!r} ... {DOC_END!r})")
@@ -513,6 +638,7 @@ def _row_key(line: str):
 def check_doc(path, rows, bnd, model) -> list[str]:
     """The doc's table rows for the recomputed (deterministic) rows, compared cell by cell; the differences."""
     from pathlib import Path
+
     text = Path(path).read_text()
     if DOC_BEGIN not in text:
         return [f"{path}: no generated block"]
@@ -532,11 +658,20 @@ def check_doc(path, rows, bnd, model) -> list[str]:
 # ---- plot -----------------------------------------------------------------------------------------
 def plot(rows, robust, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(3, 2, figsize=(13, 11))
-    colors = {"paper": "tab:red", "lqr-fd": "tab:orange", "before": "tab:gray", "default": "tab:blue",
-              "offset-free": "tab:purple", "noise-aware": "tab:brown", "candidate": "tab:green"}
+    colors = {
+        "paper": "tab:red",
+        "lqr-fd": "tab:orange",
+        "before": "tab:gray",
+        "default": "tab:blue",
+        "offset-free": "tab:purple",
+        "noise-aware": "tab:brown",
+        "candidate": "tab:green",
+    }
     for col, noise in enumerate((0.0, NOISE)):
         for r in rows:
             if r["u_max"] != 30.0 or r["noise"] != noise:
@@ -603,39 +738,56 @@ def claims(model) -> list[str]:
     qt = by["theta_rad_per_count"].default
     qx = by["x_m_per_count"].default
     L = bounds.effective_length(model)
-    return [f"one angle count {qt:.7g} rad -> finite-difference rate step {qt / rig.TICK_S:.3f} rad/s",
-            f"one cart count {qx:.3g} m -> finite-difference speed step {qx / rig.TICK_S:.4f} m/s "
-            f"({qx * 3600:.3f} m per 3600-count revolution)",
-            f"equivalent pendulum length L = (I + m l^2)/(m l) = {L:.4f} m; "
-            f"sqrt(g/L) = {math.sqrt(model.params['g'] / L):.4f} rad/s; "
-            f"x_max / L = {bounds.xi_bound(model):.4f} rad",
-            _default_matches_design(model)]
+    return [
+        f"one angle count {qt:.7g} rad -> finite-difference rate step {qt / rig.TICK_S:.3f} rad/s",
+        f"one cart count {qx:.3g} m -> finite-difference speed step {qx / rig.TICK_S:.4f} m/s "
+        f"({qx * 3600:.3f} m per 3600-count revolution)",
+        f"equivalent pendulum length L = (I + m l^2)/(m l) = {L:.4f} m; "
+        f"sqrt(g/L) = {math.sqrt(model.params['g'] / L):.4f} rad/s; "
+        f"x_max / L = {bounds.xi_bound(model):.4f} rad",
+        _default_matches_design(model),
+    ]
 
 
 def _default_matches_design(model) -> str:
     shipped = shipped_default()
     designed = firmware_params(design(model, simulate=False))
-    rel = max(abs(designed[k] - shipped[k]) / max(abs(designed[k]), 1e-30)
-              for k in shipped if designed[k] != 0 or shipped[k] != 0)
-    return (f"firmware defaults (param_table.def) vs `pendulum gains` (design(seed002)): largest relative "
-            f"difference {rel:.1e} ({'the same design' if rel < 1e-5 else 'DIFFERENT'})")
+    rel = max(
+        abs(designed[k] - shipped[k]) / max(abs(designed[k]), 1e-30)
+        for k in shipped
+        if designed[k] != 0 or shipped[k] != 0
+    )
+    return (
+        f"firmware defaults (param_table.def) vs `pendulum gains` (design(seed002)): largest relative "
+        f"difference {rel:.1e} ({'the same design' if rel < 1e-5 else 'DIFFERENT'})"
+    )
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--out", default="docs/control.png", help="plot file (PNG)")
     ap.add_argument("--json", help="also write the figures (without traces) to this JSON file")
     ap.add_argument("--candidate", choices=sorted(CANDIDATES), help="also bench a proposed default design")
     ap.add_argument("--no-robustness", action="store_true", help="skip the 243-plant grid")
-    ap.add_argument("--no-long", action="store_true",
-                    help=f"skip the {LONG_NOISE_SEEDS} x {LONG_NOISE_S:g} s noise runs")
+    ap.add_argument(
+        "--no-long", action="store_true", help=f"skip the {LONG_NOISE_SEEDS} x {LONG_NOISE_S:g} s noise runs"
+    )
     ap.add_argument("--controllers", help="comma-separated subset of the controllers (default: all)")
     ap.add_argument("--quick", action="store_true", help="30 N, no noise, default only (smoke test)")
-    ap.add_argument("--write-doc", metavar="MD", help="also replace the generated block of this Markdown file "
-                                                      "(docs/control.md) with the table, claims and targets")
-    ap.add_argument("--check", metavar="MD", help="recompute only the deterministic rows (no added noise) and compare "
-                                                  "them with the table in MD; exit 1 if any differs (CI)")
+    ap.add_argument(
+        "--write-doc",
+        metavar="MD",
+        help="also replace the generated block of this Markdown file "
+        "(docs/control.md) with the table, claims and targets",
+    )
+    ap.add_argument(
+        "--check",
+        metavar="MD",
+        help="recompute only the deterministic rows (no added noise) and compare "
+        "them with the table in MD; exit 1 if any differs (CI)",
+    )
     args = ap.parse_args(argv)
     t_start = time.time()
     model = load_model(MODEL)
@@ -655,15 +807,23 @@ def main(argv=None) -> int:
                 seed = 1000 + 10 * int(u_max) + (1 if noise else 0)
                 log(f"[{time.time() - t_start:6.1f} s] {name:9} u_max {u_max:g} N noise {noise:g}: steady/push ...")
                 r = bench_row(ctl[name], u_max, noise, seed)
-                r.update(controller=name, u_max=u_max, noise=noise, seed=seed, bound=bnd[u_max],
-                         xi_bound=bounds.xi_bound(model))
+                r.update(
+                    controller=name,
+                    u_max=u_max,
+                    noise=noise,
+                    seed=seed,
+                    bound=bnd[u_max],
+                    xi_bound=bounds.xi_bound(model),
+                )
                 rows.append(r)
     if args.check:
         problems = check_doc(args.check, rows, bnd, model)
         for p in problems:
             print(p)
-        print(f"{args.check}: {len(rows) - len(problems)}/{len(rows)} deterministic rows as documented"
-              + ("" if not problems else "; rerun: python -m benchmarks.control_benchmark --write-doc " + args.check))
+        print(
+            f"{args.check}: {len(rows) - len(problems)}/{len(rows)} deterministic rows as documented"
+            + ("" if not problems else "; rerun: python -m benchmarks.control_benchmark --write-doc " + args.check)
+        )
         return 1 if problems else 0
     robust = {}
     if not args.no_robustness and not args.quick:
@@ -672,12 +832,15 @@ def main(argv=None) -> int:
             robust[name] = robustness(ctl[name])
     extras = {}
     if not args.quick:
-        extras["switch_bound"] = {u: bounds.lp_bound(model, u, x_max=rig.plant_config(MODEL).limit_switch_at)
-                                  for u in u_maxes}
+        extras["switch_bound"] = {
+            u: bounds.lp_bound(model, u, x_max=rig.plant_config(MODEL).limit_switch_at) for u in u_maxes
+        }
         if not args.no_long:
             for name in ("before", "default", "noise-aware"):
-                log(f"[{time.time() - t_start:6.1f} s] {name}: {LONG_NOISE_SEEDS} seeds x {LONG_NOISE_S:g} s "
-                    "with noise ...")
+                log(
+                    f"[{time.time() - t_start:6.1f} s] {name}: {LONG_NOISE_SEEDS} seeds x {LONG_NOISE_S:g} s "
+                    "with noise ..."
+                )
                 extras.setdefault("long_noise", {})[name] = long_noise(ctl[name])
         extras["lqg"] = lqg_noise_bound(model)
         log(f"[{time.time() - t_start:6.1f} s] VFD rig ...")
@@ -697,9 +860,18 @@ def main(argv=None) -> int:
         log(f"wrote the generated block of {args.write_doc}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"rows": [{k: v for k, v in r.items() if k != "trace"} for r in rows], "extras": extras,
-                       "robustness": {k: {kk: vv for kk, vv in v.items()} for k, v in robust.items()},
-                       "bounds": bnd, "controllers": ctl}, f, indent=1, default=float)
+            json.dump(
+                {
+                    "rows": [{k: v for k, v in r.items() if k != "trace"} for r in rows],
+                    "extras": extras,
+                    "robustness": {k: {kk: vv for kk, vv in v.items()} for k, v in robust.items()},
+                    "bounds": bnd,
+                    "controllers": ctl,
+                },
+                f,
+                indent=1,
+                default=float,
+            )
     log(f"done in {time.time() - t_start:.1f} s")
     return 0
 

@@ -13,6 +13,7 @@ board's outputs are recorded with the wall clock, so the figures are:
 
 Figures, not assertions (tests/test_session.py asserts the state and fault after a SIGKILL).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,7 +37,7 @@ class RecordingBoard(SimBoard):
     """A SimBoard that notes the wall time of every tick's outputs and of the host's last bytes."""
 
     def __post_init__(self) -> None:
-        self.log: list[tuple[float, int, int, int]] = []      # (time, drive_enable, dac_code, state)
+        self.log: list[tuple[float, int, int, int]] = []  # (time, drive_enable, dac_code, state)
         self.last_rx = 0.0
         super().__post_init__()
 
@@ -62,11 +63,16 @@ def prepare(path: str) -> None:
 
 
 def one(board: RecordingBoard, path: str, heartbeat_ms: int) -> dict:
-    time.sleep(1.5)                                     # the hand puts the pendulum back after a run
+    time.sleep(1.5)  # the hand puts the pendulum back after a run
     prepare(path)
-    child = subprocess.Popen([sys.executable, "-m", "host", "run", "--port", path, "--heartbeat", str(heartbeat_ms),
-                              "--json"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    child = subprocess.Popen(
+        [sys.executable, "-m", "host", "run", "--port", path, "--heartbeat", str(heartbeat_ms), "--json"],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+    )
     running = 0
     for line in child.stdout:
         if json.loads(line).get("state") == "RUNNING":
@@ -90,9 +96,14 @@ def one(board: RecordingBoard, path: str, heartbeat_ms: int) -> dict:
     if off is None:
         return {"heartbeat_ms": heartbeat_ms, "drive_off": False, "state": STATE_NAMES.get(snap.state)}
     last_rx = board.last_rx
-    return {"heartbeat_ms": heartbeat_ms, "drive_off": True, "kill_to_off_ms": (off[0] - t_kill) * 1000.0,
-            "last_frame_to_off_ms": (off[0] - last_rx) * 1000.0, "state": STATE_NAMES.get(snap.state),
-            "fault": FAULT_NAMES.get(snap.fault)}
+    return {
+        "heartbeat_ms": heartbeat_ms,
+        "drive_off": True,
+        "kill_to_off_ms": (off[0] - t_kill) * 1000.0,
+        "last_frame_to_off_ms": (off[0] - last_rx) * 1000.0,
+        "state": STATE_NAMES.get(snap.state),
+        "fault": FAULT_NAMES.get(snap.fault),
+    }
 
 
 def main(argv=None) -> int:
@@ -107,8 +118,8 @@ def main(argv=None) -> int:
     def on_ready(p):
         where["path"] = p
         ready.set()
-    threading.Thread(target=serve_pty, kwargs=dict(board=board, realtime=True, on_ready=on_ready),
-                     daemon=True).start()
+
+    threading.Thread(target=serve_pty, kwargs=dict(board=board, realtime=True, on_ready=on_ready), daemon=True).start()
     ready.wait(10)
     path = where["path"]
     print("SIGKILL of `pendulum run` -> drive off, simulated board in real time (this machine; not a test)")
@@ -122,8 +133,10 @@ def main(argv=None) -> int:
         k = [r["kill_to_off_ms"] for r in done]
         f = [r["last_frame_to_off_ms"] for r in done]
         after = sorted({f"{r['state']} {r['fault']}" for r in done})
-        print(f"{hb:>8} ms  {min(k):8.0f} / {statistics.fmean(k):5.0f} / {max(k):5.0f}       "
-              f"{max(f):12.0f} (limit {hb + 10})   {', '.join(after)}")
+        print(
+            f"{hb:>8} ms  {min(k):8.0f} / {statistics.fmean(k):5.0f} / {max(k):5.0f}       "
+            f"{max(f):12.0f} (limit {hb + 10})   {', '.join(after)}"
+        )
     return 0
 
 

@@ -4,6 +4,7 @@ Everything the benchmark does to the board goes through the wire protocol
 (CLEAR_FAULT, SET_PARAM, ARM), exactly as a host would; measurements come from
 the plant's true state (``board.plant.state``) and the core's snapshot.
 """
+
 from __future__ import annotations
 
 import math
@@ -39,8 +40,10 @@ def largest_soft_limit(rail_switch_x: float, soft_limit_margin: float) -> float:
     return float(limit)
 
 
-BENCH_SUPERVISOR = {"angle_limit": _P["angle_limit"].max,
-                    "cart_soft_limit": largest_soft_limit(_P["rail_switch_x"].default, _P["soft_limit_margin"].default)}
+BENCH_SUPERVISOR = {
+    "angle_limit": _P["angle_limit"].max,
+    "cart_soft_limit": largest_soft_limit(_P["rail_switch_x"].default, _P["soft_limit_margin"].default),
+}
 
 
 # the lockstep host lives in host.link.lockstep (the reach sweep uses it too)
@@ -51,21 +54,28 @@ def plant_config(model: str = "seed002", angle_noise: float = 0.0, seed: int = 0
     return PlantConfig.from_model(model, angle_noise=angle_noise, seed=seed, **overrides)
 
 
-def start(cfg: PlantConfig, params: dict, theta0: float, capture_window: float = 0.05) -> tuple[SimBoard, Link]:
+def start(
+    cfg: PlantConfig, params: dict, theta0: float, capture_window: float = 0.05, capture_ticks: int = 1
+) -> tuple[SimBoard, Link]:
     """Boot a board, clear the blank-EEPROM fault, load `params`, arm it with the pendulum held
-    at theta0 and tick until RUNNING (the simulated hand lets go at that tick)."""
+    at theta0 and tick until RUNNING (the simulated hand lets go at that tick). `capture_ticks`: the
+    ARMED ticks inside the window before RUNNING, i.e. how long the hand holds the pendulum still while
+    the observer runs (1: released at once, the bench's default; benchmarks/noise_campaign.py holds 2 s)."""
     board = SimBoard(cfg, theta0=theta0, hold=True)
     link = Link(board)
-    board.tick()                  # one sample first: before it the core has no valid angle
+    board.tick()  # one sample first: before it the core has no valid angle
     link.ok(pr.ClearFault())
     values = dict(BENCH_SUPERVISOR)
     # the bench releases where it likes: the design's verified reach (capture_reach) is what it measures,
     # so it is raised with the window (the rule capture_window <= capture_reach)
-    values.update({"capture_window": capture_window, "capture_ticks": 1})
+    values.update({"capture_window": capture_window, "capture_ticks": capture_ticks})
+    # the bench runs the design it is given on the plant it is given (also a mismatched one, on purpose): accepted
+    values["design_id"] = 1
     values.update(params)
     values["capture_reach"] = max(values.get("capture_reach", 0.0), values["capture_window"])
     link.set_params(values)
-    link.zero_and_run()           # the simulated cart starts at the centre: referenced there
+    # the simulated cart starts at the centre: referenced there
+    link.zero_and_run(max_ticks=50 + int(values["capture_ticks"]))
     return board, link
 
 
@@ -79,8 +89,9 @@ class Trace:
     fault: str | None = None
 
 
-def run(board: SimBoard, seconds: float, trace: Trace | None = None, t0: float = 0.0,
-        stop_on_fall: bool = True) -> Trace:
+def run(
+    board: SimBoard, seconds: float, trace: Trace | None = None, t0: float = 0.0, stop_on_fall: bool = True
+) -> Trace:
     """Ticks `seconds`, recording the true x, theta and the applied u after every tick."""
     tr = trace or Trace()
     n = int(round(seconds / TICK_S))
@@ -93,12 +104,17 @@ def run(board: SimBoard, seconds: float, trace: Trace | None = None, t0: float =
         tr.theta.append(s[2])
         tr.u.append(snap.u if snap.state == STATE_RUNNING else 0.0)
         if tr.fell_at is None:
-            bad = (abs(s[2]) >= THETA_LIMIT or abs(s[0]) >= X_LIMIT or snap.state != STATE_RUNNING
-                   or not all(math.isfinite(v) for v in s))
+            bad = (
+                abs(s[2]) >= THETA_LIMIT
+                or abs(s[0]) >= X_LIMIT
+                or snap.state != STATE_RUNNING
+                or not all(math.isfinite(v) for v in s)
+            )
             if bad:
                 tr.fell_at = board.time_s - t0
                 if snap.state != STATE_RUNNING:
                     from host.sim_plant import FAULT_NAMES
+
                     tr.fault = FAULT_NAMES.get(snap.fault, str(snap.fault))
                 else:
                     tr.fault = "limits"

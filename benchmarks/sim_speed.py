@@ -7,6 +7,7 @@ telemetry at 100 Hz, the telemetry rate the board achieved over its 115200-baud 
 utilisation, and the same speed through a real pseudo-terminal (`pendulum sim --lockstep`
 path: serve_pty). Figures, not assertions: quote them, don't test them.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,10 +42,17 @@ def lockstep(seconds: float) -> dict:
         frames += sum(1 for f in decoder.feed(data) if f.type == P.MSG["TELEMETRY"])
     wall = time.perf_counter() - t0
     sim = n_ticks * TICK_S
-    return {"sim_s": sim, "wall_s": wall, "speed": sim / wall, "telemetry_hz": frames / sim,
-            "bytes_per_s": wire / sim, "utilisation": wire / sim / (UART_BYTES_PER_TICK / TICK_S),
-            "frame_bytes": wire / max(frames, 1), "decoder_errors": decoder.stats.errors,
-            "state": board.state_name()}
+    return {
+        "sim_s": sim,
+        "wall_s": wall,
+        "speed": sim / wall,
+        "telemetry_hz": frames / sim,
+        "bytes_per_s": wire / sim,
+        "utilisation": wire / sim / (UART_BYTES_PER_TICK / TICK_S),
+        "frame_bytes": wire / max(frames, 1),
+        "decoder_errors": decoder.stats.errors,
+        "state": board.state_name(),
+    }
 
 
 def through_pty(seconds: float) -> dict:
@@ -57,8 +65,9 @@ def through_pty(seconds: float) -> dict:
         ready.set()
 
     t0 = time.perf_counter()
-    th = threading.Thread(target=serve_pty, kwargs=dict(board=board, realtime=False, duration_s=seconds,
-                                                       on_ready=on_ready), daemon=True)
+    th = threading.Thread(
+        target=serve_pty, kwargs=dict(board=board, realtime=False, duration_s=seconds, on_ready=on_ready), daemon=True
+    )
     th.start()
     ready.wait(10)
     fd = os.open(path["p"], os.O_RDONLY | os.O_NONBLOCK)
@@ -78,14 +87,20 @@ def main(argv=None) -> int:
     ap.add_argument("--seconds", type=float, default=60.0, help="simulated seconds per run (default 60)")
     args = ap.parse_args(argv)
     a = lockstep(args.seconds)
-    print(f"lockstep, in process: {a['sim_s']:.0f} simulated s in {a['wall_s']:.2f} wall s = "
-          f"{a['speed']:.0f}x real time (closed loop RUNNING, telemetry 100 Hz; end state {a['state']})")
-    print(f"telemetry: {a['telemetry_hz']:.1f} frames/s achieved, {a['frame_bytes']:.1f} bytes per frame on the wire, "
-          f"{a['bytes_per_s']:.0f} B/s = {100 * a['utilisation']:.1f} % of 115200 baud 8N1; "
-          f"decoder errors {a['decoder_errors']}")
+    print(
+        f"lockstep, in process: {a['sim_s']:.0f} simulated s in {a['wall_s']:.2f} wall s = "
+        f"{a['speed']:.0f}x real time (closed loop RUNNING, telemetry 100 Hz; end state {a['state']})"
+    )
+    print(
+        f"telemetry: {a['telemetry_hz']:.1f} frames/s achieved, {a['frame_bytes']:.1f} bytes per frame on the wire, "
+        f"{a['bytes_per_s']:.0f} B/s = {100 * a['utilisation']:.1f} % of 115200 baud 8N1; "
+        f"decoder errors {a['decoder_errors']}"
+    )
     b = through_pty(args.seconds)
-    print(f"lockstep through a pty (serve_pty, reader draining): {b['sim_s']:.0f} simulated s in {b['wall_s']:.2f} "
-          f"wall s = {b['speed']:.0f}x real time; {b['bytes_read']} bytes read")
+    print(
+        f"lockstep through a pty (serve_pty, reader draining): {b['sim_s']:.0f} simulated s in {b['wall_s']:.2f} "
+        f"wall s = {b['speed']:.0f}x real time; {b['bytes_read']} bytes read"
+    )
     return 0
 
 

@@ -31,6 +31,7 @@ Usage (from the repository root, the venv active)::
 
 Exit 1 when a case hits the end stop above 0.10 m/s.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -43,10 +44,10 @@ import numpy as np
 from benchmarks import rig
 from host.firmware.defs import params_by_name
 from host.link import protocol as pr
-from host.link.experiment import SIGNALS
+from host.procedures.excite import SIGNALS
 from host.sim_plant import STATE_NAMES, SimBoard, corelib
 
-IMPACT_LIMIT = 0.10       # m/s: the target
+IMPACT_LIMIT = 0.10  # m/s: the target
 MODEL = "seed002"
 _P = params_by_name()
 DEFAULT_LIMITS = {"cart_soft_limit": _P["cart_soft_limit"].default, "angle_limit": _P["angle_limit"].default}
@@ -57,8 +58,8 @@ LARGEST_LIMITS = dict(rig.BENCH_SUPERVISOR)
 class Case:
     group: str
     name: str
-    impact: float = 0.0          # the largest end-stop impact speed [m/s] (0: never reached)
-    end: str = ""                # the board's state and fault at the end
+    impact: float = 0.0  # the largest end-stop impact speed [m/s] (0: never reached)
+    end: str = ""  # the board's state and fault at the end
     notes: list = field(default_factory=list)
 
     @property
@@ -77,6 +78,7 @@ def _impact(board: SimBoard) -> float:
 def _end(board: SimBoard) -> str:
     snap = board.snapshot()
     from host.sim_plant import FAULT_NAMES
+
     return STATE_NAMES.get(snap.state, str(snap.state)) + (f" {FAULT_NAMES.get(snap.fault)}" if snap.fault else "")
 
 
@@ -101,8 +103,14 @@ def releases(group: str, cfg_of, params: dict, u_maxes, grid) -> list[Case]:
                 if u_max is not None:
                     p.update(u_max=u_max, u_full_scale=cfg.actuator_full_scale)
                 board = release(cfg, p, float(th))
-                out.append(Case(group, f"{limits_name}, u_max {u_max if u_max is not None else p.get('u_max')}, "
-                                f"theta0 {th:.3f}", _impact(board), _end(board)))
+                out.append(
+                    Case(
+                        group,
+                        f"{limits_name}, u_max {u_max if u_max is not None else p.get('u_max')}, theta0 {th:.3f}",
+                        _impact(board),
+                        _end(board),
+                    )
+                )
     return out
 
 
@@ -136,30 +144,41 @@ def wide_catch_interrupted(kind: str, delays, cfg_of) -> list[Case]:
             link = rig.Link(board)
             board.tick()
             link.ok(pr.ClearFault())
-            link.set_params({**rig.BENCH_SUPERVISOR, **params, "capture_window": 0.06, "capture_reach": 0.06,
-                             "capture_ticks": 1})
+            link.set_params(
+                {**rig.BENCH_SUPERVISOR, **params, "capture_window": 0.06, "capture_reach": 0.06, "capture_ticks": 1}
+            )
             link.ok(pr.ZeroCart())
             timeout_ms = max(10, int(round(delay * 1000)))
             link.ok(pr.Heartbeat(timeout_ms))
-            link.ok(pr.Arm())         # the host says nothing more: silence from here
+            link.ok(pr.Arm())  # the host says nothing more: silence from here
         _ticks(board, 5.0)
-        out.append(Case(f"wide-{kind}", f"{'STOP' if kind == 'stop' else 'heartbeat'} at {delay:.2f} s",
-                        _impact(board), _end(board)))
+        out.append(
+            Case(
+                f"wide-{kind}",
+                f"{'STOP' if kind == 'stop' else 'heartbeat'} at {delay:.2f} s",
+                _impact(board),
+                _end(board),
+            )
+        )
     return out
 
 
 def homing(group: str, cfg_of, params: dict | None = None) -> list[Case]:
     """HOME on rigs with a fault each; the cart at rest at +0.2 m, unreferenced."""
-    cases = (("healthy", {}, None), ("dead -x switch", {}, "dead"), ("stuck -x switch", {}, "stuck"),
-             ("inverted cart encoder", {"x_invert": True}, None),
-             ("inverted drive direction", {"dir_invert": True}, None))
+    cases = (
+        ("healthy", {}, None),
+        ("dead -x switch", {}, "dead"),
+        ("stuck -x switch", {}, "stuck"),
+        ("inverted cart encoder", {"x_invert": True}, None),
+        ("inverted drive direction", {"dir_invert": True}, None),
+    )
     out = []
     for name, miswire, switch in cases:
         cfg = cfg_of().miswire(**miswire) if miswire else cfg_of()
         board = SimBoard(cfg, theta0=0.0, x0=0.2, hold=True)
         link = rig.Link(board)
         board.tick()
-        link.ok(pr.ClearFault())      # the blank EEPROM's PARAMS_INVALID, before the switch goes bad
+        link.ok(pr.ClearFault())  # the blank EEPROM's PARAMS_INVALID, before the switch goes bad
         if params:
             link.set_params(params)
         real = board.limit_switches
@@ -177,8 +196,11 @@ def homing(group: str, cfg_of, params: dict | None = None) -> list[Case]:
 def experiments(group: str, cfg_of, u_max: float, params: dict | None = None) -> list[Case]:
     """EXCITE at the largest amplitude: a step for 10 s, a chirp 0.2-2 Hz for 20 s, a PRBS for 20 s."""
     out = []
-    for name, amp_frac, duration, f0, f1 in (("step", 1.0, 10.0, 0.0, 0.0), ("chirp", 1.0, 20.0, 0.2, 2.0),
-                                              ("prbs", 1.0, 20.0, 5.0, 0.0)):
+    for name, amp_frac, duration, f0, f1 in (
+        ("step", 1.0, 10.0, 0.0, 0.0),
+        ("chirp", 1.0, 20.0, 0.2, 2.0),
+        ("prbs", 1.0, 20.0, 5.0, 0.0),
+    ):
         cfg = cfg_of()
         board = SimBoard(cfg, theta0=0.0, hold=True)
         link = rig.Link(board)
@@ -217,8 +239,9 @@ def campaign(quick: bool = False) -> list[Case]:
         return rig.PlantConfig.from_model(vm)
 
     cases += releases("vfd-release", vfd, vfd_params, (None,), grid[::2] if not quick else grid[:2])
-    cases += homing("vfd-homing", vfd,
-                    {k: vfd_params[k] for k in ("drive_kind", "brake_decel", "u_max", "u_full_scale")})
+    cases += homing(
+        "vfd-homing", vfd, {k: vfd_params[k] for k in ("drive_kind", "brake_decel", "u_max", "u_full_scale")}
+    )
     cases += experiments("vfd-excite", vfd, vfd_params["u_max"], vfd_params)
     return cases
 
@@ -228,9 +251,17 @@ def summarise(cases: list[Case]) -> list[dict]:
     for group in dict.fromkeys(c.group for c in cases):
         g = [c for c in cases if c.group == group]
         worst = max(g, key=lambda c: c.impact)
-        rows.append({"case": group, "runs": len(g), "hit the end stop": sum(c.hit for c in g),
-                     f"above {IMPACT_LIMIT:g} m/s": sum(not c.ok for c in g), "worst [m/s]": round(worst.impact, 3),
-                     "worst run": worst.name if worst.hit else "", "ends": sorted({c.end for c in g})})
+        rows.append(
+            {
+                "case": group,
+                "runs": len(g),
+                "hit the end stop": sum(c.hit for c in g),
+                f"above {IMPACT_LIMIT:g} m/s": sum(not c.ok for c in g),
+                "worst [m/s]": round(worst.impact, 3),
+                "worst run": worst.name if worst.hit else "",
+                "ends": sorted({c.end for c in g}),
+            }
+        )
     return rows
 
 
@@ -248,8 +279,10 @@ def main(argv=None) -> int:
         print("| case | runs | hit the end stop | above 0.10 m/s | worst [m/s] | worst run | how they end |")
         print("| --- | ---: | ---: | ---: | ---: | --- | --- |")
         for r in rows:
-            print(f"| {r['case']} | {r['runs']} | {r['hit the end stop']} | {r[f'above {IMPACT_LIMIT:g} m/s']} | "
-                  f"{r['worst [m/s]']:.3f} | {r['worst run']} | {', '.join(r['ends'])} |")
+            print(
+                f"| {r['case']} | {r['runs']} | {r['hit the end stop']} | {r[f'above {IMPACT_LIMIT:g} m/s']} | "
+                f"{r['worst [m/s]']:.3f} | {r['worst run']} | {', '.join(r['ends'])} |"
+            )
         for c in bad:
             print(f"FAIL {c.group}: {c.name}: {c.impact:.3f} m/s ({c.end})", file=sys.stderr)
     return 1 if bad else 0
