@@ -2,15 +2,19 @@
 # these on the staged files. Local hooks with the venv's own tools (make setup provisions them), so no
 # network is needed: the same ruff and mypy that `make lint` runs, with pyproject.toml's settings.
 #
-# The clang-format check runs on request only (`pre-commit run clang-format --hook-stage manual --all-files`,
-# or `make format-check`): the firmware's hand-laid sources do not pass it yet (.clang-format says why), and
-# a hook on every commit would fail any edit of such a file.
+# The same checks as `make lint`: ruff check, ruff format --check, mypy, and clang-format of the firmware.
 repos:
   - repo: local
     hooks:
       - id: ruff
         name: ruff check
         entry: .venv/bin/ruff check --force-exclude
+        language: system
+        types: [python]
+        files: ^(host|benchmarks|tests|tools|firmware/fuzz)/
+      - id: ruff-format
+        name: ruff format --check
+        entry: .venv/bin/ruff format --check --force-exclude
         language: system
         types: [python]
         files: ^(host|benchmarks|tests|tools|firmware/fuzz)/
@@ -27,4 +31,3 @@ repos:
         language: system
         types_or: [c++, c]
         files: ^firmware/(src|test)/
-        stages: [manual]

@@ -9,6 +9,7 @@ Frame (docs/protocol.md):  raw = type u8 | seq u8 | payload | crc16 LE over type
 Usage:  python3 tools/gen_golden_frames.py            # rewrite the file
         python3 tools/gen_golden_frames.py --check    # exit 1 when the file is stale
 """
+
 import binascii
 import math
 import os
@@ -47,18 +48,22 @@ def telemetry():
     # offsets as in docs/protocol.md, 42 bytes
     p = struct.pack(
         "<IBi5fHBBBHHHH",
-        123456,          # tick
-        0xC3,            # gray_raw
-        -4321,           # quad_count
-        -0.21605, -0.125, 0.0117317, 0.5, 6.25,  # x, xdot, theta, thetadot, u
-        853,             # dac_code
-        2,               # state RUNNING
-        0,               # fault
-        0b00000111,      # flags: direction, drive enabled, sensor ok
-        812,             # step_us
-        1,               # overruns
-        3,               # quad_illegal
-        0,               # rx_errors
+        123456,  # tick
+        0xC3,  # gray_raw
+        -4321,  # quad_count
+        -0.21605,
+        -0.125,
+        0.0117317,
+        0.5,
+        6.25,  # x, xdot, theta, thetadot, u
+        853,  # dac_code
+        2,  # state RUNNING
+        0,  # fault
+        0b00000111,  # flags: direction, drive enabled, sensor ok
+        812,  # step_us
+        1,  # overruns
+        3,  # quad_illegal
+        0,  # rx_errors
     )
     assert len(p) == 42
     return p
@@ -67,18 +72,25 @@ def telemetry():
 def status():
     p = struct.pack(
         "<BBHBIHBHHHHHHHHHHHi",
-        3,               # state FAULT
-        8,               # fault STOP_REQUESTED
+        3,  # state FAULT
+        8,  # fault STOP_REQUESTED
         (1 << 7) | (1 << 4),  # fault_mask: STOP_REQUESTED and OVERRUN
-        0b00000100,      # flags: sensor ok
-        1000,            # tick
-        500,             # heartbeat_timeout_ms
-        10,              # telemetry_decimation
-        42, 1, 2, 0, 3,  # rx_ok, rx_crc_errors, rx_cobs_errors, rx_overflows, rx_too_short
-        4, 0,            # nacks_sent, tx_dropped
-        7, 1,            # quad_illegal, overruns
-        812, 1900,       # step_us, step_us_max
-        -123456,         # quad_count
+        0b00000100,  # flags: sensor ok
+        1000,  # tick
+        500,  # heartbeat_timeout_ms
+        10,  # telemetry_decimation
+        42,
+        1,
+        2,
+        0,
+        3,  # rx_ok, rx_crc_errors, rx_cobs_errors, rx_overflows, rx_too_short
+        4,
+        0,  # nacks_sent, tx_dropped
+        7,
+        1,  # quad_illegal, overruns
+        812,
+        1900,  # step_us, step_us_max
+        -123456,  # quad_count
     )
     assert len(p) == 38
     return p
@@ -99,10 +111,13 @@ VECTORS = [
     ("set_param_k_x", SET_PARAM, 0x03, pair(1, f32(-3.5))),
     ("set_param_u8_estimator_0", SET_PARAM, 0x04, pair(5, struct.pack("<I", 0))),
     ("set_param_u16_capture_ticks", SET_PARAM, 0x05, pair(73, struct.pack("<I", 20))),
-    ("set_param_gains", SET_PARAM, 0x06,
-     pair(1, f32(-3.1623)) + pair(2, f32(-8.6452)) + pair(3, f32(-193.9)) + pair(4, f32(-64.79))),
-    ("set_param_12_pairs", SET_PARAM, 0x07,
-     b"".join(pair(10 + i, f32(0.5 * i - 1.0)) for i in range(12))),
+    (
+        "set_param_gains",
+        SET_PARAM,
+        0x06,
+        pair(1, f32(-3.1623)) + pair(2, f32(-8.6452)) + pair(3, f32(-193.9)) + pair(4, f32(-64.79)),
+    ),
+    ("set_param_12_pairs", SET_PARAM, 0x07, b"".join(pair(10 + i, f32(0.5 * i - 1.0)) for i in range(12))),
     ("set_param_nan", SET_PARAM, 0x08, pair(1, struct.pack("<I", 0x7FC00000))),
     ("save_params", SAVE_PARAMS, 0x09, b""),
     ("restore_defaults", RESTORE_DEFAULTS, 0x0A, b""),
@@ -126,7 +141,7 @@ VECTORS = [
     ("status", STATUS, 0x14, status()),
     # payload edge cases
     ("zeros_payload_8", SET_PARAM, 0x00, bytes(8)),  # seq 0 too: many zeros
-    ("zero_type_seq", 0x00, 0x00, b""),               # type 0 (unknown) still frames
+    ("zero_type_seq", 0x00, 0x00, b""),  # type 0 (unknown) still frames
     ("payload_64_nonzero", TELEMETRY, 0x40, bytes(range(1, 65))),
     ("payload_64_zeros", TELEMETRY, 0x41, bytes(64)),
     ("payload_64_mixed", STATUS, 0x42, bytes((i * 37) & 0xFF for i in range(64))),

@@ -48,8 +48,7 @@ VARIANT = "mega"
 # platform.txt (compiler.*.flags), less -g/-MMD handled below.
 COMMON = ["-Os", "-ffunction-sections", "-fdata-sections", "-flto", f"-mmcu={MCU}"]
 CFLAGS = ["-std=gnu11", "-fno-fat-lto-objects"]
-CXXFLAGS = ["-std=gnu++11", "-fpermissive", "-fno-exceptions", "-fno-threadsafe-statics",
-            "-Wno-error=narrowing"]
+CXXFLAGS = ["-std=gnu++11", "-fpermissive", "-fno-exceptions", "-fno-threadsafe-statics", "-Wno-error=narrowing"]
 ASFLAGS = ["-x", "assembler-with-cpp"]
 LINKFLAGS = ["-Os", "-flto", "-fuse-linker-plugin", "-Wl,--gc-sections", f"-mmcu={MCU}"]
 # Verified pitfall: WString.cpp uses DECIMAL_DIG, which avr-libc's float.h does not define
@@ -62,9 +61,11 @@ BUDGET_RAM = 2 * 1024
 
 # ---- platformio.ini -------------------------------------------------------------------------
 
+
 def read_ini(path: Path) -> configparser.ConfigParser:
-    cp = configparser.ConfigParser(interpolation=None, inline_comment_prefixes=(";",),
-                                   comment_prefixes=(";", "#"), strict=False)
+    cp = configparser.ConfigParser(
+        interpolation=None, inline_comment_prefixes=(";",), comment_prefixes=(";", "#"), strict=False
+    )
     cp.optionxform = str  # keys are case sensitive in PlatformIO
     with open(path, encoding="utf-8") as f:
         cp.read_file(f)
@@ -120,7 +121,8 @@ def src_filter(src_dir: Path, spec: str) -> list[Path]:
             pat = pattern.rstrip("/")
             # a pattern names files, or directories whose whole subtree it then covers
             if fnmatch.fnmatchcase(rel, pat) or any(
-                    fnmatch.fnmatchcase(rel[:i], pat) for i, ch in enumerate(rel) if ch == "/"):
+                fnmatch.fnmatchcase(rel[:i], pat) for i, ch in enumerate(rel) if ch == "/"
+            ):
                 matched.add(p)
         if sign == "+":
             selected |= matched
@@ -159,6 +161,7 @@ class Project:
 
 # ---- building -------------------------------------------------------------------------------
 
+
 def tool(name: str) -> str:
     path = shutil.which(name)
     if not path:
@@ -196,8 +199,11 @@ def compile_one(src: Path, obj: Path, flags: list[str]) -> tuple[Path, bool, str
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode == 0:
         sig_file.write_text(" ".join(cmd))
-    return src, r.returncode == 0, (" ".join(shlex.quote(c) for c in cmd) + "\n" + r.stdout + r.stderr
-                                    if r.returncode else r.stdout + r.stderr)
+    return (
+        src,
+        r.returncode == 0,
+        (" ".join(shlex.quote(c) for c in cmd) + "\n" + r.stdout + r.stderr if r.returncode else r.stdout + r.stderr),
+    )
 
 
 def apply_unflags(flags: list[str], unflags: set[str]) -> list[str]:
@@ -213,9 +219,17 @@ def sizes(elf: Path) -> dict:
             sec[parts[0]] = int(parts[1])
     flash = sec.get(".text", 0) + sec.get(".data", 0)
     ram = sec.get(".data", 0) + sec.get(".bss", 0) + sec.get(".noinit", 0)
-    return {"text": sec.get(".text", 0), "data": sec.get(".data", 0), "bss": sec.get(".bss", 0),
-            "noinit": sec.get(".noinit", 0), "eeprom": sec.get(".eeprom", 0),
-            "flash": flash, "ram": ram, "flash_budget": BUDGET_FLASH, "ram_budget": BUDGET_RAM}
+    return {
+        "text": sec.get(".text", 0),
+        "data": sec.get(".data", 0),
+        "bss": sec.get(".bss", 0),
+        "noinit": sec.get(".noinit", 0),
+        "eeprom": sec.get(".eeprom", 0),
+        "flash": flash,
+        "ram": ram,
+        "flash_budget": BUDGET_FLASH,
+        "ram_budget": BUDGET_RAM,
+    }
 
 
 def build(args) -> int:
@@ -265,9 +279,13 @@ def build(args) -> int:
         subprocess.run([tool("avr-gcc-ar"), "rcs", str(lib)] + [str(o) for o in core_objs], check=True)
 
     elf = out / "firmware.elf"
-    link = ([tool("avr-g++")] + apply_unflags(LINKFLAGS, proj.unflags)
-            + [f"-Wl,-Map={out / 'firmware.map'}", "-o", str(elf)]
-            + [str(o) for o in proj_objs] + [str(lib), f"-L{out}", "-lm"])
+    link = (
+        [tool("avr-g++")]
+        + apply_unflags(LINKFLAGS, proj.unflags)
+        + [f"-Wl,-Map={out / 'firmware.map'}", "-o", str(elf)]
+        + [str(o) for o in proj_objs]
+        + [str(lib), f"-L{out}", "-lm"]
+    )
     r = subprocess.run(link, capture_output=True, text=True)
     if r.returncode:
         print(" ".join(link), file=sys.stderr)
@@ -275,21 +293,40 @@ def build(args) -> int:
         return 1
     objcopy = tool("avr-objcopy")
     subprocess.run([objcopy, "-O", "ihex", "-R", ".eeprom", str(elf), str(out / "firmware.hex")], check=True)
-    subprocess.run([objcopy, "-O", "ihex", "-j", ".eeprom", "--set-section-flags=.eeprom=alloc,load",
-                    "--no-change-warnings", "--change-section-lma", ".eeprom=0", str(elf),
-                    str(out / "firmware.eep.hex")], check=True)
+    subprocess.run(
+        [
+            objcopy,
+            "-O",
+            "ihex",
+            "-j",
+            ".eeprom",
+            "--set-section-flags=.eeprom=alloc,load",
+            "--no-change-warnings",
+            "--change-section-lma",
+            ".eeprom=0",
+            str(elf),
+            str(out / "firmware.eep.hex"),
+        ],
+        check=True,
+    )
 
     s = sizes(elf)
     s["sources"] = [p.relative_to(ROOT).as_posix() for p in proj.sources]
     (out / "size.json").write_text(json.dumps(s, indent=2) + "\n")
     print(subprocess.run([tool("avr-size"), str(elf)], capture_output=True, text=True).stdout.rstrip())
-    print(f"project sources ({len(proj.sources)}): "
-          + " ".join(p.relative_to(proj.src_dir).as_posix() for p in proj.sources))
-    print(f"flash  {s['flash']:6d} B  (.text {s['text']} + .data {s['data']})   budget {BUDGET_FLASH} B  "
-          f"{100.0 * s['flash'] / BUDGET_FLASH:5.1f} %")
-    print(f"RAM    {s['ram']:6d} B  (.data {s['data']} + .bss {s['bss']} + .noinit {s['noinit']})   "
-          f"budget {BUDGET_RAM} B  "
-          f"{100.0 * s['ram'] / BUDGET_RAM:5.1f} %   (stack not included; 8192 B on the chip)")
+    print(
+        f"project sources ({len(proj.sources)}): "
+        + " ".join(p.relative_to(proj.src_dir).as_posix() for p in proj.sources)
+    )
+    print(
+        f"flash  {s['flash']:6d} B  (.text {s['text']} + .data {s['data']})   budget {BUDGET_FLASH} B  "
+        f"{100.0 * s['flash'] / BUDGET_FLASH:5.1f} %"
+    )
+    print(
+        f"RAM    {s['ram']:6d} B  (.data {s['data']} + .bss {s['bss']} + .noinit {s['noinit']})   "
+        f"budget {BUDGET_RAM} B  "
+        f"{100.0 * s['ram'] / BUDGET_RAM:5.1f} %   (stack not included; 8192 B on the chip)"
+    )
     print(f"ELF    {elf.relative_to(ROOT) if elf.is_relative_to(ROOT) else elf}")
     over = []
     if s["flash"] > BUDGET_FLASH:

@@ -22,6 +22,7 @@ simulated chip running build/avr/firmware.elf in closed loop with host.sim_plant
 
 Targets of issue 5: control step <= 16,000 cycles, whole tick <= 32,000, ISR <= 200.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -42,7 +43,7 @@ from host.model import catalog  # noqa: E402
 from host.link import protocol as proto  # noqa: E402
 
 TARGET_STEP, TARGET_TICK, TARGET_ISR = 16_000, 32_000, 200
-TARGET_JITTER_US = 20.0   # issue 11, 2c: sampling jitter under a command storm
+TARGET_JITTER_US = 20.0  # issue 11, 2c: sampling jitter under a command storm
 TARGET_STEP_DELAY = 2_000  # issue 19: cycles from the tick interrupt to the step start, under any command load
 VECTOR_NAME = {v: k for k, v in pil.VECTOR.items()}
 
@@ -50,8 +51,10 @@ VECTOR_NAME = {v: k for k, v in pil.VECTOR.items()}
 def summary(values) -> str:
     if not values:
         return "n/a"
-    return (f"min {min(values):6d}  median {int(statistics.median(values)):6d}  max {max(values):6d}"
-            f"  ({max(values) / 16:.0f} us)")
+    return (
+        f"min {min(values):6d}  median {int(statistics.median(values)):6d}  max {max(values):6d}"
+        f"  ({max(values) / 16:.0f} us)"
+    )
 
 
 def running_steps(rig: pil.PilRig, since: int):
@@ -167,9 +170,11 @@ def edge_rate_sweep(intervals, burst: int = 2000, repeats: int = 4):
                 back_err += abs(st2.quad_count - st1.quad_count + burst)
                 illegal += st2.quad_illegal - st0.quad_illegal
             exact = out_err == 0 and back_err == 0 and illegal == 0
-            lines.append(f"  {interval:5d} cycles/edge  {16e3 / interval:7.1f} k edges/s   "
-                         f"|count error| out {out_err:5d} "
-                         f"back {back_err:5d}   illegal transitions {illegal:4d}   {'exact' if exact else 'LOST'}")
+            lines.append(
+                f"  {interval:5d} cycles/edge  {16e3 / interval:7.1f} k edges/s   "
+                f"|count error| out {out_err:5d} "
+                f"back {back_err:5d}   illegal transitions {illegal:4d}   {'exact' if exact else 'LOST'}"
+            )
             if exact:
                 best = interval
             else:
@@ -178,8 +183,18 @@ def edge_rate_sweep(intervals, burst: int = 2000, repeats: int = 4):
 
 
 # LIVE parameters a storm re-sends at their current values (10 pairs: the review's 10-pair SET_PARAM)
-STORM_PARAMS = ("k_x", "k_xdot", "k_theta", "k_thetadot", "u_max", "u_deadband", "angle_limit",
-                "cart_soft_limit", "capture_window", "capture_ticks")
+STORM_PARAMS = (
+    "k_x",
+    "k_xdot",
+    "k_theta",
+    "k_thetadot",
+    "u_max",
+    "u_deadband",
+    "angle_limit",
+    "cart_soft_limit",
+    "capture_window",
+    "capture_ticks",
+)
 
 
 def sampling_jitter(params: dict, seconds: float = 3.0):
@@ -190,6 +205,7 @@ def sampling_jitter(params: dict, seconds: float = 3.0):
     sampling instant's jitter. The main loop's step start (debug pin rise), where the inputs were
     read before 2c, shows the delay a frame in progress still adds to the step."""
     from host.firmware import defs as fd
+
     table = fd.params_by_name()
     live = {k: params.get(k, table[k].default) for k in STORM_PARAMS}
     with pil.PilRig(theta0=0.03) as rig:
@@ -198,7 +214,7 @@ def sampling_jitter(params: dict, seconds: float = 3.0):
         rig.set_params(params)
         if info.state == proto.STATE["FAULT"]:
             rig.command(proto.ClearFault())
-        rig.command(proto.SaveParams(), timeout_ms=pil.SAVE_TIMEOUT_MS)   # the deepest call paths, for the stack peak
+        rig.command(proto.SaveParams(), timeout_ms=pil.SAVE_TIMEOUT_MS)  # the deepest call paths, for the stack peak
         rig.command(proto.ZeroCart())
         rig.command(proto.TelemetryCfg(1))
         rig.command(proto.Arm())
@@ -208,10 +224,10 @@ def sampling_jitter(params: dict, seconds: float = 3.0):
         rig.board.log_isr(pil.VECTOR["TIMER1_COMPA"])
         rig.board.isr_entries.clear()
         rig.board.frames.clear()
-        overruns_before = rig.request(proto.GetStatus()).overruns   # SAVE_PARAMS above counts its missed ticks
+        overruns_before = rig.request(proto.GetStatus()).overruns  # SAVE_PARAMS above counts its missed ticks
         start = rig.board.cycle
         frame = proto.SetParam.from_values(dict(list(live.items())[:10]))
-        line_ms = len(proto.encode(frame, 0)) * 10 / 115.2       # bytes at 11.52 bytes per ms
+        line_ms = len(proto.encode(frame, 0)) * 10 / 115.2  # bytes at 11.52 bytes per ms
         state = {"next": 0.0, "status": 0.0}
 
         def storm(r):
@@ -239,10 +255,20 @@ def sampling_jitter(params: dict, seconds: float = 3.0):
         before = [c for c in entries if c <= rise]
         if before:
             delays.append(rise - before[-1])
-    return {"n": len(entries), "jitter": max(phase) - min(phase), "delay_min": min(delays),
-            "delay_max": max(delays), "delays": delays, "state": status.state_name,
-            "overruns": status.overruns - overruns_before, "stack": stack, "sent_ms": line_ms,
-            "rx_errors": status.rx_errors, "rx_ok": status.rx_ok, "nacks": status.nacks_sent}
+    return {
+        "n": len(entries),
+        "jitter": max(phase) - min(phase),
+        "delay_min": min(delays),
+        "delay_max": max(delays),
+        "delays": delays,
+        "state": status.state_name,
+        "overruns": status.overruns - overruns_before,
+        "stack": stack,
+        "sent_ms": line_ms,
+        "rx_errors": status.rx_errors,
+        "rx_ok": status.rx_ok,
+        "nacks": status.nacks_sent,
+    }
 
 
 def bench_args(doc: str):
@@ -281,7 +307,7 @@ def main() -> int:
         rig.run(0.1)
         idle_total, idle_pure = running_steps(rig, 0)
         rig.board.isr_stats(reset=True)
-        rig.command(proto.ZeroCart())   # the rig's cart starts at the centre: referenced there
+        rig.command(proto.ZeroCart())  # the rig's cart starts at the centre: referenced there
         rig.run(0.02)
         rig.command(proto.Arm())
         rig.run(0.4)  # capture: 20 ticks inside the window, then the hand lets go
@@ -303,8 +329,10 @@ def main() -> int:
     print("whole tick, cycles:")
     print(f"  RUNNING, telemetry 100 Hz           {summary(tick_pure)}   target <= {TARGET_TICK}")
     print(f"    same, with interrupts served      {summary(tick_total)}")
-    print(f"  CPU busy per tick (main loop + all interrupts; SPI at board speed): {awake_per_tick:8.0f} cycles "
-          f"= {100 * awake_per_tick / pil.TICK_CYCLES:.1f} % of the tick")
+    print(
+        f"  CPU busy per tick (main loop + all interrupts; SPI at board speed): {awake_per_tick:8.0f} cycles "
+        f"= {100 * awake_per_tick / pil.TICK_CYCLES:.1f} % of the tick"
+    )
     print("interrupts while RUNNING with telemetry (acceptance to RETI), cycles:")
     for vec, (n, total, lo, hi) in sorted(isr.items()):
         name = VECTOR_NAME.get(vec, f"vector {vec}")
@@ -312,8 +340,10 @@ def main() -> int:
         print(f"  {name:14s} n={n:7d}  min {lo:4d}  mean {total / n:6.1f}  max {hi:4d}{mark}")
 
     shipped = gains.firmware_params(d)
-    stops = [("release at 0.05 rad, CART_LIMIT", braking_stop(shipped, 0.05, seconds=args.seconds)),
-             ("diverging observer, ESTIMATOR", braking_stop({**shipped, **DIVERGING_OBSERVER}, 0.03, seconds=1.0))]
+    stops = [
+        ("release at 0.05 rad, CART_LIMIT", braking_stop(shipped, 0.05, seconds=args.seconds)),
+        ("diverging observer, ESTIMATOR", braking_stop({**shipped, **DIVERGING_OBSERVER}, 0.03, seconds=1.0)),
+    ]
     print("control step, controlled stop (telemetry off), cycles without interrupts (max with them):")
     brake_max = 0
     for name, r in stops:
@@ -324,8 +354,10 @@ def main() -> int:
         start_t, start_p = r["start"][0]
         line = f"  {name:34s} the tick that starts the stop {start_p:6d} ({start_t:6d})"
         if r["braking"]:
-            line += (f"   braking ticks max {max(p for _, p in r['braking']):6d} ({max(t for t, _ in r['braking']):6d})"
-                     f" over {len(r['braking'])} ticks")
+            line += (
+                f"   braking ticks max {max(p for _, p in r['braking']):6d} ({max(t for t, _ in r['braking']):6d})"
+                f" over {len(r['braking'])} ticks"
+            )
         print(f"{line}   -> {r['state']} {r['fault']}")
         brake_max = max(brake_max, start_p, *(p for _, p in r["braking"]))
     print(f"  slowest step of a controlled stop {brake_max}   target <= {TARGET_STEP}")
@@ -335,30 +367,46 @@ def main() -> int:
     print("quadrature: 4 x (2000 edges out and back) per rate, IDLE, telemetry 100 Hz:")
     print("\n".join(lines))
     if best:
-        print(f"  highest exact rate: one edge per {best} cycles = {16e6 / best / 1000:.1f} k edges/s "
-              f"(x4: {16e6 / best / 4 / 900:.1f} rev/s of a 900-pulse encoder; "
-              f"{16e6 / best * 5e-5:.2f} m/s at the default 5e-5 m per count)")
+        print(
+            f"  highest exact rate: one edge per {best} cycles = {16e6 / best / 1000:.1f} k edges/s "
+            f"(x4: {16e6 / best / 4 / 900:.1f} rev/s of a 900-pulse encoder; "
+            f"{16e6 / best * 5e-5:.2f} m/s at the default 5e-5 m per count)"
+        )
     jit = sampling_jitter(gains.firmware_params(d), seconds=args.seconds)
     print("sampling instant, RUNNING, command storm (10-pair SET_PARAM back to back, GET_STATUS every 50 ms):")
     if jit is None:
         print("  the firmware did not reach RUNNING")
     else:
-        print(f"  Timer1 ISR entry (Gray port, switches, count sampled there) vs the ideal tick over {jit['n']} ticks: "
-              f"jitter {jit['jitter']} cycles = {jit['jitter'] / 16:.1f} us   target <= {TARGET_JITTER_US:.0f} us")
-        print(f"  step start (debug pin rise, where the inputs were read before) after the tick: "
-              f"{jit['delay_min']} .. {jit['delay_max']} cycles = "
-              f"{jit['delay_min'] / 16:.0f} .. {jit['delay_max'] / 16:.0f} us"
-              f"   target <= {TARGET_STEP_DELAY}")
-        print(f"  state after the storm: {jit['state']}, overruns during it {jit['overruns']} (target 0), "
-              f"frames received {jit['rx_ok']}, receive errors {jit['rx_errors']}")
+        print(
+            f"  Timer1 ISR entry (Gray port, switches, count sampled there) vs the ideal tick over {jit['n']} ticks: "
+            f"jitter {jit['jitter']} cycles = {jit['jitter'] / 16:.1f} us   target <= {TARGET_JITTER_US:.0f} us"
+        )
+        print(
+            f"  step start (debug pin rise, where the inputs were read before) after the tick: "
+            f"{jit['delay_min']} .. {jit['delay_max']} cycles = "
+            f"{jit['delay_min'] / 16:.0f} .. {jit['delay_max'] / 16:.0f} us"
+            f"   target <= {TARGET_STEP_DELAY}"
+        )
+        print(
+            f"  state after the storm: {jit['state']}, overruns during it {jit['overruns']} (target 0), "
+            f"frames received {jit['rx_ok']}, receive errors {jit['rx_errors']}"
+        )
         size = json.loads((HERE.parents[1] / "build" / "avr" / "size.json").read_text())
         total = size["ram"] + jit["stack"]
-        print(f"RAM: static {size['ram']} B (.data + .bss + .noinit) + stack peak {jit['stack']} B (lowest SP seen: "
-              f"boot, SAVE_PARAMS, telemetry, the storm, RUNNING) = {total} B of the chip's 8192 B "
-              f"({100 * total / 8192:.1f} %; {8192 - total} B left)")
-    ok = (obs_pure and max(obs_pure) <= TARGET_STEP and tick_pure and max(tick_pure) <= TARGET_TICK
-          and brake_max <= TARGET_STEP
-          and jit is not None and jit["jitter"] / 16 <= TARGET_JITTER_US)
+        print(
+            f"RAM: static {size['ram']} B (.data + .bss + .noinit) + stack peak {jit['stack']} B (lowest SP seen: "
+            f"boot, SAVE_PARAMS, telemetry, the storm, RUNNING) = {total} B of the chip's 8192 B "
+            f"({100 * total / 8192:.1f} %; {8192 - total} B left)"
+        )
+    ok = (
+        obs_pure
+        and max(obs_pure) <= TARGET_STEP
+        and tick_pure
+        and max(tick_pure) <= TARGET_TICK
+        and brake_max <= TARGET_STEP
+        and jit is not None
+        and jit["jitter"] / 16 <= TARGET_JITTER_US
+    )
     return 0 if ok else 1
 
 

@@ -15,6 +15,7 @@ reach, until the predictive soft limit starts the stop (that tick, then the brak
 observer whose ESTIMATOR fault starts it after the observer and the law have run in the same tick.
 Each figure without the interrupts served meanwhile, and their max with them.
 """
+
 from __future__ import annotations
 
 import statistics
@@ -67,30 +68,48 @@ def main() -> int:
     rows.append(("IDLE: sensors, panel, supervisor, outputs", idle_t, idle_p))
     rows.append(("RUNNING, finite differences + LQR + DAC code", *fd_run))
     rows.append(("RUNNING, shipped observer + catch / LQR to the target", *run_variant(shipped, args.seconds, 0.03)[1]))
-    rows.append(("RUNNING, observer with the angle-zero row, caught from 0.03",
-                 *run_variant(bias, args.seconds, 0.03)[1]))
-    rows.append(("RUNNING, observer with the angle-zero row, from 0.01 (no catch)",
-                 *run_variant(bias, args.seconds, 0.01)[1]))
+    rows.append(
+        ("RUNNING, observer with the angle-zero row, caught from 0.03", *run_variant(bias, args.seconds, 0.03)[1])
+    )
+    rows.append(
+        ("RUNNING, observer with the angle-zero row, from 0.01 (no catch)", *run_variant(bias, args.seconds, 0.01)[1])
+    )
     # the wide catch takes the cart to about 0.45 m: the supervisor's limits at their maxima, as the benchmark's
-    wide = {"capture_window": 0.06, "capture_reach": 0.06, "capture_ticks": 1, "angle_limit": 0.354,
-            "cart_soft_limit": 0.42}  # + soft_limit_margin 0.02 <= rail_switch_x 0.45 (0.43 + 0.02 rounds above it)
-    rows.append(("RUNNING, shipped observer + wide catch from 0.05 / LQR to the target",
-                 *run_variant({**shipped, **wide}, args.seconds, 0.05)[1]))
-    rows.append(("RUNNING, angle-zero row + wide catch from 0.05",
-                 *run_variant({**bias, **wide}, args.seconds, 0.05)[1]))
+    wide = {
+        "capture_window": 0.06,
+        "capture_reach": 0.06,
+        "capture_ticks": 1,
+        "angle_limit": 0.354,
+        "cart_soft_limit": 0.42,
+    }  # + soft_limit_margin 0.02 <= rail_switch_x 0.45 (0.43 + 0.02 rounds above it)
+    rows.append(
+        (
+            "RUNNING, shipped observer + wide catch from 0.05 / LQR to the target",
+            *run_variant({**shipped, **wide}, args.seconds, 0.05)[1],
+        )
+    )
+    rows.append(
+        ("RUNNING, angle-zero row + wide catch from 0.05", *run_variant({**bias, **wide}, args.seconds, 0.05)[1])
+    )
     # a commissioned force drive's friction compensation (u_comp > 0: the ramp's compare and multiply)
-    rows.append(("RUNNING, angle-zero row, caught from 0.03, u_comp 1 N",
-                 *run_variant({**bias, "u_comp": 1.0}, args.seconds, 0.03)[1]))
+    rows.append(
+        (
+            "RUNNING, angle-zero row, caught from 0.03, u_comp 1 N",
+            *run_variant({**bias, "u_comp": 1.0}, args.seconds, 0.03)[1],
+        )
+    )
     for name, params, theta0, seconds in (
-            ("shipped, released at 0.05 (CART_LIMIT)", shipped, 0.05, args.seconds),
-            ("diverging observer (ESTIMATOR)", {**shipped, **DIVERGING_OBSERVER}, 0.03, 1.0)):
+        ("shipped, released at 0.05 (CART_LIMIT)", shipped, 0.05, args.seconds),
+        ("diverging observer (ESTIMATOR)", {**shipped, **DIVERGING_OBSERVER}, 0.03, 1.0),
+    ):
         r = braking_stop(params, theta0, seconds)
         if not r["start"]:
             raise SystemExit(f"{name}: no braking stop (state {r['state']}, fault {r['fault']})")
         rows.append((f"BRAKING start: the tick that latches it, {name}", [r["start"][0][0]], [r["start"][0][1]]))
         if r["braking"]:
-            rows.append((f"BRAKING: the braking ticks, {name}",
-                         [t for t, _ in r["braking"]], [p for _, p in r["braking"]]))
+            rows.append(
+                (f"BRAKING: the braking ticks, {name}", [t for t, _ in r["braking"]], [p for _, p in r["braking"]])
+            )
     print("control step cycles (debug pin high, SPI excluded), ATmega2560 @ 16 MHz on simavr:")
     print(f"  {'variant':76s} {'median':>7s} {'max':>7s} {'max with ISRs':>14s}")
     top = []

@@ -35,6 +35,7 @@ APT_PACKAGES=(
   libclang-rt-14-dev                 # ... and libFuzzer's and the sanitizers' runtimes it links
   llvm                               # llvm-profdata, llvm-cov: make fuzz-coverage
   clang-format                       # make format-check (.clang-format) of firmware/src and firmware/test
+  chromium                           # the dashboard's browser test (tests/test_dashboard.py, via playwright)
 )
 
 # PlatformIO must not wait on its (unreachable) registry for update checks / telemetry.

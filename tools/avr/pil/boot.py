@@ -11,6 +11,7 @@ section starts erased unless an application hex is given.
     python3 tools/avr/pil/boot.py serve [--link /tmp/mega] [--app FILE.hex]
         # then, e.g.:  make flash PORT=/tmp/mega   or   pendulum hello --port /tmp/mega
 """
+
 from __future__ import annotations
 
 import queue
@@ -25,13 +26,14 @@ SRC = Path(__file__).with_name("boot_harness.c")
 BUILD = ROOT / "build" / "avr"
 HARNESS = BUILD / "boot_harness"
 BOOTLOADER = Path("/usr/share/arduino/hardware/arduino/avr/bootloaders/stk500v2/stk500boot_v2_mega2560.hex")
-BOOT_START = 0x3E000        # byte address of the boot section (BOOTSZ = 4096 words)
+BOOT_START = 0x3E000  # byte address of the boot section (BOOTSZ = 4096 words)
 F_CPU = 16_000_000
 
 
 def build_harness() -> Path:
     """Compiles boot_harness into build/avr/ when missing or older than its source."""
-    from pil import compile_simavr_program     # the one build recipe for simavr harnesses
+    from pil import compile_simavr_program  # the one build recipe for simavr harnesses
+
     return compile_simavr_program(SRC, HARNESS, ("-lutil",))
 
 
@@ -45,8 +47,9 @@ class SimMega:
         cmd = [str(build_harness()), str(bootloader), "--link", str(self.link)]
         if app:
             cmd += ["--app", str(app)]
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     stderr=subprocess.DEVNULL, text=True, bufsize=1)
+        self.proc = subprocess.Popen(
+            cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, bufsize=1
+        )
         self.events: list[tuple[str, int, str]] = []
         self._lines: queue.Queue[str | None] = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -134,7 +137,7 @@ def serve(link: str, app: str | None) -> int:
                 mega.drain()
                 for i, (kind, cycle, rest) in enumerate(mega.events[n:], n):
                     if kind == "blank" and mega.events[i - 1][0] == "blank":
-                        continue            # a blank chip cycles through its bootloader every ~0.9 s
+                        continue  # a blank chip cycles through its bootloader every ~0.9 s
                     print(f"{cycle / F_CPU:9.3f} s  {kind} {rest}".rstrip(), flush=True)
         except KeyboardInterrupt:
             pass

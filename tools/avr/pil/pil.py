@@ -12,6 +12,7 @@ high are DAC words; the debug pin gives the control step in cycles.
     python3 tools/avr/pil/pil.py closed-loop [s]    # gains over the UART, arm, balance s seconds
     python3 tools/avr/pil/pil.py serve-pty          # the PIL rig on a pty (/tmp/pendulum-pil), real time
 """
+
 from __future__ import annotations
 
 import math
@@ -73,7 +74,7 @@ def pins_h(path: Path = PINS_H) -> dict[str, str]:
 @dataclass
 class PinMap:
     gray_port: str
-    switch: dict[str, str]   # CORE_IN_* name -> port/bit, e.g. "LIMIT_NEG" -> "C0"
+    switch: dict[str, str]  # CORE_IN_* name -> port/bit, e.g. "LIMIT_NEG" -> "C0"
     quad_a: str
     quad_b: str
     dac_cs: str
@@ -89,13 +90,25 @@ class PinMap:
             return table[int(d[name])]
 
         switches = {n[4:]: pin(n) for n in d if n.startswith(("PIN_LIMIT_", "PIN_BTN_"))}
-        outputs = {"direction": pin("PIN_VFD_DIRECTION"), "enable": pin("PIN_VFD_ENABLE"),
-                   "lamp_ready": pin("PIN_LAMP_READY"), "lamp_armed": pin("PIN_LAMP_ARMED"),
-                   "lamp_running": pin("PIN_LAMP_RUNNING"), "lamp_fault": pin("PIN_LAMP_FAULT")}
+        outputs = {
+            "direction": pin("PIN_VFD_DIRECTION"),
+            "enable": pin("PIN_VFD_ENABLE"),
+            "lamp_ready": pin("PIN_LAMP_READY"),
+            "lamp_armed": pin("PIN_LAMP_ARMED"),
+            "lamp_running": pin("PIN_LAMP_RUNNING"),
+            "lamp_fault": pin("PIN_LAMP_FAULT"),
+        }
         gray_first = table[int(d["PIN_GRAY_FIRST"])]
         assert gray_first == d["PIN_GRAY_PORT_NAME"] + "0", "Gray bit 0 must be bit 0 of the Gray port"
-        return cls(d["PIN_GRAY_PORT_NAME"], switches, pin("PIN_QUAD_A"), pin("PIN_QUAD_B"),
-                   pin("PIN_DAC_CS"), pin("PIN_DEBUG_STEP"), outputs)
+        return cls(
+            d["PIN_GRAY_PORT_NAME"],
+            switches,
+            pin("PIN_QUAD_A"),
+            pin("PIN_QUAD_B"),
+            pin("PIN_DAC_CS"),
+            pin("PIN_DEBUG_STEP"),
+            outputs,
+        )
 
 
 # ---- harness -----------------------------------------------------------------------------------
@@ -104,7 +117,7 @@ def compile_simavr_program(src: Path, out: Path, extra: tuple[str, ...] = ()) ->
     pil_harness for the processor in the loop, boot_harness for the upload test)."""
     if out.exists() and out.stat().st_mtime >= src.stat().st_mtime:
         return out
-    flags = ["-I/usr/include/simavr", "-lsimavr"]        # Debian's layout, if pkg-config is missing
+    flags = ["-I/usr/include/simavr", "-lsimavr"]  # Debian's layout, if pkg-config is missing
     if shutil.which("pkg-config"):
         r = subprocess.run(["pkg-config", "--cflags", "--libs", "simavr"], capture_output=True, text=True)
         if r.returncode == 0:
@@ -113,8 +126,10 @@ def compile_simavr_program(src: Path, out: Path, extra: tuple[str, ...] = ()) ->
         raise SystemExit("libsimavr not found: apt-get install -y simavr libsimavr-dev libelf-dev")
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_suffix(".tmp")
-    subprocess.run(["cc", "-O2", "-Wall", "-Wextra", "-Werror", "-std=gnu11", str(src), *flags, "-lelf", *extra,
-                    "-o", str(tmp)], check=True)
+    subprocess.run(
+        ["cc", "-O2", "-Wall", "-Wextra", "-Werror", "-std=gnu11", str(src), *flags, "-lelf", *extra, "-o", str(tmp)],
+        check=True,
+    )
     tmp.replace(out)
     return out
 
@@ -127,13 +142,13 @@ def build_harness() -> Path:
 @dataclass
 class RunResult:
     cycle: int = 0
-    awake: int = 0                       # cycles the CPU was not sleeping (cumulative)
-    spi_bytes: int = 0                   # cumulative
-    quad_count: int = 0                  # the harness's encoder position
+    awake: int = 0  # cycles the CPU was not sleeping (cumulative)
+    spi_bytes: int = 0  # cumulative
+    quad_count: int = 0  # the harness's encoder position
     tx: bytes = b""
-    dac: list[tuple[int, int]] = field(default_factory=list)          # (cycle, word)
-    steps: list[tuple[int, int, int]] = field(default_factory=list)   # (rise, fall, isr cycles inside)
-    pins: list[tuple[str, int, int]] = field(default_factory=list)    # (name, cycle, level)
+    dac: list[tuple[int, int]] = field(default_factory=list)  # (cycle, word)
+    steps: list[tuple[int, int, int]] = field(default_factory=list)  # (rise, fall, isr cycles inside)
+    pins: list[tuple[str, int, int]] = field(default_factory=list)  # (name, cycle, level)
     resets: list[int] = field(default_factory=list)
     isr_entries: list[tuple[int, int]] = field(default_factory=list)  # (vector, cycle) of logged vectors
     isr_from: list[int] = field(default_factory=list)  # per entry: pc (bytes) of the last instruction before it
@@ -147,16 +162,22 @@ class PilBoard:
         if not Path(elf).exists():
             raise SystemExit(f"{elf} missing: python3 tools/avr/build.py")
         self.pins = PinMap.load()
-        self.proc = subprocess.Popen([str(build_harness()), str(elf)], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, bufsize=1)
+        self.proc = subprocess.Popen(
+            [str(build_harness()), str(elf)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            bufsize=1,
+        )
         self._expect("ready")
         self.decoder = proto.StreamDecoder()
-        self.frames: list[proto.Frame] = []       # received, not yet taken
+        self.frames: list[proto.Frame] = []  # received, not yet taken
         self.dac_words: list[tuple[int, int]] = []
         self.steps: list[tuple[int, int, int]] = []
         self.pin_log: list[tuple[str, int, int]] = []
-        self.isr_entries: list[tuple[int, int]] = []   # vectors logged with log_isr()
-        self.isr_from: list[int] = []                   # per entry: pc of the instruction it interrupted after
+        self.isr_entries: list[tuple[int, int]] = []  # vectors logged with log_isr()
+        self.isr_from: list[int] = []  # per entry: pc of the instruction it interrupted after
         self.levels: dict[str, int] = {}
         self.cycle = 0
         self.awake = 0
@@ -325,7 +346,7 @@ class PilBoard:
             w = self.proc.stdout.readline().split()
             if w[0] == "end":
                 return out
-            out[int(w[1])] = tuple(int(v) for v in w[2:6])   # count, total, min, max
+            out[int(w[1])] = tuple(int(v) for v in w[2:6])  # count, total, min, max
 
     # -- protocol
     def take(self, mtype: int | None = None, seq: int | None = None) -> list[proto.Message]:
@@ -358,7 +379,7 @@ class PilBoard:
 # models the chip's programming time), about 0.7 s for a whole image.
 SAVE_TIMEOUT_MS = 3000.0
 
-SUB_MS = 1.0                                   # plant step and sensor update period
+SUB_MS = 1.0  # plant step and sensor update period
 SUB_CYCLES = int(F_CPU * SUB_MS / 1000)
 
 
@@ -372,16 +393,23 @@ class PilRig:
     over the next SUB_MS. A hand holds the pendulum at theta0 until the RUNNING lamp lights.
     """
 
-    def __init__(self, model: str = "seed002", theta0: float = 0.02, x0: float = 0.0, hold: bool = True,
-                 elf: Path = ELF, **plant_overrides):
+    def __init__(
+        self,
+        model: str = "seed002",
+        theta0: float = 0.02,
+        x0: float = 0.0,
+        hold: bool = True,
+        elf: Path = ELF,
+        **plant_overrides,
+    ):
         from host.sim_plant import Plant, PlantConfig
 
         self.cfg = PlantConfig.from_model(model, **plant_overrides)
         self.plant = Plant(self.cfg, (x0, 0.0, theta0, 0.0))
         self.plant.hold_theta = theta0 if hold else None
         self.board = PilBoard(elf)
-        self.switches = 0                 # CORE_IN_* bits pressed by the test (limits come from x)
-        self.sensor_override: int | None = None   # raw Gray port value forced by a test
+        self.switches = 0  # CORE_IN_* bits pressed by the test (limits come from x)
+        self.sensor_override: int | None = None  # raw Gray port value forced by a test
         self.code = 0
         self._origin = self._count()
         self._last_gray = None
@@ -479,8 +507,15 @@ class PilRig:
             self.command(proto.SetParam.from_values(dict(chunk)))
 
 
-CORE_IN = {"LIMIT_NEG": 1, "LIMIT_POS": 2, "BTN_JOG_NEG": 4, "BTN_JOG_POS": 8, "BTN_ZERO": 16,
-           "BTN_ARM": 32, "BTN_STOP": 64}
+CORE_IN = {
+    "LIMIT_NEG": 1,
+    "LIMIT_POS": 2,
+    "BTN_JOG_NEG": 4,
+    "BTN_JOG_POS": 8,
+    "BTN_ZERO": 16,
+    "BTN_ARM": 32,
+    "BTN_STOP": 64,
+}
 
 
 def telemetry_gaps(frames: list[proto.Frame]) -> int:
@@ -503,7 +538,7 @@ def closed_loop(seconds: float = 10.0) -> int:
         if info.state == proto.STATE["FAULT"]:
             rig.command(proto.ClearFault())
         rig.command(proto.TelemetryCfg(1))
-        rig.command(proto.ZeroCart())   # the rig's cart starts at the centre: referenced there
+        rig.command(proto.ZeroCart())  # the rig's cart starts at the centre: referenced there
         rig.command(proto.Arm())
         rig.board.frames.clear()
         worst = [0.0, 0.0]
@@ -517,16 +552,21 @@ def closed_loop(seconds: float = 10.0) -> int:
         tl = [proto.parse(f) for f in rig.board.frames if f.type == proto.MSG["TELEMETRY"]]
         gaps = telemetry_gaps(rig.board.frames)
         status = rig.request(proto.GetStatus())
-        print(f"{rig.time_s - t0:.1f} s closed loop: state {status.state_name}, fault {status.fault_name}; "
-              f"max |x| {worst[0]:.3f} m, max |theta| {worst[1]:.4f} rad; final x {rig.plant.state[0]:+.4f} "
-              f"theta {rig.plant.state[2]:+.4f}")
-        print(f"telemetry frames {len(tl)}, missing {gaps}, decoder errors {rig.board.decoder.stats.errors}, "
-              f"tx_dropped {status.tx_dropped}, overruns {status.overruns}, step_us max {status.step_us_max}")
+        print(
+            f"{rig.time_s - t0:.1f} s closed loop: state {status.state_name}, fault {status.fault_name}; "
+            f"max |x| {worst[0]:.3f} m, max |theta| {worst[1]:.4f} rad; final x {rig.plant.state[0]:+.4f} "
+            f"theta {rig.plant.state[2]:+.4f}"
+        )
+        print(
+            f"telemetry frames {len(tl)}, missing {gaps}, decoder errors {rig.board.decoder.stats.errors}, "
+            f"tx_dropped {status.tx_dropped}, overruns {status.overruns}, step_us max {status.step_us_max}"
+        )
         return 0 if status.state == proto.STATE["RUNNING"] and gaps == 0 else 1
 
 
-def serve_pty(link: str | None = "/tmp/pendulum-pil", seconds: float | None = None, realtime: bool = True,
-              theta0: float = 0.02) -> int:
+def serve_pty(
+    link: str | None = "/tmp/pendulum-pil", seconds: float | None = None, realtime: bool = True, theta0: float = 0.02
+) -> int:
     """The PIL rig on a pseudo-terminal: point the bench CLI (or any client) at the printed path.
 
     Paced to the wall clock (simavr runs the closed loop at roughly 2x real time here), so host
@@ -580,19 +620,20 @@ def serve_pty(link: str | None = "/tmp/pendulum-pil", seconds: float | None = No
 
 def hello() -> int:
     with PilBoard() as b:
-        b.set_gray(gray_from_code(153))      # upright-ish: inside the valid window
-        b.run_ms(50)                          # boot
+        b.set_gray(gray_from_code(153))  # upright-ish: inside the valid window
+        b.run_ms(50)  # boot
         info = b.request(proto.Hello())
         print(f"HELLO_INFO after {b.cycle / F_CPU * 1000:.1f} ms simulated: {info}")
         status = b.request(proto.GetStatus())
-        print(f"STATUS: state {status.state_name}, fault {status.fault_name}, tick {status.tick}, "
-              f"step_us {status.step_us}, step_us_max {status.step_us_max}")
+        print(
+            f"STATUS: state {status.state_name}, fault {status.fault_name}, tick {status.tick}, "
+            f"step_us {status.step_us}, step_us_max {status.step_us_max}"
+        )
         steps = [f - r for r, f, _ in b.steps]
         if steps:
             print(f"control steps seen: {len(steps)}, cycles min {min(steps)} max {max(steps)}")
         print(f"DAC words: {len(b.dac_words)}, last 0x{b.dac_words[-1][1]:04x}" if b.dac_words else "no DAC words")
     return 0
-
 
 
 if __name__ == "__main__":

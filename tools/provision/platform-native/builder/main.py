@@ -25,9 +25,7 @@ env.Replace(
 target_bin = env.BuildProgram()
 
 # Target: print binary size
-target_size = env.Alias(
-    "size", target_bin, env.VerboseAction("$SIZEPRINTCMD", "Calculating size $SOURCE")
-)
+target_size = env.Alias("size", target_bin, env.VerboseAction("$SIZEPRINTCMD", "Calculating size $SOURCE"))
 AlwaysBuild(target_size)
 
 # Target: upload / exec -- run the program (native has nothing to upload)
