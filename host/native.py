@@ -1,9 +1,10 @@
 """Small C kernels for the host's hot loops, compiled on first use with the machine's C compiler.
 
-Two loops run too often for Python: the simulated board's plant step (host/model/csrc/plant_kernel.c, 4 RK4
-steps per 10 ms tick) and the fall fit's simulation (host/identify/csrc/fall_kernel.c, a thousand series or
-more per identification). Each is a Python reference's operations in the same order, so its results are the
-reference's to the last bit (tests check both); the Python code stays the reference and the fallback.
+Three loops run too often for Python: the simulated board's plant step (host/model/csrc/plant_kernel.c, 4 RK4
+steps per 10 ms tick), the fall fit's simulation (host/identify/csrc/fall_kernel.c, a thousand series or
+more per identification) and the actuator fit's windowed prediction (host/identify/csrc/cart_kernel.c). Each
+is a Python reference's operations in the same order, so its results are the reference's to the last bit (tests
+check each); the Python code stays the reference and the fallback.
 
 :func:`load` compiles a kernel once into the user's cache, ``$XDG_CACHE_HOME/pendulum/native-<hash>/``, keyed by
 a hash of the source and the flags, and loads it through ctypes. Where there is no C compiler (or it fails),

@@ -185,6 +185,38 @@ def test_a_prbs_without_one_whole_bit_is_refused(logs, tmp_path):
         excite.run(logs["rig"].client, str(tmp_path / "p.csv"), "prbs", 5.0, 4.0, 0.1)
 
 
+def test_the_compiled_cart_prediction_is_the_array_rk4_bit_for_bit():
+    """fit._simulate_cart (the actuator fit's windowed prediction, compiled C, one window at a time) against
+    the numpy reference that steps all windows side by side: the same series to the last bit for the force law
+    (with and without a dead zone and Coulomb friction, speeds exactly 0) and the VFD law (with and without a
+    ramp), a window that does not divide the series, and a diverging trial that is held at 100 m."""
+    import numpy as np
+    from host.identify import kernels
+    from host.identify.fit import CartLaw, _simulate_cart, _simulate_cart_generic
+
+    assert kernels.compiled(), "the compiled kernels did not build (stderr says why)"
+
+    rng = np.random.default_rng(12)
+    count = 437
+    x = np.cumsum(rng.normal(0.0, 1e-4, count))
+    v = rng.normal(0.0, 0.05, count)
+    v[::7] = 0.0
+    n = np.clip(rng.normal(0.0, 0.3, count), -1.0, 1.0)
+    n[::5] = 0.02  # inside a dead zone of 0.05
+    laws = [
+        CartLaw("force", (4.8, 0.0, 0.0, 0.0)),
+        CartLaw("force", (4.8, 0.3, 0.56, 0.05)),
+        CartLaw("vfd", (1.0, 0.05, 0.0, 0.0)),
+        CartLaw("vfd", (1.0, 0.05, 2.5, 0.0)),
+        CartLaw("force", (1e6, 0.0, 0.0, 0.0)),  # diverges: held at 100 m, speed 0
+    ]
+    for law in laws:
+        for window in (50, 13):
+            got = _simulate_cart(law, x, v, n, window)
+            assert np.array_equal(got, _simulate_cart_generic(law, x, v, n, window)), (law, window)
+    assert np.max(np.abs(_simulate_cart(laws[-1], x, v, n, 50))) == 100.0
+
+
 def test_the_compiled_fall_simulation_is_the_generic_rk4_bit_for_bit():
     """fit._simulate_fall (the fall fit's inner loop, compiled C) against rk4_step of pendulum_accel_given_cart
     in Python: the same series to the last bit, damped and undamped, short and long pendulums, a moving cart, a

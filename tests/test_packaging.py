@@ -261,7 +261,7 @@ def test_installed_wheel_runs_every_command_outside_the_repo(wheel, tmp_path):
         [str(venv / "bin" / "python"), "-c", KERNELS_COMPILED], cwd=work, env=env, capture_output=True, text=True
     )
     assert kernels.stdout.split() == ["True", "True"] and "pure Python" not in kernels.stderr, kernels
-    assert len(list((tmp_path / "cache" / "pendulum").glob("native-*/lib*_kernel.so"))) == 2
+    assert len(list((tmp_path / "cache" / "pendulum").glob("native-*/lib*_kernel.so"))) == 3
     r = run("sim", "--lockstep", "--duration", "0.5")
     assert r.returncode == 0 and "compiling" not in r.stderr, r.stderr
 

@@ -277,7 +277,33 @@ def fit_fall(experiments: list[Experiment], g: float, L_guess: float | None = No
 
 
 # ---- excitations -----------------------------------------------------------------------------------
-def _simulate_cart(deriv, x, v, n, window: int):
+@dataclass(frozen=True)
+class CartLaw:
+    """A rigid cart's acceleration law with its parameters: ``law(n, xdot)`` for arrays (numpy).
+
+    ``kind`` "force": ``a dz(n) - (beta xdot + gamma sign(xdot))``, ``p = (a, beta, gamma, delta)``;
+    "vfd": ``clip((V n - xdot) / tau, +-amax)`` (no clip when amax <= 0), ``p = (V, tau, amax, 0)``.
+    The compiled kernel (csrc/cart_kernel.c) implements the same two laws."""
+
+    kind: str
+    p: tuple[float, float, float, float]
+
+    def __call__(self, n, xdot):
+        if self.kind == "force":
+            a, beta, gamma, delta = self.p
+            return a * _drive_force(n, delta) - _cart_friction(beta, gamma, xdot)
+        V, tau, amax, _ = self.p
+        return _vfd_cart_accel(V * n, xdot, tau, amax)
+
+
+def _simulate_cart(law: CartLaw, x, v, n, window: int):
+    """:func:`_simulate_cart_generic` compiled (the actuator fit calls it twice per cost evaluation):
+    host.identify.kernels, the same operations per window in the same order, so bit for bit the same series
+    (tests/test_identify.py checks it)."""
+    return kernels.simulate_cart(law.kind, law.p, x, v, n, window, TICK_S, SUBSTEPS, _simulate_cart_generic)
+
+
+def _simulate_cart_generic(deriv, x, v, n, window: int):
     """x per tick predicted from the measured state every ``window`` ticks (multiple shooting): a double
     integrator simulated open loop for seconds drifts with any error in speed, which makes one long
     simulation's cost too rough to fit; half-second predictions keep it smooth and still see the dynamics.
@@ -333,14 +359,14 @@ def _vfd_cart_accel(u, xdot, tau: float, accel_max: float):
 WINDOW_S = 0.5
 
 
-def _predict(deriv, e, v, w):
+def _predict(law: CartLaw, e, v, w):
     """The window predictions of x with each window's starting speed re-estimated (variable projection):
     the measured speed at a window's start (differentiated from quantised x) is off by ~1 mm/s, which over
     half a second is several counts; the prediction is affine in that speed to first order, so the best
     speed of each window follows in closed form from one more simulation with the speeds nudged."""
     eps = 1e-3
-    x0 = _simulate_cart(deriv, e.x, v, e.n, w)
-    sens = (_simulate_cart(deriv, e.x, v + eps, e.n, w) - x0) / eps
+    x0 = _simulate_cart(law, e.x, v, e.n, w)
+    sens = (_simulate_cart(law, e.x, v + eps, e.n, w) - x0) / eps
     r = x0 - e.x
     out = x0.copy()
     for a in range(0, len(r), w):
@@ -351,7 +377,7 @@ def _predict(deriv, e, v, w):
     return out
 
 
-def _fit_cart(experiments, make_deriv, p0, lo, hi, with_cost=False):
+def _fit_cart(experiments, make_law, p0, lo, hi, with_cost=False):
     """Shared actuator parameters fitted to x in counts, predicted WINDOW_S ahead from the measured state."""
     q = experiments[0].x_count
     w = max(2, int(round(WINDOW_S / TICK_S)))
@@ -359,13 +385,13 @@ def _fit_cart(experiments, make_deriv, p0, lo, hi, with_cost=False):
     start = np.clip(np.array(p0, float), np.array(lo) + 1e-12, np.array(hi) - 1e-12)
 
     def residuals(p):
-        deriv = make_deriv(p)
-        return np.concatenate([(_predict(deriv, e, v, w) - e.x) / q for e, v in zip(experiments, speeds)])
+        law = make_law(p)
+        return np.concatenate([(_predict(law, e, v, w) - e.x) / q for e, v in zip(experiments, speeds)])
 
     res = least_squares(residuals, start, bounds=(lo, hi), x_scale="jac", method="trf")
     cov = _covariance(res)
-    deriv = make_deriv(res.x)
-    series = [Series(e, "x", e.t, e.x, _predict(deriv, e, v, w)) for e, v in zip(experiments, speeds)]
+    law = make_law(res.x)
+    series = [Series(e, "x", e.t, e.x, _predict(law, e, v, w)) for e, v in zip(experiments, speeds)]
     if with_cost:
         return res.x, np.sqrt(np.abs(np.diag(cov))), series, float(res.cost)
     return res.x, np.sqrt(np.abs(np.diag(cov))), series
@@ -405,8 +431,8 @@ def fit_force(experiments: list[Experiment]) -> FitResult:
     p0 = [max(abs(a0), 0.1), max(b0, 0.0), max(c0, 0.0), 0.0]
 
     def make(p):
-        a, beta, gamma, delta = p
-        return lambda n, v: a * _drive_force(n, delta) - _cart_friction(beta, gamma, v)
+        a, beta, gamma, delta = (float(c) for c in p)
+        return CartLaw("force", (a, beta, gamma, delta))
 
     p, s, series = _fit_cart(experiments, make, p0, [1e-3, 0.0, 0.0, 0.0], [1e3, 100.0, 100.0, 0.9])
     a, beta, gamma, delta = (float(v) for v in p)
@@ -442,9 +468,9 @@ def fit_vfd(experiments: list[Experiment]) -> FitResult:
     p0 = [V0, tau0, 0.0]
 
     def make(p):
-        V, tau, r = p
+        V, tau, r = (float(c) for c in p)
         amax = 1.0 / r if r > 1e-9 else 0.0
-        return lambda n, v: _vfd_cart_accel(V * n, v, tau, amax)
+        return CartLaw("vfd", (V, tau, amax, 0.0))
 
     # three starts: no ramp, a ramp at the largest acceleration seen and at half of it (from 'no ramp' the
     # cost is flat in the ramp wherever it is not reached, so a ramp that is reached would not be found from there)

@@ -1,9 +1,10 @@
-"""The fall fit's compiled inner loop (csrc/fall_kernel.c through host.native).
+"""The identification fits' compiled inner loops (csrc/*.c through host.native).
 
-The identification's least squares simulates the released pendulum a thousand times or more per fit;
-:func:`simulate_fall` runs the compiled kernel, the series bit for bit that of the Python reference
-(:func:`host.identify.fit._simulate_fall_generic`; tests/test_identify.py checks it), about fifty times faster
-than the Python loop, which stays the fallback where there is no C compiler.
+The least squares simulates the released pendulum (the fall fit) or the cart's windows (the actuator fit) a
+thousand times or more per fit; :func:`simulate_fall` and :func:`simulate_cart` run the compiled kernels, the
+series bit for bit those of the Python references (:func:`host.identify.fit._simulate_fall_generic`,
+:func:`host.identify.fit._simulate_cart_generic`; tests/test_identify.py checks both), tens of times faster
+than Python, which stays the fallback where there is no C compiler.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ import numpy as np
 from host import native
 
 SOURCE = Path(__file__).resolve().parent / "csrc" / "fall_kernel.c"
+CART_SOURCE = Path(__file__).resolve().parent / "csrc" / "cart_kernel.c"
+CART_LAWS = {"force": 0, "vfd": 1}  # csrc/cart_kernel.c's law numbers
 
 
 @lru_cache(maxsize=None)
@@ -32,9 +35,23 @@ def _kernel():
     return fn
 
 
+@lru_cache(maxsize=None)
+def _cart_kernel():
+    lib = native.load(CART_SOURCE, "identification's actuator fit")
+    if lib is None:
+        return None
+    fn = lib.simulate_cart
+    ptr = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+    size = ctypes.c_size_t
+    fn.argtypes = [ctypes.c_int, ptr, ptr, ptr, ptr, size, size, ctypes.c_double, ctypes.c_int, ptr]
+    fn.restype = None
+    return fn
+
+
 def compiled() -> bool:
-    """True when :func:`simulate_fall` runs the compiled kernel (the test environment must have it)."""
-    return _kernel() is not None
+    """True when :func:`simulate_fall` and :func:`simulate_cart` run the compiled kernels (the test environment
+    must have them)."""
+    return _kernel() is not None and _cart_kernel() is not None
 
 
 def simulate_fall(L, zeta, th0, thd0, xdd, g, tick_s: float, substeps: int, reference) -> np.ndarray:
@@ -47,4 +64,22 @@ def simulate_fall(L, zeta, th0, thd0, xdd, g, tick_s: float, substeps: int, refe
     a = np.ascontiguousarray(xdd, dtype=np.float64)
     out = np.empty(len(a))
     fn(float(L), float(zeta), float(th0), float(thd0), a, len(a), float(g), float(tick_s), int(substeps), out)
+    return out
+
+
+def simulate_cart(kind: str, p, x, v, n, window: int, tick_s: float, substeps: int, reference) -> np.ndarray:
+    """x per tick of the windowed cart prediction (:func:`host.identify.fit._simulate_cart_generic`) for the
+    law ``kind`` ("force" or "vfd") with parameters ``p`` (:class:`host.identify.fit.CartLaw`); ``reference``
+    is that function, run with the law where the kernel cannot be built."""
+    fn = _cart_kernel()
+    if fn is None:
+        from host.identify.fit import CartLaw
+
+        return reference(CartLaw(kind, tuple(p)), x, v, n, window)
+    xs = np.ascontiguousarray(x, dtype=np.float64)
+    vs = np.ascontiguousarray(v, dtype=np.float64)
+    ns = np.ascontiguousarray(n, dtype=np.float64)
+    out = np.empty(len(ns))
+    params = np.ascontiguousarray(p, dtype=np.float64)
+    fn(CART_LAWS[kind], params, xs, vs, ns, len(ns), int(window), float(tick_s), int(substeps), out)
     return out
