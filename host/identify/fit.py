@@ -300,7 +300,7 @@ def _simulate_cart(law: CartLaw, x, v, n, window: int):
     """:func:`_simulate_cart_generic` compiled (the actuator fit calls it twice per cost evaluation):
     host.identify.kernels, the same operations per window in the same order, so bit for bit the same series
     (tests/test_identify.py checks it)."""
-    return kernels.simulate_cart(law.kind, law.p, x, v, n, window, TICK_S, SUBSTEPS, _simulate_cart_generic)
+    return kernels.simulate_cart(law, x, v, n, window, TICK_S, SUBSTEPS, _simulate_cart_generic)
 
 
 def _simulate_cart_generic(deriv, x, v, n, window: int):

@@ -67,19 +67,17 @@ def simulate_fall(L, zeta, th0, thd0, xdd, g, tick_s: float, substeps: int, refe
     return out
 
 
-def simulate_cart(kind: str, p, x, v, n, window: int, tick_s: float, substeps: int, reference) -> np.ndarray:
-    """x per tick of the windowed cart prediction (:func:`host.identify.fit._simulate_cart_generic`) for the
-    law ``kind`` ("force" or "vfd") with parameters ``p`` (:class:`host.identify.fit.CartLaw`); ``reference``
-    is that function, run with the law where the kernel cannot be built."""
+def simulate_cart(law, x, v, n, window: int, tick_s: float, substeps: int, reference) -> np.ndarray:
+    """x per tick of the windowed cart prediction (:func:`host.identify.fit._simulate_cart_generic`) for
+    ``law``, a :class:`host.identify.fit.CartLaw` (its ``kind``, "force" or "vfd", and parameters ``p``);
+    ``reference`` is that function, run where the kernel cannot be built."""
     fn = _cart_kernel()
     if fn is None:
-        from host.identify.fit import CartLaw
-
-        return reference(CartLaw(kind, tuple(p)), x, v, n, window)
+        return reference(law, x, v, n, window)
     xs = np.ascontiguousarray(x, dtype=np.float64)
     vs = np.ascontiguousarray(v, dtype=np.float64)
     ns = np.ascontiguousarray(n, dtype=np.float64)
     out = np.empty(len(ns))
-    params = np.ascontiguousarray(p, dtype=np.float64)
-    fn(CART_LAWS[kind], params, xs, vs, ns, len(ns), int(window), float(tick_s), int(substeps), out)
+    params = np.ascontiguousarray(law.p, dtype=np.float64)
+    fn(CART_LAWS[law.kind], params, xs, vs, ns, len(ns), int(window), float(tick_s), int(substeps), out)
     return out
