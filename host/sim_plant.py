@@ -474,10 +474,12 @@ class SimBoard:
     # -- time
     def tick(self) -> corelib.CoreOutputs:
         """10 ms: sample sensors, run the firmware's step, hold its outputs over the interval."""
-        target = self._cart_count()
-        self.core.quad_move(target)
-        self.outputs = self.core.tick(self.gray_port(), self.switches | self.limit_switches())
-        self.last_snapshot = self.core.snapshot()
+        # the UART's credit for this tick (it sends at most what the line carries in 10 ms, out of the core's queue)
+        self._uart_credit = min(self._uart_credit + UART_BYTES_PER_TICK, 4 * UART_BYTES_PER_TICK)
+        self.outputs, self.last_snapshot, sent = self.core.tick_moved(
+            self._cart_count(), self.gray_port(), self.switches | self.limit_switches(), int(self._uart_credit)
+        )
+        self._uart(sent)
         state = self.last_snapshot.state
         if self.plant.hold_theta is not None:
             if state in RELEASE_STATES or (self.release_in_excite and state == STATE_EXCITE):
@@ -498,7 +500,6 @@ class SimBoard:
         if disturbance and self.plant_cfg.vfd_tau <= 0:
             drive += disturbance
         self.plant.step(TICK_S, drive)
-        self._uart()
         self.ticks += 1
         return self.outputs
 
@@ -522,15 +523,12 @@ class SimBoard:
         for _ in range(int(round(seconds / TICK_S))):
             self.tick()
 
-    def _uart(self) -> None:
-        self._uart_credit = min(self._uart_credit + UART_BYTES_PER_TICK, 4 * UART_BYTES_PER_TICK)
-        n = int(self._uart_credit)
-        if n:
-            data = self.core.tx(n)
-            self._uart_credit -= len(data)
-            self._outbox += data
-            if not data:
-                self._uart_credit = min(self._uart_credit, UART_BYTES_PER_TICK)
+    def _uart(self, data: bytes) -> None:
+        """The bytes the UART sent this tick (up to its credit): an idle line does not bank more than a tick's."""
+        self._uart_credit -= len(data)
+        self._outbox += data
+        if not data:
+            self._uart_credit = min(self._uart_credit, UART_BYTES_PER_TICK)
 
     def _persist_eeprom(self) -> None:
         if not self.eeprom_path:

@@ -249,6 +249,18 @@ class CoreLib:
             ("hal_native_eeprom_set_write_budget", None, [ctypes.c_int32]),
             ("sim_quad_reset", None, [ctypes.c_int32]),
             ("sim_quad_move", ctypes.c_uint32, [ctypes.c_int32, ctypes.c_uint32]),
+            (
+                "sim_tick",
+                ctypes.c_uint16,
+                [
+                    ctypes.c_int32,
+                    ctypes.POINTER(CoreInputs),
+                    ctypes.POINTER(CoreOutputs),
+                    ctypes.POINTER(CoreSnapshot),
+                    ctypes.c_char_p,
+                    ctypes.c_uint16,
+                ],
+            ),
             ("sim_core_sizeof_inputs", ctypes.c_uint32, []),
             ("sim_core_sizeof_outputs", ctypes.c_uint32, []),
             ("sim_core_sizeof_snapshot", ctypes.c_uint32, []),
@@ -315,6 +327,27 @@ class CoreLib:
 
     def param_table_hash(self) -> int:
         return self._lib.core_param_table_hash()
+
+    def tick_moved(
+        self, target: int, gray_port: int, switches: int, tx_max: int
+    ) -> tuple[CoreOutputs, CoreSnapshot, bytes]:
+        """One simulated tick in one call: :meth:`quad_move` to ``target``, :meth:`tick`, :meth:`snapshot`, then
+        :meth:`tx` of up to ``tx_max`` bytes (0: none), in that order; returns the outputs, the snapshot and the
+        bytes."""
+        self._in.gray_port = gray_port & 0xFF
+        self._in.switches = switches & 0xFF
+        self._in.overrun = 0
+        self._in.last_step_us = 0
+        snap = CoreSnapshot()
+        n = self._lib.sim_tick(
+            int(target),
+            ctypes.byref(self._in),
+            ctypes.byref(self._out),
+            ctypes.byref(snap),
+            self._tx,
+            min(tx_max, len(self._tx)),
+        )
+        return self._out, snap, self._tx.raw[:n] if n else b""
 
     # -- simulated encoder
     def quad_reset(self, count: int = 0) -> None:

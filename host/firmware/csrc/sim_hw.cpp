@@ -35,6 +35,18 @@ uint32_t sim_quad_move(int32_t target, uint32_t skip_every) {
 
 int32_t sim_quad_position(void) { return sim_count; }
 
+/* One simulated tick's calls into the core as one (the simulated board's hot path: one call from Python where
+ * there were four): the encoder's edges to `target`, the step, the state after it, then up to tx_max bytes of
+ * the UART's output. The same calls in the same order as host/firmware/corelib.py's quad_move, tick, snapshot
+ * and tx; returns the number of bytes written to tx. */
+uint16_t sim_tick(int32_t target, const core_inputs_t *in, core_outputs_t *out, core_snapshot_t *snap, uint8_t *tx,
+                  uint16_t tx_max) {
+    sim_quad_move(target, 0u);
+    core_tick(in, out);
+    core_get_snapshot(snap);
+    return tx_max ? core_tx_read(tx, tx_max) : 0u;
+}
+
 uint32_t sim_core_sizeof_inputs(void) { return sizeof(core_inputs_t); }
 uint32_t sim_core_sizeof_outputs(void) { return sizeof(core_outputs_t); }
 uint32_t sim_core_sizeof_snapshot(void) { return sizeof(core_snapshot_t); }
