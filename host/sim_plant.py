@@ -231,6 +231,8 @@ class Plant:
         c = self.cfg
         if self.hold_theta is not None:
             self.state[2], self.state[3] = self.hold_theta, 0.0
+            if drive == 0.0 and self.state[1] == 0.0 and abs(self.state[0]) < c.x_max:
+                return  # held, at rest, nothing drives it: every derivative is 0 and RK4 leaves the state as it is
         if (
             c.static_friction > 0.0
             and c.vfd_tau <= 0.0
