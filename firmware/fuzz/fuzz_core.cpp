@@ -1879,6 +1879,9 @@ static void do_tick(const core_inputs_t &in) {
 
     /* the reference: a missed edge clears it, then the zero due from the previous tick sets it */
     if (edges_missed) M.ref = M.zero_maybe ? Model::REF_UNKNOWN : Model::REF_NO; /* the zero comes after the edges */
+    /* ... and after a SET_PARAM or RESTORE_DEFAULTS between the ticks that unreferenced the cart (a new scale,
+     * sign or switch position): a zero the panel may have asked for on the last tick references it again now */
+    else if (M.zero_maybe && M.ref == Model::REF_NO) M.ref = Model::REF_UNKNOWN;
     M.zero_maybe = false;
     /* the model's view of this tick's inputs. ZERO_CART / the zero button: "the current position
      * becomes x = 0" -- the count when asked, or the count this tick reads (the same unless edges came
