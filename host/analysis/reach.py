@@ -76,8 +76,9 @@ class Reach:
         )
 
 
-def release(cfg: PlantConfig, values: dict, theta0: float, seconds: float = RECOVERY_S) -> Release:
-    """One release of the pendulum from rest at ``theta0`` on a fresh board loaded with ``values``.
+def _released(cfg: PlantConfig, values: dict, theta0: float) -> tuple[SimBoard, Release | None]:
+    """A fresh board loaded with ``values``, the pendulum held at ``theta0`` and the loop just closed (RUNNING,
+    let go); or the failure that keeps it from closing.
 
     ``values`` are firmware parameters (param_table.def names); the capture window is opened to theta0
     beyond theta0 by the angle's quantisation and noise (and ``capture_reach`` with it, the rule
@@ -92,7 +93,7 @@ def release(cfg: PlantConfig, values: dict, theta0: float, seconds: float = RECO
     window = max(values.get("capture_window", 0.0), theta0 + cfg.angle_noise + 2.0 * cfg.theta_rad_per_count)
     angle_limit = values.get("angle_limit", params_by_name()["angle_limit"].default)
     if window >= angle_limit:
-        return Release(theta0, False, "ANGLE_LIMIT", 0.0)  # no window below the angle limit can hold it
+        return board, Release(theta0, False, "ANGLE_LIMIT", 0.0)  # no window below the angle limit can hold it
     link.set_params(
         {
             **values,
@@ -104,13 +105,35 @@ def release(cfg: PlantConfig, values: dict, theta0: float, seconds: float = RECO
         }
     )
     link.zero_and_run()  # the simulated cart starts at the centre: referenced there
+    return board, None
+
+
+def _failed(board: SimBoard, cfg: PlantConfig, theta0: float, t0: float) -> Release | None:
+    """The failure this tick ended the release with (the board left RUNNING, or the plant its mechanical
+    limits), or None."""
+    s = board.plant.state
+    snap = board.last_snapshot  # the core's state after this tick's step (what board.snapshot() reads)
+    assert snap is not None
+    if snap.state != STATE_RUNNING:
+        end = FAULT_NAMES.get(snap.fault, str(snap.fault)) if snap.fault else STATE_NAMES.get(snap.state, "?")
+        return Release(theta0, False, end, board.time_s - t0)
+    if abs(s[2]) >= cfg.theta_max or abs(s[0]) >= cfg.x_max or not all(math.isfinite(v) for v in s):
+        return Release(theta0, False, "limits", board.time_s - t0)
+    return None
+
+
+def release(cfg: PlantConfig, values: dict, theta0: float, seconds: float = RECOVERY_S) -> Release:
+    """One release of the pendulum from rest at ``theta0`` on a fresh board loaded with ``values``
+    (:func:`_released`); it recovers when the board stays RUNNING and the plant inside its limits for
+    ``seconds``, or earlier once the plant has stayed settled for SETTLED_S."""
+    board, refused = _released(cfg, values, theta0)
+    if refused is not None:
+        return refused
     t0 = board.time_s
     settled = 0
     for _ in range(int(round(seconds / TICK_S))):
         board.tick()
         s = board.plant.state
-        snap = board.last_snapshot  # the core's state after this tick's step (what board.snapshot() reads)
-        assert snap is not None
         # settled near upright with the cart slow and well inside the rail: inside the loop's linear region, where
         # nothing that recovers this far fails later; the release ends early (a sweep of a long reach is long)
         calm = (
@@ -122,12 +145,46 @@ def release(cfg: PlantConfig, values: dict, theta0: float, seconds: float = RECO
         settled = settled + 1 if calm else 0
         if settled * TICK_S >= SETTLED_S:
             return Release(theta0, True, "RUNNING", None)
-        if snap.state != STATE_RUNNING:
-            end = FAULT_NAMES.get(snap.fault, str(snap.fault)) if snap.fault else STATE_NAMES.get(snap.state, "?")
-            return Release(theta0, False, end, board.time_s - t0)
-        if abs(s[2]) >= cfg.theta_max or abs(s[0]) >= cfg.x_max or not all(math.isfinite(v) for v in s):
-            return Release(theta0, False, "limits", board.time_s - t0)
+        failed = _failed(board, cfg, theta0, t0)
+        if failed is not None:
+            return failed
     return Release(theta0, True, "RUNNING", None)
+
+
+# "Up and back" (issue 23 item 5): a recovery that also brings the cart home
+BACK_X = 0.05  # m: |x| within this of the centre ...
+BACK_THETA = 0.01  # rad: ... and |theta| within this ...
+BACK_HOLD_S = 1.0  # s: ... for the last second of the release (docs/control.md "Settled reach")
+
+
+def settled_release(
+    cfg: PlantConfig,
+    values: dict,
+    theta0: float,
+    seconds: float = RECOVERY_S,
+    x_band: float = BACK_X,
+    theta_band: float = BACK_THETA,
+) -> Release:
+    """One release as :func:`release`, stricter: it counts only when the loop is also *back* -- RUNNING for the
+    whole ``seconds`` (no early end) and, over its last BACK_HOLD_S, the plant's true |x| <= ``x_band`` and
+    |theta| <= ``theta_band``. ``end`` is "away" for a release that stayed up but did not come back in time."""
+    board, refused = _released(cfg, values, theta0)
+    if refused is not None:
+        return refused
+    t0 = board.time_s
+    n = int(round(seconds / TICK_S))
+    hold = int(round(BACK_HOLD_S / TICK_S))
+    inside = 0
+    for _ in range(n):
+        board.tick()
+        failed = _failed(board, cfg, theta0, t0)
+        if failed is not None:
+            return failed
+        s = board.plant.state
+        inside = inside + 1 if abs(s[0]) <= x_band and abs(s[2]) <= theta_band else 0
+    if inside >= hold:
+        return Release(theta0, True, "RUNNING", None)
+    return Release(theta0, False, "away", seconds)
 
 
 def sweep(
