@@ -28,6 +28,12 @@ def _version() -> str:
         return ".".join(m[1] for m in found if m is not None) if all(found) else "unknown"
 
 
-__version__ = _version()
+def __getattr__(name: str):
+    # __version__ on first use: importlib.metadata costs every command's start ~50 ms, and most never print it
+    if name == "__version__":
+        globals()["__version__"] = v = _version()
+        return v
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 STATE_ORDER = ("x", "xdot", "theta", "thetadot")

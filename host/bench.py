@@ -13,13 +13,24 @@ import argparse
 import os
 import sys
 
-from host import __version__
+import host
 from host.cli import analysis, board, calibrate, commission, demo, design, identify, serve, session, sim, tune, upload
 from host.cli.common import EXIT_USER, shared_parser
 from host.errors import PendulumError
 
 # Subcommand groups in the order `pendulum --help` lists them.
 GROUPS = (design, sim, board, tune, session, serve, calibrate, commission, identify, upload, demo, analysis)
+
+
+class _Version(argparse.Action):
+    """argparse's version action, the version read only when asked (host.__version__ is lazy)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, default=argparse.SUPPRESS, help=None):
+        super().__init__(option_strings=option_strings, dest=dest, default=default, nargs=0, help=help)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"pendulum {host.__version__}")
+        parser.exit()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -33,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="start with:  pendulum gains   (then: pendulum gains --help)\n"
         "no rig at hand:  pendulum demo   (the whole story on a simulated board)",
     )
-    parser.add_argument("--version", action="version", version=f"pendulum {__version__}")
+    parser.add_argument("--version", action=_Version, help="show program's version number and exit")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for group in GROUPS:
         group.register(sub, shared)

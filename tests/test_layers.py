@@ -54,7 +54,7 @@ LAYERS = [
 
 # Lowest first: a module imports only those before it (and the package's __init__ nothing of its own).
 PACKAGE_ORDER = {
-    "host.design": ["poles", "state_feedback", "observer", "catch", "record", "recovery", "firmware_params"],
+    "host.design": ["methods", "poles", "state_feedback", "observer", "catch", "record", "recovery", "firmware_params"],
     # lagrangian only re-exports model_file .. cache (for importers outside host.model)
     "host.model": [
         "numbers",

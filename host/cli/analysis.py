@@ -19,11 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 
-import numpy as np
-
-from host.analysis.derive_report import derive_report
-from host.analysis.overrides import with_overrides
-from host.analysis.stability_report import analyze
 from host.cli.common import complex_pair, floats, fmt_complex, fmt_matrix
 from host.errors import UserError
 from host.firmware.defs import TICK_S
@@ -398,6 +393,9 @@ def _print_closed_loop(rep, show, latex):
 
 
 def cmd_derive(args) -> int:
+    # the library here, not at the top: every command's start builds the parser, and this pulls in numpy
+    from host.analysis.derive_report import derive_report
+    from host.analysis.overrides import with_overrides
     from host.model.catalog import load_spec
     from host.model.lagrangian import with_symbolic_feedback
 
@@ -598,6 +596,8 @@ def _print_analyze(r, verbose):
 
 
 def cmd_analyze(args) -> int:
+    from host.analysis.overrides import with_overrides
+    from host.analysis.stability_report import analyze
     from host.model.catalog import load_spec
 
     spec = with_overrides(load_spec(args.model), args.set)
@@ -627,6 +627,8 @@ def cmd_analyze(args) -> int:
 
 
 def _json_default(v):
+    import numpy as np  # here, not at the top: every command's start builds the parser without numpy
+
     if isinstance(v, complex):
         return [v.real, v.imag]
     if isinstance(v, (np.floating,)):

@@ -10,8 +10,6 @@ import argparse
 import json
 import sys
 
-import numpy as np
-
 from host.errors import UserError
 from host.formatting import complex_pair, fmt_complex  # noqa: F401  (the CLI's formatting, one home)
 from host.firmware import defs as fd
@@ -49,6 +47,8 @@ def floats(text: str, n: int | None, what: str) -> list[float]:
 
 def fmt_matrix(M, digits: int = 7, clean: bool = False) -> str:
     """Rows of a matrix, indented; with clean, rounding noise (|v| < 1e-12 max|M|) shows as 0."""
+    import numpy as np  # here, not at the top: every command's start builds the parser without numpy
+
     M = np.atleast_2d(np.asarray(M, dtype=float))
     if clean:
         M = np.where(np.abs(M) < 1e-12 * max(1e-300, float(np.max(np.abs(M), initial=0.0))), 0.0, M)

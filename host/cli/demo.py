@@ -20,7 +20,6 @@ from pathlib import Path
 from host.cli.common import writable
 from host.errors import BoardError, UserError
 from host.firmware import IS_CHECKOUT, REPO_ROOT
-from host.model.catalog import load_model
 
 
 def register(sub, shared) -> None:
@@ -169,6 +168,8 @@ def cmd_demo(args) -> int:
             stale.unlink()
 
     _step(f"designing the default controller for {args.model} (discrete LQR at 10 ms + Kalman observer)")
+    from host.model.catalog import load_model  # here: the parser is built at every command's start
+
     model = load_model(args.model)
     d = design(model)
     values = firmware_params(d)

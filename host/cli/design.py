@@ -6,9 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-import numpy as np
-
-from host import __version__
+import host
 from host.cli.common import complex_pair, floats, fmt_complex, fmt_matrix, writable
 from host.errors import UserError
 from host.firmware.defs import TICK_S
@@ -16,7 +14,7 @@ from host.firmware.defs import TICK_S
 
 # ---- gains ---------------------------------------------------------------------
 def _add_gains(sub, shared):
-    from host.gains import METHODS
+    from host.design.methods import METHODS  # not host.gains: the parser is built at every command's start
 
     p = sub.add_parser(
         "gains",
@@ -129,6 +127,7 @@ def _add_gains(sub, shared):
 
 
 def design_from_args(args):
+    import numpy as np  # here, not at the top: every command's start builds the parser without numpy
     from host.gains import design
     from host.model.catalog import load_model
     from host.model.plant import order_transform
@@ -182,6 +181,7 @@ def design_from_args(args):
 
 
 def design_to_json(model, d, native=False) -> dict:
+    import numpy as np  # here, not at the top: every command's start builds the parser without numpy
     from host.gains import pole_info
 
     out = {
@@ -254,6 +254,7 @@ def native_gain(model, d):
 
 
 def _print_design(model, d, native, verbose):
+    import numpy as np  # here, not at the top: every command's start builds the parser without numpy
     from host.gains import pole_info
 
     w = print
@@ -362,6 +363,7 @@ def _print_design(model, d, native, verbose):
 
 
 def cmd_gains(args) -> int:
+    import numpy as np  # here, not at the top: every command's start builds the parser without numpy
     from host.files import paramfile
     from host.gains import firmware_params
 
@@ -374,7 +376,7 @@ def cmd_gains(args) -> int:
     if args.out and not refused:
         values = with_capture(firmware_params(d), capture)
         header = [
-            f"pendulum gains parameter file (host {__version__})",
+            f"pendulum gains parameter file (host {host.__version__})",
             f"model: {model.name} ({model.source})",
             f"method: {d.method}"
             + (f", Ts = {d.ts:g} s" if d.discrete else ", continuous")
@@ -551,6 +553,7 @@ def _lagrangian_description(path) -> str:
 
 
 def cmd_models(args) -> int:
+    import numpy as np  # here, not at the top: every command's start builds the parser without numpy
     from host.model.catalog import ALIASES, LAGRANGIAN_DIR, builtin_lagrangian_names, builtin_names, load_model
 
     rows = []
@@ -669,6 +672,7 @@ def _add_reproduce(sub, shared):
 
 
 def cmd_reproduce(args) -> int:
+    import numpy as np  # here, not at the top: every command's start builds the parser without numpy
     from host.analysis import reproduce
 
     if args.json:

@@ -9,8 +9,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from host.cli.common import open_board, writable
 from host.errors import IdentifyError, UserError
 
@@ -132,6 +130,7 @@ def _log_sensors(experiments) -> dict:
 
 
 def cmd_identify(args) -> int:
+    import numpy as np  # here, not at the top: every command's start builds the parser without numpy
     from host.identify import build, experiments as ex, fit
     from host.model.catalog import load_model
     from host.model.plant import model_to_toml
@@ -258,6 +257,7 @@ def _print_quality(r, what, unit):
 
 
 def _plot_fits(results, png: Path, kind: str) -> None:
+    import numpy as np  # here, not at the top: every command's start builds the parser without numpy
     import matplotlib
 
     matplotlib.use("Agg")
@@ -373,6 +373,7 @@ def cmd_validate(args) -> int:
 
 
 def _plot_validation(v, png: Path, name: str) -> None:
+    import numpy as np  # here, not at the top: every command's start builds the parser without numpy
     import matplotlib
 
     matplotlib.use("Agg")

@@ -3,6 +3,7 @@
 In the firmware's state order (x, xdot, theta, thetadot), SI units, u = -K x; arrays are normalised to
 plain float ndarrays where they enter a function.  Lowest first (each imports only those above it)::
 
+    methods          the design methods' names (for the command line, without the numerics)
     poles            reading, checking, sorting and reporting poles; the PBH controllability test
     state_feedback   the linear models a design works on (ZOH, the one-sample-delay augmentation) and K:
                      pole placement, LQR, Bryson's rule

@@ -23,13 +23,12 @@ import numpy as np
 import scipy.linalg
 
 from host import STATE_ORDER
+from host.design.methods import CONTINUOUS, METHODS  # noqa: F401  (re-exported)
 from host.design.poles import charpoly_real, check_poles, parse_poles, require_controllable, sort_poles
 from host.errors import DesignError
 from host.firmware.defs import TICK_S
 from host.model.plant import ctrb
 
-METHODS = ("dlqr", "lqr", "place", "ackermann", "bass-gura", "dplace")
-CONTINUOUS = ("lqr", "place", "ackermann", "bass-gura")
 
 # Recommended design for the rig (documented in docs/reproduction.md):
 # Bryson's rule: Q_ii = 1/max_i^2, R = 1/u_max^2.

@@ -23,7 +23,6 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Iterable
 
-import numpy as np
 
 from host.firmware import FIRMWARE_SRC, IS_CHECKOUT
 from host.errors import FirmwareDefsError
@@ -76,6 +75,8 @@ class Rule:
         return (self.lhs, self.plus, self.rhs) if self.plus else (self.lhs, self.rhs)
 
     def holds(self, values: dict) -> bool:
+        import numpy as np  # here: the tables load at every command's start, most never check a rule
+
         a = np.float32(values[self.lhs])
         if self.plus:
             a = np.float32(a + np.float32(values[self.plus]))
