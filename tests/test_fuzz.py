@@ -55,6 +55,9 @@ def test_fuzz_core_fixed_run_finds_nothing():
         text=True,
         timeout=1800,
         env=env,
+        # a fixed number of inputs, so it loses nothing at a lower priority: the real-time tests beside it
+        # (heartbeats over ptys, the browser's) keep the CPU under pytest-xdist
+        preexec_fn=lambda: os.nice(10),
     )
     out = res.stdout + res.stderr
     print(out[-8000:])

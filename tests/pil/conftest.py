@@ -48,7 +48,8 @@ def avr_build(request) -> dict:
 
 @pytest.fixture
 def board(avr_build):
-    b = pil.PilBoard()
+    # simulated cycles at a lower priority: the real-time tests beside it (heartbeats over ptys) keep the CPU
+    b = pil.PilBoard(niceness=10)
     yield b
     b.close()
 

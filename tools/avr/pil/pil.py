@@ -158,7 +158,9 @@ class RunResult:
 class PilBoard:
     """The firmware ELF on a simulated ATmega2560, wired by pins.h."""
 
-    def __init__(self, elf: Path = ELF):
+    def __init__(self, elf: Path = ELF, niceness: int = 0):
+        """``niceness`` > 0 runs the simulator at that lower priority: it counts simulated cycles, so it loses
+        nothing by yielding the CPU to what runs beside it in real time (the test suite's pty sessions)."""
         if not Path(elf).exists():
             raise SystemExit(f"{elf} missing: python3 tools/avr/build.py")
         self.pins = PinMap.load()
@@ -169,6 +171,7 @@ class PilBoard:
             stderr=subprocess.DEVNULL,
             text=True,
             bufsize=1,
+            preexec_fn=(lambda: os.nice(niceness)) if niceness > 0 else None,
         )
         self._expect("ready")
         self.decoder = proto.StreamDecoder()
