@@ -15,6 +15,10 @@ default and the same design with other ``catch_theta_min`` values (the catch off
   (:func:`host.analysis.reach.settled_release`).
 
 Deterministic (no noise): the block is the same for a build; a firmware or plant change can move it.
+
+``--grid`` also runs the control benchmark's ±20 % robustness grid (243 plants, released at 0.02 rad, a push at
+10 s, 20 s; :func:`benchmarks.control_benchmark.robustness`) for each threshold and prints it (about 7 s a
+threshold; not in the block, so that CI's check stays short).
 """
 
 from __future__ import annotations
@@ -103,7 +107,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.settled_reach", description=__doc__.splitlines()[0])
     ap.add_argument("--check", metavar="MD", help="recompute and compare with the block in MD; exit 1 if it differs")
     ap.add_argument("--write-doc", metavar="MD", help="write the block into MD (between its markers, or appended)")
+    ap.add_argument("--grid", action="store_true", help="print the ±20 %% robustness grid for each threshold too")
     args = ap.parse_args(argv)
+    if args.grid:
+        from .control_benchmark import robustness
+
+        for c in THRESHOLDS:
+            r = robustness({**shipped_default(), "catch_theta_min": c})
+            falls = [
+                ", ".join(f"{k} {v:g}" for k, v in case.items() if k != "up") for case in r["cases"] if not case["up"]
+            ]
+            print(f"catch_theta_min {c:g}: the ±20 % grid {r['up']}/{r['n']} up ({100 * r['fraction']:.1f} %)")
+            for f in falls:
+                print(f"  falls: {f}")
     text = block(compute())
     if args.check:
         doc = Path(args.check).read_text()
