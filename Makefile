@@ -72,8 +72,9 @@ test-firmware: setup
 # pytest exits 5 when it collects nothing: that is not a failure here.
 # pytest-xdist (the test extra): one worker more than the cores, because a fifth of the suite waits in real time
 # (the README walk-through's board, pty sessions, simavr) and a third worker fills that wait (on this 2-core
-# machine, cold reach cache: pytest 6:44 with 2 workers, 5:34 with 3); work stealing so that the long tests
-# (ordered first by tests/conftest.py) do not leave a core idle at the end. PYTEST_JOBS=auto is one per core,
+# machine, cold reach cache: pytest 6:44 with 2 workers, 5:34 with 3 when this was chosen; a fourth worker only
+# adds contention, 4:23 against 4:15 later; now `make test` takes 3:51 in all, the fast set 41 s); work stealing
+# so that the long tests (ordered first by tests/conftest.py) do not leave a core idle at the end. PYTEST_JOBS=auto is one per core,
 # PYTEST_JOBS=0 runs serially.
 PYTEST_JOBS ?= $(shell echo $$(( $$(nproc 2>/dev/null || echo 1) + 1 )))
 PYTEST_XDIST = $(if $(filter 0,$(PYTEST_JOBS)),,-n $(PYTEST_JOBS) --dist worksteal)
