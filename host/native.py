@@ -73,3 +73,15 @@ def load(source: Path, what: str) -> ctypes.CDLL | None:
             why = f"cannot load {library} ({e})"
     print(f"pendulum: {what} runs in pure Python, slower: {why}", file=sys.stderr, flush=True)
     return None
+
+
+def function(source: Path, what: str, name: str, argtypes: list, restype=None):
+    """The C function ``name`` of the compiled ``source`` with its ctypes signature set, or None where the kernel
+    cannot be built (:func:`load` says why, once). Each kernel module keeps the result (``functools.lru_cache``)."""
+    lib = load(source, what)
+    if lib is None:
+        return None
+    fn = getattr(lib, name)
+    fn.argtypes = argtypes
+    fn.restype = restype
+    return fn

@@ -22,30 +22,21 @@ CART_SOURCE = Path(__file__).resolve().parent / "csrc" / "cart_kernel.c"
 CART_LAWS = {"force": 0, "vfd": 1}  # csrc/cart_kernel.c's law numbers
 
 
+_ARRAY = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+
+
 @lru_cache(maxsize=None)
 def _kernel():
-    lib = native.load(SOURCE, "identification's fall fit")
-    if lib is None:
-        return None
-    fn = lib.simulate_fall
-    dbl = ctypes.c_double
-    ptr = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
-    fn.argtypes = [dbl, dbl, dbl, dbl, ptr, ctypes.c_size_t, dbl, dbl, ctypes.c_int, ptr]
-    fn.restype = None
-    return fn
+    dbl, ptr = ctypes.c_double, _ARRAY
+    signature = [dbl, dbl, dbl, dbl, ptr, ctypes.c_size_t, dbl, dbl, ctypes.c_int, ptr]
+    return native.function(SOURCE, "identification's fall fit", "simulate_fall", signature)
 
 
 @lru_cache(maxsize=None)
 def _cart_kernel():
-    lib = native.load(CART_SOURCE, "identification's actuator fit")
-    if lib is None:
-        return None
-    fn = lib.simulate_cart
-    ptr = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
-    size = ctypes.c_size_t
-    fn.argtypes = [ctypes.c_int, ptr, ptr, ptr, ptr, size, size, ctypes.c_double, ctypes.c_int, ptr]
-    fn.restype = None
-    return fn
+    ptr, size = _ARRAY, ctypes.c_size_t
+    signature = [ctypes.c_int, ptr, ptr, ptr, ptr, size, size, ctypes.c_double, ctypes.c_int, ptr]
+    return native.function(CART_SOURCE, "identification's actuator fit", "simulate_cart", signature)
 
 
 def compiled() -> bool:

@@ -21,14 +21,14 @@ State = ctypes.c_double * 4
 
 @lru_cache(maxsize=None)
 def _kernel():
-    lib = native.load(SOURCE, "the simulated board's plant")
-    if lib is None:
-        return None
-    fn = lib.plant_steps_force
     dbl, ptr = ctypes.c_double, ctypes.POINTER(ctypes.c_double)
-    fn.argtypes = [ptr, ptr, dbl, ctypes.c_int, dbl, dbl, dbl, ptr]
-    fn.restype = ctypes.c_int
-    return fn
+    return native.function(
+        SOURCE,
+        "the simulated board's plant",
+        "plant_steps_force",
+        [ptr, ptr, dbl, ctypes.c_int, dbl, dbl, dbl, ptr],
+        ctypes.c_int,
+    )
 
 
 def compiled() -> bool:
