@@ -175,11 +175,17 @@ def _heartbeat_after_kill(sim, srv):
     run.communicate(timeout=30)
     assert run.returncode != 0  # the run lost its board: it says so
     # the server is gone: the port is free again, the same command opens it directly
-    wait_until(
-        lambda: json.loads(pendulum("status", "--port", sim.port, "--json").stdout)["fault"] == "HEARTBEAT",
-        timeout=20,
-        what="FAULT HEARTBEAT",
-    )
+    seen: list = []
+
+    def heartbeat_fault() -> bool:
+        r = pendulum("status", "--port", sim.port, "--json", check=False)
+        seen[:] = [r.returncode, r.stdout[-300:], r.stderr[-300:]]
+        return r.returncode == 0 and json.loads(r.stdout)["fault"] == "HEARTBEAT"
+
+    try:
+        wait_until(heartbeat_fault, timeout=20, what="FAULT HEARTBEAT")
+    except AssertionError as e:  # what the board said last, for the reader of a failure
+        raise AssertionError(f"{e}; the last status: {seen}") from None
 
 
 def test_only_one_server_per_port(served, tmp_path):
