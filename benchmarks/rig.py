@@ -55,13 +55,19 @@ def plant_config(model: str = "seed002", angle_noise: float = 0.0, seed: int = 0
 
 
 def start(
-    cfg: PlantConfig, params: dict, theta0: float, capture_window: float = 0.05, capture_ticks: int = 1
+    cfg: PlantConfig,
+    params: dict,
+    theta0: float,
+    capture_window: float = 0.05,
+    capture_ticks: int = 1,
+    x0: float = 0.0,
 ) -> tuple[SimBoard, Link]:
     """Boot a board, clear the blank-EEPROM fault, load `params`, arm it with the pendulum held
     at theta0 and tick until RUNNING (the simulated hand lets go at that tick). `capture_ticks`: the
     ARMED ticks inside the window before RUNNING, i.e. how long the hand holds the pendulum still while
-    the observer runs (1: released at once, the bench's default; benchmarks/noise_campaign.py holds 2 s)."""
-    board = SimBoard(cfg, theta0=theta0, hold=True)
+    the observer runs (1: released at once, the bench's default; benchmarks/noise_campaign.py holds 2 s). ``x0``:
+    where the cart rests [m] (0: exactly on a count's edge; the board is referenced there either way)."""
+    board = SimBoard(cfg, theta0=theta0, hold=True, x0=x0)
     link = Link(board)
     board.tick()  # one sample first: before it the core has no valid angle
     link.ok(pr.ClearFault())
