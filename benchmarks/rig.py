@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 from dataclasses import dataclass, field
+from typing import Callable
 
 from host.firmware.defs import TICK_S, params_by_name
 from host.link import protocol as pr
@@ -96,12 +97,20 @@ class Trace:
 
 
 def run(
-    board: SimBoard, seconds: float, trace: Trace | None = None, t0: float = 0.0, stop_on_fall: bool = True
+    board: SimBoard,
+    seconds: float,
+    trace: Trace | None = None,
+    t0: float = 0.0,
+    stop_on_fall: bool = True,
+    before_tick: Callable[[int], None] | None = None,
 ) -> Trace:
-    """Ticks `seconds`, recording the true x, theta and the applied u after every tick."""
+    """Ticks `seconds`, recording the true x, theta and the applied u after every tick; ``before_tick(k)``, if
+    given, runs before the k-th of them (k from 0)."""
     tr = trace or Trace()
     n = int(round(seconds / TICK_S))
     for k in range(n):
+        if before_tick is not None:
+            before_tick(k)
         board.tick()
         s = board.plant.state
         snap = board.snapshot()

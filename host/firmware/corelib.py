@@ -249,6 +249,7 @@ class CoreLib:
             ("hal_native_eeprom_set_write_budget", None, [ctypes.c_int32]),
             ("sim_quad_reset", None, [ctypes.c_int32]),
             ("sim_quad_move", ctypes.c_uint32, [ctypes.c_int32, ctypes.c_uint32]),
+            ("sim_set_observer_gain", None, [ctypes.POINTER(ctypes.c_float)]),
             (
                 "sim_tick",
                 ctypes.c_uint16,
@@ -348,6 +349,13 @@ class CoreLib:
             min(tx_max, len(self._tx)),
         )
         return self._out, snap, self._tx.raw[:n] if n else b""
+
+    def set_observer_gain(self, L) -> None:
+        """Replaces the observer's gain (4 x 2, obs_l00 .. obs_l31) in the core's RAM between two ticks: the
+        simulated board's facility for playing a gain schedule the firmware does not run (the wire protocol
+        refuses L while RUNNING)."""
+        flat = [float(L[i][j]) for i in range(4) for j in range(2)]
+        self._lib.sim_set_observer_gain((ctypes.c_float * 8)(*flat))
 
     # -- simulated encoder
     def quad_reset(self, count: int = 0) -> None:

@@ -3,7 +3,10 @@
  * them, edge by edge, to the firmware's own ISR entry (core_quad_edge). */
 #include <stdint.h>
 
+#include <string.h>
+
 #include "core.h"
+#include "core_internal.h"
 
 extern "C" {
 
@@ -34,6 +37,11 @@ uint32_t sim_quad_move(int32_t target, uint32_t skip_every) {
 }
 
 int32_t sim_quad_position(void) { return sim_count; }
+
+/* The observer's gain L (obs_l00 .. obs_l31, row-major) replaced between two ticks, in RAM: for benchmarks that
+ * play a time-varying gain schedule the firmware does not run itself (benchmarks/noise_campaign.py's
+ * time-varying start). The simulated board's facility only: the protocol refuses L while RUNNING. */
+void sim_set_observer_gain(const float *L) { memcpy(&core_ctx.params.obs_l00, L, 8 * sizeof(float)); }
 
 /* One simulated tick's calls into the core as one (the simulated board's hot path: one call from Python where
  * there were four): the encoder's edges to `target`, the step, the state after it, then up to tx_max bytes of
