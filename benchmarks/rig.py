@@ -113,7 +113,8 @@ def run(
             before_tick(k)
         board.tick()
         s = board.plant.state
-        snap = board.snapshot()
+        snap = board.last_snapshot  # the core's state after this tick's step (what board.snapshot() reads)
+        assert snap is not None
         tr.t.append(board.time_s - t0)
         tr.x.append(s[0])
         tr.theta.append(s[2])
@@ -123,7 +124,7 @@ def run(
                 abs(s[2]) >= THETA_LIMIT
                 or abs(s[0]) >= X_LIMIT
                 or snap.state != STATE_RUNNING
-                or not all(math.isfinite(v) for v in s)
+                or not (math.isfinite(s[0]) and math.isfinite(s[1]) and math.isfinite(s[2]) and math.isfinite(s[3]))
             )
             if bad:
                 tr.fell_at = board.time_s - t0
