@@ -201,7 +201,9 @@ def read(path: str | Path):
     try:
         text = Path(path).read_text()
     except OSError as e:
-        raise LogFileError(f"{path}: cannot read: {e.strerror}") from None
+        raise LogFileError(
+            f"{path}: cannot read: {e.strerror}; give a log that pendulum log, run or excite wrote (--out)"
+        ) from None
     meta: dict = {}
     params: dict = {}
     body = []

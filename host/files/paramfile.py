@@ -83,7 +83,9 @@ def read(path: str | Path) -> dict:
     try:
         text = Path(path).read_text()
     except OSError as e:
-        raise ParamFileError(f"{path}: cannot read: {e.strerror}") from None
+        raise ParamFileError(
+            f"{path}: cannot read: {e.strerror}; give a parameter file (pendulum gains --out FILE writes one)"
+        ) from None
     return loads(text, str(path))
 
 

@@ -49,7 +49,8 @@ def load_model(name_or_path: str) -> Model:
         path = Path(name_or_path)
         if not path.exists():
             raise ModelError(
-                f"no model {name_or_path!r}: not a built-in ({', '.join(builtin_names())}, rig) and no such file"
+                f"no model {name_or_path!r}: not a built-in ({', '.join(builtin_names())}, rig) and no such file; "
+                "`pendulum models` lists the built-ins, or give a model file's path"
             )
     return model_from_dict(_read_toml(path, ModelError), str(path))
 
