@@ -620,14 +620,9 @@ def doc_block(rows, bnd, robust, model, extras=None) -> str:
 
 
 def write_doc(path, block: str) -> None:
-    from pathlib import Path
+    from .doc_block import replace
 
-    text = Path(path).read_text()
-    if DOC_BEGIN not in text or DOC_END not in text:
-        raise SystemExit(f"{path}: no generated block (the lines {DOC_BEGIN!r} ... {DOC_END!r})")
-    head, rest = text.split(DOC_BEGIN, 1)
-    _, tail = rest.split(DOC_END, 1)
-    Path(path).write_text(head + block + tail)
+    replace(path, DOC_BEGIN, DOC_END, block)
 
 
 def _row_key(line: str):

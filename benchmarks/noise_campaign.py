@@ -42,7 +42,7 @@ from host.gains import c2d, dlqr, kalman_filter_gain, quantisation_noise, bryson
 from host.model.catalog import load_model
 from host.model.plant import MEAS_C
 
-from . import rig
+from . import doc_block, rig
 from .control_benchmark import MODEL, NOISE, NOISE_STD, THETA0_STEADY, SS_START, SS_END, shipped_default
 
 SEEDS = tuple(range(7000, 7020))
@@ -281,28 +281,10 @@ def main(argv=None) -> int:
     model = load_model(MODEL)
     text = block(compute(model), linear_bound(model))
     if args.check:
-        from pathlib import Path
-
-        doc = Path(args.check).read_text()
-        if BEGIN not in doc:
-            print(f"{args.check}: no noise-campaign block")
-            return 1
-        old = BEGIN + doc.split(BEGIN, 1)[1].split(END, 1)[0] + END
-        if old.strip() != text.strip():
-            print(f"{args.check}: the noise-campaign block differs; now:\n{text}")
-            return 1
-        print(f"{args.check}: the noise-campaign block is as documented")
-        return 0
+        return doc_block.check(args.check, BEGIN, END, text, "noise-campaign")
     print(text)
     if args.write_doc:
-        from pathlib import Path
-
-        p = Path(args.write_doc)
-        doc = p.read_text()
-        if BEGIN not in doc:
-            raise SystemExit(f"{p}: no line {BEGIN!r}")
-        head, rest = doc.split(BEGIN, 1)
-        p.write_text(head + text + rest.split(END, 1)[1])
+        doc_block.replace(args.write_doc, BEGIN, END, text)
     return 0
 
 

@@ -25,12 +25,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from host.analysis import reach
 from host.firmware.defs import params_by_name
 
-from . import rig
+from . import doc_block, rig
 from .control_benchmark import MODEL, RECOVERY_S, shipped_default
 
 U_MAX = 30.0
@@ -106,7 +105,7 @@ def compute(thresholds=THRESHOLDS) -> list[dict]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.settled_reach", description=__doc__.splitlines()[0])
     ap.add_argument("--check", metavar="MD", help="recompute and compare with the block in MD; exit 1 if it differs")
-    ap.add_argument("--write-doc", metavar="MD", help="write the block into MD (between its markers, or appended)")
+    ap.add_argument("--write-doc", metavar="MD", help="write the block into MD, between its markers")
     ap.add_argument("--grid", action="store_true", help="print the ±20 %% robustness grid for each threshold too")
     args = ap.parse_args(argv)
     if args.grid:
@@ -122,25 +121,10 @@ def main(argv=None) -> int:
                 print(f"  falls: {f}")
     text = block(compute())
     if args.check:
-        doc = Path(args.check).read_text()
-        if BEGIN not in doc or END not in doc:
-            print(f"{args.check}: no settled-reach block")
-            return 1
-        old = doc[doc.index(BEGIN) : doc.index(END) + len(END)]
-        if old != text:
-            print(f"{args.check}: the settled-reach block differs; now:\n{text}")
-            return 1
-        print(f"{args.check}: the settled-reach block is as documented")
-        return 0
+        return doc_block.check(args.check, BEGIN, END, text, "settled-reach")
     if args.write_doc:
-        p = Path(args.write_doc)
-        doc = p.read_text()
-        if BEGIN in doc and END in doc:
-            doc = doc[: doc.index(BEGIN)] + text + doc[doc.index(END) + len(END) :]
-        else:
-            doc = doc.rstrip("\n") + "\n\n" + text + "\n"
-        p.write_text(doc)
-        print(f"wrote the settled-reach block into {p}")
+        doc_block.replace(args.write_doc, BEGIN, END, text)
+        print(f"wrote the settled-reach block into {args.write_doc}")
         return 0
     print(text)
     return 0
