@@ -231,8 +231,15 @@ class Plant:
         c = self.cfg
         if self.hold_theta is not None:
             self.state[2], self.state[3] = self.hold_theta, 0.0
-            if drive == 0.0 and self.state[1] == 0.0 and abs(self.state[0]) < c.x_max:
-                return  # held, at rest, nothing drives it: every derivative is 0 and RK4 leaves the state as it is
+            if (
+                drive == 0.0
+                and self.state[1] == 0.0
+                and abs(self.state[0]) < c.x_max
+                and abs(self.hold_theta) < c.theta_max
+            ):
+                # held, at rest, nothing drives it, inside both stops: every derivative is 0 and RK4 with the
+                # end stops leaves the state as it is
+                return
         if (
             c.static_friction > 0.0
             and c.vfd_tau <= 0.0

@@ -71,6 +71,24 @@ def test_energy_is_conserved_without_friction_or_force():
     assert abs(plant.energy() - e0) < 1e-7 * abs(e0) + 1e-9
 
 
+def test_a_held_pendulum_moves_as_a_rigid_load_and_rests_without_a_force():
+    """Held by the hand, the pendulum rides on the cart as a rigid load: at rest with no force nothing moves (the
+    step's shortcut), and a force F from rest moves the cart F/(M+m) t^2 / 2 (Newton; no friction here)."""
+    cfg = rig()
+    cfg.b = cfg.coulomb = 0.0
+    plant = Plant(cfg, (0.01, 0.0, 0.02, 0.0))
+    plant.hold_theta = 0.02
+    for _ in range(100):
+        plant.step(0.01, 0.0)
+    assert plant.state == [0.01, 0.0, 0.02, 0.0]
+    force = 3.0
+    for _ in range(100):
+        plant.step(0.01, force)
+    a = force / (cfg.M + cfg.m)
+    assert plant.state[0] - 0.01 == pytest.approx(0.5 * a * 1.0**2, rel=1e-9)
+    assert plant.state[1] == pytest.approx(a * 1.0, rel=1e-9) and plant.state[2:] == [0.02, 0.0]
+
+
 def test_small_angle_fall_grows_at_the_linearised_pole():
     # Table I linearised: lambda^2 = m g l (M+m) / ((M+m)(I+m l^2) - (m l)^2); brief: +-1.336 1/s
     cfg = rig()
