@@ -688,6 +688,12 @@ def seeds() -> dict[str, bytes]:
     )
     # the finite-difference estimator in ARMED and RUNNING
     out["scenario-estimator-fd"] = run_with((("estimator", 0), ("u_deadband", 2.0)))  # and a dead band
+    # the observer's time-varying start (protocol.md "Estimators"): held in ARMED, its gains computed between ticks
+    # for 30 RUNNING ticks, then the steady obs_l; an angle noise and a force noise of its own
+    out["scenario-kalman-start"] = run_with(
+        (("held_start", 1), ("kf_start_ticks", 30), ("kf_theta_noise_std", 0.03), ("kf_force_std", 0.5)),
+        after=_tick(UPRIGHT + 1, repeat=40),
+    )
     # a diverging observer (|A| of 1000): the estimate overflows, u is not finite, FAULT ESTIMATOR
     out["scenario-estimator-diverges"] = run_with((("obs_a00", 1000.0), ("obs_a11", 1000.0)))
     # the catch (protocol.md "Catch"): captured at 0.026 rad (>= catch_theta_min), held upright until the

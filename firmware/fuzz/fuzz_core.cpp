@@ -1842,6 +1842,7 @@ static void do_tick(const core_inputs_t &in) {
     memset(&out, 0xA5, sizeof out);
     const uint16_t pending0 = core_tx_pending();
     core_tick(&in, &out);
+    core_background(); /* as the sketch's loop: the work between ticks right after the step */
     const uint16_t pending1 = core_tx_pending();
     const core_snapshot_t s1 = snapshot();
     const bool edges_missed = M.edges_missed;

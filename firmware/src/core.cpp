@@ -434,7 +434,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     if (was_braking) braking_step(c, v, dac, out);
     if (c->sup.state == STATE_RUNNING) {
         if (p->estimator == ESTIMATOR_OBSERVER) {
-            est_observer_correct(&c->est, p, x, theta, c->xhat, 1);
+            est_observer_correct(&c->est, p, kfs_gain_for_step(&c->kfs, p), x, theta, c->xhat, 1);
         } else {
             memcpy(c->xhat, fd, sizeof fd);
         }
@@ -452,12 +452,16 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     if (c->sup.state == STATE_ARMED && observe && p->held_start) {
         /* held_start: the pendulum is held still (a hand, or resting): estimated as held, the model not run */
         est_hold(&c->est, x, theta, p->capture_ticks);
+        kfs_armed(&c->kfs, c->est.held_ticks);
     } else if (c->sup.state == STATE_ARMED && observe) {
         /* Drive off (u = 0 applied); a hand may hold the pendulum, which the model cannot tell
          * from an angle-zero error, so d is held here and learnt only while RUNNING. */
         float xo[4];
-        est_observer_correct(&c->est, p, x, theta, xo, 0);
+        est_observer_correct(&c->est, p, 0, x, theta, xo, 0);
         est_observer_predict(&c->est, p, xo, 0.0f);
+    }
+    if (c->sup.state != STATE_RUNNING && !(c->sup.state == STATE_ARMED && observe && p->held_start)) {
+        kfs_off(&c->kfs); /* the time-varying start begins anew at the next held ARMED */
     }
     if (c->sup.state == STATE_HOMING) homing_step(c, si, v, dac, out);
     if (c->sup.state == STATE_EXCITE || c->sup.state == STATE_FALL) excite_step(c, theta, dac, out);
@@ -512,6 +516,8 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     /* 6. Telemetry. */
     if (c->telemetry_decimation != 0 && c->tick % c->telemetry_decimation == 0) proto_send_telemetry();
 }
+
+void core_background(void) { kfs_background(&core_ctx.kfs, &core_ctx.params); }
 
 void core_quad_edge(uint8_t ab) { enc_edge(ab); }
 

@@ -10,6 +10,9 @@
  *   core_sample_isr()      from the tick timer's interrupt: the cart count at the tick instant
  *   core_rx(bytes, n)      serial bytes as they arrive (main context, between ticks)
  *   core_tick(in, out)     every 10 ms, from main context when the timer flagged a tick
+ *   core_background()      once after each core_tick, before anything else: work too long for the
+ *                          step (the observer's time-varying start: its next gain), at most ~40 000
+ *                          AVR cycles; a platform that never calls it runs without that work
  *   core_tx_read(buf, n)   bytes to send on the serial line
  *
  * Persistent storage goes through hal/hal.h (EEPROM as a byte array).
@@ -97,6 +100,7 @@ typedef struct {
 void core_init(uint8_t boot_flags);
 void core_safe_outputs(core_outputs_t *out);
 void core_tick(const core_inputs_t *in, core_outputs_t *out);
+void core_background(void);
 void core_quad_edge(uint8_t ab); /* ab = (A << 1) | B, levels after the edge */
 /* From the tick timer's interrupt, at the tick instant: records the quadrature count there, which the
  * next core_tick uses instead of the count at its own start (the platform snapshots the Gray port and

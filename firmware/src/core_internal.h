@@ -10,6 +10,7 @@
 #include "estimator.h"
 #include "excite.h"
 #include "frame.h"
+#include "kalman_start.h"
 #include "param_store.h"
 #include "params.h"
 #include "protocol_codes.h"
@@ -27,6 +28,7 @@ typedef struct {
     dac_scale_t dac; /* the actuator's scaling from params (u_max, u_full_scale, u_deadband, dir_invert) */
     sup_t sup;
     est_t est;
+    kfs_t kfs; /* the observer's time-varying start: its gains, computed between ticks (core_background) */
     ctl_t ctl; /* the control law's state: the catch, the cart's target */
     frame_rx_t rx;
     sup_inputs_t last_inputs; /* the latest tick's view, for commands between ticks */

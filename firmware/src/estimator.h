@@ -38,8 +38,10 @@ void est_finite_difference(est_t *e, float x, float theta, float xhat[4]);
 void est_fd_advance(est_t *e, float x, float theta);
 /* Observer correction x_hat = x_bar + L (y - C x_bar - [0, d_bar]); with learn_bias also
  * d_hat = d_bar + L_d (same innovation), else d_hat = d_bar (held: e.g. while a hand holds the
- * pendulum, which the model cannot tell from a zero error). */
-void est_observer_correct(est_t *e, const params_t *p, float x, float theta, float xhat[4], uint8_t learn_bias);
+ * pendulum, which the model cannot tell from a zero error). L is `gain` (8 floats, obs_l00's order:
+ * kalman_start.h's time-varying start) or, when 0, the parameters' obs_l00 .. obs_l31; L_d is always obs_l4x. */
+void est_observer_correct(est_t *e, const params_t *p, const float *gain, float x, float theta, float xhat[4],
+                          uint8_t learn_bias);
 /* Observer prediction x_bar = A x_hat + B u_applied, d_bar = d_hat. */
 void est_observer_predict(est_t *e, const params_t *p, const float xhat[4], float u_applied);
 

@@ -126,6 +126,7 @@ void loop() {
     if (elapsed) {
         last_tick = now;
         control_tick(elapsed);
+        core_background(); /* right after the step: it ends long before the next tick, so it never delays one */
     }
 
     service_serial();

@@ -249,7 +249,8 @@ class CoreLib:
             ("hal_native_eeprom_set_write_budget", None, [ctypes.c_int32]),
             ("sim_quad_reset", None, [ctypes.c_int32]),
             ("sim_quad_move", ctypes.c_uint32, [ctypes.c_int32, ctypes.c_uint32]),
-            ("sim_set_observer_gain", None, [ctypes.POINTER(ctypes.c_float)]),
+            ("core_background", None, []),
+            ("sim_kalman_start_gain", ctypes.c_uint16, [ctypes.POINTER(ctypes.c_float)]),
             (
                 "sim_tick",
                 ctypes.c_uint16,
@@ -302,6 +303,7 @@ class CoreLib:
         self._in.overrun = 1 if overrun else 0
         self._in.last_step_us = max(0, min(0xFFFF, int(last_step_us)))
         self._lib.core_tick(ctypes.byref(self._in), ctypes.byref(self._out))
+        self._lib.core_background()  # as the board's main loop: the step, then the work between ticks
         return self._out
 
     def safe_outputs(self) -> CoreOutputs:
@@ -350,12 +352,12 @@ class CoreLib:
         )
         return self._out, snap, self._tx.raw[:n] if n else b""
 
-    def set_observer_gain(self, L) -> None:
-        """Replaces the observer's gain (4 x 2, obs_l00 .. obs_l31) in the core's RAM between two ticks: the
-        simulated board's facility for playing a gain schedule the firmware does not run (the wire protocol
-        refuses L while RUNNING)."""
-        flat = [float(L[i][j]) for i in range(4) for j in range(2)]
-        self._lib.sim_set_observer_gain((ctypes.c_float * 8)(*flat))
+    def kalman_start_gain(self) -> tuple[int, list[list[float]]]:
+        """The observer's time-varying start as the next RUNNING step finds it: how many gains the firmware has
+        computed, and the latest (4 x 2, obs_l00's order; zeros when none)."""
+        buf = (ctypes.c_float * 8)()
+        ready = self._lib.sim_kalman_start_gain(buf)
+        return ready, [[buf[2 * i], buf[2 * i + 1]] for i in range(4)]
 
     # -- simulated encoder
     def quad_reset(self, count: int = 0) -> None:

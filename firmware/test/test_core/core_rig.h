@@ -79,6 +79,7 @@ struct Rig {
         for (int i = 0; i < n; i++) {
             memset(&out, 0xA5, sizeof out);
             core_tick(&in, &out);
+            core_background(); /* as the board's main loop does after every step */
         }
         core_get_snapshot(&snap);
     }

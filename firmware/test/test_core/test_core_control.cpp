@@ -471,6 +471,119 @@ TEST_F(Control, HeldStartTakesTheArmedPendulumAsHeldAndStartsFromItsMean) {
     }
 }
 
+TEST_F(Control, TimeVaryingStartTakesTheKalmanGainsOfTheHeldStartThenTheSteadyOne) {
+    /* held_start 1, capture_ticks 4 (three ARMED ticks: the held mean of 3 samples), kf_start_ticks 3: RUNNING's
+     * ticks 0-2 take L(k) of the Riccati recursion from P(0) = diag(q^2/12, 1e-12, r_theta/3, 1e-12), tick 3 on
+     * the steady obs_l. By hand, L(0): P(0) is diagonal, so only x from x (P00 / (P00 + q^2/12) = 1/2) and theta
+     * from theta ((r/3) / (r/3 + r) = 1/4); L(1), L(2) from a double-precision recursion written here. */
+    hand_params(1);
+    r.set_u(PID_capture_ticks, 4);
+    r.set_u(PID_held_start, 1);
+    r.set_u(PID_kf_start_ticks, 3);
+    const double sigma = 0.01, force = 2.0;
+    r.set_f(PID_kf_theta_noise_std, (float)sigma);
+    r.set_f(PID_kf_force_std, (float)force);
+    Obs o;
+    const double A[4][4] = {{1, 0.01, 0.001, 0}, {0, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0, -0.01, 0.3, 0.99}};
+    const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
+    const double Lss[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
+    o.load(A, B, Lss);
+    set_observer(this, r, o);
+    const double rx = MPC * MPC / 12.0, rt = sigma * sigma + RPC * RPC / 12.0;
+    double P[4][4] = {{rx, 0, 0, 0}, {0, 1e-12, 0, 0}, {0, 0, rt / 3.0, 0}, {0, 0, 0, 1e-12}};
+    double Lk[3][4][2];
+    for (int k = 0; k < 3; k++) {
+        const double s00 = P[0][0] + rx, s01 = P[0][2], s11 = P[2][2] + rt, det = s00 * s11 - s01 * s01;
+        for (int i = 0; i < 4; i++) {
+            Lk[k][i][0] = (P[i][0] * s11 - P[i][2] * s01) / det;
+            Lk[k][i][1] = (P[i][2] * s00 - P[i][0] * s01) / det;
+        }
+        double M[4][4], N[4][4];
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) M[i][j] = P[i][j] - Lk[k][i][0] * P[0][j] - Lk[k][i][1] * P[2][j];
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) {
+                N[i][j] = 0;
+                for (int m = 0; m < 4; m++) N[i][j] += o.A[i][m] * M[m][j];
+            }
+        for (int i = 0; i < 4; i++)
+            for (int j = 0; j < 4; j++) {
+                P[i][j] = force * force * o.B[i] * o.B[j];
+                for (int m = 0; m < 4; m++) P[i][j] += N[i][m] * o.A[j][m];
+            }
+    }
+    EXPECT_NEAR(Lk[0][0][0], 0.5, 1e-12);
+    EXPECT_NEAR(Lk[0][2][1], 0.25, 1e-12);
+    EXPECT_NE(Lk[2][1][0], 0.0); /* the recursion has moved on: xdot now learns from x */
+    r.set_code(153);
+    r.tick();
+    const int meas[][2] = {{0, 153}, {0, 154}, {0, 155}, {20, 155}, {60, 154}, {110, 153}, {150, 153}, {200, 152}};
+    int count = 0;
+    double sum = 0;
+    for (size_t k = 0; k < sizeof meas / sizeof meas[0]; k++) {
+        r.move(meas[k][0] - count);
+        count = meas[k][0];
+        r.set_code((uint8_t)meas[k][1]);
+        const double x = count * MPC, th = theta_of(meas[k][1]);
+        if (k == 0) {
+            r.ack(MSG_ARM);
+            o.start(x, th);
+        }
+        r.tick();
+        if (k < 3) {
+            ASSERT_EQ(r.state(), STATE_ARMED) << "tick " << k;
+            sum += th;
+            o.xbar[0] = x;
+            o.xbar[1] = 0;
+            o.xbar[2] = sum / (double)(k + 1);
+            o.xbar[3] = 0;
+            continue;
+        }
+        const size_t j = k - 3; /* RUNNING's tick */
+        for (int i = 0; i < 4; i++)
+            for (int c = 0; c < 2; c++) o.L[i][c] = j < 3 ? Lk[j][i][c] : (float)Lss[i][c];
+        o.step(x, th);
+        ASSERT_EQ(r.state(), STATE_RUNNING) << "tick " << k;
+        const float got[4] = {r.snap.x, r.snap.xdot, r.snap.theta, r.snap.thetadot};
+        for (int i = 0; i < 4; i++)
+            EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
+        EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
+    }
+}
+
+TEST_F(Control, TimeVaryingStartWithoutTheWorkBetweenTicksRunsTheSteadyGain) {
+    /* A platform that never calls core_background: no gain is ever computed, so the step keeps obs_l (the held
+     * start's own behaviour, HeldStartTakesTheArmedPendulumAsHeldAndStartsFromItsMean). */
+    hand_params(1);
+    r.set_u(PID_capture_ticks, 2);
+    r.set_u(PID_held_start, 1);
+    r.set_u(PID_kf_start_ticks, 100);
+    Obs o;
+    const double A[4][4] = {{1, 0.01, 0, 0}, {0, 1, 0, 0}, {0, 0, 1, 0.01}, {0, 0, 0.2, 1}};
+    const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
+    const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
+    o.load(A, B, L);
+    set_observer(this, r, o);
+    r.set_code(153);
+    core_tick(&r.in, &r.out);
+    r.ack(MSG_ARM);
+    o.start(0, theta_of(153));
+    for (int k = 0; k < 4; k++) {
+        r.set_code(154);
+        core_tick(&r.in, &r.out);
+        core_get_snapshot(&r.snap);
+        if (r.snap.state == STATE_ARMED) {
+            const double held[4] = {0, 0, theta_of(154), 0};
+            memcpy(o.xbar, held, sizeof held);
+            continue;
+        }
+        ASSERT_EQ(r.snap.state, STATE_RUNNING);
+        o.step(0, theta_of(154));
+        EXPECT_NEAR(r.snap.xdot, o.xhat[1], 1e-5 + 1e-4 * fabs(o.xhat[1])) << "tick " << k;
+        EXPECT_NEAR(r.snap.thetadot, o.xhat[3], 1e-5 + 1e-4 * fabs(o.xhat[3])) << "tick " << k;
+    }
+}
+
 TEST_F(Control, CatchRunsFromReleaseAndHandsOverToTheLqrWhereTheCartStands) {
     /* Observer A = I, B = 0, L = identity on (x, theta) with rates from nothing: x_hat = y, rates 0.
      * Released at |theta| >= catch_theta_min: u = -kc_theta theta (no x term); once |theta| <

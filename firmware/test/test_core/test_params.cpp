@@ -39,7 +39,7 @@ TEST(Params, DefaultsByHandFromTheDefFile) {
 
 TEST(Params, TableMatchesDefFileRowByRow) {
     std::vector<tu::def_row> rows = tu::load_def();
-    ASSERT_EQ(rows.size(), 80u) << "param_table.def not found or not parsed: " << tu::def_path();
+    ASSERT_EQ(rows.size(), 83u) << "param_table.def not found or not parsed: " << tu::def_path();
     ASSERT_EQ(params_count(), rows.size());
     params_t p;
     params_defaults(&p);
@@ -79,13 +79,13 @@ TEST(Params, TableHashMatchesIndependentPython) {
      *      for l in open('firmware/src/param_table.def')) if m]; \
      *   print(hex(binascii.crc_hqx(b''.join(bytes([int(i),T[t]])+n.encode()+b'\0'+f(d)+f(a)+f(b) \
      *      for i,n,t,d,a,b in R),0xFFFF)))"
-     * -> 0x35d4 (80 rows: issue 23's held_start 7; 0x3858 with 79 rows: issue 20's design_id 99, ARM's gate on the shipped gains; 0x034c with 78 rows: issue 19's stopping parameters 90-96 and the jog's speed governor 97, issue 20's
+     * -> 0x52dd (83 rows: issue 23's time-varying start 100-102; 0x35d4 with 80: issue 23's held_start 7; 0x3858 with 79 rows: issue 20's design_id 99, ARM's gate on the shipped gains; 0x034c with 78 rows: issue 19's stopping parameters 90-96 and the jog's speed governor 97, issue 20's
      * friction compensation 98, the wide catch off, capture_window 0.0415 and
      * capture_reach 0.0462 from the reach sweep; 0xeae3 without 98; 0x65d0 without 97; 0xcaa0 with 0.041 and 0.0461 from a sweep whose refinement skipped a point; 0x7e9c before that; 0xa0e4 with 69,
      * the wide catch's 119-123; 0x29cb with 64, when issue 13 added obs_l40, obs_l41 and
      * the catch's 110-118; 0x693a with the 53 rows
      * of issue 11's home_* parameters, 0xee98 with 49). Re-run and update when the table changes. */
-    EXPECT_EQ(params_table_hash(), 0x35d4);
+    EXPECT_EQ(params_table_hash(), 0x52dd);
 }
 
 TEST(Params, HashRecomputedFromParsedDef) {

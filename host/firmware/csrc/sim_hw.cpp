@@ -38,10 +38,14 @@ uint32_t sim_quad_move(int32_t target, uint32_t skip_every) {
 
 int32_t sim_quad_position(void) { return sim_count; }
 
-/* The observer's gain L (obs_l00 .. obs_l31, row-major) replaced between two ticks, in RAM: for benchmarks that
- * play a time-varying gain schedule the firmware does not run itself (benchmarks/noise_campaign.py's
- * time-varying start). The simulated board's facility only: the protocol refuses L while RUNNING. */
-void sim_set_observer_gain(const float *L) { memcpy(&core_ctx.params.obs_l00, L, 8 * sizeof(float)); }
+/* The observer's time-varying start (kalman_start.h) as the next RUNNING step finds it: the latest gain computed
+ * (8 floats, obs_l00's order) into `gain`; returns how many gains are computed (0: none). For tests that check
+ * the firmware's recursion against an independent one; the simulated board's facility only. */
+uint16_t sim_kalman_start_gain(float *gain) {
+    const kfs_t *k = &core_ctx.kfs;
+    if (k->ready) memcpy(gain, k->gain[(k->ready - 1u) & 1u], 8 * sizeof(float));
+    return k->ready;
+}
 
 /* One simulated tick's calls into the core as one (the simulated board's hot path: one call from Python where
  * there were four): the encoder's edges to `target`, the step, the state after it, then up to tx_max bytes of
@@ -51,6 +55,7 @@ uint16_t sim_tick(int32_t target, const core_inputs_t *in, core_outputs_t *out, 
                   uint16_t tx_max) {
     sim_quad_move(target, 0u);
     core_tick(in, out);
+    core_background();
     core_get_snapshot(snap);
     return tx_max ? core_tx_read(tx, tx_max) : 0u;
 }
