@@ -35,12 +35,15 @@ from host.design.observer import (
     DEFAULT_FORCE_NOISE,
     DEFAULT_SPEED_NOISE,
     DEFAULT_STATE_NOISE,
+    KALMAN_START_TICKS,
+    NOISY_FORCE_NOISE,
     OFFSET_FREE_BIAS_NOISE,
     Observer,
     augment_bias,
     default_process_noise,
     design_observer,
     kalman_filter_gain,
+    noisy_start,
     observer_place,
     observer_poles,
     quantisation_noise,
@@ -165,7 +168,10 @@ def design(
         The observer's z-plane poles for ``observer='poles'``.
     force_std : float, optional
         Kalman process noise: standard deviation of a disturbance on u, in u's unit (default
-        :data:`DEFAULT_FORCE_NOISE` N for a force actuator, :data:`DEFAULT_SPEED_NOISE` m/s for a VFD).
+        :data:`DEFAULT_FORCE_NOISE` N for a force actuator, :data:`NOISY_FORCE_NOISE` N with an angle noise,
+        either at least the model's Coulomb friction; :data:`DEFAULT_SPEED_NOISE` m/s for a VFD). With an angle
+        noise > 0 the design is the noise design: ``Design.start`` holds the firmware's held start and
+        time-varying start (:func:`host.design.observer.noisy_start`), and the catch is off by default.
     angle_noise : float, optional
         Standard deviation [rad] of the angle sensor's noise beyond quantisation (+-a uniform is
         a / sqrt(3)), added to the Kalman measurement variance; default the model's
@@ -185,7 +191,7 @@ def design(
         until the pendulum stands over the cart, and the wide catch's K_w = catch_scale
         :data:`WIDE_CATCH_FACTORS` K for releases at ``catch_wide_theta`` and beyond, until the cart turns
         back (``Design.catch``, :data:`CATCH`); 0 = no catch. Default
-        :data:`CATCH_SCALE` for a force actuator, 0 for a VFD.
+        :data:`CATCH_SCALE` for a force actuator, 0 for a VFD or with an angle noise.
     theta0 : float
         Initial angle [rad] of the nonlinear recovery check.
     u_max : float, optional
@@ -218,8 +224,15 @@ def design(
             "largest DAC code): the drive cannot deliver it; give at most that"
         )
     coulomb, friction_scale = _coulomb_friction(model)
+    if angle_noise is None:
+        angle_noise = float(model.sensors.get("theta_noise_std", 0.0))
+    # a noisy angle sensor gets the noise design (docs/control.md "Under the paper's sensor noise")
+    noisy = observer == "kalman" and angle_noise > 0
     if force_std is None:
-        force_std = DEFAULT_SPEED_NOISE if model.actuator_kind == "vfd" else max(DEFAULT_FORCE_NOISE, coulomb)
+        if model.actuator_kind == "vfd":
+            force_std = DEFAULT_SPEED_NOISE
+        else:
+            force_std = max(NOISY_FORCE_NOISE if noisy else DEFAULT_FORCE_NOISE, coulomb)
     d = Design(
         model=model.name,
         method=method,
@@ -269,10 +282,19 @@ def design(
         bias_std=bias_std,
         angle_state_std=angle_state_std,
         poles_z=observer_poles_z,
+        state_std=0.0 if noisy else DEFAULT_STATE_NOISE,
     )
     if catch_scale is None:
-        catch_scale = 0.0 if model.actuator_kind == "vfd" else CATCH_SCALE
+        # the catch decides on RUNNING's first estimate, which a noisy angle makes a guess: off (issue 23, item 3)
+        catch_scale = 0.0 if model.actuator_kind == "vfd" or noisy else CATCH_SCALE
     d.catch = catch_gains(d.K, catch_scale)
+    if noisy:
+        d.start = noisy_start(angle_noise, force_std)
+        d.notes.append(
+            f"angle noise {angle_noise:g} rad: the noise design (Kalman force noise {force_std:g} {model.u_unit}, "
+            f"held start over {d.start['capture_ticks']} ticks, the time-varying start for {KALMAN_START_TICKS} "
+            "ticks, no catch: docs/control.md)"
+        )
     if simulate:
         # a cart-pendulum runs the firmware's observer on quantised measurements; other models full state
         cart = model.kind == "cart_pendulum"

@@ -57,30 +57,45 @@ def test_time_varying_start_begins_by_averaging_the_cart_and_ends_at_the_steady_
     model = load_model("seed002")
     L = nc.time_varying_gains(model, ticks=5000)
     assert abs(L[0, 0, 0] - 0.5) < 1e-12 and abs(L[1, 0, 0] - 1.0 / 3.0) < 1e-3
+    assert abs(L[0, 2, 1] - 1.0 / nc.HOLD_TICKS) < 1e-12  # theta's: 1 / (n + 1), the held mean of n = 199
     steady = nc.noise_filter(model, force_std=nc.SENSOR_FORCE_STD)
     assert np.max(np.abs(L[-1] - steady)) < 1e-3 * np.max(np.abs(steady))
 
 
-def test_the_simulated_core_takes_a_played_gain():
-    """sim_set_observer_gain replaces L in the core's RAM: GET_PARAM over the wire reads the played values back."""
+def test_the_firmware_computes_the_gains_of_an_independent_float64_recursion():
+    """The noise design on the simulated board (the firmware's own kalman_start.cpp, float32, between ticks): the
+    gain each RUNNING tick takes is the float64 recursion's (nc.time_varying_gains, written from the equations)
+    within 1e-3 of each column's largest entry, the 1000th is the last, and then the step is on the steady obs_l."""
     from benchmarks import rig
-    from host.firmware.defs import params_by_name
-    from host.link import protocol as pr
 
-    board, link = rig.start(rig.plant_config("seed002"), nc.shipped_default(), 0.01)
-    played = [[0.5, 0.0], [0.25, 0.001], [-3.0, 0.005], [-4.0, 0.002]]
-    board.core.set_observer_gain(played)
-    ids = params_by_name()
-    got = [[link.command(pr.GetParam(ids[f"obs_l{i}{j}"].id)).value for j in range(2)] for i in range(4)]
-    assert np.allclose(got, played, rtol=1e-6)
-
-
-def test_a_played_time_varying_start_holds_where_the_steady_filter_falls():
-    """The cart on a count's edge, the paper's noise, 2 seeds x 30 s: the steady sensor filter falls within 5 s of
-    the release (the count's bias step), the same design with the time-varying start stays up."""
     model = load_model("seed002")
-    sensor = nc.controllers(model)["sensor filter, held start, cart on a count's edge"]
-    schedule = nc.time_varying_gains(model)
+    design = nc.noise_design(model)
+    cfg = rig.plant_config(nc.MODEL, angle_noise=nc.NOISE, seed=nc.SEEDS[0])
+    board, _ = rig.start(
+        cfg,
+        {**nc.shipped_default(), **design, "u_max": nc.U_MAX, "u_full_scale": cfg.actuator_full_scale},
+        nc.THETA0_STEADY,
+        capture_window=nc.NOISY_WINDOW,
+        capture_ticks=nc.HOLD_TICKS,
+    )
+    taken = []
+    rig.run(board, 10.5, before_tick=lambda k: taken.append(board.core.kalman_start_gain()))
+    ref = nc.time_varying_gains(model)
+    for k, (ready, L) in enumerate(taken):
+        if k + 1 < design["kf_start_ticks"]:
+            assert ready == k + 2  # computed one tick ahead: the next step's gain is there before it
+            err = np.max(np.abs(np.array(L) - ref[k + 1]), axis=0) / np.max(np.abs(ref[k + 1]), axis=0)
+            assert np.all(err < 1e-3), (k, err)
+    assert taken[-1][0] == design["kf_start_ticks"]
+
+
+def test_the_time_varying_start_holds_where_the_steady_filter_falls():
+    """The cart on a count's edge, the paper's noise, 2 seeds x 30 s: the steady sensor filter falls within 5 s of
+    the release (the count's bias step); the noise design, the same filter with the firmware's time-varying start,
+    stays up."""
+    ctl = nc.controllers(load_model("seed002"))
+    sensor = ctl["sensor filter, held start, cart on a count's edge"]
+    design = ctl["noise design (pendulum gains): held and time-varying start, cart on a count's edge"]
     for seed in nc.SEEDS[:2]:
         assert nc.release(sensor, nc.NOISE, seed, 30.0).fell_at < 5.0
-        assert nc.release(sensor, nc.NOISE, seed, 30.0, schedule=schedule).fell_at is None
+        assert nc.release(design, nc.NOISE, seed, 30.0).fell_at is None

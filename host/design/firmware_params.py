@@ -57,7 +57,8 @@ def firmware_params(d: Design) -> dict:
         unit) and, with an observer, ``obs_a*``, ``obs_b*``, ``obs_l*`` (``obs_l40``, ``obs_l41``: the
         angle-zero error's row, 0 without that state) and the catches' ``kc_*``, ``kw_*``, ``catch_*``,
         ``return_rate`` (without a catch only ``catch_theta_min`` = ``catch_wide_theta`` = :data:`CATCH_OFF`),
-        and ``design_id`` (:func:`design_id`: nonzero, so the firmware arms on these gains).
+        the noise design's start (``held_start``, ``capture_ticks``, ``kf_*``: ``Design.start``) and ``design_id``
+        (:func:`design_id`: nonzero, so the firmware arms on these gains).
 
     Raises
     ------
@@ -97,6 +98,7 @@ def firmware_params(d: Design) -> dict:
             out[f"obs_l{i}{j}"] = L[i, j]
     for j in range(2):
         out[f"obs_l4{j}"] = d.observer.L_bias[j]
+    out.update(d.start or {})
     return _with_design_id({k: (float(v) if not isinstance(v, int) else v) for k, v in out.items()})
 
 

@@ -36,6 +36,26 @@ DEFAULT_ANGLE_STATE_NOISE = (0.0, 0.0)
 DEFAULT_BIAS_NOISE = 0.0  # [rad per tick] random walk of the angle-zero error d the observer estimates (0: no d)
 # what `--bias-noise` needs for a +-1 count zero error (docs/control.md; costs robustness)
 OFFSET_FREE_BIAS_NOISE = 1e-4
+# The noise design (a model with an angle noise, docs/control.md "Under the paper's sensor noise"): the Kalman filter
+# near the sensor-only optimum, which infers theta from the cart's precise encoder through the model (a force noise
+# of NOISY_FORCE_NOISE N; 1e-4 N and above let the angle's noise through), started from a held pendulum and run
+# with its own time-varying gains for KALMAN_START_TICKS ticks (the firmware's kf_start_ticks), the hand holding
+# the pendulum HELD_START_TICKS ticks in ARMED (capture_ticks: the held mean's samples).
+NOISY_FORCE_NOISE = 1e-5
+KALMAN_START_TICKS = 1000
+HELD_START_TICKS = 200
+
+
+def noisy_start(angle_noise: float, force_std: float) -> dict:
+    """The firmware parameters of the noise design's start (param_table.def 7, 73, 100-102): the held start, the
+    hold's length, and the time-varying start's recursion told the same noises as the steady filter."""
+    return {
+        "held_start": 1,
+        "capture_ticks": HELD_START_TICKS,
+        "kf_start_ticks": KALMAN_START_TICKS,
+        "kf_theta_noise_std": float(angle_noise),
+        "kf_force_std": float(force_std),
+    }
 
 
 @dataclass(frozen=True, eq=False)
@@ -196,6 +216,7 @@ def design_observer(
     bias_std: float | None = None,
     angle_state_std=None,
     poles_z=None,
+    state_std: float = DEFAULT_STATE_NOISE,
 ) -> Observer | None:
     """The firmware's estimator for ``model`` on its discrete model (Ad, Bd).
 
@@ -221,6 +242,9 @@ def design_observer(
         :data:`DEFAULT_ANGLE_STATE_NOISE` for a force actuator, (0, 0) for a VFD.
     poles_z : str or sequence of complex, optional
         The observer's z-plane poles for ``kind='poles'``.
+    state_std : float
+        Kalman: std of a small white noise on every state per tick (:data:`DEFAULT_STATE_NOISE`; the noise design
+        0, as the firmware's time-varying start, whose recursion has none, so that its limit is this filter).
 
     Returns
     -------
@@ -251,7 +275,7 @@ def design_observer(
         return None
     if kind == "kalman":
         Rv = quantisation_noise(model) + np.diag([0.0, angle_noise**2])
-        Qw = default_process_noise(Bd, force_std)
+        Qw = default_process_noise(Bd, force_std, state_std)
         Qw = Qw + np.diag([0.0, 0.0, angle_state_std[0] ** 2, angle_state_std[1] ** 2])
         if bias_std > 0:
             Aa, Ba, Ca = augment_bias(Ad, Bd)
@@ -272,7 +296,7 @@ def design_observer(
             poles_z=_error_poles(Ad, Bd, L, L_bias),
             Rv=np.diag(Rv),
             force_std=force_std,
-            state_std=DEFAULT_STATE_NOISE,
+            state_std=state_std,
             angle_noise=angle_noise,
             bias_std=bias_std,
             angle_state_std=angle_state_std,

@@ -37,6 +37,7 @@ class Design:
     observer: Observer | None = None
     u_max: float | None = None  # the actuator limit the design used, in u's unit
     catch: dict | None = None  # the catch law's gains and hand-over settings (None: no catch)
+    start: dict | None = None  # the noise design's held and time-varying start (firmware parameters), else None
     actuator: dict | None = None  # the model's [actuator] (kind, full_scale, ...)
     coulomb: float = 0.0  # the model's cart Coulomb friction [N] (force drives)
     saturation: dict | None = None
