@@ -28,7 +28,6 @@ typedef struct {
     dac_scale_t dac; /* the actuator's scaling from params (u_max, u_full_scale, u_deadband, dir_invert) */
     sup_t sup;
     est_t est;
-    kfs_t kfs; /* the observer's time-varying start: its gains, computed between ticks (core_background) */
     ctl_t ctl; /* the control law's state: the catch, the cart's target */
     frame_rx_t rx;
     sup_inputs_t last_inputs; /* the latest tick's view, for commands between ticks */
@@ -87,6 +86,9 @@ typedef struct {
 
     uint16_t step_us, step_us_max, overruns;
     uint16_t nacks_sent, tx_dropped;
+    /* the observer's time-varying start: its gains, computed between ticks (core_background); last, so that the
+     * step's own fields keep their short addresses */
+    kfs_t kfs;
 } core_ctx_t;
 
 enum { HOME_SEEK = 0, HOME_BACKOFF = 1, HOME_CENTRE = 2 };

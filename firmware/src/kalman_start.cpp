@@ -9,8 +9,6 @@ uint8_t kfs_enabled(const params_t *p) {
     return p->estimator == ESTIMATOR_OBSERVER && p->held_start && p->kf_start_ticks > 0u;
 }
 
-void kfs_off(kfs_t *k) { k->phase = KFS_OFF; }
-
 void kfs_armed(kfs_t *k, uint16_t held_ticks) {
     if (k->phase != KFS_ARMED) {
         k->phase = KFS_ARMED;
@@ -20,7 +18,7 @@ void kfs_armed(kfs_t *k, uint16_t held_ticks) {
     k->held_ticks = held_ticks;
 }
 
-const float *kfs_gain_for_step(kfs_t *k, const params_t *p) {
+const float *kfs_gain_slow(kfs_t *k, const params_t *p) {
     if (k->phase == KFS_ARMED) k->phase = KFS_RUNNING; /* RUNNING's first tick: L(0) */
     if (k->phase != KFS_RUNNING || !kfs_enabled(p) || k->ready == 0u || k->used >= p->kf_start_ticks) return 0;
     if (k->ready <= k->used && k->late != 0xFFFFu) k->late++; /* L(used) not there yet: the latest, L(ready - 1) */
@@ -90,7 +88,9 @@ static void riccati_step(kfs_t *k, const params_t *p, const float *L) {
     }
 }
 
-void kfs_background(kfs_t *k, const params_t *p) {
+/* noinline: with link-time optimisation the recursion would be inlined into the sketch's loop, whose register
+ * allocation it then shares with the inlined step (120-190 cycles slower on the AVR that way, tools/avr/step_breakdown.py). */
+__attribute__((noinline)) void kfs_background(kfs_t *k, const params_t *p) {
     if (!kfs_enabled(p)) return;
     if (k->phase == KFS_ARMED) {
         if (k->ready == 0u || k->p0_ticks != k->held_ticks) {

@@ -38,10 +38,13 @@ typedef struct {
 uint8_t kfs_enabled(const params_t *p);
 /* The step, each tick: ARMED (held, held_ticks samples in the mean) or neither ARMED nor RUNNING (off). */
 void kfs_armed(kfs_t *k, uint16_t held_ticks);
-void kfs_off(kfs_t *k);
+static inline void kfs_off(kfs_t *k) { k->phase = KFS_OFF; } /* inline: every tick of every state runs it */
 /* The step, each RUNNING tick: the observer's gain for this tick (8 floats as above), or 0 for obs_l (the start
- * is over, was never prepared, or is not asked for). */
-const float *kfs_gain_for_step(kfs_t *k, const params_t *p);
+ * is over, was never prepared, or is not asked for). Off (the shipped design) costs the step one compare. */
+const float *kfs_gain_slow(kfs_t *k, const params_t *p);
+static inline const float *kfs_gain_for_step(kfs_t *k, const params_t *p) {
+    return k->phase == KFS_OFF ? 0 : kfs_gain_slow(k, p);
+}
 /* Between ticks: at most one recursion step (P(0) and L(0) while ARMED; the next L while RUNNING). */
 void kfs_background(kfs_t *k, const params_t *p);
 

@@ -34,7 +34,7 @@ from host.link import protocol as proto  # noqa: E402
 from host.model import catalog  # noqa: E402
 
 
-def run_variant(params: dict, seconds: float, theta0: float):
+def run_variant(params: dict, seconds: float, theta0: float, hold_s: float = 0.4):
     with pil.PilRig(theta0=theta0) as rig:
         rig.run(0.05)
         info = rig.request(proto.Hello())
@@ -47,7 +47,7 @@ def run_variant(params: dict, seconds: float, theta0: float):
         rig.command(proto.ZeroCart())
         rig.run(0.02)
         rig.command(proto.Arm())
-        rig.run(0.4)
+        rig.run(hold_s)
         if not rig.released:
             raise SystemExit("the firmware did not reach RUNNING")
         total, pure, _ = measure_running(rig, seconds, telemetry=0)
@@ -98,6 +98,15 @@ def main() -> int:
             *run_variant({**bias, "u_comp": 1.0}, args.seconds, 0.03)[1],
         )
     )
+    # the noise design (a model with theta_noise_std): the held start, then the time-varying start's gains, computed
+    # by core_background between ticks (its kf_start_ticks longer than the run, so every RUNNING tick takes one;
+    # on this noise-free plant, which starts the cart on a count's edge, both fall within a second: the maxima
+    # are what counts)
+    noisy = gains.firmware_params(gains.design(model, simulate=False, angle_noise=0.0346))
+    noisy["kf_start_ticks"] = 10000  # its 200-tick hold: 2.1 s in ARMED before the measurement
+    quiet = {**noisy, "kf_start_ticks": 0}
+    rows.append(("RUNNING, noise design, the time-varying start's gain", *run_variant(noisy, 2.0, 0.01, 2.1)[1]))
+    rows.append(("RUNNING, noise design, steady gain (kf_start_ticks 0)", *run_variant(quiet, 2.0, 0.01, 2.1)[1]))
     for name, params, theta0, seconds in (
         ("shipped, released at 0.05 (CART_LIMIT)", shipped, 0.05, args.seconds),
         ("diverging observer (ESTIMATOR)", {**shipped, **DIVERGING_OBSERVER}, 0.03, 1.0),
