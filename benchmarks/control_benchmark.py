@@ -110,6 +110,7 @@ CONTROLLER_PARAMS = (
 # Issue 13's extra figures.
 ZERO_ERROR_COUNTS = (1.0, -1.0)  # theta_zero_code off by one count either way (the plant's zero stays)
 LONG_NOISE_S, LONG_NOISE_SEEDS = 300.0, 20
+NOISY_WINDOW = 0.1  # [rad] capture_window for a held start under NOISE: 0.01 rad held + 0.06 rad noise inside
 NOISE_STD = NOISE / math.sqrt(3.0)  # the paper's +-0.06 rad uniform noise as a standard deviation
 VFD = {"kind": "vfd", "full_scale": 0.8, "tau": 0.1}  # the VFD rig of issue 13 (speed mode, 0.8 m/s at 4095)
 
@@ -151,10 +152,21 @@ def controllers(model, candidate: str | None = None) -> dict[str, dict]:
     return out
 
 
+def capture_window(params: dict, noise: float, base: float = 0.05) -> float:
+    """The bench's capture window: ``base``, or NOISY_WINDOW for a held start under noise (the noise design holds
+    the pendulum 200 ticks, and the capture tests the raw angle: docs/control.md "Under the paper's noise")."""
+    return max(base, NOISY_WINDOW) if noise and params.get("held_start") else base
+
+
 # ---- one row --------------------------------------------------------------------------------------
 def steady_and_push(params: dict, u_max: float, noise: float, seed: int) -> dict:
     cfg = rig.plant_config(MODEL, angle_noise=noise, seed=seed)
-    board, _ = rig.start(cfg, {**params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale}, THETA0_STEADY)
+    board, _ = rig.start(
+        cfg,
+        {**params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale},
+        THETA0_STEADY,
+        capture_window=capture_window(params, noise),
+    )
     t0 = board.time_s
     board.push(PUSH[0], PUSH[1], at_s=t0 + PUSH_AT)
     tr = rig.run(board, PUSH_AT + 15.0, t0=t0)
@@ -233,7 +245,12 @@ def long_noise(params: dict, u_max: float = 30.0, seeds: int = LONG_NOISE_SEEDS,
     falls = []
     for k in range(seeds):
         cfg = rig.plant_config(MODEL, angle_noise=NOISE, seed=7000 + k)
-        board, _ = rig.start(cfg, {**params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale}, THETA0_STEADY)
+        board, _ = rig.start(
+            cfg,
+            {**params, "u_max": u_max, "u_full_scale": cfg.actuator_full_scale},
+            THETA0_STEADY,
+            capture_window=capture_window(params, NOISE),
+        )
         tr = rig.run(board, seconds)
         if tr.fell_at is not None:
             falls.append(tr.fell_at)
@@ -531,8 +548,13 @@ def targets_table(rows, robust, extras=None) -> str:
         lines.append(
             f"| ±0.06 rad noise: ≥ 19/20 seeds up for {LONG_NOISE_S:g} s | "
             + ", ".join(f"{k} {v['up']}/{v['seeds']}" for k, v in ln.items())
-            + f" | best {best['up']}/{best['seeds']} | — | NOT met (the LQG figure "
-            f"P = {pmax:.2f} below assumed "
+            + f" | best {best['up']}/{best['seeds']} | — | "
+            + (
+                "met by noise-aware, the noise design"
+                if best["up"] >= 19 and ln.get("noise-aware") is best
+                else "NOT met"
+            )
+            + f" (the LQG figure P = {pmax:.2f} below assumed "
             "1e-12 state noise in the filter; without it P ≈ 1: not a bound, see "
             "benchmarks/noise_campaign.py) |"
         )

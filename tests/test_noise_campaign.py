@@ -99,3 +99,22 @@ def test_the_time_varying_start_holds_where_the_steady_filter_falls():
     for seed in nc.SEEDS[:2]:
         assert nc.release(sensor, nc.NOISE, seed, 30.0).fell_at < 5.0
         assert nc.release(design, nc.NOISE, seed, 30.0).fell_at is None
+
+
+def test_gains_for_a_noisy_angle_writes_the_noise_design(tmp_path, capsys):
+    """`pendulum gains --angle-noise 0.0346 --out F` (the paper's +-0.06 rad as a std): the held start over 2 s, the
+    firmware's time-varying start told the same noise, no catch; and the steady obs_l it writes is where an
+    independent recursion of the same noises ends (5000 ticks), so the start's hand-over to obs_l meets it."""
+    from host import bench
+    from host.files import paramfile
+
+    f = tmp_path / "noisy.toml"
+    assert bench.main(["gains", "--angle-noise", "0.0346", "--no-reach", "--out", str(f)]) == 0
+    assert "noise design" in capsys.readouterr().out
+    v = paramfile.read(f)
+    assert v["held_start"] == 1 and v["capture_ticks"] == 200 and v["kf_start_ticks"] == 1000
+    assert v["kf_theta_noise_std"] == pytest.approx(0.0346) and v["kf_force_std"] == pytest.approx(1e-5)
+    assert v["catch_theta_min"] == 1.0 and v["catch_wide_theta"] == 1.0
+    steady = np.array([[v[f"obs_l{i}{j}"] for j in range(2)] for i in range(4)])
+    limit = nc.time_varying_gains(load_model("seed002"), ticks=5000, force_std=1e-5)[-1]
+    assert np.max(np.abs(steady - limit), axis=0) == pytest.approx(0, abs=2e-3 * np.max(np.abs(limit)))
