@@ -118,3 +118,20 @@ def test_gains_for_a_noisy_angle_writes_the_noise_design(tmp_path, capsys):
     steady = np.array([[v[f"obs_l{i}{j}"] for j in range(2)] for i in range(4)])
     limit = nc.time_varying_gains(load_model("seed002"), ticks=5000, force_std=1e-5)[-1]
     assert np.max(np.abs(steady - limit), axis=0) == pytest.approx(0, abs=2e-3 * np.max(np.abs(limit)))
+
+
+def test_the_noise_design_captures_under_noise_through_a_narrow_window():
+    """Under the paper's noise the raw angle leaves a 0.0415 rad window on about one tick in three, so a capture on
+    the raw angle (held_start 0: the default design) never sees 200 consecutive ticks inside; the noise design's
+    held start tests the held mean instead and captures after the 2 s hold, then stays up 20 s."""
+    from benchmarks import rig
+    from host.link.lockstep import BoardError
+
+    model = load_model("seed002")
+    cfg = rig.plant_config(nc.MODEL, angle_noise=nc.NOISE, seed=nc.SEEDS[0])
+    limits = {"u_max": nc.U_MAX, "u_full_scale": cfg.actuator_full_scale}
+    with pytest.raises(BoardError, match="did not reach RUNNING"):
+        rig.start(cfg, {**nc.shipped_default(), **limits}, nc.THETA0_STEADY, capture_window=0.0415, capture_ticks=200)
+    design = {**nc.shipped_default(), **nc.noise_design(model), **limits}
+    board, _ = rig.start(cfg, design, nc.THETA0_STEADY, capture_window=0.0415, capture_ticks=nc.HOLD_TICKS)
+    assert rig.run(board, 20.0).fell_at is None

@@ -694,6 +694,26 @@ def seeds() -> dict[str, bytes]:
         (("held_start", 1), ("kf_start_ticks", 30), ("kf_theta_noise_std", 0.03), ("kf_force_std", 0.5)),
         after=_tick(UPRIGHT + 1, repeat=40),
     )
+    # held_start's capture on the held mean (protocol.md "Estimators"): a noisy angle, every sample outside the
+    # window and their mean inside; then the same without held_start, which never captures
+    noisy = b"".join(_tick(UPRIGHT + (8 if k % 2 else -7)) for k in range(16))
+    out["scenario-held-capture"] = (
+        bytes([1])
+        + setp(("held_start", 1), ("capture_window", 0.03), ("capture_ticks", 4))
+        + _tick(UPRIGHT)
+        + _frame_op("ZERO_CART")
+        + _tick(UPRIGHT)
+        + _frame_op("ARM")
+        + noisy
+        + _frame_op("DISARM")
+        + drift
+        + setp(("held_start", 0))
+        + _frame_op("ARM")
+        + noisy
+        + _frame_op("DISARM")
+        + _tick(UPRIGHT, repeat=5)
+        + TX_ALL
+    )
     # a diverging observer (|A| of 1000): the estimate overflows, u is not finite, FAULT ESTIMATOR
     out["scenario-estimator-diverges"] = run_with((("obs_a00", 1000.0), ("obs_a11", 1000.0)))
     # the catch (protocol.md "Catch"): captured at 0.026 rad (>= catch_theta_min), held upright until the

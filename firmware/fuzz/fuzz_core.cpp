@@ -704,6 +704,11 @@ struct Model {
     bool heartbeat_known = true;
     int capture = 0;
     bool capture_known = true;
+    /* docs "Estimators", held_start: the held mean of theta the capture tests (the firmware's est_hold, in the same
+     * float operations); valid once the observer has started, known while the parameters were */
+    bool held_valid = false, held_known = true;
+    float held_theta = 0.0f;
+    uint16_t held_n = 0;
     /* referenced (docs "Referenced"): ZERO_CART or the zero button; cleared by a missed edge, a scale/sign/switch
      * change, a reboot; HOME makes it unknown to this model (kept, or set at the locate) */
     enum { REF_NO, REF_YES, REF_UNKNOWN } ref = REF_NO;
@@ -1581,7 +1586,11 @@ static Pred predict_tick(const TickView &t, int st0, bool press, bool in_overrun
         }
     }
     if (st == K.armed) {
-        p.capture = fabsf(t.theta) <= pf(HP_capture_window) ? p.capture + 1 : 0;
+        /* with held_start the capture tests the held mean through the previous tick (docs "Estimators") */
+        const bool held = st0 == K.armed && pf(HP_held_start) != 0.0f;
+        if (held && !M.held_known) M.capture_known = false;
+        const float angle = held && M.held_valid ? M.held_theta : t.theta;
+        p.capture = fabsf(angle) <= pf(HP_capture_window) ? p.capture + 1 : 0;
         if (M.capture_known && p.capture >= (int)pf(HP_capture_ticks)) {
             st = K.running;
             p.capture = 0;
@@ -1623,6 +1632,34 @@ static bool tick_transition_ok(int st0, int st1, const core_snapshot_t &s0, cons
     if ((st0 == K.homing || st0 == K.excite || st0 == K.fall) && st1 == K.idle) return true;
     if (st0 == K.braking && st1 == K.idle) return s0.fault == K.f_none; /* a DISARM's or a motion's end */
     return false;
+}
+
+/* The firmware's held mean after a tick that ended in st1 (est_restart_observer, est_hold): the observer runs in
+ * ARMED and RUNNING with estimator 1, starts from this tick's sample, and while ARMED with held_start averages
+ * theta (a running mean over capture_ticks samples, then an exponential average). */
+static void follow_held_mean(const TickView &t, int st1, bool params_known) {
+    if (st1 != K.armed && st1 != K.running) {
+        M.held_valid = false;
+        M.held_known = true;
+        return;
+    }
+    if (!params_known) {
+        M.held_known = false;
+        return;
+    }
+    if (pf(HP_estimator) == 0.0f) {
+        M.held_valid = false;
+        return;
+    }
+    if (!M.held_valid) {
+        M.held_valid = true;
+        M.held_theta = t.theta;
+        M.held_n = 0;
+    }
+    if (st1 == K.armed && pf(HP_held_start) != 0.0f) {
+        if (M.held_n < (uint16_t)pf(HP_capture_ticks)) M.held_n++;
+        M.held_theta += (t.theta - M.held_theta) / (float)M.held_n;
+    }
 }
 
 /* The supervisor's step for a tick the model can predict: the state, the reason, the capture, the zero. */
@@ -1928,6 +1965,7 @@ static void do_tick(const core_inputs_t &in) {
             check_predicted_tick(in, t, s0, s1, &pred);
         }
     }
+    follow_held_mean(t, st1, M.params_known);
     if (!predicted) {
         if (st0 == K.armed) M.capture_known = false;
         /* the button acts on the state before this tick's supervisor step: certain only from IDLE or

@@ -400,6 +400,11 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     si->limit_neg_sought = c->sup.state == STATE_HOMING && c->home_phase != HOME_CENTRE;
     si->x = x;
     si->theta = theta;
+    /* held_start: the pendulum is held still, so the capture tests the held mean (through the last tick) rather
+     * than one sample, which a noisy angle sensor would keep outside any window worth releasing from; the first
+     * ARMED tick, before the mean exists, tests the sample */
+    si->theta_capture = theta;
+    if (c->sup.state == STATE_ARMED && p->held_start && c->est.observing) si->theta_capture = c->est.held_theta;
     si->xdot = v;
     si->x_stop = x + v * fabsf(v) * c->brake_half_inv_decel + v * CORE_TICK_S;
 

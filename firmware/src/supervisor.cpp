@@ -138,7 +138,7 @@ uint8_t sup_step(sup_t *s, const sup_inputs_t *in, const params_t *p) {
     }
     if (sup_motion_state(s->state)) sup_latch(s, first_motion_fault(s, in, p));
     if (s->state == STATE_ARMED) {
-        if (fabsf(in->theta) <= p->capture_window) {
+        if (fabsf(in->theta_capture) <= p->capture_window) {
             if (s->capture_count < 0xFFFFu) s->capture_count++;
         } else {
             s->capture_count = 0;

@@ -32,6 +32,7 @@ typedef struct {
     uint8_t referenced;       /* x is referenced since boot (ZERO_CART, HOME) */
     uint8_t limit_neg_sought; /* HOMING: the -x switch is what the current phase drives to (or off) */
     float x, theta;           /* measured */
+    float theta_capture;      /* what ARMED's capture tests: theta, or with held_start the held mean (core.cpp) */
     float xdot;               /* measured: the count's change over the last tick */
     float x_stop; /* where a braking stop begun now would end (x + xdot |xdot| / (2 brake_decel) + xdot T) */
 } sup_inputs_t;

@@ -471,6 +471,34 @@ TEST_F(Control, HeldStartTakesTheArmedPendulumAsHeldAndStartsFromItsMean) {
     }
 }
 
+TEST_F(Control, HeldStartCapturesOnTheHeldMeanNotOneSample) {
+    /* A noisy angle: codes 160, 145, 160, ... read +-0.0352 rad, each outside capture_window 0.03, their mean
+     * inside. Without held_start the capture never comes; with it the capture tests the held mean through the
+     * previous tick (the first ARMED tick, before there is a mean, the sample): by hand, the means after ticks
+     * 0, 1, 2, 3 are 0.0352, 0, 0.0117, 0, so ticks 2-5 count and RUNNING comes on tick 5 (capture_ticks 4). */
+    for (int held = 0; held <= 1; held++) {
+        hand_params(1);
+        r.set_f(PID_capture_window, 0.03f);
+        r.set_u(PID_capture_ticks, 4);
+        r.set_u(PID_held_start, (uint32_t)held);
+        r.set_code(160);
+        r.tick();
+        r.ack(MSG_ARM);
+        int running_at = -1;
+        for (int k = 0; k < 12 && running_at < 0; k++) {
+            r.set_code(k % 2 ? 145 : 160);
+            r.tick();
+            if (r.state() == STATE_RUNNING)
+                running_at = k;
+            else
+                ASSERT_EQ(r.state(), STATE_ARMED) << "held_start " << held << " tick " << k;
+        }
+        EXPECT_EQ(running_at, held ? 5 : -1) << "held_start " << held;
+        r.ack(MSG_DISARM);
+        r.tick(200);
+    }
+}
+
 TEST_F(Control, TimeVaryingStartTakesTheKalmanGainsOfTheHeldStartThenTheSteadyOne) {
     /* held_start 1, capture_ticks 4 (three ARMED ticks: the held mean of 3 samples), kf_start_ticks 3: RUNNING's
      * ticks 0-2 take L(k) of the Riccati recursion from P(0) = diag(q^2/12, 1e-12, r_theta/3, 1e-12), tick 3 on
