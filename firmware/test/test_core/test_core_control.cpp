@@ -425,6 +425,42 @@ TEST_F(Control, ObserverRunsWhileArmedWithTheZeroErrorHeld) {
     }
 }
 
+/* A held start with capture_ticks 4 replayed from (count, code) pairs: ARMED on the first, three ARMED ticks (the
+ * reference takes x_bar = (x, 0, mean of the ARMED angles, 0)), then RUNNING, each RUNNING tick j checked against
+ * the reference observer after gain(j, o) has set its L. */
+template <typename Gain>
+static void replay_held_start(Rig &r, Obs &o, const int (*meas)[2], size_t n, Gain gain) {
+    r.set_code(153);
+    r.tick();
+    int count = 0;
+    double sum = 0;
+    for (size_t k = 0; k < n; k++) {
+        r.move(meas[k][0] - count);
+        count = meas[k][0];
+        r.set_code((uint8_t)meas[k][1]);
+        const double x = count * MPC, th = theta_of(meas[k][1]);
+        if (k == 0) {
+            r.ack(MSG_ARM);
+            o.start(x, th);
+        }
+        r.tick();
+        if (k < 3) {
+            ASSERT_EQ(r.state(), STATE_ARMED) << "tick " << k;
+            sum += th;
+            const double held[4] = {x, 0, sum / (double)(k + 1), 0};
+            memcpy(o.xbar, held, sizeof held);
+            continue;
+        }
+        gain(k - 3, o);
+        o.step(x, th);
+        ASSERT_EQ(r.state(), STATE_RUNNING) << "tick " << k;
+        const float got[4] = {r.snap.x, r.snap.xdot, r.snap.theta, r.snap.thetadot};
+        for (int i = 0; i < 4; i++)
+            EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
+        EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
+    }
+}
+
 TEST_F(Control, HeldStartTakesTheArmedPendulumAsHeldAndStartsFromItsMean) {
     /* held_start 1, capture_ticks 4: three ARMED ticks in which the model does not run; RUNNING's first
      * correction starts from x_bar = (x of the last ARMED tick, 0, mean of the ARMED angles, 0), d = 0. */
@@ -438,37 +474,8 @@ TEST_F(Control, HeldStartTakesTheArmedPendulumAsHeldAndStartsFromItsMean) {
     const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
     o.load(A, B, L);
     set_observer(this, r, o);
-    r.set_code(153);
-    r.tick();
     const int meas[][2] = {{0, 153}, {0, 154}, {0, 155}, {20, 155}, {60, 154}};
-    int count = 0;
-    double sum = 0;
-    for (size_t k = 0; k < sizeof meas / sizeof meas[0]; k++) {
-        r.move(meas[k][0] - count);
-        count = meas[k][0];
-        r.set_code((uint8_t)meas[k][1]);
-        const double x = count * MPC, th = theta_of(meas[k][1]);
-        if (k == 0) {
-            r.ack(MSG_ARM);
-            o.start(x, th);
-        }
-        r.tick();
-        if (k < 3) {
-            ASSERT_EQ(r.state(), STATE_ARMED) << "tick " << k;
-            sum += th;
-            o.xbar[0] = x;
-            o.xbar[1] = 0;
-            o.xbar[2] = sum / (double)(k + 1);
-            o.xbar[3] = 0;
-        } else {
-            o.step(x, th);
-            ASSERT_EQ(r.state(), STATE_RUNNING) << "tick " << k;
-            const float got[4] = {r.snap.x, r.snap.xdot, r.snap.theta, r.snap.thetadot};
-            for (int i = 0; i < 4; i++)
-                EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
-            EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
-        }
-    }
+    replay_held_start(r, o, meas, sizeof meas / sizeof meas[0], [](size_t, Obs &) {});
 }
 
 TEST_F(Control, HeldStartCapturesOnTheHeldMeanNotOneSample) {
@@ -543,40 +550,11 @@ TEST_F(Control, TimeVaryingStartTakesTheKalmanGainsOfTheHeldStartThenTheSteadyOn
     EXPECT_NEAR(Lk[0][0][0], 0.5, 1e-12);
     EXPECT_NEAR(Lk[0][2][1], 0.25, 1e-12);
     EXPECT_NE(Lk[2][1][0], 0.0); /* the recursion has moved on: xdot now learns from x */
-    r.set_code(153);
-    r.tick();
     const int meas[][2] = {{0, 153}, {0, 154}, {0, 155}, {20, 155}, {60, 154}, {110, 153}, {150, 153}, {200, 152}};
-    int count = 0;
-    double sum = 0;
-    for (size_t k = 0; k < sizeof meas / sizeof meas[0]; k++) {
-        r.move(meas[k][0] - count);
-        count = meas[k][0];
-        r.set_code((uint8_t)meas[k][1]);
-        const double x = count * MPC, th = theta_of(meas[k][1]);
-        if (k == 0) {
-            r.ack(MSG_ARM);
-            o.start(x, th);
-        }
-        r.tick();
-        if (k < 3) {
-            ASSERT_EQ(r.state(), STATE_ARMED) << "tick " << k;
-            sum += th;
-            o.xbar[0] = x;
-            o.xbar[1] = 0;
-            o.xbar[2] = sum / (double)(k + 1);
-            o.xbar[3] = 0;
-            continue;
-        }
-        const size_t j = k - 3; /* RUNNING's tick */
+    replay_held_start(r, o, meas, sizeof meas / sizeof meas[0], [&](size_t j, Obs &ref) {
         for (int i = 0; i < 4; i++)
-            for (int c = 0; c < 2; c++) o.L[i][c] = j < 3 ? Lk[j][i][c] : (float)Lss[i][c];
-        o.step(x, th);
-        ASSERT_EQ(r.state(), STATE_RUNNING) << "tick " << k;
-        const float got[4] = {r.snap.x, r.snap.xdot, r.snap.theta, r.snap.thetadot};
-        for (int i = 0; i < 4; i++)
-            EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
-        EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
-    }
+            for (int c = 0; c < 2; c++) ref.L[i][c] = j < 3 ? Lk[j][i][c] : (float)Lss[i][c];
+    });
 }
 
 TEST_F(Control, TimeVaryingStartWithoutTheWorkBetweenTicksRunsTheSteadyGain) {
