@@ -352,6 +352,14 @@ static void excite_step(core_ctx_t *c, float theta, const dac_scale_t *dac, core
     (void)drive_u(c, dac, u, out);
 }
 
+/* The fraction of a tick the drive still held the previous output: the step's duration as the platform measured
+ * it (the last one: consecutive steps take about as long), 0 where the output is immediate (the simulated board
+ * unless it models the delay). The observer's prediction blends the two u by it (est_observer_predict). */
+static float delay_fraction(const core_ctx_t *c) {
+    const float f = (float)c->step_us * (1e-6f / CORE_TICK_S);
+    return f < 1.0f ? f : 1.0f;
+}
+
 static uint8_t lamps_for(const core_ctx_t *c) {
     const uint8_t state = c->sup.state;
     if (state == STATE_RUNNING) return CORE_LAMP_RUNNING;
@@ -439,6 +447,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     if (was_braking) braking_step(c, v, dac, out);
     if (c->sup.state == STATE_RUNNING) {
         if (p->estimator == ESTIMATOR_OBSERVER) {
+            if (c->est.pending) est_observer_catch_up(&c->est, p, delay_fraction(c)); /* nobody ran core_background */
             est_observer_correct(&c->est, p, kfs_gain_for_step(&c->kfs, p), x, theta, c->xhat, 1);
         } else {
             memcpy(c->xhat, fd, sizeof fd);
@@ -451,7 +460,8 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
         } else {
             /* u_comp's friction compensation is added in DAC codes; applied is the net force (dac_word.h) */
             const float applied = drive_cmd(c, dac_from_u_compensated(dac, u), out);
-            if (p->estimator == ESTIMATOR_OBSERVER) est_observer_predict(&c->est, p, c->xhat, applied);
+            /* the prediction for the next tick runs between ticks (core_background): 20 products off the step */
+            if (p->estimator == ESTIMATOR_OBSERVER) est_observer_defer(&c->est, c->xhat, applied);
         }
     }
     if (c->sup.state == STATE_ARMED && observe && p->held_start) {
@@ -463,7 +473,7 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
          * from an angle-zero error, so d is held here and learnt only while RUNNING. */
         float xo[4];
         est_observer_correct(&c->est, p, 0, x, theta, xo, 0);
-        est_observer_predict(&c->est, p, xo, 0.0f);
+        est_observer_predict(&c->est, p, xo, 0.0f, 0.0f);
     }
     if (c->sup.state != STATE_RUNNING && !(c->sup.state == STATE_ARMED && observe && p->held_start)) {
         kfs_off(&c->kfs); /* the time-varying start begins anew at the next held ARMED */
@@ -522,7 +532,11 @@ void core_tick(const core_inputs_t *in, core_outputs_t *out) {
     if (c->telemetry_decimation != 0 && c->tick % c->telemetry_decimation == 0) proto_send_telemetry();
 }
 
-void core_background(void) { kfs_background(&core_ctx.kfs, &core_ctx.params); }
+void core_background(void) {
+    core_ctx_t *c = &core_ctx;
+    if (c->est.pending) est_observer_catch_up(&c->est, &c->params, delay_fraction(c));
+    kfs_background(&c->kfs, &c->params);
+}
 
 void core_quad_edge(uint8_t ab) { enc_edge(ab); }
 

@@ -10,9 +10,10 @@
  *   core_sample_isr()      from the tick timer's interrupt: the cart count at the tick instant
  *   core_rx(bytes, n)      serial bytes as they arrive (main context, between ticks)
  *   core_tick(in, out)     every 10 ms, from main context when the timer flagged a tick
- *   core_background()      once after each core_tick, before anything else: work too long for the
- *                          step (the observer's time-varying start: its next gain), at most ~40 000
- *                          AVR cycles; a platform that never calls it runs without that work
+ *   core_background()      once after each core_tick, before anything else: the observer's prediction
+ *                          for the next tick and the time-varying start's next gain (at most ~45 000
+ *                          AVR cycles); without it the next core_tick predicts first (slower) and the
+ *                          time-varying start keeps its latest gain
  *   core_tx_read(buf, n)   bytes to send on the serial line
  *
  * Persistent storage goes through hal/hal.h (EEPROM as a byte array).

@@ -9,6 +9,8 @@
 void est_init(est_t *e) {
     for (uint8_t i = 0; i < 4; i++) e->xbar[i] = 0.0f;
     e->dbar = e->dhat = 0.0f;
+    e->u_prev = 0.0f;
+    e->pending = 0;
     e->observing = 0;
     e->held_theta = 0.0f;
     e->held_ticks = 0;
@@ -22,6 +24,8 @@ void est_restart_observer(est_t *e, float x, float theta) {
     e->xbar[2] = theta;
     e->xbar[3] = 0.0f;
     e->dbar = e->dhat = 0.0f;
+    e->u_prev = 0.0f; /* the drive was off */
+    e->pending = 0;
     e->held_theta = theta;
     e->held_ticks = 0;
     e->observing = 1;
@@ -104,12 +108,26 @@ void est_observer_correct(est_t *e, const params_t *p, const float *gain, float 
     e->dhat = learn_bias ? mac(mac(e->dbar, p->obs_l40, innovation_x), p->obs_l41, innovation_theta) : e->dbar;
 }
 
-void est_observer_predict(est_t *e, const params_t *p, const float xhat[4], float u_applied) {
+void est_observer_predict(est_t *e, const params_t *p, const float xhat[4], float u_applied, float delay_fraction) {
     const size_t a = offsetof(params_t, obs_a00), b = offsetof(params_t, obs_b0);
+    const float u_eff = delay_fraction > 0.0f ? u_applied + delay_fraction * (e->u_prev - u_applied) : u_applied;
+    e->u_prev = u_applied;
     for (uint8_t i = 0; i < 4; i++) {
-        float sum = mac(0.0f, obs_entry(p, b, i), u_applied);
+        float sum = mac(0.0f, obs_entry(p, b, i), u_eff);
         for (uint8_t j = 0; j < 4; j++) sum = mac(sum, obs_entry(p, a, (uint8_t)(4 * i + j)), xhat[j]);
         e->xbar[i] = sum;
     }
     e->dbar = e->dhat;
+}
+
+void est_observer_defer(est_t *e, const float xhat[4], float u_applied) {
+    memcpy(e->xhat_pending, xhat, sizeof e->xhat_pending);
+    e->u_pending = u_applied;
+    e->pending = 1;
+}
+
+void est_observer_catch_up(est_t *e, const params_t *p, float delay_fraction) {
+    if (!e->pending) return;
+    e->pending = 0;
+    est_observer_predict(e, p, e->xhat_pending, e->u_pending, delay_fraction);
 }

@@ -14,9 +14,14 @@
 #define ESTIMATOR_OBSERVER          1u
 
 typedef struct {
-    float xbar[4];       /* observer prediction for this tick */
-    float dbar;          /* the angle-zero error d: prediction for this tick (d' = d) */
-    float dhat;          /* ... and its corrected estimate [rad] */
+    float xbar[4]; /* observer prediction for this tick */
+    float dbar;    /* the angle-zero error d: prediction for this tick (d' = d) */
+    float dhat;    /* ... and its corrected estimate [rad] */
+    float u_prev;  /* the u of the previous prediction: the drive still applied it for the step's delay */
+    /* RUNNING's prediction, deferred to the work between ticks (est_observer_defer): its x_hat and u */
+    float xhat_pending[4];
+    float u_pending;
+    uint8_t pending;
     uint8_t observing;   /* the observer has been started (ARMED or RUNNING since) */
     float held_theta;    /* held_start: the mean of theta while ARMED (the pendulum held still) */
     uint16_t held_ticks; /* ... over this many samples (at most capture_ticks; then an exponential average) */
@@ -42,7 +47,15 @@ void est_fd_advance(est_t *e, float x, float theta);
  * kalman_start.h's time-varying start) or, when 0, the parameters' obs_l00 .. obs_l31; L_d is always obs_l4x. */
 void est_observer_correct(est_t *e, const params_t *p, const float *gain, float x, float theta, float xhat[4],
                           uint8_t learn_bias);
-/* Observer prediction x_bar = A x_hat + B u_applied, d_bar = d_hat. */
-void est_observer_predict(est_t *e, const params_t *p, const float xhat[4], float u_applied);
+/* Observer prediction x_bar = A x_hat + B u_eff, d_bar = d_hat, with u_eff = u_applied + f (u_prev - u_applied):
+ * the drive held the previous tick's u for the fraction f of this tick that the step took before its output
+ * (the step's computation delay; 0 where the output is immediate, as on the simulated board); then u_prev =
+ * u_applied. */
+void est_observer_predict(est_t *e, const params_t *p, const float xhat[4], float u_applied, float delay_fraction);
+/* RUNNING: the prediction left for between ticks (est_observer_catch_up runs it), which keeps its 20 products out
+ * of the step. */
+void est_observer_defer(est_t *e, const float xhat[4], float u_applied);
+/* The deferred prediction, if one is left (between ticks, or at the next step when nobody ran it). */
+void est_observer_catch_up(est_t *e, const params_t *p, float delay_fraction);
 
 #endif

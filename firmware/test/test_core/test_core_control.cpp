@@ -187,6 +187,8 @@ TEST_F(Control, GainChangeWhileRunningTakesEffectNextTick) {
  * with x_bar = (x, 0, theta, 0) on the tick ARMED -> RUNNING. */
 struct Obs {
     double A[4][4], B[4], L[4][2];
+    double delay = 0; /* the fraction of the tick the drive held the previous u (the step's measured time / T) */
+    double u_prev = 0;
     double Ld[2]; /* the angle-zero error's row (obs_l40, obs_l41); d_bar starts at 0 */
     double xbar[4], dbar;
     double xhat[4], u, u_cmd;
@@ -207,6 +209,7 @@ struct Obs {
         xbar[2] = th;
         xbar[3] = 0;
         dbar = 0;
+        u_prev = 0;
     }
     void step(double x, double th) {
         double e0 = x - xbar[0], e1 = th - xbar[2] - dbar;
@@ -221,9 +224,10 @@ struct Obs {
         u_cmd = u;
         u = applied(u_cmd); /* the force the DAC code delivers is what the prediction uses */
         for (int i = 0; i < 4; i++) {
-            xbar[i] = B[i] * u;
+            xbar[i] = B[i] * (u + delay * (u_prev - u));
             for (int j = 0; j < 4; j++) xbar[i] += A[i][j] * xhat[j];
         }
+        u_prev = u;
     }
 };
 
@@ -475,6 +479,26 @@ TEST_F(Control, HeldStartTakesTheArmedPendulumAsHeldAndStartsFromItsMean) {
     o.load(A, B, L);
     set_observer(this, r, o);
     const int meas[][2] = {{0, 153}, {0, 154}, {0, 155}, {20, 155}, {60, 154}};
+    replay_held_start(r, o, meas, sizeof meas / sizeof meas[0], [](size_t, Obs &) {});
+}
+
+TEST_F(Control, ObserverPredictionBlendsThePreviousUOverTheMeasuredStepTime) {
+    /* The drive holds the previous tick's output while the step computes: with the platform's last_step_us 1000
+     * (a tenth of the tick) the prediction takes u_eff = u + 0.1 (u_prev - u), u_prev 0 on RUNNING's first tick
+     * (the drive was off). The held start's replay, the reference observer told the same fraction. */
+    hand_params(1);
+    r.set_u(PID_capture_ticks, 4);
+    r.set_u(PID_held_start, 1);
+    r.in.last_step_us = 1000;
+    Obs o;
+    const double A[4][4] = {
+        {1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
+    const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
+    const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
+    o.load(A, B, L);
+    o.delay = 0.1;
+    set_observer(this, r, o);
+    const int meas[][2] = {{0, 153}, {0, 154}, {0, 155}, {20, 155}, {60, 154}, {110, 153}, {150, 152}};
     replay_held_start(r, o, meas, sizeof meas / sizeof meas[0], [](size_t, Obs &) {});
 }
 
