@@ -96,6 +96,12 @@ class PlantConfig:
     x_invert: bool = False
     dir_invert: bool = False
     angle_noise: float = 0.0  # uniform noise amplitude on the sensed angle [rad]
+    # The step's computation delay [s]: the drive holds the previous tick's output this long after each sample,
+    # and the board reports it to the core as its step's duration (last_step_us), as the sketch does. 0 (the
+    # default): the output is immediate. The board's own is about 0.001 s (docs/avr.md). With
+    # step_delay_reported False the core is told 0 (a platform that does not measure its step).
+    step_delay_s: float = 0.0
+    step_delay_reported: bool = True
     substeps: int = 4
     seed: int = 0
 
@@ -485,8 +491,14 @@ class SimBoard:
         """10 ms: sample sensors, run the firmware's step, hold its outputs over the interval."""
         # the UART's credit for this tick (it sends at most what the line carries in 10 ms, out of the core's queue)
         self._uart_credit = min(self._uart_credit + UART_BYTES_PER_TICK, 4 * UART_BYTES_PER_TICK)
+        delay = min(max(self.plant_cfg.step_delay_s, 0.0), TICK_S)
+        held = self.drive() if delay > 0 else 0.0  # the previous tick's output, still on the drive
         self.outputs, self.last_snapshot, sent = self.core.tick_moved(
-            self._cart_count(), self.gray_port(), self.switches | self.limit_switches(), int(self._uart_credit)
+            self._cart_count(),
+            self.gray_port(),
+            self.switches | self.limit_switches(),
+            int(self._uart_credit),
+            last_step_us=int(round(delay * 1e6)) if self.plant_cfg.step_delay_reported else 0,
         )
         self._uart(sent)
         state = self.last_snapshot.state
@@ -508,7 +520,12 @@ class SimBoard:
         drive = self.drive()
         if disturbance and self.plant_cfg.vfd_tau <= 0:
             drive += disturbance
-        self.plant.step(TICK_S, drive)
+            held += disturbance
+        if delay > 0:
+            self.plant.step(delay, held)
+            self.plant.step(TICK_S - delay, drive)
+        else:
+            self.plant.step(TICK_S, drive)
         self.ticks += 1
         return self.outputs
 

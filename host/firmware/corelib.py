@@ -332,15 +332,15 @@ class CoreLib:
         return self._lib.core_param_table_hash()
 
     def tick_moved(
-        self, target: int, gray_port: int, switches: int, tx_max: int
+        self, target: int, gray_port: int, switches: int, tx_max: int, last_step_us: int = 0
     ) -> tuple[CoreOutputs, CoreSnapshot, bytes]:
         """One simulated tick in one call: :meth:`quad_move` to ``target``, :meth:`tick`, :meth:`snapshot`, then
         :meth:`tx` of up to ``tx_max`` bytes (0: none), in that order; returns the outputs, the snapshot and the
-        bytes."""
+        bytes. ``last_step_us``: the previous step's duration as the platform measured it (the core's delay)."""
         self._in.gray_port = gray_port & 0xFF
         self._in.switches = switches & 0xFF
         self._in.overrun = 0
-        self._in.last_step_us = 0
+        self._in.last_step_us = max(0, min(0xFFFF, int(last_step_us)))
         snap = CoreSnapshot()
         n = self._lib.sim_tick(
             int(target),
