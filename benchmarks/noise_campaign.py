@@ -24,8 +24,10 @@ still, x_hat = (x, 0, mean theta, 0), and RUNNING starts from that mean). These 
 board does, the cart resting exactly on a count's edge. The ``sensor filter`` rows run the shipped K with a Kalman
 filter near the sensor-only optimum (SENSOR_FORCE_STD) and ``held_start``, with the cart resting on a count's
 edge, in the middle of its count, or anywhere in it (a uniform draw per seed): where it rests decides the release
-(docs/control.md). The figures are deterministic for a build (fixed seeds); a firmware change can move a noisy
-run by a last bit, so rerun after one.
+(docs/control.md). The ``noise design`` rows run what ``pendulum gains`` writes for a model with the paper's noise
+(the firmware's held start and time-varying start), the last of them with the board's 1 ms output delay modelled
+on the simulated board. The figures are deterministic for a build (fixed seeds); a firmware change can move a
+noisy run by a last bit, so rerun after one.
 """
 
 from __future__ import annotations
@@ -122,7 +124,16 @@ def controllers(model) -> dict[str, dict]:
         "sensor filter, held start, cart anywhere in its count": sensor,
         "noise design (pendulum gains): held and time-varying start, cart on a count's edge": design,
         "noise design (pendulum gains): held and time-varying start, cart anywhere in its count": design,
+        "noise design, the board's 1 ms output delay, cart anywhere in its count": design,
     }
+
+
+BOARD_STEP_DELAY = 0.001  # [s] the board's step, sample to DAC write (docs/avr.md)
+
+
+def output_delay(name: str) -> float:
+    """The row's output delay: the board's own for the row that names it, else none (the simulated board's)."""
+    return BOARD_STEP_DELAY if "output delay" in name else 0.0
 
 
 def count_place(name: str, seed: int) -> float:
@@ -135,8 +146,10 @@ def count_place(name: str, seed: int) -> float:
     return 0.0
 
 
-def release(params: dict, noise: float, seed: int, seconds: float, place: float = 0.0):
-    cfg = rig.plant_config(MODEL, angle_noise=noise, seed=seed)
+def release(params: dict, noise: float, seed: int, seconds: float, place: float = 0.0, delay: float = 0.0):
+    """One run; ``delay``: the step's output delay the simulated board models [s] (and reports to the core as
+    its step's time, as the sketch does)."""
+    cfg = rig.plant_config(MODEL, angle_noise=noise, seed=seed, step_delay_s=delay)
     board, _ = rig.start(
         cfg,
         {**params, "u_max": U_MAX, "u_full_scale": cfg.actuator_full_scale},
@@ -158,7 +171,7 @@ def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
 def noisy_row(params: dict, seeds=SEEDS, seconds: float = SECONDS, name: str = "") -> dict:
     falls, sx = [], []
     for s in seeds:
-        tr = release(params, NOISE, s, seconds, count_place(name, s))
+        tr = release(params, NOISE, s, seconds, count_place(name, s), output_delay(name))
         if tr.fell_at is None:
             sx.append(float(np.std(tr.x)))
         else:
@@ -174,7 +187,7 @@ def noisy_row(params: dict, seeds=SEEDS, seconds: float = SECONDS, name: str = "
 
 
 def clean_row(params: dict, name: str = "") -> dict:
-    tr = release(params, 0.0, 0, SS_END, count_place(name, 0))
+    tr = release(params, 0.0, 0, SS_END, count_place(name, 0), output_delay(name))
     t, x, th = (np.array(v) for v in (tr.t, tr.x, tr.theta))
     ss = (t >= SS_START) & (t < SS_END)
     if tr.fell_at is not None:

@@ -135,3 +135,28 @@ def test_the_noise_design_captures_under_noise_through_a_narrow_window():
     design = {**nc.shipped_default(), **nc.noise_design(model), **limits}
     board, _ = rig.start(cfg, design, nc.THETA0_STEADY, capture_window=0.0415, capture_ticks=nc.HOLD_TICKS)
     assert rig.run(board, 20.0).fell_at is None
+
+
+def test_the_observer_predicts_the_output_the_drive_held_during_the_step():
+    """The board applies a step's output about 1 ms after its sample, the drive holding the previous one meanwhile.
+    The firmware's prediction blends the two u over the step's measured time (docs/protocol.md "Estimators"): with
+    that delay on the simulated board and its step time reported, the noise design holds the noise-free release
+    30 s; told nothing (a platform that does not measure its step), the same design falls within 5 s of it."""
+    from benchmarks import rig
+
+    model = load_model("seed002")
+    design = {**nc.shipped_default(), **nc.noise_design(model)}
+    for reported in (True, False):
+        cfg = rig.plant_config(nc.MODEL, step_delay_s=0.001, step_delay_reported=reported)
+        board, _ = rig.start(
+            cfg,
+            {**design, "u_max": nc.U_MAX, "u_full_scale": cfg.actuator_full_scale},
+            nc.THETA0_STEADY,
+            capture_ticks=nc.HOLD_TICKS,
+        )
+        released = board.time_s
+        fell = rig.run(board, 30.0).fell_at
+        if reported:
+            assert fell is None
+        else:
+            assert fell is not None and fell < released + 5.0, (fell, released)

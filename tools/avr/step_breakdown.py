@@ -128,7 +128,7 @@ def main() -> int:
     # by the maxima: the finite-difference design falls within a second (then the steps are IDLE's),
     # and the budget is a worst case anyway
     print(f"  rates by finite difference, LQR, saturation, DAC code (max RUNNING fd - max IDLE): {top[1] - top[0]:6d}")
-    print(f"  the observer's correction and prediction, the catch / target in place of them:    {top[2] - top[1]:6d}")
+    print(f"  the observer's correction (its prediction runs between ticks), the catch / target: {top[2] - top[1]:6d}")
     print(f"  the angle-zero error row (caught from 0.03 rad, both with the catch):             {top[3] - top[2]:6d}")
     print(f"  the wide catch in place of the catch (from 0.05 rad against 0.03 rad):             {top[5] - top[2]:6d}")
     slowest = max(rows, key=lambda row: max(row[2]))
