@@ -231,6 +231,12 @@ struct Obs {
     }
 };
 
+/* An observer model and gain by hand (no physics: every entry exercised), shared by the ARMED-observer tests. */
+static const double HAND_A[4][4] = {
+    {1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
+static const double HAND_B[4] = {0.0001, 0.02, -0.0002, -0.04};
+static const double HAND_L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
+
 static void set_observer(Core *c, Rig &r, const Obs &o) {
     bytes a, b;
     for (int i = 0; i < 4; i++)
@@ -287,11 +293,7 @@ static void run_observer_sequence(Rig &r, Obs &o) {
 TEST_F(Control, ObserverHandMatricesOneStepAtATime) {
     hand_params(1);
     Obs o;
-    const double A[4][4] = {
-        {1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
-    const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
-    const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
-    o.load(A, B, L);
+    o.load(HAND_A, HAND_B, HAND_L);
     o.Ld[0] = 0.03; /* the angle-zero error's row: d learnt from both innovations while RUNNING */
     o.Ld[1] = 0.08;
     set_observer(this, r, o);
@@ -385,11 +387,7 @@ TEST_F(Control, ObserverRunsWhileArmedWithTheZeroErrorHeld) {
     hand_params(1);
     r.set_u(PID_capture_ticks, 4);
     Obs o;
-    const double A[4][4] = {
-        {1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
-    const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
-    const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
-    o.load(A, B, L);
+    o.load(HAND_A, HAND_B, HAND_L);
     o.Ld[0] = 0.03;
     o.Ld[1] = 0.08;
     set_observer(this, r, o);
@@ -472,11 +470,7 @@ TEST_F(Control, HeldStartTakesTheArmedPendulumAsHeldAndStartsFromItsMean) {
     r.set_u(PID_capture_ticks, 4);
     r.set_u(PID_held_start, 1);
     Obs o;
-    const double A[4][4] = {
-        {1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
-    const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
-    const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
-    o.load(A, B, L);
+    o.load(HAND_A, HAND_B, HAND_L);
     set_observer(this, r, o);
     const int meas[][2] = {{0, 153}, {0, 154}, {0, 155}, {20, 155}, {60, 154}};
     replay_held_start(r, o, meas, sizeof meas / sizeof meas[0], [](size_t, Obs &) {});
@@ -491,11 +485,7 @@ TEST_F(Control, ObserverPredictionBlendsThePreviousUOverTheMeasuredStepTime) {
     r.set_u(PID_held_start, 1);
     r.in.last_step_us = 1000;
     Obs o;
-    const double A[4][4] = {
-        {1, 0.01, 0.001, 0}, {0.02, 0.95, 0.1, 0.003}, {0, 0, 1.001, 0.01}, {0.05, -0.01, 0.3, 0.99}};
-    const double B[4] = {0.0001, 0.02, -0.0002, -0.04};
-    const double L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
-    o.load(A, B, L);
+    o.load(HAND_A, HAND_B, HAND_L);
     o.delay = 0.1;
     set_observer(this, r, o);
     const int meas[][2] = {{0, 153}, {0, 154}, {0, 155}, {20, 155}, {60, 154}, {110, 153}, {150, 152}};
