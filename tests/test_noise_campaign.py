@@ -160,3 +160,17 @@ def test_the_observer_predicts_the_output_the_drive_held_during_the_step():
             assert fell is None
         else:
             assert fell is not None and fell < released + 5.0, (fell, released)
+
+
+def test_gains_sweeps_the_noise_designs_reach_with_its_hold(tmp_path, capsys):
+    """The reach sweep holds a held_start design for its own capture_ticks before each release, as it is used (released
+    at once, its start has no held mean and every release fails): `pendulum gains --angle-noise 0.0346 --out F`
+    writes a swept reach (0.0382 rad when this was written; the default's is 0.0472), not a refusal."""
+    from host import bench
+    from host.files import paramfile
+
+    f = tmp_path / "noisy.toml"
+    assert bench.main(["gains", "--angle-noise", "0.0346", "--out", str(f)]) == 0
+    v = paramfile.read(f)
+    assert v["capture_reach"] > 0.03 and v["capture_window"] <= v["capture_reach"]
+    assert "failed (CART_LIMIT" in capsys.readouterr().out  # a sweep to its first failure, not a bisection

@@ -83,7 +83,8 @@ def _released(cfg: PlantConfig, values: dict, theta0: float) -> tuple[SimBoard, 
     ``values`` are firmware parameters (param_table.def names); the capture window is opened to theta0
     beyond theta0 by the angle's quantisation and noise (and ``capture_reach`` with it, the rule
     capture_window <= capture_reach) so that the board starts RUNNING at the release, the pendulum still
-    held at theta0: the reach is what is being measured.
+    held at theta0: the reach is what is being measured. A design with ``held_start`` is held for its own
+    ``capture_ticks`` first, as a person holds it (its start depends on the hold), any other released at once.
     """
     board = SimBoard(cfg, theta0=theta0, hold=True)
     link = LockstepLink(board)
@@ -94,17 +95,18 @@ def _released(cfg: PlantConfig, values: dict, theta0: float) -> tuple[SimBoard, 
     angle_limit = values.get("angle_limit", params_by_name()["angle_limit"].default)
     if window >= angle_limit:
         return board, Release(theta0, False, "ANGLE_LIMIT", 0.0)  # no window below the angle limit can hold it
+    hold = int(values.get("capture_ticks", 1)) if values.get("held_start") else 1
     link.set_params(
         {
             **values,
             "capture_window": window,
-            "capture_ticks": 1,
+            "capture_ticks": hold,
             "capture_reach": max(values.get("capture_reach", 0.0), window),
             "x_m_per_count": cfg.x_m_per_count,
             "theta_rad_per_count": cfg.theta_rad_per_count,
         }
     )
-    link.zero_and_run()  # the simulated cart starts at the centre: referenced there
+    link.zero_and_run(max_ticks=50 + hold)  # the simulated cart starts at the centre: referenced there
     return board, None
 
 
