@@ -73,7 +73,8 @@ def _add_gains(sub, shared):
         "--force-noise",
         type=float,
         default=None,
-        help="Kalman process noise: std of a disturbance on u [N, or m/s for a vfd actuator] (default 1.0 N, 0.03 m/s)",
+        help="Kalman process noise: std of a disturbance on u [N, or m/s for a vfd actuator] (default 1.0 N, "
+        "1e-05 N with an angle noise, 0.03 m/s)",
     )
     p.add_argument(
         "--angle-noise",
@@ -81,7 +82,8 @@ def _add_gains(sub, shared):
         default=None,
         metavar="RAD",
         help="Kalman: std of the angle sensor's noise beyond quantisation [rad] (+-a uniform is "
-        "a/sqrt(3)); default the model file's sensors.theta_noise_std, else 0",
+        "a/sqrt(3)); default the model file's sensors.theta_noise_std, else 0. Above 0: the noise design "
+        "(held start over 2 s, the firmware's time-varying start, no catch; docs/control.md)",
     )
     p.add_argument(
         "--bias-noise",
