@@ -209,7 +209,7 @@ def linear_bound(model) -> list[dict]:
     filters = {
         "1e-12 state noise (the old bound)": (1e-4, 1e-6),
         "sensor noise only": (1e-6, 0.0),
-        f"force {NOISE_FORCE_STD:g} N (the noise design)": (NOISE_FORCE_STD, 0.0),
+        f"force {NOISE_FORCE_STD:g} N (last round's noise filter)": (NOISE_FORCE_STD, 0.0),
     }
     out = []
     for fname, (fs, ss) in filters.items():
