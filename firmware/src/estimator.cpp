@@ -92,18 +92,9 @@ void est_observer_correct(est_t *e, const params_t *p, const float *gain, float 
                           uint8_t learn_bias) {
     const float innovation_x = x - e->xbar[0];
     const float innovation_theta = theta - e->xbar[2] - e->dbar;
-    if (gain) {
-        const uint8_t *l = (const uint8_t *)gain;
-        for (uint8_t i = 0; i < 4; i++) {
-            xhat[i] =
-                mac(mac(e->xbar[i], gain_entry(l, 2 * i), innovation_x), gain_entry(l, 2 * i + 1), innovation_theta);
-        }
-    } else {
-        const size_t l = offsetof(params_t, obs_l00);
-        for (uint8_t i = 0; i < 4; i++) {
-            xhat[i] = mac(mac(e->xbar[i], obs_entry(p, l, 2 * i), innovation_x), obs_entry(p, l, 2 * i + 1),
-                          innovation_theta);
-        }
+    const uint8_t *l = gain ? (const uint8_t *)gain : (const uint8_t *)p + offsetof(params_t, obs_l00);
+    for (uint8_t i = 0; i < 4; i++) {
+        xhat[i] = mac(mac(e->xbar[i], gain_entry(l, 2 * i), innovation_x), gain_entry(l, 2 * i + 1), innovation_theta);
     }
     e->dhat = learn_bias ? mac(mac(e->dbar, p->obs_l40, innovation_x), p->obs_l41, innovation_theta) : e->dbar;
 }
