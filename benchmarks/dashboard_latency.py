@@ -31,7 +31,8 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-ARGS = [
+# what a closed network needs (no background connections, no first-run, no sandbox as root); the browser test's too
+CHROMIUM_ARGS = [
     "--headless",
     "--no-sandbox",
     "--disable-gpu",
@@ -103,7 +104,7 @@ def main(argv=None) -> int:
         _pendulum("clear", "--port", str(link), env=env)
         _pendulum("zero", "--port", str(link), env=env)
         with sync_playwright() as pw:
-            b = pw.chromium.launch(executable_path="/usr/bin/chromium", args=ARGS)
+            b = pw.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
             pages = [b.new_page(viewport={"width": 1400, "height": 1000}) for _ in range(2)]
             for p in pages:
                 p.goto(rec["url"])

@@ -15,20 +15,11 @@ from test_e2e import pendulum
 from test_serve_e2e import served  # noqa: F401  (the fixture: a simulated board and a server on it)
 from waiting import wait_until
 
+from benchmarks.dashboard_latency import CHROMIUM_ARGS
+
 pytestmark = pytest.mark.slow
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-# what a closed network needs (no background connections, no first-run, no sandbox as root)
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 
 
 @pytest.fixture

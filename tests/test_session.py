@@ -5,6 +5,7 @@ with generous deadlines."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -77,6 +78,31 @@ def simboard():
     with InProcBoard(sim=SimBoard(theta0=0.02), tick_s=0.005) as b:  # twice real time
         ready(b.path)
         yield b
+
+
+@contextlib.contextmanager
+def sim_process(tmp_path):
+    """`pendulum sim` in its own process, as a user runs it: yields its pty's link and the environment for the
+    commands run against it; SIGTERM and its end afterwards."""
+    link = tmp_path / "board.pty"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "host", "sim", "--link", str(link), "--theta0", "0.02"],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 30
+        while not link.exists():
+            assert sim.poll() is None and time.monotonic() < deadline, "pendulum sim did not start"
+            time.sleep(0.05)
+        yield link, env
+    finally:
+        sim.send_signal(signal.SIGTERM)
+        sim.communicate(timeout=20)
 
 
 # Real time: the heartbeat is a wall-clock contract (the host's keep-alive against the board's timeout).
@@ -206,75 +232,46 @@ def test_plain_arm_leaves_the_heartbeat_alone(capsys, simboard):
 def test_sigkill_of_the_host_leaves_the_drive_off(tmp_path):
     """`pendulum run` in its own process, killed with SIGKILL while RUNNING: the board latches FAULT
     HEARTBEAT and the drive is off (the delay is measured by benchmarks/heartbeat_kill.py, not here)."""
-    link = tmp_path / "board.pty"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "host", "sim", "--link", str(link), "--theta0", "0.02"],
-        cwd=REPO,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
     host = None
-    try:
-        deadline = time.monotonic() + 30
-        while not link.exists():
-            assert sim.poll() is None and time.monotonic() < deadline, "pendulum sim did not start"
-            time.sleep(0.05)
-        ready(str(link))
-        host = subprocess.Popen(
-            [sys.executable, "-m", "host", "run", "--port", str(link), "--heartbeat", "300", "--json"],
-            cwd=REPO,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        running = 0
-        for line in host.stdout:  # the live view, one JSON line per state change / 0.5 s
-            if json.loads(line).get("state") == "RUNNING":
-                running += 1
-                if running >= 3:  # balancing for a second or so
-                    break
-        assert running >= 3, host.stderr.read()
-        host.send_signal(signal.SIGKILL)
-        host.wait(timeout=10)
-        st = wait_state(str(link), "FAULT", poll_s=1.0)
-        assert st.state_name == "FAULT" and st.fault_name == "HEARTBEAT"
-        assert not st.flags & 0b10  # drive_enabled off
-        with Client(str(link), timeout=2) as c:  # and the plant coasts: DAC code 0, enable off
-            c.connect()
-            c.telemetry(1)
-            t = next(c.telemetry_frames(count=1))
-            assert t.dac_code == 0 and not t.flags & 0b10 and t.state_name == "FAULT"
-            c.telemetry(0)
-    finally:
-        if host is not None and host.poll() is None:
-            host.kill()
-        sim.send_signal(signal.SIGTERM)
-        sim.communicate(timeout=20)
+    with sim_process(tmp_path) as (link, env):
+        try:
+            ready(str(link))
+            host = subprocess.Popen(
+                [sys.executable, "-m", "host", "run", "--port", str(link), "--heartbeat", "300", "--json"],
+                cwd=REPO,
+                env=env,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+            running = 0
+            for line in host.stdout:  # the live view, one JSON line per state change / 0.5 s
+                if json.loads(line).get("state") == "RUNNING":
+                    running += 1
+                    if running >= 3:  # balancing for a second or so
+                        break
+            assert running >= 3, host.stderr.read()
+            host.send_signal(signal.SIGKILL)
+            host.wait(timeout=10)
+            st = wait_state(str(link), "FAULT", poll_s=1.0)
+            assert st.state_name == "FAULT" and st.fault_name == "HEARTBEAT"
+            assert not st.flags & 0b10  # drive_enabled off
+            with Client(str(link), timeout=2) as c:  # and the plant coasts: DAC code 0, enable off
+                c.connect()
+                c.telemetry(1)
+                t = next(c.telemetry_frames(count=1))
+                assert t.dac_code == 0 and not t.flags & 0b10 and t.state_name == "FAULT"
+                c.telemetry(0)
+        finally:
+            if host is not None and host.poll() is None:
+                host.kill()
 
 
 # Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
 @pytest.mark.slow
 def test_sigint_and_sigterm_end_the_run_disarmed(tmp_path):
     """Ctrl-C (SIGINT) and SIGTERM to `pendulum run` in its own process: exit 0, the board IDLE (disarmed)."""
-    link = tmp_path / "board.pty"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "host", "sim", "--link", str(link), "--theta0", "0.02"],
-        cwd=REPO,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        deadline = time.monotonic() + 30
-        while not link.exists():
-            assert sim.poll() is None and time.monotonic() < deadline, "pendulum sim did not start"
-            time.sleep(0.05)
+    with sim_process(tmp_path) as (link, env):
         st = None  # the previous run's final status (from the 2nd run on)
         for n, sig in enumerate((signal.SIGINT, signal.SIGTERM)):
             if n:  # the simulated hand puts the pendulum back once the
@@ -303,6 +300,3 @@ def test_sigint_and_sigterm_end_the_run_disarmed(tmp_path):
             assert rep["ended"] == "interrupted" and rep["state"] == "IDLE" and rep["disarmed"], rep
             st = wait_state(str(link), "IDLE", deadline_s=5)
             assert st.state_name == "IDLE" and st.heartbeat_timeout_ms == 0
-    finally:
-        sim.send_signal(signal.SIGTERM)
-        sim.communicate(timeout=20)

@@ -237,6 +237,14 @@ static const double HAND_A[4][4] = {
 static const double HAND_B[4] = {0.0001, 0.02, -0.0002, -0.04};
 static const double HAND_L[4][2] = {{0.5, 0.01}, {3.0, -0.2}, {0.02, 0.6}, {-0.5, 4.0}};
 
+/* The board's estimate and u after a tick against the reference observer's. */
+static void expect_estimate(Rig &r, const Obs &o, size_t k) {
+    const float got[4] = {r.snap.x, r.snap.xdot, r.snap.theta, r.snap.thetadot};
+    for (int i = 0; i < 4; i++)
+        EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
+    EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
+}
+
 static void set_observer(Core *c, Rig &r, const Obs &o) {
     bytes a, b;
     for (int i = 0; i < 4; i++)
@@ -281,10 +289,7 @@ static void run_observer_sequence(Rig &r, Obs &o) {
         r.tick();
         o.step(x, th);
         ASSERT_EQ(r.state(), STATE_RUNNING) << "tick " << k;
-        const float got[4] = {r.snap.x, r.snap.xdot, r.snap.theta, r.snap.thetadot};
-        for (int i = 0; i < 4; i++)
-            EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
-        EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
+        expect_estimate(r, o, k);
         expect_code(r, o.u_cmd, "observer");
         EXPECT_EQ(r.out.direction, o.u > 0 ? 1 : 0) << "tick " << k;
     }
@@ -381,61 +386,14 @@ TEST_F(Control, ObserverSaturatedUFedBack) {
     EXPECT_GE(o.saturated_ticks, 2) << "the sequence must exercise saturation";
 }
 
-TEST_F(Control, ObserverRunsWhileArmedWithTheZeroErrorHeld) {
-    /* capture_ticks 4: three ARMED ticks (drive off, u = 0 predicted, d held) before RUNNING, whose
-     * first estimate continues that run instead of restarting from one sample. */
-    hand_params(1);
-    r.set_u(PID_capture_ticks, 4);
-    Obs o;
-    o.load(HAND_A, HAND_B, HAND_L);
-    o.Ld[0] = 0.03;
-    o.Ld[1] = 0.08;
-    set_observer(this, r, o);
-    r.set_code(153);
-    r.tick();
-    const int meas[][2] = {{0, 153}, {10, 154}, {30, 154}, {20, 155}, {60, 154}, {80, 153}};
-    int count = 0;
-    for (size_t k = 0; k < sizeof meas / sizeof meas[0]; k++) {
-        r.move(meas[k][0] - count);
-        count = meas[k][0];
-        r.set_code((uint8_t)meas[k][1]);
-        const double x = count * MPC, th = theta_of(meas[k][1]);
-        if (k == 0) {
-            r.ack(MSG_ARM);
-            o.start(x, th);
-        }
-        r.tick();
-        if (k < 3) {
-            ASSERT_EQ(r.state(), STATE_ARMED) << "tick " << k;
-            EXPECT_EQ(r.out.drive_enable, 0) << "tick " << k;
-            /* the reference observer, ARMED: u = 0 applied, d held */
-            const double e0 = x - o.xbar[0], e1 = th - o.xbar[2] - o.dbar;
-            double xh[4];
-            for (int i = 0; i < 4; i++) xh[i] = o.xbar[i] + o.L[i][0] * e0 + o.L[i][1] * e1;
-            for (int i = 0; i < 4; i++) {
-                o.xbar[i] = 0;
-                for (int j = 0; j < 4; j++) o.xbar[i] += o.A[i][j] * xh[j];
-            }
-        } else {
-            o.step(x, th);
-            ASSERT_EQ(r.state(), STATE_RUNNING) << "tick " << k;
-            const float got[4] = {r.snap.x, r.snap.xdot, r.snap.theta, r.snap.thetadot};
-            for (int i = 0; i < 4; i++)
-                EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
-            EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
-        }
-    }
-}
-
-/* A held start with capture_ticks 4 replayed from (count, code) pairs: ARMED on the first, three ARMED ticks (the
- * reference takes x_bar = (x, 0, mean of the ARMED angles, 0)), then RUNNING, each RUNNING tick j checked against
- * the reference observer after gain(j, o) has set its L. */
-template <typename Gain>
-static void replay_held_start(Rig &r, Obs &o, const int (*meas)[2], size_t n, Gain gain) {
+/* A start with capture_ticks 4 replayed from (count, code) pairs: ARMED on the first, three ARMED ticks, each
+ * followed by armed(k, x, theta, o) (the reference observer's ARMED tick), then RUNNING, each RUNNING tick j checked
+ * against the reference observer after gain(j, o) has set its L. */
+template <typename Armed, typename Gain>
+static void replay_start(Rig &r, Obs &o, const int (*meas)[2], size_t n, Armed armed, Gain gain) {
     r.set_code(153);
     r.tick();
     int count = 0;
-    double sum = 0;
     for (size_t k = 0; k < n; k++) {
         r.move(meas[k][0] - count);
         count = meas[k][0];
@@ -448,19 +406,50 @@ static void replay_held_start(Rig &r, Obs &o, const int (*meas)[2], size_t n, Ga
         r.tick();
         if (k < 3) {
             ASSERT_EQ(r.state(), STATE_ARMED) << "tick " << k;
-            sum += th;
-            const double held[4] = {x, 0, sum / (double)(k + 1), 0};
-            memcpy(o.xbar, held, sizeof held);
+            armed(k, x, th, o);
             continue;
         }
         gain(k - 3, o);
         o.step(x, th);
         ASSERT_EQ(r.state(), STATE_RUNNING) << "tick " << k;
-        const float got[4] = {r.snap.x, r.snap.xdot, r.snap.theta, r.snap.thetadot};
-        for (int i = 0; i < 4; i++)
-            EXPECT_NEAR(got[i], o.xhat[i], 1e-5 + 1e-4 * fabs(o.xhat[i])) << "tick " << k << " state " << i;
-        EXPECT_NEAR(r.snap.u, o.u, 1e-4 + 1e-4 * fabs(o.u)) << "tick " << k;
+        expect_estimate(r, o, k);
     }
+}
+
+/* held_start's ARMED ticks as the reference sees them: x_bar = (x, 0, mean of the ARMED angles, 0). */
+static auto held_mean() {
+    return [sum = 0.0](size_t k, double x, double th, Obs &o) mutable {
+        sum += th;
+        const double held[4] = {x, 0, sum / (double)(k + 1), 0};
+        memcpy(o.xbar, held, sizeof held);
+    };
+}
+
+static void no_gain_change(size_t, Obs &) {}
+
+TEST_F(Control, ObserverRunsWhileArmedWithTheZeroErrorHeld) {
+    /* capture_ticks 4: three ARMED ticks (drive off, u = 0 predicted, d held) before RUNNING, whose
+     * first estimate continues that run instead of restarting from one sample. */
+    hand_params(1);
+    r.set_u(PID_capture_ticks, 4);
+    Obs o;
+    o.load(HAND_A, HAND_B, HAND_L);
+    o.Ld[0] = 0.03;
+    o.Ld[1] = 0.08;
+    set_observer(this, r, o);
+    const int meas[][2] = {{0, 153}, {10, 154}, {30, 154}, {20, 155}, {60, 154}, {80, 153}};
+    auto armed = [&](size_t k, double x, double th, Obs &ref) {
+        EXPECT_EQ(r.out.drive_enable, 0) << "tick " << k;
+        /* the reference observer, ARMED: u = 0 applied, d held */
+        const double e0 = x - ref.xbar[0], e1 = th - ref.xbar[2] - ref.dbar;
+        double xh[4];
+        for (int i = 0; i < 4; i++) xh[i] = ref.xbar[i] + ref.L[i][0] * e0 + ref.L[i][1] * e1;
+        for (int i = 0; i < 4; i++) {
+            ref.xbar[i] = 0;
+            for (int j = 0; j < 4; j++) ref.xbar[i] += ref.A[i][j] * xh[j];
+        }
+    };
+    replay_start(r, o, meas, sizeof meas / sizeof meas[0], armed, no_gain_change);
 }
 
 TEST_F(Control, HeldStartTakesTheArmedPendulumAsHeldAndStartsFromItsMean) {
@@ -473,7 +462,7 @@ TEST_F(Control, HeldStartTakesTheArmedPendulumAsHeldAndStartsFromItsMean) {
     o.load(HAND_A, HAND_B, HAND_L);
     set_observer(this, r, o);
     const int meas[][2] = {{0, 153}, {0, 154}, {0, 155}, {20, 155}, {60, 154}};
-    replay_held_start(r, o, meas, sizeof meas / sizeof meas[0], [](size_t, Obs &) {});
+    replay_start(r, o, meas, sizeof meas / sizeof meas[0], held_mean(), no_gain_change);
 }
 
 TEST_F(Control, ObserverPredictionBlendsThePreviousUOverTheMeasuredStepTime) {
@@ -489,7 +478,7 @@ TEST_F(Control, ObserverPredictionBlendsThePreviousUOverTheMeasuredStepTime) {
     o.delay = 0.1;
     set_observer(this, r, o);
     const int meas[][2] = {{0, 153}, {0, 154}, {0, 155}, {20, 155}, {60, 154}, {110, 153}, {150, 152}};
-    replay_held_start(r, o, meas, sizeof meas / sizeof meas[0], [](size_t, Obs &) {});
+    replay_start(r, o, meas, sizeof meas / sizeof meas[0], held_mean(), no_gain_change);
 }
 
 TEST_F(Control, HeldStartCapturesOnTheHeldMeanNotOneSample) {
@@ -565,7 +554,7 @@ TEST_F(Control, TimeVaryingStartTakesTheKalmanGainsOfTheHeldStartThenTheSteadyOn
     EXPECT_NEAR(Lk[0][2][1], 0.25, 1e-12);
     EXPECT_NE(Lk[2][1][0], 0.0); /* the recursion has moved on: xdot now learns from x */
     const int meas[][2] = {{0, 153}, {0, 154}, {0, 155}, {20, 155}, {60, 154}, {110, 153}, {150, 153}, {200, 152}};
-    replay_held_start(r, o, meas, sizeof meas / sizeof meas[0], [&](size_t j, Obs &ref) {
+    replay_start(r, o, meas, sizeof meas / sizeof meas[0], held_mean(), [&](size_t j, Obs &ref) {
         for (int i = 0; i < 4; i++)
             for (int c = 0; c < 2; c++) ref.L[i][c] = j < 3 ? Lk[j][i][c] : (float)Lss[i][c];
     });
