@@ -179,11 +179,13 @@ def _heartbeat_after_kill(sim, srv):
 
     def heartbeat_fault() -> bool:
         r = pendulum("status", "--port", sim.port, "--json", check=False)
-        seen[:] = [r.returncode, r.stdout[-300:], r.stderr[-300:]]
+        seen[:] = [r.returncode, r.stdout, r.stderr[-300:]]
         return r.returncode == 0 and json.loads(r.stdout)["fault"] == "HEARTBEAT"
 
+    # every valid frame counts as a heartbeat (protocol.md), a status poll's too: poll far apart
+    # (1 s against the 300 ms timeout) so the polls themselves do not keep the board supervised
     try:
-        wait_until(heartbeat_fault, timeout=20, what="FAULT HEARTBEAT")
+        wait_until(heartbeat_fault, timeout=20, what="FAULT HEARTBEAT", poll_s=1.0)
     except AssertionError as e:  # what the board said last, for the reader of a failure
         raise AssertionError(f"{e}; the last status: {seen}") from None
 
