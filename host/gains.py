@@ -69,7 +69,7 @@ from host.design.state_feedback import (
     place,
 )
 from host.errors import DesignError
-from host.firmware.defs import TICK_S
+from host.firmware.defs import TICK_S, params_by_name
 from host.model.plant import MEAS_C, Model, ctrb, obsv, rank_report
 
 __all__ = [
@@ -307,6 +307,8 @@ def design(
             observer=d.observer if cart else None,
             quantise=cart,
             delay=delay,
+            soft_limit=params_by_name()["cart_soft_limit"].default if cart else None,
+            brake_decel=stopping_params(d).get("brake_decel") if cart else None,
         )
     return d
 

@@ -152,6 +152,28 @@ def test_saturation_check_reports_demand_vs_limit():
     assert big["peak_u_demand"] > 30.0 == big["u_max"]
 
 
+@pytest.mark.parametrize("angle_noise, passes", [(0.0, False), (0.0346, True)])
+def test_saturation_check_predicts_the_soft_limit_the_firmware_enforces(angle_noise, passes):
+    """The check's stopping point against the board's 0.40 m soft limit, and the verdict of a second method:
+    the same release (0.04 rad, catch off) on the simulated board, which runs the firmware's own limit."""
+    from host.analysis import reach
+    from host.sim_plant import PlantConfig
+
+    m = load_model("seed002")
+    d = gains.design(m, angle_noise=angle_noise)
+    s = d.saturation
+    assert s["soft_limit"] == 0.40 and s["brake_decel"] > 0
+    # physics: where the cart turns back it is at rest, so its stopping point is its position then
+    assert s["peak_x_stop"] >= s["peak_x"] - 1e-3
+    assert s["soft_limit_passed"] is passes and (s["soft_limit_at_s"] is not None) is passes
+    # the rail is not the soft limit: both stay inside ±0.46 m by the model's own limits
+    assert s["stayed_inside"] and s["peak_x"] < m.limits["x_max"]
+    board = reach.release(
+        PlantConfig.from_model(m), {**gains.firmware_params(d), "catch_wide_theta": gains.CATCH_OFF}, 0.04
+    )
+    assert board.recovered is not passes and (board.end == "CART_LIMIT") is passes
+
+
 @pytest.mark.parametrize(
     "poles, msg",
     [

@@ -361,7 +361,19 @@ def _print_design(model, d, native, verbose):
         w(
             f"  peak |x| {s['peak_x']:.3f} m, peak |theta| {s['peak_theta']:.4f} rad, "
             f"{'recovered inside the limits' if s['stayed_inside'] else 'NOT recovered inside the limits'}"
+            f" (rail ±{model.limits['x_max']:g} m, angle ±{model.limits['theta_max']:g} rad)"
         )
+        if "peak_x_stop" in s:
+            w(
+                f"  stopping point (braking at {s['brake_decel']:.3g} m/s^2) at most {s['peak_x_stop']:.3f} m: "
+                + (
+                    f"passes the board's default cart_soft_limit {s['soft_limit']:g} m at {s['soft_limit_at_s']:.2f} s"
+                    " (on the board: CART_LIMIT, a braking stop; this check runs the linear design without a "
+                    "catch, the reach sweep runs the firmware and is the verdict)"
+                    if s["soft_limit_passed"]
+                    else f"inside the board's default cart_soft_limit {s['soft_limit']:g} m"
+                )
+            )
 
 
 def cmd_gains(args) -> int:

@@ -6,9 +6,12 @@ from __future__ import annotations
 import numpy as np
 
 from host.design.observer import Observer
-from host.firmware.defs import TICK_S
+from host.firmware.defs import TICK_S, supervisor_defines
 from host.model.dynamics import plant_derivative, rk4_step
 from host.model.plant import MEAS_C, Model
+
+# |xdot| at or below this is at rest: the firmware's predictive limit looks only at a moving cart
+SUP_REST_SPEED = supervisor_defines()["SUP_REST_SPEED"]
 
 
 def simulate_recovery(
@@ -22,6 +25,8 @@ def simulate_recovery(
     observer: Observer | None = None,
     quantise=True,
     delay=False,
+    soft_limit: float | None = None,
+    brake_decel: float | None = None,
 ) -> dict:
     """Nonlinear recovery from theta(0) = theta0 under the sampled controller.
 
@@ -47,13 +52,21 @@ def simulate_recovery(
         Quantise y to the sensors' counts.
     delay : bool
         Apply u one sample late.
+    soft_limit, brake_decel : float, optional
+        The board's ``cart_soft_limit`` [m] and braking deceleration [m/s^2]: with both, the run also tracks
+        where the cart would stop braking, the firmware's prediction x + v|v| / (2 brake_decel) + v Ts
+        (docs/protocol.md "Stopping"), and reports whether it passed the soft limit while the cart moved.
+        The check runs the linear design alone (no catch, no start logic): the reach sweep on the simulated
+        board runs the firmware and is the verdict where it ran.
 
     Returns
     -------
     dict
         ``peak_u_demand`` (before saturation), ``saturates``, ``peak_x``, ``peak_theta``, ``final_theta``,
         ``final_x``, ``stayed_inside`` (inside the model's limits throughout and settled within 0.02 rad), and
-        the run's settings.
+        the run's settings; with ``soft_limit`` and ``brake_decel`` also ``peak_x_stop`` (the largest |predicted
+        stopping point| while |v| > the firmware's rest speed), ``soft_limit_passed`` and ``soft_limit_at_s``
+        (the first time it passed, or None).
     """
     K = np.asarray(K, float).reshape(-1)
     u_max = model.u_max if u_max is None else u_max
@@ -73,7 +86,10 @@ def simulate_recovery(
         # the firmware starts its estimate from the first measurement, the angle-zero error d from 0
         xbar = np.array([0.0, 0.0, 0.0, 0.0])
         dbar = 0.0
-    peak_u = peak_x = peak_th = 0.0
+    peak_u = peak_x = peak_th = peak_stop = 0.0
+    passed_at = None
+    # the firmware's stopping-point prediction, where both limits are given: (soft limit, 1 / (2 decel))
+    predict = (float(soft_limit), 0.5 / brake_decel) if soft_limit is not None and brake_decel else None
     u_prev = 0.0
     h = ts / substeps
     n = int(round(t_end / ts))
@@ -104,10 +120,15 @@ def simulate_recovery(
         u_prev = u
         peak_x = max(peak_x, abs(x[0]))
         peak_th = max(peak_th, abs(x[2]))
+        if predict is not None and abs(x[1]) > SUP_REST_SPEED:
+            stop = abs(x[0] + x[1] * abs(x[1]) * predict[1] + x[1] * ts)
+            peak_stop = max(peak_stop, stop)
+            if passed_at is None and stop > predict[0]:
+                passed_at = (k + 1) * ts
         if abs(x[0]) > model.limits["x_max"] or abs(x[2]) > model.limits["theta_max"] or not np.all(np.isfinite(x)):
             ok = False
             break
-    return {
+    out = {
         "theta0": float(theta0),
         "peak_u_demand": peak_u,
         "u_max": u_max,
@@ -121,3 +142,12 @@ def simulate_recovery(
         "with_observer": observer is not None,
         "quantised": quantise,
     }
+    if predict is not None:
+        out.update(
+            soft_limit=predict[0],
+            brake_decel=0.5 / predict[1],
+            peak_x_stop=peak_stop,
+            soft_limit_passed=passed_at is not None,
+            soft_limit_at_s=passed_at,
+        )
+    return out

@@ -479,6 +479,12 @@ def core_defines() -> dict[str, float]:
 
 
 @lru_cache(maxsize=None)
+def supervisor_defines() -> dict[str, float]:
+    """The numeric ``#define``s of supervisor.h (SUP_REST_SPEED, ...)."""
+    return {name: _num(value) for name, value in _DEFINE_RE.findall(_read(FIRMWARE_SRC / "supervisor.h"))}
+
+
+@lru_cache(maxsize=None)
 def dac_max_code() -> int:
     """The DAC's full-scale code (dac_word.h DAC_MAX_CODE, 4095 for the 12-bit MCP4921): u_full_scale's code."""
     m = re.search(r"^\s*#define\s+DAC_MAX_CODE\s+(\d+)u?\b", _read(FIRMWARE_SRC / "dac_word.h"), re.M)
