@@ -223,3 +223,20 @@ def test_the_server_survives_the_board_going_away_and_coming_back(served, tmp_pa
     finally:
         srv.stop()
         again.stop()
+
+
+def test_a_log_that_cannot_be_plotted_gets_the_plots_reason(served, tmp_path):
+    import urllib.error
+    import urllib.request
+
+    _, srv = served
+    (tmp_path / "logs").mkdir(exist_ok=True)
+    (tmp_path / "logs" / "bad.csv").write_text("not,a,log\n1,2,3\n")
+    req = urllib.request.Request(
+        srv.rec["http"].rstrip("/") + "/api/logs/bad.csv/plot.png", headers={"X-Pendulum-Token": srv.rec["token"]}
+    )
+    with pytest.raises(urllib.error.HTTPError) as e:
+        urllib.request.urlopen(req, timeout=60)
+    assert e.value.code == 422
+    said = json.loads(e.value.read())["error"]
+    assert said.startswith("the log's plot failed: ") and "missing" in said and "Traceback" not in said

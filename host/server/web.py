@@ -23,6 +23,7 @@ import hmac
 import json
 import math
 import re
+import sys
 from pathlib import Path
 
 from aiohttp import WSMsgType, web
@@ -270,15 +271,28 @@ async def log_file(request: web.Request) -> web.StreamResponse:
 
 
 async def log_plot(request: web.Request) -> web.StreamResponse:
-    from host.files.plot import plot
-
     path = _log_path(request)
     png = path.with_suffix(".png")
     if not png.exists() or png.stat().st_mtime < path.stat().st_mtime:
-        try:
-            await asyncio.get_running_loop().run_in_executor(None, plot, path, png)
-        except LogFileError as e:
-            return _bad(str(e), 422)
+        # `pendulum plot` in a process of its own: matplotlib in a thread of this one holds the interpreter lock
+        # for seconds, and this process's loop owns the port and beats a dashboard run's heartbeat (a stalled
+        # beat is a FAULT HEARTBEAT on a simulated board at --speed 4 on a loaded machine)
+        proc = await asyncio.create_subprocess_exec(
+            sys.executable,
+            "-m",
+            "host",
+            "plot",
+            str(path),
+            "--out",
+            str(png),
+            stdout=asyncio.subprocess.DEVNULL,
+            stderr=asyncio.subprocess.PIPE,
+        )
+        _, err = await proc.communicate()
+        if proc.returncode != 0:
+            lines = err.decode(errors="replace").strip().splitlines()
+            said = lines[-1].removeprefix("pendulum plot: error: ") if lines else f"exit {proc.returncode}"
+            return _bad(f"the log's plot failed: {said}", 422)
     return web.FileResponse(png)
 
 
