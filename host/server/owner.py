@@ -42,7 +42,9 @@ from host.errors import BoardError, ProtocolMismatch
 
 HISTORY_S = 300  # telemetry kept in memory [s of board time at 100 Hz]
 DASHBOARD_HEARTBEAT_MS = 1000  # the board's heartbeat timeout for a run armed from the dashboard
-BEAT_PERIOD_S = 0.1  # the dashboard's beat: well inside the timeout, also on a sim at --speed 8
+# the dashboard's beat [s, wall clock]: the timeout is board time, 125 ms of wall clock on a sim at --speed 8, so a
+# beat every 50 ms leaves 75 ms for this process's loop to be late (20 frames of 8 bytes a second)
+BEAT_PERIOD_S = 0.05
 CLIENT_BACKLOG_BYTES = 32 * 1024  # a client this far behind (plus its socket's buffer: ~9 s of 100 Hz) is dropped
 CLIENT_SNDBUF = 32 * 1024
 REQUEST_TIMEOUT_S = 1.0
