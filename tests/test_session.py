@@ -22,6 +22,7 @@ from host.firmware import defs as fd
 from host.files import logfile
 from host.link.client import Client
 from inproc_board import InProcBoard
+from test_e2e import Sim
 from waiting import ctrl_c_works
 
 REPO = Path(__file__).resolve().parent.parent
@@ -82,27 +83,13 @@ def simboard():
 
 @contextlib.contextmanager
 def sim_process(tmp_path):
-    """`pendulum sim` in its own process, as a user runs it: yields its pty's link and the environment for the
-    commands run against it; SIGTERM and its end afterwards."""
-    link = tmp_path / "board.pty"
-    env = dict(os.environ, PYTHONUNBUFFERED="1")
-    sim = subprocess.Popen(
-        [sys.executable, "-m", "host", "sim", "--link", str(link), "--theta0", "0.02"],
-        cwd=REPO,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    """`pendulum sim` in its own process at real speed, as a user runs it (tests/test_e2e.py's ``Sim``): yields
+    its pty's link and the environment for the commands run against it; SIGTERM and its end afterwards."""
+    sim = Sim(tmp_path, "--theta0", "0.02", "--speed", "1").start()
     try:
-        deadline = time.monotonic() + 30
-        while not link.exists():
-            assert sim.poll() is None and time.monotonic() < deadline, "pendulum sim did not start"
-            time.sleep(0.05)
-        yield link, env
+        yield sim.link, dict(os.environ, PYTHONUNBUFFERED="1")
     finally:
-        sim.send_signal(signal.SIGTERM)
-        sim.communicate(timeout=20)
+        sim.stop()
 
 
 # Real time: the heartbeat is a wall-clock contract (the host's keep-alive against the board's timeout).

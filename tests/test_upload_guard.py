@@ -6,10 +6,8 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -18,6 +16,7 @@ from host.errors import BoardRefused
 from host.link import protocol as P
 from host.link.client import Client
 from host.procedures.upload import UploadError, check_safe_to_reset, parse_avrdude, upload
+from test_e2e import Sim
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -132,33 +131,10 @@ def _fake_avrdude(tmp: Path) -> Path:
 
 @pytest.fixture
 def sim(tmp_path):
-    link = tmp_path / "board.pty"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "host",
-            "sim",
-            "--link",
-            str(link),
-            "--eeprom",
-            str(tmp_path / "board.eeprom"),
-            "--theta0",
-            "0.02",
-        ],
-        cwd=REPO,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    deadline = time.monotonic() + 30
-    while not link.exists():
-        assert proc.poll() is None, proc.stderr.read()
-        assert time.monotonic() < deadline, "pendulum sim did not create its link"
-        time.sleep(0.05)
-    yield str(link)
-    proc.send_signal(signal.SIGTERM)
-    proc.communicate(timeout=20)
+    """`pendulum sim` in its own process at real speed (tests/test_e2e.py's ``Sim``): its pty's path."""
+    board = Sim(tmp_path, "--theta0", "0.02", "--speed", "1").start()
+    yield board.port
+    board.stop()
 
 
 # Real time: `pendulum sim` in its own process, as a user runs it, with the commands on its pty.
