@@ -240,3 +240,10 @@ def test_a_log_that_cannot_be_plotted_gets_the_plots_reason(served, tmp_path):
     assert e.value.code == 422
     said = json.loads(e.value.read())["error"]
     assert said.startswith("the log's plot failed: ") and "missing" in said and "Traceback" not in said
+    # a log that is not there: the API's JSON refusal too
+    req = urllib.request.Request(
+        srv.rec["http"].rstrip("/") + "/api/logs/nothing.csv", headers={"X-Pendulum-Token": srv.rec["token"]}
+    )
+    with pytest.raises(urllib.error.HTTPError) as e:
+        urllib.request.urlopen(req, timeout=60)
+    assert e.value.code == 404 and "no log 'nothing.csv'" in json.loads(e.value.read())["error"]

@@ -10,8 +10,8 @@ import sys
 from host.errors import BoardError, UserError
 
 DESCRIPTION = """\
-Open the board's port once and keep it. While it runs, every board command (status, get, set, flash,
-arm, disarm, stop, clear, zero, home, log, monitor, run, excite, calibrate, commission) given the same
+Open the board's port once and keep it. While it runs, every board command (hello, status, get, set,
+flash, params, arm, disarm, stop, clear, zero, home, log, monitor, run, excite, calibrate, commission) given the same
 --port goes through it, so `pendulum stop` works while `pendulum log` records, and a log records every
 command any client sent (SET_PARAM with old and new values, ARM, STOP, ...) and every state change and
 fault as `# event` lines. `pendulum upload` borrows the port from it and gives it back.

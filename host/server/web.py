@@ -257,11 +257,13 @@ async def logs(request: web.Request) -> web.Response:
 def _log_path(request: web.Request) -> Path:
     d: Path = request.app[CONF_KEY]["log_dir"]
     name = request.match_info["name"]
-    if safe_name(name) != name:
-        raise web.HTTPNotFound()
     path = d / name
-    if not path.is_file():
-        raise web.HTTPNotFound()
+    if safe_name(name) != name or not path.is_file():
+        # the API's answers are JSON, a refusal's too (aiohttp's own 404 is plain text)
+        raise web.HTTPNotFound(
+            text=json.dumps({"ok": False, "error": f"no log {name!r} in the server's log folder (GET /api/logs)"}),
+            content_type="application/json",
+        )
     return path
 
 
