@@ -170,6 +170,11 @@ def test_plot_rejects_a_non_log(capsys, tmp_path):
     bad.write_text("# nothing\n")
     rc, out, err = run(capsys, "plot", str(bad))
     assert rc == 2 and "x.csv" in err
+    # a binary file: one line naming it, not the decoder's message alone
+    bad.write_bytes(b"ab\x00\xffcd\n")
+    rc, out, err = run(capsys, "plot", str(bad))
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    assert "x.csv: not a text file" in err and "pendulum log" in err and "codec" not in err
 
 
 # Real time: the command opens its port by path, and only a board ticking on its own clock can sit behind a pty.

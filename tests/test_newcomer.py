@@ -286,6 +286,15 @@ def test_gains_out_refuses_an_unstable_design_unless_forced(capsys, tmp_path):
     # (the recommended design is written without a word: test_cli.test_gains_out_writes_valid_param_file)
 
 
+def test_gains_out_refuses_a_release_past_the_rail_and_points_at_a_sweep_that_ran(capsys, tmp_path):
+    """0.3 rad is far past the seed-002 design's reach: the saturation check's refusal, whose advice names the
+    reach sweep only as output above when the sweep ran (here --no-reach: it did not)."""
+    path = tmp_path / "bad.toml"
+    rc, out, err = run(capsys, "gains", "--theta0", "0.3", "--no-reach", "--out", path)
+    assert rc == 2 and one_line(err) and "saturation check did not recover" in err and not path.exists()
+    assert "not swept (--no-reach)" in out and "sweep above" not in err and "without --no-reach" in err
+
+
 # ---- 3i: sim --link does not take over a live board's link -------------------------------------------------
 def test_sim_link_refuses_a_live_link_and_replaces_a_dangling_one(capsys, tmp_path):
     from host.sim_plant import claim_link

@@ -539,7 +539,12 @@ def design_problems(d, capture=None) -> list[str]:
         out.append(
             f"the saturation check did not recover from theta0 = {d.saturation['theta0']:g} rad inside "
             "the limits (a smaller --theta0, the largest release you will make, or a larger --u-max if the "
-            "drive has it; the reach sweep above says which releases this design does recover)"
+            "drive has it; "
+            + (
+                "the reach sweep above says which releases this design does recover)"
+                if capture is not None
+                else "the reach sweep, without --no-reach, says which releases this design does recover)"
+            )
         )
     return out
 

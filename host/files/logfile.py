@@ -204,6 +204,11 @@ def read(path: str | Path):
         raise LogFileError(
             f"{path}: cannot read: {e.strerror}; give a log that pendulum log, run or excite wrote (--out)"
         ) from None
+    except UnicodeDecodeError as e:
+        raise LogFileError(
+            f"{path}: not a text file (byte 0x{e.object[e.start]:02x} at offset {e.start}), so not a pendulum log; "
+            "give a log that pendulum log, run or excite wrote (--out)"
+        ) from None
     meta: dict = {}
     params: dict = {}
     body = []
