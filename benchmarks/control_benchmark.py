@@ -398,7 +398,20 @@ def bench_row(params: dict, u_max: float, noise: float, seed: int) -> dict:
     return r
 
 
-def robustness(params: dict, u_max: float = 30.0) -> dict:
+# the robustness grids: each controller on the 243 plants, released at 0.02 rad, 20 s with the push at 10 s; the
+# noise design also without the push, which it cannot take on its own model either (the grid's cost apart)
+ROBUST_GRIDS = {
+    "before": ("before", True),
+    "default": ("default", True),
+    "offset-free": ("offset-free", True),
+    "noise-aware": ("noise-aware", True),
+    "noise-aware, no push": ("noise-aware", False),
+    "candidate": ("candidate", True),
+}
+FELL_LISTED = 40  # more plants down than this: the line lists the ones that stayed up instead
+
+
+def robustness(params: dict, u_max: float = 30.0, push: bool = True) -> dict:
     nominal = rig.plant_config(MODEL)
     cases = []
     for levels in itertools.product(ROBUST_LEVELS, repeat=len(ROBUST_FACTORS)):
@@ -413,7 +426,11 @@ def robustness(params: dict, u_max: float = 30.0) -> dict:
         )
         # the firmware still believes in the nominal 30 N full scale: a gain error
         up = stays_up(
-            {**params, "u_max": u_max, "u_full_scale": nominal.actuator_full_scale}, 0.02, cfg, 20.0, push_at=10.0
+            {**params, "u_max": u_max, "u_full_scale": nominal.actuator_full_scale},
+            0.02,
+            cfg,
+            20.0,
+            push_at=10.0 if push else None,
         )
         cases.append({**f, "up": up})
     n_up = sum(c["up"] for c in cases)
@@ -478,20 +495,22 @@ def markdown(rows, bnd, robust, model) -> str:
         "on the sampled linear model."
     )
     if robust:
+
+        def plants(cases):
+            return "; ".join(
+                ", ".join(f"{k} ×{c[k]:g}" for k in ROBUST_FACTORS if c[k] != 1.0) or "nominal" for c in cases
+            )
+
         for name, rb in robust.items():
             lines.append(
                 f"Robustness ({name}, 30 N, M, m, I, b, actuator gain each ×0.8/1.0/1.2, {rb['n']} plants): "
                 f"{rb['up']}/{rb['n']} = {100 * rb['fraction']:.1f} % stay up."
             )
             down = [c for c in rb["cases"] if not c["up"]]
-            if down:
-                lines.append(
-                    "Plants that fell: "
-                    + "; ".join(
-                        ", ".join(f"{k} ×{c[k]:g}" for k in ROBUST_FACTORS if c[k] != 1.0) or "nominal" for c in down
-                    )
-                    + "."
-                )
+            if len(down) > FELL_LISTED:
+                lines.append(f"Plants that stayed up: {plants([c for c in rb['cases'] if c['up']]) or 'none'}.")
+            elif down:
+                lines.append(f"Plants that fell: {plants(down)}.")
     return "\n".join(lines)
 
 
@@ -565,15 +584,19 @@ def targets_table(rows, robust, extras=None) -> str:
             f"{_f(vf['peak_theta'], '.4f')} rad, {_f(vf['peak_x'], '.3f')} m | — | "
             f"{met(vf['peak_theta'] <= 0.005 and vf['peak_x'] <= 0.07)} |"
         )
-    for name in ("default", "offset-free"):
+    for name in ("default", "offset-free", "noise-aware"):
         rb = robust.get(name)
         if rb:
             rbb = robust.get("before")
             before = f"{100 * rbb['fraction']:.1f} %" if rbb else "—"
+            quiet = robust.get(f"{name}, no push")
             lines.append(
                 f"| ≥ 99 % of the ±20 % plants stay up | {name} | {rb['up']}/{rb['n']} = "
-                f"{100 * rb['fraction']:.1f} % | "
-                f"{before} | {met(rb['fraction'] >= 0.99)} |"
+                f"{100 * rb['fraction']:.1f} %"
+                + (f" ({quiet['up']}/{quiet['n']} without the push)" if quiet else "")
+                + f" | {before} | {met(rb['fraction'] >= 0.99)}"
+                + (" (the noise design's cost: it needs its model's force path exact, see below)" if quiet else "")
+                + " |"
             )
     return "\n".join(lines)
 
@@ -844,9 +867,10 @@ def main(argv=None) -> int:
         return 1 if problems else 0
     robust = {}
     if not args.no_robustness and not args.quick:
-        for name in [n for n in ("before", "default", "offset-free", "candidate") if n in ctl]:
-            log(f"[{time.time() - t_start:6.1f} s] robustness grid for {name} ...")
-            robust[name] = robustness(ctl[name])
+        for label, (name, push) in ROBUST_GRIDS.items():
+            if name in ctl:
+                log(f"[{time.time() - t_start:6.1f} s] robustness grid for {label} ...")
+                robust[label] = robustness(ctl[name], push=push)
     extras = {}
     if not args.quick:
         extras["switch_bound"] = {

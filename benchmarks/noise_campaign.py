@@ -226,7 +226,70 @@ def linear_bound(model) -> list[dict]:
     return out
 
 
-def block(rows: dict, lin: list[dict]) -> str:
+# The model tolerance: the rig off the design's model in one parameter at a time, without noise
+TOLERANCE_FACTORS = ("M", "m", "I", "b", "gain")
+TOLERANCE_LEVELS = (0.8, 0.95, 0.99, 0.999, 1.001, 1.01, 1.05, 1.2)
+TOLERANCE_S = 60.0
+
+
+def tolerance(model) -> dict:
+    """{controller: {factor: {level: fall time [s] or None}}}: the shipped default and the noise design on the
+    nominal rig with one of M, m, I, b, the drive's gain scaled (the firmware told the nominal full scale),
+    no noise, released at THETA0_STEADY after the 2 s hold, TOLERANCE_S seconds."""
+    nominal = rig.plant_config(MODEL)
+    ctl = controllers(model)
+    chosen = {
+        "default": ctl["default"],
+        "noise design": ctl["noise design (pendulum gains): held and time-varying start, cart on a count's edge"],
+    }
+    out: dict = {}
+    for label, params in chosen.items():
+        for fac in TOLERANCE_FACTORS:
+            for lev in TOLERANCE_LEVELS:
+                f = {k: (lev if k == fac else 1.0) for k in TOLERANCE_FACTORS}
+                cfg = rig.plant_config(
+                    MODEL,
+                    M=nominal.M * f["M"],
+                    m=nominal.m * f["m"],
+                    I=nominal.I * f["I"],
+                    b=nominal.b * f["b"],
+                    actuator_full_scale=nominal.actuator_full_scale * f["gain"],
+                )
+                board, _ = rig.start(
+                    cfg,
+                    {**params, "u_max": U_MAX, "u_full_scale": nominal.actuator_full_scale},
+                    THETA0_STEADY,
+                    capture_window=0.05,
+                    capture_ticks=HOLD_TICKS,
+                )
+                out.setdefault(label, {}).setdefault(fac, {})[lev] = rig.run(board, TOLERANCE_S).fell_at
+    return out
+
+
+# The force noise of the noise design's filter against the two things it trades: the ±20 % grid, the noise
+TRADE_FORCE_STDS = (1e-5, 3e-5, 1e-4, 3e-4, 1e-3, 1e-2, 1e-1)
+
+
+def force_trade(model) -> list[dict]:
+    """The noise design with each Kalman force noise of TRADE_FORCE_STDS (``pendulum gains --angle-noise
+    --force-noise F``): the control benchmark's ±20 % grid without noise and without its push, and the campaign's
+    20 seeds under the noise, the cart anywhere in its count."""
+    from benchmarks.control_benchmark import robustness
+
+    anywhere = "noise design (pendulum gains): held and time-varying start, cart anywhere in its count"
+    out = []
+    for f in TRADE_FORCE_STDS:
+        params = {
+            **shipped_default(),
+            **gains.firmware_params(gains.design(model, simulate=False, angle_noise=NOISE_STD, force_std=f)),
+        }
+        log(f"force noise {f:g} N: the grid, then {len(SEEDS)} seeds ...")
+        grid = robustness(params, U_MAX, push=False)
+        out.append({"force_std": f, "grid": grid, "noisy": noisy_row(params, name=anywhere)})
+    return out
+
+
+def block(rows: dict, lin: list[dict], tol: dict | None = None, trade: list[dict] | None = None) -> str:
     lines = [
         BEGIN,
         "",
@@ -260,6 +323,37 @@ def block(rows: dict, lin: list[dict]) -> str:
     ]
     for v in lin:
         lines.append(f"| {v['filter']} | {v['K']} | {v['sigma_x']:.3f} | {v['sigma_u']:.1f} | {v['p_up']:.2f} |")
+    if tol:
+        lines += [
+            "",
+            "Model tolerance without noise: the rig's M, m, I, b or the drive's gain off the design's model by the "
+            f"factor, one at a time (the firmware told the nominal full scale); released at {THETA0_STEADY} rad after "
+            f"the 2 s hold, {TOLERANCE_S:g} s; up, or when it fell [s of board time, the hold included]:",
+            "",
+            "| controller | off | " + " | ".join(f"×{lev:g}" for lev in TOLERANCE_LEVELS) + " |",
+            "| --- | --- | " + " | ".join("---:" for _ in TOLERANCE_LEVELS) + " |",
+        ]
+        for label, by_factor in tol.items():
+            for fac, by_level in by_factor.items():
+                cells = ["up" if t is None else f"{t:.2f}" for t in by_level.values()]
+                lines.append(f"| {label} | {fac} | " + " | ".join(cells) + " |")
+    if trade:
+        lines += [
+            "",
+            "The noise design's Kalman force noise against what it trades: the control benchmark's ±20 % grid "
+            "(243 plants, released at 0.02 rad after the hold, 20 s, no noise, no push) and the campaign under the "
+            "noise (the cart anywhere in its count):",
+            "",
+            "| force noise [N] | grid up | noise: up 300 s | 95 % interval | σx of the runs up [m] |",
+            "| ---: | ---: | ---: | --- | ---: |",
+        ]
+        for t in trade:
+            g, n = t["grid"], t["noisy"]
+            sx = "—" if math.isnan(n["sigma_x"]) else f"{n['sigma_x']:.3f}"
+            lines.append(
+                f"| {t['force_std']:g} | {g['up']}/{g['n']} | {n['up']}/{n['seeds']} | "
+                f"{n['ci'][0]:.2f}–{n['ci'][1]:.2f} | {sx} |"
+            )
     lines += ["", END]
     return "\n".join(lines)
 
@@ -282,7 +376,7 @@ def main(argv=None) -> int:
     ap.add_argument("--check", metavar="MD", help="recompute and compare with the block in MD; exit 1 if it differs")
     args = ap.parse_args(argv)
     model = load_model(MODEL)
-    text = block(compute(model), linear_bound(model))
+    text = block(compute(model), linear_bound(model), tolerance(model), force_trade(model))
     if args.check:
         return doc_block.check(args.check, BEGIN, END, text, "noise-campaign")
     print(text)

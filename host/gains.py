@@ -295,6 +295,18 @@ def design(
             f"held start over {d.start['capture_ticks']} ticks, the time-varying start for {KALMAN_START_TICKS} "
             "ticks, no catch: docs/control.md)"
         )
+        pm = model.params if model.kind == "cart_pendulum" else {}
+        reaction = (
+            f" (here m g = {pm['m'] * pm['g']:.3g} N per rad on a {pm['M']:g} kg cart)"
+            if {"m", "g", "M"} <= set(pm)
+            else ""
+        )
+        d.notes.append(
+            f"WARNING: the noise design reads theta from the cart's reaction to the modelled force{reaction}, so it "
+            "holds only on a model whose cart mass, friction and drive gain are exact: on seed002 any one of them "
+            '0.1 % off makes it fall within 3-11 s, without noise (docs/control.md, "Under the paper\'s noise"); '
+            "on a real rig use the default design (theta_noise_std 0)"
+        )
     if simulate:
         # a cart-pendulum runs the firmware's observer on quantised measurements; other models full state
         cart = model.kind == "cart_pendulum"

@@ -101,6 +101,21 @@ def test_the_time_varying_start_holds_where_the_steady_filter_falls():
         assert nc.release(design, nc.NOISE, seed, 30.0).fell_at is None
 
 
+@pytest.mark.slow
+def test_the_noise_design_needs_its_force_model_exact_where_the_default_does_not():
+    """The noise design reads theta from the cart's reaction, m g = 0.155 N per rad (16 g of pendulum) on a
+    6.23 kg cart: the cart's mass or the drive's gain 0.1 % off is a force error it takes for an angle, and it falls
+    without noise; the default, which reads theta from its sensor, holds the same rigs at 20 % off."""
+    m = load_model("seed002")
+    assert m.params["m"] * m.params["g"] == pytest.approx(0.155, abs=1e-3)
+    tol = nc.tolerance(m)
+    noisy, default = tol["noise design"], tol["default"]
+    for fac in ("M", "b", "gain"):
+        assert all(t is not None and t < nc.TOLERANCE_S for t in noisy[fac].values()), (fac, noisy[fac])
+        assert all(t is None for t in default[fac].values()), (fac, default[fac])
+    assert all(t is None for t in noisy["I"].values())  # the pendulum's own inertia it does not need exact
+
+
 def test_gains_for_a_noisy_angle_writes_the_noise_design(tmp_path, capsys):
     """`pendulum gains --angle-noise 0.0346 --out F` (the paper's +-0.06 rad as a std): the held start over 2 s, the
     firmware's time-varying start told the same noise, no catch; and the steady obs_l it writes is where an
@@ -110,7 +125,8 @@ def test_gains_for_a_noisy_angle_writes_the_noise_design(tmp_path, capsys):
 
     f = tmp_path / "noisy.toml"
     assert bench.main(["gains", "--angle-noise", "0.0346", "--no-reach", "--out", str(f)]) == 0
-    assert "noise design" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "noise design" in out and "WARNING" in out and "0.1 % off" in out and "m g = 0.155 N per rad" in out
     v = paramfile.read(f)
     assert v["held_start"] == 1 and v["capture_ticks"] == 200 and v["kf_start_ticks"] == 1000
     assert v["kf_theta_noise_std"] == pytest.approx(0.0346) and v["kf_force_std"] == pytest.approx(1e-5)

@@ -83,7 +83,8 @@ def _add_gains(sub, shared):
         metavar="RAD",
         help="Kalman: std of the angle sensor's noise beyond quantisation [rad] (+-a uniform is "
         "a/sqrt(3)); default the model file's sensors.theta_noise_std, else 0. Above 0: the noise design "
-        "(held start over 2 s, the firmware's time-varying start, no catch; docs/control.md)",
+        "(held start over 2 s, the firmware's time-varying start, no catch; docs/control.md), which holds only "
+        "on an exact model: for the simulated board, not a real rig",
     )
     p.add_argument(
         "--bias-noise",
