@@ -416,14 +416,7 @@ def robustness(params: dict, u_max: float = 30.0, push: bool = True) -> dict:
     cases = []
     for levels in itertools.product(ROBUST_LEVELS, repeat=len(ROBUST_FACTORS)):
         f = dict(zip(ROBUST_FACTORS, levels))
-        cfg = rig.plant_config(
-            MODEL,
-            M=nominal.M * f["M"],
-            m=nominal.m * f["m"],
-            I=nominal.I * f["I"],
-            b=nominal.b * f["b"],
-            actuator_full_scale=nominal.actuator_full_scale * f["gain"],
-        )
+        cfg = rig.off_model(MODEL, f)
         # the firmware still believes in the nominal 30 N full scale: a gain error
         up = stays_up(
             {**params, "u_max": u_max, "u_full_scale": nominal.actuator_full_scale},

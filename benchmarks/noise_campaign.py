@@ -246,17 +246,8 @@ def tolerance(model) -> dict:
     for label, params in chosen.items():
         for fac in TOLERANCE_FACTORS:
             for lev in TOLERANCE_LEVELS:
-                f = {k: (lev if k == fac else 1.0) for k in TOLERANCE_FACTORS}
-                cfg = rig.plant_config(
-                    MODEL,
-                    M=nominal.M * f["M"],
-                    m=nominal.m * f["m"],
-                    I=nominal.I * f["I"],
-                    b=nominal.b * f["b"],
-                    actuator_full_scale=nominal.actuator_full_scale * f["gain"],
-                )
                 board, _ = rig.start(
-                    cfg,
+                    rig.off_model(MODEL, {fac: lev}),
                     {**params, "u_max": U_MAX, "u_full_scale": nominal.actuator_full_scale},
                     THETA0_STEADY,
                     capture_window=0.05,
