@@ -295,10 +295,11 @@ def design(
             f"held start over {d.start['capture_ticks']} ticks, the time-varying start for {KALMAN_START_TICKS} "
             "ticks, no catch: docs/control.md)"
         )
-        pm = model.params if model.kind == "cart_pendulum" else {}
+        # the lean's effect on the cart as a force: the linear model's cart acceleration per rad over its per N
+        b_cart = float(np.asarray(B, dtype=float).reshape(-1)[1])
         reaction = (
-            f" (here m g = {pm['m'] * pm['g']:.3g} N per rad on a {pm['M']:g} kg cart)"
-            if {"m", "g", "M"} <= set(pm)
+            f" (here {abs(float(A[1, 2]) / b_cart):.3g} N of cart force per rad of lean)"
+            if model.kind == "cart_pendulum" and b_cart != 0.0 and np.shape(A)[0] >= 3
             else ""
         )
         d.notes.append(

@@ -103,11 +103,17 @@ def test_the_time_varying_start_holds_where_the_steady_filter_falls():
 
 @pytest.mark.slow
 def test_the_noise_design_needs_its_force_model_exact_where_the_default_does_not():
-    """The noise design reads theta from the cart's reaction, m g = 0.155 N per rad (16 g of pendulum) on a
-    6.23 kg cart: the cart's mass or the drive's gain 0.1 % off is a force error it takes for an angle, and it falls
-    without noise; the default, which reads theta from its sensor, holds the same rigs at 20 % off."""
+    """The noise design reads theta from the cart's reaction to the lean: by hand from the cart's and the
+    pendulum's equations ((M + m) x'' + m l theta'' = u - b x', (I + m l^2) theta'' + m l x'' = m g l theta), the lean
+    acts on the cart like a force of m^2 g l^2 / (I + m l^2) = 0.0113 N per rad on seed 002 (16 g of pendulum, a
+    6.23 kg cart): the cart's mass or the drive's gain 0.1 % off is a force error it takes for an angle, and it
+    falls without noise; the default, which reads theta from its sensor, holds the same rigs at 20 % off."""
     m = load_model("seed002")
-    assert m.params["m"] * m.params["g"] == pytest.approx(0.155, abs=1e-3)
+    p = m.params
+    by_hand = p["m"] ** 2 * p["g"] * p["l"] ** 2 / (p["I"] + p["m"] * p["l"] ** 2)
+    A, B = m.linearise()
+    assert by_hand == pytest.approx(0.0113, abs=1e-4)
+    assert abs(A[1, 2] / B[1, 0]) == pytest.approx(by_hand, rel=1e-3)
     tol = nc.tolerance(m)
     noisy, default = tol["noise design"], tol["default"]
     for fac in ("M", "b", "gain"):
@@ -126,7 +132,12 @@ def test_gains_for_a_noisy_angle_writes_the_noise_design(tmp_path, capsys):
     f = tmp_path / "noisy.toml"
     assert bench.main(["gains", "--angle-noise", "0.0346", "--no-reach", "--out", str(f)]) == 0
     out = capsys.readouterr().out
-    assert "noise design" in out and "WARNING" in out and "0.1 % off" in out and "m g = 0.155 N per rad" in out
+    assert (
+        "noise design" in out
+        and "WARNING" in out
+        and "0.1 % off" in out
+        and "0.0113 N of cart force per rad of lean" in out
+    )
     v = paramfile.read(f)
     assert v["held_start"] == 1 and v["capture_ticks"] == 200 and v["kf_start_ticks"] == 1000
     assert v["kf_theta_noise_std"] == pytest.approx(0.0346) and v["kf_force_std"] == pytest.approx(1e-5)
