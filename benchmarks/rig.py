@@ -57,18 +57,10 @@ def plant_config(model: str = "seed002", angle_noise: float = 0.0, seed: int = 0
 
 def off_model(model: str, factors: dict) -> PlantConfig:
     """``model``'s simulated rig with its cart mass, pendulum mass, inertia, cart friction and the drive's gain
-    scaled by ``factors`` (keys M, m, I, b, gain; a missing key is 1): a rig unlike the model its design was
-    made for (the firmware keeps the nominal full scale it is told, so ``gain`` is a drive-gain error)."""
-    nominal = plant_config(model)
-    f = {k: float(factors.get(k, 1.0)) for k in ("M", "m", "I", "b", "gain")}
-    return plant_config(
-        model,
-        M=nominal.M * f["M"],
-        m=nominal.m * f["m"],
-        I=nominal.I * f["I"],
-        b=nominal.b * f["b"],
-        actuator_full_scale=nominal.actuator_full_scale * f["gain"],
-    )
+    scaled by ``factors`` (keys M, m, I, b, gain; a missing key is 1; host.analysis.reach.off_model)."""
+    from host.analysis.reach import off_model as scaled
+
+    return scaled(plant_config(model), factors)
 
 
 def start(

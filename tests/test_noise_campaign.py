@@ -122,6 +122,29 @@ def test_the_noise_design_needs_its_force_model_exact_where_the_default_does_not
     assert all(t is None for t in noisy["I"].values())  # the pendulum's own inertia it does not need exact
 
 
+@pytest.mark.slow
+def test_gains_reports_the_model_tolerance_the_benchmark_measures(capsys):
+    """`pendulum gains --json`'s model tolerance (host.analysis.reach, 5 % off, 20 s after a 0.01 rad release)
+    against the benchmark's own runs (benchmarks/rig.py, its model-tolerance table at 60 s): the default holds
+    every rig, the noise design falls on each one 5 % off in M, b or the drive's gain."""
+    import json
+
+    from host import bench
+
+    def tolerance(*args):
+        assert bench.main(["gains", "--json", *args]) == 0
+        return {(o["factor"], o["level"]): o for o in json.loads(capsys.readouterr().out)["model_tolerance"]}
+
+    default, noisy = tolerance(), tolerance("--angle-noise", "0.0346")
+    assert len(default) == 10 and all(o["recovered"] for o in default.values())
+    bench_table = nc.tolerance(load_model("seed002"))["noise design"]
+    for fac in ("M", "b", "gain"):
+        for level in (0.95, 1.05):
+            o = noisy[(fac, level)]
+            assert not o["recovered"] and o["end"] == "CART_LIMIT"
+            assert bench_table[fac][level] is not None  # the benchmark's run falls too
+
+
 def test_gains_for_a_noisy_angle_writes_the_noise_design(tmp_path, capsys):
     """`pendulum gains --angle-noise 0.0346 --out F` (the paper's +-0.06 rad as a std): the held start over 2 s, the
     firmware's time-varying start told the same noise, no catch; and the steady obs_l it writes is where an

@@ -24,7 +24,7 @@ import functools
 import hashlib
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -298,6 +298,56 @@ def design_reach(
         for r in done.releases:
             progress(r)
     return Reach(done.reach, done.first_failure, list(done.releases))
+
+
+# ---- model tolerance: the design on rigs a little unlike its model ---------------------------------------------
+TOLERANCE_FACTORS = ("M", "m", "I", "b", "gain")  # cart mass, pendulum mass, inertia, cart friction, drive gain
+TOLERANCE_OFF = 0.05  # each one 5 % off, one at a time
+TOLERANCE_THETA0 = 0.01  # rad: a small release, so that a failure is the model's, not the reach's
+TOLERANCE_S = 20.0  # s of RUNNING without a fault (no early end: a mismatch can take seconds to grow)
+
+
+@dataclass
+class OffModel:
+    factor: str  # one of TOLERANCE_FACTORS
+    level: float  # the rig's value over the model's
+    release: Release
+
+
+def off_model(cfg: PlantConfig, factors: dict) -> PlantConfig:
+    """``cfg``'s rig with M, m, I, b and the drive's gain (keys of TOLERANCE_FACTORS; a missing key is 1) scaled:
+    the board keeps the full scale it is told, so ``gain`` is a drive whose force per code is off."""
+    f = {k: float(factors.get(k, 1.0)) for k in TOLERANCE_FACTORS}
+    return replace(
+        cfg,
+        M=cfg.M * f["M"],
+        m=cfg.m * f["m"],
+        I=cfg.I * f["I"],
+        b=cfg.b * f["b"],
+        actuator_full_scale=cfg.actuator_full_scale * f["gain"],
+    )
+
+
+def model_tolerance(cfg: PlantConfig, values: dict, off: float = TOLERANCE_OFF) -> list[OffModel]:
+    """The firmware parameters ``values`` on ``cfg``'s rig with each of TOLERANCE_FACTORS ``1 - off`` and ``1 + off``
+    times the model's, one at a time: released from rest at TOLERANCE_THETA0 (held first as :func:`release`
+    holds), recovered when RUNNING lasts TOLERANCE_S with the plant inside its limits. Kept in the user's cache
+    like the reach."""
+    key = ("tolerance", repr(cfg), repr(sorted(values.items())), off, TOLERANCE_THETA0, TOLERANCE_S)
+    try:
+        doc = json.loads(_disk_path(key).read_text())
+        return [OffModel(d["factor"], float(d["level"]), Release(**d["release"])) for d in doc]
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    out = []
+    for fac in TOLERANCE_FACTORS:
+        for level in (1.0 - off, 1.0 + off):
+            r = settled_release(off_model(cfg, {fac: level}), values, TOLERANCE_THETA0, TOLERANCE_S, math.inf, math.inf)
+            out.append(OffModel(fac, level, r))
+    write_atomically(
+        _disk_path(key), json.dumps([{"factor": o.factor, "level": o.level, "release": asdict(o.release)} for o in out])
+    )
+    return out
 
 
 # capture_window as a fraction of the reach: the sweep releases from rest, a hand lets go with the pendulum

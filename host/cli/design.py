@@ -386,6 +386,7 @@ def cmd_gains(args) -> int:
         writable(args.out)
     model, d = design_from_args(args)
     capture = None if args.no_reach else reach_of(model, d, quiet=args.json)
+    tolerance = None if capture is None else tolerance_of(model, with_capture(firmware_params(d), capture))
     problems = design_problems(d, capture)
     refused = bool(args.out and problems and not args.force)
     if args.out and not refused:
@@ -407,12 +408,25 @@ def cmd_gains(args) -> int:
         out["problems"] = problems
         if capture is not None:
             out["reach"] = capture_to_json(capture)
+        if tolerance is not None:
+            out["model_tolerance"] = [
+                {
+                    "factor": o.factor,
+                    "level": o.level,
+                    "recovered": o.release.recovered,
+                    "end": o.release.end,
+                    "at_s": o.release.at_s,
+                }
+                for o in tolerance
+            ]
         if args.out and not refused:
             out["written"] = args.out
         print(json.dumps(out))
     else:
         _print_design(model, d, args.native_order, args.verbose)
         _print_capture(model, d, capture, args.no_reach)
+        if tolerance is not None:
+            _print_tolerance(tolerance)
         if args.out and not refused:
             print(
                 f"\nwrote {args.out} ({len(with_capture(firmware_params(d), capture))} parameters)"
@@ -448,6 +462,38 @@ def reach_of(model, d, quiet=False):
     if not quiet and sys.stderr.isatty():
         print("\r" + " " * 60 + "\r", end="", file=sys.stderr, flush=True)
     return out
+
+
+def tolerance_of(model, values: dict):
+    """The design's firmware parameters ``values`` on the model's simulated rig with each of its cart mass,
+    pendulum mass, inertia, cart friction and drive gain a little off (host.analysis.reach.model_tolerance)."""
+    from host.analysis import reach
+    from host.sim_plant import PlantConfig
+
+    return reach.model_tolerance(PlantConfig.from_model(model), values)
+
+
+def _print_tolerance(tolerance) -> None:
+    from host.analysis.reach import TOLERANCE_OFF, TOLERANCE_S, TOLERANCE_THETA0
+
+    falls = [o for o in tolerance if not o.release.recovered]
+    head = (
+        f"model tolerance (the simulated board, no noise; M, m, I, b and the drive's gain each "
+        f"{100 * TOLERANCE_OFF:g} % off the model, one at a time; released at {TOLERANCE_THETA0:g} rad, "
+        f"{TOLERANCE_S:g} s): "
+    )
+    if not falls:
+        print(f"{head}held on all {len(tolerance)} rigs")
+        return
+    print(
+        f"{head}FALLS on {len(falls)} of {len(tolerance)}: "
+        + ", ".join(
+            f"{o.factor} x{o.level:g} ({o.release.end}"
+            + (f" after {o.release.at_s:.1f} s)" if o.release.at_s is not None else ")")
+            for o in falls
+        )
+    )
+    print('  on a rig, this design needs a model closer than that (docs/usage.md, "Model tolerance")')
 
 
 def with_capture(values: dict, capture) -> dict:
