@@ -302,12 +302,20 @@ def design(
             if model.kind == "cart_pendulum" and b_cart != 0.0 and np.shape(A)[0] >= 3
             else ""
         )
-        d.notes.append(
-            f"WARNING: the noise design reads theta from the cart's reaction to the modelled force{reaction}, so it "
-            "holds only on a model whose cart mass, friction and drive gain are exact: on seed002 any one of them "
-            '0.1 % off makes it fall within 3-11 s, without noise (docs/control.md, "Under the paper\'s noise"); '
-            "on a real rig use the default design (theta_noise_std 0)"
-        )
+        if force_std <= NOISY_FORCE_NOISE:
+            d.notes.append(
+                f"WARNING: the noise design reads theta from the cart's reaction to the modelled force{reaction}, so "
+                "it holds only on a model whose cart mass, friction and drive gain are exact: on seed002 any one of "
+                "them 0.1 % off makes it fall about 1-9 s after the release, without noise (docs/control.md, "
+                '"Under the paper\'s noise"); on a real rig use the default design (theta_noise_std 0). The model '
+                "tolerance after the reach sweep measures it on this model"
+            )
+        else:
+            d.notes.append(
+                f"the noise design with more force noise than its {NOISY_FORCE_NOISE:g} {model.u_unit}: more robust to "
+                "a model error, less to the angle noise (docs/control.md, the trade-off table); the model tolerance "
+                "after the reach sweep measures the first on this model"
+            )
     if simulate:
         # a cart-pendulum runs the firmware's observer on quantised measurements; other models full state
         cart = model.kind == "cart_pendulum"

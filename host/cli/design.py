@@ -123,8 +123,8 @@ def _add_gains(sub, shared):
     p.add_argument(
         "--no-reach",
         action="store_true",
-        help="skip the reach sweep on the simulated board (a few seconds; without it --out leaves "
-        "capture_window, capture_reach and the wide catch at the firmware's defaults)",
+        help="skip the reach sweep and the model tolerance on the simulated board (a few seconds; without the "
+        "sweep --out leaves capture_window, capture_reach and the wide catch at the firmware's defaults)",
     )
     p.set_defaults(handler=cmd_gains)
 
@@ -415,7 +415,7 @@ def cmd_gains(args) -> int:
                     "level": o.level,
                     "recovered": o.release.recovered,
                     "end": o.release.end,
-                    "at_s": o.release.at_s,
+                    "at_s": None if o.release.at_s is None else round(o.release.at_s, 2),
                 }
                 for o in tolerance
             ]
@@ -489,7 +489,7 @@ def _print_tolerance(tolerance) -> None:
         f"{head}FALLS on {len(falls)} of {len(tolerance)}: "
         + ", ".join(
             f"{o.factor} x{o.level:g} ({o.release.end}"
-            + (f" after {o.release.at_s:.1f} s)" if o.release.at_s is not None else ")")
+            + (f" {o.release.at_s:.1f} s after the release)" if o.release.at_s is not None else ")")
             for o in falls
         )
     )
