@@ -83,7 +83,7 @@ RECOVERY_S = 10.0
 NOISE_SEEDS = 10
 RECOVERY_SEEDS = 5
 ROBUST_LEVELS = (0.8, 1.0, 1.2)
-ROBUST_FACTORS = ("M", "m", "I", "b", "gain")
+ROBUST_FACTORS = reach.TOLERANCE_FACTORS  # M, m, I, b, the drive's gain: one home, host.analysis.reach
 
 CONTROLLER_PARAMS = (
     ["k_x", "k_xdot", "k_theta", "k_thetadot", "estimator"]

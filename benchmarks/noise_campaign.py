@@ -41,6 +41,7 @@ import scipy.linalg as sl
 import scipy.stats
 
 from host import gains
+from host.analysis import reach
 from host.design.observer import KALMAN_START_TICKS
 from host.gains import c2d, dlqr, kalman_filter_gain, quantisation_noise, bryson, lqr_weights
 from host.model.catalog import load_model
@@ -227,7 +228,7 @@ def linear_bound(model) -> list[dict]:
 
 
 # The model tolerance: the rig off the design's model in one parameter at a time, without noise
-TOLERANCE_FACTORS = ("M", "m", "I", "b", "gain")
+TOLERANCE_FACTORS = reach.TOLERANCE_FACTORS  # M, m, I, b, the drive's gain (host.analysis.reach)
 TOLERANCE_LEVELS = (0.8, 0.95, 0.99, 0.999, 1.001, 1.01, 1.05, 1.2)
 TOLERANCE_S = 60.0
 

@@ -92,6 +92,19 @@ def sim_process(tmp_path):
         sim.stop()
 
 
+def run_process(link, env, *args, **popen) -> subprocess.Popen:
+    """`pendulum run --json` on ``link`` in its own process, as a user runs it (its live view on stdout)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "host", "run", "--port", str(link), "--json", *args],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **popen,
+    )
+
+
 # Real time: the heartbeat is a wall-clock contract (the host's keep-alive against the board's timeout).
 def test_run_arms_logs_and_disarms_at_the_end(capsys, simboard, tmp_path):
     out = tmp_path / "run.csv"
@@ -223,14 +236,7 @@ def test_sigkill_of_the_host_leaves_the_drive_off(tmp_path):
     with sim_process(tmp_path) as (link, env):
         try:
             ready(str(link))
-            host = subprocess.Popen(
-                [sys.executable, "-m", "host", "run", "--port", str(link), "--heartbeat", "300", "--json"],
-                cwd=REPO,
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )
+            host = run_process(link, env, "--heartbeat", "300")
             running = 0
             for line in host.stdout:  # the live view, one JSON line per state change / 0.5 s
                 if json.loads(line).get("state") == "RUNNING":
@@ -265,15 +271,7 @@ def test_sigint_and_sigterm_end_the_run_disarmed(tmp_path):
                 hand_has_reset(str(link), st.tick)  # drive has been off for HAND_DELAY_S of board time
             ready(str(link))
             # a long heartbeat: a busy test machine must not stall the host into FAULT HEARTBEAT here
-            host = subprocess.Popen(
-                [sys.executable, "-m", "host", "run", "--port", str(link), "--json", "--heartbeat", "5000"],
-                cwd=REPO,
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-                preexec_fn=ctrl_c_works,
-            )
+            host = run_process(link, env, "--heartbeat", "5000", preexec_fn=ctrl_c_works)
             seen = False
             for line in host.stdout:
                 if json.loads(line).get("state") == "RUNNING":
