@@ -286,6 +286,21 @@ def test_gains_out_refuses_an_unstable_design_unless_forced(capsys, tmp_path):
     # (the recommended design is written without a word: test_cli.test_gains_out_writes_valid_param_file)
 
 
+def test_gains_answers_a_design_the_firmware_cannot_load_in_one_line(capsys, tmp_path):
+    """Poles at -60..-90 rad/s on seed002 need k_x of about -1e8 N/m, beyond param_table.def's +-1e5: no
+    traceback from the reach sweep's SET_PARAM, but the sweep skipped with the firmware's reason, and --out
+    refused, also with --force (a file the board would refuse to load). A negative force noise: one line too."""
+    path = tmp_path / "wild.toml"
+    args = ["gains", "--method", "place", "--poles=-60,-70,-80,-90"]
+    rc, out, err = run(capsys, *args)
+    assert rc == 0 and "not swept (the firmware would refuse it: parameter k_x" in out
+    for extra in ([], ["--force"]):
+        rc, out, err = run(capsys, *args, "--out", path, *extra)
+        assert rc == 2 and one_line(err) and "outside its range [-100000, 100000]" in err and not path.exists()
+    rc, out, err = run(capsys, "gains", "--angle-noise", "0.0346", "--force-noise", "-1")
+    assert rc == 2 and one_line(err) and "--force-noise" in err and ">= 0" in err
+
+
 def test_gains_out_refuses_a_release_past_the_rail_and_points_at_a_sweep_that_ran(capsys, tmp_path):
     """0.3 rad is far past the seed-002 design's reach: the saturation check's refusal, whose advice names the
     reach sweep only as output above when the sweep ran (here --no-reach: it did not)."""

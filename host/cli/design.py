@@ -385,10 +385,18 @@ def cmd_gains(args) -> int:
     if args.out:
         writable(args.out)
     model, d = design_from_args(args)
-    capture = None if args.no_reach else reach_of(model, d, quiet=args.json)
+    # a value outside the firmware's table (a gain beyond +-1e5, say) cannot be loaded: no sweep, and --out refuses
+    try:
+        paramfile.validate(firmware_params(d))
+        refusal = None
+    except paramfile.ParamFileError as e:
+        refusal = f"the firmware would refuse it: {e}"
+    capture = None if args.no_reach or refusal else reach_of(model, d, quiet=args.json)
     tolerance = None if capture is None else tolerance_of(model, with_capture(firmware_params(d), capture))
-    problems = design_problems(d, capture)
+    problems = design_problems(d, capture) + ([refusal] if refusal else [])
     refused = bool(args.out and problems and not args.force)
+    if args.out and args.force and refusal:
+        raise UserError(f"not writing {args.out}, even with --force: {refusal}; change the design")
     if args.out and not refused:
         values = with_capture(firmware_params(d), capture)
         header = [
@@ -424,7 +432,7 @@ def cmd_gains(args) -> int:
         print(json.dumps(out))
     else:
         _print_design(model, d, args.native_order, args.verbose)
-        _print_capture(model, d, capture, args.no_reach)
+        _print_capture(model, d, capture, "--no-reach" if args.no_reach else refusal)
         if tolerance is not None:
             _print_tolerance(tolerance)
         if args.out and not refused:
@@ -529,13 +537,15 @@ def capture_to_json(c) -> dict:
     }
 
 
-def _print_capture(model, d, c, skipped) -> None:
+def _print_capture(model, d, c, skipped: str | None) -> None:
+    """``skipped``: why the sweep did not run when that was not the model's or the design's kind (--no-reach, or
+    the firmware's refusal of a value)."""
     from host.analysis.reach import CAPTURE_WINDOW_FRACTION, GRID_STEP, REFINE
 
     print("")
     if c is None:
         why = (
-            "--no-reach"
+            skipped
             if skipped
             else "the model has no physical parameters to simulate"
             if model.kind != "cart_pendulum"

@@ -269,6 +269,10 @@ def design_observer(
         )
     if not (angle_noise >= 0 and math.isfinite(angle_noise)):
         raise DesignError("the angle noise must be a finite standard deviation >= 0 [rad]")
+    if force_std is not None and not (force_std >= 0 and math.isfinite(force_std)):
+        raise DesignError(
+            f"the Kalman force noise (--force-noise) must be a finite standard deviation >= 0, not {force_std:g}"
+        )
     if not (bias_std >= 0 and math.isfinite(bias_std)):
         raise DesignError("the angle-zero error's random walk must be finite and >= 0 [rad per tick]")
     if kind in (None, "none"):
